@@ -1,0 +1,54 @@
+"""The ``tic3`` command line: parses arguments, calls the pipeline stages, prints. Nothing else.
+
+Each subcommand lives in :mod:`tic3_mav.commands` as a module with ``register(subparsers)``; its handler
+returns the process exit code. Errors of tic3-mav (:class:`~tic3_mav.errors.Tic3Error`) are printed
+without a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from tic3_mav import __version__
+from tic3_mav.commands import export, plan, report, simulate, upload, validate
+from tic3_mav.errors import ScenarioError, Tic3Error
+
+COMMANDS = (validate, plan, export, simulate, upload, report)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="tic3",
+        description="Plan cooperative area-coverage missions for a fleet of unmanned vehicles (TIC³) "
+        "and turn them into MAVLink missions.",
+    )
+    parser.add_argument("--version", action="version", version=f"tic3-mav {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for mod in COMMANDS:
+        mod.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except ScenarioError as e:
+        for line in e.problems:
+            print(line, file=sys.stderr)
+        n = len(e.problems)
+        print(f"{n} problem{'s' if n != 1 else ''} found", file=sys.stderr)
+        return e.exit_code
+    except Tic3Error as e:
+        print(f"tic3 {args.command}: {e}", file=sys.stderr)
+        return e.exit_code
+    except KeyboardInterrupt:
+        print(f"tic3 {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,31 @@
+"""The error hierarchy: raised at the edges with messages a user can act on."""
+
+from __future__ import annotations
+
+
+class Tic3Error(Exception):
+    """Base of every error tic3-mav raises on purpose; the CLI prints it without a traceback."""
+
+    exit_code: int = 1
+
+
+class ScenarioError(Tic3Error):
+    """A scenario file could not be loaded; ``problems`` lists every problem found, each a full sentence."""
+
+    exit_code = 2
+
+    def __init__(self, problems: list[str]) -> None:
+        self.problems = list(problems)
+        super().__init__("\n".join(self.problems))
+
+
+class PlanningError(Tic3Error):
+    """The planner could not produce a plan (e.g. an exit is unreachable)."""
+
+
+class ExportError(Tic3Error):
+    """A plan folder or mission file could not be written or read."""
+
+
+class LinkError(Tic3Error):
+    """A MAVLink transfer failed (no heartbeat, rejected item, link lost, ...)."""

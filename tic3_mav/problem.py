@@ -1,0 +1,234 @@
+"""The planning problem in the local frame: what every stage after the scenario file works on.
+
+Frame: x east, y north, metres, around the scenario origin (see :mod:`tic3_mav.geo`). Angles are radians,
+counter-clockwise from east (the paper's θ "with respect to the y = 0 axis"). Times are seconds from the
+scenario's mission start (t = 0).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from enum import StrEnum
+
+from shapely.geometry import Point, Polygon
+from shapely.ops import unary_union
+
+from tic3_mav.geo import LocalFrame
+
+
+class VehicleKind(StrEnum):
+    FIXED_WING = "fixed_wing"
+    MULTIROTOR = "multirotor"
+    SURFACE = "surface"
+
+
+@dataclass(frozen=True)
+class DiskFootprint:
+    """A sensor that sees a disk of ``radius_m`` on the ground, centred below the vehicle."""
+
+    radius_m: float
+    kind: str = "disk"
+
+    @property
+    def effective_radius_m(self) -> float:
+        """Radius of the disk the planner and the evaluator use."""
+        return self.radius_m
+
+    def describe(self) -> str:
+        return f"disk r = {_fmt_len(self.radius_m)}"
+
+
+@dataclass(frozen=True)
+class CameraFootprint:
+    """A nadir camera, given as QGroundControl's camera settings, at the vehicle's altitude.
+
+    The ground footprint is a ``ground_width_m`` x ``ground_height_m`` rectangle (width across the image's
+    long side). Because the vehicle's heading changes, the planner uses the inscribed disk (radius half the
+    shorter side): whatever the heading, that disk is seen.
+    """
+
+    sensor_width_mm: float
+    sensor_height_mm: float
+    focal_length_mm: float
+    image_width_px: int
+    image_height_px: int
+    altitude_m: float
+    kind: str = "camera"
+
+    @property
+    def ground_width_m(self) -> float:
+        return self.altitude_m * self.sensor_width_mm / self.focal_length_mm
+
+    @property
+    def ground_height_m(self) -> float:
+        return self.altitude_m * self.sensor_height_mm / self.focal_length_mm
+
+    @property
+    def gsd_cm_px(self) -> float:
+        """Ground sampling distance in centimetres per pixel (across the image width)."""
+        return 100.0 * self.ground_width_m / self.image_width_px
+
+    @property
+    def effective_radius_m(self) -> float:
+        return 0.5 * min(self.ground_width_m, self.ground_height_m)
+
+    def describe(self) -> str:
+        return (
+            f"camera {self.sensor_width_mm:g}x{self.sensor_height_mm:g} mm, f {self.focal_length_mm:g} mm, "
+            f"{self.image_width_px}x{self.image_height_px} px -> ground {self.ground_width_m:.0f} x "
+            f"{self.ground_height_m:.0f} m at {self.altitude_m:g} m, GSD {self.gsd_cm_px:.2f} cm/px, "
+            f"disk r = {_fmt_len(self.effective_radius_m)}"
+        )
+
+
+Footprint = DiskFootprint | CameraFootprint
+
+
+@dataclass(frozen=True)
+class Pose:
+    """A position and heading at a time: local metres, radians CCW from east, seconds from mission start."""
+
+    x_m: float
+    y_m: float
+    heading_rad: float
+    t_s: float
+
+
+@dataclass(frozen=True)
+class ExitState:
+    """Where and when a vehicle must end its task, with the paper's tolerances α_d (m) and α_t (s).
+
+    ``heading_rad`` is None when the exit heading is free.
+    """
+
+    x_m: float
+    y_m: float
+    t_s: float
+    heading_rad: float | None
+    distance_tolerance_m: float
+    time_tolerance_s: float
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """One constant-speed Dubins vehicle of the fleet, in the local frame."""
+
+    name: str
+    kind: VehicleKind
+    sysid: int
+    speed_m_s: float
+    turn_radius_m: float
+    altitude_m: float
+    footprint: Footprint
+    entry: Pose
+    exit: ExitState
+    end_action: str = "none"
+
+    @property
+    def footprint_radius_m(self) -> float:
+        return self.footprint.effective_radius_m
+
+    @property
+    def task_s(self) -> float:
+        """T_i = t_exit - t_entry, seconds."""
+        return self.exit.t_s - self.entry.t_s
+
+    @property
+    def max_curvature_1_m(self) -> float:
+        return 1.0 / self.turn_radius_m
+
+    @property
+    def sweep_capacity_m2(self) -> float:
+        """2·r·v·T: the area a straight sweep over the whole task would see (no overlap, no caps)."""
+        return 2.0 * self.footprint_radius_m * self.speed_m_s * self.task_s
+
+    @property
+    def straight_line_to_exit_m(self) -> float:
+        return math.hypot(self.exit.x_m - self.entry.x_m, self.exit.y_m - self.entry.y_m)
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """Planner settings as the scenario's ``[planner]`` table gives them; None means "choose per vehicle"."""
+
+    method: str = "tic3"
+    horizon_steps: int = 3
+    step_s: float | None = None
+    transition_s: float | None = None
+    curvature_levels: int = 2
+    cell_radius_m: float | None = None
+    resolution: float = 0.5
+    t_safe_s: float = 600.0
+    epsilon_s: float = 1.0
+    execute_steps: int = 1
+    seed: int = 0
+    time_limit_s: float = 60.0
+    solver: str = "cbc"
+    keep_inside_area: bool = False
+
+
+@dataclass(frozen=True)
+class MissionSettings:
+    """How plans become MAVLink missions: the ``[mission]`` table."""
+
+    firmware: str = "ardupilot"
+    altitude_frame: str = "relative"
+    waypoint_tolerance_m: float | None = None
+
+
+@dataclass(frozen=True)
+class NoFlyZone:
+    name: str
+    polygon: Polygon
+
+
+@dataclass(frozen=True)
+class Problem:
+    """Area Ω, no-fly zones and fleet in the local frame (metres), ready for a planner."""
+
+    name: str
+    frame: LocalFrame
+    area: Polygon
+    no_fly: tuple[NoFlyZone, ...]
+    vehicles: tuple[Vehicle, ...]
+    d_safe_m: float
+    planner: PlannerSettings = field(default_factory=PlannerSettings)
+    mission: MissionSettings = field(default_factory=MissionSettings)
+
+    @property
+    def no_fly_union(self) -> Polygon:
+        """The union of all no-fly polygons (an empty Polygon when there are none)."""
+        if not self.no_fly:
+            return Polygon()
+        return unary_union([z.polygon for z in self.no_fly])
+
+    @property
+    def area_m2(self) -> float:
+        return float(self.area.area)
+
+    @property
+    def sweep_ceiling_fraction(self) -> float:
+        """Σ 2·r·v·T over the fleet divided by the area of Ω, capped at 1: no plan can exceed it by much."""
+        return min(1.0, sum(v.sweep_capacity_m2 for v in self.vehicles) / self.area_m2)
+
+    def vehicle(self, name: str) -> Vehicle:
+        for v in self.vehicles:
+            if v.name == name:
+                return v
+        raise KeyError(name)
+
+    def with_vehicles(self, names: list[str] | tuple[str, ...]) -> Problem:
+        """The same problem restricted to the named vehicles, in the given order."""
+        return replace(self, vehicles=tuple(self.vehicle(n) for n in names))
+
+    def with_planner(self, **changes: object) -> Problem:
+        """The same problem with some planner settings changed (keyword-only, names of PlannerSettings)."""
+        return replace(self, planner=replace(self.planner, **changes))
+
+    def contains_point(self, x_m: float, y_m: float, *, tolerance_m: float = 1.0) -> bool:
+        return bool(self.area.buffer(tolerance_m).covers(Point(x_m, y_m)))
+
+
+def _fmt_len(m: float) -> str:
+    return f"{m / 1000:g} km" if m >= 1000 else f"{m:g} m"
