@@ -130,16 +130,17 @@ def coverage_timeline(problem: Problem, trajectories: Sequence[Trajectory], *, n
 
 
 def _slice(tr: Trajectory, t0: float, t1: float) -> Trajectory | None:
-    if t1 < tr.start_t_s or t0 > tr.end_t_s:
+    """The part of ``tr`` between t0 and t1 (positions interpolated at the cut), or None when disjoint."""
+    t0, t1 = max(t0, tr.start_t_s), min(t1, tr.end_t_s)
+    if t1 < t0:
         return None
-    t0 = max(t0, tr.start_t_s)
-    t1 = min(t1, tr.end_t_s)
+    if t1 - t0 < 1e-9:
+        t1 = t0 + 1e-9
     inner = (tr.t_s > t0) & (tr.t_s < t1)
     ts = np.concatenate([[t0], tr.t_s[inner], [t1]])
     x, y = tr.position_at(ts)
-    z = np.zeros_like(ts)
-    return Trajectory(tr.vehicle, ts if t1 > t0 else np.array([t0, t0 + 1e-9]), x if t1 > t0 else np.repeat(x[:1], 2),
-                      y if t1 > t0 else np.repeat(y[:1], 2), z if t1 > t0 else np.zeros(2), z if t1 > t0 else np.zeros(2))
+    zero = np.zeros_like(ts)
+    return Trajectory(tr.vehicle, ts, x, y, zero, zero)
 
 
 def min_separation(problem: Problem, trajectories: Sequence[Trajectory], *, dt_s: float = 1.0

@@ -39,14 +39,18 @@ MAV_TYPE_QUADROTOR = 2
 MAV_TYPE_SURFACE_BOAT = 11
 
 #: MAV_TYPE for each tic3 vehicle kind (multirotors are reported as quadrotors, as QGroundControl does).
-MAV_TYPE_FOR_KIND = {"fixed_wing": MAV_TYPE_FIXED_WING, "multirotor": MAV_TYPE_QUADROTOR, "surface": MAV_TYPE_SURFACE_BOAT}
+MAV_TYPE_FOR_KIND = {
+    "fixed_wing": MAV_TYPE_FIXED_WING,
+    "multirotor": MAV_TYPE_QUADROTOR,
+    "surface": MAV_TYPE_SURFACE_BOAT,
+}
 #: MAV_AUTOPILOT for each firmware name a scenario or the CLI may give.
 MAV_AUTOPILOT_FOR_FIRMWARE = {"ardupilot": MAV_AUTOPILOT_ARDUPILOTMEGA, "px4": MAV_AUTOPILOT_PX4}
 
 
 def deg_to_e7(deg: float) -> int:
     """Degrees -> the int32 1e-7 degree units of MISSION_ITEM_INT (rounded to nearest)."""
-    return int(round(deg * 1e7))
+    return round(deg * 1e7)
 
 
 @dataclass(frozen=True)
@@ -153,7 +157,8 @@ class Mission:
         param1 = the polygon's vertex count, frame GLOBAL, in polygon order."""
         out: list[MissionItem] = []
         for poly in self.fence:
-            cmd = MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION if poly.inclusion else MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION
+            cmd = (MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION if poly.inclusion
+                   else MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION)
             n = len(poly.vertices_latlon)
             for lat, lon in poly.vertices_latlon:
                 out.append(

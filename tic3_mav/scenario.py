@@ -230,7 +230,7 @@ def _read_xy_list(c: _Ctx, val: Any, where: str, key: str, *, latlon: bool) -> l
 
 
 def _check_polygon(c: _Ctx, poly: Polygon, where: str, what: str) -> Polygon | None:
-    if poly.is_empty or poly.area <= 0:
+    if poly.is_empty or poly.convex_hull.area <= 0:
         c.r.err(where, f"{what} is degenerate (zero area)")
         return None
     if not poly.is_valid:
@@ -426,7 +426,7 @@ def _read_footprint(c: _Ctx, d: Any, where: str, altitude_m: float | None) -> Fo
     if kind == "camera":
         c.r.unknown(d, fw, _FOOT_CAMERA)
         vals = {k: c.r.number(d, fw, k, required=True, integer=k.endswith("_px"), lo=1e-9)
-                for k in ("sensor_width_mm", "sensor_height_mm", "focal_length_mm", "image_width_px", "image_height_px")}
+                for k in sorted(_FOOT_CAMERA - {"type"})}
         if any(v is None for v in vals.values()) or altitude_m is None:
             return None
         if altitude_m <= 0:
@@ -485,7 +485,8 @@ def _read_vehicle(c: _Ctx, i: int, d: Any, fleet_tol: tuple[float, float]) -> Ve
         tol_d = r.quantity(ex, xw, "distance_tolerance", "length", default=fleet_tol[0], positive=True)
         tol_t = r.quantity(ex, xw, "time_tolerance", "time", default=fleet_tol[1], nonneg=True)
         if p is not None and t1 is not None and tol_d is not None and tol_t is not None:
-            exit_ = ExitState(p[0], p[1], t1, None if hdg is None else compass_deg_to_math_rad(float(hdg)), tol_d, tol_t)
+            heading = None if hdg is None else compass_deg_to_math_rad(float(hdg))
+            exit_ = ExitState(p[0], p[1], t1, heading, tol_d, tol_t)
     if len(r.problems) > n_before:
         return None
     assert name and kind and speed and radius and alt is not None and foot and entry and exit_ and end_action
@@ -508,7 +509,8 @@ def _check_vehicle_geometry(c: _Ctx, i: int, v: Vehicle, area: Polygon, no_fly: 
     need_s = max(0.0, v.straight_line_to_exit_m - v.exit.distance_tolerance_m) / v.speed_m_s
     have_s = v.task_s + v.exit.time_tolerance_s
     if need_s > have_s:
-        c.r.err(where, f"exit unreachable in time: the straight line to it is {v.straight_line_to_exit_m / 1000:,.1f} km, "
+        c.r.err(where, "exit unreachable in time: the straight line to it is "
+                f"{v.straight_line_to_exit_m / 1000:,.1f} km, "
                 f"{need_s / 60:,.1f} min at {v.speed_m_s:g} m/s, but the task allows {v.task_s / 60:,.1f} min "
                 f"(short by {(need_s - have_s) / 60:,.1f} min)")
 
@@ -596,12 +598,14 @@ def _build(r: _Reader, doc: dict[str, Any], text: str, path: Path) -> Scenario:
     seen: dict[str, int] = {}
     sysids: dict[int, str] = {}
     for i, vd in enumerate(vl):
+        raw_name = vd.get("name") if isinstance(vd, dict) else None
+        if isinstance(raw_name, str):
+            if raw_name in seen:
+                r.err(f"vehicles[{i}] '{raw_name}'", f"duplicate vehicle name (also vehicles[{seen[raw_name]}])")
+            seen.setdefault(raw_name, i)
         v = _read_vehicle(c, i, vd, tol)
         if v is None:
             continue
-        if v.name in seen:
-            r.err(f"vehicles[{i}] '{v.name}'", f"duplicate vehicle name (also vehicles[{seen[v.name]}])")
-        seen.setdefault(v.name, i)
         if v.sysid in sysids:
             r.err(f"vehicles[{i}] '{v.name}'", f"sysid {v.sysid} is already used by '{sysids[v.sysid]}'")
         sysids.setdefault(v.sysid, v.name)
@@ -626,21 +630,33 @@ def settings_dict(s: PlannerSettings | MissionSettings) -> dict[str, Any]:
 def describe(s: Scenario) -> str:
     """A one-screen summary of a scenario: frame, area, no-fly zones and vehicles with sweep capacity."""
     p = s.problem
-    km2 = 1e-6
     lines = [f"{s.name}: {s.description}".rstrip(": "),
-             f"  origin {p.frame.origin_lat_deg:.6f}°, {p.frame.origin_lon_deg:.6f}° (local frame: x east, y north; file unit {s.length_unit})",
-             f"  area {p.area_m2 * km2:,.3f} km² ({len(p.area.interiors)} holes), {len(p.no_fly)} no-fly zone(s)"
-             + "".join(f"\n    no-fly '{z.name}': {z.polygon.area * km2:,.3f} km²" for z in p.no_fly),
+             f"  origin {p.frame.origin_lat_deg:.6f}°, {p.frame.origin_lon_deg:.6f}° "
+             f"(local frame: x east, y north; file unit {s.length_unit})",
+             f"  area {_km2(p.area_m2)} km² ({_plural(len(p.area.interiors), 'hole')}), "
+             f"{_plural(len(p.no_fly), 'no-fly zone')}"
+             + "".join(f"\n    no-fly '{z.name}': {_km2(z.polygon.area)} km²" for z in p.no_fly),
              f"  d_safe {p.d_safe_m:,.0f} m; planner {p.planner.method}, time limit {p.planner.time_limit_s:g} s",
-             f"  {'vehicle':<10} {'type':<10} {'sysid':>5} {'speed':>9} {'turn r':>8} {'alt':>7} {'footprint r':>11} {'task':>8} {'sweep 2rvT':>14}"]
+             f"  {'vehicle':<10} {'type':<10} {'sysid':>5} {'speed':>9} {'turn r':>8} {'alt':>7} "
+             f"{'footprint r':>11} {'task':>8} {'sweep 2rvT':>14}"]
     for v in p.vehicles:
         lines.append(
             f"  {v.name:<10} {v.kind.value:<10} {v.sysid:>5} {v.speed_m_s:>6.1f} m/s {v.turn_radius_m:>6,.0f} m "
             f"{v.altitude_m:>5,.0f} m {v.footprint_radius_m:>9,.0f} m {v.task_s / 60:>6.1f} min "
-            f"{v.sweep_capacity_m2 * km2:>10,.0f} km²")
+            f"{_km2(v.sweep_capacity_m2):>10} km²")
         if isinstance(v.footprint, CameraFootprint):
             lines.append(f"      {v.footprint.describe()}")
     total = sum(v.sweep_capacity_m2 for v in p.vehicles)
-    lines.append(f"  fleet sweep capacity {total * km2:,.0f} km² = {100 * total / p.area_m2:.1f} % of the area"
-                 " (a ceiling no plan can pass)")
+    lines.append(f"  fleet sweep capacity {_km2(total)} km² = {100 * total / p.area_m2:.1f} % of the area"
+                 + (" (a ceiling no plan can pass)" if total < p.area_m2 else " (enough to cover it all)"))
     return "\n".join(lines)
+
+
+def _km2(m2: float) -> str:
+    """Square metres as km² with as many decimals as a small field needs."""
+    km2 = m2 * 1e-6
+    return f"{km2:,.0f}" if km2 >= 100 else f"{km2:,.3f}"
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}{'' if n == 1 else 's'}"

@@ -1,0 +1,82 @@
+"""Shared fixtures: scenario texts (valid and degenerate) and small problems built in code."""
+
+from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+MISSIONS = REPO / "missions"
+
+#: A small valid scenario (metres) that tests can edit line by line to provoke one problem at a time.
+MINIMAL_SCENARIO = textwrap.dedent(
+    """\
+    name = "mini"
+
+    [frame]
+    origin_lat_deg = 47.0
+    origin_lon_deg = 8.0
+    length_unit = "m"
+
+    [area]
+    polygon = [[0, 0], [2000, 0], [2000, 1000], [0, 1000]]
+
+    [[no_fly]]
+    name = "tower"
+    polygon = [[900, 400], [1100, 400], [1100, 600], [900, 600]]
+
+    [fleet]
+    d_safe_m = 30
+
+    [[vehicles]]
+    name = "a"
+    type = "fixed_wing"
+    speed_m_s = 20
+    turn_radius_m = 50
+    altitude_m = 100
+    footprint = { type = "disk", radius_m = 60 }
+    entry = { xy = [100, 0], heading_deg = 0, t_s = 0 }
+    exit = { xy = [1900, 1000], t_min = 10 }
+
+    [[vehicles]]
+    name = "b"
+    type = "surface"
+    speed_m_s = 3
+    turn_radius_m = 10
+    footprint = { type = "disk", radius_m = 100 }
+    entry = { xy = [1900, 0], heading_deg = 0, t_s = 0 }
+    exit = { xy = [1900, 900], t_min = 30 }
+    """
+)
+
+
+@pytest.fixture
+def write_scenario(tmp_path: Path):
+    """Write scenario text to a file and return its path; ``replace`` pairs edit MINIMAL_SCENARIO."""
+
+    def _write(text: str | None = None, *, replace: list[tuple[str, str]] | None = None, name: str = "s.toml") -> Path:
+        body = MINIMAL_SCENARIO if text is None else text
+        for old, new in replace or []:
+            assert old in body, f"fixture edit: {old!r} not in scenario text"
+            body = body.replace(old, new)
+        p = tmp_path / name
+        p.write_text(body, encoding="utf-8")
+        return p
+
+    return _write
+
+
+@pytest.fixture(scope="session")
+def paper_scenario():
+    from tic3_mav.scenario import load_scenario
+
+    return load_scenario(MISSIONS / "tic3_paper.toml")
+
+
+@pytest.fixture(scope="session")
+def small_field_scenario():
+    from tic3_mav.scenario import load_scenario
+
+    return load_scenario(MISSIONS / "small_field.toml")
