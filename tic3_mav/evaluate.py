@@ -271,12 +271,24 @@ def _clearance(problem: Problem, tr: Trajectory) -> float:
 
 
 def _geometric_curvature(tr: Trajectory) -> float:
-    """Largest curvature implied by the sampled geometry (heading change over arc length), 1/m.
-
-    Uses the sampled headings, so it catches a trajectory whose curvature array lies about its shape."""
-    ds = np.hypot(np.diff(tr.x_m), np.diff(tr.y_m))
-    dh = np.abs(np.diff(np.unwrap(tr.heading_rad)))
+    """Largest curvature implied by the samples, 1/m: heading change over arc length, and the turn between
+    consecutive chords over their mean length. Catches a trajectory whose curvature array lies about its shape."""
+    dx, dy = np.diff(tr.x_m), np.diff(tr.y_m)
+    ds = np.hypot(dx, dy)
     mask = ds > 1e-6
     if not np.any(mask):
         return 0.0
-    return float(np.max(dh[mask] / ds[mask]))
+    dh = np.abs(np.diff(np.unwrap(tr.heading_rad)))
+    # A chord of an arc with heading change dh has length 2·sin(dh/2)/κ: exact for circular arcs.
+    from_heading = float(np.max(2.0 * np.sin(np.minimum(dh[mask], np.pi) / 2.0) / ds[mask]))
+    px, py = tr.x_m[np.r_[True, mask]], tr.y_m[np.r_[True, mask]]
+    if len(px) < 3:
+        return from_heading
+    # Menger curvature of consecutive sample triples: exact for points on a circle.
+    ax, ay = px[1:-1] - px[:-2], py[1:-1] - py[:-2]
+    bx, by = px[2:] - px[1:-1], py[2:] - py[1:-1]
+    cross = np.abs(ax * by - ay * bx)
+    denom = np.hypot(ax, ay) * np.hypot(bx, by) * np.hypot(px[2:] - px[:-2], py[2:] - py[:-2])
+    ok = denom > 1e-12
+    from_points = float(np.max(2.0 * cross[ok] / denom[ok])) if np.any(ok) else 0.0
+    return max(from_heading, from_points)
