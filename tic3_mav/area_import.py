@@ -67,10 +67,10 @@ def _plan_polygons(doc: Any, layer: Any) -> list[PolygonLatLon]:
         raise ValueError("not a QGroundControl plan (fileType is not 'Plan')")
     want_inclusion = layer != "exclusion"
     polys = (doc.get("geoFence") or {}).get("polygons") or []
-    fence = [([(float(a), float(b)) for a, b in p["polygon"]], [])
-             for p in polys if bool(p.get("inclusion", True)) == want_inclusion]
+    fence: list[PolygonLatLon] = [([(float(a), float(b)) for a, b in p["polygon"]], [])
+                                  for p in polys if bool(p.get("inclusion", True)) == want_inclusion]
     if fence:
-        return fence  # type: ignore[return-value]
+        return fence
     if want_inclusion:
         for it in (doc.get("mission") or {}).get("items", []):
             if it.get("type") == "ComplexItem" and it.get("polygon"):

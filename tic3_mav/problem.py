@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
+from typing import Any
 
 from shapely.geometry import Point, Polygon
 from shapely.ops import unary_union
@@ -222,7 +223,7 @@ class Problem:
         """The same problem restricted to the named vehicles, in the given order."""
         return replace(self, vehicles=tuple(self.vehicle(n) for n in names))
 
-    def with_planner(self, **changes: object) -> Problem:
+    def with_planner(self, **changes: Any) -> Problem:
         """The same problem with some planner settings changed (keyword-only, names of PlannerSettings)."""
         return replace(self, planner=replace(self.planner, **changes))
 

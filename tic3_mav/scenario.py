@@ -291,10 +291,10 @@ def _read_polygon(c: _Ctx, d: dict[str, Any], where: str, what: str, *, allow_fi
             c.r.err(where, f"{_join(where, src)} '{fname}': expected one polygon, found {len(polys)}"
                     " (set 'layer' to a feature name to choose one)")
             return None
-        ext, holes = polys[0]
-        shell = [c.frame.point_to_local(lat, lon) for lat, lon in ext]
-        hole_rings = [[c.frame.point_to_local(lat, lon) for lat, lon in h] for h in holes]
-        return _check_polygon(c, Polygon(shell, hole_rings), where, what)
+        ext, file_holes = polys[0]
+        file_shell = [c.frame.point_to_local(lat, lon) for lat, lon in ext]
+        hole_rings = [[c.frame.point_to_local(lat, lon) for lat, lon in h] for h in file_holes]
+        return _check_polygon(c, Polygon(file_shell, hole_rings), where, what)
     latlon = src == "polygon_latlon"
     shell = _ring(c, _read_xy_list(c, d[src], where, src, latlon=latlon), where, what)
     hk = "holes_latlon" if latlon else "holes"
@@ -386,6 +386,7 @@ def _read_planner(r: _Reader, d: dict[str, Any] | None) -> PlannerSettings:
     vals: dict[str, Any] = {}
     for k, (kind, extra) in spec.items():
         fname = _PLANNER_FIELD.get(k, k)
+        v: Any
         if kind in UNITS:
             v = r.quantity(d, "planner", k, kind, positive=True)
         elif kind == "int":

@@ -9,7 +9,7 @@ from tic3_mav.commands import add_output_flags
 from tic3_mav.scenario import describe, load_scenario
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("validate", help="check a scenario file and summarise it",
                        description="Check a scenario file. Prints every problem found (file, key, vehicle) and "
                        "exits 2, or prints a summary of the scenario and exits 0.")
