@@ -1,13 +1,194 @@
-"""``tic3 report``: not built yet (issue 8)."""
+"""``tic3 report DIR``: pictures, an HTML page and a table for a plan folder (and its replay, if present).
+
+Reads DIR/plan.json + DIR/scenario.toml (via :mod:`tic3_mav.export.folder`), the mission files
+DIR/<vehicle>.plan, and DIR/replay.json when ``tic3 simulate`` wrote one; writes DIR/coverage_map.png,
+DIR/coverage_time.png and DIR/report.html (atomically; they are tic3's own outputs, refreshed on each run).
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
 
-from tic3_mav.commands import add_output_flags, not_built
+from tic3_mav.commands import add_output_flags
+from tic3_mav.errors import ExportError
+from tic3_mav.fileio import write_bytes_atomic
+from tic3_mav.report import ReportInput, format_table, render_report
+from tic3_mav.report.replay import flown_tracks
+
+REPORT_FILES = ("coverage_map.png", "coverage_time.png", "report.html")
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = sub.add_parser("report", help="(not built yet) see issue 8")
+    p = sub.add_parser(
+        "report", help="coverage map, coverage-over-time plot, HTML page and summary table for a plan folder",
+        description="Render DIR/coverage_map.png, DIR/coverage_time.png and a self-contained DIR/report.html "
+        "for a plan folder written by 'tic3 plan' (flown tracks are added when DIR/replay.json from "
+        "'tic3 simulate' exists), and print the summary table. Coverage is measured exactly from the paths.")
+    p.add_argument("dir", metavar="DIR", help="plan folder (from 'tic3 plan SCENARIO --out DIR')")
+    p.add_argument("--mcap", action="store_true",
+                   help="also summarise DIR/*.mcap (channels, message counts, time range)")
+    p.add_argument("--no-replay", action="store_true", help="ignore DIR/replay.json even when it exists")
     add_output_flags(p)
-    p.set_defaults(func=lambda args: not_built("report", 8))
+    p.set_defaults(func=run)
+
+
+class _Progress:
+    """One status line on stderr while working, only on a terminal (nothing when piped, quiet or --json)."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+        self.t0 = time.monotonic()
+
+    def __call__(self, msg: str) -> None:
+        if self.enabled:
+            sys.stderr.write(f"\r\x1b[2K[{time.monotonic() - self.t0:5.1f} s] {msg}")
+            sys.stderr.flush()
+
+    def done(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\r\x1b[2K")
+            sys.stderr.flush()
+
+
+def load_report_input(folder: Path, *, use_replay: bool = True) -> ReportInput:
+    """Read a plan folder into a :class:`ReportInput` (raises ExportError naming the file on bad input)."""
+    if not folder.is_dir():
+        raise ExportError(f"{folder}: not a folder (give the folder 'tic3 plan --out' wrote)")
+    if not (folder / "plan.json").is_file():
+        raise ExportError(f"{folder}: no plan.json here; is this a plan folder from 'tic3 plan --out'?")
+    try:
+        from tic3_mav.export.folder import load_missions, read_plan_folder
+    except ImportError as e:  # pragma: no cover - only while the missions helper's module is missing
+        raise ExportError(f"reading plan folders is not available in this build ({e})") from None
+    scenario, plan = read_plan_folder(folder)
+    missions = tuple(load_missions(folder))
+    flown: tuple = ()
+    source = ""
+    replay = folder / "replay.json"
+    if use_replay and replay.is_file():
+        try:
+            doc = json.loads(replay.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as e:
+            raise ExportError(f"{replay}: cannot read the replay ({e})") from None
+        if not isinstance(doc, dict):
+            raise ExportError(f"{replay}: expected a JSON object")
+        flown = flown_tracks(doc, scenario.problem, source=str(replay))
+        source = str(replay)
+    return ReportInput(scenario.name, scenario.problem, plan, missions, flown, scenario.description, source)
+
+
+def mcap_summaries(folder: Path) -> list[dict[str, Any]]:
+    """Channels, message counts and time range of every DIR/*.mcap (the MCAP module's reader)."""
+    out = []
+    for f in sorted(folder.glob("*.mcap")):
+        out.append(_summarise_mcap(f))
+    return out
+
+
+def _summarise_mcap(path: Path) -> dict[str, Any]:
+    try:
+        from tic3_mav.log import summarise_mcap  # type: ignore[attr-defined]
+    except ImportError:
+        summarise_mcap = None
+    if summarise_mcap is not None:
+        s = summarise_mcap(path)
+        return s if isinstance(s, dict) else _as_dict(s)
+    return _summarise_mcap_direct(path)
+
+
+def _as_dict(s: Any) -> dict[str, Any]:
+    import dataclasses
+
+    if dataclasses.is_dataclass(s):
+        return dataclasses.asdict(s)  # type: ignore[arg-type]
+    return dict(vars(s))
+
+
+def _summarise_mcap_direct(path: Path) -> dict[str, Any]:
+    """Fallback: the mcap library's own reader (summary section; streamed when there is none)."""
+    from mcap.reader import make_reader
+
+    try:
+        with path.open("rb") as f:
+            reader = make_reader(f)
+            summ = reader.get_summary()
+            channels: dict[int, dict[str, Any]] = {}
+            if summ is not None and summ.statistics is not None:
+                for cid, ch in summ.channels.items():
+                    schema = summ.schemas.get(ch.schema_id)
+                    channels[cid] = {"topic": ch.topic, "schema": schema.name if schema else "",
+                                     "encoding": ch.message_encoding,
+                                     "messages": int(summ.statistics.channel_message_counts.get(cid, 0))}
+                st = summ.statistics
+                t0, t1, total = st.message_start_time, st.message_end_time, st.message_count
+            else:
+                t0 = t1 = None
+                total = 0
+                for schema, ch, msg in reader.iter_messages():
+                    c = channels.setdefault(ch.id, {"topic": ch.topic, "schema": schema.name if schema else "",
+                                                    "encoding": ch.message_encoding, "messages": 0})
+                    c["messages"] += 1
+                    total += 1
+                    t0 = msg.log_time if t0 is None else min(t0, msg.log_time)
+                    t1 = msg.log_time if t1 is None else max(t1, msg.log_time)
+    except Exception as e:  # the mcap reader raises a variety of errors on damaged files
+        raise ExportError(f"{path}: not a readable MCAP file ({e})") from None
+    return {"path": str(path), "messages": int(total), "start_ns": t0, "end_ns": t1,
+            "duration_s": (t1 - t0) / 1e9 if t0 is not None and t1 is not None else None,
+            "channels": sorted(channels.values(), key=lambda c: c["topic"])}
+
+
+def _format_mcap(s: dict[str, Any]) -> str:
+    lines = [f"{s.get('path', '')}: {s.get('messages', 0):,} messages"
+             + (f" over {s['duration_s']:,.1f} s" if s.get("duration_s") is not None else "")]
+    for c in s.get("channels", []):
+        lines.append(f"  {c.get('topic', ''):<36} {c.get('schema', ''):<28} {c.get('messages', 0):>8,}")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    folder = Path(args.dir)
+    prog = _Progress(sys.stderr.isatty() and not args.quiet and not args.json)
+    prog(f"reading {folder}")
+    inp = load_report_input(folder, use_replay=not args.no_replay)
+    mcaps = mcap_summaries(folder) if args.mcap else []
+    result = render_report(inp, progress=prog)
+    written = []
+    for name, data in result.files.items():
+        written.append(str(write_bytes_atomic(folder / name, data)))
+    prog.done()
+    if args.json:
+        doc = result.summary.to_dict()
+        doc["files"] = written
+        doc["replay"] = inp.replay_source or None
+        if args.mcap:
+            doc["mcap"] = mcaps
+        print(json.dumps(doc, indent=2, default=_json_default))
+    elif not args.quiet:
+        print(format_table(result.summary))
+        if inp.has_replay:
+            print(f"\nflown tracks from {inp.replay_source}")
+        for s in mcaps:
+            print()
+            print(_format_mcap(s))
+        if args.mcap and not mcaps:
+            print(f"\nno .mcap files in {folder}")
+        print("\nwrote " + ", ".join(written))
+    return 0
+
+
+def _json_default(o: Any) -> Any:
+    import numpy as np
+
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")

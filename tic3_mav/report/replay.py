@@ -1,0 +1,78 @@
+"""Flown tracks from a replay (``DIR/replay.json`` written by ``tic3 simulate``) as local-frame Trajectories.
+
+Accepts each vehicle's track either in local metres (``t_s``, ``x_m``, ``y_m``) or in WGS84
+(``t_s``, ``lat_deg``, ``lon_deg``; converted with the problem's frame), given as arrays of columns or
+as a list of samples. Headings are taken from the track when present, else from the motion.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from tic3_mav.errors import ExportError
+from tic3_mav.plan.types import Trajectory
+from tic3_mav.problem import Problem
+
+
+def _columns(track: Any) -> dict[str, np.ndarray]:
+    if isinstance(track, dict):
+        return {k: np.asarray(v, dtype=float) for k, v in track.items() if isinstance(v, list)}
+    if isinstance(track, list) and track and isinstance(track[0], dict):
+        keys = set(track[0])
+        return {k: np.asarray([s.get(k, np.nan) for s in track], dtype=float) for k in keys
+                if isinstance(track[0][k], int | float) and not isinstance(track[0][k], bool)}
+    raise ValueError("track must be a table of arrays or a list of samples")
+
+
+def _vehicle_entries(doc: dict[str, Any]) -> list[tuple[str, Any]]:
+    vs = doc.get("vehicles")
+    if isinstance(vs, dict):
+        return [(str(k), v) for k, v in vs.items()]
+    if isinstance(vs, list):
+        return [(str(v.get("vehicle", v.get("name", ""))), v) for v in vs if isinstance(v, dict)]
+    raise ValueError("no 'vehicles' table or array")
+
+
+def flown_tracks(doc: dict[str, Any], problem: Problem, *, source: str = "replay.json") -> tuple[Trajectory, ...]:
+    """The flown tracks of a replay document, one Trajectory per vehicle of ``problem`` found in it."""
+    out: list[Trajectory] = []
+    try:
+        entries = _vehicle_entries(doc)
+    except ValueError as e:
+        raise ExportError(f"{source}: {e}") from None
+    known = {v.name for v in problem.vehicles}
+    for name, v in entries:
+        if name not in known:
+            continue
+        track = v.get("track", v.get("flown", v.get("samples")))
+        if track is None:
+            raise ExportError(f"{source}: vehicle '{name}' has no 'track'")
+        try:
+            c = _columns(track)
+        except ValueError as e:
+            raise ExportError(f"{source}: vehicle '{name}': {e}") from None
+        if "t_s" not in c:
+            raise ExportError(f"{source}: vehicle '{name}': track has no 't_s'")
+        if "x_m" in c and "y_m" in c:
+            x, y = c["x_m"], c["y_m"]
+        elif "lat_deg" in c and "lon_deg" in c:
+            x, y = problem.frame.to_local(c["lat_deg"], c["lon_deg"])
+        else:
+            raise ExportError(f"{source}: vehicle '{name}': track needs x_m/y_m or lat_deg/lon_deg")
+        t = c["t_s"]
+        ok = np.isfinite(t) & np.isfinite(x) & np.isfinite(y)
+        t, x, y = t[ok], np.asarray(x)[ok], np.asarray(y)[ok]
+        order = np.argsort(t, kind="stable")
+        t, x, y = t[order], x[order], y[order]
+        keep = np.concatenate([[True], np.diff(t) > 0])
+        t, x, y = t[keep], x[keep], y[keep]
+        if len(t) < 2:
+            raise ExportError(f"{source}: vehicle '{name}': track has fewer than 2 samples")
+        if "heading_rad" in c and len(c["heading_rad"]) == len(ok):
+            h = c["heading_rad"][ok][order][keep]
+        else:
+            h = np.arctan2(np.gradient(y), np.gradient(x))
+        out.append(Trajectory(name, t, x, y, h, np.zeros(len(t))))
+    return tuple(out)
