@@ -1,0 +1,277 @@
+#!/usr/bin/env python
+"""Rerun the seed paper's Section IV experiment and write docs/paper_reproduction.md.
+
+Runs missions/tic3_paper.toml with the settings that correspond to the paper's two results (a long
+planning horizon, ~90 % in 61 min; a short one, ~83 % in 83 s), with our defaults, and with the
+lawnmower baseline. Coverage is measured exactly from the planned paths (tic3_mav.evaluate), never
+from the planner's cells. Pictures go to docs/img/. A planner that is not in this build is reported as
+"not available", never faked.
+
+    python tools/reproduce_paper.py                 # all runs, default budgets
+    python tools/reproduce_paper.py --long-limit-s 300 --only paper-fast,lawnmower
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import os
+import platform
+import sys
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from tic3_mav.evaluate import evaluate  # noqa: E402
+from tic3_mav.fileio import write_bytes_atomic, write_text_atomic  # noqa: E402
+from tic3_mav.report import ReportInput, coverage_map_png, coverage_time_png, summarise  # noqa: E402
+from tic3_mav.scenario import load_scenario  # noqa: E402
+
+PAPER_LONG = (0.90, 61 * 60.0)
+PAPER_FAST = (0.83, 83.0)
+
+
+@dataclass
+class Run:
+    key: str
+    label: str
+    method: str
+    changes: dict[str, Any]
+    time_limit_s: float
+    paper: tuple[float, float] | None = None
+    result: dict[str, Any] = field(default_factory=dict)
+
+
+def runs(args: argparse.Namespace, defaults_limit_s: float) -> list[Run]:
+    return [
+        Run("paper-long", "long horizon (paper Fig. 4)", "tic3", {"horizon_steps": args.long_horizon},
+            args.long_limit_s, PAPER_LONG),
+        Run("paper-fast", "short horizon (paper Fig. 5)", "tic3", {"horizon_steps": args.fast_horizon},
+            args.fast_limit_s, PAPER_FAST),
+        Run("default", "our defaults (scenario's [planner])", "tic3", {}, defaults_limit_s),
+        Run("lawnmower", "lawnmower baseline (QGC Survey-style)", "lawnmower", {}, args.lawnmower_limit_s),
+    ]
+
+
+def planner_available(method: str) -> str | None:
+    """None when ``tic3_mav.plan.plan`` can run ``method`` in this build, else the reason."""
+    try:
+        from tic3_mav.plan import plan  # noqa: F401
+    except ImportError as e:
+        return f"tic3_mav.plan.plan is not in this build ({e})"
+    if method == "lawnmower":
+        try:
+            import tic3_mav.plan.lawnmower
+        except ImportError as e:
+            return f"the lawnmower planner is not in this build ({e})"
+    else:
+        try:
+            import tic3_mav.plan.rhc  # noqa: F401
+        except ImportError as e:
+            return f"the TIC3 receding-horizon planner is not in this build ({e})"
+    return None
+
+
+def do_run(run: Run, scenario, img_dir: Path) -> dict[str, Any]:  # type: ignore[no-untyped-def]
+    why = planner_available(run.method)
+    if why is not None:
+        return {"available": False, "reason": why}
+    from tic3_mav.plan import plan as plan_fn
+
+    known = set(scenario.problem.planner.__dataclass_fields__)
+    changes = {k: v for k, v in run.changes.items() if k in known}
+    problem = scenario.problem.with_planner(method=run.method, time_limit_s=run.time_limit_s, **changes)
+    t0 = time.perf_counter()
+    try:
+        plan = plan_fn(problem, time_limit_s=run.time_limit_s)
+    except Exception as e:  # report any failure honestly in the table
+        return {"available": True, "error": f"{type(e).__name__}: {e}", "trace": traceback.format_exc(limit=3),
+                "wall_s": time.perf_counter() - t0}
+    wall = time.perf_counter() - t0
+    ev = evaluate(problem, plan.trajectories)
+    inp = ReportInput(f"{scenario.name} - {run.label}", problem, plan)
+    summ = summarise(inp)
+    map_png = img_dir / f"paper_{run.key}_map.png"
+    time_png = img_dir / f"paper_{run.key}_time.png"
+    write_bytes_atomic(map_png, coverage_map_png(inp))
+    write_bytes_atomic(time_png, coverage_time_png(inp, summ))
+    return {
+        "available": True, "status": plan.status.value, "wall_s": wall, "runtime_s": plan.runtime_s,
+        "coverage_fraction": ev.coverage_fraction, "planner_coverage_fraction": summ.planner_coverage_fraction,
+        "ceiling_fraction": problem.sweep_ceiling_fraction, "all_ok": ev.all_ok,
+        "checks": [{"name": c.name, "ok": c.ok, "detail": c.detail} for c in ev.checks],
+        "per_vehicle_fraction": ev.per_vehicle_fraction,
+        "settings": {k: getattr(plan.settings, k) for k in ("method", "horizon_steps", "step_s", "transition_s",
+                                                           "curvature_levels", "time_limit_s", "seed", "solver")
+                     if hasattr(plan.settings, k)},
+        "map_png": str(map_png.relative_to(img_dir.parent)), "time_png": str(time_png.relative_to(img_dir.parent)),
+    }
+
+
+def machine() -> str:
+    cpu = platform.processor() or "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    try:
+        import pulp
+
+        solver = f"PuLP {pulp.__version__} with CBC"
+    except Exception:
+        solver = "PuLP not importable"
+    return (f"{os.cpu_count()} cores ({cpu}), {platform.system()} {platform.release()}, Python "
+            f"{platform.python_version()}, {solver}; the machine was shared with other jobs while measuring")
+
+
+def _pct(f: float | None) -> str:
+    return "–" if f is None else f"{100 * f:.1f} %"
+
+
+def _secs(s: float | None) -> str:
+    if s is None:
+        return "–"
+    return f"{s / 60:.0f} min" if s >= 600 else f"{s:.0f} s" if s >= 10 else f"{s:.1f} s"
+
+
+def write_doc(path: Path, scenario, rs: list[Run], machine_desc: str, started: str) -> None:  # type: ignore[no-untyped-def]
+    p = scenario.problem
+    ceil = p.sweep_ceiling_fraction
+    lines = [
+        "# Reproducing the paper's Section IV experiment",
+        "",
+        f"Generated by `python tools/reproduce_paper.py` on {started} (UTC). Scenario: `missions/tic3_paper.toml` "
+        f"(400 × 300 km, one 34 × 179 km no-fly zone, uav1, uav2, usv, tactical). Coverage is measured **exactly** "
+        "from the planned paths (each path buffered by its footprint radius, union, ∩ Ω; `tic3_mav.evaluate`), "
+        "not from the planner's cells. The fleet's sweep capacity Σ 2·r·v·T is "
+        f"{100 * ceil:.1f} % of Ω, a ceiling no plan can pass; *of ceiling* is coverage divided by it.",
+        "",
+        f"Machine: {machine_desc}.",
+        "",
+        "| run | settings | paper coverage | paper runtime | our coverage (exact) | of ceiling | our wall time "
+        "| constraints | status |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rs:
+        res = r.result
+        paper_cov = f"≈ {100 * r.paper[0]:.0f} %" if r.paper else "–"
+        paper_rt = _secs(r.paper[1]) if r.paper else "–"
+        sett = ", ".join(f"{k} {v}" for k, v in r.changes.items()) or "scenario defaults"
+        sett += f", budget {_secs(r.time_limit_s)}"
+        if not res.get("available", False):
+            lines.append(f"| {r.label} | {sett} | {paper_cov} | {paper_rt} | not available | – | – | – | "
+                         f"{res.get('reason', 'not run')} |")
+            continue
+        if "error" in res:
+            lines.append(f"| {r.label} | {sett} | {paper_cov} | {paper_rt} | failed | – | {_secs(res['wall_s'])} "
+                         f"| – | {res['error'].replace('|', '/')} |")
+            continue
+        cov = res["coverage_fraction"]
+        bad = [c["name"] for c in res["checks"] if not c["ok"]]
+        lines.append(f"| {r.label} | {sett} | {paper_cov} | {paper_rt} | **{_pct(cov)}** | {_pct(cov / ceil)} | "
+                     f"{_secs(res['wall_s'])} | {'all satisfied' if not bad else 'FAILED: ' + ', '.join(bad)} "
+                     f"| {res['status']} |")
+    lines += [
+        "",
+        "The paper reports about 90 % coverage after 61 min of planning (Fig. 4) and a faster solution: its "
+        "text says \"80 % coverage and 83 seconds\", the caption of Fig. 5 says 83 %; we compare with 83 %. "
+        "The paper's two runs differ in the planning horizon; its settings are not stated beyond that, so our "
+        "\"long\" and \"short\" rows choose a long and a short horizon, with a time budget this machine can afford.",
+        "",
+    ]
+    for r in rs:
+        res = r.result
+        if res.get("available") and "error" not in res:
+            per = ", ".join(f"{k} {_pct(v)}" for k, v in res["per_vehicle_fraction"].items())
+            lines += [f"## {r.label}", "",
+                      f"Coverage {_pct(res['coverage_fraction'])} (exact); planner's own cell estimate "
+                      f"{_pct(res.get('planner_coverage_fraction'))}; per vehicle alone: {per}. "
+                      f"Wall time {res['wall_s']:.1f} s.", "",
+                      f"![{r.label}: coverage map]({res['map_png']})", "",
+                      f"![{r.label}: coverage over time]({res['time_png']})", ""]
+            for c in res["checks"]:
+                lines.append(f"- {'ok' if c['ok'] else '**FAIL**'} `{c['name']}`: {c['detail']}")
+            lines.append("")
+    lines += [
+        "## What differs from the paper",
+        "",
+        "- **The no-fly zone's position.** The paper gives its size (34 × 179 km) and draws it, but not its "
+        "coordinates; we centre it on the origin. Where it sits decides which vehicle has to detour around it "
+        "and how much of the area is reachable from the entry and exit points, so coverage figures are not "
+        "directly comparable.",
+        "- **Turn radii.** The paper does not state ρ for any vehicle. We assume "
+        + ", ".join(f"{v.name} {v.turn_radius_m / 1000:g} km" for v in p.vehicles)
+        + " (scenario file). Larger radii waste more time in turns.",
+        "- **Discretisation and settings.** The paper states the method (curvature levels, δ1/δ2 steps, disk "
+        "cells, receding horizon, terminal cost) but not the numbers it used (m, δ1, δ2, r, horizon, t_safe). Our "
+        "\"long\" and \"short\" rows pick a long and a short horizon; the rest is ours.",
+        "- **How coverage is measured.** The paper does not say whether its 90 % / 83 % is the count of "
+        "discretised cells or an exact area. Ours is the exact area of Ω within a footprint of any path; the "
+        "planner's own cell estimate is listed beside it and is usually a little different.",
+        "- **Hardware and solver.** The paper's hardware and IP solver are not stated (2011-era machine); we use "
+        "CBC through PuLP on a shared 2-core virtual machine, with explicit time budgets instead of running to "
+        "completion. Runtimes therefore compare orders of magnitude, not exact seconds.",
+        "- **The ceiling.** With the scenario as given, Σ 2·r·v·T is "
+        f"{100 * ceil:.1f} % of Ω; " + "; ".join(
+            f"{v.name} can travel {v.speed_m_s * v.task_s / 1000:,.0f} km for a "
+            f"{v.straight_line_to_exit_m / 1000:,.0f} km entry-to-exit distance"
+            for v in p.vehicles if v.kind.value == "surface")
+        + ", so it sweeps little beyond its corridor, and about 90 % is close to what any plan can reach. "
+        "Results are also given as a fraction of that ceiling.",
+        "",
+    ]
+    write_text_atomic(path, "\n".join(lines))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--scenario", default=str(ROOT / "missions" / "tic3_paper.toml"))
+    ap.add_argument("--out", default=str(ROOT / "docs" / "paper_reproduction.md"))
+    ap.add_argument("--long-horizon", type=int, default=5, help="horizon steps of the long-horizon run")
+    ap.add_argument("--long-limit-s", type=float, default=600.0, help="time budget of the long-horizon run")
+    ap.add_argument("--fast-horizon", type=int, default=2, help="horizon steps of the fast run")
+    ap.add_argument("--fast-limit-s", type=float, default=83.0, help="time budget of the fast run (paper: 83 s)")
+    ap.add_argument("--lawnmower-limit-s", type=float, default=60.0)
+    ap.add_argument("--only", default="", help="comma-separated run keys (paper-long, paper-fast, default, lawnmower)")
+    args = ap.parse_args(argv)
+    started = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M")
+    scenario = load_scenario(args.scenario)
+    out = Path(args.out)
+    img_dir = out.parent / "img"
+    rs = runs(args, scenario.problem.planner.time_limit_s)
+    only = {k for k in args.only.split(",") if k}
+    results_path = out.with_suffix(".json")
+    previous: dict[str, Any] = {}
+    if only and results_path.is_file():
+        previous = json.loads(results_path.read_text())
+    for r in rs:
+        if only and r.key not in only:
+            r.result = previous.get(r.key, {"available": False, "reason": "not run this time"})
+            continue
+        print(f"{r.key}: {r.label}, budget {r.time_limit_s:g} s ...", flush=True)
+        r.result = do_run(r, scenario, img_dir)
+        res = r.result
+        if not res.get("available"):
+            print(f"  not available: {res['reason']}")
+        elif "error" in res:
+            print(f"  failed after {res['wall_s']:.1f} s: {res['error']}")
+        else:
+            print(f"  coverage {100 * res['coverage_fraction']:.1f} % (exact) in {res['wall_s']:.1f} s, "
+                  f"status {res['status']}, constraints {'ok' if res['all_ok'] else 'VIOLATED'}")
+    write_text_atomic(results_path, json.dumps({r.key: r.result for r in rs}, indent=2, default=str))
+    write_doc(out, scenario, rs, machine(), started)
+    print(f"wrote {out} and {results_path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
