@@ -1,0 +1,351 @@
+"""The plain MAVLink mission-protocol client (``--via pymavlink``), written to the protocol spec.
+
+Upload: MISSION_COUNT → (MISSION_REQUEST_INT seq → MISSION_ITEM_INT seq)* → MISSION_ACK. Download:
+MISSION_REQUEST_LIST → MISSION_COUNT → (MISSION_REQUEST_INT → MISSION_ITEM_INT)* → our MISSION_ACK.
+Clear: MISSION_CLEAR_ALL → MISSION_ACK. All for mission_type 0 (mission), 1 (fence), 2 (rally).
+
+Timeouts and retries follow the spec: 1.5 s for COUNT / REQUEST_LIST / CLEAR_ALL, 0.25 s per item,
+each message resent up to 5 times before the transfer fails (:class:`ProtocolTiming`). A vehicle that
+asks with the deprecated MISSION_REQUEST gets MISSION_ITEM_INT when it advertises MISSION_INT, and
+the legacy float MISSION_ITEM otherwise; legacy MISSION_ITEM answers to our requests are accepted too.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from tic3_mav.errors import LinkError
+from tic3_mav.link.mavlink_io import MAV_AUTOPILOT_INVALID, MAV_TYPE_GCS, MavlinkLink
+from tic3_mav.link.types import (
+    MAV_RESULT_NAMES,
+    MISSION_TYPE_NAMES,
+    CommandError,
+    ItemRejectedError,
+    LinkLostError,
+    NoHeartbeatError,
+    SysidMismatchError,
+    TapFn,
+    VehicleInfo,
+    mission_result_name,
+)
+from tic3_mav.link.url import Endpoint
+from tic3_mav.mission import MissionItem
+
+CAP_MISSION_INT = mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+CAP_MISSION_FENCE = mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+CAP_MISSION_RALLY = mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+_NON_AUTOPILOT_TYPES = {MAV_TYPE_GCS, 18, 26, 27, 30, 31, 32}  # GCS, onboard ctrl, gimbal, ADSB, camera...
+
+
+@dataclass(frozen=True)
+class ProtocolTiming:
+    """Mission-protocol timeouts (seconds) and the number of resends before a transfer fails."""
+
+    default_timeout_s: float = 1.5
+    item_timeout_s: float = 0.25
+    retries: int = 5
+    command_timeout_s: float = 1.0
+    command_retries: int = 3
+
+
+def command_name(cmd: int) -> str:
+    e = mavlink.enums["MAV_CMD"].get(int(cmd))
+    return e.name.removeprefix("MAV_CMD_") if e is not None else f"command {cmd}"
+
+
+def describe_heard(heard: dict[tuple[int, int], tuple[int, int]]) -> str:
+    """'sysid 2 comp 1 (autopilot 3, type 1), sysid 255 comp 190 (GCS)' for an error message."""
+    if not heard:
+        return "nothing"
+    parts = []
+    for (sid, cid), (mtype, ap) in sorted(heard.items()):
+        kind = "GCS" if mtype == MAV_TYPE_GCS else (
+            f"autopilot {ap}, type {mtype}" if ap != MAV_AUTOPILOT_INVALID else f"non-autopilot, type {mtype}")
+        parts.append(f"sysid {sid} comp {cid} ({kind})")
+    return ", ".join(parts)
+
+
+class PymavlinkSession:
+    """An open mission-protocol session with one autopilot over one endpoint."""
+
+    via = "pymavlink"
+
+    def __init__(self, endpoint: Endpoint, *, expected_sysid: int | None, timeout_s: float,
+                 signing_key: bytes | None = None, tap: TapFn | None = None,
+                 timing: ProtocolTiming | None = None, source_sysid: int = 255) -> None:
+        self.endpoint = endpoint
+        self.timing = timing or ProtocolTiming()
+        self.retries = 0
+        self.signed = signing_key is not None
+        self._answered = False  # did the vehicle ever answer one of our requests?
+        self.link = MavlinkLink(endpoint, signing_key=signing_key, tap=tap, source_sysid=source_sysid,
+                                connect_timeout_s=timeout_s)
+        try:
+            self.info = self._wait_autopilot(expected_sysid, timeout_s)
+            self.info = self._ask_capabilities()
+        except BaseException:
+            self.link.close()
+            raise
+
+    # ---- discovery ------------------------------------------------------------------------------------
+    def _wait_autopilot(self, expected: int | None, timeout_s: float) -> VehicleInfo:
+        heard: dict[tuple[int, int], tuple[int, int]] = {}
+        deadline = time.monotonic() + timeout_s
+        wrong_deadline: float | None = None
+        while True:
+            now = time.monotonic()
+            end = deadline if wrong_deadline is None else min(deadline, wrong_deadline)
+            if now >= end:
+                break
+            for m in self.link.poll(end - now):
+                if m.get_type() != "HEARTBEAT":
+                    continue
+                sid, cid = m.get_srcSystem(), m.get_srcComponent()
+                heard[(sid, cid)] = (m.type, m.autopilot)
+                if m.autopilot == MAV_AUTOPILOT_INVALID or m.type in _NON_AUTOPILOT_TYPES:
+                    continue
+                if expected is None or sid == expected:
+                    return VehicleInfo(sysid=sid, compid=cid, mav_type=m.type, autopilot=m.autopilot)
+                if wrong_deadline is None:  # other autopilots on this link answer within ~1.5 heartbeats
+                    wrong_deadline = time.monotonic() + 2.0
+        autopilots = sorted(sid for (sid, _c), (t, ap) in heard.items()
+                            if ap != MAV_AUTOPILOT_INVALID and t not in _NON_AUTOPILOT_TYPES)
+        if autopilots:
+            raise SysidMismatchError(
+                f"{self.endpoint}: the autopilot here has system id {', '.join(map(str, autopilots))}, "
+                f"but the plan names sysid {expected}; check the connection, or pass --sysid "
+                f"{autopilots[0]} if this is the right vehicle (heard: {describe_heard(heard)})")
+        extra = ""
+        if self.link.bad_signatures:
+            extra = (f"; {self.link.bad_signatures} packets had a bad MAVLink signature "
+                     "(wrong --signing-key?)")
+        elif self.link.bad_count:
+            extra = f"; {self.link.bad_count} undecodable packets (wrong baud rate or not MAVLink?)"
+        raise NoHeartbeatError(
+            f"{self.endpoint}: no autopilot heartbeat within {timeout_s:g} s; heard "
+            f"{describe_heard(heard)}{extra}")
+
+    def _from_target(self, m: Any) -> bool:
+        if m.get_srcSystem() != self.info.sysid or m.get_srcComponent() != self.info.compid:
+            return False
+        ts = getattr(m, "target_system", 0)
+        return ts in (0, self.link.mav.srcSystem)
+
+    def _ask_capabilities(self) -> VehicleInfo:
+        """AUTOPILOT_VERSION via REQUEST_MESSAGE (and the older REQUEST_AUTOPILOT_CAPABILITIES)."""
+        info = self.info
+        for attempt in range(2):
+            self.link.mav.command_long_send(info.sysid, info.compid, mavlink.MAV_CMD_REQUEST_MESSAGE, attempt,
+                                            mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
+            self.link.mav.command_long_send(info.sysid, info.compid,
+                                            mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, attempt,
+                                            1, 0, 0, 0, 0, 0, 0)
+            m = self.link.recv_until(lambda m: m.get_type() == "AUTOPILOT_VERSION" and self._from_target(m),
+                                     self.timing.command_timeout_s / 2)
+            if m is not None:
+                self._answered = True
+                return VehicleInfo(info.sysid, info.compid, info.mav_type, info.autopilot, int(m.capabilities))
+        return info
+
+    def supports(self, capability_bit: int) -> bool | None:
+        """True/False from AUTOPILOT_VERSION.capabilities; None when the vehicle never said."""
+        if self.info.capabilities is None:
+            return None
+        return bool(self.info.capabilities & capability_bit)
+
+    # ---- helpers --------------------------------------------------------------------------------------
+    def _silence_hint(self) -> str:
+        if self._answered:
+            return ""
+        if self.link.signed_rx_count and not self.signed:
+            return (" The vehicle signs its messages (MAVLink 2 signing) and ignores unsigned requests: "
+                    "pass --signing-key FILE.")
+        return (" It sends heartbeats but answered none of our requests: if it requires MAVLink 2 signing, "
+                "pass --signing-key FILE (with the right key); otherwise check that the link carries "
+                "traffic both ways.")
+
+    def _wait(self, accept: Any, timeout_s: float) -> Any | None:
+        m = self.link.recv_until(lambda m: self._from_target(m) and accept(m), timeout_s)
+        if m is not None:
+            self._answered = True
+        return m
+
+    def _send_item(self, item: MissionItem, legacy: bool) -> None:
+        t = self.info
+        if legacy:
+            self.link.mav.mission_item_send(t.sysid, t.compid, item.seq, item.frame, item.command, item.current,
+                                            item.autocontinue, item.param1, item.param2, item.param3,
+                                            item.param4, item.x * 1e-7, item.y * 1e-7, item.z,
+                                            item.mission_type)
+        else:
+            self.link.mav.mission_item_int_send(t.sysid, t.compid, item.seq, item.frame, item.command,
+                                                item.current, item.autocontinue, item.param1, item.param2,
+                                                item.param3, item.param4, item.x, item.y, item.z,
+                                                item.mission_type)
+
+    # ---- the mission protocol ------------------------------------------------------------------------
+    def upload_items(self, items: tuple[MissionItem, ...], mission_type: int,
+                     on_item: Callable[[int, int], None] | None = None) -> None:
+        """Upload ``items`` (seq 0..n-1) as ``mission_type``; raises on rejection or a dead link."""
+        if not items:
+            self.clear(mission_type)
+            return
+        n = len(items)
+        kind = MISSION_TYPE_NAMES.get(mission_type, str(mission_type))
+        t, timing = self.info, self.timing
+        int_ok = self.supports(CAP_MISSION_INT) is True
+
+        def send_count() -> None:
+            self.link.mav.mission_count_send(t.sysid, t.compid, n, mission_type)
+
+        send_count()
+        highest = -1  # highest seq the vehicle asked for
+        last_seq, last_legacy = -1, False
+        left = timing.retries
+        while True:
+            timeout = timing.default_timeout_s if highest < 0 else timing.item_timeout_s
+            m = self._wait(lambda m: m.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")
+                           and getattr(m, "mission_type", 0) == mission_type, timeout)
+            if m is None:
+                if left <= 0:
+                    where = ("no MISSION_REQUEST after MISSION_COUNT" if highest < 0 else
+                             f"no answer after item {last_seq + 1}/{n}")
+                    raise LinkLostError(
+                        f"{self.endpoint}: link lost during {kind} upload: {where} "
+                        f"({timing.retries} resends, {timeout:g} s each).{self._silence_hint()}")
+                left -= 1
+                self.retries += 1
+                if last_seq < 0:
+                    send_count()
+                else:
+                    self._send_item(items[last_seq], last_legacy)
+                continue
+            if m.get_type() == "MISSION_ACK":
+                if m.type == mavlink.MAV_MISSION_ACCEPTED and highest == n - 1:
+                    return
+                if m.type == mavlink.MAV_MISSION_ACCEPTED:
+                    raise LinkError(f"{self.endpoint}: the vehicle accepted the {kind} after only {highest + 1} "
+                                    f"of {n} items (protocol error); it may hold a partial {kind}")
+                res = mission_result_name(m.type)
+                if last_seq < 0:
+                    raise ItemRejectedError(
+                        f"{self.endpoint}: the vehicle rejected the {kind} upload ({n} items) with {res}",
+                        result=res, seq=None, command=None)
+                bad = items[last_seq]
+                raise ItemRejectedError(
+                    f"{self.endpoint}: the vehicle rejected {kind} item seq {bad.seq} "
+                    f"({command_name(bad.command)}, command {bad.command}) with {res}",
+                    result=res, seq=bad.seq, command=bad.command)
+            seq = int(m.seq)
+            if not 0 <= seq < n:
+                raise LinkError(f"{self.endpoint}: the vehicle asked for {kind} item {seq} of {n} (protocol error)")
+            legacy = m.get_type() == "MISSION_REQUEST" and not int_ok
+            self._send_item(items[seq], legacy)
+            last_seq, last_legacy = seq, legacy
+            left = timing.retries
+            if seq > highest:
+                highest = seq
+                if on_item is not None:
+                    on_item(seq + 1, n)
+
+    def download_items(self, mission_type: int) -> tuple[MissionItem, ...]:
+        """The items the vehicle holds for ``mission_type``."""
+        t, timing = self.info, self.timing
+        kind = MISSION_TYPE_NAMES.get(mission_type, str(mission_type))
+        count_msg = None
+        for _ in range(timing.retries + 1):
+            self.link.mav.mission_request_list_send(t.sysid, t.compid, mission_type)
+            count_msg = self._wait(lambda m: (m.get_type() == "MISSION_COUNT"
+                                              and getattr(m, "mission_type", 0) == mission_type)
+                                   or (m.get_type() == "MISSION_ACK"
+                                       and getattr(m, "mission_type", 0) == mission_type),
+                                   timing.default_timeout_s)
+            if count_msg is not None:
+                break
+            self.retries += 1
+        if count_msg is None:
+            raise LinkLostError(f"{self.endpoint}: no MISSION_COUNT for the {kind} download "
+                                f"({timing.retries} resends).{self._silence_hint()}")
+        if count_msg.get_type() == "MISSION_ACK":
+            raise ItemRejectedError(f"{self.endpoint}: the vehicle refused the {kind} download with "
+                                    f"{mission_result_name(count_msg.type)}",
+                                    result=mission_result_name(count_msg.type), seq=None, command=None)
+        n = int(count_msg.count)
+        out: list[MissionItem] = []
+        for seq in range(n):
+            got = None
+            for _ in range(timing.retries + 1):
+                self.link.mav.mission_request_int_send(t.sysid, t.compid, seq, mission_type)
+                got = self._wait(lambda m, s=seq: m.get_type() in ("MISSION_ITEM_INT", "MISSION_ITEM")
+                                 and m.seq == s and getattr(m, "mission_type", 0) == mission_type,
+                                 timing.item_timeout_s)
+                if got is not None:
+                    break
+                self.retries += 1
+            if got is None:
+                raise LinkLostError(f"{self.endpoint}: link lost during {kind} download at item {seq}/{n}")
+            if got.get_type() == "MISSION_ITEM":
+                x, y = round(got.x * 1e7), round(got.y * 1e7)
+            else:
+                x, y = int(got.x), int(got.y)
+            out.append(MissionItem(int(got.seq), int(got.frame), int(got.command), int(got.current),
+                                   int(got.autocontinue), float(got.param1), float(got.param2),
+                                   float(got.param3), float(got.param4), x, y, float(got.z),
+                                   int(getattr(got, "mission_type", mission_type))))
+        self.link.mav.mission_ack_send(t.sysid, t.compid, mavlink.MAV_MISSION_ACCEPTED, mission_type)
+        return tuple(out)
+
+    def clear(self, mission_type: int, *, retries: int | None = None) -> None:
+        t, timing = self.info, self.timing
+        kind = MISSION_TYPE_NAMES.get(mission_type, str(mission_type))
+        n = timing.retries if retries is None else retries
+        for _ in range(n + 1):
+            self.link.mav.mission_clear_all_send(t.sysid, t.compid, mission_type)
+            m = self._wait(lambda m: m.get_type() == "MISSION_ACK"
+                           and getattr(m, "mission_type", 0) == mission_type, timing.default_timeout_s)
+            if m is None:
+                self.retries += 1
+                continue
+            if m.type != mavlink.MAV_MISSION_ACCEPTED:
+                res = mission_result_name(m.type)
+                raise ItemRejectedError(f"{self.endpoint}: the vehicle refused to clear the {kind} ({res})",
+                                        result=res, seq=None, command=None)
+            return
+        raise LinkLostError(f"{self.endpoint}: no answer to MISSION_CLEAR_ALL for the {kind}")
+
+    # ---- commands -------------------------------------------------------------------------------------
+    def command(self, cmd: int, *params: float) -> None:
+        """COMMAND_LONG with the command protocol's resends (confirmation counts up); raises unless ACCEPTED."""
+        t, timing = self.info, self.timing
+        p = [*params, *[0.0] * (7 - len(params))]
+        for confirmation in range(timing.command_retries + 1):
+            self.link.mav.command_long_send(t.sysid, t.compid, cmd, confirmation, *p)
+            deadline = time.monotonic() + timing.command_timeout_s
+            while True:
+                left = deadline - time.monotonic()
+                m = self._wait(lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd, max(left, 0.0)) \
+                    if left > 0 else None
+                if m is None:
+                    break
+                if m.result == mavlink.MAV_RESULT_IN_PROGRESS:
+                    deadline = time.monotonic() + timing.command_timeout_s
+                    continue
+                if m.result == mavlink.MAV_RESULT_ACCEPTED:
+                    return
+                raise CommandError(f"{self.endpoint}: the vehicle refused {command_name(cmd)} with "
+                                   f"{MAV_RESULT_NAMES.get(int(m.result), m.result)}")
+        raise CommandError(f"{self.endpoint}: no COMMAND_ACK for {command_name(cmd)} after "
+                           f"{timing.command_retries + 1} sends")
+
+    def arm_and_start(self, n_items: int) -> None:
+        """Arm (MAV_CMD_COMPONENT_ARM_DISARM) and start (MAV_CMD_MISSION_START, first..last item)."""
+        self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        self.command(mavlink.MAV_CMD_MISSION_START, 0, max(n_items - 1, 0))
+
+    def close(self) -> None:
+        self.link.close()

@@ -1,0 +1,310 @@
+"""Mission transfer over either transport: ``(Mission, endpoint) -> TransferResult``.
+
+:func:`upload` is the one entry point ``tic3 upload`` and ``tic3 simulate`` use. Order on the vehicle:
+geofence, rally points, mission (so a vehicle without fence support fails before anything is sent),
+then the download-and-compare verification, then (only if asked) arm and start.
+
+No half-uploaded mission is left silently: when a transfer fails after it began, the failing item type
+is cleared (MISSION_CLEAR_ALL) and the error says so, or, when clearing fails too, says plainly that
+the vehicle may hold a partial mission. A verification mismatch clears the mission as well.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+from tic3_mav.errors import LinkError
+from tic3_mav.link import verify as verify_mod
+from tic3_mav.link.signing import load_signing_key
+from tic3_mav.link.types import (
+    MISSION_TYPE_NAMES,
+    VIAS,
+    FenceNotSupportedError,
+    ItemRejectedError,
+    LinkLostError,
+    ProgressFn,
+    TapFn,
+    TransferProgress,
+    TransferResult,
+    VehicleInfo,
+    VerificationError,
+)
+from tic3_mav.link.url import Endpoint, parse_url
+from tic3_mav.mission import (
+    MAV_MISSION_TYPE_FENCE,
+    MAV_MISSION_TYPE_MISSION,
+    MAV_MISSION_TYPE_RALLY,
+    Mission,
+    MissionItem,
+)
+
+CAP_MISSION_FENCE = 16384
+CAP_MISSION_RALLY = 32768
+DEFAULT_TIMEOUT_S = 10.0
+
+
+class Session(Protocol):
+    """What both transports offer once connected to one autopilot."""
+
+    endpoint: Endpoint
+    info: VehicleInfo
+    via: str
+    retries: int
+    signed: bool
+
+    def supports(self, capability_bit: int) -> bool | None: ...
+    def upload_items(self, items: tuple[MissionItem, ...], mission_type: int,
+                     on_item: Callable[[int, int], None] | None = None) -> None: ...
+    def download_items(self, mission_type: int) -> tuple[MissionItem, ...]: ...
+    def clear(self, mission_type: int, *, retries: int | None = None) -> None: ...
+    def arm_and_start(self, n_items: int) -> None: ...
+    def close(self) -> None: ...
+
+
+def _key(signing_key: bytes | str | Path | None) -> bytes | None:
+    if signing_key is None or isinstance(signing_key, bytes):
+        return signing_key
+    return load_signing_key(signing_key)
+
+
+def open_session(url: str | Endpoint, *, via: str = "mavsdk", sysid: int | None = None,
+                 timeout_s: float = DEFAULT_TIMEOUT_S, signing_key: bytes | str | Path | None = None,
+                 tap: TapFn | None = None, timing: Any = None) -> Session:
+    """Connect and wait (up to ``timeout_s``) for the autopilot with system id ``sysid`` (None: any).
+
+    ``tap`` (pymavlink transport only) sees every MAVLink message both ways; ``timing`` is a
+    :class:`~tic3_mav.link.pymavlink_transport.ProtocolTiming` for the pymavlink transport.
+    """
+    ep = url if isinstance(url, Endpoint) else parse_url(url)
+    key = _key(signing_key)
+    if via == "pymavlink":
+        from tic3_mav.link.pymavlink_transport import PymavlinkSession
+        return PymavlinkSession(ep, expected_sysid=sysid, timeout_s=timeout_s, signing_key=key, tap=tap,
+                                timing=timing)
+    if via == "mavsdk":
+        from tic3_mav.link.mavsdk_transport import MavsdkSession
+        if tap is not None:
+            raise LinkError("the raw-traffic tap needs the pymavlink transport (via='pymavlink')")
+        return MavsdkSession(ep, expected_sysid=sysid, timeout_s=timeout_s, signing_key=key)
+    raise LinkError(f"unknown transport {via!r} (use one of {', '.join(VIAS)})")
+
+
+def _transfer(session: Session, items: tuple[MissionItem, ...], mission_type: int, *, vehicle: str,
+              progress: ProgressFn | None, transfer_retries: int) -> None:
+    """Upload one item type, restarting the whole transfer after a lost link ``transfer_retries`` times;
+    on failure clear that type and re-raise with what the vehicle now holds."""
+    kind = MISSION_TYPE_NAMES[mission_type]
+    ep = str(session.endpoint)
+
+    def on_item(done: int, total: int) -> None:
+        if progress is not None:
+            progress(TransferProgress(vehicle, ep, kind, done, total))
+
+    try:
+        for attempt in range(transfer_retries + 1):
+            try:
+                session.upload_items(items, mission_type, on_item)
+                return
+            except LinkLostError as e:
+                if attempt == transfer_retries:
+                    raise LinkLostError(f"{e} Gave up after {transfer_retries + 1} attempts.") from None
+                session.retries += 1
+    except ItemRejectedError as e:
+        if mission_type == MAV_MISSION_TYPE_FENCE and e.result.endswith("UNSUPPORTED"):
+            raise FenceNotSupportedError(
+                f"{ep}: the vehicle does not support geofence upload ({e.result} for the fence); "
+                "no mission was uploaded. Use --no-fence to upload without it (and set a fence up on the "
+                "vehicle another way), or update the firmware.") from None
+        raise ItemRejectedError(f"{e}. {_cleanup(session, mission_type)}", result=e.result, seq=e.seq,
+                                command=e.command) from None
+    except LinkError as e:
+        raise type(e)(f"{e} {_cleanup(session, mission_type)}") from None
+
+
+def _cleanup(session: Session, mission_type: int) -> str:
+    kind = MISSION_TYPE_NAMES[mission_type]
+    try:
+        session.clear(mission_type, retries=1)
+    except LinkError as e:
+        return (f"The vehicle may hold a partial {kind}: clearing it failed ({e}). Clear it (e.g. in "
+                "QGroundControl) or upload again before flying.")
+    return f"The partial {kind} was cleared from the vehicle."
+
+
+def _progress(progress: ProgressFn | None, vehicle: str, ep: str, stage: str, done: int, total: int) -> None:
+    if progress is not None:
+        progress(TransferProgress(vehicle, ep, stage, done, total))
+
+
+def upload(mission: Mission, url: str | Endpoint, *, via: str = "mavsdk", timeout_s: float = DEFAULT_TIMEOUT_S,
+           verify: bool = True, sysid: int | None = None, signing_key: bytes | str | Path | None = None,
+           progress: ProgressFn | None = None, tap: TapFn | None = None, fence: bool = True,
+           rally: bool = True, start: bool = False, timing: Any = None,
+           transfer_retries: int = 2) -> TransferResult:
+    """Upload ``mission`` (and its geofence and rally points) to the vehicle at ``url``.
+
+    ``sysid`` overrides ``mission.sysid`` as the system id the vehicle must have. ``verify`` downloads
+    everything back and compares item by item (see :mod:`tic3_mav.link.verify`); a difference raises
+    :class:`VerificationError` (the mission is cleared). ``start`` arms and starts the mission after a
+    successful verification. ``signing_key`` is 32 raw bytes or a key file path (pymavlink only).
+    Raises a :class:`LinkError` subclass with a message naming the endpoint on every failure.
+    """
+    t0 = time.monotonic()
+    ep = url if isinstance(url, Endpoint) else parse_url(url)
+    expected = mission.sysid if sysid is None else sysid
+    fence_items = mission.fence_items() if fence else ()
+    rally_items = mission.rally_items() if rally else ()
+    name = mission.vehicle
+    session = open_session(ep, via=via, sysid=expected, timeout_s=timeout_s, signing_key=signing_key, tap=tap,
+                           timing=timing)
+    try:
+        if fence_items and session.supports(CAP_MISSION_FENCE) is False:
+            raise FenceNotSupportedError(
+                f"{ep}: the vehicle does not support geofences (its AUTOPILOT_VERSION lacks "
+                "MAV_PROTOCOL_CAPABILITY_MISSION_FENCE); nothing was uploaded. Use --no-fence to upload "
+                "without it.")
+        if rally_items and session.supports(CAP_MISSION_RALLY) is False:
+            raise LinkError(f"{ep}: the vehicle does not support rally points (no "
+                            "MAV_PROTOCOL_CAPABILITY_MISSION_RALLY); nothing was uploaded. Use --no-rally.")
+        t_up = time.monotonic()
+        stages = [(fence_items, MAV_MISSION_TYPE_FENCE), (rally_items, MAV_MISSION_TYPE_RALLY),
+                  (mission.items, MAV_MISSION_TYPE_MISSION)]
+        for items, mtype in stages:
+            if items:
+                _transfer(session, items, mtype, vehicle=name, progress=progress,
+                          transfer_retries=transfer_retries)
+        upload_s = time.monotonic() - t_up
+        verified: bool | None = None
+        note = ""
+        if verify:
+            note = verify_mod.verify_note(mission.firmware, len(mission.items))
+            total = sum(1 for items, _ in stages if items)
+            for k, (items, mtype) in enumerate((s for s in stages if s[0]), start=1):
+                got = session.download_items(mtype)
+                diff = verify_mod.first_difference(items, got, firmware=mission.firmware, mission_type=mtype)
+                _progress(progress, name, str(ep), "verify", k, total)
+                if diff is not None:
+                    cleaned = _cleanup(session, MAV_MISSION_TYPE_MISSION)
+                    res = _result(mission, ep, session, fence_items, rally_items, False, t0, upload_s, note, diff)
+                    raise VerificationError(f"{ep}: verification failed: {diff}. {cleaned}", result=res)
+            verified = True
+        started = False
+        if start:
+            _progress(progress, name, str(ep), "start", 0, 1)
+            session.arm_and_start(len(mission.items))
+            started = True
+            _progress(progress, name, str(ep), "start", 1, 1)
+        return _result(mission, ep, session, fence_items, rally_items, verified, t0, upload_s, note, None,
+                       started=started)
+    finally:
+        session.close()
+
+
+def _result(mission: Mission, ep: Endpoint, session: Session, fence_items: tuple[MissionItem, ...],
+            rally_items: tuple[MissionItem, ...], verified: bool | None, t0: float, upload_s: float, note: str,
+            diff: str | None, *, started: bool = False) -> TransferResult:
+    return TransferResult(vehicle=mission.vehicle, endpoint=str(ep), via=session.via, sysid=session.info.sysid,
+                          mission_items=len(mission.items), fence_items=len(fence_items),
+                          rally_items=len(rally_items), verified=verified, elapsed_s=time.monotonic() - t0,
+                          upload_s=upload_s, verify_note=note, difference=diff, started=started,
+                          retries=session.retries, signed=session.signed)
+
+
+@dataclass(frozen=True)
+class Downloaded:
+    """What a vehicle holds: its identity and the items of each type (empty when it holds none)."""
+
+    endpoint: str
+    info: VehicleInfo
+    mission: tuple[MissionItem, ...]
+    fence: tuple[MissionItem, ...]
+    rally: tuple[MissionItem, ...]
+
+
+def download(url: str | Endpoint, *, via: str = "mavsdk", sysid: int | None = None,
+             timeout_s: float = DEFAULT_TIMEOUT_S, signing_key: bytes | str | Path | None = None,
+             tap: TapFn | None = None, timing: Any = None, fence: bool = True, rally: bool = True) -> Downloaded:
+    """Download the mission (and fence and rally points) from the vehicle at ``url``."""
+    ep = url if isinstance(url, Endpoint) else parse_url(url)
+    s = open_session(ep, via=via, sysid=sysid, timeout_s=timeout_s, signing_key=signing_key, tap=tap,
+                     timing=timing)
+    try:
+        mission = s.download_items(MAV_MISSION_TYPE_MISSION)
+        fence_items = _optional(s, MAV_MISSION_TYPE_FENCE) if fence else ()
+        rally_items = _optional(s, MAV_MISSION_TYPE_RALLY) if rally else ()
+        return Downloaded(str(ep), s.info, mission, fence_items, rally_items)
+    finally:
+        s.close()
+
+
+def _optional(s: Session, mission_type: int) -> tuple[MissionItem, ...]:
+    try:
+        return s.download_items(mission_type)
+    except ItemRejectedError:
+        return ()  # the vehicle does not keep this type
+
+
+def verify(mission: Mission, url: str | Endpoint, *, via: str = "mavsdk", sysid: int | None = None,
+           timeout_s: float = DEFAULT_TIMEOUT_S, signing_key: bytes | str | Path | None = None,
+           tap: TapFn | None = None, timing: Any = None, fence: bool = True, rally: bool = True) -> TransferResult:
+    """Download from the vehicle and compare with ``mission``; nothing is uploaded or cleared.
+
+    Returns a result with ``verified`` True/False and ``difference`` the first difference found.
+    """
+    t0 = time.monotonic()
+    ep = url if isinstance(url, Endpoint) else parse_url(url)
+    expected = mission.sysid if sysid is None else sysid
+    fence_items = mission.fence_items() if fence else ()
+    rally_items = mission.rally_items() if rally else ()
+    s = open_session(ep, via=via, sysid=expected, timeout_s=timeout_s, signing_key=signing_key, tap=tap,
+                     timing=timing)
+    try:
+        diff = None
+        for items, mtype in ((mission.items, MAV_MISSION_TYPE_MISSION), (fence_items, MAV_MISSION_TYPE_FENCE),
+                             (rally_items, MAV_MISSION_TYPE_RALLY)):
+            if not items and mtype != MAV_MISSION_TYPE_MISSION:
+                continue
+            diff = verify_mod.first_difference(items, s.download_items(mtype), firmware=mission.firmware,
+                                               mission_type=mtype)
+            if diff is not None:
+                break
+        note = verify_mod.verify_note(mission.firmware, len(mission.items))
+        return _result(mission, ep, s, fence_items, rally_items, diff is None, t0, 0.0, note, diff)
+    finally:
+        s.close()
+
+
+def start(url: str | Endpoint, *, via: str = "mavsdk", sysid: int | None = None,
+          timeout_s: float = DEFAULT_TIMEOUT_S, signing_key: bytes | str | Path | None = None,
+          tap: TapFn | None = None, timing: Any = None) -> int:
+    """Arm the vehicle and start the mission it holds; returns the number of mission items.
+
+    Refuses (LinkError) when the vehicle holds no mission.
+    """
+    ep = url if isinstance(url, Endpoint) else parse_url(url)
+    s = open_session(ep, via=via, sysid=sysid, timeout_s=timeout_s, signing_key=signing_key, tap=tap,
+                     timing=timing)
+    try:
+        items = s.download_items(MAV_MISSION_TYPE_MISSION)
+        if not items:
+            raise LinkError(f"{ep}: the vehicle holds no mission; nothing to start")
+        s.arm_and_start(len(items))
+        return len(items)
+    finally:
+        s.close()
+
+
+def clear(url: str | Endpoint, *, via: str = "mavsdk", sysid: int | None = None,
+          timeout_s: float = DEFAULT_TIMEOUT_S, signing_key: bytes | str | Path | None = None,
+          mission_types: tuple[int, ...] = (MAV_MISSION_TYPE_MISSION,), timing: Any = None) -> None:
+    """Clear the given item types on the vehicle."""
+    s = open_session(url, via=via, sysid=sysid, timeout_s=timeout_s, signing_key=signing_key, timing=timing)
+    try:
+        for t in mission_types:
+            s.clear(t)
+    finally:
+        s.close()
