@@ -1,0 +1,155 @@
+"""``plan.mcap``: a plan before it is flown, for review in Foxglove (Map, 3D, Plot, Raw Messages).
+
+:func:`write_plan_mcap` is what ``tic3 plan`` calls after planning and exporting. Everything it logs is
+computed from the scenario, the trajectories and the missions; the coverage figures come from the
+independent evaluator (:func:`tic3_mav.evaluate.coverage_timeline`), never from the planner.
+"""
+
+from __future__ import annotations
+
+import math
+import platform
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+from tic3_mav import __version__
+from tic3_mav.evaluate import Evaluation, coverage_timeline
+from tic3_mav.log import channels as ch
+from tic3_mav.log.schemas import FOXGLOVE_SCHEMAS_PACKAGE, FOXGLOVE_SCHEMAS_VERSION
+from tic3_mav.log.writer import McapLog, MissionClock, json_safe
+from tic3_mav.mission import Mission
+from tic3_mav.plan.types import Plan
+from tic3_mav.scenario import Scenario, settings_dict
+
+#: Default number of exact coverage samples on /coverage (and every 4th also as geometry).
+COVERAGE_POINTS = 121
+FOOTPRINT_EVERY = 4
+
+
+@dataclass(frozen=True)
+class LogResult:
+    """What was written: file, size, message count, topics, the mission clock and the time it took."""
+
+    path: Path
+    size_bytes: int
+    message_count: int
+    topics: dict[str, str]
+    mission_start_unix_ns: int
+    write_s: float
+    complete: bool
+
+
+def auto_position_period_s(duration_s: float) -> float:
+    """Position sampling period: about 1500 samples over the mission, between 1 s and 30 s."""
+    return float(min(30.0, max(1.0, duration_s / 1500.0)))
+
+
+def write_plan_mcap(path: str | Path, *, scenario: Scenario, plan: Plan, missions: Sequence[Mission] = (),
+                    evaluation: Evaluation | None = None, mission_start_unix_ns: int | None = None,
+                    position_period_s: float | None = None, coverage_points: int = COVERAGE_POINTS,
+                    footprint_every: int = FOOTPRINT_EVERY, extra_metadata: dict[str, dict[str, Any]] | None = None
+                    ) -> LogResult:
+    """Write ``path`` (normally ``DIR/plan.mcap``) for a plan; returns what was written.
+
+    - ``scenario``: the loaded scenario (its text goes into the metadata; its problem gives frame and fleet).
+    - ``plan``: the planner's result; its trajectories are sampled for positions, paths and coverage.
+    - ``missions``: the MAVLink missions exported for the plan (one per vehicle; may be empty).
+    - ``evaluation``: :func:`tic3_mav.evaluate.evaluate` of the plan, for the summary metadata.
+    - ``mission_start_unix_ns``: the mission-start epoch (ns since the Unix epoch). Store it with the
+      plan (plan.json) and give the same value to the replay logger so plan.mcap and replay.mcap share
+      one clock; None means now, rounded down to a whole second (read it back from the result).
+    - ``position_period_s``: position and /tf sampling period (default: about 1500 samples, 1-30 s).
+    - ``coverage_points`` exact coverage samples; every ``footprint_every``-th is also drawn as geometry.
+
+    Raises :class:`OSError` when the file cannot be written (``path`` is then left untouched). If an
+    exception interrupts the writing, the file is still finished and marked incomplete (``tic3.status``).
+    """
+    t_start = time.perf_counter()
+    problem = scenario.problem
+    clock = MissionClock(mission_start_unix_ns) if mission_start_unix_ns is not None else MissionClock.now()
+    start_ns = clock.start_unix_ns
+    trajs = list(plan.trajectories)
+    duration = max((tr.end_t_s for tr in trajs), default=0.0)
+    period = position_period_s if position_period_s is not None else auto_position_period_s(duration)
+    if not (period > 0 and math.isfinite(period)):
+        raise ValueError(f"position_period_s must be a positive number, got {position_period_s!r}")
+
+    log = McapLog(path, clock=clock, on_backwards="raise")
+    with log:
+        _metadata(log, scenario, plan, missions, evaluation, extra_metadata, kind="plan")
+        # What is known at mission start goes in first, so even an interrupted file shows the set-up.
+        static = ch.area_events(problem, clock.ns(0.0))
+        static += ch.mission_events(missions, clock.ns(0.0))
+        static.append(ch.scene_event(problem, clock.ns(0.0), paths=trajs, missions=missions))
+        for e in static:
+            log.add_at_ns(e.topic, e.schema, e.ns, e.message)
+        events = ch.position_events(problem, trajs, start_ns, period_s=period)
+        if trajs:
+            ts, fleet, per = coverage_timeline(problem, trajs, n_points=max(2, coverage_points))
+            events += ch.coverage_events(problem, trajs, start_ns, times_s=ts, fleet_fraction=fleet,
+                                         per_vehicle_fraction=per, footprint_every=footprint_every)
+        for e in ch.ordered(events):
+            log.add_at_ns(e.topic, e.schema, e.ns, e.message)
+    out = Path(path)
+    return LogResult(out, out.stat().st_size, log.message_count, log.topics, start_ns,
+                     time.perf_counter() - t_start, bool(log.complete))
+
+
+def _metadata(log: McapLog, scenario: Scenario, plan: Plan | None, missions: Sequence[Mission],
+              evaluation: Evaluation | None, extra: dict[str, dict[str, Any]] | None, *, kind: str) -> None:
+    """The metadata records every tic3 MCAP carries: tool, scenario, planner settings, summary figures."""
+    log.add_metadata("tic3.tool", {
+        "name": "tic3-mav", "version": __version__, "kind": kind, "python": platform.python_version(),
+        "mcap": _dist_version("mcap"),
+        "foxglove_schemas": f"{FOXGLOVE_SCHEMAS_PACKAGE}@{FOXGLOVE_SCHEMAS_VERSION}",
+        "encoding": "json + jsonschema"})
+    log.add_metadata("tic3.scenario", {"name": scenario.name, "path": str(scenario.path),
+                                       "description": scenario.description, "text": scenario.text})
+    p = scenario.problem
+    if plan is not None:
+        log.add_metadata("tic3.planner", {
+            "method": plan.method, "status": str(plan.status), "runtime_s": f"{plan.runtime_s:.3f}",
+            "settings": settings_dict(plan.settings), "mission": settings_dict(p.mission),
+            "diagnostics": _jsonable(plan.diagnostics)})
+    summary: dict[str, Any] = {
+        "area_km2": f"{p.area_m2 * 1e-6:.6f}", "vehicles": [v.name for v in p.vehicles],
+        "d_safe_m": f"{p.d_safe_m:g}",
+        "missions": {m.vehicle: {"items": len(m.items), "fence": len(m.fence_items()), "rally": len(m.rally)}
+                     for m in missions}}
+    if plan is not None:
+        summary["mission_end_t_s"] = f"{max((tr.end_t_s for tr in plan.trajectories), default=0.0):.3f}"
+        summary["path_length_km"] = {tr.vehicle: round(tr.length_m / 1000, 3) for tr in plan.trajectories}
+    if evaluation is not None:
+        summary.update({
+            "coverage_fraction": f"{evaluation.coverage_fraction:.6f}",
+            "covered_area_km2": f"{evaluation.covered_area_m2 * 1e-6:.6f}",
+            "per_vehicle_fraction": {k: round(v, 6) for k, v in evaluation.per_vehicle_fraction.items()},
+            "all_checks_ok": "true" if evaluation.all_ok else "false",
+            "checks": {c.name: {"ok": c.ok, "margin": c.margin, "unit": c.unit, "detail": c.detail}
+                       for c in evaluation.checks},
+            "min_separation_m": "" if evaluation.min_separation_m is None else f"{evaluation.min_separation_m:.3f}"})
+    log.add_metadata("tic3.summary", summary)
+    for name, rec in (extra or {}).items():
+        log.add_metadata(name, rec)
+
+
+def _jsonable(d: dict[str, Any]) -> dict[str, Any]:
+    """Planner diagnostics reduced to what JSON can hold (arrays to lists, other objects to repr)."""
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        try:
+            out[str(k)] = json_safe(v)
+        except TypeError:
+            out[str(k)] = repr(v)[:1000]
+    return out
+
+
+def _dist_version(name: str) -> str:
+    try:
+        return version(name)
+    except PackageNotFoundError:
+        return ""
