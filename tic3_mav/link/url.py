@@ -16,7 +16,9 @@ URL (``--connect``)                    meaning                             pymav
 =====================================  ==================================  ===========================
 
 MAVSDK's older aliases are accepted too: ``udp://`` means ``udpin://``, ``tcp://`` means ``tcpout://``.
-An empty UDP-in host (``udpin://:14550``) listens on all interfaces, as MAVSDK does.
+An empty UDP-in host (``udpin://:14550``) listens on all interfaces, as MAVSDK does. For people coming
+from MAVProxy the pymavlink strings in the last column are accepted as well (``tcp:127.0.0.1:5760``,
+``udpin:0.0.0.0:14550``, ...; ``udp:`` is ``udpin:``) and mean the same.
 """
 
 from __future__ import annotations
@@ -64,6 +66,7 @@ class Endpoint:
 
 
 _NET_RE = re.compile(r"^(?P<host>\[[^\]]*\]|[^:/\[\]]*):(?P<port>\d+)$")
+_PYMAVLINK_RE = re.compile(r"^(?P<scheme>udpin|udpout|udp|tcp|tcpin):(?P<rest>[^/].*)$")
 _SERIAL_RE = re.compile(r"^(?P<device>.+):(?P<baud>\d+)$")
 
 
@@ -71,6 +74,10 @@ def parse_url(url: str) -> Endpoint:
     """Parse a MAVSDK-style connection URL; raises :class:`LinkError` naming the bad part."""
     text = url.strip()
     scheme, sep, rest = text.partition("://")
+    if not sep:
+        m = _PYMAVLINK_RE.match(text)
+        if m:
+            scheme, sep, rest = m.group("scheme"), "://", m.group("rest")
     if not sep:
         raise LinkError(f"connection URL {url!r} has no scheme; use e.g. udpin://127.0.0.1:14550, "
                         "udpout://HOST:PORT, tcpout://HOST:PORT or serial:///dev/ttyUSB0:57600")
