@@ -1,0 +1,634 @@
+"""A mock MAVLink 2 autopilot: one simulated vehicle behind real loopback sockets.
+
+It answers like ArduPilot (autopilot 3) or PX4 (autopilot 12), component id 1, its own system id:
+HEARTBEAT (type per vehicle kind, base_mode with CUSTOM_MODE_ENABLED, custom_mode = the firmware's real
+mode number), AUTOPILOT_VERSION and HOME_POSITION on request, COMMAND_ACK for every command (UNSUPPORTED
+for unknown ones), the full mission protocol for mission / fence / rally (:mod:`sim.mission_protocol`),
+arming, MISSION_START, DO_SET_MODE / SET_MODE (AUTO starts the mission), RTL / LAND / LOITER, and
+telemetry (GLOBAL_POSITION_INT, ATTITUDE, VFR_HUD, SYS_STATUS, GPS_RAW_INT, MISSION_CURRENT) at rates in
+simulated time, changeable with MAV_CMD_SET_MESSAGE_INTERVAL.
+
+Faults on purpose (:class:`LinkFaults`, :class:`AutopilotOptions`): seeded drop / delay of a fraction of
+packets in each direction, "go silent", reject mission item k, require MAVLink 2 signing, commands left
+unanswered, link drop (TCP clients closed), reboot (mission forgotten).
+
+The autopilot never owns a thread: :class:`sim.fleet.Fleet` drives it (sockets, clock, model steps).
+Times: ``sim_t_s`` simulated seconds since the fleet's clock started; ``wall_s`` time.monotonic().
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from sim.mission_protocol import MissionProtocolOptions, MissionServer
+from sim.transport import Channel, Endpoint, EndpointSpec
+from sim.vehicle import NAV_COMMANDS, FlightPhase, MissionEvents, VehicleModel, VehicleSpec
+from tic3_mav.mission import (
+    MAV_AUTOPILOT_FOR_FIRMWARE,
+    MAV_FRAME_GLOBAL,
+    MAV_MISSION_TYPE_MISSION,
+    MAV_TYPE_FOR_KIND,
+    MissionItem,
+    deg_to_e7,
+)
+
+# MAV_RESULT
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_TEMPORARILY_REJECTED = 1
+MAV_RESULT_DENIED = 2
+MAV_RESULT_UNSUPPORTED = 3
+MAV_RESULT_FAILED = 4
+
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+MAV_MODE_FLAG_AUTO_ENABLED = 4
+MAV_MODE_FLAG_GUIDED_ENABLED = 8
+MAV_MODE_FLAG_STABILIZE_ENABLED = 16
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+MAV_STATE_STANDBY = 3
+MAV_STATE_ACTIVE = 4
+
+MAV_COMP_ID_AUTOPILOT1 = 1
+
+# Mission states of MISSION_CURRENT.
+MISSION_STATE_NO_MISSION = 1
+MISSION_STATE_NOT_STARTED = 2
+MISSION_STATE_ACTIVE = 3
+MISSION_STATE_PAUSED = 4
+MISSION_STATE_COMPLETE = 5
+
+CAPABILITIES = (
+    mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mavlink2.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+)
+
+#: Flight modes: our mode name -> custom_mode, per firmware and vehicle kind (ArduPlane / ArduCopter /
+#: ArduRover numbers; PX4 packs main mode << 16 | sub mode << 24).
+_PX4 = {"MANUAL": 1 << 16, "POSCTL": 3 << 16, "LOITER": (4 << 16) | (3 << 24), "AUTO": (4 << 16) | (4 << 24),
+        "RTL": (4 << 16) | (5 << 24), "LAND": (4 << 16) | (6 << 24), "TAKEOFF": (4 << 16) | (2 << 24),
+        "GUIDED": 6 << 16}
+MODES: dict[tuple[str, str], dict[str, int]] = {
+    ("ardupilot", "fixed_wing"): {"MANUAL": 0, "CIRCLE": 1, "STABILIZE": 2, "FBWA": 5, "AUTO": 10, "RTL": 11,
+                                  "LOITER": 12, "TAKEOFF": 13, "GUIDED": 15},
+    ("ardupilot", "multirotor"): {"STABILIZE": 0, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6,
+                                  "CIRCLE": 7, "LAND": 9, "POSHOLD": 16, "BRAKE": 17},
+    ("ardupilot", "surface"): {"MANUAL": 0, "ACRO": 1, "STEERING": 3, "HOLD": 4, "LOITER": 5, "AUTO": 10,
+                               "RTL": 11, "GUIDED": 15},
+    ("px4", "fixed_wing"): _PX4, ("px4", "multirotor"): _PX4, ("px4", "surface"): _PX4,
+}
+_INITIAL_MODE = {"fixed_wing": "MANUAL", "multirotor": "STABILIZE", "surface": "HOLD"}
+_HOLD_MODES = {"LOITER", "HOLD", "BRAKE", "POSHOLD", "CIRCLE", "GUIDED", "ALT_HOLD", "POSCTL", "TAKEOFF"}
+
+#: Telemetry streamed by default, message id -> rate in Hz of simulated time (ArduPilot SRx-like).
+DEFAULT_RATES_HZ: dict[int, float] = {
+    0: 1.0,     # HEARTBEAT
+    1: 1.0,     # SYS_STATUS
+    24: 1.0,    # GPS_RAW_INT
+    30: 4.0,    # ATTITUDE
+    33: 4.0,    # GLOBAL_POSITION_INT
+    42: 1.0,    # MISSION_CURRENT
+    74: 2.0,    # VFR_HUD
+}
+
+Tap = Callable[[str, bytes, float, float, int], None]
+"""Raw-traffic hook: (direction "rx" | "tx", one MAVLink packet, wall_s, sim_t_s, sysid)."""
+
+
+@dataclass(frozen=True)
+class LinkFaults:
+    """Seeded packet faults, each direction separately: a fraction dropped, a fraction delayed by a time."""
+
+    drop_in_fraction: float = 0.0
+    drop_out_fraction: float = 0.0
+    delay_in_s: float = 0.0
+    delay_out_s: float = 0.0
+    delay_fraction: float = 1.0
+    seed: int = 0
+
+    @property
+    def any(self) -> bool:
+        return bool(self.drop_in_fraction or self.drop_out_fraction or self.delay_in_s or self.delay_out_s)
+
+
+@dataclass(frozen=True)
+class AutopilotOptions:
+    """How one mock autopilot behaves on the link (defaults: a healthy ArduPilot-like vehicle).
+
+    ``endpoints``: ``tcp:HOST:PORT`` / ``udpout:HOST:PORT`` / ``udpin:HOST:PORT`` strings (port 0 = free).
+    ``signing_key``: require MAVLink 2 signing with this 32-byte key (unsigned packets are ignored, ours are
+    signed). ``silent``: send nothing and ignore everything (a dead radio). ``no_ack_commands``: command
+    ids received but never acknowledged. ``require_arming``: AUTO / MISSION_START fly only once armed
+    (otherwise starting a mission arms the vehicle, as a GCS "start mission" button does).
+    """
+
+    endpoints: tuple[str, ...] = ("tcp:127.0.0.1:0",)
+    faults: LinkFaults = field(default_factory=LinkFaults)
+    mission: MissionProtocolOptions = field(default_factory=MissionProtocolOptions)
+    signing_key: bytes | None = None
+    silent: bool = False
+    no_ack_commands: frozenset[int] = frozenset()
+    require_arming: bool = False
+    reboot_s: float = 1.0
+    rates_hz: dict[int, float] = field(default_factory=lambda: dict(DEFAULT_RATES_HZ))
+    heartbeat_wall_s: float = 1.0
+
+
+class MockAutopilot:
+    """One vehicle: kinematic model + MAVLink endpoints + mission server. Driven by :class:`sim.fleet.Fleet`."""
+
+    def __init__(self, spec: VehicleSpec, options: AutopilotOptions | None = None, *, tap: Tap | None = None) -> None:
+        self.spec = spec
+        self.options = options or AutopilotOptions()
+        self.tap = tap
+        self.model = VehicleModel(spec)
+        self.mav = mavlink2.MAVLink(_Sink(), srcSystem=spec.sysid, srcComponent=MAV_COMP_ID_AUTOPILOT1)
+        if self.options.signing_key is not None:
+            self.mav.signing.secret_key = self.options.signing_key
+            self.mav.signing.sign_outgoing = True
+            self.mav.signing.link_id = 0
+            self.mav.signing.timestamp = 1
+        self.endpoints = [Endpoint(EndpointSpec.parse(e), spec.sysid, signing_key=self.options.signing_key)
+                          for e in self.options.endpoints]
+        self.missions = MissionServer(self.mav, options=self.options.mission, home_item=self._home_item
+                                      if spec.firmware == "ardupilot" else None, on_change=self._on_plan_change)
+        self.rng = random.Random(self.options.faults.seed * 1_000_003 + spec.sysid)
+        self.silent = self.options.silent
+        self.armed = False
+        self.mode = _INITIAL_MODE[spec.kind] if spec.firmware == "ardupilot" else "MANUAL"
+        if self.mode not in self.modes:
+            self.mode = next(iter(self.modes))
+        self.boot_sim_t_s = 0.0
+        self.sim_t_s = 0.0
+        self.mission_started = False
+        self.completed_at_s: float | None = None
+        self._rates = {k: v for k, v in self.options.rates_hz.items() if v > 0}
+        self._next_due: dict[int, float] = dict.fromkeys(self._rates, 0.0)
+        self._last_heartbeat_wall = -1e9
+        self._rebooting_until_wall: float | None = None
+        self._delayed: list[tuple[float, str, Channel, Any, bytes]] = []
+        self.counters = {"rx": 0, "tx": 0, "rx_dropped": 0, "tx_dropped": 0, "rx_delayed": 0, "tx_delayed": 0}
+
+    # ------------------------------------------------------------------------------------- properties
+    @property
+    def modes(self) -> dict[str, int]:
+        return MODES[(self.spec.firmware, self.spec.kind)]
+
+    @property
+    def urls(self) -> list[str]:
+        """Where ground stations connect, pymavlink/MAVProxy spelling (``tcp:127.0.0.1:5760``)."""
+        return [e.url for e in self.endpoints]
+
+    @property
+    def mission_items(self) -> tuple[MissionItem, ...]:
+        return self.missions.items(MAV_MISSION_TYPE_MISSION)
+
+    @property
+    def mission_state(self) -> int:
+        items = self.model.items
+        if len(items) <= self.model.first_seq:
+            return MISSION_STATE_NO_MISSION
+        if self.model.mission_complete:
+            return MISSION_STATE_COMPLETE
+        if not self.mission_started:
+            return MISSION_STATE_NOT_STARTED
+        if self.mode == "AUTO" and self.model.phase == FlightPhase.MISSION:
+            return MISSION_STATE_ACTIVE
+        return MISSION_STATE_PAUSED
+
+    @property
+    def active(self) -> bool:
+        """True while the vehicle moves (the fleet runs lock-step as fast as possible only then)."""
+        return self.model.phase not in (FlightPhase.IDLE, FlightPhase.LANDED) and self._rebooting_until_wall is None
+
+    def _home_item(self) -> MissionItem:
+        s = self.spec
+        return MissionItem(0, MAV_FRAME_GLOBAL, 16, 0, 1, 0.0, 0.0, 0.0, 0.0, deg_to_e7(s.home_lat_deg),
+                           deg_to_e7(s.home_lon_deg), float(s.home_alt_amsl_m), MAV_MISSION_TYPE_MISSION)
+
+    def _on_plan_change(self, mission_type: int, items: tuple[MissionItem, ...]) -> None:
+        if mission_type == MAV_MISSION_TYPE_MISSION:
+            self.model.set_mission(self.missions.items(MAV_MISSION_TYPE_MISSION))
+            self.mission_started = self.mission_started and bool(items)
+            self.completed_at_s = None
+            self._send_mission_current()
+
+    # ------------------------------------------------------------------------------------------ output
+    def _encode(self, msg: Any) -> bytes:
+        sink = self.mav.file
+        sink.data = b""
+        self.mav.send(msg)
+        return sink.data
+
+    def broadcast(self, msg: Any, *, telemetry: bool = False) -> None:
+        """Send to every connected peer."""
+        if self.silent or self._rebooting_until_wall is not None:
+            return
+        data = self._encode(msg)
+        for ep in self.endpoints:
+            for ch in ep.channels:
+                self._send_on(ch, data, telemetry=telemetry)
+
+    def reply_to(self, ch: Channel) -> Callable[[Any], None]:
+        def reply(msg: Any) -> None:
+            if not self.silent and self._rebooting_until_wall is None:
+                self._send_on(ch, self._encode(msg), telemetry=False)
+        return reply
+
+    def _send_on(self, ch: Channel, data: bytes, *, telemetry: bool, delayed: bool = False) -> None:
+        f = self.options.faults
+        if not delayed and f.any:
+            if f.drop_out_fraction and self.rng.random() < f.drop_out_fraction:
+                self.counters["tx_dropped"] += 1
+                return
+            if f.delay_out_s and self.rng.random() < f.delay_fraction:
+                self.counters["tx_delayed"] += 1
+                self._delayed.append((_now() + f.delay_out_s, "tx", ch, None, data))
+                return
+        self.counters["tx"] += 1
+        if self.tap is not None:
+            self.tap("tx", data, _now(), self.sim_t_s, self.spec.sysid)
+        ch.send_bytes(data, droppable=telemetry)
+
+    # ------------------------------------------------------------------------------------------- input
+    def on_message(self, ch: Channel, msg: Any, raw: bytes) -> None:
+        """A packet arrived from a peer (called by the endpoint)."""
+        if self.silent or self._rebooting_until_wall is not None:
+            return
+        f = self.options.faults
+        if f.any:
+            if f.drop_in_fraction and self.rng.random() < f.drop_in_fraction:
+                self.counters["rx_dropped"] += 1
+                return
+            if f.delay_in_s and self.rng.random() < f.delay_fraction:
+                self.counters["rx_delayed"] += 1
+                self._delayed.append((_now() + f.delay_in_s, "rx", ch, msg, raw))
+                return
+        self._dispatch(ch, msg, raw)
+
+    def _dispatch(self, ch: Channel, msg: Any, raw: bytes) -> None:
+        self.counters["rx"] += 1
+        if self.tap is not None:
+            self.tap("rx", raw, _now(), self.sim_t_s, self.spec.sysid)
+        target_sys = getattr(msg, "target_system", None)
+        if target_sys not in (None, 0, self.spec.sysid):
+            return  # for another vehicle on a shared link
+        target_comp = getattr(msg, "target_component", None)
+        if target_comp not in (None, 0, MAV_COMP_ID_AUTOPILOT1):
+            return
+        kind = msg.get_type()
+        reply = self.reply_to(ch)
+        if self.missions.handle(msg, reply, _now()):
+            return
+        if kind == "COMMAND_LONG":
+            self._on_command(msg, reply, [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
+                                          msg.param7], is_int=False)
+        elif kind == "COMMAND_INT":
+            self._on_command(msg, reply, [msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z],
+                             is_int=True)
+        elif kind == "SET_MODE":
+            ok = self._set_mode_from_custom(int(msg.base_mode), int(msg.custom_mode), None)
+            reply(self.mav.command_ack_encode(11, MAV_RESULT_ACCEPTED if ok else MAV_RESULT_DENIED, 0, 0,
+                                              msg.get_srcSystem(), msg.get_srcComponent()))
+        elif kind == "MISSION_SET_CURRENT":
+            if self.model.set_current(int(msg.seq)):
+                self._send_mission_current()
+        elif kind == "PING" and int(msg.target_system) == 0:
+            reply(self.mav.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
+        elif kind == "TIMESYNC" and int(msg.tc1) == 0:
+            reply(self.mav.timesync_encode(int(self._time_boot_s() * 1e9), int(msg.ts1)))
+        elif kind == "PARAM_REQUEST_LIST":
+            reply(self.mav.param_value_encode(b"SYSID_THISMAV", float(self.spec.sysid), 2, 1, 0))
+
+    # ------------------------------------------------------------------------------------------ commands
+    def _on_command(self, msg: Any, reply: Callable[[Any], None], p: list[float], *, is_int: bool) -> None:
+        cmd = int(msg.command)
+        if cmd in self.options.no_ack_commands:
+            return
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        result, after = self._command(cmd, p, is_int=is_int, reply=reply, src=src)
+        reply(self.mav.command_ack_encode(cmd, result, 0, 0, src[0], src[1]))
+        if after is not None:
+            after()
+
+    def _command(self, cmd: int, p: list[float], *, is_int: bool, reply: Callable[[Any], None],
+                 src: tuple[int, int]) -> tuple[int, Callable[[], None] | None]:
+        """Execute a command: (MAV_RESULT, something to do after the ACK went out)."""
+        if cmd == 400:  # COMPONENT_ARM_DISARM
+            if p[0] >= 0.5:
+                self.armed = True
+                if self.mode == "AUTO" and self.mission_state in (MISSION_STATE_NOT_STARTED, MISSION_STATE_PAUSED):
+                    self._begin_mission()
+            else:
+                if self.model.airborne and int(p[1]) != 21196 and self.spec.kind != "surface":
+                    return MAV_RESULT_DENIED, None  # no disarming in flight without force
+                self.armed = False
+                self.model.disarm()
+            return MAV_RESULT_ACCEPTED, None
+        if cmd == 300:  # MISSION_START
+            if len(self.model.items) <= self.model.first_seq:
+                return MAV_RESULT_FAILED, None
+            if self.options.require_arming and not self.armed:
+                return MAV_RESULT_DENIED, None
+            first = int(p[0])
+            self.mode = "AUTO"
+            self._begin_mission(first_seq=first if first > 0 else None)
+            return MAV_RESULT_ACCEPTED, None
+        if cmd == 176:  # DO_SET_MODE
+            ok = self._set_mode_from_custom(int(p[0]), int(p[1]), int(p[2]))
+            return (MAV_RESULT_ACCEPTED if ok else MAV_RESULT_DENIED), None
+        if cmd == 20:  # NAV_RETURN_TO_LAUNCH
+            return (MAV_RESULT_ACCEPTED if self._set_mode("RTL") else MAV_RESULT_FAILED), None
+        if cmd == 21:  # NAV_LAND
+            return (MAV_RESULT_ACCEPTED if self._set_mode("LAND" if "LAND" in self.modes else "RTL")
+                    else MAV_RESULT_FAILED), None
+        if cmd == 17:  # NAV_LOITER_UNLIM
+            return (MAV_RESULT_ACCEPTED if self._set_mode("LOITER" if "LOITER" in self.modes else "HOLD")
+                    else MAV_RESULT_FAILED), None
+        if cmd == 22:  # NAV_TAKEOFF (guided)
+            if self.spec.kind != "multirotor":
+                return MAV_RESULT_UNSUPPORTED, None
+            if not self.armed:
+                return MAV_RESULT_DENIED, None
+            self.mode = "GUIDED" if "GUIDED" in self.modes else "TAKEOFF"
+            self.model.hold()
+            self.model._hold_alt_m = float(p[6]) if p[6] and math.isfinite(p[6]) else 10.0
+            return MAV_RESULT_ACCEPTED, None
+        if cmd == 178:  # DO_CHANGE_SPEED
+            if p[1] > 0:
+                self.model.speed_setpoint_m_s = float(p[1])
+            return MAV_RESULT_ACCEPTED, None
+        if cmd == 193:  # DO_PAUSE_CONTINUE
+            if int(p[0]) == 0:
+                self.model.hold()
+            elif self.mode == "AUTO":
+                self._begin_mission()
+            return MAV_RESULT_ACCEPTED, None
+        if cmd == 224:  # DO_SET_MISSION_CURRENT
+            ok = self.model.set_current(int(p[0]))
+            if ok:
+                self._send_mission_current()
+            return (MAV_RESULT_ACCEPTED if ok else MAV_RESULT_DENIED), None
+        if cmd == 512:  # REQUEST_MESSAGE
+            msg = self._message_by_id(int(p[0]))
+            if msg is None:
+                return MAV_RESULT_DENIED, None
+            return MAV_RESULT_ACCEPTED, (lambda: reply(msg))
+        if cmd == 520:  # REQUEST_AUTOPILOT_CAPABILITIES
+            return MAV_RESULT_ACCEPTED, (lambda: reply(self._autopilot_version()))
+        if cmd == 410:  # GET_HOME_POSITION (deprecated, still sent by older GCS)
+            return MAV_RESULT_ACCEPTED, (lambda: reply(self._home_position()))
+        if cmd == 511:  # SET_MESSAGE_INTERVAL: p1 id, p2 interval us (-1 off, 0 default)
+            mid, interval = int(p[0]), float(p[1])
+            if mid not in DEFAULT_RATES_HZ and mid not in self._streamable:
+                return MAV_RESULT_DENIED, None
+            if interval < 0:
+                self._rates.pop(mid, None)
+            elif interval == 0:
+                rate = self.options.rates_hz.get(mid, DEFAULT_RATES_HZ.get(mid, 1.0))
+                self._rates[mid] = rate
+            else:
+                self._rates[mid] = 1e6 / interval
+            self._next_due[mid] = self.sim_t_s
+            return MAV_RESULT_ACCEPTED, None
+        if cmd == 510:  # GET_MESSAGE_INTERVAL
+            mid = int(p[0])
+            rate = self._rates.get(mid)
+            interval = -1 if rate is None else int(1e6 / rate)
+            return MAV_RESULT_ACCEPTED, (lambda: reply(self.mav.message_interval_encode(mid, interval)))
+        if cmd == 246:  # PREFLIGHT_REBOOT_SHUTDOWN
+            if int(p[0]) == 1:
+                if self.model.airborne and self.spec.kind == "fixed_wing" and self.armed:
+                    return MAV_RESULT_DENIED, None
+                return MAV_RESULT_ACCEPTED, self.reboot
+            return MAV_RESULT_UNSUPPORTED, None
+        if cmd == 66 or cmd == 2504 or cmd == 2505:
+            return MAV_RESULT_UNSUPPORTED, None
+        return MAV_RESULT_UNSUPPORTED, None
+
+    _streamable = frozenset({0, 1, 24, 30, 33, 42, 74, 242, 148})
+
+    def _set_mode_from_custom(self, base_mode: int, custom: int, sub: int | None) -> bool:
+        if not base_mode & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return False
+        if self.spec.firmware == "px4" and sub is not None:
+            custom = (custom << 16) | (sub << 24)
+        name = next((n for n, v in self.modes.items() if v == custom), None)
+        if name is None and self.spec.firmware == "px4":
+            name = next((n for n, v in self.modes.items() if v & 0xFF0000 == custom & 0xFF0000 and
+                         (custom >> 24) == 0), None)
+        if name is None:
+            return False
+        return self._set_mode(name)
+
+    def _set_mode(self, name: str) -> bool:
+        if name == "AUTO":
+            if len(self.model.items) <= self.model.first_seq:
+                return False
+            self.mode = "AUTO"
+            if not self.options.require_arming or self.armed:
+                self._begin_mission()
+            return True
+        self.mode = name
+        if name == "RTL":
+            self.model.rtl()
+        elif name == "LAND":
+            self.model.land()
+        elif name in _HOLD_MODES or self.armed or self.model.airborne:
+            self.model.hold()
+        return True
+
+    def _begin_mission(self, *, first_seq: int | None = None) -> None:
+        if self.model.start_mission(first_seq=first_seq):
+            self.armed = True
+            self.mission_started = True
+            self._send_mission_current()
+
+    def reboot(self) -> None:
+        """Restart: the mission, fence and rally are forgotten; silent for ``reboot_s`` (wall clock)."""
+        self.missions.forget()
+        self.model.set_mission(())
+        self.model.reset()
+        self.armed = False
+        self.mission_started = False
+        self.completed_at_s = None
+        self.mode = _INITIAL_MODE[self.spec.kind] if self.spec.firmware == "ardupilot" else "MANUAL"
+        if self.mode not in self.modes:
+            self.mode = next(iter(self.modes))
+        self.boot_sim_t_s = self.sim_t_s
+        self._delayed.clear()
+        self._rebooting_until_wall = _now() + self.options.reboot_s
+
+    def drop_link(self) -> None:
+        """Close every TCP client connection now (the ground station sees its link drop)."""
+        for ep in self.endpoints:
+            ep.drop_clients()
+
+    # -------------------------------------------------------------------------------------- messages
+    def _time_boot_s(self) -> float:
+        return max(0.0, self.sim_t_s - self.boot_sim_t_s)
+
+    def _time_boot_ms(self) -> int:
+        return round(self._time_boot_s() * 1000.0) & 0xFFFFFFFF
+
+    def _autopilot_version(self) -> Any:
+        # flight_sw_version: major << 24 | minor << 16 | patch << 8 | type (255 = official release)
+        sw = (4 << 24) | (5 << 16) | 255 if self.spec.firmware == "ardupilot" else (1 << 24) | (15 << 16) | 255
+        return self.mav.autopilot_version_encode(CAPABILITIES, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0x1209,
+                                                 0x5741, 0x7469_6333_0000 + self.spec.sysid)
+
+    def _home_position(self) -> Any:
+        s = self.spec
+        return self.mav.home_position_encode(deg_to_e7(s.home_lat_deg), deg_to_e7(s.home_lon_deg),
+                                             round(s.home_alt_amsl_m * 1000), 0.0, 0.0, 0.0,
+                                             [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(self._time_boot_s() * 1e6))
+
+    def _heartbeat(self) -> Any:
+        base = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MAV_MODE_FLAG_STABILIZE_ENABLED
+        if self.mode == "AUTO":
+            base |= MAV_MODE_FLAG_AUTO_ENABLED | MAV_MODE_FLAG_GUIDED_ENABLED
+        elif self.mode in ("GUIDED", "RTL", "LAND", "LOITER", "HOLD"):
+            base |= MAV_MODE_FLAG_GUIDED_ENABLED
+        if self.armed:
+            base |= MAV_MODE_FLAG_SAFETY_ARMED
+        return self.mav.heartbeat_encode(MAV_TYPE_FOR_KIND[self.spec.kind],
+                                         MAV_AUTOPILOT_FOR_FIRMWARE[self.spec.firmware],
+                                         base, self.modes.get(self.mode, 0),
+                                         MAV_STATE_ACTIVE if self.armed else MAV_STATE_STANDBY, 3)
+
+    def _mission_current(self) -> Any:
+        n = len(self.model.items)
+        total = max(n - 1, 0) if self.spec.firmware == "ardupilot" else n
+        if n <= self.model.first_seq:
+            total = 0xFFFF  # "no mission on the vehicle"
+        seq = min(self.model.current_seq, max(n - 1, 0))
+        mode = 1 if self.mode == "AUTO" else 2
+        return self.mav.mission_current_encode(seq, total, self.mission_state, mode)
+
+    def _send_mission_current(self) -> None:
+        self.broadcast(self._mission_current())
+
+    def _message_by_id(self, mid: int) -> Any | None:
+        if mid == 148:
+            return self._autopilot_version()
+        if mid == 242:
+            return self._home_position()
+        if mid in DEFAULT_RATES_HZ:
+            return self._telemetry(mid)
+        return None
+
+    def _telemetry(self, mid: int) -> Any:
+        st = self.model.state
+        s = self.spec
+        if mid == 0:
+            return self._heartbeat()
+        if mid == 42:
+            return self._mission_current()
+        lat, lon = self.model.position_wgs84()
+        hdg_deg = (90.0 - math.degrees(st.heading_rad)) % 360.0
+        alt_amsl = s.home_alt_amsl_m + st.alt_m
+        if mid == 33:
+            vn, ve = st.speed_m_s * math.sin(st.heading_rad), st.speed_m_s * math.cos(st.heading_rad)
+            return self.mav.global_position_int_encode(
+                self._time_boot_ms(), deg_to_e7(lat), deg_to_e7(lon), round(alt_amsl * 1000),
+                round(st.alt_m * 1000), _i16(vn * 100), _i16(ve * 100), _i16(-st.climb_m_s * 100),
+                round(hdg_deg * 100) % 36000)
+        if mid == 30:
+            roll = -math.atan(st.speed_m_s * st.turn_rate_rad_s / 9.80665) if s.kind != "surface" else 0.0
+            yaw = math.remainder(math.radians(hdg_deg), 2 * math.pi)
+            return self.mav.attitude_encode(self._time_boot_ms(), roll, 0.0, yaw, 0.0, 0.0, -st.turn_rate_rad_s)
+        if mid == 74:
+            thr = 0 if not self.armed else (60 if st.speed_m_s > 0 or st.alt_m > 0 else 0)
+            return self.mav.vfr_hud_encode(st.speed_m_s, st.speed_m_s, round(hdg_deg) % 360, thr, alt_amsl,
+                                           st.climb_m_s)
+        if mid == 1:
+            sensors = 0x0020_002F | 0x0000_8000  # gyro/acc/mag/baro/gps/ahrs + battery
+            remaining = max(0, 100 - int(self._time_boot_s() / 360.0)) if self.armed else 100
+            return self.mav.sys_status_encode(sensors, sensors, sensors, 150, 12600 - 10 * (100 - remaining),
+                                              1000 if self.armed else 0, remaining, 0, 0, 0, 0, 0, 0)
+        if mid == 24:
+            cog = round(hdg_deg * 100) % 36000
+            return self.mav.gps_raw_int_encode(int(self._time_boot_s() * 1e6), 3, deg_to_e7(lat), deg_to_e7(lon),
+                                               round(alt_amsl * 1000), 80, 120, int(st.speed_m_s * 100), cog, 14)
+        raise KeyError(mid)
+
+    # ------------------------------------------------------------------------------------ fleet hooks
+    def step(self, dt_s: float, sim_t_s: float) -> MissionEvents:
+        """Advance the model one fixed step ending at ``sim_t_s``; emit events and due telemetry."""
+        self.sim_t_s = sim_t_s
+        ev = self.model.step(dt_s) if self._rebooting_until_wall is None else MissionEvents()
+        for seq in ev.reached:
+            if self.model.items and seq < len(self.model.items):
+                it = self.model.items[seq]
+                if it.command in NAV_COMMANDS or seq == len(self.model.items) - 1:
+                    self.broadcast(self.mav.mission_item_reached_encode(seq))
+        if ev.current_changed or ev.completed:
+            self._send_mission_current()
+        if ev.completed and self.completed_at_s is None:
+            self.completed_at_s = sim_t_s
+        if ev.landed and self.spec.kind == "multirotor":
+            self.armed = False  # auto-disarm after landing
+        self.emit_due(sim_t_s)
+        return ev
+
+    def emit_due(self, sim_t_s: float) -> None:
+        """Telemetry whose simulated-time interval has elapsed."""
+        self.sim_t_s = sim_t_s
+        for mid, rate in self._rates.items():
+            due = self._next_due.get(mid, sim_t_s)
+            if sim_t_s + 1e-9 >= due:
+                interval = 1.0 / rate
+                self._next_due[mid] = due + interval if sim_t_s - due < interval else sim_t_s + interval
+                if mid == 0:
+                    self._last_heartbeat_wall = _now()
+                self.broadcast(self._telemetry(mid), telemetry=mid != 0)
+
+    def poll_wall(self, wall_s: float) -> None:
+        """Wall-clock duties: heartbeats while the clock is slow or paused, protocol timeouts, delays."""
+        if self._rebooting_until_wall is not None:
+            if wall_s < self._rebooting_until_wall:
+                return
+            self._rebooting_until_wall = None
+            self._next_due = dict.fromkeys(self._rates, self.sim_t_s)
+        if wall_s - self._last_heartbeat_wall >= self.options.heartbeat_wall_s:
+            self._last_heartbeat_wall = wall_s
+            self.broadcast(self._heartbeat())
+        self.missions.poll(wall_s)
+        if self._delayed:
+            due = [d for d in self._delayed if d[0] <= wall_s]
+            if due:
+                self._delayed = [d for d in self._delayed if d[0] > wall_s]
+                for _, direction, ch, msg, data in due:
+                    if direction == "tx":
+                        if not ch.closed:
+                            self._send_on(ch, data, telemetry=False, delayed=True)
+                    else:
+                        self._dispatch(ch, msg, data)
+
+    def close(self) -> None:
+        for ep in self.endpoints:
+            ep.close()
+
+
+class _Sink:
+    """A file-like object that keeps the last packet pymavlink wrote."""
+
+    data: bytes = b""
+
+    def write(self, b: bytes) -> None:
+        self.data = bytes(b)
+
+
+def _i16(v: float) -> int:
+    return max(-32768, min(32767, round(v)))
+
+
+def _now() -> float:
+    return time.monotonic()

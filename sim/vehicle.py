@@ -1,0 +1,703 @@
+"""Kinematic vehicle model that flies a MAVLink mission the way ArduPilot / PX4 navigation does.
+
+Frame: a local east-north frame in metres around the vehicle's home (``tic3_mav.geo.LocalFrame``);
+heading in radians counter-clockwise from east (the planner's convention); altitude in metres above home.
+Time advances only through :meth:`VehicleModel.step` with a fixed ``dt_s``: the model is deterministic.
+
+Motion: constant speed (the cruise speed, changed by ``DO_CHANGE_SPEED``), turn rate bounded by v/ρ (the
+Dubins limit the planner assumes), exact arc integration inside a step. Lateral guidance is pure pursuit
+on the leg polyline (a look-ahead point along the current and next legs, like L1 navigation); a waypoint is
+reached inside its acceptance radius or when the vehicle passes the line through it perpendicular to the leg
+(ArduPlane's "past the finish line" test), so a vehicle that cannot turn tightly never orbits a waypoint.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+from tic3_mav.geo import LocalFrame
+from tic3_mav.mission import (
+    MAV_CMD_DO_CHANGE_SPEED,
+    MAV_CMD_NAV_LAND,
+    MAV_CMD_NAV_LOITER_TIME,
+    MAV_CMD_NAV_LOITER_UNLIM,
+    MAV_CMD_NAV_RETURN_TO_LAUNCH,
+    MAV_CMD_NAV_TAKEOFF,
+    MAV_CMD_NAV_WAYPOINT,
+    MAV_FRAME_GLOBAL,
+    MissionItem,
+)
+
+MAV_CMD_NAV_LOITER_TURNS = 18
+MAV_CMD_NAV_LOITER_TO_ALT = 31
+MAV_CMD_NAV_SPLINE_WAYPOINT = 82
+MAV_CMD_NAV_DELAY = 93
+MAV_CMD_DO_JUMP = 177
+MAV_CMD_DO_LAND_START = 189
+MAV_CMD_DO_SET_CAM_TRIGG_DIST = 206
+
+#: Navigation commands the model flies (everything else in the 16..99 range is skipped as "unsupported").
+NAV_COMMANDS = frozenset({
+    MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_LOITER_TURNS, MAV_CMD_NAV_LOITER_TIME,
+    MAV_CMD_NAV_RETURN_TO_LAUNCH, MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_LOITER_TO_ALT,
+    MAV_CMD_NAV_SPLINE_WAYPOINT, MAV_CMD_NAV_DELAY,
+})
+
+KINDS = ("fixed_wing", "multirotor", "surface")
+
+
+class FlightPhase(StrEnum):
+    """What the vehicle is doing (the mock autopilot maps it to flight modes and MISSION_CURRENT states)."""
+
+    IDLE = "idle"            # waiting for a mission start: on the ground / water, or staged in the air
+    MISSION = "mission"      # executing mission items
+    HOLD = "hold"            # loiter / hover / stop at a point (LOITER mode, mission paused or finished)
+    RTL = "rtl"              # returning to home
+    LAND = "land"            # descending to land at the current position
+    LANDED = "landed"        # on the ground after a landing
+
+
+@dataclass(frozen=True)
+class VehicleSpec:
+    """Everything the model needs to know about one vehicle (units in names, home in WGS84).
+
+    ``initial_heading_rad`` is the heading (CCW from east) the vehicle has before the mission starts; a
+    fixed wing starts in flight at ``altitude_m`` above home (it "arrives in flight" at the entry point),
+    multirotors and surface vehicles start at rest at home.
+    """
+
+    name: str
+    sysid: int
+    kind: str
+    home_lat_deg: float
+    home_lon_deg: float
+    home_alt_amsl_m: float = 0.0
+    cruise_speed_m_s: float = 15.0
+    turn_radius_m: float = 50.0
+    altitude_m: float = 0.0
+    initial_heading_rad: float = math.pi / 2
+    firmware: str = "ardupilot"
+    climb_rate_m_s: float = 3.0
+    descent_rate_m_s: float = 1.5
+    default_acceptance_radius_m: float | None = None
+    lookahead_factor: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"vehicle {self.name!r}: kind {self.kind!r} is not one of {', '.join(KINDS)}")
+        if self.firmware not in ("ardupilot", "px4"):
+            raise ValueError(f"vehicle {self.name!r}: firmware {self.firmware!r} is not ardupilot or px4")
+        if not (self.cruise_speed_m_s > 0 and self.turn_radius_m >= 0):
+            raise ValueError(f"vehicle {self.name!r}: speed must be > 0 and turn radius >= 0")
+
+    @property
+    def acceptance_radius_m(self) -> float:
+        """WP_RADIUS: the acceptance radius used when an item's param2 is 0."""
+        if self.default_acceptance_radius_m is not None:
+            return self.default_acceptance_radius_m
+        if self.kind == "fixed_wing":
+            return max(2.0 * self.cruise_speed_m_s, 0.5 * self.turn_radius_m, 30.0)
+        return max(2.0, 0.5 * self.cruise_speed_m_s)
+
+    @property
+    def loiter_radius_m(self) -> float:
+        return max(self.turn_radius_m, 2.0 * self.cruise_speed_m_s if self.kind == "fixed_wing" else 0.0, 1.0)
+
+
+@dataclass
+class VehicleState:
+    """The mutable kinematic state (local metres around home, radians CCW from east, seconds)."""
+
+    x_m: float = 0.0
+    y_m: float = 0.0
+    alt_m: float = 0.0
+    heading_rad: float = 0.0
+    speed_m_s: float = 0.0
+    climb_m_s: float = 0.0
+    turn_rate_rad_s: float = 0.0
+    t_s: float = 0.0
+    distance_m: float = 0.0
+
+
+@dataclass
+class _Target:
+    """The current navigation target: a point (local m) with the leg it ends."""
+
+    x_m: float
+    y_m: float
+    alt_m: float
+    from_x_m: float
+    from_y_m: float
+    accept_m: float
+    seq: int
+
+
+@dataclass
+class MissionEvents:
+    """What happened during one step: items reached, current item changes, mission complete."""
+
+    reached: list[int] = field(default_factory=list)
+    current_changed: bool = False
+    completed: bool = False
+    landed: bool = False
+
+
+class VehicleModel:
+    """One vehicle flying a mission list. Not thread-safe; the fleet thread owns it."""
+
+    def __init__(self, spec: VehicleSpec) -> None:
+        self.spec = spec
+        self.frame = LocalFrame.at(spec.home_lat_deg, spec.home_lon_deg, alt_amsl_m=spec.home_alt_amsl_m)
+        self.items: tuple[MissionItem, ...] = ()
+        self.reset()
+
+    # ------------------------------------------------------------------------------------------ control
+    def reset(self) -> None:
+        """Back to the pre-flight state at home (used at boot and on reboot); keeps the mission list."""
+        s = self.spec
+        airborne = s.kind == "fixed_wing"
+        self.state = VehicleState(0.0, 0.0, s.altitude_m if airborne else 0.0, s.initial_heading_rad, 0.0)
+        self.phase = FlightPhase.IDLE
+        self.speed_setpoint_m_s = s.cruise_speed_m_s
+        self.current_seq = self.first_seq
+        self.mission_complete = False
+        self._target: _Target | None = None
+        self._hold_center: tuple[float, float] | None = None
+        self._hold_alt_m = self.state.alt_m
+        self._loiter_started_s: float | None = None
+        self._loiter_turned_rad = 0.0
+        self._delay_until_s: float | None = None
+        self._jump_counts: dict[int, int] = {}
+
+    @property
+    def first_seq(self) -> int:
+        """First item flown: ArduPilot keeps home at seq 0 and starts at 1; PX4 starts at 0."""
+        return 1 if self.spec.firmware == "ardupilot" else 0
+
+    @property
+    def airborne(self) -> bool:
+        return self.state.alt_m > 0.05 or (self.spec.kind != "multirotor" and self.state.speed_m_s > 0)
+
+    def set_mission(self, items: tuple[MissionItem, ...]) -> None:
+        """Replace the mission list (an upload completed). A running mission restarts at its first item."""
+        self.items = tuple(items)
+        self.current_seq = self.first_seq
+        self.mission_complete = False
+        if self.phase == FlightPhase.MISSION:
+            self._target = None
+
+    def start_mission(self, *, first_seq: int | None = None) -> bool:
+        """Begin (or resume) executing the mission; False when there is nothing to fly."""
+        if len(self.items) <= self.first_seq:
+            return False
+        if first_seq is not None and first_seq > 0:
+            self.current_seq = min(first_seq, len(self.items) - 1)
+        if self.mission_complete or self.current_seq >= len(self.items):
+            self.current_seq = self.first_seq
+            self.mission_complete = False
+        self.phase = FlightPhase.MISSION
+        self._target = None
+        self._loiter_started_s = None
+        self._loiter_turned_rad = 0.0
+        return True
+
+    def set_current(self, seq: int) -> bool:
+        """MISSION_SET_CURRENT / DO_SET_MISSION_CURRENT: continue at item ``seq``."""
+        if not 0 <= seq < len(self.items):
+            return False
+        self.current_seq = max(seq, self.first_seq)
+        self.mission_complete = False
+        self._target = None
+        return True
+
+    def hold(self) -> None:
+        """Loiter (fixed wing), hover (multirotor) or stop (surface) at the current position."""
+        self.phase = FlightPhase.HOLD
+        self._hold_center = None
+        self._hold_alt_m = self.state.alt_m
+
+    def rtl(self) -> None:
+        self.phase = FlightPhase.RTL
+        self._hold_center = None
+
+    def land(self) -> None:
+        if self.spec.kind == "fixed_wing":
+            # A fixed wing cannot land in place; it circles down at home as ArduPlane's QLAND-less RTL does.
+            self.rtl()
+            return
+        self.phase = FlightPhase.LAND
+
+    def disarm(self) -> None:
+        """Motors off: the vehicle stops where it is (a fixed wing in the air stays "staged")."""
+        self.phase = FlightPhase.IDLE if self.spec.kind == "fixed_wing" or not self.airborne else FlightPhase.LAND
+        self.state.speed_m_s = 0.0
+        self.state.turn_rate_rad_s = 0.0
+
+    # -------------------------------------------------------------------------------------- position
+    def position_wgs84(self) -> tuple[float, float]:
+        """(lat_deg, lon_deg) of the vehicle."""
+        return self.frame.point_to_wgs84(self.state.x_m, self.state.y_m)
+
+    def item_local(self, it: MissionItem) -> tuple[float, float, float]:
+        """An item's position in the local frame (x_m, y_m, alt above home m); (0, 0) coordinates = here."""
+        if it.x == 0 and it.y == 0:
+            x, y = self.state.x_m, self.state.y_m
+        else:
+            x, y = self.frame.point_to_local(it.x * 1e-7, it.y * 1e-7)
+        alt = float(it.z)
+        if it.frame in (MAV_FRAME_GLOBAL, 5):
+            alt -= self.spec.home_alt_amsl_m
+        if self.spec.kind == "surface":
+            alt = 0.0
+        return x, y, alt
+
+    # ------------------------------------------------------------------------------------------- step
+    def step(self, dt_s: float) -> MissionEvents:
+        """Advance the model by ``dt_s`` seconds; returns what happened in the mission."""
+        ev = MissionEvents()
+        st = self.state
+        if self.phase == FlightPhase.MISSION:
+            self._mission_step(dt_s, ev)
+        elif self.phase == FlightPhase.HOLD:
+            self._hold_step(dt_s)
+        elif self.phase == FlightPhase.RTL:
+            self._rtl_step(dt_s)
+        elif self.phase == FlightPhase.LAND:
+            self._land_step(dt_s, ev)
+        else:
+            st.speed_m_s = 0.0
+            st.turn_rate_rad_s = 0.0
+            st.climb_m_s = 0.0
+        self._integrate(dt_s)
+        return ev
+
+    def _integrate(self, dt_s: float) -> None:
+        st = self.state
+        v, w = st.speed_m_s, st.turn_rate_rad_s
+        th = st.heading_rad
+        if abs(w) > 1e-9 and v > 0:
+            th2 = th + w * dt_s
+            r = v / w
+            st.x_m += r * (math.sin(th2) - math.sin(th))
+            st.y_m -= r * (math.cos(th2) - math.cos(th))
+        else:
+            th2 = th + w * dt_s
+            st.x_m += v * dt_s * math.cos(th)
+            st.y_m += v * dt_s * math.sin(th)
+        st.heading_rad = math.remainder(th2, 2 * math.pi)
+        st.alt_m = max(0.0, st.alt_m + st.climb_m_s * dt_s)
+        st.t_s += dt_s
+        st.distance_m += v * dt_s
+
+    # ---------------------------------------------------------------------------------- guidance laws
+    @property
+    def _max_turn_rate(self) -> float:
+        v = max(self.state.speed_m_s, 1e-6)
+        if self.spec.turn_radius_m <= 0:
+            return math.radians(90.0)
+        return v / self.spec.turn_radius_m
+
+    @property
+    def _lookahead_m(self) -> float:
+        s = self.spec
+        return max(s.lookahead_factor * s.turn_radius_m, 2.0 * self.speed_setpoint_m_s, 1.0)
+
+    def _steer_to_heading(self, desired_rad: float, dt_s: float, *, feed_forward_rad_s: float = 0.0) -> None:
+        st = self.state
+        err = math.remainder(desired_rad - st.heading_rad, 2 * math.pi)
+        v = max(st.speed_m_s, 1e-6)
+        # Pure pursuit: curvature 2 sin(η)/L; a turn rate that would overshoot the error in one step is cut.
+        w = feed_forward_rad_s + 2.0 * v * math.sin(err) / self._lookahead_m
+        if abs(err) > math.pi / 2:
+            w = math.copysign(self._max_turn_rate, err)
+        w = max(-abs(err) / dt_s, min(abs(err) / dt_s, w)) if feed_forward_rad_s == 0.0 else w
+        lim = self._max_turn_rate
+        st.turn_rate_rad_s = max(-lim, min(lim, w))
+
+    def _climb_to(self, alt_m: float, dt_s: float) -> None:
+        st = self.state
+        d = alt_m - st.alt_m
+        rate = self.spec.climb_rate_m_s if d > 0 else self.spec.descent_rate_m_s
+        st.climb_m_s = max(-rate, min(rate, d / dt_s))
+
+    def _pursue_leg(self, tgt: _Target, dt_s: float) -> None:
+        """Pure pursuit on the polyline from the leg start through the target and the next waypoints."""
+        st = self.state
+        pts = [(tgt.from_x_m, tgt.from_y_m), (tgt.x_m, tgt.y_m), *self._upcoming_points(tgt.seq, 3)]
+        L = self._lookahead_m
+        # Project onto the first leg, then walk L metres forward along the polyline.
+        ax, ay = pts[0]
+        bx, by = pts[1]
+        lx, ly = bx - ax, by - ay
+        leg = math.hypot(lx, ly)
+        if leg < 1e-6:
+            aim = (bx, by)
+        else:
+            ux, uy = lx / leg, ly / leg
+            s = (st.x_m - ax) * ux + (st.y_m - ay) * uy
+            cross = abs((st.x_m - ax) * uy - (st.y_m - ay) * ux)
+            ahead = math.sqrt(max(L * L - cross * cross, 0.0)) if cross < L else 0.0
+            aim = _walk(pts, max(s, 0.0) + ahead)
+        desired = math.atan2(aim[1] - st.y_m, aim[0] - st.x_m)
+        self._steer_to_heading(desired, dt_s)
+
+    def _upcoming_points(self, seq: int, n: int) -> list[tuple[float, float]]:
+        out: list[tuple[float, float]] = []
+        k = seq + 1
+        while k < len(self.items) and len(out) < n:
+            it = self.items[k]
+            if it.command in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_SPLINE_WAYPOINT) and it.param1 <= 0:
+                x, y, _ = self.item_local(it)
+                out.append((x, y))
+            elif it.command in NAV_COMMANDS:
+                if it.command in (MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_LAND, MAV_CMD_NAV_LOITER_TURNS,
+                                  MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_LOITER_TO_ALT):
+                    x, y, _ = self.item_local(it)
+                    out.append((x, y))
+                break
+            k += 1
+        return out
+
+    def _orbit(self, cx: float, cy: float, radius_m: float, direction: int, dt_s: float) -> float:
+        """Circle (cx, cy) at ``radius_m`` (direction +1 CCW, -1 CW); returns the heading change rate used."""
+        st = self.state
+        dx, dy = st.x_m - cx, st.y_m - cy
+        d = math.hypot(dx, dy)
+        if d < 1e-6:
+            dx, dy, d = math.cos(st.heading_rad - direction * math.pi / 2), 0.0, 1.0
+        radial = math.atan2(dy, dx)
+        tangent = radial + direction * math.pi / 2
+        correction = math.atan2(d - radius_m, max(0.5 * radius_m, 1.0))
+        desired = tangent + direction * correction
+        ff = direction * st.speed_m_s / max(radius_m, 1e-6) if abs(d - radius_m) < 0.5 * radius_m else 0.0
+        err = math.remainder(desired - st.heading_rad, 2 * math.pi)
+        lim = self._max_turn_rate
+        w = ff + 2.0 * max(st.speed_m_s, 1e-6) * math.sin(err) / max(radius_m, 1.0)
+        if abs(err) > math.pi / 2:
+            w = math.copysign(lim, err)
+        st.turn_rate_rad_s = max(-lim, min(lim, w))
+        return st.turn_rate_rad_s
+
+    def _hold_here(self, dt_s: float) -> None:
+        """Hover / stop / circle at the hold point."""
+        st = self.state
+        if self._hold_center is None:
+            self._hold_center = (st.x_m, st.y_m)
+            if self.spec.kind == "fixed_wing":
+                r = self.spec.loiter_radius_m
+                # Circle to the left, the centre one radius to the left of the current track.
+                self._hold_center = (st.x_m - r * math.sin(st.heading_rad), st.y_m + r * math.cos(st.heading_rad))
+        if self.spec.kind == "fixed_wing":
+            st.speed_m_s = self.speed_setpoint_m_s
+            self._orbit(*self._hold_center, self.spec.loiter_radius_m, 1, dt_s)
+        else:
+            st.speed_m_s = 0.0
+            st.turn_rate_rad_s = 0.0
+        self._climb_to(self._hold_alt_m, dt_s)
+
+    def _hold_step(self, dt_s: float) -> None:
+        self._hold_here(dt_s)
+
+    def _rtl_step(self, dt_s: float) -> None:
+        st = self.state
+        st.speed_m_s = self.speed_setpoint_m_s
+        d = math.hypot(st.x_m, st.y_m)
+        if self.spec.kind == "fixed_wing":
+            if d > 2 * self.spec.loiter_radius_m:
+                self._steer_to_heading(math.atan2(-st.y_m, -st.x_m), dt_s)
+            else:
+                self._orbit(0.0, 0.0, self.spec.loiter_radius_m, 1, dt_s)
+            self._climb_to(max(self.spec.altitude_m, 30.0 if self.airborne else 0.0), dt_s)
+            return
+        if d <= max(1.0, st.speed_m_s * dt_s):
+            st.speed_m_s = 0.0
+            st.turn_rate_rad_s = 0.0
+            st.x_m = st.y_m = 0.0
+            if self.spec.kind == "multirotor":
+                self.phase = FlightPhase.LAND
+            else:
+                self.phase = FlightPhase.HOLD
+                self._hold_center = (0.0, 0.0)
+            return
+        st.speed_m_s = min(st.speed_m_s, d / dt_s)
+        self._steer_to_heading(math.atan2(-st.y_m, -st.x_m), dt_s)
+
+    def _land_step(self, dt_s: float, ev: MissionEvents) -> None:
+        st = self.state
+        st.speed_m_s = 0.0
+        st.turn_rate_rad_s = 0.0
+        self._climb_to(0.0, dt_s)
+        if st.alt_m + st.climb_m_s * dt_s <= 0.01:
+            st.climb_m_s = -st.alt_m / dt_s
+            self.phase = FlightPhase.LANDED
+            ev.landed = True
+
+    # -------------------------------------------------------------------------------- mission logic
+    def _advance(self, ev: MissionEvents, *, reached: bool = True) -> None:
+        if reached:
+            ev.reached.append(self.current_seq)
+        self.current_seq += 1
+        ev.current_changed = True
+        self._target = None
+        self._loiter_started_s = None
+        self._loiter_turned_rad = 0.0
+        self._delay_until_s = None
+
+    def _complete(self, ev: MissionEvents) -> None:
+        """The last item is done: report completion and hold (or stay landed)."""
+        self.mission_complete = True
+        ev.completed = True
+        self.current_seq = len(self.items) - 1
+        if self.phase == FlightPhase.MISSION:
+            self.hold()
+
+    def _mission_step(self, dt_s: float, ev: MissionEvents) -> None:
+        st = self.state
+        # Non-navigation items (DO_*) and unknown navigation items complete instantly, several per step.
+        for _ in range(len(self.items) + 1):
+            if self.current_seq >= len(self.items):
+                self._complete(ev)
+                self._hold_here(dt_s)
+                return
+            it = self.items[self.current_seq]
+            if it.command in NAV_COMMANDS:
+                break
+            if it.command == MAV_CMD_DO_CHANGE_SPEED and it.param2 > 0:
+                self.speed_setpoint_m_s = float(it.param2)
+            if it.command == MAV_CMD_DO_JUMP and it.autocontinue:
+                n = self._jump_counts.get(self.current_seq, 0)
+                if it.param2 < 0 or n < int(it.param2):
+                    self._jump_counts[self.current_seq] = n + 1
+                    self.current_seq = max(int(it.param1), self.first_seq)
+                    ev.current_changed = True
+                    continue
+            last = self.current_seq == len(self.items) - 1
+            self._advance(ev, reached=last)
+            if last:
+                self._complete(ev)
+                self._hold_here(dt_s)
+                return
+        it = self.items[self.current_seq]
+        cmd = it.command
+        if cmd == MAV_CMD_NAV_TAKEOFF:
+            self._takeoff_step(it, dt_s, ev)
+        elif cmd == MAV_CMD_NAV_LAND:
+            self._mission_land_step(it, dt_s, ev)
+        elif cmd == MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            self._mission_rtl_step(it, dt_s, ev)
+        elif cmd in (MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_LOITER_TURNS, MAV_CMD_NAV_LOITER_UNLIM,
+                     MAV_CMD_NAV_LOITER_TO_ALT):
+            self._loiter_step(it, dt_s, ev)
+        elif cmd == MAV_CMD_NAV_DELAY:
+            st.speed_m_s = self.speed_setpoint_m_s if self.spec.kind == "fixed_wing" else 0.0
+            if self._delay_until_s is None:
+                self._delay_until_s = st.t_s + max(float(it.param1), 0.0)
+            self._hold_here(dt_s)
+            if st.t_s >= self._delay_until_s:
+                self._finish_item(ev)
+        else:
+            self._waypoint_step(it, dt_s, ev)
+
+    def _finish_item(self, ev: MissionEvents) -> None:
+        last = self.current_seq >= len(self.items) - 1
+        self._advance(ev)
+        if last:
+            self._complete(ev)
+
+    def _make_target(self, it: MissionItem, accept_m: float) -> _Target:
+        x, y, alt = self.item_local(it)
+        st = self.state
+        return _Target(x, y, alt, st.x_m, st.y_m, accept_m, self.current_seq)
+
+    def _waypoint_step(self, it: MissionItem, dt_s: float, ev: MissionEvents) -> None:
+        st = self.state
+        if self._target is None or self._target.seq != self.current_seq:
+            prev = self._previous_point()
+            accept = float(it.param2) if it.param2 > 0 else self.spec.acceptance_radius_m
+            self._target = self._make_target(it, accept)
+            if prev is not None:
+                self._target.from_x_m, self._target.from_y_m = prev
+        tgt = self._target
+        hold_s = float(it.param1) if self.spec.kind != "fixed_wing" else 0.0
+        if self._loiter_started_s is not None:  # holding at the waypoint (multirotor / boat)
+            st.speed_m_s = 0.0
+            st.turn_rate_rad_s = 0.0
+            if st.t_s - self._loiter_started_s >= hold_s:
+                self._finish_item(ev)
+            return
+        st.speed_m_s = self.speed_setpoint_m_s
+        self._climb_to(tgt.alt_m, dt_s)
+        dist = math.hypot(tgt.x_m - st.x_m, tgt.y_m - st.y_m)
+        if self.spec.kind != "fixed_wing" and hold_s > 0:
+            # Vehicles that stop at a waypoint slow down to land exactly on it.
+            st.speed_m_s = min(st.speed_m_s, dist / dt_s)
+        if dist <= tgt.accept_m or self._passed(tgt):
+            if hold_s > 0:
+                self._loiter_started_s = st.t_s
+                return
+            self._finish_item(ev)
+            if not self.mission_complete:
+                self._mission_step_continue(dt_s, ev)
+            return
+        self._pursue_leg(tgt, dt_s)
+
+    def _mission_step_continue(self, dt_s: float, ev: MissionEvents) -> None:
+        """Steer towards the next target in the same step (no step wasted on a switch)."""
+        if self.current_seq < len(self.items) and self.items[self.current_seq].command == MAV_CMD_NAV_WAYPOINT:
+            nxt = self.items[self.current_seq]
+            accept = float(nxt.param2) if nxt.param2 > 0 else self.spec.acceptance_radius_m
+            prev = self._previous_point()
+            self._target = self._make_target(nxt, accept)
+            if prev is not None:
+                self._target.from_x_m, self._target.from_y_m = prev
+            st = self.state
+            if math.hypot(self._target.x_m - st.x_m, self._target.y_m - st.y_m) > accept:
+                self._pursue_leg(self._target, dt_s)
+
+    def _previous_point(self) -> tuple[float, float] | None:
+        """The position of the previous navigation item with coordinates (the start of the current leg)."""
+        k = self.current_seq - 1
+        while k >= self.first_seq:
+            it = self.items[k]
+            if it.command in NAV_COMMANDS and not (it.x == 0 and it.y == 0):
+                x, y, _ = self.item_local(it)
+                return x, y
+            k -= 1
+        return None
+
+    def _passed(self, tgt: _Target) -> bool:
+        st = self.state
+        lx, ly = tgt.x_m - tgt.from_x_m, tgt.y_m - tgt.from_y_m
+        leg = math.hypot(lx, ly)
+        if leg < 1e-6:
+            return False
+        return ((st.x_m - tgt.from_x_m) * lx + (st.y_m - tgt.from_y_m) * ly) / leg >= leg
+
+    def _takeoff_step(self, it: MissionItem, dt_s: float, ev: MissionEvents) -> None:
+        st = self.state
+        _, _, alt = self.item_local(it)
+        alt = max(alt, 1.0) if self.spec.kind == "multirotor" else alt
+        if self.spec.kind == "multirotor":
+            st.speed_m_s = 0.0
+            st.turn_rate_rad_s = 0.0
+        else:
+            st.speed_m_s = self.speed_setpoint_m_s
+            st.turn_rate_rad_s = 0.0
+        self._climb_to(alt, dt_s)
+        if self.spec.kind == "surface" or st.alt_m >= alt - 0.5:
+            self._finish_item(ev)
+
+    def _mission_land_step(self, it: MissionItem, dt_s: float, ev: MissionEvents) -> None:
+        st = self.state
+        if self._target is None or self._target.seq != self.current_seq:
+            prev = self._previous_point()
+            self._target = self._make_target(it, max(1.0, self.spec.acceptance_radius_m * 0.25))
+            if prev is not None:
+                self._target.from_x_m, self._target.from_y_m = prev
+        tgt = self._target
+        dist = math.hypot(tgt.x_m - st.x_m, tgt.y_m - st.y_m)
+        if self.spec.kind == "fixed_wing":
+            # Approach the landing point, then circle down over it.
+            st.speed_m_s = self.speed_setpoint_m_s
+            if dist > self.spec.loiter_radius_m * 1.5:
+                self._pursue_leg(tgt, dt_s)
+            else:
+                self._orbit(tgt.x_m, tgt.y_m, self.spec.loiter_radius_m, 1, dt_s)
+                self._climb_to(0.0, dt_s)
+            if st.alt_m <= 0.01 and self.airborne is False:
+                self._finish_item(ev)
+            if st.alt_m + st.climb_m_s * dt_s <= 0.01 and dist <= self.spec.loiter_radius_m * 1.5:
+                st.climb_m_s = -st.alt_m / dt_s
+                st.speed_m_s = 0.0
+                self.phase = FlightPhase.LANDED
+                self._finish_item(ev)
+                ev.landed = True
+            return
+        if dist > 0.5:
+            st.speed_m_s = min(self.speed_setpoint_m_s, dist / dt_s)
+            self._steer_to_heading(math.atan2(tgt.y_m - st.y_m, tgt.x_m - st.x_m), dt_s)
+            if self.spec.turn_radius_m <= 0 or self.spec.kind == "multirotor":
+                st.heading_rad = math.atan2(tgt.y_m - st.y_m, tgt.x_m - st.x_m)
+                st.turn_rate_rad_s = 0.0
+            st.climb_m_s = 0.0
+            return
+        st.speed_m_s = 0.0
+        st.turn_rate_rad_s = 0.0
+        self._climb_to(0.0, dt_s)
+        if st.alt_m + st.climb_m_s * dt_s <= 0.01:
+            st.climb_m_s = -st.alt_m / dt_s
+            self.phase = FlightPhase.LANDED
+            self._finish_item(ev)
+            ev.landed = True
+
+    def _mission_rtl_step(self, it: MissionItem, dt_s: float, ev: MissionEvents) -> None:
+        """RTL as a mission item: fly home; the item (and the mission) completes on arrival."""
+        st = self.state
+        d = math.hypot(st.x_m, st.y_m)
+        if d <= max(self.spec.acceptance_radius_m, st.speed_m_s * dt_s):
+            self._finish_item(ev)
+            self.phase = FlightPhase.RTL  # keep going home: land (multirotor), circle (plane), stop (boat)
+            return
+        st.speed_m_s = self.speed_setpoint_m_s
+        self._steer_to_heading(math.atan2(-st.y_m, -st.x_m), dt_s)
+        self._climb_to(max(self.spec.altitude_m, st.alt_m), dt_s)
+
+    def _loiter_step(self, it: MissionItem, dt_s: float, ev: MissionEvents) -> None:
+        st = self.state
+        cmd = it.command
+        if self._target is None or self._target.seq != self.current_seq:
+            prev = self._previous_point()
+            self._target = self._make_target(it, self.spec.acceptance_radius_m)
+            if prev is not None:
+                self._target.from_x_m, self._target.from_y_m = prev
+        tgt = self._target
+        radius_param = float(it.param2 if cmd == MAV_CMD_NAV_LOITER_TO_ALT else it.param3)
+        direction = -1 if radius_param < 0 else 1
+        if cmd == MAV_CMD_NAV_LOITER_TO_ALT:
+            direction = -1 if it.param2 < 0 else 1
+        radius = max(abs(radius_param), self.spec.loiter_radius_m if self.spec.kind == "fixed_wing" else 0.0)
+        st.speed_m_s = self.speed_setpoint_m_s
+        self._climb_to(tgt.alt_m, dt_s)
+        dist = math.hypot(tgt.x_m - st.x_m, tgt.y_m - st.y_m)
+        if self._loiter_started_s is None:
+            arrive = max(radius, tgt.accept_m) if self.spec.kind == "fixed_wing" else max(tgt.accept_m, 0.5)
+            if dist <= arrive or (self.spec.kind == "fixed_wing" and self._passed(tgt) and dist <= 2 * radius):
+                self._loiter_started_s = st.t_s
+                self._loiter_turned_rad = 0.0
+            else:
+                if self.spec.kind == "fixed_wing":
+                    self._pursue_leg(tgt, dt_s)
+                else:
+                    st.speed_m_s = min(st.speed_m_s, dist / dt_s)
+                    st.heading_rad = math.atan2(tgt.y_m - st.y_m, tgt.x_m - st.x_m)
+                    st.turn_rate_rad_s = 0.0
+                return
+        # Loitering.
+        if self.spec.kind == "fixed_wing" or radius > 0:
+            self._loiter_turned_rad += abs(self._orbit(tgt.x_m, tgt.y_m, max(radius, 1.0), direction, dt_s)) * dt_s
+        else:
+            st.speed_m_s = 0.0
+            st.turn_rate_rad_s = 0.0
+        done = False
+        if cmd == MAV_CMD_NAV_LOITER_TIME:
+            done = st.t_s - self._loiter_started_s >= float(it.param1)
+        elif cmd == MAV_CMD_NAV_LOITER_TURNS:
+            done = self._loiter_turned_rad >= 2 * math.pi * float(it.param1)
+        elif cmd == MAV_CMD_NAV_LOITER_TO_ALT:
+            done = abs(st.alt_m - tgt.alt_m) < 0.5
+        if done:
+            self._finish_item(ev)
+
+
+def _walk(pts: list[tuple[float, float]], s: float) -> tuple[float, float]:
+    """The point ``s`` metres along the polyline ``pts`` (clamped to its end)."""
+    for (ax, ay), (bx, by) in itertools.pairwise(pts):
+        seg = math.hypot(bx - ax, by - ay)
+        if s <= seg and seg > 0:
+            f = s / seg
+            return ax + f * (bx - ax), ay + f * (by - ay)
+        s -= seg
+    return pts[-1]
