@@ -167,6 +167,19 @@ class PlannerSettings:
     time_limit_s: float = 60.0
     solver: str = "cbc"
     keep_inside_area: bool = False
+    # TIC³ discretisation per vehicle (used when step_s is None): the largest curvature level is
+    # 1/max(ρ, planning_radius_factor·r_footprint); a step turns at most turn_per_step_rad at that level and
+    # lasts at most T_i/min_steps.
+    planning_radius_factor: float = 1.0
+    turn_per_step_rad: float = 1.5707963267948966
+    min_steps: int = 24
+    # a cell counts as seen when its centre is within r_footprint - cell_inset·r_cell (1 = the paper's rule)
+    cell_inset: float = 0.0
+    # objective weights: cost-to-go (area swept over covered ground to reach uncovered cells, x this);
+    # terminal cost weight (x sweep rate·step·ε, None = 1); allot regions to vehicles for the cost-to-go
+    cost_to_go: float = 1.0
+    terminal_weight: float | None = None
+    regions: bool = True
 
 
 @dataclass(frozen=True)
