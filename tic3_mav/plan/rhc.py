@@ -1,0 +1,581 @@
+"""The TIC³ receding-horizon planner (eq. 24): one integer program per stage over curvature sequences.
+
+At a stage every vehicle due for a decision enumerates its feasible curvature sequences over the horizon
+(:class:`~tic3_mav.plan.primitives.PrimitiveSet` steps between adjacent levels), pruning those that enter a
+no-fly zone, leave Ω (when ``keep_inside_area``), come within d_safe of a same-altitude vehicle's committed
+path, or can no longer reach the exit in time (terminal cost ∞, eqs. 25-26). One IP then picks a sequence per
+vehicle (binary x), with cell variables y ≤ Σ x over the sequences that see the cell, maximising the newly
+seen weight of Ω(k-1) minus the terminal costs and a cost-to-go; same-altitude sequence pairs closer than
+d_safe at a sampled time exclude each other (x_a + x_b ≤ 1). The first ``execute_steps`` steps are flown,
+Ω(k) is updated and the next stage begins. When no sequence keeps the exit reachable the vehicle flies its
+final approach: a Dubins route around the no-fly zones (:mod:`tic3_mav.plan.dubins`), lengthened so that it
+arrives within α_t of the exit time.
+
+Vehicles may have different step lengths (a slow ship and a fast aircraft): stages are events, and a stage's
+IP holds the vehicles whose step ends at that time. Cells only one vehicle's sequences can see enter that
+vehicle's sequence coefficients directly, so the IP has y variables only for contested cells (an exact
+reformulation); when no cell or conflict couples the deciding vehicles the IP separates and each vehicle's
+part is solved by enumeration (also exact).
+
+Beyond the paper's terms, the objective subtracts a cost-to-go (``planner.cost_to_go``): the area the vehicle
+would sweep uselessly while transiting from the end of a sequence to the nearest uncovered cells of the
+region it was allotted, so that it does not meander over covered ground (see :func:`allocate_regions`).
+
+Frame: local metres, seconds from mission start.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import pulp
+import shapely
+from numpy.typing import NDArray
+from shapely.geometry.base import BaseGeometry
+
+from tic3_mav.errors import PlanningError
+from tic3_mav.plan import dubins
+from tic3_mav.plan.grid import HexGrid, default_cell_radius_m, hex_grid
+from tic3_mav.plan.primitives import PrimitiveSet, Segment, concatenate, primitive_set, sample_segments
+from tic3_mav.plan.terminal import ExitTimer, exit_timer, terminal_cost
+from tic3_mav.plan.types import Plan, PlanStatus, Trajectory
+from tic3_mav.problem import PlannerSettings, Problem, Vehicle
+
+ProgressFn = Callable[[int, int, float, float], None]
+
+
+@dataclass(frozen=True, eq=False)
+class VehicleSetup:
+    """One vehicle's discretisation: primitives, horizon, sample times per step, lookups."""
+
+    vehicle: Vehicle
+    prims: PrimitiveSet
+    horizon: int
+    sample_tau_s: NDArray[np.float64]
+    seen_radius_m: float
+    timer: ExitTimer
+    sweep_rate_m2_s: float
+    terminal_weight_m2_s: float
+    clearance_m: float = 0.0
+
+
+def vehicle_setup(problem: Problem, v: Vehicle, grid: HexGrid) -> VehicleSetup:
+    """Per-vehicle primitives: a planning turn radius suited to the footprint, δ1/δ2 from it and the task.
+
+    With ``step_s`` unset, the largest curvature level turns the vehicle by ``turn_per_step`` over one step
+    and a step lasts at most T_i/``min_steps``; ``planning_radius_factor`` x footprint radius (but never
+    less than ρ) sets the largest level, so a half turn joins two adjacent sweeps.
+    """
+    s = problem.planner
+    R = v.footprint_radius_m
+    rho_p = max(v.turn_radius_m, s.planning_radius_factor * R)
+    if s.step_s:
+        step = float(s.step_s)
+    else:
+        step = min(s.turn_per_step_rad * rho_p / v.speed_m_s, v.task_s / s.min_steps)
+        # never a step shorter than the vehicle needs to turn at its own limit by that angle
+        step = max(step, s.turn_per_step_rad * v.turn_radius_m / v.speed_m_s)
+    trans = float(s.transition_s) if s.transition_s else 0.25 * step
+    trans = min(trans, 0.5 * step)
+    hold = step - trans
+    # levels: K(ρ_p); ρ_p never tighter than the vehicle can fly
+    prims = primitive_set(turn_radius_m=v.turn_radius_m, speed_m_s=v.speed_m_s, m=s.curvature_levels,
+                          hold_s=hold, transition_s=trans, planning_radius_m=rho_p)
+    spacing = min(grid.radius_m, 0.5 * R)
+    q = max(3, math.ceil(v.speed_m_s * step / spacing))
+    tau = step * np.arange(1, q + 1) / q
+    # the chords between samples may cut inside an arc by at most its sagitta: keep that much clear
+    chord = v.speed_m_s * step / q
+    clearance = chord * chord * float(np.max(np.abs(prims.levels_1_m))) / 8.0 + 1.0
+    margin = 3.0 * v.turn_radius_m
+    timer = exit_timer((v.exit.x_m, v.exit.y_m), [z.polygon for z in problem.no_fly], speed_m_s=v.speed_m_s,
+                       turn_radius_m=v.turn_radius_m, margin_m=margin)
+    rate = 2.0 * R * v.speed_m_s
+    tw = s.terminal_weight if s.terminal_weight is not None else 1.0
+    return VehicleSetup(v, prims, s.horizon_steps, tau, R - s.cell_inset * grid.radius_m, timer, rate,
+                        tw * rate * step * s.epsilon_s, clearance)
+
+
+@dataclass
+class _VState:
+    """Mutable per-vehicle state inside one planner run (never escapes :func:`plan_rhc`)."""
+
+    setup: VehicleSetup
+    x: float
+    y: float
+    th: float
+    t: float
+    level: int
+    segments: list[Segment] = field(default_factory=list)
+    final: Trajectory | None = None
+    done: bool = False
+    # committed samples (t, x, y) for separation checks of later decisions
+    ct: list[NDArray[np.float64]] = field(default_factory=list)
+    cx: list[NDArray[np.float64]] = field(default_factory=list)
+    cy: list[NDArray[np.float64]] = field(default_factory=list)
+
+    @property
+    def name(self) -> str:
+        return self.setup.vehicle.name
+
+    def committed(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        if not self.ct:
+            return np.array([self.t]), np.array([self.x]), np.array([self.y])
+        return np.concatenate(self.ct), np.concatenate(self.cx), np.concatenate(self.cy)
+
+
+@dataclass(frozen=True, eq=False)
+class _Tree:
+    """The feasible sequences of one vehicle at one stage: leaves with their cells, costs and samples."""
+
+    leaf_levels: NDArray[np.int64]  # (L, d) level index per step
+    leaf_cells: list[NDArray[np.int64]]  # cells newly seen along each leaf's sequence
+    leaf_cost: NDArray[np.float64]  # terminal cost + cost-to-go (m²)
+    leaf_t: NDArray[np.float64]  # (L, S) sample times
+    leaf_x: NDArray[np.float64]
+    leaf_y: NDArray[np.float64]
+    step_samples: int
+    depth: int
+
+
+class _Ctx:
+    """Read-only things every stage needs (built once per run)."""
+
+    def __init__(self, problem: Problem, grid: HexGrid, region: NDArray[np.int64] | None) -> None:
+        self.problem = problem
+        self.grid = grid
+        self.region = region
+        nf = [z.polygon for z in problem.no_fly]
+        self.no_fly = shapely.unary_union(nf) if nf else None
+        self.keep_inside = problem.planner.keep_inside_area
+        self._reach: dict[float, NDArray[np.bool_]] = {}
+        self._blockers: dict[float, tuple[BaseGeometry | None, BaseGeometry | None]] = {}
+
+    def blockers(self, clearance_m: float) -> tuple[BaseGeometry | None, BaseGeometry | None]:
+        """(no-fly grown by the clearance, Ω shrunk by it when paths must stay inside), prepared."""
+        if clearance_m not in self._blockers:
+            nf = self.no_fly.buffer(clearance_m) if self.no_fly is not None else None
+            ins = self.problem.area.buffer(-clearance_m) if self.keep_inside else None
+            for g in (nf, ins):
+                if g is not None:
+                    shapely.prepare(g)
+            self._blockers[clearance_m] = (nf, ins)
+        return self._blockers[clearance_m]
+
+    def reachable_for(self, st: _VState) -> NDArray[np.bool_]:
+        r = st.setup.seen_radius_m
+        if r not in self._reach:
+            self._reach[r] = self.reachable(r)
+        return self._reach[r]
+
+    def reachable(self, seen_radius_m: float) -> NDArray[np.bool_]:
+        """Cells a footprint of this radius can see from some allowed point (not deep inside a no-fly zone)."""
+        ok = np.ones(self.grid.n, dtype=bool)
+        if self.no_fly is not None:
+            pts = shapely.points(self.grid.xy_m)
+            deep = shapely.contains(self.no_fly, pts) & (shapely.distance(self.no_fly.boundary, pts) > seen_radius_m)
+            ok &= ~deep
+        return ok
+
+
+def _expand(ctx: _Ctx, st: _VState, seen: NDArray[np.bool_], others: list[_VState]) -> _Tree | None:
+    """Enumerate the feasible sequences of ``st`` over its horizon (depth shrinks when none reach it)."""
+    su = st.setup
+    prims = su.prims
+    v = su.vehicle
+    nlev = len(prims.levels_1_m)
+    q = len(su.sample_tau_s)
+    grid = ctx.grid
+    # nodes of the current depth (vectorised)
+    px, py, pth = np.array([st.x]), np.array([st.y]), np.array([st.th])
+    plev = np.array([st.level])
+    hist_lev = np.zeros((1, 0), dtype=np.int64)
+    hist_t = np.zeros((1, 0))
+    hist_x = np.zeros((1, 0))
+    hist_y = np.zeros((1, 0))
+    hist_cells: list[list[NDArray[np.int64]]] = [[]]
+    t0 = st.t
+    best: tuple | None = None
+    same_alt = [o for o in others if math.isclose(o.setup.vehicle.altitude_m, v.altitude_m, abs_tol=1e-6)]
+    for d in range(1, su.horizon + 1):
+        dl = np.array([-1, 0, 1])
+        par = np.repeat(np.arange(len(px)), 3)
+        clev = np.repeat(plev, 3) + np.tile(dl, len(px))
+        ok = (clev >= 0) & (clev < nlev)
+        par, clev = par[ok], clev[ok]
+        tau = np.broadcast_to(su.sample_tau_s, (len(par), q))
+        xs, ys, ths = prims.advance_step(px[par], py[par], pth[par], plev[par], clev, tau)
+        ts = t0 + (d - 1) * prims.step_s + tau
+        valid = np.ones(len(par), dtype=bool)
+        nf_block, inside = ctx.blockers(su.clearance_m)
+        if nf_block is not None or inside is not None:
+            coords = np.concatenate([np.stack([px[par], py[par]], -1)[:, None, :], np.stack([xs, ys], -1)], axis=1)
+            lines = shapely.linestrings(coords)
+            if nf_block is not None:
+                valid &= ~shapely.intersects(nf_block, lines)
+            if inside is not None:
+                valid &= shapely.contains(inside, lines)
+        ex, ey, eth = xs[:, -1], ys[:, -1], ths[:, -1]
+        t_end = t0 + d * prims.step_s
+        slack = v.exit.t_s - t_end - su.timer.min_time_s(ex, ey, eth)
+        valid &= slack >= 0
+        for o in same_alt:
+            ot, ox, oy = o.committed()
+            if ot[-1] < ts[0, 0]:
+                continue
+            oxi = np.interp(ts, ot, ox, left=np.nan, right=np.nan)
+            oyi = np.interp(ts, ot, oy, left=np.nan, right=np.nan)
+            dist = np.hypot(xs - oxi, ys - oyi)
+            close = np.nanmin(np.where(np.isnan(dist), np.inf, dist), axis=1) < ctx.problem.d_safe_m * 1.05
+            valid &= ~close
+        if not np.any(valid):
+            break
+        keep = np.nonzero(valid)[0]
+        par, clev = par[keep], clev[keep]
+        xs, ys, ths, ts, slack = xs[keep], ys[keep], ths[keep], ts[keep], slack[keep]
+        pi, ci = grid.seen_by_disk(xs.ravel(), ys.ravel(), su.seen_radius_m)
+        node = pi // q
+        m = ~seen[ci]
+        node, ci = node[m], ci[m]
+        order = np.argsort(node, kind="stable")
+        node, ci = node[order], ci[order]
+        bounds = np.searchsorted(node, np.arange(len(keep) + 1))
+        new_cells = [np.unique(ci[bounds[k]:bounds[k + 1]]) for k in range(len(keep))]
+        hist_cells = [[*hist_cells[p], new_cells[k]] for k, p in enumerate(par.tolist())]
+        hist_lev = np.concatenate([hist_lev[par], clev[:, None]], axis=1)
+        hist_t = np.concatenate([hist_t[par], ts], axis=1)
+        hist_x = np.concatenate([hist_x[par], xs], axis=1)
+        hist_y = np.concatenate([hist_y[par], ys], axis=1)
+        px, py, pth, plev = xs[:, -1], ys[:, -1], ths[:, -1], clev
+        best = (hist_lev, hist_cells, slack, hist_t, hist_x, hist_y, px, py, pth, d)
+    if best is None:
+        return None
+    hist_lev, hist_cells, slack, hist_t, hist_x, hist_y, px, py, pth, d = best
+    leaf_cells = [np.unique(np.concatenate(c)) if c else np.zeros(0, dtype=np.int64) for c in hist_cells]
+    s = ctx.problem.planner
+    cost = su.terminal_weight_m2_s * terminal_cost(slack, t_safe_s=s.t_safe_s, epsilon_s=s.epsilon_s)
+    if s.cost_to_go > 0:
+        cost = cost + s.cost_to_go * _cost_to_go(ctx, st, seen, px, py)
+    return _Tree(hist_lev, leaf_cells, cost, hist_t, hist_x, hist_y, q, d)
+
+
+def _cost_to_go(ctx: _Ctx, st: _VState, seen: NDArray[np.bool_], x: NDArray[np.float64],
+                y: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Area (m²) swept over covered ground while transiting from (x, y) to the nearest uncovered cell.
+
+    Uncovered cells of the vehicle's allotted region count; when its region is done, any uncovered cell.
+    """
+    grid = ctx.grid
+    su = st.setup
+    todo = ~seen & ctx.reachable_for(st)
+    if ctx.region is not None:
+        mine = todo & (ctx.region == _index_of(ctx, st))
+        if np.any(mine):
+            todo = mine
+    if not np.any(todo):
+        return np.zeros(len(x))
+    c = grid.xy_m[todo]
+    d2 = (x[:, None] - c[None, :, 0]) ** 2 + (y[:, None] - c[None, :, 1]) ** 2
+    dmin = np.sqrt(np.min(d2, axis=1))
+    return su.sweep_rate_m2_s / su.vehicle.speed_m_s * np.maximum(dmin - su.seen_radius_m, 0.0)
+
+
+def _index_of(ctx: _Ctx, st: _VState) -> int:
+    return [v.name for v in ctx.problem.vehicles].index(st.name)
+
+
+def _solve_stage(ctx: _Ctx, trees: list[_Tree], states: list[_VState], grid_w: NDArray[np.float64], *,
+                 time_limit_s: float, diag: dict) -> list[int]:
+    """Pick one leaf per deciding vehicle: the stage IP (exact; separates when nothing couples them)."""
+    n = len(trees)
+    # contested cells: seen by leaves of two or more vehicles
+    owner_sets = [np.unique(np.concatenate(t.leaf_cells)) if t.leaf_cells else np.zeros(0, np.int64) for t in trees]
+    if n > 1:
+        allc = np.concatenate(owner_sets)
+        uc, cnt = np.unique(allc, return_counts=True)
+        contested = uc[cnt > 1]
+    else:
+        contested = np.zeros(0, dtype=np.int64)
+    # conflicts between same-altitude deciding vehicles
+    conflicts: list[tuple[int, int, int, int]] = []
+    dsafe = ctx.problem.d_safe_m
+    for a in range(n):
+        for b in range(a + 1, n):
+            va, vb = states[a].setup.vehicle, states[b].setup.vehicle
+            if not math.isclose(va.altitude_m, vb.altitude_m, abs_tol=1e-6):
+                continue
+            ta, tb = trees[a], trees[b]
+            # compare at a's sample times (interpolating b)
+            lo = max(ta.leaf_t[0, 0], tb.leaf_t[0, 0])
+            hi = min(ta.leaf_t[0, -1], tb.leaf_t[0, -1])
+            if hi < lo:
+                continue
+            tt = ta.leaf_t[0][(ta.leaf_t[0] >= lo) & (ta.leaf_t[0] <= hi)]
+            ax = np.array([np.interp(tt, ta.leaf_t[i], ta.leaf_x[i]) for i in range(len(ta.leaf_t))])
+            ay = np.array([np.interp(tt, ta.leaf_t[i], ta.leaf_y[i]) for i in range(len(ta.leaf_t))])
+            bx = np.array([np.interp(tt, tb.leaf_t[j], tb.leaf_x[j]) for j in range(len(tb.leaf_t))])
+            by = np.array([np.interp(tt, tb.leaf_t[j], tb.leaf_y[j]) for j in range(len(tb.leaf_t))])
+            dmin = np.min(np.hypot(ax[:, None, :] - bx[None, :, :], ay[:, None, :] - by[None, :, :]), axis=2)
+            for i, j in zip(*np.nonzero(dmin < dsafe * 1.05), strict=True):
+                conflicts.append((a, int(i), b, int(j)))
+    cset = set(contested.tolist())
+    coef = []
+    for t in trees:
+        vals = np.empty(len(t.leaf_cells))
+        for i, cells in enumerate(t.leaf_cells):
+            own = cells[~np.isin(cells, contested)] if cset else cells
+            vals[i] = grid_w[own].sum() - t.leaf_cost[i]
+        coef.append(vals)
+    if len(contested) == 0 and not conflicts:
+        diag["separable_stages"] += 1
+        return [int(np.argmax(c)) for c in coef]
+    # the IP
+    scale = 1.0 / max(float(grid_w.max()), 1.0)
+    prob = pulp.LpProblem("tic3_stage", pulp.LpMaximize)
+    x = [[pulp.LpVariable(f"x_{a}_{i}", cat="Binary") for i in range(len(trees[a].leaf_cells))] for a in range(n)]
+    ys = {int(c): pulp.LpVariable(f"y_{int(c)}", lowBound=0, upBound=1) for c in contested}
+    seers: dict[int, list[pulp.LpVariable]] = {c: [] for c in ys}
+    for a in range(n):
+        for i, cells in enumerate(trees[a].leaf_cells):
+            for c in cells[np.isin(cells, contested)].tolist():
+                seers[c].append(x[a][i])
+    obj = pulp.lpSum(float(coef[a][i]) * scale * x[a][i] for a in range(n) for i in range(len(x[a])))
+    obj += pulp.lpSum(float(grid_w[c]) * scale * ys[c] for c in ys)
+    prob += obj
+    for a in range(n):
+        prob += pulp.lpSum(x[a]) == 1
+    for c, yv in ys.items():
+        prob += yv <= pulp.lpSum(seers[c])
+    for a, i, b, j in conflicts:
+        prob += x[a][i] + x[b][j] <= 1
+    solver_name = ctx.problem.planner.solver
+    t0 = time.perf_counter()
+    if solver_name == "highs":
+        solver = pulp.HiGHS(msg=False, timeLimit=time_limit_s)
+    else:
+        solver = pulp.PULP_CBC_CMD(msg=False, timeLimit=max(1, math.ceil(time_limit_s)))
+    prob.solve(solver)
+    dt = time.perf_counter() - t0
+    diag["ip_solves"] += 1
+    diag["ip_solve_s"].append(round(dt, 4))
+    diag["ip_sizes"].append({"binaries": sum(len(r) for r in x), "cells": len(ys), "conflicts": len(conflicts)})
+    pick = []
+    for a in range(n):
+        vals = [pulp.value(xv) or 0.0 for xv in x[a]]
+        k = int(np.argmax(vals))
+        if vals[k] < 0.5:  # no integer solution reported (time limit): fall back to the best own value
+            k = int(np.argmax(coef[a]))
+        pick.append(k)
+    return pick
+
+
+def _commit(st: _VState, tree: _Tree, leaf: int, steps: int, seen: NDArray[np.bool_], grid: HexGrid) -> None:
+    """Fly the first ``steps`` steps of the chosen leaf: append segments, move the state, mark cells seen."""
+    su = st.setup
+    prims = su.prims
+    q = tree.step_samples
+    k = min(steps, tree.depth)
+    lev = st.level
+    for j in range(k):
+        nl = int(tree.leaf_levels[leaf, j])
+        st.segments.extend(prims.step_segments(lev, nl))
+        lev = nl
+    xs = tree.leaf_x[leaf, : k * q]
+    ys = tree.leaf_y[leaf, : k * q]
+    ts = tree.leaf_t[leaf, : k * q]
+    # exact end pose: integrate the committed steps (samples of the tree are exact, the heading too)
+    end_pose = _end_pose(st, tree, leaf, k)
+    st.x, st.y, st.th = end_pose
+    st.t = st.t + k * prims.step_s
+    st.level = lev
+    st.ct.append(ts)
+    st.cx.append(xs)
+    st.cy.append(ys)
+    _, ci = grid.seen_by_disk(xs, ys, su.seen_radius_m)
+    seen[ci] = True
+
+
+def _end_pose(st: _VState, tree: _Tree, leaf: int, k: int) -> tuple[float, float, float]:
+    prims = st.setup.prims
+    x, y, th, lev = np.array([st.x]), np.array([st.y]), np.array([st.th]), st.level
+    for j in range(k):
+        nl = int(tree.leaf_levels[leaf, j])
+        xa, ya, tha = prims.advance_step(x, y, th, np.array([lev]), np.array([nl]), np.array([[prims.step_s]]))
+        x, y, th, lev = xa[:, 0], ya[:, 0], tha[:, 0], nl
+    return float(x[0]), float(y[0]), float(th[0])
+
+
+def _final_approach(ctx: _Ctx, st: _VState) -> None:
+    """Fly to the exit now: a Dubins route around the no-fly zones, lengthened to arrive on time."""
+    v = st.setup.vehicle
+    ex = v.exit
+    obstacles = [z.polygon for z in ctx.problem.no_fly]
+    pose = (st.x, st.y, st.th)
+    route = dubins.transit_route(pose, (ex.x_m, ex.y_m), v.turn_radius_m, obstacles, goal_heading=ex.heading_rad)
+    if route is None:
+        raise PlanningError(f"vehicle {v.name!r}: no route to its exit avoiding the no-fly zones from "
+                            f"({st.x:.0f}, {st.y:.0f}) m at t = {st.t:.0f} s")
+    try:
+        route = dubins.loiter_until(route, speed_m_s=v.speed_m_s, t0_s=st.t, due_t_s=ex.t_s,
+                                    tolerance_s=0.5 * ex.time_tolerance_s, radius_m=v.turn_radius_m,
+                                    obstacles=obstacles)
+    except ValueError as e:
+        raise PlanningError(f"vehicle {v.name!r}: cannot time its arrival at the exit ({e})") from e
+    dt = min(5.0, 0.2 * v.turn_radius_m / v.speed_m_s)
+    dt = max(dt, 2000.0 / v.speed_m_s) if route.max_abs_curvature_1_m == 0 else dt
+    st.final = dubins.route_to_trajectory(v.name, route, speed_m_s=v.speed_m_s, t0_s=st.t,
+                                          dt_s=max(dt, 0.5))
+    st.done = True
+
+
+def _trajectory(st: _VState) -> Trajectory:
+    v = st.setup.vehicle
+    e = v.entry
+    parts = []
+    if st.segments:
+        parts.append(sample_segments(v.name, e, v.speed_m_s, st.segments, max_spacing_m=2000.0))
+    if st.final is not None:
+        parts.append(st.final)
+    if not parts:
+        raise PlanningError(f"vehicle {v.name!r}: no trajectory")
+    tr = concatenate(parts) if len(parts) > 1 else parts[0]
+    return Trajectory(tr.vehicle, tr.t_s, tr.x_m, tr.y_m, np.unwrap(tr.heading_rad), tr.curvature_1_m)
+
+
+def allocate_regions(problem: Problem, grid: HexGrid, seen: NDArray[np.bool_]) -> NDArray[np.int64]:
+    """Allot each cell to a vehicle: capacity-weighted nearest to the vehicle's entry-exit corridor.
+
+    A vehicle's claim on a cell is its distance to the segment entry-exit divided by its sweep capacity
+    2rvT share (a multiplicatively weighted Voronoi split), so strong vehicles get large regions that
+    contain their own entry and exit.
+    """
+    cells = grid.xy_m
+    cap = np.array([v.sweep_capacity_m2 for v in problem.vehicles])
+    dist = []
+    for v in problem.vehicles:
+        ax, ay, bx, by = v.entry.x_m, v.entry.y_m, v.exit.x_m, v.exit.y_m
+        dx, dy = bx - ax, by - ay
+        L2 = max(dx * dx + dy * dy, 1e-9)
+        t = np.clip(((cells[:, 0] - ax) * dx + (cells[:, 1] - ay) * dy) / L2, 0, 1)
+        dist.append(np.hypot(cells[:, 0] - (ax + t * dx), cells[:, 1] - (ay + t * dy)))
+    D = np.array(dist)
+    w = np.sqrt(cap / cap.sum())
+    return np.argmin(D / w[:, None], axis=0).astype(np.int64)
+
+
+def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: BaseGeometry | None = None,
+             progress: ProgressFn | None = None) -> Plan:
+    """Run the TIC³ receding-horizon planner on ``problem`` (see the module docstring)."""
+    t_start = time.perf_counter()
+    s: PlannerSettings = problem.planner
+    budget = float(time_limit_s if time_limit_s is not None else s.time_limit_s)
+    if not problem.vehicles:
+        raise PlanningError("the problem has no vehicles to plan for")
+    r = default_cell_radius_m(problem)
+    grid = hex_grid(problem.area, r)
+    seen = np.zeros(grid.n, dtype=bool)
+    if covered is not None and not covered.is_empty:
+        seen |= grid.cells_in_geometry(covered)
+    region = allocate_regions(problem, grid, seen) if s.regions else None
+    ctx = _Ctx(problem, grid, region)
+    states = []
+    for v in problem.vehicles:
+        su = vehicle_setup(problem, v, grid)
+        _check_entry(ctx, v)
+        states.append(_VState(su, v.entry.x_m, v.entry.y_m, v.entry.heading_rad, v.entry.t_s, su.prims.m))
+    diag: dict = {"stages": 0, "ip_solves": 0, "separable_stages": 0, "ip_solve_s": [], "ip_sizes": [],
+                  "cell_radius_m": r, "cells": grid.n, "degraded": False,
+                  "vehicles": {st.name: {"step_s": st.setup.prims.step_s, "hold_s": st.setup.prims.hold_s,
+                                         "transition_s": st.setup.prims.transition_s,
+                                         "max_planning_curvature_1_m": float(st.setup.prims.levels_1_m[-1]),
+                                         "horizon_steps": st.setup.horizon} for st in states}}
+    total_w = float(grid.weight_m2.sum())
+    cov_t: list[float] = [0.0]
+    cov_f: list[float] = [float(grid.weight_m2[seen].sum()) / total_w]
+    n_est = sum(max(1, math.ceil(st.setup.vehicle.task_s / st.setup.prims.step_s)) for st in states)
+    stage = 0
+    while True:
+        active = [st for st in states if not st.done]
+        if not active:
+            break
+        t_now = min(st.t for st in active)
+        deciders = [st for st in active if st.t <= t_now + 1e-6]
+        elapsed = time.perf_counter() - t_start
+        late = elapsed > budget
+        if late and not diag["degraded"]:
+            diag["degraded"] = True
+            diag["degraded_at_stage"] = stage
+        trees: list[_Tree] = []
+        tstates: list[_VState] = []
+        for st in deciders:
+            others = [o for o in states if o is not st]
+            if late:
+                st.setup = _shorter(st.setup)
+            tree = _expand(ctx, st, seen, others)
+            if tree is None:
+                _final_approach(ctx, st)
+                _mark_final(st, seen, grid)
+                continue
+            trees.append(tree)
+            tstates.append(st)
+        if trees:
+            left = max(0.05, budget - (time.perf_counter() - t_start))
+            picks = _solve_stage(ctx, trees, tstates, grid.weight_m2, time_limit_s=min(left, max(1.0, 0.1 * budget)),
+                                 diag=diag)
+            for st, tree, k in zip(tstates, trees, picks, strict=True):
+                _commit(st, tree, k, s.execute_steps, seen, grid)
+        stage += 1
+        frac = float(grid.weight_m2[seen].sum()) / total_w
+        cov_t.append(t_now)
+        cov_f.append(frac)
+        if progress is not None:
+            progress(stage, max(n_est, stage), frac, budget - (time.perf_counter() - t_start))
+    diag["stages"] = stage
+    trajs = tuple(_trajectory(st) for st in states)
+    runtime = time.perf_counter() - t_start
+    status = PlanStatus.TIMEOUT if diag["degraded"] else PlanStatus.EXACT
+    diag["exit_error"] = {}
+    for tr in trajs:
+        ex = problem.vehicle(tr.vehicle).exit
+        d = math.hypot(tr.x_m[-1] - ex.x_m, tr.y_m[-1] - ex.y_m)
+        dt = tr.end_t_s - ex.t_s
+        diag["exit_error"][tr.vehicle] = {"distance_m": round(d, 1), "time_s": round(dt, 1)}
+        if d > ex.distance_tolerance_m or abs(dt) > ex.time_tolerance_s:
+            status = PlanStatus.APPROXIMATE
+    diag["planner_cell_coverage"] = cov_f[-1]
+    return Plan(method="tic3", status=status, trajectories=trajs, settings=s, runtime_s=runtime,
+                coverage_t_s=np.asarray(cov_t), coverage_fraction=np.asarray(cov_f), diagnostics=diag)
+
+
+def _shorter(su: VehicleSetup) -> VehicleSetup:
+    """The same vehicle with a one-step horizon (used once the time budget is spent)."""
+    if su.horizon == 1:
+        return su
+    return VehicleSetup(su.vehicle, su.prims, 1, su.sample_tau_s, su.seen_radius_m, su.timer, su.sweep_rate_m2_s,
+                        su.terminal_weight_m2_s)
+
+
+def _mark_final(st: _VState, seen: NDArray[np.bool_], grid: HexGrid) -> None:
+    if st.final is None:
+        return
+    tr = st.final
+    _, ci = grid.seen_by_disk(tr.x_m, tr.y_m, st.setup.seen_radius_m)
+    seen[ci] = True
+    st.ct.append(tr.t_s)
+    st.cx.append(tr.x_m)
+    st.cy.append(tr.y_m)
+
+
+def _check_entry(ctx: _Ctx, v: Vehicle) -> None:
+    if ctx.no_fly is not None and ctx.no_fly.buffer(-1e-6).contains(shapely.Point(v.entry.x_m, v.entry.y_m)):
+        raise PlanningError(f"vehicle {v.name!r}: its entry point lies inside a no-fly zone")
+    if v.exit.t_s <= v.entry.t_s:
+        raise PlanningError(f"vehicle {v.name!r}: exit time {v.exit.t_s:.0f} s is not after entry {v.entry.t_s:.0f} s")
+
+
+__all__ = ["VehicleSetup", "allocate_regions", "plan_rhc", "vehicle_setup"]
+
