@@ -101,6 +101,8 @@ def test_html_is_self_contained_and_has_the_table(rendered, report_input):
     for c in rendered.summary.evaluation.checks:
         assert f"<td>{c.name}</td>" in page
     assert "no basemap" in page
+    embedded = page.split('id="report-data">', 1)[1].split("</script>", 1)[0]
+    assert json.loads(embedded)["coverage_fraction"] == pytest.approx(rendered.summary.coverage_fraction)
     assert page.count("class=\"L-wp V-quad1 wpt\"") == len(waypoint_path(report_input.problem,
                                                                            report_input.missions[0]))
 

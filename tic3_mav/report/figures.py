@@ -13,6 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import to_rgb
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Patch, PathPatch
@@ -147,14 +148,19 @@ def coverage_map_png(inp: ReportInput, *, width_in: float = 10.0) -> bytes:
                 ls="-" if not inp.has_replay else (0, (4, 3)), alpha=1.0 if not inp.has_replay else 0.75, zorder=8)
     for tr in inp.flown:
         ax.plot(tr.x_m / 1e3, tr.y_m / 1e3, color=colours[tr.vehicle], lw=lw, zorder=9)
-    marker_size = 3.0
-    for m in inp.missions:
-        if m.vehicle not in colours:
-            continue
-        w = waypoint_path(p, m)
+    wps = [waypoint_path(p, m) for m in inp.missions if m.vehicle in colours]
+    n_wp = sum(len(w) for w in wps)
+    # Dense missions get smaller, solid dots so the path under them stays visible.
+    dense = n_wp > 400
+    for w in wps:
         if len(w):
-            ax.plot(w.x_m / 1e3, w.y_m / 1e3, ls="none", marker="o", ms=marker_size, mfc="white",
-                    mec=colours[m.vehicle], mew=0.9, zorder=10)
+            c = colours[w.vehicle]
+            if dense:
+                dark = tuple(0.5 * q for q in to_rgb(c))
+                ax.plot(w.x_m / 1e3, w.y_m / 1e3, ls="none", marker="o", ms=2.2, mfc=dark, mew=0, zorder=10)
+            else:
+                ax.plot(w.x_m / 1e3, w.y_m / 1e3, ls="none", marker="o", ms=3.0, mfc="white", mec=c, mew=0.9,
+                        zorder=10)
     planned_names = {tr.vehicle for tr in inp.plan.trajectories}
     placed: list[tuple[float, float]] = []
     near = 0.04 * max(span_x, span_y)
@@ -204,8 +210,8 @@ def coverage_map_png(inp: ReportInput, *, width_in: float = 10.0) -> bytes:
     handles.append(Line2D([], [], ls="none", marker="s", ms=10, mfc="white", mec="#777777", mew=2.2,
                           label="exit (dotted circle: α_d)"))
     if inp.missions:
-        handles.append(Line2D([], [], ls="none", marker="o", ms=5, mfc="white", mec="#555555",
-                              label="mission waypoints"))
+        handles.append(Line2D([], [], ls="none", marker="o", ms=3 if dense else 5, mfc="#333333" if dense else "white",
+                              mec="#555555", mew=0 if dense else 0.9, label="mission waypoints"))
     if inp.has_replay:
         handles.append(Line2D([], [], color="#555555", lw=1.1, ls=(0, (4, 3)), label="planned"))
         handles.append(Line2D([], [], color="#555555", lw=2.0, label="flown (replay)"))
@@ -213,7 +219,7 @@ def coverage_map_png(inp: ReportInput, *, width_in: float = 10.0) -> bytes:
     handles.append(Patch(facecolor=UNCOVERED_COLOUR, alpha=0.45, edgecolor="none",
                          label=f"not covered ({100 * (1 - cov):.1f} %)"))
     handles.append(Patch(facecolor="#F6C9C9", edgecolor=NO_FLY_COLOUR, hatch="///", label="no-fly zone"))
-    handles.append(Patch(facecolor="none", edgecolor=AREA_EDGE, lw=1.6, label=f"area Ω ({p.area_m2 / 1e6:,.3g} km²)"))
+    handles.append(Patch(facecolor="none", edgecolor=AREA_EDGE, lw=1.6, label=f"area Ω ({_fmt_area_km2(p.area_m2)})"))
     fig.legend(handles=handles, loc="upper left", bbox_to_anchor=(0.715, 0.92), fontsize=8.5, frameon=False)
     fig.text(0.715, 0.06, f"origin {p.frame.origin_lat_deg:.5f}°, {p.frame.origin_lon_deg:.5f}°\n"
              "local frame: x east, y north", fontsize=7.5, color="#555555")
@@ -231,6 +237,11 @@ def _scale_bar(fig: Figure, ax, length_km: float) -> None:  # type: ignore[no-un
     for xt in (left, left + frac):
         fig.add_artist(Line2D([xt, xt], [y - 0.008, y + 0.008], transform=fig.transFigure, color="black", lw=1))
     fig.text(left, y + 0.018, f"scale: {_fmt_km(length_km)}", fontsize=8.5)
+
+
+def _fmt_area_km2(m2: float) -> str:
+    km2 = m2 / 1e6
+    return f"{km2:,.0f} km²" if km2 >= 100 else f"{km2:.3g} km²"
 
 
 def _short_m(m: float) -> str:

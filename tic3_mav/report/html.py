@@ -64,27 +64,35 @@ def interactive_map_svg(inp: ReportInput) -> str:
     pad = 0.05 * max(w, h)
     vb = (minx / 1e3 - pad, -maxy / 1e3 - pad, w + 2 * pad, h + 2 * pad)
     tol = max(w, h) / 3000.0
+    # Sizes in screen pixels for a ~900 px wide map; the page's JS rescales them on zoom (no vector-effect,
+    # so viewers without JS or without non-scaling strokes draw the same picture).
+    unit = max(w, h) / 900.0
+    r_wp, r_mark, sq = 2.6 * unit, 6 * unit, 13 * unit
+
+    def sw(px: float) -> str:
+        return f'stroke-width="{px * unit:.5f}" data-sw="{px:g}"'
     el: list[str] = []
     el.append(f'<path class="L-area" d="{_svg_path_d(p.area, tol)}" fill="#f4f4f4" fill-rule="evenodd" '
-              f'stroke="#303030" stroke-width="1.6"><title>area Ω: {p.area_m2 / 1e6:,.3f} km²</title></path>')
+              f'stroke="#303030" {sw(1.6)}><title>area Ω: {p.area_m2 / 1e6:,.3f} km²</title></path>')
     for z in p.no_fly:
         el.append(f'<path class="L-nofly" d="{_svg_path_d(z.polygon, tol)}" fill="{NO_FLY_COLOUR}" fill-opacity="0.25" '
-                  f'fill-rule="evenodd" stroke="{NO_FLY_COLOUR}" stroke-width="1.4"><title>no-fly zone '
+                  f'fill-rule="evenodd" stroke="{NO_FLY_COLOUR}" {sw(1.4)}><title>no-fly zone '
                   f'{_esc(z.name)}: {z.polygon.area / 1e6:,.3f} km²</title></path>')
     tracks = inp.flown if inp.has_replay else inp.plan.trajectories
     for tr in tracks:
-        sw = swath(tr, p.vehicle(tr.vehicle).footprint_radius_m).intersection(p.area)
-        el.append(f'<path class="L-swath V-{_esc(tr.vehicle)}" d="{_svg_path_d(sw, tol)}" fill="{colours[tr.vehicle]}" '
+        seen = swath(tr, p.vehicle(tr.vehicle).footprint_radius_m).intersection(p.area)
+        el.append(f'<path class="L-swath V-{_esc(tr.vehicle)}" d="{_svg_path_d(seen, tol)}" '
+                  f'fill="{colours[tr.vehicle]}" '
                   f'fill-opacity="0.15" fill-rule="evenodd" stroke="none"><title>{_esc(tr.vehicle)} footprint swath'
                   f'</title></path>')
-    dash = ' stroke-dasharray="6 4"' if inp.has_replay else ""
+    dash = f' stroke-dasharray="{6 * unit:.5f} {4 * unit:.5f}" data-da="6 4"' if inp.has_replay else ""
     for tr in inp.plan.trajectories:
         el.append(f'<polyline class="L-planned V-{_esc(tr.vehicle)}" points="{_svg_polyline(tr, tol)}" fill="none" '
-                  f'stroke="{colours[tr.vehicle]}" stroke-width="1.8"{dash}>'
+                  f'stroke="{colours[tr.vehicle]}" {sw(1.8)}{dash}>'
                   f'<title>{_esc(tr.vehicle)} planned trajectory, {tr.length_m / 1e3:,.2f} km</title></polyline>')
     for tr in inp.flown:
         el.append(f'<polyline class="L-flown V-{_esc(tr.vehicle)}" points="{_svg_polyline(tr, tol)}" fill="none" '
-                  f'stroke="{colours.get(tr.vehicle, "grey")}" stroke-width="2.2"><title>{_esc(tr.vehicle)} flown track'
+                  f'stroke="{colours.get(tr.vehicle, "grey")}" {sw(2.2)}><title>{_esc(tr.vehicle)} flown track'
                   f'</title></polyline>')
     for m in inp.missions:
         if m.vehicle not in colours:
@@ -95,28 +103,29 @@ def interactive_map_svg(inp: ReportInput) -> str:
         c = colours[m.vehicle]
         pts = " ".join(f"{x / 1e3:.4f},{-y / 1e3:.4f}" for x, y in zip(wp.x_m, wp.y_m, strict=True))
         el.append(f'<polyline class="L-wp V-{_esc(m.vehicle)}" points="{pts}" fill="none" stroke="{c}" '
-                  f'stroke-width="1" stroke-opacity="0.9"/>')
+                  f'{sw(1)} stroke-opacity="0.9"/>')
         for s, cmd, x, y, la, lo in zip(wp.seq, wp.command, wp.x_m, wp.y_m, wp.lat_deg, wp.lon_deg, strict=True):
-            el.append(f'<circle class="L-wp V-{_esc(m.vehicle)} wpt" cx="{x / 1e3:.4f}" cy="{-y / 1e3:.4f}" r="1" '
-                      f'fill="white" stroke="{c}" stroke-width="1.2"><title>{_esc(m.vehicle)} #{s} '
+            el.append(f'<circle class="L-wp V-{_esc(m.vehicle)} wpt" cx="{x / 1e3:.4f}" cy="{-y / 1e3:.4f}" '
+                      f'r="{r_wp:.4f}" '
+                      f'fill="white" stroke="{c}" {sw(1.2)}><title>{_esc(m.vehicle)} #{s} '
                       f'{_CMD_NAMES.get(cmd, cmd)}  {la:.7f}°, {lo:.7f}°  (x {x / 1e3:,.3f} km, y {y / 1e3:,.3f} km)'
                       f'</title></circle>')
     for v in p.vehicles:
         if v.name not in colours or v.name not in {t.vehicle for t in inp.plan.trajectories}:
             continue
         c = colours[v.name]
+        ex, ey = v.exit.x_m / 1e3, -v.exit.y_m / 1e3
+        el.append(f'<rect class="L-ends V-{_esc(v.name)} sq" data-cx="{ex:.4f}" data-cy="{ey:.4f}" '
+                  f'x="{ex - sq / 2:.4f}" y="{ey - sq / 2:.4f}" width="{sq:.4f}" height="{sq:.4f}" fill="white" '
+                  f'stroke="{c}" {sw(2.5)}><title>{_esc(v.name)} exit at t = {v.exit.t_s:g} s '
+                  f'(α_d {v.exit.distance_tolerance_m:g} m)</title></rect>')
         el.append(f'<circle class="L-ends V-{_esc(v.name)} mark" cx="{v.entry.x_m / 1e3:.4f}" '
-                  f'cy="{-v.entry.y_m / 1e3:.4f}" '
-                  f'r="3" fill="{c}" stroke="black" stroke-width="1"><title>{_esc(v.name)} entry at '
-                  f't = {v.entry.t_s:g} s</title></circle>')
-        el.append(f'<rect class="L-ends V-{_esc(v.name)} mark sq" x="{v.exit.x_m / 1e3:.4f}" '
-                  f'y="{-v.exit.y_m / 1e3:.4f}" '
-                  f'width="6" height="6" fill="{c}" stroke="black" stroke-width="1"><title>{_esc(v.name)} exit at '
-                  f't = {v.exit.t_s:g} s (α_d {v.exit.distance_tolerance_m:g} m)</title></rect>')
+                  f'cy="{-v.entry.y_m / 1e3:.4f}" r="{r_mark:.4f}" fill="{c}" stroke="black" {sw(1)}>'
+                  f'<title>{_esc(v.name)} entry at t = {v.entry.t_s:g} s</title></circle>')
     body = "\n".join(el)
     return (f'<svg id="map" viewBox="{vb[0]:.4f} {vb[1]:.4f} {vb[2]:.4f} {vb[3]:.4f}" '
             f'preserveAspectRatio="xMidYMid meet" data-vb="{vb[0]:.4f} {vb[1]:.4f} {vb[2]:.4f} {vb[3]:.4f}">'
-            f'<style>path,polyline,circle,rect{{vector-effect:non-scaling-stroke}}</style>\n{body}\n</svg>')
+            f'\n{body}\n</svg>')
 
 
 _CSS = """
@@ -140,11 +149,14 @@ _JS = r"""
   const home=svg.dataset.vb.split(' ').map(Number); let vb=home.slice();
   const readout=document.getElementById('readout');
   function apply(){ svg.setAttribute('viewBox',vb.join(' '));
-    const px=vb[2]/Math.max(svg.clientWidth,1);
-    svg.querySelectorAll('circle.wpt').forEach(c=>c.setAttribute('r',(2.6*px).toFixed(5)));
-    svg.querySelectorAll('circle.mark').forEach(c=>c.setAttribute('r',(6*px).toFixed(5)));
-    svg.querySelectorAll('rect.sq').forEach(r=>{ const s=11*px; if(!r.dataset.cx){r.dataset.cx=r.getAttribute('x');
-      r.dataset.cy=r.getAttribute('y');} r.setAttribute('x',(+r.dataset.cx-s/2).toFixed(5));
+    const r=svg.getBoundingClientRect();
+    const px=Math.max(vb[2]/Math.max(r.width,1),vb[3]/Math.max(r.height,1));
+    svg.querySelectorAll('[data-da]').forEach(e=>e.setAttribute('stroke-dasharray',
+      e.dataset.da.split(' ').map(v=>(+v*px).toFixed(6)).join(' ')));
+    svg.querySelectorAll('[data-sw]').forEach(e=>e.setAttribute('stroke-width',(+e.dataset.sw*px).toFixed(6)));
+    svg.querySelectorAll('circle.wpt').forEach(c=>c.setAttribute('r',(2.6*px).toFixed(6)));
+    svg.querySelectorAll('circle.mark').forEach(c=>c.setAttribute('r',(6*px).toFixed(6)));
+    svg.querySelectorAll('rect.sq').forEach(r=>{ const s=13*px; r.setAttribute('x',(+r.dataset.cx-s/2).toFixed(5));
       r.setAttribute('y',(+r.dataset.cy-s/2).toFixed(5)); r.setAttribute('width',s.toFixed(5));
       r.setAttribute('height',s.toFixed(5)); }); }
   function toMap(ev){ const r=svg.getBoundingClientRect(); const s=Math.max(vb[2]/r.width,vb[3]/r.height);
@@ -212,7 +224,7 @@ def render_html(inp: ReportInput, summary: Summary, *, map_png: bytes | None = N
     if time_png is not None:
         pics += "<h2>Coverage over time</h2>" + _img(time_png, "coverage over time")
     fr = p.frame
-    data = json.dumps({"name": inp.name, "coverage_fraction": summary.coverage_fraction})
+    data = json.dumps(summary.to_dict(), default=float).replace("</", "<\\/")
     replay_note = (f"<p class=\"muted\">Flown tracks from {_esc(inp.replay_source)}.</p>" if inp.has_replay else
                    "<p class=\"muted\">No replay in this folder (run <code>tic3 simulate</code> to add flown tracks)."
                    "</p>")
@@ -237,7 +249,7 @@ in the local frame (x east, y north) around the origin {fr.origin_lat_deg:.6f}°
 <div id="controls">{controls} <button id="reset" type="button">reset view</button></div>
 <div id="mapbox">{interactive_map_svg(inp)}<div id="readout"></div></div>
 {pics}
-<script type="application/json" id="report-data">{_esc(data)}</script>
+<script type="application/json" id="report-data">{data}</script>
 <script>{_JS}</script>
 </body></html>
 """
