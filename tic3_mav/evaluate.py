@@ -24,6 +24,8 @@ from tic3_mav.problem import Problem
 #: Segments per quarter circle when buffering paths by footprint disks: the polygon approximation
 #: under-estimates a disk's area by < 0.05 % at 32.
 BUFFER_QUAD_SEGS = 32
+#: Points per piece when buffering a path (pieces share their end points, so the union is exact).
+SWATH_CHUNK = 64
 
 
 @dataclass(frozen=True)
@@ -70,8 +72,15 @@ def swath(trajectory: Trajectory, radius_m: float) -> BaseGeometry:
     xy = trajectory.xy
     keep = np.concatenate([[True], np.any(np.abs(np.diff(xy, axis=0)) > 1e-9, axis=1)])
     xy = xy[keep]
-    geom: BaseGeometry = Point(xy[0]) if len(xy) < 2 else LineString(xy)
-    return geom.buffer(radius_m, quad_segs=BUFFER_QUAD_SEGS)
+    if len(xy) < 2:
+        return Point(xy[0]).buffer(radius_m, quad_segs=BUFFER_QUAD_SEGS)
+    if len(xy) <= SWATH_CHUNK:
+        return LineString(xy).buffer(radius_m, quad_segs=BUFFER_QUAD_SEGS)
+    # Buffering a long self-overlapping line (loiter circles, lanes crossing) in one piece is very slow in
+    # GEOS (tens of seconds); the union of buffered overlapping chunks is the same set, in milliseconds.
+    step = SWATH_CHUNK - 1
+    chunks = [LineString(xy[i:i + SWATH_CHUNK]) for i in range(0, len(xy) - 1, step)]
+    return unary_union(shapely.buffer(chunks, radius_m, quad_segs=BUFFER_QUAD_SEGS))
 
 
 def covered_geometry(problem: Problem, trajectories: Sequence[Trajectory], *, until_t_s: float | None = None,
