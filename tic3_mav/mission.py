@@ -2,13 +2,21 @@
 
 Frame: WGS84. ``MissionItem.x``/``y`` are latitude/longitude in 1e-7 degrees (MISSION_ITEM_INT
 semantics) for global frames; ``z`` is metres in the item's frame sense (relative to home for
-MAV_FRAME_GLOBAL_RELATIVE_ALT). Nothing here knows the local planning frame.
+MAV_FRAME_GLOBAL_RELATIVE_ALT). Only :func:`to_mission` and :func:`fence_for_problem` take local-frame
+input (waypoints in metres) and convert it through the scenario's LocalFrame.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from tic3_mav.geo import LocalFrame
+    from tic3_mav.problem import Problem, Vehicle
+    from tic3_mav.waypoints import Waypoints
 
 # MAVLink numbers used across tic3-mav (common.xml). Named here once so no module repeats magic numbers.
 MAV_FRAME_GLOBAL = 0
@@ -26,6 +34,7 @@ MAV_CMD_DO_CHANGE_SPEED = 178
 MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION = 5001
 MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION = 5002
 MAV_CMD_NAV_RALLY_POINT = 5100
+MAV_CMD_NAV_LOITER_TO_ALT = 31
 
 MAV_MISSION_TYPE_MISSION = 0
 MAV_MISSION_TYPE_FENCE = 1
@@ -191,3 +200,153 @@ def fence_from_items(items: tuple[MissionItem, ...] | list[MissionItem]) -> tupl
         polys.append(FencePolygon(it.command == MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, verts))
         i += n
     return tuple(polys)
+
+
+# ------------------------------------------------------------------------------------- building missions
+
+#: MAV_FRAME for each ``[mission] altitude_frame`` of a scenario.
+MAV_FRAME_FOR_ALTITUDE = {"relative": MAV_FRAME_GLOBAL_RELATIVE_ALT, "amsl": MAV_FRAME_GLOBAL,
+                          "terrain": MAV_FRAME_GLOBAL_TERRAIN_ALT}
+#: Seconds of flight at cruise speed used for a waypoint's acceptance radius, per vehicle kind.
+ACCEPTANCE_S = {"fixed_wing": 2.0, "multirotor": 1.0, "surface": 2.0}
+#: DO_CHANGE_SPEED param1 per kind: 0 airspeed (aircraft fly air-relative), 1 groundspeed.
+SPEED_TYPE = {"fixed_wing": 0.0, "multirotor": 1.0, "surface": 1.0}
+
+
+def fence_for_problem(problem: Problem) -> tuple[FencePolygon, ...]:
+    """The geofence of a problem in WGS84: Ω's exterior as inclusion, its holes and every no-fly zone as
+    exclusion polygons (rings not closed, in the frame's order)."""
+    frame = problem.frame
+    out: list[FencePolygon] = []
+
+    def ring(coords: object) -> tuple[tuple[float, float], ...]:
+        xy = list(coords)[:-1]  # type: ignore[call-overload]
+        lat, lon = frame.to_wgs84([p[0] for p in xy], [p[1] for p in xy])
+        return tuple((float(a), float(b)) for a, b in zip(lat, lon, strict=True))
+
+    out.append(FencePolygon(True, ring(problem.area.exterior.coords)))
+    out.extend(FencePolygon(False, ring(h.coords)) for h in problem.area.interiors)
+    for z in problem.no_fly:
+        polys = list(getattr(z.polygon, "geoms", [z.polygon]))
+        for p in polys:
+            out.append(FencePolygon(False, ring(p.exterior.coords)))
+    return tuple(out)
+
+
+def acceptance_radius_m(vehicle: Vehicle) -> float:
+    """Acceptance radius suited to a vehicle: a couple of seconds of flight at cruise speed, and for aircraft
+    at least 10 % of the turn radius (they cannot tighten a turn to hit a point)."""
+    r = ACCEPTANCE_S[vehicle.kind.value] * vehicle.speed_m_s
+    if vehicle.kind.value == "fixed_wing":
+        r = max(r, 0.1 * vehicle.turn_radius_m)
+    return float(max(round(r, 1), 0.5))
+
+
+def waypoint_acceptance_m(base_m: float, leg_lengths_m: Sequence[float]) -> list[float]:
+    """Per-waypoint acceptance radius: ``base_m``, but at most 45 % of the shorter adjacent leg so that no
+    waypoint's circle swallows its neighbour (at least 0.5 m)."""
+    legs = [float(x) for x in leg_lengths_m]
+    n = len(legs) + 1
+    out = []
+    for i in range(n):
+        adj = [legs[j] for j in (i - 1, i) if 0 <= j < len(legs) and legs[j] > 1e-6]
+        r = min([base_m] + [0.45 * a for a in adj])
+        out.append(float(max(round(r, 1), 0.5)))
+    return out
+
+
+def to_mission(waypoints: Waypoints, vehicle: Vehicle, frame: LocalFrame, *, firmware: str = "ardupilot",
+               altitude_frame: str = "relative", home_latlon: tuple[float, float] | None = None,
+               fence: Sequence[FencePolygon] = (), rally: Sequence[RallyPoint] = (),
+               include_home: bool | None = None, acceptance_m: float | None = None,
+               early_threshold_s: float | None = None) -> Mission:
+    """The MAVLink mission that flies ``waypoints`` (local metres) with ``vehicle``, geo-referenced by ``frame``.
+
+    Items per kind: fixed_wing: entry NAV_WAYPOINT, DO_CHANGE_SPEED (airspeed), NAV_WAYPOINT legs, then
+    NAV_LOITER_TIME at the exit when the waypoint path arrives early (by more than the exit's time
+    tolerance, or ``early_threshold_s``); multirotor: NAV_TAKEOFF at the entry, DO_CHANGE_SPEED, legs, a hold
+    at the exit when early, then NAV_LAND; surface: DO_CHANGE_SPEED and legs at altitude 0. ``end_action``
+    adds RTL / NAV_LOITER_UNLIM / NAV_LAND after the exit. Home is seq 0 (frame GLOBAL, AMSL) for ArduPilot;
+    ``include_home=False`` (the default for PX4) leaves it out. Exactly one item has current = 1 (the first
+    after home), autocontinue is 1 everywhere, seq is contiguous from 0.
+    """
+    if firmware not in MAV_AUTOPILOT_FOR_FIRMWARE:
+        raise ValueError(f"unknown firmware {firmware!r} (ardupilot or px4)")
+    if altitude_frame not in MAV_FRAME_FOR_ALTITUDE:
+        raise ValueError(f"unknown altitude frame {altitude_frame!r} (relative, amsl or terrain)")
+    if include_home is None:
+        include_home = firmware == "ardupilot"
+    kind = vehicle.kind.value
+    lat, lon = frame.to_wgs84(waypoints.x_m, waypoints.y_m)
+    ground_amsl_m = frame.origin_alt_amsl_m
+    home_lat, home_lon = (float(lat[0]), float(lon[0])) if home_latlon is None else home_latlon
+    alt_rel = 0.0 if kind == "surface" else float(vehicle.altitude_m)
+    fr = MAV_FRAME_FOR_ALTITUDE[altitude_frame]
+    z = alt_rel + (ground_amsl_m if fr == MAV_FRAME_GLOBAL else 0.0)
+    base_acc = acceptance_m if acceptance_m is not None else acceptance_radius_m(vehicle)
+    acc = waypoint_acceptance_m(base_acc, list(waypoints.leg_lengths_m))
+    nan = math.nan
+
+    rows: list[tuple[int, int, float, float, float, float, int, int, float]] = []
+
+    def nav(cmd: int, p1: float, p2: float, p3: float, p4: float, la: float, lo: float, zz: float, f: int = fr) -> None:
+        rows.append((f, cmd, p1, p2, p3, p4, deg_to_e7(la), deg_to_e7(lo), zz))
+
+    def do(cmd: int, p1: float, p2: float, p3: float, p4: float) -> None:
+        rows.append((MAV_FRAME_MISSION, cmd, p1, p2, p3, p4, 0, 0, 0.0))
+
+    # Arrival estimate along the straight legs at cruise speed; wait at the exit when early.
+    t_arrive = vehicle.entry.t_s + waypoints.length_m / vehicle.speed_m_s
+    wait_s = vehicle.exit.t_s - t_arrive
+    threshold = vehicle.exit.time_tolerance_s if early_threshold_s is None else early_threshold_s
+    early = wait_s > max(threshold, 1.0)
+    speed = float(vehicle.speed_m_s)
+    n = waypoints.count
+    if kind == "fixed_wing":
+        nav(MAV_CMD_NAV_WAYPOINT, 0.0, acc[0], 0.0, nan, lat[0], lon[0], z)
+        do(MAV_CMD_DO_CHANGE_SPEED, SPEED_TYPE[kind], speed, -1.0, 0.0)
+        for i in range(1, n):
+            nav(MAV_CMD_NAV_WAYPOINT, 0.0, acc[i], 0.0, nan, lat[i], lon[i], z)
+        if early:
+            # param3 > 0: clockwise loiter (ArduPilot/PX4 convention) on the turn radius.
+            nav(MAV_CMD_NAV_LOITER_TIME, round(wait_s, 1), 0.0, float(vehicle.turn_radius_m), 0.0,
+                lat[-1], lon[-1], z)
+    elif kind == "multirotor":
+        nav(MAV_CMD_NAV_TAKEOFF, 0.0, 0.0, 0.0, nan, lat[0], lon[0], z)
+        do(MAV_CMD_DO_CHANGE_SPEED, SPEED_TYPE[kind], speed, -1.0, 0.0)
+        for i in range(1, n):
+            hold = round(wait_s, 1) if (early and i == n - 1) else 0.0
+            nav(MAV_CMD_NAV_WAYPOINT, hold, acc[i], 0.0, nan, lat[i], lon[i], z)
+    else:
+        do(MAV_CMD_DO_CHANGE_SPEED, SPEED_TYPE[kind], speed, -1.0, 0.0)
+        for i in range(n):
+            hold = round(wait_s, 1) if (early and i == n - 1) else 0.0
+            nav(MAV_CMD_NAV_WAYPOINT, hold, acc[i], 0.0, nan, lat[i], lon[i], z)
+
+    end = vehicle.end_action
+    if end == "rtl":
+        do(MAV_CMD_NAV_RETURN_TO_LAUNCH, 0.0, 0.0, 0.0, 0.0)
+    elif end == "land":
+        nav(MAV_CMD_NAV_LAND, 0.0, 0.0, 0.0, nan, lat[-1], lon[-1], 0.0)
+    elif end == "loiter":
+        radius = float(vehicle.turn_radius_m) if kind == "fixed_wing" else 0.0
+        nav(MAV_CMD_NAV_LOITER_UNLIM, 0.0, 0.0, radius, nan, lat[-1], lon[-1], z)
+
+    home_alt = ground_amsl_m
+    items: list[MissionItem] = []
+    if include_home:
+        items.append(MissionItem(0, MAV_FRAME_GLOBAL, MAV_CMD_NAV_WAYPOINT, 0, 1, 0.0, 0.0, 0.0, 0.0,
+                                 deg_to_e7(home_lat), deg_to_e7(home_lon), home_alt))
+    first = len(items)
+    for f, cmd, p1, p2, p3, p4, x, y, zz in rows:
+        seq = len(items)
+        items.append(MissionItem(seq, f, cmd, 1 if seq == first else 0, 1, p1, p2, p3, p4, x, y, zz))
+    return Mission(
+        vehicle=vehicle.name, sysid=vehicle.sysid, kind=kind, firmware=firmware,
+        home_lat_deg=home_lat, home_lon_deg=home_lon, home_alt_amsl_m=home_alt,
+        cruise_speed_m_s=speed, items=tuple(items), fence=tuple(fence), rally=tuple(rally),
+        hover_speed_m_s=speed if kind == "multirotor" else 5.0, altitude_m=alt_rel,
+        extras={"acceptance_radius_m": base_acc, "waypoints": n, "arrival_t_s": float(t_arrive),
+                "wait_at_exit_s": float(max(wait_s, 0.0)) if early else 0.0, "altitude_frame": altitude_frame,
+                "has_home_item": include_home},
+    )
