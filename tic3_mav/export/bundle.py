@@ -1,0 +1,131 @@
+"""The export stage: a Plan plus its Problem -> waypoints, missions and the waypoint-path evaluation.
+
+``prepare_export(problem, plan, evaluation, *, firmware, tolerance_m) -> PlanExport`` is pure (no I/O);
+the file writers in this package and :mod:`tic3_mav.export.folder` consume its result.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from tic3_mav.evaluate import Evaluation, evaluate
+from tic3_mav.mission import Mission, fence_for_problem, to_mission
+from tic3_mav.plan.types import Plan, Trajectory
+from tic3_mav.problem import Problem, Vehicle
+from tic3_mav.waypoints import Waypoints, default_tolerance_m, to_waypoints
+
+
+@dataclass(frozen=True, eq=False)
+class VehicleExport:
+    """One vehicle's planned trajectory, its waypoints and its mission."""
+
+    vehicle: Vehicle
+    trajectory: Trajectory
+    waypoints: Waypoints
+    mission: Mission
+
+    @property
+    def name(self) -> str:
+        return self.vehicle.name
+
+    def exit_error(self) -> dict[str, float]:
+        """Distance (m) and time (s, + = late) of the trajectory's end from the exit state, and the waypoint
+        path's estimated arrival time error (flying the legs at cruise speed, including any wait)."""
+        v, tr = self.vehicle, self.trajectory
+        d = math.hypot(tr.x_m[-1] - v.exit.x_m, tr.y_m[-1] - v.exit.y_m)
+        dw = math.hypot(self.waypoints.x_m[-1] - v.exit.x_m, self.waypoints.y_m[-1] - v.exit.y_m)
+        t_arrive = float(self.mission.extras.get("arrival_t_s", math.nan)) + float(
+            self.mission.extras.get("wait_at_exit_s", 0.0))
+        return {"trajectory_distance_m": d, "trajectory_time_s": tr.end_t_s - v.exit.t_s,
+                "waypoints_distance_m": dw, "waypoints_time_s": t_arrive - v.exit.t_s}
+
+
+@dataclass(frozen=True, eq=False)
+class PlanExport:
+    """Everything the plan folder is written from."""
+
+    problem: Problem
+    plan: Plan
+    evaluation: Evaluation
+    waypoint_evaluation: Evaluation
+    vehicles: tuple[VehicleExport, ...]
+    firmware: str
+    altitude_frame: str
+    tolerance_m: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def missions(self) -> list[Mission]:
+        return [v.mission for v in self.vehicles]
+
+    def vehicle(self, name: str) -> VehicleExport:
+        for v in self.vehicles:
+            if v.name == name:
+                return v
+        raise KeyError(name)
+
+    @property
+    def coverage_gap_points(self) -> float:
+        """Trajectory coverage minus waypoint-path coverage, in percentage points."""
+        return 100.0 * (self.evaluation.coverage_fraction - self.waypoint_evaluation.coverage_fraction)
+
+    def waypoint_no_fly_ok(self) -> bool:
+        return self.waypoint_evaluation.check("no_fly").ok
+
+    def vehicle_rows(self) -> list[dict[str, Any]]:
+        """Per-vehicle figures for tables and summary.json."""
+        rows = []
+        for ve in self.vehicles:
+            v, tr, wp = ve.vehicle, ve.trajectory, ve.waypoints
+            rows.append({
+                "vehicle": v.name, "type": v.kind.value, "sysid": v.sysid,
+                "waypoints": wp.count, "mission_items": len(ve.mission.items),
+                "tolerance_m": wp.tolerance_m, "max_deviation_m": wp.max_deviation_m,
+                "no_fly_splits": wp.no_fly_splits,
+                "acceptance_radius_m": ve.mission.extras.get("acceptance_radius_m"),
+                "trajectory_length_m": tr.length_m, "waypoint_path_length_m": wp.length_m,
+                "flight_time_s": tr.duration_s,
+                "waypoint_flight_time_s": wp.length_m / v.speed_m_s
+                + float(ve.mission.extras.get("wait_at_exit_s", 0.0)),
+                "wait_at_exit_s": ve.mission.extras.get("wait_at_exit_s", 0.0),
+                "coverage_trajectory": self.evaluation.per_vehicle_fraction.get(v.name),
+                "coverage_waypoints": self.waypoint_evaluation.per_vehicle_fraction.get(v.name),
+                "exit_error": ve.exit_error(),
+            })
+        return rows
+
+
+def vehicle_tolerance_m(problem: Problem, vehicle: Vehicle, tolerance_m: float | None = None) -> float:
+    """The cross-track tolerance for one vehicle: the argument, else the scenario's ``[mission]
+    waypoint_tolerance``, else 2 % of the footprint radius."""
+    if tolerance_m is not None:
+        return float(tolerance_m)
+    if problem.mission.waypoint_tolerance_m is not None:
+        return float(problem.mission.waypoint_tolerance_m)
+    return default_tolerance_m(vehicle.footprint_radius_m)
+
+
+def prepare_export(problem: Problem, plan: Plan, evaluation: Evaluation | None = None, *,
+                   firmware: str | None = None, tolerance_m: float | None = None,
+                   include_home: bool | None = None) -> PlanExport:
+    """Waypoints (no leg through a no-fly zone), one mission per vehicle with the problem's geofence, and
+    the exact evaluation of the waypoint paths. ``firmware`` defaults to the scenario's ``[mission]``."""
+    fw = firmware or problem.mission.firmware
+    alt_frame = problem.mission.altitude_frame
+    fence = fence_for_problem(problem)
+    no_fly = [z.polygon for z in problem.no_fly]
+    if evaluation is None:
+        evaluation = evaluate(problem, plan.trajectories)
+    out: list[VehicleExport] = []
+    tols: dict[str, float] = {}
+    for tr in plan.trajectories:
+        v = problem.vehicle(tr.vehicle)
+        tol = vehicle_tolerance_m(problem, v, tolerance_m)
+        tols[v.name] = tol
+        wp = to_waypoints(tr, tolerance_m=tol, no_fly=no_fly)
+        mission = to_mission(wp, v, problem.frame, firmware=fw, altitude_frame=alt_frame, fence=fence,
+                             include_home=include_home)
+        out.append(VehicleExport(v, tr, wp, mission))
+    wp_eval = evaluate(problem, [ve.waypoints.as_trajectory() for ve in out], check_curvature=False)
+    return PlanExport(problem, plan, evaluation, wp_eval, tuple(out), fw, alt_frame, tols)

@@ -1,0 +1,259 @@
+"""The plan folder ``tic3 plan --out DIR`` writes, and the readers that take it back.
+
+DIR/<vehicle>.plan, DIR/<vehicle>.waypoints, DIR/plan.geojson, DIR/summary.json, DIR/plan.json
+(trajectories + settings: enough to re-export or report without planning again) and DIR/scenario.toml
+(the scenario text as it was planned). Every file is written atomically. A folder that exists, is not
+empty and has no tic3 ``summary.json`` is refused unless ``force``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tic3_mav import __version__
+from tic3_mav.errors import ExportError, ScenarioError
+from tic3_mav.evaluate import Evaluation
+from tic3_mav.export.bundle import PlanExport, prepare_export
+from tic3_mav.export.geojson import write_geojson
+from tic3_mav.export.qgc_plan import read_plan, write_plan
+from tic3_mav.export.waypoints_file import write_waypoints
+from tic3_mav.fileio import write_bytes_atomic, write_text_atomic
+from tic3_mav.mission import Mission
+from tic3_mav.plan.types import Plan, PlanStatus, Trajectory
+from tic3_mav.problem import PlannerSettings
+from tic3_mav.scenario import Scenario, load_scenario, settings_dict
+
+#: ``format`` marker in summary.json and plan.json: what makes a folder "a tic3 plan folder".
+SUMMARY_FORMAT = "tic3-plan-summary"
+PLAN_FORMAT = "tic3-plan"
+FORMAT_VERSION = 1
+
+
+@dataclass(frozen=True, eq=False)
+class PlanFolder:
+    """What :func:`write_plan_folder` wrote: the folder, the files, the export and the summary."""
+
+    path: Path
+    files: tuple[Path, ...]
+    export: PlanExport
+    summary: dict[str, Any]
+
+
+def _jsonable(obj: Any) -> Any:
+    """Numbers, arrays and dataclass-free values made strict-JSON safe (NaN/inf -> null)."""
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, bool | np.bool_):
+        return bool(obj)
+    if isinstance(obj, int | np.integer):
+        return int(obj)
+    if isinstance(obj, float | np.floating):
+        f = float(obj)
+        return f if math.isfinite(f) else None
+    if obj is None or isinstance(obj, str):
+        return obj
+    return str(obj)
+
+
+def check_out_dir(out_dir: Path, *, force: bool = False) -> None:
+    """Refuse a folder that exists, is not empty and is not a tic3 plan folder (unless ``force``)."""
+    if not out_dir.exists():
+        return
+    if not out_dir.is_dir():
+        raise ExportError(f"{out_dir} exists and is not a folder")
+    if force or not any(out_dir.iterdir()):
+        return
+    summary = out_dir / "summary.json"
+    try:
+        ok = json.loads(summary.read_text(encoding="utf-8")).get("format") == SUMMARY_FORMAT
+    except (OSError, ValueError, AttributeError):
+        ok = False
+    if not ok:
+        raise ExportError(f"{out_dir} exists, is not empty and is not a tic3 plan folder (no tic3 summary.json); "
+                          "choose another --out or pass --force to write into it")
+
+
+def summary_dict(scenario: Scenario, export: PlanExport, *, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The content of summary.json."""
+    ev, wev = export.evaluation, export.waypoint_evaluation
+    plan = export.plan
+
+    def checks(e: Evaluation) -> list[dict[str, Any]]:
+        return [{"name": c.name, "ok": c.ok, "margin": c.margin, "unit": c.unit, "detail": c.detail} for c in e.checks]
+
+    d = {
+        "format": SUMMARY_FORMAT, "version": FORMAT_VERSION, "tic3_mav": __version__,
+        "scenario": scenario.name, "description": scenario.description,
+        "method": plan.method, "status": plan.status.value, "runtime_s": plan.runtime_s,
+        "planner_settings": settings_dict(plan.settings), "mission_settings": settings_dict(export.problem.mission),
+        "firmware": export.firmware, "altitude_frame": export.altitude_frame,
+        "area_km2": export.problem.area_m2 / 1e6,
+        "coverage": {"trajectory": ev.coverage_fraction, "waypoints": wev.coverage_fraction,
+                     "difference_points": export.coverage_gap_points,
+                     "planner_estimate": float(plan.coverage_fraction[-1]) if len(plan.coverage_fraction) else None},
+        "checks": checks(ev), "all_ok": ev.all_ok,
+        "waypoint_checks": [c for c in checks(wev) if c["name"] in ("no_fly", "separation", "inside_area")],
+        "vehicles": export.vehicle_rows(),
+    }
+    if extra:
+        d.update(extra)
+    return _jsonable(d)
+
+
+def plan_dict(scenario: Scenario, export: PlanExport, *, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The content of plan.json: the plan itself (trajectories, settings, coverage timeline, diagnostics)."""
+    plan = export.plan
+    d = {
+        "format": PLAN_FORMAT, "version": FORMAT_VERSION, "tic3_mav": __version__,
+        "scenario": scenario.name, "scenario_path": str(scenario.path),
+        "vehicles": [tr.vehicle for tr in plan.trajectories],
+        "method": plan.method, "status": plan.status.value, "runtime_s": plan.runtime_s,
+        "settings": settings_dict(plan.settings),
+        "firmware": export.firmware, "tolerance_m": export.tolerance_m,
+        "coverage_t_s": plan.coverage_t_s, "coverage_fraction": plan.coverage_fraction,
+        "diagnostics": plan.diagnostics,
+        "trajectories": [tr.to_dict() for tr in plan.trajectories],
+    }
+    if extra:
+        d.update(extra)
+    return _jsonable(d)
+
+
+def _referenced_files(text: str) -> list[str]:
+    """Relative file names a scenario refers to (``geojson``/``qgc_plan`` keys), for copying beside it."""
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError:
+        return []
+    out: list[str] = []
+    tables = [doc.get("area"), *list(doc.get("no_fly") or [])]
+    for t in tables:
+        if isinstance(t, dict):
+            for k in ("geojson", "qgc_plan"):
+                v = t.get(k)
+                if isinstance(v, str) and not Path(v).is_absolute() and ".." not in Path(v).parts:
+                    out.append(v)
+    return out
+
+
+def write_exports(out_dir: Path, scenario: Scenario, export: PlanExport, formats: tuple[str, ...]) -> list[Path]:
+    """Write the per-vehicle/fleet mission files of the given formats (plan, waypoints, geojson)."""
+    files: list[Path] = []
+    for ve in export.vehicles:
+        if "plan" in formats:
+            files.append(write_plan(out_dir / f"{ve.name}.plan", ve.mission))
+        if "waypoints" in formats:
+            files.append(write_waypoints(out_dir / f"{ve.name}.waypoints", ve.mission))
+    if "geojson" in formats:
+        files.append(write_geojson(out_dir / "plan.geojson", export, scenario_name=scenario.name))
+    return files
+
+
+def write_plan_folder(out_dir: str | Path, scenario: Scenario, plan: Plan, evaluation: Evaluation | None = None, *,
+                      firmware: str | None = None, tolerance_m: float | None = None, force: bool = False,
+                      export: PlanExport | None = None, extra: dict[str, Any] | None = None) -> PlanFolder:
+    """Prepare the missions of ``plan`` (unless ``export`` is given) and write the whole plan folder.
+
+    ``scenario.problem`` must be the problem the plan was made for (restricted to its vehicles).
+    ``extra`` adds keys to summary.json and plan.json (e.g. ``covered_from``). Raises ExportError."""
+    out = Path(out_dir)
+    check_out_dir(out, force=force)
+    if export is None:
+        export = prepare_export(scenario.problem, plan, evaluation, firmware=firmware, tolerance_m=tolerance_m)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        files = write_exports(out, scenario, export, ("plan", "waypoints", "geojson"))
+        files.append(write_text_atomic(out / "scenario.toml", scenario.text))
+        for rel in _referenced_files(scenario.text):
+            src = (scenario.path.parent / rel).resolve()
+            dst = out / rel
+            if src.is_file() and src != dst.resolve():
+                dst.parent.mkdir(parents=True, exist_ok=True)
+                files.append(write_bytes_atomic(dst, src.read_bytes()))
+        files.append(write_text_atomic(out / "plan.json", json.dumps(plan_dict(scenario, export, extra=extra),
+                                                                      allow_nan=False) + "\n"))
+        summary = summary_dict(scenario, export, extra=extra)
+        # summary.json last: its presence marks a complete tic3 plan folder.
+        files.append(write_text_atomic(out / "summary.json", json.dumps(summary, indent=2, allow_nan=False) + "\n"))
+    except OSError as e:
+        raise ExportError(f"cannot write the plan folder {out}: {e.strerror or e}") from None
+    return PlanFolder(out, tuple(files), export, summary)
+
+
+def _read_json(path: Path, fmt: str) -> dict[str, Any]:
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ExportError(f"{path}: missing (is {path.parent} a folder written by tic3 plan?)") from None
+    except (OSError, ValueError) as e:
+        raise ExportError(f"{path}: cannot read: {e}") from None
+    if not isinstance(doc, dict) or doc.get("format") != fmt:
+        raise ExportError(f"{path}: not a {fmt} file")
+    return doc
+
+
+def read_plan_folder(path: str | Path) -> tuple[Scenario, Plan]:
+    """The scenario (from DIR/scenario.toml, restricted to the planned vehicles) and the Plan (DIR/plan.json)."""
+    d = Path(path)
+    if not d.is_dir():
+        raise ExportError(f"{d}: no such plan folder")
+    doc = _read_json(d / "plan.json", PLAN_FORMAT)
+    try:
+        scenario = load_scenario(d / "scenario.toml")
+    except ScenarioError as first:
+        orig = Path(doc.get("scenario_path", ""))
+        copy = (d / "scenario.toml").read_text(encoding="utf-8") if (d / "scenario.toml").is_file() else None
+        if orig.is_file() and copy is not None and orig.read_text(encoding="utf-8") == copy:
+            scenario = load_scenario(orig)
+        else:
+            raise ExportError(f"{d / 'scenario.toml'}: " + "; ".join(first.problems)) from None
+    try:
+        trajectories = tuple(Trajectory.from_dict(t) for t in doc["trajectories"])
+        settings_d = {k: v for k, v in (doc.get("settings") or {}).items()
+                      if k in PlannerSettings.__dataclass_fields__}
+        plan = Plan(method=str(doc["method"]), status=PlanStatus(doc["status"]), trajectories=trajectories,
+                    settings=PlannerSettings(**settings_d), runtime_s=float(doc.get("runtime_s") or 0.0),
+                    coverage_t_s=np.asarray(doc.get("coverage_t_s") or [], dtype=float),
+                    coverage_fraction=np.asarray(doc.get("coverage_fraction") or [], dtype=float),
+                    diagnostics=dict(doc.get("diagnostics") or {}))
+        names = [tr.vehicle for tr in trajectories]
+        problem = scenario.problem.with_vehicles(names)
+    except KeyError as e:
+        raise ExportError(f"{d / 'plan.json'}: missing or unknown {e}") from None
+    except (TypeError, ValueError) as e:
+        raise ExportError(f"{d / 'plan.json'}: {e}") from None
+    return replace(scenario, problem=problem), plan
+
+
+def plan_folder_settings(path: str | Path) -> dict[str, Any]:
+    """firmware and tolerance_m stored in DIR/plan.json (for re-exporting the same way)."""
+    doc = _read_json(Path(path) / "plan.json", PLAN_FORMAT)
+    return {"firmware": doc.get("firmware"), "tolerance_m": doc.get("tolerance_m") or {}}
+
+
+def load_missions(path: str | Path) -> list[Mission]:
+    """The missions of a plan folder, read from its DIR/<vehicle>.plan files (scenario order), with each
+    vehicle's sysid and kind from the scenario. Used by ``tic3 simulate`` and ``tic3 upload``."""
+    d = Path(path)
+    scenario, plan = read_plan_folder(d)
+    out = []
+    for tr in plan.trajectories:
+        v = scenario.problem.vehicle(tr.vehicle)
+        f = d / f"{v.name}.plan"
+        if not f.is_file():
+            raise ExportError(f"{f}: missing (re-create it with: tic3 export {d} --format plan)")
+        m = read_plan(f, vehicle=v.name, sysid=v.sysid, kind=v.kind.value)
+        out.append(replace(m, altitude_m=0.0 if v.kind.value == "surface" else v.altitude_m))
+    return out
+

@@ -1,0 +1,194 @@
+"""QGroundControl ``.plan`` files (JSON): write a Mission as QGroundControl itself would, and read one back.
+
+Structure (QGC plan format v1, mission v2, geoFence v2, rallyPoints v2): every item is a ``SimpleItem``
+with ``params`` of 7 (p1..p4, lat, lon, alt), ``null`` for NaN, ``autoContinue`` a JSON boolean,
+``doJumpId`` 1-based. The ArduPilot home item (seq 0) is not an item of the file: it is the
+``plannedHomePosition``, which ArduPilot-aware readers (QGC, MAVSDK) turn back into seq 0.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from tic3_mav.errors import ExportError
+from tic3_mav.fileio import write_text_atomic
+from tic3_mav.mission import (
+    MAV_AUTOPILOT_FOR_FIRMWARE,
+    MAV_CMD_NAV_WAYPOINT,
+    MAV_FRAME_GLOBAL,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    MAV_FRAME_GLOBAL_TERRAIN_ALT,
+    MAV_FRAME_MISSION,
+    FencePolygon,
+    Mission,
+    MissionItem,
+    RallyPoint,
+    deg_to_e7,
+)
+
+#: QGC's AltitudeMode per MAV_FRAME of a positional item (1 relative, 2 absolute, 4 terrain frame).
+ALTITUDE_MODE_FOR_FRAME = {MAV_FRAME_GLOBAL_RELATIVE_ALT: 1, MAV_FRAME_GLOBAL: 2, MAV_FRAME_GLOBAL_TERRAIN_ALT: 4}
+_FIRMWARE_FOR_AUTOPILOT = {v: k for k, v in MAV_AUTOPILOT_FOR_FIRMWARE.items()}
+_KIND_FOR_TYPE = {1: "fixed_wing", 2: "multirotor", 13: "multirotor", 14: "multirotor", 10: "surface", 11: "surface"}
+
+
+def _num(v: float) -> float | int | None:
+    """A JSON number for a param: null for NaN, integers without a fraction written as integers."""
+    f = float(v)
+    if math.isnan(f):
+        return None
+    if math.isinf(f):
+        raise ExportError(f"cannot write an infinite mission parameter ({f})")
+    return int(f) if f.is_integer() and abs(f) < 2**53 else f
+
+
+def _coord(e7: int) -> float:
+    """1e-7 degree integer -> degrees, rounded to 1e-7 (so a reader rounding back gets the same integer)."""
+    return round(e7 * 1e-7, 7)
+
+
+def _simple_item(it: MissionItem, jump_id: int) -> dict[str, Any]:
+    d: dict[str, Any] = {}
+    positional = it.frame != MAV_FRAME_MISSION
+    if positional:
+        d["AMSLAltAboveTerrain"] = None
+        d["Altitude"] = _num(it.z)
+        d["AltitudeMode"] = ALTITUDE_MODE_FOR_FRAME.get(it.frame, 1)
+    d["autoContinue"] = bool(it.autocontinue)
+    d["command"] = int(it.command)
+    d["doJumpId"] = jump_id
+    d["frame"] = int(it.frame)
+    d["params"] = [_num(it.param1), _num(it.param2), _num(it.param3), _num(it.param4),
+                   _coord(it.x) if positional else 0, _coord(it.y) if positional else 0,
+                   _num(it.z) if positional else 0]
+    d["type"] = "SimpleItem"
+    return d
+
+
+def plan_items(mission: Mission) -> list[MissionItem]:
+    """The mission items that go into the file's ``items`` (without the ArduPilot home at seq 0)."""
+    items = list(mission.items)
+    if mission.extras.get("has_home_item", mission.firmware == "ardupilot") and items and items[0].seq == 0 \
+            and items[0].command == MAV_CMD_NAV_WAYPOINT and items[0].frame == MAV_FRAME_GLOBAL:
+        items = items[1:]
+    return items
+
+
+def to_plan_dict(mission: Mission) -> dict[str, Any]:
+    """The ``.plan`` document of a mission, as a JSON-ready dict (keys in QGC's order)."""
+    items = plan_items(mission)
+    frames = {it.frame for it in items if it.frame != MAV_FRAME_MISSION}
+    global_mode = ALTITUDE_MODE_FOR_FRAME.get(frames.pop(), 1) if len(frames) == 1 else (0 if frames else 1)
+    return {
+        "fileType": "Plan",
+        "geoFence": {
+            "circles": [],
+            "polygons": [{"inclusion": bool(p.inclusion),
+                          "polygon": [[round(lat, 7), round(lon, 7)] for lat, lon in p.vertices_latlon],
+                          "version": 1} for p in mission.fence],
+            "version": 2,
+        },
+        "groundStation": "QGroundControl",
+        "mission": {
+            "cruiseSpeed": _num(mission.cruise_speed_m_s),
+            "firmwareType": mission.mav_autopilot,
+            "globalPlanAltitudeMode": global_mode,
+            "hoverSpeed": _num(mission.hover_speed_m_s),
+            "items": [_simple_item(it, k + 1) for k, it in enumerate(items)],
+            "plannedHomePosition": [round(mission.home_lat_deg, 7), round(mission.home_lon_deg, 7),
+                                    _num(mission.home_alt_amsl_m)],
+            "vehicleType": mission.mav_type,
+            "version": 2,
+        },
+        "rallyPoints": {
+            "points": [[round(p.lat_deg, 7), round(p.lon_deg, 7), _num(p.alt_m)] for p in mission.rally],
+            "version": 2,
+        },
+        "version": 1,
+    }
+
+
+def plan_text(mission: Mission) -> str:
+    """The ``.plan`` file text: strict JSON (no NaN), 4-space indent as QGC writes, LF line endings."""
+    return json.dumps(to_plan_dict(mission), indent=4, allow_nan=False) + "\n"
+
+
+def write_plan(path: str | Path, mission: Mission) -> Path:
+    """Write ``mission`` as a QGroundControl ``.plan`` file, atomically."""
+    return write_text_atomic(path, plan_text(mission))
+
+
+# -------------------------------------------------------------------------------------------- reading
+
+
+def _param(v: Any) -> float:
+    return math.nan if v is None else float(v)
+
+
+def read_plan_text(text: str, *, vehicle: str, sysid: int = 1, kind: str | None = None,
+                   firmware: str | None = None, source: str = "<plan>") -> Mission:
+    """A Mission from ``.plan`` text (SimpleItems only). For ArduPilot the planned home becomes item 0,
+    as ArduPilot and MAVSDK do; the first item after home gets current = 1. Raises ExportError."""
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ExportError(f"{source}: not valid JSON (line {e.lineno}: {e.msg})") from None
+    if not isinstance(doc, dict) or doc.get("fileType") != "Plan":
+        raise ExportError(f"{source}: not a QGroundControl plan (fileType is not 'Plan')")
+    m = doc.get("mission")
+    if not isinstance(m, dict) or not isinstance(m.get("items"), list):
+        raise ExportError(f"{source}: no 'mission.items' list")
+    fw = firmware or _FIRMWARE_FOR_AUTOPILOT.get(int(m.get("firmwareType", 3)), "ardupilot")
+    kd = kind or _KIND_FOR_TYPE.get(int(m.get("vehicleType", 2)), "multirotor")
+    home = m.get("plannedHomePosition") or [0.0, 0.0, 0.0]
+    if not (isinstance(home, list) and len(home) == 3):
+        raise ExportError(f"{source}: mission.plannedHomePosition must be [lat, lon, alt]")
+    home_lat, home_lon, home_alt = (float(home[0]), float(home[1]), _param(home[2]))
+    items: list[MissionItem] = []
+    if fw == "ardupilot":
+        items.append(MissionItem(0, MAV_FRAME_GLOBAL, MAV_CMD_NAV_WAYPOINT, 0, 1, 0.0, 0.0, 0.0, 0.0,
+                                 deg_to_e7(home_lat), deg_to_e7(home_lon), 0.0 if math.isnan(home_alt) else home_alt))
+    first = len(items)
+    for k, it in enumerate(m["items"]):
+        if not isinstance(it, dict) or it.get("type") != "SimpleItem":
+            raise ExportError(f"{source}: mission.items[{k}] is not a SimpleItem (complex items are not supported)")
+        p = it.get("params")
+        if not isinstance(p, list) or len(p) != 7:
+            raise ExportError(f"{source}: mission.items[{k}].params must be a list of 7 numbers")
+        seq = len(items)
+        lat, lon = _param(p[4]), _param(p[5])
+        items.append(MissionItem(seq, int(it["frame"]), int(it["command"]), 1 if seq == first else 0,
+                                 1 if it.get("autoContinue") is True else 0,
+                                 _param(p[0]), _param(p[1]), _param(p[2]), _param(p[3]),
+                                 0 if math.isnan(lat) else deg_to_e7(lat), 0 if math.isnan(lon) else deg_to_e7(lon),
+                                 _param(p[6]) if p[6] is not None else 0.0))
+    fence = []
+    for k, poly in enumerate((doc.get("geoFence") or {}).get("polygons") or []):
+        try:
+            verts = tuple((float(a), float(b)) for a, b in poly["polygon"])
+        except (KeyError, TypeError, ValueError):
+            raise ExportError(f"{source}: geoFence.polygons[{k}] is not a list of [lat, lon]") from None
+        fence.append(FencePolygon(bool(poly.get("inclusion", True)), verts))
+    rally = [RallyPoint(float(a), float(b), float(c)) for a, b, c in (doc.get("rallyPoints") or {}).get("points") or []]
+    alt = next((x.z for x in items[first:] if x.frame != MAV_FRAME_MISSION and x.z), 0.0)
+    return Mission(vehicle=vehicle, sysid=sysid, kind=kd, firmware=fw, home_lat_deg=home_lat, home_lon_deg=home_lon,
+                   home_alt_amsl_m=0.0 if math.isnan(home_alt) else home_alt,
+                   cruise_speed_m_s=float(m.get("cruiseSpeed") or 0.0), items=tuple(items), fence=tuple(fence),
+                   rally=tuple(rally), hover_speed_m_s=float(m.get("hoverSpeed") or 5.0), altitude_m=float(alt),
+                   extras={"has_home_item": fw == "ardupilot"})
+
+
+def read_plan(path: str | Path, *, vehicle: str | None = None, sysid: int = 1, kind: str | None = None,
+              firmware: str | None = None) -> Mission:
+    """Read a ``.plan`` file (see :func:`read_plan_text`); the vehicle name defaults to the file's stem."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as e:
+        raise ExportError(f"{path}: cannot read: {e.strerror or e}") from None
+    return read_plan_text(text, vehicle=vehicle or path.stem, sysid=sysid, kind=kind, firmware=firmware,
+                          source=str(path))
+
