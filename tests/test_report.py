@@ -221,9 +221,72 @@ def test_mcap_summary_uses_a_real_reader(tmp_path):
         for k in range(5):
             w.add_message(cid, log_time=1_000_000_000 * (k + 1), data=b"{}", publish_time=1_000_000_000 * (k + 1))
         w.finish()
-    (s,) = mcap_summaries(tmp_path)
-    assert s["messages"] == 5
-    assert any(c["topic"] == "/uav1/fix" and c["messages"] == 5 for c in s["channels"])
+    ((s, text),) = mcap_summaries(tmp_path)
+    assert s["message_count"] == 5
+    assert any(c["topic"] == "/uav1/fix" and c["message_count"] == 5 for c in s["channels"])
     assert s["duration_s"] == pytest.approx(4.0)
+    assert "/uav1/fix" in text
+    (tmp_path / "broken.mcap").write_bytes(b"\x89MCAP0\r\nnot really")
+    from tic3_mav.errors import ExportError
+
+    with pytest.raises(ExportError, match=r"broken\.mcap"):
+        mcap_summaries(tmp_path)
 
 
+
+
+@pytest.fixture
+def plan_folder(tmp_path, scenario):
+    from tic3_mav.evaluate import evaluate
+    from tic3_mav.export.folder import write_plan_folder
+
+    plan = small_field_plan(scenario.problem)
+    out = tmp_path / "small"
+    write_plan_folder(out, scenario, plan, evaluate(scenario.problem, plan.trajectories))
+    return out
+
+
+def test_report_command_on_a_plan_folder(plan_folder, capsys):
+    assert main(["report", str(plan_folder), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    for name in ("coverage_map.png", "coverage_time.png", "report.html"):
+        f = plan_folder / name
+        assert f.is_file() and f.stat().st_size > 10_000
+        assert str(f) in doc["files"]
+    assert doc["replay"] is None and doc["flown_coverage_fraction"] is None
+    assert [v["vehicle"] for v in doc["vehicles"]] == ["quad1", "quad2", "quad3"]
+    assert all(v["waypoints"] and v["waypoints"] > 2 for v in doc["vehicles"])  # read from DIR/<vehicle>.plan
+    assert 0.5 < doc["coverage_fraction"] <= 1.0
+    assert doc["waypoint_coverage_fraction"] == pytest.approx(doc["coverage_fraction"], abs=0.02)
+    page = (plan_folder / "report.html").read_text(encoding="utf-8")
+    assert "https://" not in page and "http://" not in page
+
+    assert main(["report", str(plan_folder), "--quiet"]) == 0
+    assert capsys.readouterr().out == ""
+    assert main(["report", str(plan_folder)]) == 0
+    out = capsys.readouterr().out
+    assert "fleet coverage" in out and "quad2" in out and "wrote" in out
+
+
+def test_report_command_adds_the_replay(plan_folder, scenario, capsys):
+    from tic3_mav.export.folder import read_plan_folder
+
+    _, plan = read_plan_folder(plan_folder)
+    vehicles = {}
+    for i, tr in enumerate(plan.trajectories):
+        f = wobble(tr, 6.0, seed=i)
+        lat, lon = scenario.problem.frame.to_wgs84(f.x_m, f.y_m)
+        vehicles[tr.vehicle] = {"track": {"t_s": f.t_s.tolist(), "lat_deg": lat.tolist(), "lon_deg": lon.tolist()}}
+    (plan_folder / "replay.json").write_text(json.dumps({"vehicles": vehicles}))
+    assert main(["report", str(plan_folder), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["replay"].endswith("replay.json")
+    assert doc["flown_coverage_fraction"] == pytest.approx(doc["coverage_fraction"], abs=0.05)
+    assert all(v["flown_coverage_fraction"] is not None for v in doc["vehicles"])
+    assert main(["report", str(plan_folder), "--json", "--no-replay"]) == 0
+    assert json.loads(capsys.readouterr().out)["replay"] is None
+
+    (plan_folder / "replay.json").write_text("{not json")
+    assert main(["report", str(plan_folder)]) != 0
+    err = capsys.readouterr().err
+    assert "replay.json" in err and "Traceback" not in err

@@ -82,31 +82,22 @@ def load_report_input(folder: Path, *, use_replay: bool = True) -> ReportInput:
     return ReportInput(scenario.name, scenario.problem, plan, missions, flown, scenario.description, source)
 
 
-def mcap_summaries(folder: Path) -> list[dict[str, Any]]:
-    """Channels, message counts and time range of every DIR/*.mcap (the MCAP module's reader)."""
-    out = []
-    for f in sorted(folder.glob("*.mcap")):
-        out.append(_summarise_mcap(f))
-    return out
+def mcap_summaries(folder: Path) -> list[tuple[dict[str, Any], str]]:
+    """(JSON dict, text) for every DIR/*.mcap: channels, message counts, time range (tic3_mav.log's reader)."""
+    return [_summarise_mcap(f) for f in sorted(folder.glob("*.mcap"))]
 
 
-def _summarise_mcap(path: Path) -> dict[str, Any]:
+def _summarise_mcap(path: Path) -> tuple[dict[str, Any], str]:
     try:
-        from tic3_mav.log import summarise_mcap  # type: ignore[attr-defined]
-    except ImportError:
-        summarise_mcap = None
-    if summarise_mcap is not None:
+        from tic3_mav.log.summary import McapReadError, format_summary, summarise_mcap
+    except ImportError:  # pragma: no cover - only while tic3_mav.log.summary is not in the build
+        d = _summarise_mcap_direct(path)
+        return d, _format_mcap(d)
+    try:
         s = summarise_mcap(path)
-        return s if isinstance(s, dict) else _as_dict(s)
-    return _summarise_mcap_direct(path)
-
-
-def _as_dict(s: Any) -> dict[str, Any]:
-    import dataclasses
-
-    if dataclasses.is_dataclass(s):
-        return dataclasses.asdict(s)  # type: ignore[arg-type]
-    return dict(vars(s))
+    except McapReadError as e:
+        raise ExportError(str(e)) from None
+    return s.to_dict(), format_summary(s)
 
 
 def _summarise_mcap_direct(path: Path) -> dict[str, Any]:
@@ -123,7 +114,7 @@ def _summarise_mcap_direct(path: Path) -> dict[str, Any]:
                     schema = summ.schemas.get(ch.schema_id)
                     channels[cid] = {"topic": ch.topic, "schema": schema.name if schema else "",
                                      "encoding": ch.message_encoding,
-                                     "messages": int(summ.statistics.channel_message_counts.get(cid, 0))}
+                                     "message_count": int(summ.statistics.channel_message_counts.get(cid, 0))}
                 st = summ.statistics
                 t0, t1, total = st.message_start_time, st.message_end_time, st.message_count
             else:
@@ -131,23 +122,23 @@ def _summarise_mcap_direct(path: Path) -> dict[str, Any]:
                 total = 0
                 for schema, ch, msg in reader.iter_messages():
                     c = channels.setdefault(ch.id, {"topic": ch.topic, "schema": schema.name if schema else "",
-                                                    "encoding": ch.message_encoding, "messages": 0})
-                    c["messages"] += 1
+                                                    "encoding": ch.message_encoding, "message_count": 0})
+                    c["message_count"] += 1
                     total += 1
                     t0 = msg.log_time if t0 is None else min(t0, msg.log_time)
                     t1 = msg.log_time if t1 is None else max(t1, msg.log_time)
     except Exception as e:  # the mcap reader raises a variety of errors on damaged files
         raise ExportError(f"{path}: not a readable MCAP file ({e})") from None
-    return {"path": str(path), "messages": int(total), "start_ns": t0, "end_ns": t1,
+    return {"path": str(path), "start_ns": t0, "end_ns": t1,
             "duration_s": (t1 - t0) / 1e9 if t0 is not None and t1 is not None else None,
-            "channels": sorted(channels.values(), key=lambda c: c["topic"])}
+            "channels": sorted(channels.values(), key=lambda c: c["topic"]), "message_count": int(total)}
 
 
 def _format_mcap(s: dict[str, Any]) -> str:
-    lines = [f"{s.get('path', '')}: {s.get('messages', 0):,} messages"
+    lines = [f"{s.get('path', '')}: {s.get('message_count', 0):,} messages"
              + (f" over {s['duration_s']:,.1f} s" if s.get("duration_s") is not None else "")]
     for c in s.get("channels", []):
-        lines.append(f"  {c.get('topic', ''):<36} {c.get('schema', ''):<28} {c.get('messages', 0):>8,}")
+        lines.append(f"  {c.get('topic', ''):<36} {c.get('schema', ''):<28} {c.get('message_count', 0):>8,}")
     return "\n".join(lines)
 
 
@@ -167,15 +158,15 @@ def run(args: argparse.Namespace) -> int:
         doc["files"] = written
         doc["replay"] = inp.replay_source or None
         if args.mcap:
-            doc["mcap"] = mcaps
+            doc["mcap"] = [d for d, _ in mcaps]
         print(json.dumps(doc, indent=2, default=_json_default))
     elif not args.quiet:
         print(format_table(result.summary))
         if inp.has_replay:
             print(f"\nflown tracks from {inp.replay_source}")
-        for s in mcaps:
+        for _, text in mcaps:
             print()
-            print(_format_mcap(s))
+            print(text)
         if args.mcap and not mcaps:
             print(f"\nno .mcap files in {folder}")
         print("\nwrote " + ", ".join(written))
