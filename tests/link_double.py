@@ -253,3 +253,23 @@ class DoubleAutopilot:
             self.mav.command_ack_send(c, mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_DENIED)
         else:
             self.mav.command_ack_send(c, mavlink.MAV_RESULT_UNSUPPORTED)
+
+
+# ---- missions built in code (the exporter's output shape: MISSION_ITEM_INT fields) ----------------------
+
+def make_mission(*, n: int = 40, firmware: str = "px4", sysid: int = 1, vehicle: str = "uav1",
+                 fence: bool = True, rally: bool = True):
+    """A coverage-like mission: takeoff-free waypoint chain at 47.3977 N 8.5456 E (seq 0 home for ArduPilot)."""
+    from tic3_mav.mission import FencePolygon, Mission, MissionItem, RallyPoint
+    items = []
+    if firmware == "ardupilot":
+        items.append(MissionItem(0, 0, 16, 0, 1, 0.0, 0.0, 0.0, 0.0, 473977000, 85456000, 488.0))
+    while len(items) < n:
+        i = len(items)
+        items.append(MissionItem(i, 3, 16, 1 if i == (1 if firmware == "ardupilot" else 0) else 0, 1, 0.0,
+                                 25.0, 0.0, float("nan"), 473977000 + 731 * i, 85456000 - 517 * i,
+                                 120.0 + 0.125 * i))
+    poly = (FencePolygon(True, ((47.39, 8.54), (47.40, 8.54), (47.40, 8.56), (47.39, 8.56))),
+            FencePolygon(False, ((47.394, 8.548), (47.396, 8.548), (47.395, 8.550))))
+    return Mission(vehicle, sysid, "fixed_wing", firmware, 47.3977, 8.5456, 488.0, 18.0, tuple(items),
+                   fence=poly if fence else (), rally=(RallyPoint(47.3951, 8.5502, 60.0),) if rally else ())

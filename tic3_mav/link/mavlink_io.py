@@ -43,8 +43,8 @@ class MavlinkLink:
     """One open MAVLink 2 connection. ``poll()`` returns the messages that arrived; ``send()`` sends one.
 
     ``signing_key`` (32 bytes) signs every outgoing message; incoming messages with a valid signature
-    are accepted, unsigned ones too (a ground station need not insist), badly signed ones are dropped
-    and counted in ``bad_signatures``. ``tap(direction, msg, t)`` sees every message both ways.
+    are accepted, unsigned ones too (a ground station need not insist), ones signed with another key are
+    dropped and counted in ``bad_signatures``. ``tap(direction, msg, t)`` sees every message both ways.
     """
 
     def __init__(self, endpoint: Endpoint, *, source_sysid: int = 255, source_compid: int = 190,
@@ -224,10 +224,12 @@ class MavlinkLink:
             if m.get_type() == "BAD_DATA":
                 self.bad_count += 1
                 continue
-            self.rx_count += 1
             buf = getattr(m, "_msgbuf", None)
             if buf and buf[0] == 0xFD and len(buf) > 2 and buf[2] & MAVLINK_IFLAG_SIGNED:
                 self.signed_rx_count += 1
+                if self.mav.signing.secret_key is not None and not m.get_signed():
+                    continue  # signed, but not with our key (pymavlink's unsigned-callback let it through)
+            self.rx_count += 1
             if self._tap is not None:
                 self._tap("rx", m, now)
             out.append(m)

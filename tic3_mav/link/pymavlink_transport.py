@@ -139,17 +139,29 @@ class PymavlinkSession:
     def _ask_capabilities(self) -> VehicleInfo:
         """AUTOPILOT_VERSION via REQUEST_MESSAGE (and the older REQUEST_AUTOPILOT_CAPABILITIES)."""
         info = self.info
+        requests = (mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES)
         for attempt in range(2):
-            self.link.mav.command_long_send(info.sysid, info.compid, mavlink.MAV_CMD_REQUEST_MESSAGE, attempt,
+            self.link.mav.command_long_send(info.sysid, info.compid, requests[0], attempt,
                                             mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
-            self.link.mav.command_long_send(info.sysid, info.compid,
-                                            mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, attempt,
-                                            1, 0, 0, 0, 0, 0, 0)
-            m = self.link.recv_until(lambda m: m.get_type() == "AUTOPILOT_VERSION" and self._from_target(m),
-                                     self.timing.command_timeout_s / 2)
+            self.link.mav.command_long_send(info.sysid, info.compid, requests[1], attempt, 1, 0, 0, 0, 0, 0, 0)
+            refused: set[int] = set()
+
+            def accept(m: Any, refused: set[int] = refused) -> bool:
+                if not self._from_target(m):
+                    return False
+                if m.get_type() == "COMMAND_ACK" and m.command in requests and \
+                        m.result != mavlink.MAV_RESULT_ACCEPTED:
+                    refused.add(m.command)
+                    return len(refused) == len(requests)  # both refused: it will not say
+                return m.get_type() == "AUTOPILOT_VERSION"
+
+            m = self.link.recv_until(accept, self.timing.command_timeout_s / 2)
             if m is not None:
                 self._answered = True
-                return VehicleInfo(info.sysid, info.compid, info.mav_type, info.autopilot, int(m.capabilities))
+                if m.get_type() == "AUTOPILOT_VERSION":
+                    return VehicleInfo(info.sysid, info.compid, info.mav_type, info.autopilot,
+                                       int(m.capabilities))
+                return info
         return info
 
     def supports(self, capability_bit: int) -> bool | None:

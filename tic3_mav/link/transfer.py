@@ -105,13 +105,15 @@ def _transfer(session: Session, items: tuple[MissionItem, ...], mission_type: in
             progress(TransferProgress(vehicle, ep, kind, done, total))
 
     try:
+        first: LinkLostError | None = None
         for attempt in range(transfer_retries + 1):
             try:
                 session.upload_items(items, mission_type, on_item)
                 return
             except LinkLostError as e:
+                first = first or e
                 if attempt == transfer_retries:
-                    raise LinkLostError(f"{e} Gave up after {transfer_retries + 1} attempts.") from None
+                    raise LinkLostError(f"{first} Gave up after {transfer_retries + 1} attempts.") from None
                 session.retries += 1
     except ItemRejectedError as e:
         if mission_type == MAV_MISSION_TYPE_FENCE and e.result.endswith("UNSUPPORTED"):
