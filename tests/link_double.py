@@ -196,7 +196,7 @@ class DoubleAutopilot:
                     and up["type"] == self.b.drop_mission_type:
                 self._dropped = True
                 return
-            x, y = (int(round(m.x * 1e7)), int(round(m.y * 1e7))) if t == "MISSION_ITEM" else (m.x, m.y)
+            x, y = (round(m.x * 1e7), round(m.y * 1e7)) if t == "MISSION_ITEM" else (m.x, m.y)
             up["items"][m.seq] = (m.seq, m.frame, m.command, m.current, m.autocontinue, m.param1, m.param2,
                                   m.param3, m.param4, x, y, m.z, m.mission_type)
             up["next"] += 1
@@ -239,7 +239,7 @@ class DoubleAutopilot:
         if not self.b.answer_commands:
             return
         c = m.command
-        if c == mavlink.MAV_CMD_REQUEST_MESSAGE and int(m.param1) == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION \
+        if (c == mavlink.MAV_CMD_REQUEST_MESSAGE and int(m.param1) == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION) \
                 or c == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self.mav.command_ack_send(c, mavlink.MAV_RESULT_ACCEPTED)
             self.mav.autopilot_version_send(self.b.capabilities, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
