@@ -9,6 +9,7 @@ Entry points: :func:`upload`, :func:`download`, :func:`verify`, :func:`start`, :
 :class:`~tic3_mav.errors.LinkError` subclass from :mod:`tic3_mav.link.types`.
 """
 
+from tic3_mav.errors import LinkError
 from tic3_mav.link.signing import key_from_passphrase, load_signing_key
 from tic3_mav.link.transfer import Downloaded, clear, download, open_session, start, upload, verify
 from tic3_mav.link.types import (
@@ -29,7 +30,7 @@ from tic3_mav.link.url import Endpoint, parse_url
 
 __all__ = [
     "VIAS", "CommandError", "Downloaded", "Endpoint", "FenceNotSupportedError", "ItemRejectedError",
-    "LinkLostError", "NoHeartbeatError", "SigningError", "SysidMismatchError", "TransferProgress",
+    "LinkError", "LinkLostError", "NoHeartbeatError", "SigningError", "SysidMismatchError", "TransferProgress",
     "TransferResult", "VehicleInfo", "VerificationError", "clear", "download", "key_from_passphrase",
     "load_signing_key", "open_session", "parse_url", "start", "upload", "verify",
 ]
