@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from matplotlib.image import imread
 
 from tests.report_fixtures import mission_from_trajectory, small_field_plan, synthetic_plan, wobble
@@ -246,6 +248,7 @@ def plan_folder(tmp_path, scenario):
     return out
 
 
+@pytest.mark.slow
 def test_report_command_on_a_plan_folder(plan_folder, capsys):
     assert main(["report", str(plan_folder), "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
@@ -268,6 +271,7 @@ def test_report_command_on_a_plan_folder(plan_folder, capsys):
     assert "fleet coverage" in out and "quad2" in out and "wrote" in out
 
 
+@pytest.mark.slow
 def test_report_command_adds_the_replay(plan_folder, scenario, capsys):
     from tic3_mav.export.folder import read_plan_folder
 
@@ -290,3 +294,20 @@ def test_report_command_adds_the_replay(plan_folder, scenario, capsys):
     assert main(["report", str(plan_folder)]) != 0
     err = capsys.readouterr().err
     assert "replay.json" in err and "Traceback" not in err
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(x_split=st.floats(300, 1200), spacing=st.floats(1.2, 3.0), vertical=st.booleans())
+def test_summary_invariants_for_random_lawnmowers(scenario, x_split, spacing, vertical):
+    """Fleet coverage lies between the best single vehicle and the sum of all; the timeline ends on it."""
+    p = scenario.problem
+    plan = synthetic_plan(p, {"quad1": (40, x_split, 40, 560, vertical), "quad2": (x_split, 1460, 40, 560, vertical),
+                              "quad3": (40, 660, 600, 1360, vertical)}, spacing_factor=spacing)
+    s = summarise(ReportInput("r", p, plan), timeline_points=12)
+    per = [r.coverage_fraction for r in s.rows]
+    assert max(per) - 1e-9 <= s.coverage_fraction <= min(1.0, sum(per)) + 1e-9
+    assert s.timeline is not None
+    assert s.timeline.fleet[-1] == pytest.approx(s.coverage_fraction, abs=2e-3)
+    for name, series in s.timeline.per_vehicle.items():
+        assert np.all(np.diff(series) >= -1e-9)
+        assert series[-1] == pytest.approx(next(r.coverage_fraction for r in s.rows if r.vehicle == name), abs=2e-3)
