@@ -111,7 +111,43 @@ def do_run(run: Run, scenario, img_dir: Path) -> dict[str, Any]:  # type: ignore
                                                            "curvature_levels", "time_limit_s", "seed", "solver")
                      if hasattr(plan.settings, k)},
         "map_png": str(map_png.relative_to(img_dir.parent)), "time_png": str(time_png.relative_to(img_dir.parent)),
+        "timeline_t_s": summ.timeline.t_s.tolist() if summ.timeline else [],
+        "timeline_fleet": summ.timeline.fleet.tolist() if summ.timeline else [],
     }
+
+
+def compare_png(rs: list[Run], ceiling: float) -> bytes | None:
+    """Fleet coverage over mission time for every run that produced a plan, with the paper's two figures."""
+    import io
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    done = [r for r in rs if r.result.get("timeline_t_s")]
+    if not done:
+        return None
+    fig = Figure(figsize=(9.5, 4.8), dpi=110)
+    canvas = FigureCanvasAgg(fig)
+    ax = fig.add_axes((0.08, 0.12, 0.6, 0.78))
+    styles = ["#0072B2", "#009E73", "#9467BD", "#8C564B", "#17BECF"]
+    for i, r in enumerate(done):
+        res = r.result
+        ax.plot([t / 60 for t in res["timeline_t_s"]], [100 * f for f in res["timeline_fleet"]],
+                color=styles[i % len(styles)], lw=2.2,
+                label=f"{r.label.split(' (')[0]}: {100 * res['coverage_fraction']:.1f} %")
+    ax.axhline(100 * ceiling, color="#D62728", ls="--", lw=1.2, label=f"sweep ceiling {100 * ceiling:.1f} %")
+    ax.axhline(90, color="#555555", ls=":", lw=1.2, label="paper, long horizon: ≈ 90 %")
+    ax.axhline(83, color="#999999", ls=":", lw=1.2, label="paper, fast: ≈ 83 %")
+    ax.set_ylim(0, 105)
+    ax.set_xlim(0, None)
+    ax.set_xlabel("mission time (min)")
+    ax.set_ylabel("area of Ω covered (%, exact)")
+    ax.set_title("tic3_paper: fleet coverage over mission time, all runs", loc="left", fontsize=11)
+    ax.grid(True, color="#DDDDDD", lw=0.5)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8.5, frameon=False)
+    buf = io.BytesIO()
+    canvas.print_png(buf)
+    return buf.getvalue()
 
 
 def machine() -> str:
@@ -188,6 +224,8 @@ def write_doc(path: Path, scenario, rs: list[Run], machine_desc: str, started: s
         "\"long\" and \"short\" rows choose a long and a short horizon, with a time budget this machine can afford.",
         "",
     ]
+    if (path.parent / "img" / "paper_compare.png").is_file() and any(r.result.get("timeline_t_s") for r in rs):
+        lines += ["![fleet coverage over mission time, all runs](img/paper_compare.png)", ""]
     for r in rs:
         res = r.result
         if res.get("available") and "error" not in res:
@@ -268,6 +306,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  coverage {100 * res['coverage_fraction']:.1f} % (exact) in {res['wall_s']:.1f} s, "
                   f"status {res['status']}, constraints {'ok' if res['all_ok'] else 'VIOLATED'}")
     write_text_atomic(results_path, json.dumps({r.key: r.result for r in rs}, indent=2, default=str))
+    cmp = compare_png(rs, scenario.problem.sweep_ceiling_fraction)
+    if cmp is not None:
+        write_bytes_atomic(img_dir / "paper_compare.png", cmp)
     write_doc(out, scenario, rs, machine(), started)
     print(f"wrote {out} and {results_path}")
     return 0
