@@ -5,6 +5,8 @@ from __future__ import annotations
 import io
 import json
 import math
+import shutil
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -311,3 +313,19 @@ def test_summary_invariants_for_random_lawnmowers(scenario, x_split, spacing, ve
     for name, series in s.timeline.per_vehicle.items():
         assert np.all(np.diff(series) >= -1e-9)
         assert series[-1] == pytest.approx(next(r.coverage_fraction for r in s.rows if r.vehicle == name), abs=2e-3)
+
+
+@pytest.mark.skipif(shutil.which("node") is None, reason="node is not installed")
+def test_html_map_script_runs_and_zooms_pans_toggles(tmp_path, rendered):
+    """Run the page's own script in node against a minimal DOM stand-in and drive its handlers."""
+    page = tmp_path / "report.html"
+    page.write_bytes(rendered.files["report.html"])
+    out = subprocess.run(["node", str(ROOT / "tests" / "report_dom_stub.js"), str(page)], capture_output=True,
+                         text=True, timeout=60, check=True).stdout
+    r = json.loads(out)
+    vb0, vb1, vb2, vb3 = ([float(v) for v in r[k].split()] for k in ("vb0", "vb1", "vb2", "vb3"))
+    assert vb1[2] < vb0[2] and vb1[3] < vb0[3]  # wheel up zooms in
+    assert vb2[2] == pytest.approx(vb1[2]) and vb2[0] < vb1[0]  # dragging right pans without zooming
+    assert vb3 == pytest.approx(vb0)  # double-click resets
+    assert "km east" in r["readout"] and r["hidden"] > 0 and r["hidden_vehicle"] == "V-quad1"
+    assert float(r["wp_r"]) > 0 and float(r["sw"]) > 0
