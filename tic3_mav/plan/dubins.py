@@ -124,6 +124,36 @@ class Route:
             left -= take
         return Route(self.start, tuple(out), self.word)
 
+    def split(self, s_m: float) -> tuple[Route, Route]:
+        """The route cut ``s_m`` metres along: (the part before, the part after, starting where it ends)."""
+        head = self.truncated(s_m)
+        rest: list[Segment] = []
+        left = max(0.0, s_m)
+        for seg in self.segments:
+            if left >= seg.length_m:
+                left -= seg.length_m
+                continue
+            rest.append(Segment(seg.curvature_1_m, seg.length_m - left))
+            left = 0.0
+        return head, Route(head.end_pose(), tuple(rest), self.word)
+
+    def bounds(self) -> tuple[float, float, float, float]:
+        """A box (minx, miny, maxx, maxy) containing the route: segment ends, and whole circles for arcs."""
+        xs, ys = [self.start[0]], [self.start[1]]
+        p = self.start
+        for seg in self.segments:
+            q = advance(p, seg.curvature_1_m, seg.length_m)
+            xs.append(q[0])
+            ys.append(q[1])
+            if seg.curvature_1_m != 0:
+                rad = 1.0 / abs(seg.curvature_1_m)
+                cx = p[0] - math.sin(p[2]) / seg.curvature_1_m
+                cy = p[1] + math.cos(p[2]) / seg.curvature_1_m
+                xs += [cx - rad, cx + rad]
+                ys += [cy - rad, cy + rad]
+            p = q
+        return min(xs), min(ys), max(xs), max(ys)
+
     def polyline(self, *, max_step_m: float, max_turn_rad: float = 0.05) -> NDArray[np.float64]:
         """(n, 2) positions along the route, spaced ≤ ``max_step_m`` and ≤ ``max_turn_rad`` of heading."""
         s, _ = _sample_s(self, max_step_m=max_step_m, max_turn_rad=max_turn_rad)
@@ -399,6 +429,10 @@ def route_clear(route: Route, obstacles: Sequence[BaseGeometry] | BaseGeometry |
     obs = _as_union(obstacles)
     if obs.is_empty:
         return True
+    ax0, ay0, ax1, ay1 = route.bounds()
+    parts = getattr(obs, "geoms", [obs])
+    if all(ax1 < b[0] or ax0 > b[2] or ay1 < b[1] or ay0 > b[3] for b in (g.bounds for g in parts)):
+        return True
     line = route.line()
     if not line.intersects(obs):
         return True
@@ -479,6 +513,68 @@ def shortest_polyline(start_xy: tuple[float, float], goal_xy: tuple[float, float
     return [nodes[i] for i in reversed(path)]
 
 
+@dataclass(frozen=True)
+class DistanceField:
+    """Shortest polyline distances (m) to a goal from the corners of obstacles inflated by a margin.
+
+    ``distance_m(xy)`` is then the length of the shortest polyline from any point to the goal around the
+    inflated obstacles (through the corners it can see), in microseconds per query.
+    """
+
+    goal: tuple[float, float]
+    corners: NDArray[np.float64]  # (m, 2)
+    togo_m: NDArray[np.float64]  # (m,), inf when a corner cannot reach the goal
+    obstacles: BaseGeometry
+
+    def distance_m(self, xy: tuple[float, float]) -> float:
+        if self.obstacles.is_empty or not LineString([xy, self.goal]).intersects(self.obstacles):
+            return math.dist(xy, self.goal)
+        if len(self.corners) == 0:
+            return math.inf
+        lines = shapely.linestrings([[xy, (float(c[0]), float(c[1]))] for c in self.corners])
+        blocked = shapely.intersects(lines, self.obstacles)
+        d = np.hypot(self.corners[:, 0] - xy[0], self.corners[:, 1] - xy[1]) + self.togo_m
+        d[blocked] = np.inf
+        return float(d.min())
+
+
+def distance_field(goal_xy: tuple[float, float], obstacles: Sequence[BaseGeometry] | BaseGeometry | None, *,
+                   margin_m: float) -> DistanceField:
+    """Dijkstra from ``goal_xy`` over the visibility graph of the obstacles' corners inflated by ``margin_m``.
+
+    Visibility is tested against the obstacles themselves (shrunk by a millimetre so that touching counts
+    as clear), so the distances are lower bounds of any route keeping the margin.
+    """
+    obs = _as_union(obstacles)
+    if obs.is_empty:
+        return DistanceField(goal_xy, np.zeros((0, 2)), np.zeros(0), obs)
+    inflated = obs.buffer(margin_m, join_style="mitre", mitre_limit=1.5)
+    verts: list[tuple[float, float]] = []
+    for p in getattr(inflated, "geoms", [inflated]):
+        for ring in [p.exterior, *p.interiors]:
+            verts.extend((float(cx), float(cy)) for cx, cy in list(ring.coords)[:-1])
+    blocker = obs.buffer(-1e-3)
+    shapely.prepare(blocker)
+    nodes = [goal_xy, *verts]
+    n = len(nodes)
+    dist = [math.inf] * n
+    dist[0] = 0.0
+    done = [False] * n
+    for _ in range(n):
+        u = min((i for i in range(n) if not done[i]), key=lambda i: dist[i], default=None)
+        if u is None or math.isinf(dist[u]):
+            break
+        done[u] = True
+        for w in range(n):
+            if done[w] or w == u:
+                continue
+            nd = dist[u] + math.dist(nodes[u], nodes[w])
+            if nd < dist[w] and _visible(nodes[u], nodes[w], blocker):
+                dist[w] = nd
+    shapely.prepare(obs)
+    return DistanceField(goal_xy, np.asarray(verts, dtype=float).reshape(-1, 2), np.asarray(dist[1:]), blocker)
+
+
 def _far(pt: tuple[float, float], obs: BaseGeometry, margin_m: float) -> bool:
     return float(obs.distance(Point(pt))) >= 0.5 * margin_m
 
@@ -545,7 +641,8 @@ def loiter_circle(pose: Pose2, radius_m: float, *, turns: float = 1.0, left: boo
 
 def loiter_until(route: Route, *, speed_m_s: float, t0_s: float, due_t_s: float, tolerance_s: float,
                  radius_m: float, max_loiter_radius_m: float | None = None,
-                 obstacles: Sequence[BaseGeometry] | BaseGeometry | None = None) -> Route:
+                 obstacles: Sequence[BaseGeometry] | BaseGeometry | None = None, at_m: float | None = None
+                 ) -> Route:
     """``route`` made long enough that, flown from ``t0_s``, it ends within ``tolerance_s`` of ``due_t_s``.
 
     A vehicle that would arrive early circles near the end: whole circles of radius in
@@ -553,7 +650,8 @@ def loiter_until(route: Route, *, speed_m_s: float, t0_s: float, due_t_s: float,
     the wait is shorter than one minimum circle (and beyond the tolerance) the final approach is widened
     instead (a via point beside it, chosen so the arrival falls inside the tolerance). Loiters that would
     enter an obstacle are tried on the other side. The route is returned unchanged when it is on time or
-    late (lateness cannot be fixed here). Raises ValueError when no fix was found.
+    late (lateness cannot be fixed here). ``at_m`` loiters that far along the route instead of at its end
+    (circles only, no widening). Raises ValueError when no fix was found.
     """
     arrive = t0_s + route.length_m / speed_m_s
     wait = due_t_s - arrive
@@ -563,14 +661,17 @@ def loiter_until(route: Route, *, speed_m_s: float, t0_s: float, due_t_s: float,
     rmax = max_loiter_radius_m if max_loiter_radius_m is not None else 4.0 * radius_m
     rmax = max(rmax, radius_m)
     extra = wait * speed_m_s  # metres to waste, aiming at the due time exactly
-    end = route.end_pose()
+    head, rest = route.split(route.length_m if at_m is None else at_m)
+    end = head.end_pose()
     n = max(1, math.ceil(extra / (TWO_PI * rmax)))
     r = extra / (TWO_PI * n)
     if r >= radius_m:
         for left in (True, False):
             c = loiter_circle(end, r, turns=n, left=left)
             if route_clear(c, obs):
-                return route.then(c)
+                return head.then(c).then(rest) if rest.segments else head.then(c)
+    if at_m is not None:
+        raise ValueError(f"no clear loiter of {extra:,.0f} m at {at_m:,.0f} m along the route")
     # Short waits: widen the last approach through a via point beside it (the end heading is free).
     return _stretch(route, extra_m=extra, tol_m=tolerance_s * speed_m_s, radius_m=radius_m, obs=obs)
 
