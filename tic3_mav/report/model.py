@@ -13,8 +13,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
+from shapely.ops import unary_union
 
-from tic3_mav.evaluate import Evaluation, coverage_fraction, coverage_timeline, evaluate
+from tic3_mav.evaluate import Evaluation, coverage_fraction, coverage_timeline, evaluate, swath
 from tic3_mav.mission import (
     MAV_CMD_NAV_LAND,
     MAV_CMD_NAV_LOITER_TIME,
@@ -115,6 +116,7 @@ class VehicleRow:
     exit_time_error_s: float
     exit_ok: bool
     coverage_fraction: float
+    unique_fraction: float | None = None
     waypoint_coverage_fraction: float | None = None
     flown_length_m: float | None = None
     flown_coverage_fraction: float | None = None
@@ -195,6 +197,18 @@ def _exit_error(problem: Problem, tr: Trajectory) -> tuple[float, float, bool]:
     return d, dt, d <= x.distance_tolerance_m + 1e-6 and abs(dt) <= x.time_tolerance_s + 1e-6
 
 
+def _unique_fractions(problem: Problem, trajectories: Sequence[Trajectory]) -> dict[str, float]:
+    """Per vehicle, the fraction of Ω that it alone sees (its swath minus every other vehicle's)."""
+    seen = {tr.vehicle: swath(tr, problem.vehicle(tr.vehicle).footprint_radius_m).intersection(problem.area)
+            for tr in trajectories}
+    out = {}
+    for name, g in seen.items():
+        others = [h for k, h in seen.items() if k != name]
+        only = g.difference(unary_union(others)) if others else g
+        out[name] = float(only.area) / problem.area_m2
+    return out
+
+
 def _timeline(problem: Problem, trajectories: Sequence[Trajectory], n_points: int) -> Timeline:
     t, fleet, per = coverage_timeline(problem, trajectories, n_points=n_points)
     return Timeline(t, fleet, per)
@@ -230,6 +244,7 @@ def summarise(inp: ReportInput, *, timeline_points: int = 48, progress: object =
     if inp.flown:
         say("evaluating the flown tracks")
         flown_ev = evaluate(p, inp.flown, check_curvature=False, check_entry=False)
+    unique = _unique_fractions(p, inp.plan.trajectories)
     rows = []
     for tr in inp.plan.trajectories:
         v = p.vehicle(tr.vehicle)
@@ -241,7 +256,7 @@ def summarise(inp: ReportInput, *, timeline_points: int = 48, progress: object =
             waypoints=len(wps[v.name]) if v.name in wps else None,
             path_length_m=tr.length_m, flight_time_s=tr.duration_s, task_s=v.task_s,
             exit_error_m=d, exit_time_error_s=dt, exit_ok=ok,
-            coverage_fraction=ev.per_vehicle_fraction.get(v.name, 0.0),
+            coverage_fraction=ev.per_vehicle_fraction.get(v.name, 0.0), unique_fraction=unique.get(v.name),
             waypoint_coverage_fraction=wp_cov.get(v.name),
             flown_length_m=f.length_m if f is not None else None,
             flown_coverage_fraction=flown_ev.per_vehicle_fraction.get(v.name) if flown_ev and f is not None else None,

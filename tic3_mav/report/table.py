@@ -28,7 +28,7 @@ def fmt_dist(m: float | None) -> str:
 
 
 def headers(summary: Summary) -> list[str]:
-    h = ["vehicle", "type", "waypoints", "path km", "flight/task min", "exit error", "coverage %"]
+    h = ["vehicle", "type", "waypoints", "path km", "flight/task min", "exit error", "coverage %", "alone %"]
     if summary.waypoint_evaluation is not None:
         h.append("wp path %")
     if summary.flown_evaluation is not None:
@@ -40,7 +40,7 @@ def row_cells(summary: Summary, r: VehicleRow) -> list[str]:
     cells = [r.vehicle, r.kind, "-" if r.waypoints is None else str(r.waypoints), fmt_km(r.path_length_m),
              f"{fmt_min(r.flight_time_s)} / {fmt_min(r.task_s)}",
              f"{fmt_dist(r.exit_error_m)} {r.exit_time_error_s:+.0f} s" + ("" if r.exit_ok else " !"),
-             fmt_pct(r.coverage_fraction)]
+             fmt_pct(r.coverage_fraction), fmt_pct(r.unique_fraction)]
     if summary.waypoint_evaluation is not None:
         cells.append(fmt_pct(r.waypoint_coverage_fraction))
     if summary.flown_evaluation is not None:
@@ -97,6 +97,7 @@ def format_table(summary: Summary) -> str:
 
     out = [f"{summary.name}", line(h), "  ".join("-" * w for w in widths)]
     out += [line(r) for r in rows]
+    out.append("(coverage %: of Ω, seen by the vehicle; alone %: seen by it and no other vehicle)")
     out.append("")
     lw = max(len(k) for k, _ in fleet_lines(summary))
     out += [f"{k.ljust(lw)}  {v}" for k, v in fleet_lines(summary)]
