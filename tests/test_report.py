@@ -268,6 +268,11 @@ def test_report_command_on_a_plan_folder(plan_folder, capsys):
 
     assert main(["report", str(plan_folder), "--quiet"]) == 0
     assert capsys.readouterr().out == ""
+    (plan_folder / "quad2.plan").rename(plan_folder / "quad2.plan.bak")
+    assert main(["report", str(plan_folder), "--json"]) == 0
+    cap = capsys.readouterr()
+    assert "quad2.plan" in cap.err and all(v["waypoints"] is None for v in json.loads(cap.out)["vehicles"])
+    (plan_folder / "quad2.plan.bak").rename(plan_folder / "quad2.plan")
     assert main(["report", str(plan_folder)]) == 0
     out = capsys.readouterr().out
     assert "fleet coverage" in out and "quad2" in out and "wrote" in out

@@ -55,8 +55,9 @@ class _Progress:
             sys.stderr.flush()
 
 
-def load_report_input(folder: Path, *, use_replay: bool = True) -> ReportInput:
-    """Read a plan folder into a :class:`ReportInput` (raises ExportError naming the file on bad input)."""
+def load_report_input(folder: Path, *, use_replay: bool = True) -> tuple[ReportInput, list[str]]:
+    """Read a plan folder into a :class:`ReportInput` and notes for the user (raises ExportError naming the
+    file on bad input). Missing mission files only drop the waypoints from the report (with a note)."""
     if not folder.is_dir():
         raise ExportError(f"{folder}: not a folder (give the folder 'tic3 plan --out' wrote)")
     if not (folder / "plan.json").is_file():
@@ -66,7 +67,12 @@ def load_report_input(folder: Path, *, use_replay: bool = True) -> ReportInput:
     except ImportError as e:  # pragma: no cover - only while the missions helper's module is missing
         raise ExportError(f"reading plan folders is not available in this build ({e})") from None
     scenario, plan = read_plan_folder(folder)
-    missions = tuple(load_missions(folder))
+    notes: list[str] = []
+    try:
+        missions = tuple(load_missions(folder))
+    except ExportError as e:
+        missions = ()
+        notes.append(f"no waypoints in the report: {e}")
     flown: tuple = ()
     source = ""
     replay = folder / "replay.json"
@@ -79,7 +85,7 @@ def load_report_input(folder: Path, *, use_replay: bool = True) -> ReportInput:
             raise ExportError(f"{replay}: expected a JSON object")
         flown = flown_tracks(doc, scenario.problem, source=str(replay))
         source = str(replay)
-    return ReportInput(scenario.name, scenario.problem, plan, missions, flown, scenario.description, source)
+    return ReportInput(scenario.name, scenario.problem, plan, missions, flown, scenario.description, source), notes
 
 
 def mcap_summaries(folder: Path) -> list[tuple[dict[str, Any], str]]:
@@ -146,17 +152,21 @@ def run(args: argparse.Namespace) -> int:
     folder = Path(args.dir)
     prog = _Progress(sys.stderr.isatty() and not args.quiet and not args.json)
     prog(f"reading {folder}")
-    inp = load_report_input(folder, use_replay=not args.no_replay)
+    inp, notes = load_report_input(folder, use_replay=not args.no_replay)
     mcaps = mcap_summaries(folder) if args.mcap else []
     result = render_report(inp, progress=prog)
     written = []
     for name, data in result.files.items():
         written.append(str(write_bytes_atomic(folder / name, data)))
     prog.done()
+    if not args.quiet:
+        for n in notes:
+            print(f"tic3 report: {n}", file=sys.stderr)
     if args.json:
         doc = result.summary.to_dict()
         doc["files"] = written
         doc["replay"] = inp.replay_source or None
+        doc["notes"] = notes
         if args.mcap:
             doc["mcap"] = [d for d, _ in mcaps]
         print(json.dumps(doc, indent=2, default=_json_default))
