@@ -200,19 +200,23 @@ def position_events(problem: Problem, trajectories: Sequence[Trajectory], start_
     return out
 
 
+def coverage_message(problem: Problem, t_s: float, fleet_fraction: float, per_vehicle_fraction: dict[str, float]
+                     ) -> dict[str, Any]:
+    """A ``tic3.Coverage`` message (fractions of Ω's area, 0..1; areas in km²)."""
+    a_km2 = problem.area_m2 * 1e-6
+    return {"t_s": t_s, "fleet_fraction": fleet_fraction, "fleet_percent": 100 * fleet_fraction,
+            "covered_area_km2": fleet_fraction * a_km2, "area_km2": a_km2, "per_vehicle_fraction": per_vehicle_fraction}
+
+
 def coverage_events(problem: Problem, trajectories: Sequence[Trajectory], start_ns: int, *,
                     times_s: np.ndarray, fleet_fraction: np.ndarray, per_vehicle_fraction: dict[str, np.ndarray],
                     footprint_every: int) -> list[Event]:
     """``/coverage`` at every time of the (exact) timeline; ``/coverage/area`` and
     ``/vehicles/<name>/footprint`` every ``footprint_every``-th time (and at the last), simplified."""
-    out: list[Event] = []
-    a_km2 = problem.area_m2 * 1e-6
-    for k, t in enumerate(times_s):
-        out.append(Event(_ns(start_ns, t), COVERAGE_TOPIC, COVERAGE, {
-            "t_s": float(t), "fleet_fraction": float(fleet_fraction[k]),
-            "fleet_percent": 100 * float(fleet_fraction[k]),
-            "covered_area_km2": float(fleet_fraction[k]) * a_km2, "area_km2": a_km2,
-            "per_vehicle_fraction": {name: float(arr[k]) for name, arr in per_vehicle_fraction.items()}}))
+    out = [Event(_ns(start_ns, t), COVERAGE_TOPIC, COVERAGE, coverage_message(
+        problem, float(t), float(fleet_fraction[k]),
+        {name: float(arr[k]) for name, arr in per_vehicle_fraction.items()}))
+        for k, t in enumerate(times_s)]
     if not trajectories:
         return out
     idx = sorted(set(range(0, len(times_s), max(1, footprint_every))) | {len(times_s) - 1})

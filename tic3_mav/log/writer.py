@@ -115,8 +115,12 @@ def json_safe(value: Any) -> Any:
 
 
 def encode(message: Mapping[str, Any]) -> bytes:
-    """Compact, strict JSON (UTF-8) of one message."""
-    return json.dumps(json_safe(message), separators=(",", ":"), allow_nan=False, ensure_ascii=False).encode()
+    """Compact, strict JSON (UTF-8) of one message (fast path first; :func:`json_safe` only when needed)."""
+    try:
+        text = json.dumps(message, separators=(",", ":"), allow_nan=False, ensure_ascii=False)
+    except (ValueError, TypeError):
+        text = json.dumps(json_safe(message), separators=(",", ":"), allow_nan=False, ensure_ascii=False)
+    return text.encode()
 
 
 class McapLog:
