@@ -773,20 +773,29 @@ def _trajectory(v: Vehicle, route: Route, dt_s: float) -> Trajectory:
 
 def _raster_timeline(problem: Problem, cand: _Candidate, covered: BaseGeometry | None, n_points: int = 40
                      ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """The planner's own (raster) coverage fraction over time."""
+    """The planner's own (raster) coverage fraction over time: when each cell is first seen."""
     ras = _make_raster(problem, covered)
-    t_end = max(problem.vehicle(n).entry.t_s + r.route.length_m / problem.vehicle(n).speed_m_s
-                for n, r in cand.routes.items())
+    nx, ny = ras.inside.shape
+    first = np.full(nx * ny, np.inf)
+    first[ras.seen0.ravel()] = -np.inf
+    t_end = -np.inf
+    for n, r in cand.routes.items():
+        v = problem.vehicle(n)
+        step = max(ras.cell_m, v.footprint_radius_m / 3.0)
+        s = np.linspace(0.0, r.route.length_m, max(2, math.ceil(r.route.length_m / step) + 1))
+        x, y, _h, _k = _poses_along(r.route, s)
+        t = v.entry.t_s + s / v.speed_m_s
+        t_end = max(t_end, float(t[-1]))
+        i = np.floor((x - ras.x0) / ras.cell_m).astype(np.int64)
+        j = np.floor((y - ras.y0) / ras.cell_m).astype(np.int64)
+        tpl = ras.templates[n]
+        ii = (i[:, None] + tpl[None, :, 0]).ravel()
+        jj = (j[:, None] + tpl[None, :, 1]).ravel()
+        tt = np.repeat(t, len(tpl))
+        ok = (ii >= 0) & (ii < nx) & (jj >= 0) & (jj < ny)
+        np.minimum.at(first, ii[ok] * ny + jj[ok], tt[ok])
+    first[~ras.inside.ravel()] = np.inf
     t0 = min(problem.vehicle(n).entry.t_s for n in cand.routes)
     times = np.linspace(t0, t_end, n_points)
-    out = np.zeros(n_points)
-    for k, t in enumerate(times):
-        cells = []
-        for n, r in cand.routes.items():
-            v = problem.vehicle(n)
-            s = (t - v.entry.t_s) * v.speed_m_s
-            if s <= 0:
-                continue
-            cells.append(_route_cells(r.route.truncated(s), v, ras))
-        out[k] = _score(cells, ras)
-    return times, out
+    frac = np.array([(first <= tk).sum() for tk in times], dtype=float) / max(ras.n_inside, 1)
+    return times, frac

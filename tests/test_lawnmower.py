@@ -1,0 +1,168 @@
+"""The lawnmower baseline: every hard constraint holds (checked by the independent evaluator), coverage is
+decent, the allocation follows the sweep capacities, and the search is deterministic."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from shapely.geometry import LineString, Polygon, box
+
+from tic3_mav.evaluate import evaluate
+from tic3_mav.geo import LocalFrame
+from tic3_mav.plan.dubins import route_clear
+from tic3_mav.plan.lawnmower import (
+    Cut,
+    Sweep,
+    _make_ctx,
+    allocate_regions,
+    guillotine_regions,
+    lanes,
+    plan_lawnmower,
+    split_by_area,
+    sweep_route,
+)
+from tic3_mav.plan.types import PlanStatus
+from tic3_mav.problem import DiskFootprint, ExitState, NoFlyZone, PlannerSettings, Pose, Problem, Vehicle, VehicleKind
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _vehicle(name, sysid, *, speed, rho, alt, r, entry, exit_xy, t_exit, kind=VehicleKind.FIXED_WING):
+    return Vehicle(name, kind, sysid, speed, rho, alt, DiskFootprint(r), Pose(*entry, 0.0),
+                   ExitState(exit_xy[0], exit_xy[1], t_exit, None, 200.0, 30.0))
+
+
+def small_problem(**planner) -> Problem:
+    """A 30 x 20 km area with a no-fly block; two same-altitude planes and a boat."""
+    area = box(0, 0, 30_000, 20_000)
+    nofly = NoFlyZone("block", box(13_000, 6_000, 17_000, 14_000))
+    vs = (
+        _vehicle("a", 1, speed=40.0, rho=300.0, alt=500.0, r=1_500.0, entry=(2_000.0, 0.0, math.pi / 2),
+                 exit_xy=(2_000.0, 20_000.0), t_exit=2_400.0),
+        _vehicle("b", 2, speed=40.0, rho=300.0, alt=500.0, r=1_500.0, entry=(28_000.0, 20_000.0, -math.pi / 2),
+                 exit_xy=(28_000.0, 0.0), t_exit=2_400.0),
+        _vehicle("boat", 3, speed=8.0, rho=50.0, alt=0.0, r=4_000.0, entry=(15_000.0, 0.0, math.pi / 2),
+                 exit_xy=(20_000.0, 0.0), t_exit=4_000.0,
+                 kind=VehicleKind.SURFACE),
+    )
+    return Problem("small", LocalFrame.at(45.0, 7.0), area, (nofly,), vs, d_safe_m=500.0,
+                   planner=PlannerSettings(method="lawnmower", time_limit_s=4.0, **planner))
+
+
+@pytest.fixture(scope="module")
+def small_plan():
+    p = small_problem()
+    return p, plan_lawnmower(p, time_limit_s=4.0, max_layouts=12)
+
+
+def test_every_constraint_holds(small_plan):
+    p, plan = small_plan
+    assert plan.status == PlanStatus.EXACT
+    ev = evaluate(p, plan.trajectories)
+    bad = [c.line() for c in ev.checks if not c.ok]
+    assert not bad, bad
+    assert {t.vehicle for t in plan.trajectories} == {"a", "b", "boat"}
+    for tr in plan.trajectories:
+        v = p.vehicle(tr.vehicle)
+        assert tr.t_s[0] == v.entry.t_s and (tr.x_m[0], tr.y_m[0]) == (v.entry.x_m, v.entry.y_m)
+        assert abs(tr.end_t_s - v.exit.t_s) <= v.exit.time_tolerance_s
+        assert tr.line().intersection(p.no_fly[0].polygon).length == 0.0
+
+
+def test_coverage_is_decent(small_plan):
+    p, plan = small_plan
+    ev = evaluate(p, plan.trajectories)
+    ceiling = p.sweep_ceiling_fraction
+    # A lawnmower sweeps lanes 2r apart: it should see a large part of what its capacity allows.
+    assert ev.coverage_fraction >= 0.7 * ceiling, (ev.coverage_fraction, ceiling)
+    assert plan.diagnostics["exact_coverage"] == pytest.approx(ev.coverage_fraction)
+    # The planner's raster estimate agrees with the exact figure to a few points.
+    assert abs(plan.diagnostics["raster_score"] - ev.coverage_fraction) < 0.05
+    assert plan.coverage_fraction[-1] == pytest.approx(plan.diagnostics["raster_score"], abs=0.02)
+    assert np.all(np.diff(plan.coverage_fraction) >= -1e-12)
+
+
+def test_deterministic_for_a_seed():
+    p = small_problem()
+    a = plan_lawnmower(p, time_limit_s=30.0, max_layouts=5, seed=3)
+    b = plan_lawnmower(p, time_limit_s=30.0, max_layouts=5, seed=3)
+    for ta, tb in zip(a.trajectories, b.trajectories, strict=True):
+        assert ta.vehicle == tb.vehicle
+        assert np.array_equal(ta.x_m, tb.x_m) and np.array_equal(ta.t_s, tb.t_s)
+
+
+def test_split_by_area_and_capacity_shares():
+    sq = box(0, 0, 10, 10)
+    a, b = split_by_area(sq, 0.3, 0.0)
+    assert a.area == pytest.approx(30.0, rel=1e-6) and b.area == pytest.approx(70.0, rel=1e-6)
+    assert a.bounds[3] == pytest.approx(3.0, rel=1e-5)  # a horizontal cut: the lower 30 %
+    regions = guillotine_regions(sq, ["x", "y", "z"], {"x": 1.0, "y": 2.0, "z": 1.0}, [Cut(1, math.pi / 2)] * 2)
+    assert [round(regions[n].area, 4) for n in "xyz"] == [25.0, 50.0, 25.0]
+    # Capacity shares on the small problem: every region's area is proportional to 2·r·v·T.
+    p = small_problem()
+    regs = allocate_regions(p, time_limit_s=2.0, max_layouts=1)
+    total = sum(v.sweep_capacity_m2 for v in p.vehicles)
+    for v in p.vehicles:
+        assert regs[v.name].area / p.area_m2 == pytest.approx(v.sweep_capacity_m2 / total, rel=1e-3)
+
+
+def test_lanes_are_at_most_2r_apart_and_avoid_the_no_fly_zone():
+    p = small_problem()
+    ctx = _make_ctx(p)
+    region = Polygon([(0, 0), (30_000, 0), (30_000, 20_000), (0, 20_000)])
+    ls = lanes(region, ctx.fly["a"], 1_500.0, Sweep(0.0, False, False, 0.0))
+    ys = sorted({round(a[1], 6) for a, _ in ls})
+    assert max(np.diff(ys)) <= 3_000.0 + 1e-6
+    assert ys[0] <= 1_500.0 + 1e-6 and ys[-1] >= 20_000.0 - 1_500.0 - 1e-6
+    nofly = p.no_fly[0].polygon
+    for a, b in ls:
+        assert LineString([a, b]).distance(nofly) >= 300.0  # lanes keep a turn radius from it
+    # Alternate lanes run in opposite directions (boustrophedon).
+    dirs = [np.sign(b[0] - a[0]) for a, b in ls if abs(b[0] - a[0]) > 1]
+    assert any(d > 0 for d in dirs) and any(d < 0 for d in dirs)
+
+
+def test_sweep_route_is_cut_to_reach_the_exit_on_time():
+    p = small_problem()
+    ctx = _make_ctx(p)
+    v = p.vehicle("a")
+    vr = sweep_route(v, p.area, Sweep(math.pi / 2, False, False, 0.2), ctx)
+    assert vr is not None and vr.on_time
+    assert vr.lanes_flown < vr.lanes_total  # the whole area is far too big for one plane
+    assert route_clear(vr.route, ctx.obstacles)
+    end = vr.route.end_pose()
+    assert math.hypot(end[0] - v.exit.x_m, end[1] - v.exit.y_m) < 1e-3
+
+
+def test_early_vehicle_loiters_until_due():
+    p = small_problem()
+    ctx = _make_ctx(p)
+    v = p.vehicle("a")
+    tiny = box(0, 0, 4_000, 4_000)
+    vr = sweep_route(v, tiny, Sweep(0.0, False, False, 0.2), ctx)
+    assert vr is not None and vr.on_time and vr.loiter_s > 600
+    assert abs(vr.route.length_m / v.speed_m_s - v.task_s) <= v.exit.time_tolerance_s
+
+
+def test_covered_area_is_left_out_and_counted():
+    p = small_problem()
+    covered = box(0, 0, 15_000, 20_000)
+    regs = allocate_regions(p, covered=covered, time_limit_s=2.0, max_layouts=1)
+    for r in regs.values():
+        assert r.intersection(covered).area < 1e-3 * r.area + 1.0
+    plan = plan_lawnmower(p, covered=covered, time_limit_s=5.0, max_layouts=4)
+    assert plan.diagnostics["raster_score"] > 0.5  # the covered half counts as seen
+
+
+@pytest.mark.slow
+def test_paper_scenario_baseline():
+    from tic3_mav.scenario import load_scenario
+
+    p = load_scenario(ROOT / "missions" / "tic3_paper.toml").problem
+    plan = plan_lawnmower(p, time_limit_s=20.0, max_layouts=30)
+    ev = evaluate(p, plan.trajectories)
+    assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
+    assert ev.coverage_fraction >= 0.72
