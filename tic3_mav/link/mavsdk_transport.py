@@ -53,6 +53,7 @@ class _WireWatch:
         self.highest_request: dict[int, int] = {}
         self.last_ack: dict[int, int] = {}
         self.on_request: Callable[[int, int], None] | None = None
+        self.ack_seen = threading.Event()
         self._sysid = sysid
         self._direct = None
         self._subs: list[Any] = []
@@ -68,6 +69,7 @@ class _WireWatch:
         with self._lock:
             self.highest_request.pop(mission_type, None)
             self.last_ack.pop(mission_type, None)
+            self.ack_seen.clear()
 
     def _on_message(self, msg: Any, _ud: Any) -> None:
         if msg.system_id != self._sysid:
@@ -81,6 +83,7 @@ class _WireWatch:
         with self._lock:
             if msg.message_name == "MISSION_ACK":
                 self.last_ack[mtype] = int(fields.get("type", 0))
+                self.ack_seen.set()
             else:
                 seq = int(fields.get("seq", 0))
                 if seq > self.highest_request.get(mtype, -1):
@@ -176,6 +179,8 @@ class MavsdkSession:
     def _fail(self, e: Any, kind: str, mission_type: int, items: tuple[MissionItem, ...] | None) -> LinkError:
         from mavsdk.plugins.mission_raw import MissionRawResult as R
         result = e.result
+        if self._watch is not None and result not in (R.TIMEOUT, R.NO_SYSTEM):
+            self._watch.ack_seen.wait(0.5)  # MavlinkDirect callbacks may trail MAVSDK's own result
         ack = self._watch.last_ack.get(mission_type) if self._watch else None
         highest = self._watch.highest_request.get(mission_type, -1) if self._watch else -1
         if result in (R.TIMEOUT, R.NO_SYSTEM):

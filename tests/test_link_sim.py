@@ -1,0 +1,154 @@
+"""Upload through both transports to the sim helper's mock autopilots (sim/), failures included."""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+
+import pytest
+
+from sim.autopilot import AutopilotOptions
+from sim.fleet import Fleet
+from sim.mission_protocol import MAV_MISSION_INVALID_PARAM1, MissionProtocolOptions
+from sim.vehicle import VehicleSpec
+from tests.link_double import make_mission
+from tic3_mav import link
+from tic3_mav.link.pymavlink_transport import ProtocolTiming
+from tic3_mav.mission import Mission
+
+pytestmark = pytest.mark.sim
+FAST = ProtocolTiming(default_timeout_s=0.4, item_timeout_s=0.15, retries=3, command_timeout_s=0.5)
+KEY = bytes(range(100, 132))
+
+
+@pytest.fixture(autouse=True)
+def _quiet_mavsdk():
+    from mavsdk import log_subscribe, log_unsubscribe
+    log_subscribe(lambda *a: True)
+    yield
+    log_unsubscribe()
+
+
+def spec(m: Mission, *, sysid: int | None = None) -> VehicleSpec:
+    return VehicleSpec(name=m.vehicle, sysid=m.sysid if sysid is None else sysid, kind=m.kind,
+                       home_lat_deg=m.home_lat_deg, home_lon_deg=m.home_lon_deg, home_alt_amsl_m=m.home_alt_amsl_m,
+                       cruise_speed_m_s=m.cruise_speed_m_s, turn_radius_m=80.0, altitude_m=120.0,
+                       firmware=m.firmware)
+
+
+@contextlib.contextmanager
+def fleet_of(specs, options=None, **kw):
+    before = threading.active_count()
+    f = Fleet(specs, options=options, speedup=1.0, **kw)
+    try:
+        f.start()
+        yield f
+    finally:
+        f.close()
+    assert threading.active_count() <= before
+
+
+@pytest.mark.parametrize("via", ["mavsdk", "pymavlink"])
+@pytest.mark.parametrize("firmware", ["ardupilot", "px4"])
+def test_upload_to_sim_mock_verified_by_download(via, firmware):
+    m = make_mission(firmware=firmware)
+    with fleet_of([spec(m)]) as f:
+        r = link.upload(m, f.urls()[m.vehicle], via=via, timeout_s=5.0)
+        assert r.verified is True and r.difference is None
+        assert (r.mission_items, r.fence_items, r.rally_items) == (40, 7, 1)
+        held = f.call(lambda: f.autopilot(m.vehicle).mission_items)
+        assert len(held) == 40
+        start = 1 if firmware == "ardupilot" else 0
+        for want, got in zip(m.items[start:], held[start:], strict=True):
+            assert want.first_difference(got, ignore_current=True) is None
+        if firmware == "ardupilot":
+            assert "ArduPilot replaces" in r.verify_note
+
+
+def test_sim_silent_vehicle():
+    m = make_mission()
+    with fleet_of([spec(m)], AutopilotOptions(silent=True)) as f, \
+            pytest.raises(link.NoHeartbeatError, match="no autopilot heartbeat within 1 s; heard nothing"):
+        link.upload(m, f.urls()[m.vehicle], via="pymavlink", timeout_s=1.0)
+
+
+@pytest.mark.parametrize("via", ["mavsdk", "pymavlink"])
+def test_sim_other_sysid(via):
+    m = make_mission(sysid=1)
+    with fleet_of([spec(m, sysid=9)]) as f, \
+            pytest.raises(link.SysidMismatchError, match=r"system id 9, but the plan names sysid 1.*--sysid 9"):
+        link.upload(m, f.urls()[m.vehicle], via=via, timeout_s=4.0)
+
+
+@pytest.mark.parametrize("via", ["mavsdk", "pymavlink"])
+def test_sim_rejects_item_k(via):
+    m = make_mission()
+    opts = AutopilotOptions(mission=MissionProtocolOptions(reject_item={12: MAV_MISSION_INVALID_PARAM1}))
+    with fleet_of([spec(m)], opts) as f:
+        with pytest.raises(link.ItemRejectedError) as e:
+            link.upload(m, f.urls()[m.vehicle], via=via, timeout_s=4.0, timing=FAST if via == "pymavlink" else None)
+        assert "mission item seq 12 (NAV_WAYPOINT, command 16) with MAV_MISSION_INVALID_PARAM1" in str(e.value)
+        assert "cleared" in str(e.value)
+        assert f.call(lambda: f.autopilot(m.vehicle).mission_items) == ()
+
+
+@pytest.mark.parametrize("via", ["mavsdk", "pymavlink"])
+def test_sim_without_fence_support(via):
+    m = make_mission()
+    opts = AutopilotOptions(mission=MissionProtocolOptions(reject_mission_types=frozenset({1})))
+    with fleet_of([spec(m)], opts) as f:
+        with pytest.raises(link.FenceNotSupportedError, match="--no-fence"):
+            link.upload(m, f.urls()[m.vehicle], via=via, timeout_s=4.0)
+        r = link.upload(m, f.urls()[m.vehicle], via=via, timeout_s=4.0, fence=False)
+        assert r.verified and r.fence_items == 0
+
+
+def test_sim_requires_signing_and_ignores_unsigned_uploads():
+    m = make_mission()
+    with fleet_of([spec(m)], AutopilotOptions(signing_key=KEY)) as f:
+        url = f.urls()[m.vehicle]
+        with pytest.raises(link.LinkLostError, match="signs its messages"):
+            link.upload(m, url, via="pymavlink", timeout_s=4.0, timing=FAST, transfer_retries=0)
+        assert f.call(lambda: f.autopilot(m.vehicle).mission_items) == ()
+
+
+def test_sim_signing_refused_by_mavsdk_transport():
+    m = make_mission()
+    with fleet_of([spec(m)], AutopilotOptions(signing_key=KEY)) as f, pytest.raises(link.SigningError):
+        link.upload(m, f.urls()[m.vehicle], via="mavsdk", timeout_s=4.0, signing_key=KEY)
+
+
+@pytest.mark.xfail(reason="sim signs with signing timestamp 1; the MAVLink signing spec (and pymavlink) reject a "
+                   "new stream more than 1 min behind the receiver's clock, so its replies are dropped. "
+                   "Signed uploads are proved against tests/link_double.py meanwhile.", strict=False)
+def test_sim_signed_upload_with_the_right_key():
+    m = make_mission()
+    with fleet_of([spec(m)], AutopilotOptions(signing_key=KEY)) as f:
+        r = link.upload(m, f.urls()[m.vehicle], via="pymavlink", timeout_s=3.0, signing_key=KEY)
+        assert r.verified and r.signed
+
+
+def test_sim_link_drop_mid_upload_pymavlink():
+    m = make_mission(fence=False, rally=False)
+    with fleet_of([spec(m)]) as f:
+        ap = f.autopilot(m.vehicle)
+        dropped: list[bool] = []
+
+        def tap(direction, msg, _t):
+            if direction == "tx" and msg.get_type() == "MISSION_ITEM_INT" and msg.seq == 15 and not dropped:
+                dropped.append(True)
+                f.call(ap.drop_link)  # TCP clients closed by the vehicle, mid-transfer
+
+        with pytest.raises(link.LinkLostError) as e:
+            link.upload(m, f.urls()[m.vehicle], via="pymavlink", timeout_s=4.0, timing=FAST, tap=tap)
+        msg = str(e.value)
+        assert "closed the TCP connection" in msg or "reset" in msg
+        assert "may hold a partial mission" in msg or "cleared" in msg
+
+
+def test_sim_start_after_upload():
+    m = make_mission()
+    with fleet_of([spec(m)]) as f:
+        r = link.upload(m, f.urls()[m.vehicle], via="pymavlink", timeout_s=4.0, start=True)
+        assert r.started
+        assert f.wait_until(lambda fl: fl.autopilot(m.vehicle).mission_started, timeout_s=3.0)
