@@ -177,7 +177,7 @@ class ProgressBoard:
             text = "arming and starting" if p.done < p.total else "started"
         else:
             text = f"{p.stage} {p.done}/{p.total} items sent"
-        self.set(p.vehicle, text, milestone=p.done == p.total)
+        self.set(p.vehicle, text, milestone=p.done == p.total and p.stage not in ("verify", "start"))
 
 
 # ---- running --------------------------------------------------------------------------------------------

@@ -1,0 +1,173 @@
+"""``tic3 upload`` end to end: the paper scenario's plan folder onto four sim mock vehicles in one command."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import threading
+import time
+
+import pytest
+
+from sim.autopilot import AutopilotOptions
+from sim.fleet import Fleet
+from sim.vehicle import VehicleSpec
+from tests.conftest import MISSIONS
+from tic3_mav.cli import main
+from tic3_mav.mission import Mission
+
+pytestmark = pytest.mark.sim
+
+
+@pytest.fixture(autouse=True)
+def _quiet_mavsdk():
+    from mavsdk import log_unsubscribe
+    yield
+    log_unsubscribe()
+
+
+@pytest.fixture(scope="module")
+def paper_dir(tmp_path_factory):
+    """A plan folder for the paper scenario (4 vehicles, area fence + no-fly exclusion), written by the
+    missions helper's exporter from a quick synthetic plan (the real planners take minutes here)."""
+    from tests.mission_fixtures import synthetic_plan
+    from tic3_mav.export.folder import write_plan_folder
+    from tic3_mav.scenario import load_scenario
+    s = load_scenario(MISSIONS / "tic3_paper.toml")
+    out = tmp_path_factory.mktemp("paper")
+    write_plan_folder(out, s, synthetic_plan(s.problem), None)
+    return out
+
+
+@pytest.fixture(scope="module")
+def paper_missions(paper_dir) -> list[Mission]:
+    from tic3_mav.export.folder import load_missions
+    return load_missions(paper_dir)
+
+
+def spec(m: Mission, *, sysid: int | None = None) -> VehicleSpec:
+    return VehicleSpec(name=m.vehicle, sysid=m.sysid if sysid is None else sysid, kind=m.kind,
+                       home_lat_deg=m.home_lat_deg, home_lon_deg=m.home_lon_deg, home_alt_amsl_m=m.home_alt_amsl_m,
+                       cruise_speed_m_s=m.cruise_speed_m_s, turn_radius_m=500.0, altitude_m=m.altitude_m,
+                       firmware=m.firmware)
+
+
+@contextlib.contextmanager
+def fleet_of(specs, options=None):
+    before = threading.active_count()
+    f = Fleet(specs, options=options, speedup=1.0)
+    try:
+        f.start()
+        yield f
+    finally:
+        f.close()
+    assert threading.active_count() <= before
+
+
+def run_cli(argv, monkeypatch, *, stdin: str | None = None):
+    out, err = io.StringIO(), io.StringIO()
+    if stdin is not None:
+        monkeypatch.setattr("sys.stdin", io.StringIO(stdin))
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(argv)
+    return code, out.getvalue(), err.getvalue()
+
+
+def connects(fleet, names=None):
+    args = []
+    for name, url in fleet.urls().items():
+        if names is None or name in names:
+            args += ["--connect", f"{name}={url}"]
+    return args
+
+
+@pytest.mark.parametrize("via", ["mavsdk", "pymavlink"])
+def test_fleet_upload_of_the_paper_plan_to_four_mock_vehicles(paper_dir, paper_missions, monkeypatch, via):
+    assert len(paper_missions) == 4
+    with fleet_of([spec(m) for m in paper_missions]) as f:
+        t = time.monotonic()
+        code, out, err = run_cli(["upload", str(paper_dir), *connects(f), "--via", via], monkeypatch)
+        wall = time.monotonic() - t
+        assert code == 0, err
+        lines = out.splitlines()
+        assert lines[0].split() == ["vehicle", "endpoint", "items", "fence", "verified", "time"]
+        for m in paper_missions:
+            row = next(ln for ln in lines if ln.startswith(m.vehicle + " "))
+            cols = row.split()
+            assert cols[2] == str(len(m.items)) and cols[3] == str(len(m.fence_items())) and cols[4] == "yes"
+            held = f.call(lambda m=m: f.autopilot(m.vehicle).mission_items)
+            assert len(held) == len(m.items)
+            for want, got in zip(m.items[1:], held[1:], strict=True):  # ArduPilot: seq 0 is the vehicle's home
+                assert want.first_difference(got, ignore_current=True) is None
+        assert "note: seq 0 (home) not compared" in out
+        assert wall < 30
+        assert "mission" in err and "items sent" in err  # progress lines per vehicle (stderr)
+
+
+def test_fleet_upload_json_and_one_vehicle_failing(paper_dir, paper_missions, monkeypatch):
+    opts = [AutopilotOptions(silent=(m.vehicle == "usv")) for m in paper_missions]
+    with fleet_of([spec(m) for m in paper_missions], opts) as f:
+        code, out, err = run_cli(["upload", str(paper_dir), *connects(f), "--via", "pymavlink", "--json",
+                                  "--timeout", "1.5"], monkeypatch)
+        assert code == 1
+        doc = json.loads(out)
+        assert doc["ok"] is False
+        rows = {r["vehicle"]: r for r in doc["vehicles"]}
+        assert rows["usv"]["error"].endswith("no autopilot heartbeat within 1.5 s; heard nothing")
+        assert all(rows[n]["verified"] is True and rows[n]["error"] is None for n in ("uav1", "uav2", "tactical"))
+        assert "tic3 upload: usv: tcpout://127.0.0.1:" in err
+
+
+def test_single_file_upload_takes_sysid_from_scenario_and_sysid_override(paper_dir, paper_missions, monkeypatch):
+    m = next(x for x in paper_missions if x.vehicle == "uav2")
+    with fleet_of([spec(m, sysid=7)]) as f:
+        url = f.urls()["uav2"]
+        code, out, err = run_cli(["upload", str(paper_dir / "uav2.plan"), "--connect", url, "-q"], monkeypatch)
+        assert code == 1 and out == ""
+        assert "system id 7, but the plan names sysid 2" in err and "--sysid 7" in err
+        code, out, err = run_cli(["upload", str(paper_dir / "uav2.plan"), "--connect", url, "--sysid", "7"],
+                                 monkeypatch)
+        assert code == 0, err
+        assert "uav2" in out and " yes " in out
+
+
+def test_start_needs_confirmation_and_refuses_without_a_terminal(paper_dir, paper_missions, monkeypatch):
+    m = paper_missions[0]
+    with fleet_of([spec(m)]) as f:
+        code, _out, err = run_cli(["upload", str(paper_dir), *connects(f), "--start"], monkeypatch, stdin="yes\n")
+        assert code == 1
+        assert "stdin is not a terminal; nothing was uploaded. Pass --yes" in err
+        assert f.call(lambda: f.autopilot(m.vehicle).mission_items) == ()
+
+
+def test_start_with_yes_arms_and_starts_after_verification(paper_dir, paper_missions, monkeypatch):
+    m = paper_missions[0]
+    with fleet_of([spec(m)]) as f:
+        code, out, err = run_cli(["upload", str(paper_dir), *connects(f), "--start", "--yes", "--via", "pymavlink"],
+                                 monkeypatch)
+        assert code == 0, err
+        assert out.splitlines()[0].split()[-1] == "started" and out.splitlines()[1].split()[-1] == "yes"
+        assert f.wait_until(lambda fl: fl.autopilot(m.vehicle).mission_started, timeout_s=3.0)
+
+
+def test_usage_errors_are_clear(paper_dir, monkeypatch, tmp_path):
+    code, _, err = run_cli(["upload", str(paper_dir)], monkeypatch)
+    assert code == 1 and "no --connect given" in err and "uav1" in err
+    code, _, err = run_cli(["upload", str(paper_dir), "--connect", "udpin://127.0.0.1:14550"], monkeypatch)
+    assert code == 1 and "name the vehicle (VEHICLE=URL)" in err
+    code, _, err = run_cli(["upload", str(paper_dir), "--connect", "plane9=udpin://127.0.0.1:14550"], monkeypatch)
+    assert code == 1 and "no mission for vehicle 'plane9'" in err
+    code, _, err = run_cli(["upload", str(paper_dir), "--connect", "uav1=udpin://127.0.0.1:1", "--sysid", "3"],
+                           monkeypatch)
+    assert code == 1 and "--sysid is for a single-file upload" in err
+    code, _, err = run_cli(["upload", str(paper_dir), "--connect", "uav1=bogus://x"], monkeypatch)
+    assert code == 1 and "unknown scheme 'bogus'" in err
+    key = tmp_path / "k.bin"
+    key.write_bytes(bytes(32))
+    code, _, err = run_cli(["upload", str(paper_dir / "uav1.plan"), "--connect", "udpin://127.0.0.1:1",
+                            "--signing-key", str(key)], monkeypatch)
+    assert code == 1 and "MAVSDK 4.x does not implement MAVLink 2 message signing" in err
+    code, _, err = run_cli(["upload", str(tmp_path / "nope"), "--connect", "udpin://127.0.0.1:1"], monkeypatch)
+    assert code == 1 and "no such file or folder" in err
+    assert "Traceback" not in err
