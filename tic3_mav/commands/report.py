@@ -83,7 +83,7 @@ def load_report_input(folder: Path, *, use_replay: bool = True) -> tuple[ReportI
             raise ExportError(f"{replay}: cannot read the replay ({e})") from None
         if not isinstance(doc, dict):
             raise ExportError(f"{replay}: expected a JSON object")
-        flown = flown_tracks(doc, scenario.problem, source=str(replay))
+        flown = flown_tracks(doc, scenario.problem, source=str(replay), notes=notes)
         source = str(replay)
     return ReportInput(scenario.name, scenario.problem, plan, missions, flown, scenario.description, source), notes
 

@@ -35,8 +35,12 @@ def _vehicle_entries(doc: dict[str, Any]) -> list[tuple[str, Any]]:
     raise ValueError("no 'vehicles' table or array")
 
 
-def flown_tracks(doc: dict[str, Any], problem: Problem, *, source: str = "replay.json") -> tuple[Trajectory, ...]:
-    """The flown tracks of a replay document, one Trajectory per vehicle of ``problem`` found in it."""
+def flown_tracks(doc: dict[str, Any], problem: Problem, *, source: str = "replay.json",
+                 notes: list[str] | None = None) -> tuple[Trajectory, ...]:
+    """The flown tracks of a replay document, one Trajectory per vehicle of ``problem`` found in it.
+
+    A vehicle whose track is empty (it never flew) or that did not complete is reported in ``notes``."""
+    notes = notes if notes is not None else []
     out: list[Trajectory] = []
     try:
         entries = _vehicle_entries(doc)
@@ -62,6 +66,12 @@ def flown_tracks(doc: dict[str, Any], problem: Problem, *, source: str = "replay
         else:
             raise ExportError(f"{source}: vehicle '{name}': track needs x_m/y_m or lat_deg/lon_deg")
         t = c["t_s"]
+        if not len(t) == len(x) == len(y):
+            raise ExportError(f"{source}: vehicle '{name}': track columns differ in length "
+                              f"(t_s {len(t)}, x {len(x)}, y {len(y)})")
+        if len(t) < 2:
+            notes.append(f"{source}: vehicle '{name}' has no flown track (fewer than 2 samples); left out")
+            continue
         ok = np.isfinite(t) & np.isfinite(x) & np.isfinite(y)
         t, x, y = t[ok], np.asarray(x)[ok], np.asarray(y)[ok]
         order = np.argsort(t, kind="stable")
@@ -69,7 +79,10 @@ def flown_tracks(doc: dict[str, Any], problem: Problem, *, source: str = "replay
         keep = np.concatenate([[True], np.diff(t) > 0])
         t, x, y = t[keep], x[keep], y[keep]
         if len(t) < 2:
-            raise ExportError(f"{source}: vehicle '{name}': track has fewer than 2 samples")
+            notes.append(f"{source}: vehicle '{name}' has no flown track (fewer than 2 samples); left out")
+            continue
+        if v.get("completed") is False:
+            notes.append(f"{source}: vehicle '{name}' did not complete its mission in the replay")
         if "heading_rad" in c and len(c["heading_rad"]) == len(ok):
             h = c["heading_rad"][ok][order][keep]
         else:
