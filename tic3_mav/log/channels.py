@@ -202,10 +202,14 @@ def position_events(problem: Problem, trajectories: Sequence[Trajectory], start_
 
 def coverage_message(problem: Problem, t_s: float, fleet_fraction: float, per_vehicle_fraction: dict[str, float]
                      ) -> dict[str, Any]:
-    """A ``tic3.Coverage`` message (fractions of Ω's area, 0..1; areas in km²)."""
+    """A ``tic3.Coverage`` message (fractions of Ω's area, 0..1; areas in km²). ``vehicles`` repeats the
+    per-vehicle fractions as a list in scenario order, so plots can address them by index."""
     a_km2 = problem.area_m2 * 1e-6
+    order = [v.name for v in problem.vehicles if v.name in per_vehicle_fraction]
+    order += [n for n in per_vehicle_fraction if n not in order]
     return {"t_s": t_s, "fleet_fraction": fleet_fraction, "fleet_percent": 100 * fleet_fraction,
-            "covered_area_km2": fleet_fraction * a_km2, "area_km2": a_km2, "per_vehicle_fraction": per_vehicle_fraction}
+            "covered_area_km2": fleet_fraction * a_km2, "area_km2": a_km2, "per_vehicle_fraction": per_vehicle_fraction,
+            "vehicles": [{"name": n, "fraction": per_vehicle_fraction[n]} for n in order]}
 
 
 def coverage_events(problem: Problem, trajectories: Sequence[Trajectory], start_ns: int, *,

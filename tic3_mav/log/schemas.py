@@ -81,8 +81,13 @@ _OWN: dict[str, dict[str, Any]] = {
             "covered_area_km2": {"type": "number"},
             "area_km2": {"type": "number"},
             "per_vehicle_fraction": {"type": "object", "additionalProperties": {"type": "number"}},
+            "vehicles": {"type": "array", "description": "per-vehicle fractions in scenario order",
+                         "items": {"type": "object", "properties": {"name": {"type": "string"},
+                                                                     "fraction": {"type": "number"}},
+                                   "required": ["name", "fraction"]}},
         },
-        "required": ["t_s", "fleet_fraction", "fleet_percent", "covered_area_km2", "area_km2", "per_vehicle_fraction"],
+        "required": ["t_s", "fleet_fraction", "fleet_percent", "covered_area_km2", "area_km2", "per_vehicle_fraction",
+                     "vehicles"],
     },
 }
 
