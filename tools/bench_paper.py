@@ -1,0 +1,357 @@
+#!/usr/bin/env python3
+"""Benchmark the planners on the paper scenario (and on 8- and 16-vehicle copies of it).
+
+Each run is a fresh subprocess (this script with ``--worker``): it loads the scenario, builds the problem,
+calls :func:`tic3_mav.plan.plan` and measures the result exactly with :func:`tic3_mav.evaluate.evaluate`.
+The parent records the subprocess's wall time and peak resident memory (``os.wait4`` rusage of that child).
+Prints one markdown table; a full run (no ``--quick``) also writes ``docs/benchmarks.md`` with the table,
+the machine (cores, CPU model, RAM, Python) and the date.
+
+    python tools/bench_paper.py            # every row, writes docs/benchmarks.md
+    python tools/bench_paper.py --quick    # a fast subset, prints only (add --out FILE to write it)
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime as dt
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIO = ROOT / "missions" / "tic3_paper.toml"
+DEFAULT_OUT = ROOT / "docs" / "benchmarks.md"
+TARGETS = ("default ≥ 85 % in ≤ 60 s, fast ≥ 83 % in ≤ 10 s, peak memory ≤ 1 GB, every constraint, "
+           "≥ 5 points over the lawnmower")
+
+
+@dataclasses.dataclass(frozen=True)
+class Run:
+    """One benchmark row: which planner, which settings, on which fleet."""
+
+    label: str
+    method: str
+    settings: dict[str, Any]
+    time_limit_s: float
+    copies: int = 1  # 1 = the paper's four vehicles; 2 = 8 vehicles; 4 = 16 vehicles
+    quick: bool = False
+
+
+def runs() -> list[Run]:
+    """The rows: the baseline, TIC³ from a short to a long horizon, then the scaling runs."""
+    return [
+        Run("lawnmower", "lawnmower", {}, 60.0),
+        Run("lawnmower (10 s)", "lawnmower", {}, 10.0, quick=True),
+        Run("tic3 fast (horizon 1)", "tic3", {"horizon_steps": 1}, 10.0, quick=True),
+        Run("tic3 horizon 2", "tic3", {"horizon_steps": 2}, 30.0),
+        Run("tic3 default (horizon 3)", "tic3", {}, 60.0),
+        Run("tic3 long (horizon 4)", "tic3", {"horizon_steps": 4}, 120.0),
+        Run("lawnmower", "lawnmower", {}, 60.0, copies=2),
+        Run("tic3 fast", "tic3", {"horizon_steps": 1}, 10.0, copies=2, quick=True),
+        Run("tic3 default", "tic3", {}, 60.0, copies=2),
+        Run("lawnmower", "lawnmower", {}, 60.0, copies=4),
+        Run("tic3 fast", "tic3", {"horizon_steps": 1}, 10.0, copies=4),
+        Run("tic3 default", "tic3", {}, 60.0, copies=4),
+    ]
+
+
+# --- The worker (runs in the subprocess) ---------------------------------------------------------------
+
+
+def scaled_problem(problem: Any, copies: int) -> Any:
+    """``copies`` copies of the paper's problem side by side (x shifted by the area's width each time).
+
+    The area grows in proportion (one rectangle ``copies`` times as wide), each copy keeps its no-fly zone
+    and its four vehicles (named ``<name>_<k>`` for copy k ≥ 2, sysids offset by 4 per copy), with entries and
+    exits shifted with it. Same-altitude separation applies across copies too.
+    """
+    if copies == 1:
+        return problem
+    from shapely.affinity import translate
+    from shapely.geometry import box
+
+    from tic3_mav.problem import ExitState, NoFlyZone, Pose
+
+    minx, miny, maxx, maxy = problem.area.bounds
+    width = maxx - minx
+    area = box(minx, miny, minx + copies * width, maxy)
+    if not math.isclose(problem.area.area, (maxx - minx) * (maxy - miny), rel_tol=1e-9):
+        raise SystemExit("scaled runs expect a rectangular area (the paper's)")
+    no_fly = []
+    vehicles = []
+    n = len(problem.vehicles)
+    for k in range(copies):
+        dx = k * width
+        suffix = "" if k == 0 else f"_{k + 1}"
+        for z in problem.no_fly:
+            no_fly.append(NoFlyZone(z.name + suffix, translate(z.polygon, xoff=dx)))
+        for v in problem.vehicles:
+            e, x = v.entry, v.exit
+            vehicles.append(dataclasses.replace(
+                v, name=v.name + suffix, sysid=v.sysid + n * k,
+                entry=Pose(e.x_m + dx, e.y_m, e.heading_rad, e.t_s),
+                exit=ExitState(x.x_m + dx, x.y_m, x.t_s, x.heading_rad, x.distance_tolerance_m, x.time_tolerance_s)))
+    return dataclasses.replace(problem, name=f"{problem.name}_x{copies}", area=area, no_fly=tuple(no_fly),
+                               vehicles=tuple(vehicles))
+
+
+def worker(spec: dict[str, Any]) -> dict[str, Any]:
+    t_import = time.perf_counter()
+    from tic3_mav.evaluate import evaluate
+    from tic3_mav.problem import PlannerSettings
+    from tic3_mav.scenario import load_scenario
+
+    problem = load_scenario(spec["scenario"]).problem
+    problem = scaled_problem(problem, int(spec["copies"]))
+    known = {f.name for f in dataclasses.fields(PlannerSettings)}
+    unknown = sorted(set(spec["settings"]) - known)
+    if unknown:
+        return {"error": f"planner settings not known to this version: {', '.join(unknown)}"}
+    problem = problem.with_planner(method=spec["method"], time_limit_s=spec["time_limit_s"], **spec["settings"])
+    try:
+        from tic3_mav.plan import plan
+    except ImportError as exc:
+        return {"error": f"tic3_mav.plan.plan not importable: {exc}"}
+    if spec["method"] == "tic3":
+        try:
+            import tic3_mav.plan.rhc  # noqa: F401
+        except ImportError:
+            return {"missing": "the TIC³ planner (tic3_mav/plan/rhc.py) is not committed yet"}
+    t0 = time.perf_counter()
+    result = plan(problem, time_limit_s=spec["time_limit_s"])
+    plan_s = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    ev = evaluate(problem, result.trajectories)
+    eval_s = time.perf_counter() - t1
+    return {
+        "vehicles": len(problem.vehicles),
+        "area_km2": problem.area_m2 / 1e6,
+        "plan_s": plan_s,
+        "eval_s": eval_s,
+        "startup_s": t0 - t_import,
+        "status": str(result.status),
+        "coverage": ev.coverage_fraction,
+        "ceiling": problem.sweep_ceiling_fraction,
+        "failed": [c.name for c in ev.checks if not c.ok],
+        "checks": len(ev.checks),
+        "min_separation_m": ev.min_separation_m,
+        "per_vehicle": ev.per_vehicle_fraction,
+    }
+
+
+# --- The parent ---------------------------------------------------------------------------------------
+
+
+def run_one(run: Run, *, scenario: Path, python: str) -> dict[str, Any]:
+    spec = {"scenario": str(scenario), "method": run.method, "settings": run.settings,
+            "time_limit_s": run.time_limit_s, "copies": run.copies}
+    t0 = time.perf_counter()
+    with tempfile.TemporaryFile(mode="w+") as errf:
+        proc = subprocess.Popen([python, str(Path(__file__).resolve()), "--worker", json.dumps(spec)],
+                                stdout=subprocess.PIPE, stderr=errf, cwd=ROOT, text=True)
+        assert proc.stdout is not None
+        out = proc.stdout.read()
+        proc.stdout.close()
+        # wait4 reaps this very child and returns its own rusage: its peak RSS, not the running maximum
+        # over all children that getrusage(RUSAGE_CHILDREN) keeps.
+        _pid, status, usage = os.wait4(proc.pid, 0)
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        wall = time.perf_counter() - t0
+        errf.seek(0)
+        err = errf.read()
+    res: dict[str, Any] = {"wall_s": wall, "returncode": proc.returncode,
+                           "peak_rss_mb": usage.ru_maxrss / 1024.0, "cpu_s": usage.ru_utime + usage.ru_stime}
+    line = next((ln for ln in reversed(out.splitlines()) if ln.startswith("{")), None)
+    if proc.returncode != 0 or line is None:
+        tail = (err.strip().splitlines() or ["no output"])[-1]
+        res["error"] = f"exit {proc.returncode}: {tail[:160]}"
+        return res
+    child = json.loads(line)
+    child["self_peak_rss_mb"] = child.pop("peak_rss_mb", None)
+    res.update(child)
+    return res
+
+
+def _fmt_row(run: Run, r: dict[str, Any]) -> str:
+    fleet = f"{4 * run.copies}"
+    settings = ", ".join(f"{k}={v}" for k, v in run.settings.items()) or "scenario defaults"
+    settings += f", limit {run.time_limit_s:g} s"
+    if "missing" in r:
+        return f"| {fleet} | {run.label} | {settings} | — | — | — | — | — | not run: {r['missing']} |"
+    if "error" in r:
+        return f"| {fleet} | {run.label} | {settings} | — | — | — | {r['wall_s']:.1f} | — | error: {r['error']} |"
+    cov = 100 * r["coverage"]
+    of_ceiling = 100 * r["coverage"] / r["ceiling"] if r["ceiling"] > 0 else math.nan
+    ok = "all ok" if not r["failed"] else "FAIL: " + ", ".join(r["failed"])
+    rss = r.get("peak_rss_mb", math.nan)
+    return (f"| {fleet} | {run.label} | {settings} | {cov:.1f} | {of_ceiling:.1f} | {r['plan_s']:.1f} | "
+            f"{r['wall_s']:.1f} | {rss:.0f} | {ok} ({r['status']}) |")
+
+
+HEADER = ("| vehicles | method | settings | coverage % (exact) | % of ceiling | plan s | wall s | peak RSS MB |"
+          " constraints (status) |\n|---:|---|---|---:|---:|---:|---:|---:|---|")
+
+
+def machine() -> dict[str, str]:
+    cpu = "unknown"
+    try:
+        for ln in Path("/proc/cpuinfo").read_text().splitlines():
+            if ln.startswith("model name"):
+                cpu = ln.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    ram = "unknown"
+    try:
+        for ln in Path("/proc/meminfo").read_text().splitlines():
+            if ln.startswith("MemTotal"):
+                ram = f"{int(ln.split()[1]) / 1024 / 1024:.1f} GiB"
+                break
+    except OSError:
+        pass
+    try:
+        nproc = subprocess.run(["nproc"], capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        nproc = str(len(os.sched_getaffinity(0)))
+    load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
+    return {"cores (nproc)": nproc, "CPU": cpu, "RAM": ram, "Python": platform.python_version(),
+            "OS": f"{platform.system()} {platform.release()}", "load average at start": load}
+
+
+def git_rev() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              cwd=ROOT, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def dirty_files() -> list[str]:
+    """Planner source files with uncommitted changes (the benchmark runs the working tree)."""
+    try:
+        out = subprocess.run(["git", "status", "--porcelain", "--", "tic3_mav"], capture_output=True, text=True,
+                             cwd=ROOT, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return []
+    return [ln[3:] for ln in out.splitlines() if ln.strip()]
+
+
+def render(rows: list[tuple[Run, dict[str, Any]]], *, quick: bool, info: dict[str, str], started: str,
+           notes: list[str]) -> str:
+    table = "\n".join([HEADER, *(_fmt_row(run, r) for run, r in rows)])
+    mach = "\n".join(f"- {k}: {v}" for k, v in info.items())
+    paper = [r for run, r in rows if run.copies == 1 and "coverage" in r]
+    lines = [
+        "# Benchmarks",
+        "",
+        f"Produced by `python tools/bench_paper.py{' --quick' if quick else ''}` on {started} (UTC), "
+        f"commit {git_rev()}. Scenario: `missions/tic3_paper.toml` (400 × 300 km, one no-fly zone, four "
+        "vehicles); 8 and 16 vehicles are 2 and 4 copies of it side by side (area 2× and 4×, see "
+        "`scaled_problem` in the script).",
+        "",
+        "Coverage is exact (`tic3_mav.evaluate`: paths buffered by their footprints, union ∩ Ω, area). "
+        "The ceiling is Σ 2·r·v·T / |Ω| (95.9 % for the paper's fleet): no plan can pass it by much. "
+        "*plan s* is the `plan()` call; *wall s* the whole fresh subprocess (imports, scenario, planning, "
+        "exact evaluation); *peak RSS* the subprocess's maximum resident memory.",
+        "",
+        f"Targets (issue 3): {TARGETS}.",
+        "",
+        table,
+        "",
+        "## Machine",
+        "",
+        mach,
+        "",
+        "The machine is shared with other jobs while this runs, so wall times are pessimistic and vary by a few "
+        "seconds between runs.",
+    ]
+    dirty = dirty_files()
+    if dirty:
+        notes = [*notes, "The working tree had uncommitted changes in " + ", ".join(dirty)
+                 + " when this ran (the numbers are for that state)."]
+    if paper or notes:
+        lines += ["", "## Notes", ""]
+    lines += [f"- {n}" for n in notes]
+    return "\n".join(lines) + "\n"
+
+
+def auto_notes(rows: list[tuple[Run, dict[str, Any]]]) -> list[str]:
+    notes = []
+    base = [r for run, r in rows if run.copies == 1 and run.method == "lawnmower" and "coverage" in r]
+    tic = [(run, r) for run, r in rows if run.copies == 1 and run.method == "tic3" and "coverage" in r]
+    if base:
+        b = max(x["coverage"] for x in base)
+        notes.append(f"Best lawnmower on the paper scenario: {100 * b:.1f} %.")
+        for run, r in tic:
+            notes.append(f"{run.label}: {100 * (r['coverage'] - b):+.1f} points over the best lawnmower.")
+    missing = [run.label for run, r in rows if "missing" in r]
+    if missing:
+        notes.append("Not run because the TIC³ planner is not committed yet: " + ", ".join(missing) + ".")
+    errors = [f"{run.label} ({4 * run.copies} vehicles): {r['error']}" for run, r in rows if "error" in r]
+    notes += [f"Error: {e}" for e in errors]
+    for copies in (2, 4):
+        for method in ("lawnmower", "tic3"):
+            one = [r for run, r in rows if run.copies == 1 and run.method == method and "plan_s" in r
+                   and run.time_limit_s == 60.0 and not run.settings]
+            many = [r for run, r in rows if run.copies == copies and run.method == method and "plan_s" in r
+                    and run.time_limit_s == 60.0 and not run.settings]
+            if one and many:
+                notes.append(f"{method}, default settings: planning {one[0]['plan_s']:.1f} s for 4 vehicles → "
+                             f"{many[0]['plan_s']:.1f} s for {4 * copies} ({many[0]['plan_s'] / one[0]['plan_s']:.2f}×;"
+                             f" both under a 60 s limit).")
+    return notes
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="only the fast rows (a few minutes); prints only")
+    ap.add_argument("--out", type=Path, help=f"markdown file to write (default {DEFAULT_OUT.relative_to(ROOT)}"
+                    " for a full run, none for --quick)")
+    ap.add_argument("--no-write", action="store_true", help="print the table only")
+    ap.add_argument("--only", help="comma-separated substrings: run only rows whose label contains one")
+    ap.add_argument("--scenario", type=Path, default=SCENARIO, help="scenario file (default: the paper's)")
+    ap.add_argument("--python", default=sys.executable, help="interpreter for the worker subprocesses")
+    ap.add_argument("--note", action="append", default=[], help="extra note line for the markdown file")
+    ap.add_argument("--worker", help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.worker:
+        spec = json.loads(args.worker)
+        res = worker(spec)
+        import resource
+
+        res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+        print(json.dumps(res))
+        return 0
+    started = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M")
+    info = machine()
+    todo = [r for r in runs() if r.quick or not args.quick]
+    if args.only:
+        keys = [k.strip() for k in args.only.split(",") if k.strip()]
+        todo = [r for r in todo if any(k in f"{r.label} x{r.copies}" for k in keys)]
+    rows: list[tuple[Run, dict[str, Any]]] = []
+    print(HEADER, flush=True)
+    for run in todo:
+        r = run_one(run, scenario=args.scenario, python=args.python)
+        rows.append((run, r))
+        print(_fmt_row(run, r), flush=True)
+    out = args.out if args.out is not None else (None if args.quick else DEFAULT_OUT)
+    if out is not None and not args.no_write:
+        from tic3_mav.fileio import write_text_atomic
+
+        text = render(rows, quick=args.quick, info=info, started=started, notes=[*auto_notes(rows), *args.note])
+        write_text_atomic(out, text)
+        print(f"\nwrote {out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
