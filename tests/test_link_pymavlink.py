@@ -309,3 +309,9 @@ def test_nan_params_survive_the_round_trip(double):
     m = make_mission(fence=False, rally=False)
     _up(m, d)
     assert all(math.isnan(it[8]) for it in d.state.stored[0])
+
+
+def test_empty_mission_is_refused_before_connecting():
+    from dataclasses import replace
+    with pytest.raises(LinkError, match="uav1: the mission has no items"):
+        link.upload(replace(make_mission(), items=()), "udpin://127.0.0.1:1", via="pymavlink")

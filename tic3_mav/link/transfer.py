@@ -157,6 +157,8 @@ def upload(mission: Mission, url: str | Endpoint, *, via: str = "mavsdk", timeou
     """
     t0 = time.monotonic()
     ep = url if isinstance(url, Endpoint) else parse_url(url)
+    if not mission.items:
+        raise LinkError(f"{mission.vehicle}: the mission has no items; nothing to upload")
     expected = mission.sysid if sysid is None else sysid
     fence_items = mission.fence_items() if fence else ()
     rally_items = mission.rally_items() if rally else ()
