@@ -248,7 +248,7 @@ def _short_m(m: float) -> str:
     return f"{m / 1000:g} km" if m >= 1000 else f"{m:.0f} m"
 
 
-def coverage_time_png(inp: ReportInput, summary: Summary, *, width_in: float = 9.0) -> bytes:
+def coverage_time_png(inp: ReportInput, summary: Summary, *, width_in: float = 9.5) -> bytes:
     """Coverage of Ω (exact, %) against mission time: fleet and per vehicle, planned and flown, with the ceiling."""
     p = inp.problem
     colours = colours_for(p)
@@ -260,7 +260,7 @@ def coverage_time_png(inp: ReportInput, summary: Summary, *, width_in: float = 9
         t_end = max(t_end, float(summary.flown_timeline.t_s[-1]))
     unit, div = ("h", 3600.0) if t_end > 5 * 3600 else ("min", 60.0) if t_end > 600 else ("s", 1.0)
     fig, canvas = _canvas(width_in, 5.0)
-    ax = fig.add_axes((0.08, 0.11, 0.62, 0.8))
+    ax = fig.add_axes((0.08, 0.11, 0.6, 0.8))
     replay = summary.flown_timeline is not None
     ax.plot(tl.t_s / div, 100 * tl.fleet, color="black", lw=2.6, label="fleet" + (" (planned)" if replay else ""))
     for name, f in tl.per_vehicle.items():
@@ -276,7 +276,7 @@ def coverage_time_png(inp: ReportInput, summary: Summary, *, width_in: float = 9
     ceil = 100 * p.sweep_ceiling_fraction
     raw = 100 * sum(v.sweep_capacity_m2 for v in p.vehicles) / p.area_m2
     ceil_label = (f"sweep ceiling Σ2rvT/|Ω| = {ceil:.1f} %" if raw <= 100 else
-                  f"sweep ceiling Σ2rvT/|Ω| = {raw:.0f} % (capped at 100)")
+                  f"sweep ceiling Σ2rvT/|Ω| = {raw:.0f} %\n(capped at 100 %)")
     ax.axhline(ceil, color=NO_FLY_COLOUR, lw=1.2, ls="--", label=ceil_label)
     for v in p.vehicles:
         if v.name in tl.per_vehicle:
