@@ -180,6 +180,14 @@ class PlannerSettings:
     cost_to_go: float = 1.0
     terminal_weight: float | None = None
     regions: bool = True
+    # value of a cell in another vehicle's region (x its weight) while that vehicle is still sweeping
+    foreign_cell_weight: float = 0.3
+    # cost-to-go target: the uncovered cell minimising transit - sweep_order·distance(cell, exit)
+    sweep_order: float = 0.0
+    # how cells are allotted to vehicles: "power" (capacity-balanced power diagram) or "lp" (transport LP)
+    allocation: str = "power"
+    # x value of the unseen cells a straight flight from the end of a sequence would see next
+    heading_value: float = 0.5
 
 
 @dataclass(frozen=True)
