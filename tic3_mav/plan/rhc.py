@@ -152,6 +152,9 @@ class _Ctx:
         nf = [z.polygon for z in problem.no_fly]
         self.no_fly = shapely.unary_union(nf) if nf else None
         self.keep_inside = problem.planner.keep_inside_area
+        self.area_cover = problem.area.buffer(1e-6)
+        shapely.prepare(self.area_cover)
+        self.bends: dict[str, tuple[float, float]] = {}
         self._reach: dict[float, NDArray[np.bool_]] = {}
         self._blockers: dict[float, tuple[BaseGeometry | None, BaseGeometry | None]] = {}
 
@@ -165,6 +168,17 @@ class _Ctx:
                     shapely.prepare(g)
             self._blockers[clearance_m] = (nf, ins)
         return self._blockers[clearance_m]
+
+    def value_for(self, st: _VState, states: list[_VState]) -> NDArray[np.float64]:
+        """Cell values (m²) for ``st``: full weight in its own region, in unassigned cells and in the regions
+        of vehicles already flying their final approach; ``foreign_cell_weight`` x weight elsewhere."""
+        w = self.grid.weight_m2
+        if self.region is None:
+            return w
+        me = _index_of(self, st)
+        done = np.array([o.done for o in states] + [True])  # index -1 (unassigned) counts as done
+        full = (self.region == me) | done[self.region]
+        return np.where(full, w, self.problem.planner.foreign_cell_weight * w)
 
     def reachable_for(self, st: _VState) -> NDArray[np.bool_]:
         r = st.setup.seen_radius_m
@@ -182,7 +196,8 @@ class _Ctx:
         return ok
 
 
-def _expand(ctx: _Ctx, st: _VState, seen: NDArray[np.bool_], others: list[_VState]) -> _Tree | None:
+def _expand(ctx: _Ctx, st: _VState, seen: NDArray[np.bool_], others: list[_VState],
+            values: NDArray[np.float64] | None = None) -> _Tree | None:
     """Enumerate the feasible sequences of ``st`` over its horizon (depth shrinks when none reach it)."""
     su = st.setup
     prims = su.prims
@@ -218,7 +233,9 @@ def _expand(ctx: _Ctx, st: _VState, seen: NDArray[np.bool_], others: list[_VStat
             if nf_block is not None:
                 valid &= ~shapely.intersects(nf_block, lines)
             if inside is not None:
-                valid &= shapely.contains(inside, lines)
+                # the start may sit on Ω's edge (an entry): the samples must be well inside, the first chord inside
+                valid &= shapely.contains(inside, shapely.linestrings(np.stack([xs, ys], -1)))
+                valid &= shapely.covers(ctx.area_cover, shapely.linestrings(coords[:, :2, :]))
         ex, ey, eth = xs[:, -1], ys[:, -1], ths[:, -1]
         t_end = t0 + d * prims.step_s
         slack = v.exit.t_s - t_end - su.timer.min_time_s(ex, ey, eth)
@@ -259,36 +276,94 @@ def _expand(ctx: _Ctx, st: _VState, seen: NDArray[np.bool_], others: list[_VStat
     s = ctx.problem.planner
     cost = su.terminal_weight_m2_s * terminal_cost(slack, t_safe_s=s.t_safe_s, epsilon_s=s.epsilon_s)
     if s.cost_to_go > 0:
-        cost = cost + s.cost_to_go * _cost_to_go(ctx, st, seen, px, py)
+        cost = cost + s.cost_to_go * _cost_to_go(ctx, st, seen, px, py, t0 + d * prims.step_s)
+    if s.heading_value > 0 and values is not None:
+        cost = cost - s.heading_value * _heading_value(ctx, st, seen, values, leaf_cells, px, py, pth)
     return _Tree(hist_lev, leaf_cells, cost, hist_t, hist_x, hist_y, q, d)
 
 
-def _cost_to_go(ctx: _Ctx, st: _VState, seen: NDArray[np.bool_], x: NDArray[np.float64],
-                y: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Area (m²) swept over covered ground while transiting from (x, y) to the nearest uncovered cell.
+def _heading_value(ctx: _Ctx, st: _VState, seen: NDArray[np.bool_], values: NDArray[np.float64],
+                   leaf_cells: list[NDArray[np.int64]], x: NDArray[np.float64], y: NDArray[np.float64],
+                   th: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Value (m²) of the unseen cells a straight flight from each leaf's end pose would see next.
 
-    Uncovered cells of the vehicle's allotted region count; when its region is done, any uncovered cell.
+    The flight lasts one horizon (clipped to Ω's neighbourhood); cells already in the leaf do not count.
+    Rewards sequences that end pointing into uncovered ground rather than at covered ground or a boundary.
+    """
+    su = st.setup
+    length = su.horizon * su.prims.step_s * su.vehicle.speed_m_s
+    n = max(2, math.ceil(length / min(ctx.grid.radius_m, 0.5 * su.vehicle.footprint_radius_m)))
+    s = length * np.arange(1, n + 1) / n
+    xs = x[:, None] + np.cos(th)[:, None] * s[None, :]
+    ys = y[:, None] + np.sin(th)[:, None] * s[None, :]
+    pi, ci = ctx.grid.seen_by_disk(xs.ravel(), ys.ravel(), su.seen_radius_m)
+    leaf = pi // n
+    keep = ~seen[ci]
+    leaf, ci = leaf[keep], ci[keep]
+    out = np.zeros(len(x))
+    if leaf.size == 0:
+        return out
+    key = np.unique(leaf * ctx.grid.n + ci)
+    leaf, ci = key // ctx.grid.n, key % ctx.grid.n
+    for k in range(len(x)):
+        m = leaf == k
+        c = ci[m]
+        if leaf_cells[k].size:
+            c = c[~np.isin(c, leaf_cells[k])]
+        out[k] = values[c].sum()
+    return out
+
+
+def _cost_to_go(ctx: _Ctx, st: _VState, seen: NDArray[np.bool_], x: NDArray[np.float64],
+                y: NDArray[np.float64], t_s: float) -> NDArray[np.float64]:
+    """Area (m²) swept over covered ground while transiting from (x, y) at ``t_s`` to the next uncovered cell.
+
+    Candidate cells: uncovered cells of the vehicle's allotted region (any uncovered cell once its region is
+    done) that it can still visit and reach its exit from in time. The next cell minimises the transit
+    d(p, c) - r minus ``sweep_order`` x d(c, exit): with sweep_order > 0 the vehicle works from the far
+    side of its region back toward its exit. Corridor vehicles (see :func:`allocate_regions`) instead pay
+    the route length through their bend point.
     """
     grid = ctx.grid
     su = st.setup
-    todo = ~seen & ctx.reachable_for(st)
+    v = su.vehicle
+    per_m = su.sweep_rate_m2_s / v.speed_m_s
+    b = ctx.bends.get(st.name)
+    ex = v.exit
+    if b is not None:
+        if math.hypot(st.x - b[0], st.y - b[1]) < 0.25 * v.footprint_radius_m:
+            del ctx.bends[st.name]
+        else:
+            return per_m * (np.hypot(x - b[0], y - b[1]) + math.hypot(b[0] - ex.x_m, b[1] - ex.y_m))
+    r = su.seen_radius_m
+    budget = v.speed_m_s * (ex.t_s - t_s)
+    # slivers at the edge of Ω are not worth a trip: targets are cells at least a third inside Ω
+    todo = ~seen & ctx.reachable_for(st) & (grid.weight_m2 >= np.pi * grid.radius_m**2 / 3.0)
+    dexit = np.hypot(grid.xy_m[:, 0] - ex.x_m, grid.xy_m[:, 1] - ex.y_m)
+    beta = ctx.problem.planner.sweep_order
     if ctx.region is not None:
         mine = todo & (ctx.region == _index_of(ctx, st))
         if np.any(mine):
             todo = mine
     if not np.any(todo):
         return np.zeros(len(x))
-    c = grid.xy_m[todo]
-    d2 = (x[:, None] - c[None, :, 0]) ** 2 + (y[:, None] - c[None, :, 1]) ** 2
-    dmin = np.sqrt(np.min(d2, axis=1))
-    return su.sweep_rate_m2_s / su.vehicle.speed_m_s * np.maximum(dmin - su.seen_radius_m, 0.0)
+    idx = np.nonzero(todo)[0]
+    c = grid.xy_m[idx]
+    d = np.sqrt((x[:, None] - c[None, :, 0]) ** 2 + (y[:, None] - c[None, :, 1]) ** 2)
+    hop = np.maximum(d - r, 0.0)
+    late = hop + np.maximum(dexit[idx] - r, 0.0)[None, :] > budget
+    score = np.where(late, np.inf, hop - beta * dexit[idx][None, :])
+    best = np.min(score, axis=1)
+    if not np.all(np.isfinite(best)):
+        return np.where(np.isfinite(best), per_m * best, 0.0) if np.any(np.isfinite(best)) else np.zeros(len(x))
+    return per_m * best
 
 
 def _index_of(ctx: _Ctx, st: _VState) -> int:
     return [v.name for v in ctx.problem.vehicles].index(st.name)
 
 
-def _solve_stage(ctx: _Ctx, trees: list[_Tree], states: list[_VState], grid_w: NDArray[np.float64], *,
+def _solve_stage(ctx: _Ctx, trees: list[_Tree], states: list[_VState], values: list[NDArray[np.float64]], *,
                  time_limit_s: float, diag: dict) -> list[int]:
     """Pick one leaf per deciding vehicle: the stage IP (exact; separates when nothing couples them)."""
     n = len(trees)
@@ -324,12 +399,13 @@ def _solve_stage(ctx: _Ctx, trees: list[_Tree], states: list[_VState], grid_w: N
                 conflicts.append((a, int(i), b, int(j)))
     cset = set(contested.tolist())
     coef = []
-    for t in trees:
+    for t, wv in zip(trees, values, strict=True):
         vals = np.empty(len(t.leaf_cells))
         for i, cells in enumerate(t.leaf_cells):
             own = cells[~np.isin(cells, contested)] if cset else cells
-            vals[i] = grid_w[own].sum() - t.leaf_cost[i]
+            vals[i] = wv[own].sum() - t.leaf_cost[i]
         coef.append(vals)
+    grid_w = np.max(np.array(values), axis=0)
     if len(contested) == 0 and not conflicts:
         diag["separable_stages"] += 1
         return [int(np.argmax(c)) for c in coef]
@@ -410,26 +486,73 @@ def _end_pose(st: _VState, tree: _Tree, leaf: int, k: int) -> tuple[float, float
 
 
 def _final_approach(ctx: _Ctx, st: _VState) -> None:
-    """Fly to the exit now: a Dubins route around the no-fly zones, lengthened to arrive on time."""
+    """Fly to the exit now: a Dubins route around the no-fly zones, timed to arrive within α_t of t_exit."""
     v = st.setup.vehicle
-    ex = v.exit
-    obstacles = [z.polygon for z in ctx.problem.no_fly]
-    pose = (st.x, st.y, st.th)
-    route = dubins.transit_route(pose, (ex.x_m, ex.y_m), v.turn_radius_m, obstacles, goal_heading=ex.heading_rad)
-    if route is None:
-        raise PlanningError(f"vehicle {v.name!r}: no route to its exit avoiding the no-fly zones from "
-                            f"({st.x:.0f}, {st.y:.0f}) m at t = {st.t:.0f} s")
-    try:
-        route = dubins.loiter_until(route, speed_m_s=v.speed_m_s, t0_s=st.t, due_t_s=ex.t_s,
-                                    tolerance_s=0.5 * ex.time_tolerance_s, radius_m=v.turn_radius_m,
-                                    obstacles=obstacles)
-    except ValueError as e:
-        raise PlanningError(f"vehicle {v.name!r}: cannot time its arrival at the exit ({e})") from e
+    route = timed_exit_route(ctx.problem, v, (st.x, st.y, st.th), st.t)
     dt = min(5.0, 0.2 * v.turn_radius_m / v.speed_m_s)
-    dt = max(dt, 2000.0 / v.speed_m_s) if route.max_abs_curvature_1_m == 0 else dt
-    st.final = dubins.route_to_trajectory(v.name, route, speed_m_s=v.speed_m_s, t0_s=st.t,
-                                          dt_s=max(dt, 0.5))
+    st.final = dubins.route_to_trajectory(v.name, route, speed_m_s=v.speed_m_s, t0_s=st.t, dt_s=max(dt, 0.5))
     st.done = True
+
+
+def timed_exit_route(problem: Problem, v: Vehicle, pose: tuple[float, float, float], t0_s: float) -> dubins.Route:
+    """A clear Dubins route from ``pose`` at ``t0_s`` to ``v``'s exit arriving within half of α_t of t_exit.
+
+    The shortest transit (:func:`dubins.transit_route`) lengthened by :func:`dubins.loiter_until`; when that
+    cannot hit the window (a wait shorter than a loiter circle), an initial turn of angle φ (radius ρ to 2ρ,
+    either side) is prepended and φ scanned: the route's length varies continuously with φ from the shortest
+    transit to one full circle longer, so some φ lands in the window. Raises PlanningError otherwise.
+    """
+    ex = v.exit
+    obstacles = [z.polygon for z in problem.no_fly]
+    if problem.planner.keep_inside_area:
+        minx, miny, maxx, maxy = problem.area.bounds
+        pad = max(maxx - minx, maxy - miny)
+        obstacles.append(shapely.box(minx - pad, miny - pad, maxx + pad, maxy + pad).difference(problem.area))
+    tol = 0.5 * ex.time_tolerance_s
+    goal = (ex.x_m, ex.y_m)
+
+    def transit(p: tuple[float, float, float]) -> dubins.Route | None:
+        return dubins.transit_route(p, goal, v.turn_radius_m, obstacles, goal_heading=ex.heading_rad)
+
+    def timed(route: dubins.Route) -> dubins.Route | None:
+        arrive = t0_s + route.length_m / v.speed_m_s
+        if abs(arrive - ex.t_s) <= tol:
+            return route
+        if arrive > ex.t_s:
+            return None
+        try:
+            out = dubins.loiter_until(route, speed_m_s=v.speed_m_s, t0_s=t0_s, due_t_s=ex.t_s, tolerance_s=tol,
+                                      radius_m=v.turn_radius_m, obstacles=obstacles)
+        except ValueError:
+            return None
+        return out if abs(t0_s + out.length_m / v.speed_m_s - ex.t_s) <= tol + 1e-6 else None
+
+    base = transit(pose)
+    if base is None:
+        raise PlanningError(f"vehicle {v.name!r}: no route to its exit avoiding the no-fly zones from "
+                            f"({pose[0]:.0f}, {pose[1]:.0f}) m at t = {t0_s:.0f} s")
+    if t0_s + base.length_m / v.speed_m_s > ex.t_s + ex.time_tolerance_s:
+        raise PlanningError(f"vehicle {v.name!r}: cannot reach its exit by t = {ex.t_s:.0f} s "
+                            f"(needs {base.length_m / v.speed_m_s:.0f} s from t = {t0_s:.0f} s)")
+    got = timed(base)
+    if got is not None:
+        return got
+    for scale in (1.0, 1.5, 2.0):
+        radius = scale * v.turn_radius_m
+        for left in (True, False):
+            k = (1.0 if left else -1.0) / radius
+            for phi in np.linspace(0.0, 2 * np.pi, 145)[1:]:
+                pre = dubins.Route(pose, (dubins.Segment(k, float(phi) * radius),), "turn")
+                if not dubins.route_clear(pre, obstacles):
+                    continue
+                rest = transit(pre.end_pose())
+                if rest is None:
+                    continue
+                got = timed(pre.then(rest))
+                if got is not None:
+                    return got
+    # last resort: the shortest transit, arriving early (reported by the exit check)
+    return base
 
 
 def _trajectory(st: _VState) -> Trajectory:
@@ -446,25 +569,185 @@ def _trajectory(st: _VState) -> Trajectory:
     return Trajectory(tr.vehicle, tr.t_s, tr.x_m, tr.y_m, np.unwrap(tr.heading_rad), tr.curvature_1_m)
 
 
-def allocate_regions(problem: Problem, grid: HexGrid, seen: NDArray[np.bool_]) -> NDArray[np.int64]:
-    """Allot each cell to a vehicle: capacity-weighted nearest to the vehicle's entry-exit corridor.
+def detour_m(v: Vehicle, xy_m: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Extra travel (m) vehicle ``v`` needs beyond its entry-exit distance to bring each cell into its footprint.
 
-    A vehicle's claim on a cell is its distance to the segment entry-exit divided by its sweep capacity
-    2rvT share (a multiplicatively weighted Voronoi split), so strong vehicles get large regions that
-    contain their own entry and exit.
+    min over points p at footprint radius r from the cell of d(entry, p) + d(p, exit) - d(entry, exit)
+    (16 directions), floored at 0; 0 inside the corridor the straight entry-exit flight sees. A cell is
+    reachable when this is within the vehicle's slack v·T - d(entry, exit).
     """
-    cells = grid.xy_m
-    cap = np.array([v.sweep_capacity_m2 for v in problem.vehicles])
-    dist = []
-    for v in problem.vehicles:
-        ax, ay, bx, by = v.entry.x_m, v.entry.y_m, v.exit.x_m, v.exit.y_m
-        dx, dy = bx - ax, by - ay
-        L2 = max(dx * dx + dy * dy, 1e-9)
-        t = np.clip(((cells[:, 0] - ax) * dx + (cells[:, 1] - ay) * dy) / L2, 0, 1)
-        dist.append(np.hypot(cells[:, 0] - (ax + t * dx), cells[:, 1] - (ay + t * dy)))
-    D = np.array(dist)
-    w = np.sqrt(cap / cap.sum())
-    return np.argmin(D / w[:, None], axis=0).astype(np.int64)
+    ang = np.linspace(0.0, 2 * np.pi, 16, endpoint=False)
+    r = v.footprint_radius_m
+    px = xy_m[:, 0:1] + r * np.cos(ang)[None, :]
+    py = xy_m[:, 1:2] + r * np.sin(ang)[None, :]
+    d = np.hypot(px - v.entry.x_m, py - v.entry.y_m) + np.hypot(px - v.exit.x_m, py - v.exit.y_m)
+    best = np.min(d, axis=1) - v.straight_line_to_exit_m
+    # a cell within r of the straight corridor needs no detour at all
+    ax, ay, bx, by = v.entry.x_m, v.entry.y_m, v.exit.x_m, v.exit.y_m
+    dx, dy = bx - ax, by - ay
+    t = np.clip(((xy_m[:, 0] - ax) * dx + (xy_m[:, 1] - ay) * dy) / max(dx * dx + dy * dy, 1e-9), 0.0, 1.0)
+    near = np.hypot(xy_m[:, 0] - ax - t * dx, xy_m[:, 1] - ay - t * dy) <= r
+    return np.where(near, 0.0, np.maximum(best, 0.0))
+
+
+def corridor_route(problem: Problem, v: Vehicle, grid: HexGrid, seen: NDArray[np.bool_], *,
+                   n_grid: int = 24) -> tuple[tuple[float, float], NDArray[np.bool_]]:
+    """For a vehicle with little slack: the bend point b of the route entry → b → exit that sees most cells.
+
+    Grid search over b inside Ω's bounds with |entry b| + |b exit| within the vehicle's travel, counting the
+    unseen cells within the footprint radius of the polyline (reachable, outside no-fly cores). Returns b and
+    the mask of cells that route sees.
+    """
+    L = v.speed_m_s * v.task_s * 0.97
+    minx, miny, maxx, maxy = problem.area.bounds
+    gx, gy = np.meshgrid(np.linspace(minx, maxx, n_grid), np.linspace(miny, maxy, n_grid))
+    bx, by = gx.ravel(), gy.ravel()
+    ok = np.hypot(bx - v.entry.x_m, by - v.entry.y_m) + np.hypot(bx - v.exit.x_m, by - v.exit.y_m) <= L
+    bx, by = np.append(bx[ok], 0.5 * (v.entry.x_m + v.exit.x_m)), np.append(by[ok], 0.5 * (v.entry.y_m + v.exit.y_m))
+    w = np.where(seen, 0.0, grid.weight_m2)
+    c = grid.xy_m
+    r = v.footprint_radius_m
+
+    def seg_dist(ax: float, ay: float, qx: NDArray[np.float64], qy: NDArray[np.float64]) -> NDArray[np.float64]:
+        dx, dy = qx - ax, qy - ay
+        L2 = np.maximum(dx * dx + dy * dy, 1e-9)
+        t = np.clip(((c[None, :, 0] - ax) * dx[:, None] + (c[None, :, 1] - ay) * dy[:, None]) / L2[:, None], 0, 1)
+        return np.hypot(c[None, :, 0] - ax - t * dx[:, None], c[None, :, 1] - ay - t * dy[:, None])
+
+    d1 = seg_dist(v.entry.x_m, v.entry.y_m, bx, by)
+    d2 = seg_dist(v.exit.x_m, v.exit.y_m, bx, by)
+    dmin = np.minimum(d1, d2)
+    score = (dmin <= r) @ w
+    k = int(np.argmax(score))
+    # cells the route's footprint reaches into (centre within r + cell radius) count as its own: a partly
+    # seen edge cell is not worth another vehicle's trip
+    return (float(bx[k]), float(by[k])), dmin[k] <= r + grid.radius_m
+
+
+def allocate_regions(problem: Problem, grid: HexGrid, seen: NDArray[np.bool_], *,
+                     efficiency: float = 1.0) -> tuple[NDArray[np.int64], dict[int, tuple[float, float]]]:
+    """Allot each unseen cell to one vehicle (-1: none); corridor vehicles also get a bend point.
+
+    Vehicles whose slack v·T - d(entry, exit) is under their footprint diameter can only sweep one corridor:
+    each gets the best single-bend route (:func:`corridor_route`) and the cells it sees. The other cells go
+    through a capacity-constrained transport LP (:func:`_transport`).
+    """
+    out = np.full(grid.n, -1, dtype=np.int64)
+    bends: dict[int, tuple[float, float]] = {}
+    taken = seen.copy()
+    free = []
+    order = sorted(range(len(problem.vehicles)), key=lambda i: problem.vehicles[i].speed_m_s
+                   * problem.vehicles[i].task_s - problem.vehicles[i].straight_line_to_exit_m
+                   - 2 * problem.vehicles[i].footprint_radius_m)
+    for i in order:
+        v = problem.vehicles[i]
+        slack = v.speed_m_s * v.task_s - v.straight_line_to_exit_m
+        if slack < 2.0 * v.footprint_radius_m:
+            b, mask = corridor_route(problem, v, grid, taken)
+            bends[i] = b
+            mine = mask & ~taken
+            out[mine] = i
+            taken |= mask
+        else:
+            free.append(i)
+    if free:
+        if problem.planner.allocation == "lp":
+            sub = _transport(problem, grid, taken, free, efficiency=efficiency)
+        else:
+            sub = _power_split(problem, grid, taken, free, efficiency=efficiency)
+        out[sub >= 0] = sub[sub >= 0]
+    return out, bends
+
+
+def _corridor_distance(v: Vehicle, xy_m: NDArray[np.float64]) -> NDArray[np.float64]:
+    ax, ay, bx, by = v.entry.x_m, v.entry.y_m, v.exit.x_m, v.exit.y_m
+    dx, dy = bx - ax, by - ay
+    t = np.clip(((xy_m[:, 0] - ax) * dx + (xy_m[:, 1] - ay) * dy) / max(dx * dx + dy * dy, 1e-9), 0.0, 1.0)
+    return np.hypot(xy_m[:, 0] - ax - t * dx, xy_m[:, 1] - ay - t * dy)
+
+
+def _power_split(problem: Problem, grid: HexGrid, seen: NDArray[np.bool_], vehicles: list[int], *,
+                 efficiency: float = 1.0, iterations: int = 60) -> NDArray[np.int64]:
+    """Allot unseen cells to ``vehicles`` by a capacity-balanced power diagram of their corridors.
+
+    Cell c goes to argmin_i d(c, corridor_i)² - w_i, with the additive weights w_i adjusted (multiplicative
+    updates) until each region's weight matches the vehicle's share of the sweep capacity 2r_i v_i T_i:
+    regions are compact, contain their own corridor where it is free, and are sized to what the vehicle
+    can sweep.
+    """
+    todo = np.nonzero(~seen)[0]
+    out = np.full(grid.n, -1, dtype=np.int64)
+    if todo.size == 0:
+        return out
+    veh = [problem.vehicles[i] for i in vehicles]
+    xy = grid.xy_m[todo]
+    w = grid.weight_m2[todo]
+    D2 = np.array([_corridor_distance(v, xy) ** 2 for v in veh])
+    cap = np.array([efficiency * v.sweep_capacity_m2 for v in veh]) * float(np.sum(grid.weight_m2)) / problem.area_m2
+    target = cap * min(1.0, float(np.sum(w)) / float(np.sum(cap)))
+    scale = float(np.median(D2)) + 1.0
+    wt = np.zeros(len(veh))
+    for _ in range(iterations):
+        own = np.argmin(D2 - wt[:, None], axis=0)
+        got = np.bincount(own, weights=w, minlength=len(veh))
+        err = (target - got) / np.maximum(target, 1.0)
+        if np.max(np.abs(err)) < 0.01:
+            break
+        wt = wt + 0.5 * scale * err
+    own = np.argmin(D2 - wt[:, None], axis=0)
+    out[todo] = np.asarray(vehicles)[own]
+    return out
+
+
+def _transport(problem: Problem, grid: HexGrid, seen: NDArray[np.bool_], vehicles: list[int], *,
+               efficiency: float = 1.0) -> NDArray[np.int64]:
+    """Allot each unseen cell to one of ``vehicles`` (indices; -1: none): a capacity-constrained transport LP.
+
+    Minimise Σ w_c·detour_i(c)·a_ic subject to Σ_i a_ic = 1 per cell and Σ_c w_c·a_ic ≤ efficiency·2r_i v_i T_i
+    per vehicle, with a_ic = 0 where vehicle i cannot reach cell c within its slack; each cell goes to its
+    largest share. Vehicles then sweep regions that lie around their own entry-exit corridors.
+    """
+    todo = np.nonzero(~seen)[0]
+    veh = [problem.vehicles[i] for i in vehicles]
+    nv = len(veh)
+    if todo.size == 0:
+        return np.full(grid.n, -1, dtype=np.int64)
+    xy = grid.xy_m[todo]
+    w = grid.weight_m2[todo] / (np.pi * grid.radius_m**2)  # in cell units
+    det = np.array([detour_m(v, xy) for v in veh])  # (nv, n)
+    slack = np.array([v.speed_m_s * v.task_s - v.straight_line_to_exit_m for v in veh])
+    feas = det <= slack[:, None]
+    # capacities in cell units: the cells' weights over-count Ω by the covering density
+    density = float(np.sum(grid.weight_m2)) / problem.area_m2
+    cap = np.array([efficiency * v.sweep_capacity_m2 for v in veh]) * density / (np.pi * grid.radius_m**2)
+    lp = pulp.LpProblem("tic3_regions", pulp.LpMinimize)
+    a = {}
+    for i in range(nv):
+        for k in np.nonzero(feas[i])[0].tolist():
+            a[i, k] = pulp.LpVariable(f"a_{i}_{k}", lowBound=0, upBound=1)
+    # unassigned slack per cell (cells nobody can take, or over capacity) at a high price
+    u = [pulp.LpVariable(f"u_{k}", lowBound=0, upBound=1) for k in range(len(todo))]
+    scale = 1.0 / max(float(det[feas].max()) if feas.any() else 1.0, 1.0)
+    lp += pulp.lpSum(float(w[k] * det[i, k] * scale) * var for (i, k), var in a.items()) + pulp.lpSum(
+        10.0 * float(w[k]) * u[k] for k in range(len(todo)))
+    per_cell: list[list[pulp.LpVariable]] = [[] for _ in range(len(todo))]
+    per_veh: list[list[tuple[float, pulp.LpVariable]]] = [[] for _ in range(nv)]
+    for (i, k), var in a.items():
+        per_cell[k].append(var)
+        per_veh[i].append((float(w[k]), var))
+    for k in range(len(todo)):
+        lp += pulp.lpSum(per_cell[k]) + u[k] == 1
+    for i in range(nv):
+        lp += pulp.lpSum(c * var for c, var in per_veh[i]) <= float(cap[i])
+    lp.solve(pulp.PULP_CBC_CMD(msg=False, timeLimit=10))
+    share = np.zeros((nv, len(todo)))
+    for (i, k), var in a.items():
+        share[i, k] = pulp.value(var) or 0.0
+    out = np.full(grid.n, -1, dtype=np.int64)
+    best = np.argmax(share, axis=0)
+    has = share[best, np.arange(len(todo))] > 1e-6
+    out[todo[has]] = np.asarray(vehicles)[best[has]]
+    return out
 
 
 def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: BaseGeometry | None = None,
@@ -480,8 +763,9 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
     seen = np.zeros(grid.n, dtype=bool)
     if covered is not None and not covered.is_empty:
         seen |= grid.cells_in_geometry(covered)
-    region = allocate_regions(problem, grid, seen) if s.regions else None
+    region, bends = allocate_regions(problem, grid, seen) if s.regions else (None, {})
     ctx = _Ctx(problem, grid, region)
+    ctx.bends = {problem.vehicles[i].name: b for i, b in bends.items()}
     states = []
     for v in problem.vehicles:
         su = vehicle_setup(problem, v, grid)
@@ -515,7 +799,7 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
             others = [o for o in states if o is not st]
             if late:
                 st.setup = _shorter(st.setup)
-            tree = _expand(ctx, st, seen, others)
+            tree = _expand(ctx, st, seen, others, ctx.value_for(st, states))
             if tree is None:
                 _final_approach(ctx, st)
                 _mark_final(st, seen, grid)
@@ -524,7 +808,8 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
             tstates.append(st)
         if trees:
             left = max(0.05, budget - (time.perf_counter() - t_start))
-            picks = _solve_stage(ctx, trees, tstates, grid.weight_m2, time_limit_s=min(left, max(1.0, 0.1 * budget)),
+            values = [ctx.value_for(st, states) for st in tstates]
+            picks = _solve_stage(ctx, trees, tstates, values, time_limit_s=min(left, max(1.0, 0.1 * budget)),
                                  diag=diag)
             for st, tree, k in zip(tstates, trees, picks, strict=True):
                 _commit(st, tree, k, s.execute_steps, seen, grid)

@@ -1,0 +1,122 @@
+"""End-to-end tests of the TIC³ receding-horizon planner on small scenarios (seconds, not minutes)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from shapely.geometry import box
+
+from tic3_mav.errors import PlanningError
+from tic3_mav.evaluate import evaluate
+from tic3_mav.geo import LocalFrame
+from tic3_mav.plan import plan
+from tic3_mav.plan.grid import hex_grid
+from tic3_mav.plan.rhc import allocate_regions, detour_m, timed_exit_route
+from tic3_mav.plan.types import PlanStatus
+from tic3_mav.problem import (
+    DiskFootprint,
+    ExitState,
+    NoFlyZone,
+    PlannerSettings,
+    Pose,
+    Problem,
+    Vehicle,
+    VehicleKind,
+)
+
+
+def _vehicle(name, sysid, entry, exit_xy, t_exit_s, *, speed=20.0, rho=100.0, r=400.0, alt=100.0):
+    return Vehicle(name=name, kind=VehicleKind.FIXED_WING, sysid=sysid, speed_m_s=speed, turn_radius_m=rho,
+                   altitude_m=alt, footprint=DiskFootprint(r),
+                   entry=Pose(entry[0], entry[1], entry[2], 0.0),
+                   exit=ExitState(exit_xy[0], exit_xy[1], t_exit_s, None, 100.0, 30.0))
+
+
+def small_problem(**planner) -> Problem:
+    """6 x 4 km field, a no-fly box in the middle, two same-altitude aircraft entering from the south."""
+    area = box(0, 0, 6000, 4000)
+    nf = (NoFlyZone("box", box(2600, 1500, 3400, 2500)),)
+    v1 = _vehicle("a", 1, (1000, 0, math.pi / 2), (1000, 4000), 700.0)
+    v2 = _vehicle("b", 2, (5000, 0, math.pi / 2), (5000, 4000), 700.0)
+    settings = PlannerSettings(time_limit_s=20.0, **planner)
+    return Problem("small", LocalFrame.at(0.0, 0.0), area, nf, (v1, v2), d_safe_m=300.0, planner=settings)
+
+
+@pytest.mark.parametrize("solver", ["cbc", "highs"])
+def test_small_scenario_end_to_end(solver):
+    p = small_problem(solver=solver)
+    pl = plan(p)
+    assert pl.method == "tic3"
+    assert pl.status == PlanStatus.EXACT
+    ev = evaluate(p, pl.trajectories)
+    assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
+    # two vehicles sweep 2·400·20·700 m² each over a 24 km² field: they should see most of it
+    assert ev.coverage_fraction > 0.6
+    assert pl.diagnostics["stages"] > 0
+    # the plan's own cell bookkeeping is reported next to the exact figure, not instead of it
+    assert 0 < pl.coverage_fraction[-1] <= 1.0
+
+
+def test_deterministic():
+    p = small_problem()
+    a, b = plan(p), plan(p)
+    for ta, tb in zip(a.trajectories, b.trajectories, strict=True):
+        assert np.array_equal(ta.x_m, tb.x_m) and np.array_equal(ta.t_s, tb.t_s)
+
+
+def test_keep_inside_area_and_covered():
+    p = small_problem(keep_inside_area=True)
+    pl = plan(p)
+    ev = evaluate(p, pl.trajectories)
+    assert ev.check("inside_area").ok and ev.all_ok
+    # ground already seen by others counts as seen: the planner's own coverage starts above zero
+    pl2 = plan(p, covered=box(0, 0, 3000, 4000))
+    assert pl2.coverage_fraction[0] > 0.3
+
+
+def test_same_altitude_separation_is_kept():
+    # two vehicles entering close together at the same altitude and heading the same way
+    area = box(0, 0, 4000, 4000)
+    v1 = _vehicle("a", 1, (1800, 0, math.pi / 2), (1000, 4000), 500.0)
+    v2 = _vehicle("b", 2, (2200, 0, math.pi / 2), (3000, 4000), 500.0)
+    p = Problem("sep", LocalFrame.at(0.0, 0.0), area, (), (v1, v2), d_safe_m=350.0,
+                planner=PlannerSettings(time_limit_s=20.0))
+    pl = plan(p)
+    ev = evaluate(p, pl.trajectories)
+    assert ev.check("separation").ok, ev.check("separation").line()
+    assert ev.all_ok
+
+
+def test_timed_exit_route_arrives_on_time():
+    p = small_problem()
+    v = p.vehicles[0]
+    for t0, pose in [(300.0, (1000.0, 1000.0, 0.0)), (650.0, (1000.0, 3200.0, math.pi / 2)),
+                     (100.0, (2000.0, 1000.0, -math.pi / 2))]:
+        route = timed_exit_route(p, v, pose, t0)
+        arrive = t0 + route.length_m / v.speed_m_s
+        assert abs(arrive - v.exit.t_s) <= 0.5 * v.exit.time_tolerance_s + 1e-6
+    with pytest.raises(PlanningError):
+        timed_exit_route(p, v, (1000.0, 0.0, -math.pi / 2), 690.0)  # too far to make it
+
+
+def test_allocation_covers_and_respects_reach():
+    p = small_problem()
+    g = hex_grid(p.area, 200.0)
+    for method in ("power", "lp"):
+        region, bends = allocate_regions(p.with_planner(allocation=method), g, np.zeros(g.n, dtype=bool))
+        assert bends == {}
+        assert set(np.unique(region)) <= {-1, 0, 1}
+        # each vehicle gets the side of the field it flies through
+        assert np.mean(region[g.xy_m[:, 0] < 1500] == 0) > 0.9
+        assert np.mean(region[g.xy_m[:, 0] > 4500] == 1) > 0.9
+    d = detour_m(p.vehicles[0], np.array([[1000.0, 2000.0], [5000.0, 2000.0]]))
+    assert d[0] == 0.0 and d[1] > 0.0
+
+
+def test_entry_inside_no_fly_is_a_planning_error():
+    p = small_problem()
+    bad = Vehicle(**{**p.vehicles[0].__dict__, "entry": Pose(3000.0, 2000.0, 0.0, 0.0)})
+    with pytest.raises(PlanningError, match="no-fly"):
+        plan(Problem("bad", p.frame, p.area, p.no_fly, (bad,), p.d_safe_m, planner=p.planner))
