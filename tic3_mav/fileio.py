@@ -21,6 +21,8 @@ def atomic_open(path: str | Path, *, suffix: str = ".part") -> Iterator[BinaryIO
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix="." + path.name + ".", suffix=suffix, dir=path.parent)
     try:
+        # mkstemp creates 0600; give the file the mode a plain open() would (or keep the replaced file's).
+        os.fchmod(fd, _target_mode(path))
         with os.fdopen(fd, "wb") as f:
             yield f
             f.flush()
@@ -30,6 +32,22 @@ def atomic_open(path: str | Path, *, suffix: str = ".part") -> Iterator[BinaryIO
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+def _target_mode(path: Path) -> int:
+    try:
+        return os.stat(path).st_mode & 0o7777
+    except OSError:
+        pass
+    try:  # Linux: the umask without changing it
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return 0o666 & ~int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return 0o666 & ~mask
 
 
 def write_bytes_atomic(path: str | Path, data: bytes) -> Path:
