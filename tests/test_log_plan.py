@@ -198,3 +198,30 @@ def test_plan_write_interrupted_mid_stream(paper, tmp_path, monkeypatch) -> None
     assert rb.metadata["tic3.status"] == {**rb.metadata["tic3.status"], "complete": "false",
                                           "reason": "interrupted (Ctrl-C)", "messages": "1000"}
     assert validate_foxglove_messages(rb) > 0
+
+
+@pytest.mark.slow
+def test_paper_lawnmower_plan_with_real_missions(tmp_path) -> None:
+    """The real baseline planner and the real mission builder on the paper scenario: under 50 MB, valid."""
+    from tic3_mav.mission import fence_for_problem, to_mission
+    from tic3_mav.plan.lawnmower import plan_lawnmower
+    from tic3_mav.waypoints import default_tolerance_m, to_waypoints
+
+    sc = load_scenario("missions/tic3_paper.toml")
+    p = sc.problem
+    plan = plan_lawnmower(p, time_limit_s=5)
+    missions = [to_mission(to_waypoints(tr, tolerance_m=default_tolerance_m(p.vehicle(tr.vehicle).footprint_radius_m),
+                                        no_fly=[z.polygon for z in p.no_fly]),
+                           p.vehicle(tr.vehicle), p.frame, fence=fence_for_problem(p))
+                for tr in plan.trajectories]
+    ev = evaluate(p, plan.trajectories)
+    res = write_plan_mcap(tmp_path / "plan.mcap", scenario=sc, plan=plan, missions=missions, evaluation=ev)
+    rb = read_back(res.path)
+    assert res.size_bytes < 50e6 and rb.complete
+    n_foxglove = sum(n for t, n in rb.counts.items() if rb.topics[t].startswith("foxglove."))
+    assert validate_foxglove_messages(rb) == n_foxglove
+    assert rb.messages["/coverage"][-1][1]["fleet_fraction"] == pytest.approx(ev.coverage_fraction, abs=2e-5)
+    for m in missions:
+        items = rb.messages[f"/vehicles/{m.vehicle}/mission_items"][0][1]
+        assert [d["command"] for d in items["mission"]] == [it.command for it in m.items]
+        assert [d["seq"] for d in items["mission"]] == list(range(len(m.items)))
