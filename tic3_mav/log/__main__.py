@@ -1,0 +1,20 @@
+"""``python -m tic3_mav.log FILE.mcap [...] [--json]``: print what MCAP files hold (channels, counts, times)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from tic3_mav.log.summary import print_summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m tic3_mav.log", description=__doc__)
+    ap.add_argument("files", nargs="+", help="MCAP files written by tic3 (plan.mcap, replay.mcap) or any MCAP")
+    ap.add_argument("--json", action="store_true", help="one JSON document per file")
+    args = ap.parse_args(argv)
+    return max(print_summary(f, as_json=args.json) for f in args.files)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
