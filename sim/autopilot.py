@@ -466,6 +466,10 @@ class MockAutopilot:
         self._delayed.clear()
         self._rebooting_until_wall = _now() + self.options.reboot_s
 
+    def on_client(self) -> None:
+        """A ground station connected: greet it with a heartbeat at the next wall-clock poll."""
+        self._last_heartbeat_wall = -1e9
+
     def drop_link(self) -> None:
         """Close every TCP client connection now (the ground station sees its link drop)."""
         for ep in self.endpoints:

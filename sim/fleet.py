@@ -231,7 +231,9 @@ class Fleet:
                         if mask & selectors.EVENT_READ:
                             new = ep.on_readable(key.fileobj, ap.on_message)
                             if new is not None:
+                                self._reap_closed()  # a closed client's fd may be reused by this one
                                 self._selector.register(new.sock, selectors.EVENT_READ, (ap, ep, new))
+                                ap.on_client()
                     self._reap_closed()
         except BaseException as e:  # pragma: no cover - surfaced through wait_until / tests
             self.error = e

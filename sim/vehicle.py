@@ -66,7 +66,8 @@ class VehicleSpec:
 
     ``initial_heading_rad`` is the heading (CCW from east) the vehicle has before the mission starts; a
     fixed wing starts in flight at ``altitude_m`` above home (it "arrives in flight" at the entry point),
-    multirotors and surface vehicles start at rest at home.
+    multirotors and surface vehicles start at rest at home. ``start_lat_deg``/``start_lon_deg`` put the
+    vehicle somewhere else than home at boot (e.g. a plane arriving over its entry point).
     """
 
     name: str
@@ -84,6 +85,8 @@ class VehicleSpec:
     descent_rate_m_s: float = 1.5
     default_acceptance_radius_m: float | None = None
     lookahead_factor: float = 1.0
+    start_lat_deg: float | None = None
+    start_lon_deg: float | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -159,13 +162,17 @@ class VehicleModel:
         """Back to the pre-flight state at home (used at boot and on reboot); keeps the mission list."""
         s = self.spec
         airborne = s.kind == "fixed_wing"
-        self.state = VehicleState(0.0, 0.0, s.altitude_m if airborne else 0.0, s.initial_heading_rad, 0.0)
+        x0, y0 = (0.0, 0.0) if s.start_lat_deg is None or s.start_lon_deg is None else \
+            self.frame.point_to_local(s.start_lat_deg, s.start_lon_deg)
+        self.state = VehicleState(x0, y0, s.altitude_m if airborne else 0.0, s.initial_heading_rad, 0.0)
         self.phase = FlightPhase.IDLE
         self.speed_setpoint_m_s = s.cruise_speed_m_s
         self.current_seq = self.first_seq
         self.mission_complete = False
         self._target: _Target | None = None
         self._hold_center: tuple[float, float] | None = None
+        self._hold_radius_m: float | None = None
+        self._hold_direction = 1
         self._hold_alt_m = self.state.alt_m
         self._loiter_started_s: float | None = None
         self._loiter_turned_rad = 0.0
@@ -213,10 +220,14 @@ class VehicleModel:
         self._target = None
         return True
 
-    def hold(self) -> None:
-        """Loiter (fixed wing), hover (multirotor) or stop (surface) at the current position."""
+    def hold(self, *, center_xy_m: tuple[float, float] | None = None, radius_m: float | None = None,
+             direction: int = 1) -> None:
+        """Loiter (fixed wing), hover (multirotor) or stop (surface): at the current position, or circling
+        ``center_xy_m`` at ``radius_m`` (direction +1 counter-clockwise, -1 clockwise) when given."""
         self.phase = FlightPhase.HOLD
-        self._hold_center = None
+        self._hold_center = center_xy_m
+        self._hold_radius_m = radius_m
+        self._hold_direction = direction
         self._hold_alt_m = self.state.alt_m
 
     def rtl(self) -> None:
@@ -392,7 +403,8 @@ class VehicleModel:
                 self._hold_center = (st.x_m - r * math.sin(st.heading_rad), st.y_m + r * math.cos(st.heading_rad))
         if self.spec.kind == "fixed_wing":
             st.speed_m_s = self.speed_setpoint_m_s
-            self._orbit(*self._hold_center, self.spec.loiter_radius_m, 1, dt_s)
+            r = self._hold_radius_m if self._hold_radius_m is not None else self.spec.loiter_radius_m
+            self._orbit(*self._hold_center, r, self._hold_direction, dt_s)
         else:
             st.speed_m_s = 0.0
             st.turn_rate_rad_s = 0.0
@@ -446,13 +458,17 @@ class VehicleModel:
         self._loiter_turned_rad = 0.0
         self._delay_until_s = None
 
-    def _complete(self, ev: MissionEvents) -> None:
-        """The last item is done: report completion and hold (or stay landed)."""
+    def _complete(self, ev: MissionEvents, *, orbit: tuple[float, float, float, int] | None = None) -> None:
+        """The last item is done: report completion and hold (or stay landed); ``orbit`` (x, y, radius,
+        direction) keeps a fixed wing on the circle it was loitering on."""
         self.mission_complete = True
         ev.completed = True
         self.current_seq = len(self.items) - 1
         if self.phase == FlightPhase.MISSION:
-            self.hold()
+            if orbit is not None:
+                self.hold(center_xy_m=(orbit[0], orbit[1]), radius_m=orbit[2], direction=orbit[3])
+            else:
+                self.hold()
 
     def _mission_step(self, dt_s: float, ev: MissionEvents) -> None:
         st = self.state
@@ -688,6 +704,12 @@ class VehicleModel:
             done = self._loiter_turned_rad >= 2 * math.pi * float(it.param1)
         elif cmd == MAV_CMD_NAV_LOITER_TO_ALT:
             done = abs(st.alt_m - tgt.alt_m) < 0.5
+        elif cmd == MAV_CMD_NAV_LOITER_UNLIM and self.current_seq == len(self.items) - 1:
+            # A final "loiter forever" is where the mission ends: report it reached, keep circling.
+            ev.reached.append(self.current_seq)
+            ev.current_changed = True
+            self._complete(ev, orbit=(tgt.x_m, tgt.y_m, max(radius, 1.0), direction))
+            return
         if done:
             self._finish_item(ev)
 

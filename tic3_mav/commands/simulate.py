@@ -1,13 +1,178 @@
-"""``tic3 simulate``: not built yet (issue 5)."""
+"""``tic3 simulate DIR``: fly a plan folder's missions on mock autopilots over real MAVLink and measure them.
+
+Default: start one mock vehicle per mission (loopback TCP, free ports), upload every mission with the same
+code ``tic3 upload`` uses (tic3_mav.link), start them all at simulated t = 0, record telemetry until every
+mission is complete, write DIR/replay.json (flown tracks, completion and exit errors, no-fly intrusion,
+exact flown coverage, separation, difference from the plan) and DIR/replay.mcap.
+
+``--serve``: start the fleet on ArduPilot SITL's ports (TCP 5760 + 10·i) and keep it running until Ctrl-C,
+for QGroundControl, MAVProxy or a MAVSDK script (missions uploaded beforehand with ``--preload``).
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
+import sys
+import time
+from pathlib import Path
 
-from tic3_mav.commands import add_output_flags, not_built
+from tic3_mav.commands import add_output_flags
+from tic3_mav.errors import Tic3Error
+from tic3_mav.fileio import write_text_atomic
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = sub.add_parser("simulate", help="(not built yet) see issue 5")
+    p = sub.add_parser(
+        "simulate", help="fly a plan folder on mock MAVLink autopilots and measure what was covered",
+        description="Fly the missions of a plan folder (written by 'tic3 plan') on simulated vehicles behind "
+        "real MAVLink endpoints: upload, start, record, and write DIR/replay.json and DIR/replay.mcap. "
+        "With --serve, start the simulated fleet and keep it running for a ground station.")
+    p.add_argument("plan_dir", metavar="DIR", help="plan folder written by 'tic3 plan'")
+    p.add_argument("--speedup", type=float, default=None, metavar="N",
+                   help="simulated time runs N times faster than wall time (default: as fast as possible; "
+                   "with --serve: 1)")
+    p.add_argument("--serve", action="store_true",
+                   help="start the fleet on TCP 127.0.0.1:5760+10·i and run until Ctrl-C (no replay)")
+    p.add_argument("--preload", action="store_true", help="with --serve: upload the missions before serving")
+    p.add_argument("--udp-gcs", metavar="HOST:PORT", default=None,
+                   help="with --serve: also send each vehicle's MAVLink to a ground station's UDP port "
+                   "(QGroundControl listens on 127.0.0.1:14550)")
+    p.add_argument("--via", choices=("pymavlink", "mavsdk"), default="pymavlink",
+                   help="upload transport of tic3_mav.link (default pymavlink: its traffic goes into the MCAP)")
+    p.add_argument("--step", type=float, default=None, metavar="S",
+                   help="simulation step in seconds (default: chosen from the vehicles' speeds and radii)")
+    p.add_argument("--no-mcap", action="store_true", help="do not write DIR/replay.mcap")
+    p.add_argument("--log-telemetry", action="store_true",
+                   help="log every telemetry message in replay.mcap (large), not only positions and the "
+                   "mission/command traffic")
+    p.add_argument("--wall-limit", type=float, default=600.0, metavar="S",
+                   help="give up after S seconds of wall time (default 600)")
     add_output_flags(p)
-    p.set_defaults(func=lambda args: not_built("simulate", 5))
+    p.set_defaults(func=run)
+
+
+def _load(plan_dir: Path):
+    from tic3_mav.export.folder import load_missions, read_plan_folder
+
+    if not plan_dir.is_dir():
+        raise Tic3Error(f"{plan_dir}: no such plan folder (write one with: tic3 plan SCENARIO --out {plan_dir})")
+    scenario, plan = read_plan_folder(plan_dir)
+    missions = load_missions(plan_dir)
+    return scenario, plan, missions
+
+
+def run(args: argparse.Namespace) -> int:
+    plan_dir = Path(args.plan_dir)
+    if args.speedup is not None and not args.speedup > 0:
+        raise Tic3Error(f"--speedup must be > 0, got {args.speedup:g}")
+    if args.preload and not args.serve:
+        raise Tic3Error("--preload only makes sense with --serve (the default run always uploads)")
+    scenario, plan, missions = _load(plan_dir)
+    if args.serve:
+        return _serve(args, scenario, missions)
+    return _replay(args, plan_dir, scenario, plan, missions)
+
+
+def _serve(args: argparse.Namespace, scenario, missions) -> int:
+    from sim.autopilot import AutopilotOptions
+    from sim.fleet import Fleet
+    from sim.replay import _upload_all, choose_step_s, endpoints_for, spec_from
+
+    problem = scenario.problem
+    specs = [spec_from(m, problem.vehicle(m.vehicle), problem) for m in missions]
+    eps = endpoints_for(len(specs), sitl_ports=True, udp_gcs=args.udp_gcs)
+    opts = [AutopilotOptions(endpoints=e) for e in eps]
+    step = args.step or choose_step_s(specs, missions)
+    with Fleet(specs, options=opts, step_s=step, speedup=args.speedup or 1.0) as fleet:
+        urls = fleet.urls()
+        if args.preload:
+            _upload_all(missions, urls, via=args.via, timeout_s=15.0, tap_for=None)
+        rows = [{"vehicle": ap.spec.name, "sysid": ap.spec.sysid, "endpoints": ap.urls,
+                 "mission_items": len(ap.mission_items)} for ap in fleet.autopilots]
+        if args.json:
+            print(json.dumps({"serving": rows, "speedup": args.speedup or 1.0, "step_s": step}, indent=2), flush=True)
+        elif not args.quiet:
+            for r in rows:
+                print(f"{r['vehicle']:<8} sysid {r['sysid']:<3} " + "  ".join(r["endpoints"]), flush=True)
+            print(f"serving {len(rows)} simulated vehicle{'s' if len(rows) != 1 else ''} "
+                  f"({'missions preloaded' if args.preload else 'no missions loaded'}); Ctrl-C stops", flush=True)
+        try:
+            while fleet.running:
+                time.sleep(0.2)
+        except KeyboardInterrupt:
+            pass
+        if fleet.error is not None:
+            raise Tic3Error(f"the simulator failed: {fleet.error!r}")
+    return 0
+
+
+class _Bar:
+    """One progress line on a TTY (stderr): simulated time and every vehicle's mission item."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+        self.last = ""
+
+    def __call__(self, t_s: float, expected_s: float, vehicles: dict[str, tuple[int, int, bool]]) -> None:
+        if not self.enabled:
+            return
+        frac = min(1.0, t_s / expected_s) if expected_s > 0 else 0.0
+        bar = "#" * int(20 * frac) + "-" * (20 - int(20 * frac))
+        parts = [f"{n} {'done' if done else f'{cur}/{tot}'}" for n, (cur, tot, done) in vehicles.items()]
+        line = f"\r[{bar}] t {t_s / 60:6.1f} min  " + "  ".join(parts)
+        sys.stderr.write(line.ljust(len(self.last)))
+        sys.stderr.flush()
+        self.last = line
+
+    def end(self) -> None:
+        if self.enabled and self.last:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def _replay(args: argparse.Namespace, plan_dir: Path, scenario, plan, missions) -> int:
+    from sim.replay import planned_figures, replay_document, run_replay
+
+    bar = _Bar(sys.stderr.isatty() and not args.quiet and not args.json)
+    planned = planned_figures(plan_dir)
+    try:
+        result = run_replay(scenario, plan, missions, speedup=args.speedup, via=args.via, step_s=args.step,
+                            progress=bar, mcap_path=None if args.no_mcap else plan_dir / "replay.mcap",
+                            log_telemetry=args.log_telemetry, wall_time_limit_s=args.wall_limit, planned=planned)
+    finally:
+        bar.end()
+    doc = replay_document(result, plan_dir=str(plan_dir))
+    write_text_atomic(plan_dir / "replay.json", json.dumps(doc, allow_nan=False) + "\n")
+    if args.json:
+        brief = {k: v for k, v in doc.items() if k != "vehicles"}
+        brief["vehicles"] = [{k: v for k, v in d.items() if k not in ("track", "upload")} for d in doc["vehicles"]]
+        print(json.dumps(brief, indent=2))
+    elif not args.quiet:
+        _print_summary(doc, plan_dir)
+    return 0 if result.all_complete else 1
+
+
+def _print_summary(doc: dict, plan_dir: Path) -> None:
+    speed = "as fast as possible" if doc["speedup"] is None else f"{doc['speedup']:g}x"
+    print(f"simulated {doc['sim_s'] / 60:.1f} min in {doc['wall_s']:.1f} s wall ({speed}, step {doc['step_s']:g} s, "
+          f"upload via {doc['via']} {doc['upload_wall_s']:.1f} s)")
+    for v in doc["vehicles"]:
+        if not v["completed"]:
+            print(f"  {v['vehicle']:<10} INCOMPLETE: reached {v['reached_items']} of {v['mission_items']} items")
+            continue
+        mark = "ok  " if v["within_exit_tolerance"] else "FAIL"
+        print(f"  {mark} {v['vehicle']:<10} done at {v['completion_t_s'] / 60:7.1f} min, exit error "
+              f"{v['exit_error_m']:,.0f} m / {v['exit_time_error_s']:+.0f} s, no-fly {v['no_fly_intrusion_m']:.0f} m")
+    f = doc.get("fleet") or {}
+    if f:
+        line = f"flown coverage {100 * f['coverage_fraction']:.2f} %"
+        p = doc.get("planned") or {}
+        if p.get("coverage_waypoints") is not None:
+            line += (f" (plan: waypoint path {100 * p['coverage_waypoints']:.2f} %, trajectory "
+                     f"{100 * p['coverage_trajectory']:.2f} %; "
+                     f"{doc['difference']['coverage_points_vs_waypoints']:+.2f} points)")
+        print(line)
+        sep = f.get("min_same_altitude_separation_m")
+        print("min same-altitude separation " + ("n/a" if sep is None else f"{sep:,.0f} m"))
+    print(f"wrote {plan_dir / 'replay.json'}" + (f" and {doc['mcap']}" if doc.get("mcap") else ""))

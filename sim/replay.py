@@ -1,0 +1,430 @@
+"""Replay a plan folder over real MAVLink: mock fleet up, missions uploaded with tic3_mav.link, started
+together, flown, recorded, and measured exactly (tic3_mav.evaluate) against the plan's own figures.
+
+:func:`build_fleet_specs` turns the plan folder's missions (and its scenario's vehicles) into
+:class:`~sim.vehicle.VehicleSpec`; :func:`run_replay` does the whole run and returns a
+:class:`ReplayResult`; :func:`replay_document` makes the ``replay.json`` content from it. The CLI
+(``tic3 simulate``) only parses, calls and prints.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import socket
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sim.autopilot import AutopilotOptions, LinkFaults
+from sim.fleet import Fleet
+from sim.recorder import MSG_GLOBAL_POSITION_INT, TelemetryRecorder, VehicleRecord
+from sim.vehicle import VehicleSpec
+from tic3_mav.errors import LinkError, Tic3Error
+from tic3_mav.evaluate import Evaluation, evaluate, no_fly_intrusion_m
+from tic3_mav.mission import Mission
+from tic3_mav.plan.types import Plan, Trajectory
+from tic3_mav.problem import Problem, Vehicle
+from tic3_mav.scenario import Scenario
+
+REPLAY_FORMAT = "tic3-replay"
+REPLAY_VERSION = 1
+SITL_BASE_PORT = 5760
+SITL_PORT_STEP = 10
+
+ProgressFn = Callable[[float, float, dict[str, tuple[int, int, bool]]], None]
+"""progress(sim_t_s, expected_end_s, {vehicle: (current_seq, total, complete)})."""
+
+
+class SimulationError(Tic3Error):
+    """The replay could not run (no free port, upload failed, vehicles never finished, ...)."""
+
+
+@dataclass(frozen=True)
+class VehicleReplay:
+    """One vehicle's flown result (local metres of the scenario frame, seconds of mission time)."""
+
+    vehicle: str
+    sysid: int
+    url: str
+    track: Trajectory | None
+    completed: bool
+    completion_t_s: float | None
+    exit_error_m: float | None
+    exit_time_error_s: float | None
+    within_exit_tolerance: bool
+    no_fly_intrusion_m: float
+    mission_items: int
+    reached_items: int
+    upload: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ReplayResult:
+    """The outcome of :func:`run_replay`."""
+
+    scenario: str
+    vehicles: tuple[VehicleReplay, ...]
+    evaluation: Evaluation | None
+    planned: dict[str, Any]
+    wall_s: float
+    sim_s: float
+    step_s: float
+    speedup: float | None
+    via: str
+    upload_wall_s: float
+    mcap_path: str | None = None
+
+    @property
+    def all_complete(self) -> bool:
+        return all(v.completed for v in self.vehicles)
+
+    @property
+    def coverage_fraction(self) -> float | None:
+        return None if self.evaluation is None else self.evaluation.coverage_fraction
+
+
+# ----------------------------------------------------------------------------------------- set-up
+
+
+def spec_from(mission: Mission, vehicle: Vehicle | None, problem: Problem | None) -> VehicleSpec:
+    """The simulated vehicle for ``mission``: limits and entry heading from the scenario vehicle when known.
+
+    The vehicle boots at its scenario entry point (converted to WGS84), heading as the entry pose says;
+    without a scenario it boots at home heading to its first waypoint.
+    """
+    from sim.testing import spec_for
+
+    if vehicle is None or problem is None:
+        return spec_for(mission)
+    lat, lon = problem.frame.point_to_wgs84(vehicle.entry.x_m, vehicle.entry.y_m)
+    return VehicleSpec(name=mission.vehicle, sysid=mission.sysid, kind=mission.kind,
+                       home_lat_deg=mission.home_lat_deg, home_lon_deg=mission.home_lon_deg,
+                       home_alt_amsl_m=mission.home_alt_amsl_m, cruise_speed_m_s=vehicle.speed_m_s,
+                       turn_radius_m=vehicle.turn_radius_m, altitude_m=mission.altitude_m,
+                       initial_heading_rad=vehicle.entry.heading_rad, firmware=mission.firmware,
+                       start_lat_deg=lat, start_lon_deg=lon)
+
+
+def choose_step_s(specs: Sequence[VehicleSpec], missions: Sequence[Mission]) -> float:
+    """A fixed step fine enough for every vehicle: ≤ 1/10 of its time to turn one radian and ≤ half its
+    smallest acceptance radius travelled per step; between 0.02 s and 1 s."""
+    dt = 1.0
+    for s, m in zip(specs, missions, strict=True):
+        v = s.cruise_speed_m_s
+        if s.turn_radius_m > 0:
+            dt = min(dt, 0.1 * s.turn_radius_m / v)
+        accepts = [it.param2 for it in m.items if it.command == 16 and it.param2 > 0]
+        acc = min(accepts) if accepts else s.acceptance_radius_m
+        dt = min(dt, 0.5 * acc / v)
+    return float(min(1.0, max(0.02, dt)))
+
+
+def sitl_port_free(port: int, host: str = "127.0.0.1") -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind((host, port))
+        except OSError:
+            return False
+    return True
+
+
+def endpoints_for(n: int, *, sitl_ports: bool, host: str = "127.0.0.1", udp_gcs: str | None = None
+                  ) -> list[tuple[str, ...]]:
+    """Endpoint strings per vehicle: TCP 5760 + 10·i when ``sitl_ports`` (error if taken), else free ports;
+    plus ``udpout:HOST:PORT`` to a ground station when ``udp_gcs`` is given."""
+    out = []
+    for i in range(n):
+        port = SITL_BASE_PORT + SITL_PORT_STEP * i if sitl_ports else 0
+        if sitl_ports and not sitl_port_free(port, host):
+            raise SimulationError(f"TCP port {port} on {host} is in use (another SITL or tic3 simulate?); "
+                                  "stop it or run without --serve's SITL ports (--free-ports)")
+        eps = [f"tcp:{host}:{port}"]
+        if udp_gcs:
+            eps.append(f"udpout:{udp_gcs}")
+        out.append(tuple(eps))
+    return out
+
+
+# ----------------------------------------------------------------------------------------- the run
+
+
+def _upload_all(missions: Sequence[Mission], urls: dict[str, str], *, via: str, timeout_s: float,
+                tap_for: Callable[[str], Any] | None) -> dict[str, Any]:
+    """Upload every mission in parallel through tic3_mav.link (the one upload implementation)."""
+    from tic3_mav import link
+
+    results: dict[str, Any] = {}
+    errors: dict[str, BaseException] = {}
+
+    def one(m: Mission) -> None:
+        url = "tcpout://" + urls[m.vehicle].removeprefix("tcp:")
+        try:
+            tap = tap_for(m.vehicle) if (tap_for is not None and via == "pymavlink") else None
+            results[m.vehicle] = link.upload(m, url, via=via, timeout_s=timeout_s, tap=tap)
+        except BaseException as e:  # re-raised below, in the caller's thread
+            errors[m.vehicle] = e
+
+    threads = [threading.Thread(target=one, args=(m,), name=f"upload-{m.vehicle}") for m in missions]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    if errors:
+        name, e = next(iter(errors.items()))
+        if isinstance(e, LinkError):
+            raise SimulationError(f"upload to the simulated {name} failed: {e}") from None
+        raise e
+    return results
+
+
+def _start_all(missions: Sequence[Mission], urls: dict[str, str], *, via: str, timeout_s: float) -> None:
+    from tic3_mav import link
+
+    for m in missions:
+        url = "tcpout://" + urls[m.vehicle].removeprefix("tcp:")
+        try:
+            link.start(url, via=via, sysid=m.sysid, timeout_s=timeout_s)
+        except LinkError as e:
+            raise SimulationError(f"starting the simulated {m.vehicle} failed: {e}") from None
+
+
+def position_period_s(problem: Problem | None, specs: Sequence[VehicleSpec], step_s: float) -> float:
+    """How often positions are recorded: a tenth of the smallest footprint radius travelled, in [step, 1 s]."""
+    period = 1.0
+    if problem is not None:
+        for s in specs:
+            with_fp = [v for v in problem.vehicles if v.name == s.name]
+            if with_fp:
+                period = min(period, 0.1 * with_fp[0].footprint_radius_m / s.cruise_speed_m_s)
+    return max(step_s, min(1.0, period))
+
+
+def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[Mission], *,
+               speedup: float | None = None, via: str = "pymavlink", step_s: float | None = None,
+               faults: LinkFaults | None = None, sim_time_limit_s: float | None = None,
+               wall_time_limit_s: float = 600.0, upload_timeout_s: float = 15.0,
+               progress: ProgressFn | None = None, mcap_path: str | Path | None = None,
+               log_telemetry: bool = False, planned: dict[str, Any] | None = None) -> ReplayResult:
+    """Fly ``missions`` on a mock fleet and measure the flown tracks (see the module docstring).
+
+    ``speedup`` None = lock-step as fast as possible. Missions all start at simulated t = 0 (the clock is
+    held while they are uploaded and started). ``mcap_path`` writes the replay MCAP through
+    :class:`tic3_mav.log.replay.ReplayLogger` (positions, mission-protocol and command traffic both ways;
+    every telemetry message too with ``log_telemetry``).
+    """
+    if not missions:
+        raise SimulationError("the plan folder has no missions to fly")
+    problem = scenario.problem if scenario is not None else None
+    vehicles = {v.name: v for v in problem.vehicles} if problem is not None else {}
+    specs = [spec_from(m, vehicles.get(m.vehicle), problem) for m in missions]
+    dt = step_s if step_s is not None else choose_step_s(specs, missions)
+    if sim_time_limit_s is None:
+        ends = [v.exit.t_s + v.exit.time_tolerance_s for v in vehicles.values()] or [3600.0]
+        sim_time_limit_s = 1.25 * max(ends) + 600.0
+    opts = [AutopilotOptions(endpoints=("tcp:127.0.0.1:0",), faults=faults or LinkFaults())] * len(specs)
+    t_wall0 = time.monotonic()
+    logger = None
+    if mcap_path is not None and scenario is not None:
+        from tic3_mav.log.replay import ReplayLogger
+
+        logger = ReplayLogger.open(mcap_path, scenario=scenario, missions=list(missions),
+                                   position_period_s=max(1.0, position_period_s(problem, specs, dt)))
+    sim_clock = {"t": 0.0}
+    try:
+        with Fleet(specs, options=opts, step_s=dt, speedup=speedup, paused=True,
+                   sim_time_limit_s=sim_time_limit_s) as fleet:
+            urls = fleet.urls()
+
+            def tap_for(name: str) -> Any:
+                def tap(direction: str, msg: Any, _t: float) -> None:
+                    # the link's "tx" is what the ground station sent to the vehicle: "out" of the GCS
+                    logger.log_mavlink(name, "out" if direction == "tx" else "in", msg, sim_clock["t"])
+                return tap
+
+            t_up = time.monotonic()
+            uploads = _upload_all(missions, urls, via=via, timeout_s=upload_timeout_s,
+                                  tap_for=tap_for if logger is not None else None)
+            upload_wall_s = time.monotonic() - t_up
+            _start_all(missions, urls, via=via, timeout_s=upload_timeout_s)
+            fast = speedup is None or speedup > 20
+            quiet = {0: 0.0 if fast else 1.0, 1: 0.1, 24: 0.0, 30: 0.0, 74: 0.2, 42: 0.1 if fast else 1.0}
+            noisy = {"GLOBAL_POSITION_INT", "ATTITUDE", "VFR_HUD", "SYS_STATUS", "GPS_RAW_INT", "HEARTBEAT"}
+
+            def on_message(name: str, m: Any) -> None:
+                if logger is None:
+                    return
+                kind = m.get_type()
+                t = sim_clock["t"]
+                if kind == "GLOBAL_POSITION_INT":
+                    t = m.time_boot_ms / 1000.0
+                    sim_clock["t"] = max(sim_clock["t"], t)
+                    logger.log_position(name, t, m.lat * 1e-7, m.lon * 1e-7, m.alt / 1000.0,
+                                        None if m.hdg == 65535 else m.hdg / 100.0)
+                if log_telemetry or kind not in noisy:
+                    logger.log_mavlink(name, "in", m, t)
+
+            recorder = TelemetryRecorder([(s.name, s.sysid, urls[s.name]) for s in specs], on_message=on_message)
+            with recorder:
+                recorder.set_rates({MSG_GLOBAL_POSITION_INT: 1.0 / position_period_s(problem, specs, dt), **quiet})
+                fleet.resume()
+                end = time.monotonic() + wall_time_limit_s
+                last_report = 0.0
+                expected = max([v.exit.t_s for v in vehicles.values()] or [0.0])
+                while not recorder.all_complete:
+                    recorder.poll(0.05)
+                    now = time.monotonic()
+                    if fleet.error is not None:
+                        raise SimulationError(f"the simulator failed: {fleet.error!r}")
+                    if now > end or fleet.t_s >= sim_time_limit_s:
+                        break
+                    if progress is not None and now - last_report > 0.2:
+                        last_report = now
+                        progress(fleet.t_s, expected, {r.name: (r.current_seq, r.total, r.complete)
+                                                       for r in recorder.records.values()})
+                if progress is not None:
+                    progress(fleet.t_s, expected, {r.name: (r.current_seq, r.total, r.complete)
+                                                   for r in recorder.records.values()})
+                sim_s = fleet.t_s
+                fleet.pause()
+                recorder.poll(0.05)
+            records = dict(recorder.records)
+    except BaseException:
+        if logger is not None:
+            logger.close(complete=False, reason="simulation failed")
+        raise
+    result = _measure(scenario, missions, specs, records, urls, uploads, dt=dt, speedup=speedup, via=via,
+                      wall_s=time.monotonic() - t_wall0, sim_s=sim_s, upload_wall_s=upload_wall_s,
+                      planned=planned or {})
+    if logger is not None:
+        summary = {"replay": "all missions complete" if result.all_complete else "some missions incomplete",
+                   "coverage_flown": result.coverage_fraction}
+        logger.close(summary)
+        result = replace(result, mcap_path=str(logger.path))
+    return result
+
+
+def _track(rec: VehicleRecord, problem: Problem | None, spec: VehicleSpec) -> Trajectory | None:
+    """The flown track up to mission completion, in the scenario frame (or the vehicle's home frame)."""
+    t = np.frombuffer(rec.t_s, dtype=float)
+    if len(t) < 2:
+        return None
+    lat = np.frombuffer(rec.lat_deg, dtype=float)
+    lon = np.frombuffer(rec.lon_deg, dtype=float)
+    hdg = np.frombuffer(rec.heading_deg, dtype=float)
+    if problem is not None:
+        x, y = problem.frame.to_local(lat, lon)
+    else:
+        from tic3_mav.geo import LocalFrame
+
+        x, y = LocalFrame.at(spec.home_lat_deg, spec.home_lon_deg).to_local(lat, lon)
+    if rec.completed_t_s is not None:
+        keep = t <= rec.completed_t_s + 1e-6
+        if keep.sum() >= 2:
+            t, x, y, hdg = t[keep], x[keep], y[keep], hdg[keep]
+    heading = np.radians(90.0 - hdg)
+    heading = np.where(np.isfinite(heading), heading, np.arctan2(np.gradient(y), np.gradient(x)))
+    heading = np.remainder(heading + np.pi, 2 * np.pi) - np.pi
+    ds = np.hypot(np.diff(x), np.diff(y))
+    dh = np.diff(np.unwrap(heading))
+    kappa = np.zeros(len(t))
+    kappa[1:] = np.where(ds > 1e-6, dh / np.maximum(ds, 1e-6), 0.0)
+    return Trajectory(spec.name, t.copy(), np.asarray(x, float), np.asarray(y, float), heading, kappa)
+
+
+def _measure(scenario: Scenario | None, missions: Sequence[Mission], specs: Sequence[VehicleSpec],
+             records: dict[str, VehicleRecord], urls: dict[str, str], uploads: dict[str, Any], *, dt: float,
+             speedup: float | None, via: str, wall_s: float, sim_s: float, upload_wall_s: float,
+             planned: dict[str, Any]) -> ReplayResult:
+    problem = scenario.problem if scenario is not None else None
+    out = []
+    tracks = []
+    for m, s in zip(missions, specs, strict=True):
+        rec = records[s.name]
+        tr = _track(rec, problem, s)
+        err_m = err_t = None
+        ok = False
+        intrusion = 0.0
+        if tr is not None:
+            tracks.append(tr)
+            if problem is not None:
+                v = problem.vehicle(s.name)
+                err_m = math.hypot(tr.x_m[-1] - v.exit.x_m, tr.y_m[-1] - v.exit.y_m)
+                err_t = (rec.completed_t_s if rec.completed_t_s is not None else tr.end_t_s) - v.exit.t_s
+                ok = rec.complete and err_m <= v.exit.distance_tolerance_m and abs(err_t) <= v.exit.time_tolerance_s
+                intrusion = no_fly_intrusion_m(problem, tr)
+        up = uploads.get(s.name)
+        out.append(VehicleReplay(
+            vehicle=s.name, sysid=s.sysid, url=urls[s.name], track=tr, completed=rec.complete,
+            completion_t_s=rec.completed_t_s, exit_error_m=err_m, exit_time_error_s=err_t, within_exit_tolerance=ok,
+            no_fly_intrusion_m=intrusion, mission_items=len(m.items), reached_items=len(set(rec.reached)),
+            upload=up.to_dict() if up is not None and hasattr(up, "to_dict") else {}))
+    ev = None
+    if problem is not None and tracks:
+        ev = evaluate(problem.with_vehicles([tr.vehicle for tr in tracks]), tracks, check_curvature=False,
+                      check_entry=False)
+    return ReplayResult(scenario=scenario.name if scenario is not None else "", vehicles=tuple(out), evaluation=ev,
+                        planned=planned, wall_s=wall_s, sim_s=sim_s, step_s=dt, speedup=speedup, via=via,
+                        upload_wall_s=upload_wall_s)
+
+
+# ------------------------------------------------------------------------------------------- output
+
+
+def planned_figures(plan_dir: Path) -> dict[str, Any]:
+    """The plan's own coverage figures from DIR/summary.json (empty when it is missing)."""
+    try:
+        doc = json.loads((plan_dir / "summary.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    cov = doc.get("coverage") or {}
+    checks = {c.get("name"): c for c in doc.get("checks") or [] if isinstance(c, dict)}
+    sep = checks.get("separation", {})
+    return {"coverage_trajectory": cov.get("trajectory"), "coverage_waypoints": cov.get("waypoints"),
+            "separation_margin_m": sep.get("margin")}
+
+
+def replay_document(r: ReplayResult, *, plan_dir: str = "") -> dict[str, Any]:
+    """The content of DIR/replay.json."""
+    def num(v: float | None) -> float | None:
+        return None if v is None or not math.isfinite(v) else float(v)
+
+    vehicles = []
+    for v in r.vehicles:
+        tr = v.track
+        vehicles.append({
+            "vehicle": v.vehicle, "sysid": v.sysid, "endpoint": v.url, "completed": v.completed,
+            "completion_t_s": num(v.completion_t_s), "exit_error_m": num(v.exit_error_m),
+            "exit_time_error_s": num(v.exit_time_error_s), "within_exit_tolerance": v.within_exit_tolerance,
+            "no_fly_intrusion_m": num(v.no_fly_intrusion_m), "mission_items": v.mission_items,
+            "reached_items": v.reached_items,
+            "flown_length_m": num(tr.length_m) if tr is not None else None,
+            "upload": v.upload,
+            "track": {"t_s": [], "x_m": [], "y_m": [], "heading_rad": []} if tr is None else {
+                "t_s": np.round(tr.t_s, 3).tolist(), "x_m": np.round(tr.x_m, 2).tolist(),
+                "y_m": np.round(tr.y_m, 2).tolist(), "heading_rad": np.round(tr.heading_rad, 5).tolist()},
+        })
+    fleet: dict[str, Any] = {}
+    diff: dict[str, Any] = {}
+    if r.evaluation is not None:
+        ev = r.evaluation
+        fleet = {"coverage_fraction": ev.coverage_fraction, "covered_area_km2": ev.covered_area_m2 / 1e6,
+                 "per_vehicle_fraction": ev.per_vehicle_fraction,
+                 "min_same_altitude_separation_m": num(ev.min_separation_m),
+                 "checks": [{"name": c.name, "ok": c.ok, "margin": num(c.margin), "unit": c.unit, "detail": c.detail}
+                            for c in ev.checks]}
+        for key in ("coverage_trajectory", "coverage_waypoints"):
+            planned = r.planned.get(key)
+            if isinstance(planned, int | float):
+                diff[key.replace("coverage_", "coverage_points_vs_")] = 100.0 * (ev.coverage_fraction - planned)
+    return {
+        "format": REPLAY_FORMAT, "version": REPLAY_VERSION, "scenario": r.scenario, "plan_dir": plan_dir,
+        "all_complete": r.all_complete, "wall_s": r.wall_s, "upload_wall_s": r.upload_wall_s, "sim_s": r.sim_s,
+        "step_s": r.step_s, "speedup": r.speedup, "via": r.via, "mcap": r.mcap_path,
+        "fleet": fleet, "planned": r.planned, "difference": diff, "vehicles": vehicles,
+    }

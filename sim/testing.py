@@ -1,0 +1,133 @@
+"""Helpers for tests that need mock vehicles: a sample mission and a fleet that always cleans up.
+
+Used by tic3-mav's own tests (sim, link, upload) so every test builds its mocks the same way::
+
+    with running_fleet([spec_for(mission)], options=AutopilotOptions(...)) as fleet:
+        url = fleet.urls()[mission.vehicle]     # tcp:127.0.0.1:<free port>
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import math
+from collections.abc import Iterator, Sequence
+from dataclasses import replace
+
+from sim.autopilot import AutopilotOptions
+from sim.fleet import Fleet
+from sim.vehicle import VehicleSpec
+from tic3_mav.geo import LocalFrame
+from tic3_mav.mission import (
+    MAV_CMD_DO_CHANGE_SPEED,
+    MAV_CMD_NAV_LAND,
+    MAV_CMD_NAV_LOITER_TIME,
+    MAV_CMD_NAV_TAKEOFF,
+    MAV_CMD_NAV_WAYPOINT,
+    MAV_FRAME_GLOBAL,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    MAV_FRAME_MISSION,
+    FencePolygon,
+    Mission,
+    MissionItem,
+    RallyPoint,
+    deg_to_e7,
+)
+
+
+def sample_mission(*, vehicle: str = "uav1", sysid: int = 1, kind: str = "fixed_wing", firmware: str = "ardupilot",
+                   home_lat_deg: float = 47.397742, home_lon_deg: float = 8.545594, home_alt_amsl_m: float = 488.0,
+                   speed_m_s: float = 20.0, altitude_m: float = 100.0, leg_m: float = 600.0, legs: int = 4,
+                   spacing_m: float = 150.0, loiter_s: float = 20.0) -> Mission:
+    """A small lawnmower mission around home in the shape the missions helper emits for ``kind``.
+
+    fixed_wing: home (ArduPilot), entry waypoint, DO_CHANGE_SPEED, legs, LOITER_TIME at the end;
+    multirotor: home, TAKEOFF, legs, LAND; surface: home, legs. Geofence: a box around the legs with one
+    exclusion square; one rally point.
+    """
+    frame = LocalFrame.at(home_lat_deg, home_lon_deg, alt_amsl_m=home_alt_amsl_m)
+    alt = 0.0 if kind == "surface" else altitude_m
+    pts: list[tuple[float, float]] = []
+    for k in range(legs):
+        x = k * spacing_m
+        ys = (0.0, leg_m) if k % 2 == 0 else (leg_m, 0.0)
+        pts += [(x, ys[0]), (x, ys[1])]
+    items: list[MissionItem] = []
+
+    def add(frame_id: int, cmd: int, p: tuple[float, float, float, float], xy: tuple[float, float] | None,
+            z: float) -> None:
+        if xy is None:
+            lat_e7 = lon_e7 = 0
+        else:
+            lat, lon = frame.point_to_wgs84(*xy)
+            lat_e7, lon_e7 = deg_to_e7(lat), deg_to_e7(lon)
+        items.append(MissionItem(len(items), frame_id, cmd, 0, 1, *p, lat_e7, lon_e7, z))
+
+    if firmware == "ardupilot":
+        add(MAV_FRAME_GLOBAL, MAV_CMD_NAV_WAYPOINT, (0, 0, 0, 0), (0.0, 0.0), home_alt_amsl_m)
+    if kind == "multirotor":
+        add(MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_CMD_NAV_TAKEOFF, (0, 0, 0, math.nan), (0.0, 0.0), alt)
+    if kind == "fixed_wing":
+        add(MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_CMD_NAV_WAYPOINT, (0, 0, 0, math.nan), pts[0], alt)
+        add(MAV_FRAME_MISSION, MAV_CMD_DO_CHANGE_SPEED, (1, speed_m_s, -1, 0), None, 0.0)
+    accept = max(2.0 * speed_m_s, 10.0) if kind == "fixed_wing" else 3.0
+    for xy in pts[1:] if kind == "fixed_wing" else pts:
+        add(MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_CMD_NAV_WAYPOINT, (0, accept, 0, math.nan), xy, alt)
+    end = (pts[-1][0] + spacing_m, pts[-1][1])
+    if kind == "fixed_wing":
+        add(MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_CMD_NAV_LOITER_TIME, (loiter_s, 0, 0, 0), end, alt)
+    elif kind == "multirotor":
+        add(MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_CMD_NAV_LAND, (0, 0, 0, math.nan), end, 0.0)
+    items[0] = replace(items[0], current=1)
+    xs = [p[0] for p in pts]
+    ys = [p[1] for p in pts]
+    m = 200.0
+    box = [(min(xs) - m, min(ys) - m), (max(xs) + m + spacing_m, min(ys) - m), (max(xs) + m + spacing_m, max(ys) + m),
+           (min(xs) - m, max(ys) + m)]
+    hole = [(-150.0, -150.0), (-100.0, -150.0), (-100.0, -100.0), (-150.0, -100.0)]
+    fence = (FencePolygon(True, tuple(frame.point_to_wgs84(*p) for p in box)),
+             FencePolygon(False, tuple(frame.point_to_wgs84(*p) for p in hole)))
+    rlat, rlon = frame.point_to_wgs84(-50.0, -50.0)
+    return Mission(vehicle=vehicle, sysid=sysid, kind=kind, firmware=firmware, home_lat_deg=home_lat_deg,
+                   home_lon_deg=home_lon_deg, home_alt_amsl_m=home_alt_amsl_m, cruise_speed_m_s=speed_m_s,
+                   items=tuple(items), fence=fence, rally=(RallyPoint(rlat, rlon, 50.0),), hover_speed_m_s=speed_m_s,
+                   altitude_m=alt)
+
+
+def spec_for(mission: Mission, *, turn_radius_m: float | None = None, heading_rad: float | None = None,
+             sysid: int | None = None) -> VehicleSpec:
+    """The vehicle that would fly ``mission``: home, kind, firmware, speed, altitude from the mission.
+
+    The initial heading (CCW from east) defaults to the bearing from home to the first positional item.
+    """
+    frame = LocalFrame.at(mission.home_lat_deg, mission.home_lon_deg)
+    if heading_rad is None:
+        heading_rad = math.pi / 2
+        start = 1 if mission.firmware == "ardupilot" else 0
+        pos = [it for it in mission.items[start:] if it.x or it.y]
+        for a, b in itertools.pairwise(pos):
+            ax, ay = frame.point_to_local(a.lat_deg, a.lon_deg)
+            bx, by = frame.point_to_local(b.lat_deg, b.lon_deg)
+            if math.hypot(bx - ax, by - ay) > 1.0:
+                heading_rad = math.atan2(by - ay, bx - ax)
+                break
+    rho = turn_radius_m if turn_radius_m is not None else (
+        max(mission.cruise_speed_m_s ** 2 / (9.80665 * math.tan(math.radians(30))), 10.0)
+        if mission.kind == "fixed_wing" else 1.0)
+    return VehicleSpec(name=mission.vehicle, sysid=mission.sysid if sysid is None else sysid, kind=mission.kind,
+                       home_lat_deg=mission.home_lat_deg, home_lon_deg=mission.home_lon_deg,
+                       home_alt_amsl_m=mission.home_alt_amsl_m, cruise_speed_m_s=mission.cruise_speed_m_s,
+                       turn_radius_m=rho, altitude_m=mission.altitude_m, initial_heading_rad=heading_rad,
+                       firmware=mission.firmware)
+
+
+@contextlib.contextmanager
+def running_fleet(specs: Sequence[VehicleSpec], *, options: AutopilotOptions | Sequence[AutopilotOptions] | None = None,
+                  step_s: float = 0.1, speedup: float | None = None, paused: bool = False) -> Iterator[Fleet]:
+    """A started fleet on free loopback ports that is always closed (thread joined, sockets closed)."""
+    fleet = Fleet(specs, options=options, step_s=step_s, speedup=speedup, paused=paused)
+    try:
+        fleet.start()
+        yield fleet
+    finally:
+        fleet.close()
