@@ -562,24 +562,44 @@ def _region_angles(region: BaseGeometry) -> list[float]:
     return [a, (a + math.pi / 2) % math.pi]
 
 
-def _structured_layouts(names: list[str]) -> list[Layout]:
-    """Strip splits (every order, north-south and east-west strips) and balanced two-level splits."""
-    out = []
+def _natural_orders(problem: Problem) -> list[tuple[tuple[str, ...], float]]:
+    """Vehicle orders a user would pick: by the east (x) or north (y) position of the middle of each
+    vehicle's entry and exit, for strips across that axis."""
+    mid = {v.name: ((v.entry.x_m + v.exit.x_m) / 2, (v.entry.y_m + v.exit.y_m) / 2) for v in problem.vehicles}
+    by_x = tuple(sorted(mid, key=lambda n: mid[n][0]))
+    by_y = tuple(sorted(mid, key=lambda n: mid[n][1]))
+    return [(by_x, math.pi / 2), (by_y, 0.0)]
+
+
+def _structured_layouts(problem: Problem, rng: random.Random, *, cap: int = 600) -> list[Layout]:
+    """Strip splits and balanced two-level splits: the natural orders first, then (shuffled) every order
+    for small fleets or ``cap`` random orders for large ones."""
+    names = [v.name for v in problem.vehicles]
     n = len(names)
-    for ang in (math.pi / 2, 0.0):
-        for perm in itertools.permutations(names):
-            out.append(Layout(tuple(perm), tuple(Cut(1, ang) for _ in range(n - 1))))
-        if len(out) > 400:
-            break
-    if n >= 3:
-        for a1, a2 in ((math.pi / 2, 0.0), (0.0, math.pi / 2)):
-            for perm in itertools.permutations(names):
-                k = n // 2
-                cuts = [Cut(k, a1)] + [Cut(max(1, m // 2), a2) for m in (k, n - k) if m > 1]
-                out.append(Layout(tuple(perm), tuple(cuts)))
-            if len(out) > 800:
-                break
-    return out
+    first: list[Layout] = []
+    for order, ang in _natural_orders(problem):
+        first.append(Layout(order, tuple(Cut(1, ang) for _ in range(n - 1))))
+        if n >= 3:
+            k = n // 2
+            first.append(Layout(order, (Cut(k, ang), *(Cut(max(1, m // 2), ang) for m in (k, n - k) if m > 1))))
+    if math.factorial(n) <= cap // 4:
+        orders = [tuple(p) for p in itertools.permutations(names)]
+    else:
+        orders = []
+        for _ in range(cap // 4):
+            perm = names[:]
+            rng.shuffle(perm)
+            orders.append(tuple(perm))
+    rest: list[Layout] = []
+    for perm in orders:
+        for ang in (math.pi / 2, 0.0):
+            rest.append(Layout(perm, tuple(Cut(1, ang) for _ in range(n - 1))))
+        if n >= 3:
+            k = n // 2
+            for a1, a2 in ((math.pi / 2, 0.0), (0.0, math.pi / 2)):
+                rest.append(Layout(perm, (Cut(k, a1), *(Cut(max(1, m // 2), a2) for m in (k, n - k) if m > 1))))
+    rng.shuffle(rest)
+    return first + rest
 
 
 def _random_layout(names: list[str], rng: random.Random) -> Layout:
@@ -668,8 +688,7 @@ def _search(problem: Problem, *, covered: BaseGeometry | None, time_limit_s: flo
     names = [v.name for v in problem.vehicles]
     pairs = _same_altitude_pairs(problem)
     rng = random.Random(seed)
-    structured = _structured_layouts(names)
-    rng.shuffle(structured)
+    structured = _structured_layouts(problem, rng)
     best: list[_Candidate] = []
     tried = 0
     seen_layouts: set[Layout] = set()
