@@ -225,3 +225,16 @@ def test_paper_lawnmower_plan_with_real_missions(tmp_path) -> None:
         items = rb.messages[f"/vehicles/{m.vehicle}/mission_items"][0][1]
         assert [d["command"] for d in items["mission"]] == [it.command for it in m.items]
         assert [d["seq"] for d in items["mission"]] == list(range(len(m.items)))
+
+
+def test_plan_without_trajectories(tmp_path) -> None:
+    """An infeasible plan still gets a reviewable file: area, no-fly zones, scene and metadata."""
+    from tic3_mav.plan.types import Plan, PlanStatus
+
+    sc = load_scenario("missions/small_field.toml")
+    plan = Plan("tic3", PlanStatus.INFEASIBLE, (), sc.problem.planner, runtime_s=0.1)
+    res = write_plan_mcap(tmp_path / "plan.mcap", scenario=sc, plan=plan, mission_start_unix_ns=START_NS)
+    rb = read_back(res.path)
+    assert rb.complete and set(rb.counts) == {"/area", "/no_fly", "/scene"}
+    assert rb.metadata["tic3.planner"]["status"] == "infeasible"
+    assert validate_foxglove_messages(rb) == 3

@@ -8,7 +8,7 @@ scenario file's text), ``tic3.planner`` (method, status, runtime, settings, diag
 from __future__ import annotations
 
 import platform
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from importlib.metadata import PackageNotFoundError, version
 from typing import Any
 
@@ -22,7 +22,7 @@ from tic3_mav.scenario import Scenario, settings_dict
 
 
 def write_metadata(log: McapLog, *, scenario: Scenario, plan: Plan | None = None, missions: Sequence[Mission] = (),
-                   evaluation: Evaluation | None = None, extra: dict[str, dict[str, Any]] | None = None,
+                   evaluation: Evaluation | None = None, extra: Mapping[str, Mapping[str, Any]] | None = None,
                    kind: str, with_summary: bool = True) -> None:
     """The metadata records every tic3 MCAP carries: tool, scenario, planner settings, summary figures
     (``with_summary=False`` leaves ``tic3.summary`` for later, e.g. a replay's end)."""

@@ -98,7 +98,7 @@ def foxglove_schema(name: str) -> dict[str, Any]:
     if name not in FOXGLOVE_NAMES:
         raise KeyError(f"no shipped Foxglove schema {name!r} (have {', '.join(FOXGLOVE_NAMES)})")
     text = resources.files("tic3_mav.log").joinpath("schemas", f"{name}.json").read_text(encoding="utf-8")
-    return json.loads(text)  # type: ignore[no-any-return]
+    return json.loads(text)
 
 
 def own_schema(name: str) -> dict[str, Any]:
