@@ -154,7 +154,8 @@ class MockAutopilot:
             self.mav.signing.secret_key = self.options.signing_key
             self.mav.signing.sign_outgoing = True
             self.mav.signing.link_id = 0
-            self.mav.signing.timestamp = 1
+            # 10 µs units since 2015-01-01, as MAVLink 2 signing requires (receivers reject old streams)
+            self.mav.signing.timestamp = int((time.time() - 1420070400) * 100_000)
         self.endpoints = [Endpoint(EndpointSpec.parse(e), spec.sysid, signing_key=self.options.signing_key)
                           for e in self.options.endpoints]
         self.missions = MissionServer(self.mav, options=self.options.mission, home_item=self._home_item

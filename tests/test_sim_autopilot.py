@@ -1,0 +1,139 @@
+"""Mock-autopilot behaviours other helpers' tests rely on: identities, modes, streams and faults on purpose."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+from pymavlink import mavutil
+
+from sim.autopilot import AutopilotOptions
+from sim.testing import running_fleet, sample_mission, spec_for
+from tests.sim_gcs import Gcs
+
+pytestmark = pytest.mark.sim
+
+KEY = bytes(range(32))
+
+
+def test_other_sysid_and_px4_identity_and_mode_numbers() -> None:
+    m = sample_mission(firmware="px4", kind="multirotor", sysid=7)
+    with running_fleet([spec_for(m)], paused=True) as fleet:
+        g = Gcs(fleet.urls()["uav1"])
+        try:
+            assert g.hb.get_srcSystem() == 7 and g.hb.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4
+            assert g.hb.type == mavutil.mavlink.MAV_TYPE_QUADROTOR
+            assert g.upload(m.items) == 0
+            # MAVSDK's PX4 start_mission: DO_SET_MODE(base CUSTOM, main 4 AUTO, sub 4 MISSION)
+            assert g.command(176, 1, 4, 4).result == 0
+            hb = None
+            end = time.monotonic() + 3
+            while time.monotonic() < end:
+                hb = g.recv(["HEARTBEAT"], 1)
+                if hb is not None and hb.custom_mode == (4 << 16) | (4 << 24):
+                    break
+            assert hb is not None and hb.custom_mode == (4 << 16) | (4 << 24)
+            assert hb.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+            assert g.command(176, 1, 99, 0).result == mavutil.mavlink.MAV_RESULT_DENIED
+        finally:
+            g.close()
+
+
+def test_signing_required_ignores_unsigned_and_answers_signed() -> None:
+    m = sample_mission()
+    with running_fleet([spec_for(m)], options=AutopilotOptions(signing_key=KEY), paused=True) as fleet:
+        url = fleet.urls()["uav1"]
+        plain = Gcs(url)
+        try:
+            assert plain.hb.get_msgbuf()[2] & 0x01, "the mock's packets must be signed"
+            assert plain.command(512, 148, timeout_s=1.0) is None  # unsigned: ignored
+        finally:
+            plain.close()
+        signed = Gcs(url)
+        try:
+            signed.c.setup_signing(KEY, sign_outgoing=True)
+            assert signed.command(512, 148).result == 0
+            wrong = Gcs(url)
+            try:
+                wrong.c.setup_signing(bytes(32), sign_outgoing=True)
+                assert wrong.command(512, 148, timeout_s=1.0) is None  # badly signed: ignored
+            finally:
+                wrong.close()
+        finally:
+            signed.close()
+
+
+def test_silent_vehicle_sends_nothing() -> None:
+    m = sample_mission()
+    with running_fleet([spec_for(m)], options=AutopilotOptions(silent=True)) as fleet:
+        c = mavutil.mavlink_connection(fleet.urls()["uav1"], source_system=255, autoreconnect=False)
+        try:
+            assert c.wait_heartbeat(timeout=1.5) is None
+        finally:
+            c.close()
+
+
+def test_go_silent_at_runtime_and_commands_left_unanswered() -> None:
+    m = sample_mission()
+    opts = AutopilotOptions(no_ack_commands=frozenset({400}))
+    with running_fleet([spec_for(m)], options=opts, paused=True) as fleet:
+        g = Gcs(fleet.urls()["uav1"])
+        try:
+            assert g.command(400, 1, timeout_s=1.0) is None
+            assert g.command(512, 148).result == 0
+            ap = fleet.autopilot(1)
+            fleet.call(lambda: setattr(ap, "silent", True))
+            time.sleep(0.1)
+            while g.recv(["HEARTBEAT"], 0.05) is not None:
+                pass
+            assert g.recv(["HEARTBEAT"], 1.5) is None
+        finally:
+            g.close()
+
+
+def test_reboot_forgets_the_mission_and_drop_link_closes_clients() -> None:
+    m = sample_mission()
+    with running_fleet([spec_for(m)], options=AutopilotOptions(reboot_s=0.3), paused=True) as fleet:
+        g = Gcs(fleet.urls()["uav1"])
+        try:
+            assert g.upload(m.items) == 0 and g.upload(m.fence_items(), 1) == 0
+            assert g.command(246, 1).result == 0
+            time.sleep(0.5)
+            assert g.download(0) == [] and g.download(1) == []
+            ap = fleet.autopilot(1)
+            fleet.call(ap.drop_link)
+            host, port = fleet.urls()["uav1"].split(":")[1:]
+            g.c.port.settimeout(2.0)
+            data = b"x"
+            end = time.monotonic() + 3
+            while data and time.monotonic() < end:
+                try:
+                    data = g.c.port.recv(4096)
+                except (TimeoutError, ConnectionResetError, BlockingIOError):
+                    data = b""
+            assert data == b"", "the TCP link should have been closed by the vehicle"
+            g2 = Gcs(f"tcp:{host}:{port}")  # the vehicle still serves new clients
+            g2.close()
+        finally:
+            g.close()
+
+
+def test_set_message_interval_changes_the_stream_rate() -> None:
+    m = sample_mission()
+    with running_fleet([spec_for(m)], speedup=1.0) as fleet:
+        g = Gcs(fleet.urls()["uav1"])
+        try:
+            assert g.command(511, 33, 1e6 / 10).result == 0
+            assert g.command(511, 30, -1).result == 0
+            t0 = time.monotonic()
+            n_pos = n_att = 0
+            while time.monotonic() - t0 < 2.0:
+                msg = g.recv(["GLOBAL_POSITION_INT", "ATTITUDE"], 0.2)
+                if msg is not None and msg.get_type() == "GLOBAL_POSITION_INT":
+                    n_pos += 1
+                elif msg is not None:
+                    n_att += 1
+            assert 14 <= n_pos <= 26 and n_att <= 1
+            assert g.command(511, 9999, 1000).result == mavutil.mavlink.MAV_RESULT_DENIED
+        finally:
+            g.close()
