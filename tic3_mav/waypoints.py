@@ -89,8 +89,10 @@ def default_tolerance_m(footprint_radius_m: float) -> float:
 def refine_arcs(trajectory: Trajectory, *, tolerance_m: float) -> Trajectory:
     """The trajectory with extra samples on arcs whose chords sag more than ``tolerance_m / 10``.
 
-    Between two samples the vehicle follows the circular arc tangent to the first sample's heading and
-    through the second sample; new points lie on that arc, timed in proportion to arc length."""
+    Between two samples of one constant-curvature arc (the heading change is twice the angle between the
+    first heading and the chord) new points lie exactly on that arc; where the curvature changes inside
+    the interval, on the cubic Hermite curve matching both samples' positions and headings. Times are
+    interpolated linearly."""
     x, y, h, t, k = (trajectory.x_m, trajectory.y_m, trajectory.heading_rad, trajectory.t_s,
                      trajectory.curvature_1_m)
     dx, dy = np.diff(x), np.diff(y)
@@ -104,17 +106,31 @@ def refine_arcs(trajectory: Trajectory, *, tolerance_m: float) -> Trajectory:
     sag = np.where(np.abs(phi) < 1.5, sag, 0.0)
     if not np.any(sag > limit):
         return trajectory
+    dh = np.diff(np.unwrap(h))
     xs, ys, hs, ts, ks = [x[:1]], [y[:1]], [h[:1]], [t[:1]], [k[:1]]
     for i in range(len(chord)):
         # Pieces of 1/m of the arc sag about sag/m²: choose m so they stay under the limit.
         m = 1 if sag[i] <= limit else math.ceil(math.sqrt(sag[i] / limit))
         if m > 1:
             u = np.arange(1, m) / m
-            dist = chord[i] * np.sin(phi[i] * u) / math.sin(phi[i]) if abs(phi[i]) > 1e-12 else chord[i] * u
-            ang = h[i] + phi[i] * u
-            xs.append(x[i] + dist * np.cos(ang))
-            ys.append(y[i] + dist * np.sin(ang))
-            hs.append(h[i] + 2 * phi[i] * u)
+            if abs(dh[i] - 2 * phi[i]) < 1e-3:
+                # One constant-curvature arc: exact points on it.
+                dist = chord[i] * np.sin(phi[i] * u) / math.sin(phi[i]) if abs(phi[i]) > 1e-12 else chord[i] * u
+                ang = h[i] + phi[i] * u
+                px, py = x[i] + dist * np.cos(ang), y[i] + dist * np.sin(ang)
+                ph = h[i] + 2 * phi[i] * u
+            else:
+                # The curvature changes inside the interval (e.g. straight into a turn): a cubic Hermite curve
+                # matching both positions and headings, tangents scaled to the arc length.
+                half = 0.5 * dh[i]
+                L = chord[i] * (half / math.sin(half) if abs(half) > 1e-9 else 1.0)
+                h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
+                px = h00 * x[i] + h10 * L * math.cos(h[i]) + h01 * x[i + 1] + h11 * L * math.cos(h[i + 1])
+                py = h00 * y[i] + h10 * L * math.sin(h[i]) + h01 * y[i + 1] + h11 * L * math.sin(h[i + 1])
+                ph = h[i] + dh[i] * u
+            xs.append(px)
+            ys.append(py)
+            hs.append(ph)
             ts.append(t[i] + u * (t[i + 1] - t[i]))
             ks.append(np.full(m - 1, k[i]))
         xs.append(x[i + 1 : i + 2])

@@ -1,0 +1,145 @@
+"""Waypoints from trajectories: deviation within tolerance, turns keep points, no new no-fly entries."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import shapely
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from shapely.geometry import LineString, Point, box
+
+from tic3_mav.plan.dubins import Route, Segment, dubins_to_point, route_to_trajectory, transit_route
+from tic3_mav.plan.types import Trajectory
+from tic3_mav.waypoints import refine_arcs, to_waypoints
+
+
+def leg_deviation(tr: Trajectory, wp) -> float:
+    """Largest distance of a trajectory sample to the waypoint leg flown at that sample's time (independent
+    of the implementation: uses times, not indices)."""
+    worst = 0.0
+    for t, x, y in zip(tr.t_s, tr.x_m, tr.y_m, strict=True):
+        i = int(np.clip(np.searchsorted(wp.t_s, t, side="right") - 1, 0, wp.count - 2))
+        leg = LineString([(wp.x_m[i], wp.y_m[i]), (wp.x_m[i + 1], wp.y_m[i + 1])])
+        d = leg.distance(Point(x, y))
+        if i > 0 and abs(t - wp.t_s[i]) < 1e-9:  # a waypoint itself belongs to both legs
+            d = 0.0
+        worst = max(worst, d)
+    return worst
+
+
+def _route(seed_pts, radius_m: float, zone, *, avoid: bool) -> Route | None:
+    pose = (0.0, 0.0, 0.3)
+    route = None
+    for px, py in seed_pts:
+        goal = (px * radius_m, py * radius_m)
+        if avoid:
+            if zone.buffer(radius_m).contains(Point(goal)):
+                continue
+            leg = transit_route(pose, goal, radius_m, [zone], margin_m=0.3 * radius_m)
+        else:
+            leg = dubins_to_point(pose, goal, radius_m)
+        if leg is None:
+            return None
+        route = leg if route is None else route.then(leg)
+        pose = route.end_pose()
+    return route
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    radius_m=st.floats(5.0, 3000.0),
+    pts=st.lists(st.tuples(st.floats(-25, 25), st.floats(-25, 25)), min_size=1, max_size=5),
+    zone_xy=st.tuples(st.floats(-15, 15), st.floats(-15, 15)),
+    zone_wh=st.tuples(st.floats(1, 10), st.floats(1, 10)),
+    tol_factor=st.floats(0.01, 3.0),
+    avoid=st.booleans(),
+)
+def test_waypoint_path_stays_within_tolerance_and_out_of_avoided_zones(radius_m, pts, zone_xy, zone_wh,
+                                                                        tol_factor, avoid):
+    zone = box(zone_xy[0] * radius_m, zone_xy[1] * radius_m, (zone_xy[0] + zone_wh[0]) * radius_m,
+               (zone_xy[1] + zone_wh[1]) * radius_m)
+    if zone.buffer(0.2 * radius_m).contains(Point(0, 0)):
+        return
+    route = _route(pts, radius_m, zone, avoid=avoid)
+    if route is None or route.length_m < 1e-3:
+        return
+    tr = route_to_trajectory("v", route, speed_m_s=20.0, t0_s=0.0, dt_s=max(1.0, radius_m / 100))
+    tol = tol_factor * radius_m
+    wp = to_waypoints(tr, tolerance_m=tol, no_fly=[zone])
+    assert wp.max_deviation_m <= tol + 1e-6
+    assert leg_deviation(tr, wp) <= tol + 1e-6
+    assert (wp.x_m[0], wp.y_m[0], wp.x_m[-1], wp.y_m[-1]) == (tr.x_m[0], tr.y_m[0], tr.x_m[-1], tr.y_m[-1])
+    assert np.all(np.diff(wp.t_s) > 0)
+    traj_inside = tr.line().intersection(zone).length
+    if traj_inside <= 1e-9:
+        assert wp.line().intersection(zone).length <= 1e-6, "a leg enters a no-fly zone the trajectory avoided"
+
+
+def _circle_route(radius_m: float, turns: float) -> Route:
+    return Route((0.0, 0.0, 0.0), (Segment(0.0, 1000.0), Segment(1.0 / radius_m, 2 * math.pi * radius_m * turns)),
+                 "SL")
+
+
+def _circle_trajectory(radius_m: float, turns: float, *, dt_s: float = 1.0, max_turn_rad: float = 0.05) -> Trajectory:
+    return route_to_trajectory("c", _circle_route(radius_m, turns), speed_m_s=10.0, t0_s=0.0, dt_s=dt_s,
+                               max_turn_rad=max_turn_rad)
+
+
+def test_turns_keep_a_point_every_30_degrees():
+    tr = _circle_trajectory(200.0, 1.0)
+    wp = to_waypoints(tr, tolerance_m=50.0)  # the tolerance alone would allow ~ 80° per leg
+    h = np.unwrap(wp.heading_rad)
+    assert np.max(np.abs(np.diff(h))) <= math.radians(30.0) + 0.06
+    assert wp.count >= 12
+
+
+def test_straight_line_reduces_to_its_ends():
+    t = np.linspace(0, 100, 101)
+    tr = Trajectory("s", t, 10 * t, 5 * t, np.full(101, math.atan2(5, 10)), np.zeros(101))
+    wp = to_waypoints(tr, tolerance_m=0.5)
+    assert wp.count == 2 and wp.max_deviation_m < 1e-9
+
+
+def test_coarse_arcs_are_refined_on_the_true_arc():
+    fine = _circle_trajectory(500.0, 0.5, dt_s=1.0)
+    # 400 m (46°) between samples on the arc; samples at the segment boundaries, as the planners sample.
+    coarse = _circle_trajectory(500.0, 0.5, dt_s=40.0, max_turn_rad=1.0)
+    ref = refine_arcs(coarse, tolerance_m=2.0)
+    assert len(ref.t_s) > len(coarse.t_s)
+    # The refined points lie on the planned arc: compare with the finely sampled trajectory.
+    assert float(shapely.distance(shapely.points(ref.xy), fine.line()).max()) < 0.05
+    assert float(shapely.distance(shapely.points(fine.xy), ref.line()).max()) < 0.5
+    wp = to_waypoints(coarse, tolerance_m=2.0)
+    assert leg_deviation(fine, wp) <= 2.0 + 0.1
+
+
+def test_no_fly_repair_adds_points():
+    tr = _circle_trajectory(300.0, 0.5)
+    plain = to_waypoints(tr, tolerance_m=200.0, max_turn_rad=math.pi)
+    # A small zone on the leg that cuts deepest inside the arc: the trajectory passes outside it.
+    mids = (plain.xy[:-1] + plain.xy[1:]) / 2.0
+    gap = shapely.distance(shapely.points(mids), tr.line())
+    k = int(np.argmax(gap))
+    assert gap[k] > 10.0
+    zone = Point(mids[k]).buffer(0.5 * gap[k])
+    legs = plain.line()
+    assert tr.line().intersection(zone).length == 0 and legs.intersection(zone).length > 0
+    fixed = to_waypoints(tr, tolerance_m=200.0, max_turn_rad=math.pi, no_fly=[zone])
+    assert fixed.no_fly_splits > 0 and fixed.count > plain.count
+    assert fixed.line().intersection(zone).length <= 1e-6
+
+
+def test_bad_tolerance_is_refused():
+    with pytest.raises(ValueError, match="tolerance"):
+        to_waypoints(_circle_trajectory(100.0, 0.2), tolerance_m=0.0)
+
+
+def test_as_trajectory_keeps_times_and_positions():
+    tr = _circle_trajectory(100.0, 1.0)
+    wp = to_waypoints(tr, tolerance_m=1.0)
+    w = wp.as_trajectory()
+    assert np.array_equal(w.t_s, wp.t_s) and np.array_equal(w.x_m, wp.x_m)
+    assert w.start_t_s == tr.start_t_s and w.end_t_s == tr.end_t_s
