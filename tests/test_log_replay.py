@@ -191,3 +191,23 @@ def test_bad_input_is_reported(paper, tmp_path) -> None:
         log.log_position("usv", 1.0, math.nan, -90.0, 0.0)  # telemetry gap: ignored
     rb = read_back(tmp_path / "r.mcap")
     assert rb.complete and "/vehicles/usv/position" not in rb.counts
+
+
+def test_replay_with_the_plan_beside_the_flight(paper, tmp_path) -> None:
+    from tic3_mav.log import channels as ch
+    from tic3_mav.log.plan_log import auto_position_period_s
+
+    sc, plan, missions = paper
+    path = tmp_path / "replay.mcap"
+    with ReplayLogger.open(path, scenario=sc, missions=missions, plan=plan, mission_start_unix_ns=START_NS) as log:
+        _fly(log, sc, plan, dt_s=60.0, until_s=1200.0, mav=False)
+    rb = read_back(path)
+    period = auto_position_period_s(max(tr.end_t_s for tr in plan.trajectories))
+    for tr in plan.trajectories:
+        t = f"/planned/vehicles/{tr.vehicle}/position"
+        assert rb.counts[t] == len(ch.sample_times(tr.start_t_s, tr.end_t_s, period))
+        assert rb.last_ns[t] == START_NS + round(tr.end_t_s * 1e9)
+        assert rb.last_ns[f"/vehicles/{tr.vehicle}/position"] == START_NS + 1200 * 10**9
+    for _, scene in rb.messages["/scene"]:
+        assert {f"planned/{tr.vehicle}" for tr in plan.trajectories} <= {e["id"] for e in scene["entities"]}
+    assert validate_foxglove_messages(rb) > 0

@@ -52,6 +52,11 @@ def position_topic(vehicle: str) -> str:
     return f"/vehicles/{vehicle}/position"
 
 
+def planned_position_topic(vehicle: str) -> str:
+    """Replay only: the planned position, beside the flown ``/vehicles/<name>/position``."""
+    return f"/planned/vehicles/{vehicle}/position"
+
+
 def footprint_topic(vehicle: str) -> str:
     return f"/vehicles/{vehicle}/footprint"
 
@@ -126,9 +131,10 @@ def mission_events(missions: Sequence[Mission], ns: int) -> list[Event]:
 
 
 def scene_event(problem: Problem, ns: int, *, paths: Sequence[Trajectory] = (), missions: Sequence[Mission] = (),
-                path_tolerance_m: float | None = None) -> Event:
+                planned: Sequence[Trajectory] = (), path_tolerance_m: float | None = None) -> Event:
     """``/scene``: the whole local scene in one SceneUpdate (area, no-fly zones, paths, mission paths,
-    vehicle markers locked to their frames), so any single message draws everything."""
+    vehicle markers locked to their frames), so any single message draws everything. ``planned`` (replay
+    only) adds the planned paths, fainter, beside the flown ``paths``."""
     size = scene_size_m(problem)
     tol = path_tolerance_m if path_tolerance_m is not None else size / 20
     ents = [fx.entity(ns, "area", lines=fx.polygon_lines(problem.area, z_m=0, rgba_color=fx.rgba(0.9, 0.9, 0.9)))]
@@ -143,6 +149,13 @@ def scene_event(problem: Problem, ns: int, *, paths: Sequence[Trajectory] = (), 
         xy = np.asarray(LineString(tr.xy).simplify(tol).coords) if len(tr.xy) > 2 else tr.xy
         ents.append(fx.entity(ns, f"path/{tr.vehicle}", lines=[fx.line(xy, z_m=v.altitude_m, rgba_color=fx.color(i))],
                               metadata={"vehicle": tr.vehicle, "points": str(len(xy))}))
+    for tr in planned:
+        v = problem.vehicle(tr.vehicle)
+        i = vehicle_index(problem, tr.vehicle)
+        xy = np.asarray(LineString(tr.xy).simplify(tol).coords) if len(tr.xy) > 2 else tr.xy
+        ents.append(fx.entity(ns, f"planned/{tr.vehicle}",
+                              lines=[fx.line(xy, z_m=v.altitude_m, rgba_color=fx.color(i, 0.35), thickness_px=1)],
+                              metadata={"vehicle": tr.vehicle, "points": str(len(xy)), "kind": "planned"}))
     for m in missions:
         xy = fx.mission_local_xy(m, problem.frame)
         if len(xy) >= 2:
@@ -166,9 +179,10 @@ def sample_times(t0_s: float, t1_s: float, period_s: float) -> np.ndarray:
     return np.append(ts, t1_s) if ts[-1] < t1_s - 1e-9 else ts
 
 
-def position_events(problem: Problem, trajectories: Sequence[Trajectory], start_ns: int, *, period_s: float
-                    ) -> list[Event]:
-    """``/vehicles/<name>/position`` along each trajectory and ``/tf`` on one common time grid."""
+def position_events(problem: Problem, trajectories: Sequence[Trajectory], start_ns: int, *, period_s: float,
+                    planned: bool = False) -> list[Event]:
+    """``/vehicles/<name>/position`` along each trajectory and ``/tf`` on one common time grid; with
+    ``planned`` (replay.mcap) ``/planned/vehicles/<name>/position`` only, fainter, and no ``/tf``."""
     f = problem.frame
     out: list[Event] = []
     for tr in trajectories:
@@ -181,10 +195,12 @@ def position_events(problem: Problem, trajectories: Sequence[Trajectory], start_
         alt = f.origin_alt_amsl_m + v.altitude_m
         for k, t in enumerate(ts):
             ns = _ns(start_ns, t)
-            out.append(Event(ns, position_topic(tr.vehicle), LOCATION_FIX, fx.location_fix(
-                ns, frame_id=tr.vehicle, lat_deg=lat[k], lon_deg=lon[k], alt_m=alt,
-                heading_rad_cw_north=fx.math_to_foxglove_heading(h[k]), rgba_color=fx.color(i))))
-    if trajectories:
+            out.append(Event(ns, planned_position_topic(tr.vehicle) if planned else position_topic(tr.vehicle),
+                             LOCATION_FIX, fx.location_fix(
+                                 ns, frame_id=tr.vehicle, lat_deg=lat[k], lon_deg=lon[k], alt_m=alt,
+                                 heading_rad_cw_north=fx.math_to_foxglove_heading(h[k]),
+                                 rgba_color=fx.color(i, 0.4 if planned else 1.0))))
+    if trajectories and not planned:
         t0 = min(tr.start_t_s for tr in trajectories)
         t1 = max(tr.end_t_s for tr in trajectories)
         grid = sample_times(t0, t1, period_s)

@@ -35,11 +35,11 @@ from tic3_mav.geo import compass_deg_to_math_rad
 from tic3_mav.log import channels as ch
 from tic3_mav.log import foxglove as fx
 from tic3_mav.log.metadata import summary_record, write_metadata
-from tic3_mav.log.plan_log import COVERAGE_POINTS, FOOTPRINT_EVERY, LogResult
+from tic3_mav.log.plan_log import COVERAGE_POINTS, FOOTPRINT_EVERY, LogResult, auto_position_period_s
 from tic3_mav.log.schemas import COVERAGE, FRAME_TRANSFORMS, LOCATION_FIX, mavlink_schema
 from tic3_mav.log.writer import McapLog, MissionClock, interruption_reason, json_safe
 from tic3_mav.mission import Mission
-from tic3_mav.plan.types import Trajectory
+from tic3_mav.plan.types import Plan, Trajectory
 from tic3_mav.scenario import Scenario
 
 DIRECTIONS = ("in", "out")
@@ -51,12 +51,14 @@ class ReplayLogger:
     - ``mission_start_unix_ns``: the plan's mission-start epoch (from plan.json or
       :func:`tic3_mav.log.summary.mission_start_unix_ns` of DIR/plan.mcap) so replay and plan share one
       clock; None means now (whole second).
+    - ``plan``: the plan being flown (optional): its positions go on ``/planned/vehicles/<name>/position``
+      and its paths into ``/scene``, for comparison with the flown ones in the same file.
     - ``position_period_s``: at most one ``/vehicles/<name>/position`` and ``/tf`` message per vehicle per
       period (every sample is still kept for the coverage computation, down to ``track_period_s``).
     """
 
     def __init__(self, path: str | Path, *, scenario: Scenario, missions: Sequence[Mission] = (),
-                 mission_start_unix_ns: int | None = None, position_period_s: float = 1.0,
+                 plan: Plan | None = None, mission_start_unix_ns: int | None = None, position_period_s: float = 1.0,
                  track_period_s: float = 0.2, coverage_points: int = COVERAGE_POINTS,
                  extra_metadata: Mapping[str, Mapping[str, Any]] | None = None) -> None:
         if not (position_period_s >= 0 and math.isfinite(position_period_s)):
@@ -70,6 +72,7 @@ class ReplayLogger:
         self._track_period_s = track_period_s
         self._coverage_points = coverage_points
         self._missions = list(missions)
+        self._planned = list(plan.trajectories) if plan is not None else []
         self._extra = dict(extra_metadata or {})
         self._names = {v.name for v in self.problem.vehicles}
         self._last_pos_t: dict[str, float] = {}
@@ -81,11 +84,14 @@ class ReplayLogger:
         self.result: LogResult | None = None
 
     @classmethod
-    def open(cls, path: str | Path, *, scenario: Scenario, missions: Sequence[Mission] = (),
+    def open(cls, path: str | Path, *, scenario: Scenario, missions: Sequence[Mission] = (), plan: Plan | None = None,
              mission_start_unix_ns: int | None = None, **options: Any) -> ReplayLogger:
         """Create the file (under a temporary name until closed) and log the set-up at mission start:
-        metadata, ``/area``, ``/no_fly``, the missions and the ``/scene``."""
-        self = cls(path, scenario=scenario, missions=missions, mission_start_unix_ns=mission_start_unix_ns, **options)
+        metadata, ``/area``, ``/no_fly``, the missions and the ``/scene``; with ``plan``, also the planned
+        positions on ``/planned/vehicles/<name>/position`` and the planned paths in the scene, so one file
+        compares plan and flight (opening plan.mcap and replay.mcap together would merge equal topics)."""
+        self = cls(path, scenario=scenario, missions=missions, plan=plan, mission_start_unix_ns=mission_start_unix_ns,
+                   **options)
         self._log.start()
         try:
             write_metadata(self._log, scenario=scenario, missions=missions, kind="replay", with_summary=False,
@@ -94,8 +100,13 @@ class ReplayLogger:
             t0 = self.clock.ns(0.0)
             for e in ch.area_events(self.problem, t0) + ch.mission_events(missions, t0):
                 self._log.add_at_ns(e.topic, e.schema, e.ns, e.message)
-            e = ch.scene_event(self.problem, t0, missions=missions)
+            e = ch.scene_event(self.problem, t0, missions=missions, planned=self._planned)
             self._log.add_at_ns(e.topic, e.schema, e.ns, e.message)
+            if self._planned:
+                end = max(tr.end_t_s for tr in self._planned)
+                for e in ch.ordered(ch.position_events(self.problem, self._planned, self.clock.start_unix_ns,
+                                                       period_s=auto_position_period_s(end), planned=True)):
+                    self._log.add_at_ns(e.topic, e.schema, e.ns, e.message)
         except BaseException:
             self._log.abort()
             raise
@@ -215,7 +226,7 @@ class ReplayLogger:
                         "flown_per_vehicle_fraction": {k: round(float(v[-1]), 6) for k, v in per.items()},
                         "flown_end_t_s": f"{self._last_t_s:.3f}",
                         "flown_length_km": {tr.vehicle: round(tr.length_m / 1000, 3) for tr in flown}})
-            e = ch.scene_event(self.problem, end_ns, paths=flown, missions=self._missions)
+            e = ch.scene_event(self.problem, end_ns, paths=flown, missions=self._missions, planned=self._planned)
             self._log.add_at_ns(e.topic, e.schema, e.ns, e.message)
         rec["messages_by_topic"] = dict(self.counts)
         if summary:
