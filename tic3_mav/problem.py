@@ -188,6 +188,11 @@ class PlannerSettings:
     allocation: str = "power"
     # x value of the unseen cells a straight flight from the end of a sequence would see next
     heading_value: float = 0.5
+    # cost-to-go as a potential field of uncovered own cells with decay length potential_length·r (0: nearest cell)
+    potential_length: float = 0.0
+    # TIC³ search: number of settings variants to run (each a full receding-horizon plan; the best exact
+    # coverage wins); 0 = as many as time_limit_s allows, 1 = one run with exactly these settings
+    variants: int = 0
 
 
 @dataclass(frozen=True)
