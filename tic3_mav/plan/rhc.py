@@ -155,6 +155,7 @@ class _Ctx:
         self.area_cover = problem.area.buffer(1e-6)
         shapely.prepare(self.area_cover)
         self.bends: dict[str, tuple[float, float]] = {}
+        self.corridor: frozenset[str] = frozenset()
         self._reach: dict[float, NDArray[np.bool_]] = {}
         self._blockers: dict[float, tuple[BaseGeometry | None, BaseGeometry | None]] = {}
 
@@ -178,7 +179,13 @@ class _Ctx:
         me = _index_of(self, st)
         done = np.array([o.done for o in states] + [True])  # index -1 (unassigned) counts as done
         full = (self.region == me) | done[self.region]
-        return np.where(full, w, self.problem.planner.foreign_cell_weight * w)
+        out = np.where(full, w, self.problem.planner.foreign_cell_weight * w)
+        # a corridor vehicle's cells will be seen on its way: worth nothing to the others meanwhile
+        for name in self.corridor:
+            k = [v.name for v in self.problem.vehicles].index(name)
+            if k != me and not done[k]:
+                out[self.region == k] = 0.0
+        return out
 
     def reachable_for(self, st: _VState) -> NDArray[np.bool_]:
         r = st.setup.seen_radius_m
@@ -350,6 +357,11 @@ def _cost_to_go(ctx: _Ctx, st: _VState, seen: NDArray[np.bool_], x: NDArray[np.f
     idx = np.nonzero(todo)[0]
     c = grid.xy_m[idx]
     d = np.sqrt((x[:, None] - c[None, :, 0]) ** 2 + (y[:, None] - c[None, :, 1]) ** 2)
+    lam = ctx.problem.planner.potential_length
+    if lam > 0:
+        # potential field: uncovered own mass nearby, discounted with distance (a smooth, less myopic pull)
+        pot = np.exp(-np.maximum(d - r, 0.0) / (lam * v.footprint_radius_m)) @ grid.weight_m2[idx]
+        return -pot
     hop = np.maximum(d - r, 0.0)
     late = hop + np.maximum(dexit[idx] - r, 0.0)[None, :] > budget
     score = np.where(late, np.inf, hop - beta * dexit[idx][None, :])
@@ -656,7 +668,30 @@ def allocate_regions(problem: Problem, grid: HexGrid, seen: NDArray[np.bool_], *
         else:
             sub = _power_split(problem, grid, taken, free, efficiency=efficiency)
         out[sub >= 0] = sub[sub >= 0]
-    return out, bends
+    return _drop_thin(problem, grid, out), bends
+
+
+def _drop_thin(problem: Problem, grid: HexGrid, region: NDArray[np.int64], *, keep: float = 0.4
+               ) -> NDArray[np.int64]:
+    """Free (-1) the region cells a pass of the owner's footprint would see few own cells around.
+
+    Thin slivers of a region (a strip narrower than the footprint along another vehicle's swath) pull a
+    vehicle into loops for little area; freed cells still count for whoever sees them.
+    """
+    out = region.copy()
+    hex_area = 1.5 * math.sqrt(3.0) * grid.radius_m**2
+    for i, v in enumerate(problem.vehicles):
+        mine = np.nonzero(region == i)[0]
+        if mine.size == 0:
+            continue
+        R = v.footprint_radius_m
+        full = math.pi * R * R / hex_area
+        pi, ci = grid.cells_within(grid.xy_m[mine, 0], grid.xy_m[mine, 1], R)
+        own = region[ci] == i
+        mass = np.bincount(pi[own], weights=grid.weight_m2[ci[own]] / (math.pi * grid.radius_m**2),
+                           minlength=mine.size)
+        out[mine[mass < keep * full * (math.pi * grid.radius_m**2) / hex_area]] = -1
+    return out
 
 
 def _corridor_distance(v: Vehicle, xy_m: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -750,9 +785,93 @@ def _transport(problem: Problem, grid: HexGrid, seen: NDArray[np.bool_], vehicle
     return out
 
 
+#: Settings the variant search draws from (each a PlannerSettings field and its candidate values).
+VARIANT_SPACE: dict[str, tuple] = {
+    "curvature_levels": (1, 2),
+    "horizon_steps": (3, 4, 5),
+    "allocation": ("power", "lp"),
+    "heading_value": (0.0, 0.5),
+    "foreign_cell_weight": (0.0, 0.3, 1.0),
+    "planning_radius_factor": (0.8, 1.0, 1.2),
+    "cell_inset": (0.0, 0.5),
+    "turn_per_step_rad": (math.pi / 2, math.pi / 3),
+}
+
+
+def variants(settings: PlannerSettings, n: int) -> list[dict[str, object]]:
+    """The first ``n`` settings variants tried by the search: the given settings first, then seeded draws."""
+    rng = np.random.default_rng(settings.seed)
+    out: list[dict[str, object]] = [{}]
+    seen_keys = {()}
+    tries = 0
+    while len(out) < n and tries < 50 * n:
+        tries += 1
+        ch = {k: vals[int(rng.integers(len(vals)))] for k, vals in VARIANT_SPACE.items()}
+        key = tuple(sorted(ch.items()))
+        if key in seen_keys:
+            continue
+        seen_keys.add(key)
+        out.append(ch)
+    return out
+
+
 def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: BaseGeometry | None = None,
              progress: ProgressFn | None = None) -> Plan:
-    """Run the TIC³ receding-horizon planner on ``problem`` (see the module docstring)."""
+    """Run the TIC³ receding-horizon planner on ``problem`` (see the module docstring).
+
+    With ``planner.variants`` = 1 one receding-horizon run with the given settings. Otherwise (0 = as many
+    as the time budget allows) a seeded search: the given settings first, then variants of the
+    discretisation and objective settings (:data:`VARIANT_SPACE`), each a full run; the plan that keeps every
+    hard constraint and sees the most of Ω (exactly, :func:`tic3_mav.evaluate.evaluate`) wins.
+    """
+    from tic3_mav.evaluate import evaluate
+
+    t_start = time.perf_counter()
+    s = problem.planner
+    budget = float(time_limit_s if time_limit_s is not None else s.time_limit_s)
+    if s.variants == 1:
+        return _plan_once(problem, time_limit_s=budget, covered=covered, progress=progress)
+    n_max = s.variants if s.variants > 0 else 10_000
+    todo = variants(s, min(n_max, 400))
+    best: tuple[tuple[bool, float], Plan] | None = None
+    tried: list[dict[str, object]] = []
+    last_s = 0.0
+    for k, ch in enumerate(todo):
+        elapsed = time.perf_counter() - t_start
+        left = budget - elapsed
+        if k > 0 and left < 1.2 * last_s:
+            break
+        t0 = time.perf_counter()
+        sub = problem.with_planner(**ch) if ch else problem
+        try:
+            pl = _plan_once(sub, time_limit_s=max(left, 0.5), covered=covered, progress=None)
+        except PlanningError:
+            if k == 0:
+                raise
+            continue
+        ev = evaluate(problem, pl.trajectories)
+        last_s = time.perf_counter() - t0
+        score = (ev.all_ok and pl.status == PlanStatus.EXACT, ev.coverage_fraction)
+        tried.append({"settings": {kk: (round(vv, 4) if isinstance(vv, float) else vv) for kk, vv in ch.items()},
+                      "coverage": round(ev.coverage_fraction, 4), "ok": bool(score[0]), "wall_s": round(last_s, 2)})
+        if best is None or score > best[0]:
+            best = (score, pl)
+        if progress is not None:
+            est = k + 1 + max(0, int((budget - (time.perf_counter() - t_start)) / max(last_s, 1e-3)))
+            progress(k + 1, min(est, len(todo)), best[0][1], budget - (time.perf_counter() - t_start))
+    assert best is not None
+    pl = best[1]
+    diag = dict(pl.diagnostics)
+    diag["search"] = {"variants_tried": len(tried), "best": tried[[t["coverage"] for t in tried].index(
+        round(best[0][1], 4))]["settings"] if tried else {}, "tried": tried}
+    return Plan(method=pl.method, status=pl.status, trajectories=pl.trajectories, settings=pl.settings,
+                runtime_s=time.perf_counter() - t_start, coverage_t_s=pl.coverage_t_s,
+                coverage_fraction=pl.coverage_fraction, diagnostics=diag)
+
+
+def _plan_once(problem: Problem, *, time_limit_s: float, covered: BaseGeometry | None,
+               progress: ProgressFn | None) -> Plan:
+    """One receding-horizon run with the problem's settings."""
     t_start = time.perf_counter()
     s: PlannerSettings = problem.planner
     budget = float(time_limit_s if time_limit_s is not None else s.time_limit_s)
@@ -766,6 +885,7 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
     region, bends = allocate_regions(problem, grid, seen) if s.regions else (None, {})
     ctx = _Ctx(problem, grid, region)
     ctx.bends = {problem.vehicles[i].name: b for i, b in bends.items()}
+    ctx.corridor = frozenset(ctx.bends)
     states = []
     for v in problem.vehicles:
         su = vehicle_setup(problem, v, grid)
@@ -862,5 +982,5 @@ def _check_entry(ctx: _Ctx, v: Vehicle) -> None:
         raise PlanningError(f"vehicle {v.name!r}: exit time {v.exit.t_s:.0f} s is not after entry {v.entry.t_s:.0f} s")
 
 
-__all__ = ["VehicleSetup", "allocate_regions", "plan_rhc", "vehicle_setup"]
+__all__ = ["VARIANT_SPACE", "VehicleSetup", "allocate_regions", "plan_rhc", "variants", "vehicle_setup"]
 
