@@ -436,6 +436,8 @@ def route_clear(route: Route, obstacles: Sequence[BaseGeometry] | BaseGeometry |
     line = route.line()
     if not line.intersects(obs):
         return True
+    if line.within(obs):
+        return False
     return float(line.intersection(obs).length) <= 1e-6
 
 
@@ -663,16 +665,21 @@ def loiter_until(route: Route, *, speed_m_s: float, t0_s: float, due_t_s: float,
     extra = wait * speed_m_s  # metres to waste, aiming at the due time exactly
     head, rest = route.split(route.length_m if at_m is None else at_m)
     end = head.end_pose()
-    n = max(1, math.ceil(extra / (TWO_PI * rmax)))
-    r = extra / (TWO_PI * n)
-    if r >= radius_m:
+    n_min = max(1, math.ceil(extra / (TWO_PI * rmax)))
+    tried_circle = False
+    for n in range(n_min, n_min + 4):  # the widest circles first, then tighter ones (down to ρ)
+        r = extra / (TWO_PI * n)
+        if r < radius_m:
+            break
+        tried_circle = True
         for left in (True, False):
-            c = loiter_circle(end, r, turns=n, left=left)
-            if route_clear(c, obs):
+            if route_clear(loiter_circle(end, r, turns=1, left=left), obs):  # n turns cover the same ground
+                c = loiter_circle(end, r, turns=n, left=left)
                 return head.then(c).then(rest) if rest.segments else head.then(c)
-    if at_m is not None:
-        raise ValueError(f"no clear loiter of {extra:,.0f} m at {at_m:,.0f} m along the route")
-    # Short waits: widen the last approach through a via point beside it (the end heading is free).
+    if at_m is not None or tried_circle:
+        where = f"{at_m:,.0f} m along the route" if at_m is not None else "the end of the route"
+        raise ValueError(f"no clear loiter of {extra:,.0f} m at {where}")
+    # Waits shorter than one circle: widen the last approach through a via point beside it (heading free).
     return _stretch(route, extra_m=extra, tol_m=tolerance_s * speed_m_s, radius_m=radius_m, obs=obs)
 
 
@@ -691,7 +698,7 @@ def _stretch(route: Route, *, extra_m: float, tol_m: float, radius_m: float, obs
         length = math.hypot(dx, dy) or 1.0
         nx, ny = -dy / length, dx / length
         for side in (1.0, -1.0):
-            offs = np.linspace(0.0, extra_m + 4 * radius_m, 60)
+            offs = np.linspace(0.0, extra_m + 4 * radius_m, 25)
             for off in offs:
                 via = (mx + side * off * nx, my + side * off * ny)
                 leg1 = _clear_leg(p0, via, radius_m, obs, None)

@@ -644,7 +644,8 @@ def _sweeps_for(region: BaseGeometry, rng: random.Random | None) -> list[Sweep]:
 
 
 def _evaluate_layout(layout: Layout, free: BaseGeometry, weights: dict[str, float], ctx: _Ctx, ras: _Raster,
-                     rng: random.Random | None, pairs: list[tuple[str, str]]) -> _Candidate | None:
+                     rng: random.Random | None, pairs: list[tuple[str, str]], deadline: float = math.inf
+                     ) -> _Candidate | None:
     problem = ctx.problem
     w = dict(weights)
     for name, f in zip(layout.order, layout.weight_factors, strict=False):
@@ -654,6 +655,8 @@ def _evaluate_layout(layout: Layout, free: BaseGeometry, weights: dict[str, floa
     for v in problem.vehicles:
         opts = []
         for sw in _sweeps_for(regions[v.name], rng):
+            if time.perf_counter() > deadline:
+                return None
             for where in ("exit", "sweep_end"):
                 vr = sweep_route(v, regions[v.name], sw, ctx, loiter_at=where)
                 if vr is None:
@@ -661,8 +664,8 @@ def _evaluate_layout(layout: Layout, free: BaseGeometry, weights: dict[str, floa
                 cells = _route_cells(vr.route, v, ras)
                 own = float(cells.sum()) - (0.0 if vr.on_time else 1e9)
                 opts.append((own, vr, sw, cells))
-                if vr.loiter_s <= 0:
-                    break  # no loiter: the other variant is the same route
+                if vr.loiter_s <= 0 and vr.on_time:
+                    break  # no loiter needed: the other variant is the same route
         if not opts:
             return None
         opts.sort(key=lambda o: -o[0])
@@ -707,7 +710,8 @@ def _search(problem: Problem, *, covered: BaseGeometry | None, time_limit_s: flo
         if layout in seen_layouts:
             continue
         seen_layouts.add(layout)
-        cand = _evaluate_layout(layout, free, weights, ctx, ras, sweep_rng, pairs)
+        cand = _evaluate_layout(layout, free, weights, ctx, ras, sweep_rng, pairs,
+                                deadline=t0 + time_limit_s if best else math.inf)
         if cand is None:
             continue
         best.append(cand)
@@ -757,10 +761,12 @@ def plan_lawnmower(problem: Problem, *, time_limit_s: float | None = None, cover
                     diagnostics={"reason": "no layout gave every vehicle a clear route to its exit", **stats})
     finalists = []
     for cand in best:
+        t_eval = time.perf_counter()
         trajs = tuple(_trajectory(problem.vehicle(n), cand.routes[n].route, dt_s) for n in cand.routes)
         ev = evaluate(problem, trajs)
         finalists.append((ev.all_ok, ev.coverage_fraction, cand, trajs, ev))
-        if time.perf_counter() - t_start > limit and finalists[-1][0]:
+        one_more = time.perf_counter() - t_eval
+        if any(f[0] for f in finalists) and time.perf_counter() - t_start + one_more > limit:
             break
     finalists.sort(key=lambda f: (not f[0], -f[1]))
     ok, frac, cand, trajs, ev = finalists[0]
