@@ -13,6 +13,7 @@ from shapely.geometry import LineString, Point, box
 from tic3_mav.plan.dubins import (
     Route,
     Segment,
+    distance_field,
     dubins_paths,
     dubins_shortest,
     dubins_to_point,
@@ -209,3 +210,41 @@ def test_loiter_avoids_obstacles():
                      obstacles=[OBST])
     assert abs(r.length_m / 111.0 - due) <= 60.0
     assert route_clear(r, [OBST])
+
+
+@settings(max_examples=50, deadline=None)
+@given(coord, coord, heading, coord, coord, heading, st.floats(0.0, 1.0))
+def test_split_and_bounds(x0, y0, h0, x1, y1, h1, frac):
+    r = dubins_shortest((x0, y0, h0), (x1, y1, h1), RHO)
+    head, rest = r.split(frac * r.length_m)
+    assert head.length_m + rest.length_m == pytest.approx(r.length_m, abs=1e-6)
+    e = rest.end_pose()
+    assert math.hypot(e[0] - x1, e[1] - y1) < 1e-5 * (r.length_m + RHO)
+    assert head.end_pose()[:2] == pytest.approx(rest.start[:2], abs=1e-9)
+    bx0, by0, bx1, by1 = r.bounds()
+    xy = r.polyline(max_step_m=100.0)
+    assert np.all(xy[:, 0] >= bx0 - 1e-6) and np.all(xy[:, 0] <= bx1 + 1e-6)
+    assert np.all(xy[:, 1] >= by0 - 1e-6) and np.all(xy[:, 1] <= by1 + 1e-6)
+
+
+def test_loiter_at_a_point_along_the_route():
+    base = dubins_to_point((0.0, 0.0, 0.0), (100_000.0, 0.0), RHO)
+    r = loiter_until(base, speed_m_s=111.0, t0_s=0.0, due_t_s=base.length_m / 111.0 + 1_000.0,
+                     tolerance_s=60.0, radius_m=RHO, at_m=30_000.0)
+    assert abs(r.length_m / 111.0 - (base.length_m / 111.0 + 1_000.0)) <= 60.0
+    assert r.end_pose()[:2] == pytest.approx((100_000.0, 0.0), abs=1e-6)
+    # Before the loiter the route is unchanged.
+    assert r.pose_at(29_000.0) == pytest.approx(base.pose_at(29_000.0))
+
+
+def test_distance_field_matches_visibility_graph():
+    goal = (60_000.0, 10_000.0)
+    field = distance_field(goal, [OBST], margin_m=3 * RHO)
+    for start in [(-60_000.0, 0.0), (-30_000.0, 80_000.0), (0.0, -120_000.0), (40_000.0, 40_000.0)]:
+        poly = shortest_polyline(start, goal, [OBST], margin_m=3 * RHO)
+        ref = LineString(poly).length if len(poly) > 1 else 0.0
+        # The field tests visibility against the obstacle itself, the polyline against a half-margin
+        # inflation: it is a lower bound, and close.
+        assert field.distance_m(start) <= ref + 1e-6
+        assert field.distance_m(start) >= ref - 4 * RHO
+    assert field.distance_m((60_000.0, -100_000.0)) == pytest.approx(math.dist((60_000.0, -100_000.0), goal))
