@@ -40,6 +40,7 @@ def small_problem(**planner) -> Problem:
     nf = (NoFlyZone("box", box(2600, 1500, 3400, 2500)),)
     v1 = _vehicle("a", 1, (1000, 0, math.pi / 2), (1000, 4000), 700.0)
     v2 = _vehicle("b", 2, (5000, 0, math.pi / 2), (5000, 4000), 700.0)
+    planner.setdefault("variants", 1)
     settings = PlannerSettings(time_limit_s=20.0, **planner)
     return Problem("small", LocalFrame.at(0.0, 0.0), area, nf, (v1, v2), d_safe_m=300.0, planner=settings)
 
@@ -57,6 +58,16 @@ def test_small_scenario_end_to_end(solver):
     assert pl.diagnostics["stages"] > 0
     # the plan's own cell bookkeeping is reported next to the exact figure, not instead of it
     assert 0 < pl.coverage_fraction[-1] <= 1.0
+
+
+def test_variant_search_keeps_the_best():
+    p = small_problem(variants=3)
+    pl = plan(p)
+    tried = pl.diagnostics["search"]["tried"]
+    assert len(tried) == 3 and tried[0]["settings"] == {}
+    ev = evaluate(p, pl.trajectories)
+    assert ev.all_ok
+    assert ev.coverage_fraction == pytest.approx(max(t["coverage"] for t in tried if t["ok"]), abs=1e-4)
 
 
 def test_deterministic():
@@ -82,7 +93,7 @@ def test_same_altitude_separation_is_kept():
     v1 = _vehicle("a", 1, (1800, 0, math.pi / 2), (1000, 4000), 500.0)
     v2 = _vehicle("b", 2, (2200, 0, math.pi / 2), (3000, 4000), 500.0)
     p = Problem("sep", LocalFrame.at(0.0, 0.0), area, (), (v1, v2), d_safe_m=350.0,
-                planner=PlannerSettings(time_limit_s=20.0))
+                planner=PlannerSettings(time_limit_s=20.0, variants=1))
     pl = plan(p)
     ev = evaluate(p, pl.trajectories)
     assert ev.check("separation").ok, ev.check("separation").line()
@@ -109,8 +120,10 @@ def test_allocation_covers_and_respects_reach():
         assert bends == {}
         assert set(np.unique(region)) <= {-1, 0, 1}
         # each vehicle gets the side of the field it flies through
-        assert np.mean(region[g.xy_m[:, 0] < 1500] == 0) > 0.9
-        assert np.mean(region[g.xy_m[:, 0] > 4500] == 1) > 0.9
+        # (edge cells a footprint pass would see little of may be left free: -1)
+        left, right = region[g.xy_m[:, 0] < 1500], region[g.xy_m[:, 0] > 4500]
+        assert np.mean(left == 0) > 0.8 and not np.any(left == 1)
+        assert np.mean(right == 1) > 0.8 and not np.any(right == 0)
     d = detour_m(p.vehicles[0], np.array([[1000.0, 2000.0], [5000.0, 2000.0]]))
     assert d[0] == 0.0 and d[1] > 0.0
 
