@@ -368,6 +368,17 @@ def _planner_spec() -> dict[str, tuple[str, Any]]:
         "time_limit": ("time", None),
         "solver": ("str", ("cbc", "highs")),
         "keep_inside_area": ("bool", None),
+        # TIC³ per-vehicle discretisation and objective weights (see PlannerSettings)
+        "planning_radius_factor": ("float", (0.05, 10.0)),
+        "min_steps": ("int", 1),
+        "cell_inset": ("float", (0.0, 1.0)),
+        "cost_to_go": ("float", (0.0, 10.0)),
+        "terminal_weight": ("float", (0.0, 1000.0)),
+        "regions": ("bool", None),
+        "foreign_cell_weight": ("float", (0.0, 1.0)),
+        "allocation": ("str", ("power", "lp")),
+        "heading_value": ("float", (0.0, 10.0)),
+        "variants": ("int", 0),
     }
 
 
@@ -392,7 +403,8 @@ def _read_planner(r: _Reader, d: dict[str, Any] | None) -> PlannerSettings:
         elif kind == "int":
             v = r.number(d, "planner", k, integer=True, lo=extra)
         elif kind == "float":
-            v = r.number(d, "planner", k, lo=1e-3, hi=10.0)
+            lo, hi = extra if extra else (1e-3, 10.0)
+            v = r.number(d, "planner", k, lo=lo, hi=hi)
         elif kind == "bool":
             v = r.boolean(d, "planner", k, default=getattr(PlannerSettings(), fname))
         else:
