@@ -1,8 +1,11 @@
 """Read area / no-fly polygons drawn elsewhere: GeoJSON files and QGroundControl ``.plan`` files.
 
 Returns polygons in WGS84 as (exterior, holes) rings of (lat_deg, lon_deg) points, ring not closed.
-GeoJSON coordinates are [lon, lat] (RFC 7946); a ``.plan`` gives its geofence inclusion polygons, or
-the polygon of a Survey complex item when it has no inclusion fence.
+GeoJSON coordinates are [lon, lat(, alt)] (RFC 7946); Features, FeatureCollections, bare geometries,
+MultiPolygons and GeometryCollections are read, features without geometry skipped. A ``.plan`` gives
+its geofence polygons (inclusion ones, or exclusion ones with ``layer = "exclusion"``), or, when it has
+no inclusion fence, the polygon of its Survey (or other polygon-based) complex item. ``//`` comment lines,
+which some hand-edited plans carry (PX4's test plans do), are ignored.
 """
 
 from __future__ import annotations
@@ -15,13 +18,25 @@ LatLonRing = list[tuple[float, float]]
 PolygonLatLon = tuple[LatLonRing, list[LatLonRing]]
 
 
+def _loads(text: str) -> Any:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as first:
+        # Hand-edited plans sometimes carry whole-line // comments; strict JSON has none.
+        stripped = "\n".join("" if ln.lstrip().startswith("//") else ln for ln in text.split("\n"))
+        if stripped != text:
+            try:
+                return json.loads(stripped)
+            except json.JSONDecodeError:
+                pass
+        raise ValueError(f"not valid JSON (line {first.lineno}: {first.msg})") from None
+
+
 def read_polygons(path: Path, *, kind: str, layer: Any = None) -> list[PolygonLatLon]:
     """Polygons from a ``geojson`` or ``qgc_plan`` file; ``layer`` selects GeoJSON features by ``name``
     property, or ``"inclusion"``/``"exclusion"`` fence polygons of a plan. Raises ValueError/OSError."""
-    try:
-        doc = json.loads(Path(path).read_text(encoding="utf-8"))
-    except json.JSONDecodeError as e:
-        raise ValueError(f"not valid JSON (line {e.lineno}: {e.msg})") from None
+    text = Path(path).read_text(encoding="utf-8-sig")
+    doc = _loads(text)
     if kind == "geojson":
         return _geojson_polygons(doc, layer)
     if kind == "qgc_plan":
@@ -29,50 +44,89 @@ def read_polygons(path: Path, *, kind: str, layer: Any = None) -> list[PolygonLa
     raise ValueError(f"unknown polygon source kind {kind!r}")
 
 
-def _ring(coords: Any) -> LatLonRing:
-    pts = [(float(c[1]), float(c[0])) for c in coords]
+def _ring(coords: Any, where: str) -> LatLonRing:
+    try:
+        pts = [(float(c[1]), float(c[0])) for c in coords]
+    except (TypeError, ValueError, IndexError):
+        raise ValueError(f"{where}: coordinates must be [lon, lat] pairs") from None
     if len(pts) > 1 and pts[0] == pts[-1]:
         pts = pts[:-1]
+    for lat, lon in pts:
+        if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+            raise ValueError(f"{where}: [{lon}, {lat}] is not a valid [lon, lat] (GeoJSON puts longitude first)")
     return pts
+
+
+def _geometry_polygons(geom: dict[str, Any], where: str) -> list[PolygonLatLon]:
+    t = geom.get("type")
+    out: list[PolygonLatLon] = []
+    if t == "Polygon":
+        rings = geom.get("coordinates") or []
+        if rings:
+            out.append((_ring(rings[0], where), [_ring(h, where) for h in rings[1:]]))
+    elif t == "MultiPolygon":
+        for rings in geom.get("coordinates") or []:
+            if rings:
+                out.append((_ring(rings[0], where), [_ring(h, where) for h in rings[1:]]))
+    elif t == "GeometryCollection":
+        for k, g in enumerate(geom.get("geometries") or []):
+            if isinstance(g, dict):
+                out.extend(_geometry_polygons(g, f"{where}.geometries[{k}]"))
+    return out
 
 
 def _geojson_polygons(doc: Any, layer: Any) -> list[PolygonLatLon]:
     if not isinstance(doc, dict) or "type" not in doc:
         raise ValueError("not a GeoJSON object (no 'type')")
-    feats: list[tuple[dict[str, Any], dict[str, Any]]] = []
+    feats: list[tuple[dict[str, Any], dict[str, Any], str]] = []
     if doc["type"] == "FeatureCollection":
-        feats = [(f.get("properties") or {}, f.get("geometry") or {}) for f in doc.get("features", [])]
+        for k, f in enumerate(doc.get("features") or []):
+            if isinstance(f, dict):
+                feats.append((f.get("properties") or {}, f.get("geometry") or {}, f"features[{k}]"))
     elif doc["type"] == "Feature":
-        feats = [(doc.get("properties") or {}, doc.get("geometry") or {})]
+        feats = [(doc.get("properties") or {}, doc.get("geometry") or {}, "feature")]
     else:
-        feats = [({}, doc)]
+        feats = [({}, doc, "geometry")]
     out: list[PolygonLatLon] = []
-    for props, geom in feats:
+    names: list[str] = []
+    for props, geom, where in feats:
+        if isinstance(props.get("name"), str):
+            names.append(props["name"])
         if layer is not None and props.get("name") != layer:
             continue
-        t = geom.get("type")
-        if t == "Polygon":
-            rings = geom["coordinates"]
-            out.append((_ring(rings[0]), [_ring(h) for h in rings[1:]]))
-        elif t == "MultiPolygon":
-            for rings in geom["coordinates"]:
-                out.append((_ring(rings[0]), [_ring(h) for h in rings[1:]]))
+        out.extend(_geometry_polygons(geom, where))
     if not out:
-        raise ValueError("no Polygon or MultiPolygon" + (f" named {layer!r}" if layer is not None else ""))
+        if layer is not None:
+            known = f" (feature names: {', '.join(sorted(set(names)))})" if names else " (no feature has a name)"
+            raise ValueError(f"no Polygon or MultiPolygon named {layer!r}{known}")
+        raise ValueError("no Polygon or MultiPolygon")
     return out
+
+
+def _latlon_list(pts: Any, where: str) -> LatLonRing:
+    try:
+        ring = [(float(p[0]), float(p[1])) for p in pts]
+    except (TypeError, ValueError, IndexError):
+        raise ValueError(f"{where}: must be a list of [lat, lon]") from None
+    if len(ring) > 1 and ring[0] == ring[-1]:
+        ring = ring[:-1]
+    return ring
 
 
 def _plan_polygons(doc: Any, layer: Any) -> list[PolygonLatLon]:
     if not isinstance(doc, dict) or doc.get("fileType") != "Plan":
         raise ValueError("not a QGroundControl plan (fileType is not 'Plan')")
+    if layer not in (None, "inclusion", "exclusion"):
+        raise ValueError(f"layer must be 'inclusion' or 'exclusion' for a .plan, got {layer!r}")
     want_inclusion = layer != "exclusion"
     polys = (doc.get("geoFence") or {}).get("polygons") or []
-    fence: list[PolygonLatLon] = [([(float(a), float(b)) for a, b in p["polygon"]], [])
-                                  for p in polys if bool(p.get("inclusion", True)) == want_inclusion]
+    fence = [(_latlon_list(p.get("polygon"), f"geoFence.polygons[{k}].polygon"), [])
+             for k, p in enumerate(polys) if isinstance(p, dict) and bool(p.get("inclusion", True)) == want_inclusion]
     if fence:
         return fence
     if want_inclusion:
-        for it in (doc.get("mission") or {}).get("items", []):
-            if it.get("type") == "ComplexItem" and it.get("polygon"):
-                return [([(float(a), float(b)) for a, b in it["polygon"]], [])]
-    raise ValueError(f"no {'inclusion' if want_inclusion else 'exclusion'} geofence polygon or Survey polygon")
+        for k, it in enumerate((doc.get("mission") or {}).get("items") or []):
+            if isinstance(it, dict) and it.get("type") == "ComplexItem" and it.get("polygon"):
+                return [(_latlon_list(it["polygon"], f"mission.items[{k}].polygon"), [])]
+    raise ValueError(f"no {'inclusion' if want_inclusion else 'exclusion'} geofence polygon"
+                     + (" or Survey polygon" if want_inclusion else ""))

@@ -1,13 +1,214 @@
-"""``tic3 plan``: not built yet (issue 3)."""
+"""``tic3 plan SCENARIO --out DIR``: plan, evaluate exactly, turn into missions and write the plan folder.
+
+Writes DIR/<vehicle>.plan, DIR/<vehicle>.waypoints, DIR/plan.geojson, DIR/summary.json, DIR/plan.json,
+DIR/scenario.toml and DIR/plan.mcap. Prints coverage (trajectory and waypoint path, exact), runtime, the
+constraint checks and a per-vehicle table; ``--json`` prints summary.json's content on stdout instead.
+Exit 0 when every hard constraint holds, 1 when one fails (the files are written either way), 2 on bad
+input.
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
 
-from tic3_mav.commands import add_output_flags, not_built
+import numpy as np
+import shapely
+from shapely.geometry.base import BaseGeometry
+
+from tic3_mav.commands import add_output_flags
+from tic3_mav.errors import ExportError, PlanningError, ScenarioError
+from tic3_mav.evaluate import Evaluation, covered_geometry, evaluate
+from tic3_mav.export.bundle import PlanExport, prepare_export
+from tic3_mav.export.folder import PlanFolder, check_out_dir, read_plan_folder, write_plan_folder
+from tic3_mav.geo import LocalFrame
+from tic3_mav.plan.types import PlanStatus
+from tic3_mav.scenario import Scenario, load_scenario
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = sub.add_parser("plan", help="(not built yet) see issue 3")
+    p = sub.add_parser(
+        "plan", help="plan a scenario and write its missions (QGC .plan, .waypoints, GeoJSON, MCAP)",
+        description="Plan cooperative coverage for a scenario, evaluate it exactly, turn the trajectories into "
+        "MAVLink missions and write the plan folder DIR: <vehicle>.plan (QGroundControl), <vehicle>.waypoints "
+        "(Mission Planner), plan.geojson, summary.json, plan.json, scenario.toml and plan.mcap (Foxglove). "
+        "Exits 1 when a hard constraint fails (files are still written), 2 on bad input.")
+    p.add_argument("scenario", help="scenario file (TOML, see docs/scenario.md)")
+    p.add_argument("--out", "-o", required=True, metavar="DIR", help="plan folder to write")
+    p.add_argument("--vehicles", metavar="A,B", help="plan only these vehicles (comma-separated names)")
+    p.add_argument("--covered-from", metavar="DIR",
+                   help="a previous plan folder whose coverage counts as already seen")
+    p.add_argument("--method", choices=("tic3", "lawnmower"), help="planner (default: the scenario's)")
+    p.add_argument("--time-limit", type=float, metavar="S", help="planner time budget in seconds")
+    p.add_argument("--solver", choices=("cbc", "highs"), help="IP solver for tic3 (default: the scenario's)")
+    p.add_argument("--seed", type=int, metavar="N", help="random seed (default: the scenario's)")
+    p.add_argument("--firmware", choices=("ardupilot", "px4"),
+                   help="mission style: ArduPilot (home at seq 0) or PX4 (no home item); default: the scenario's")
+    p.add_argument("--tolerance", type=float, metavar="M",
+                   help="waypoint cross-track tolerance in metres (default: 2%% of each footprint radius)")
+    p.add_argument("--no-mcap", action="store_true", help="do not write DIR/plan.mcap")
+    p.add_argument("--force", action="store_true",
+                   help="write into DIR even if it exists and is not a tic3 plan folder")
     add_output_flags(p)
-    p.set_defaults(func=lambda args: not_built("plan", 3))
+    p.set_defaults(func=run)
+
+
+def _restrict(scenario: Scenario, names: str | None) -> Scenario:
+    if not names:
+        return scenario
+    wanted = [n.strip() for n in names.split(",") if n.strip()]
+    known = [v.name for v in scenario.problem.vehicles]
+    unknown = [n for n in wanted if n not in known]
+    if unknown or not wanted:
+        raise ScenarioError([f"{scenario.path}: --vehicles: unknown vehicle(s) {', '.join(unknown) or '(none)'}"
+                             f" (the scenario has {', '.join(known)})"])
+    if len(set(wanted)) != len(wanted):
+        raise ScenarioError([f"{scenario.path}: --vehicles: a vehicle is named twice"])
+    return replace(scenario, problem=scenario.problem.with_vehicles(wanted))
+
+
+def _move_frame(geom: BaseGeometry, src: LocalFrame, dst: LocalFrame) -> BaseGeometry:
+    """A geometry in ``src``'s local metres expressed in ``dst``'s (through WGS84)."""
+    if (src.origin_lat_deg, src.origin_lon_deg) == (dst.origin_lat_deg, dst.origin_lon_deg):
+        return geom
+
+    def fn(xy: np.ndarray) -> np.ndarray:
+        lat, lon = src.to_wgs84(xy[:, 0], xy[:, 1])
+        x, y = dst.to_local(lat, lon)
+        return np.column_stack([x, y])
+
+    return shapely.transform(geom, fn)
+
+
+def covered_from(folder: str, scenario: Scenario) -> BaseGeometry:
+    """Ground already seen by a previous plan folder's trajectories, in this scenario's local frame."""
+    prev_s, prev_plan = read_plan_folder(folder)
+    seen = covered_geometry(prev_s.problem, prev_plan.trajectories)
+    return _move_frame(seen, prev_s.frame, scenario.frame)
+
+
+def _progress_printer(enabled: bool):  # type: ignore[no-untyped-def]
+    if not enabled:
+        return None
+    t0 = time.monotonic()
+
+    def show(stage: int, n_stages: int, coverage: float, time_left_s: float) -> None:
+        left = f", {time_left_s:,.0f} s of budget left" if math.isfinite(time_left_s) else ""
+        print(f"\r  stage {stage}/{n_stages}: coverage {100 * coverage:5.1f} %{left}, "
+              f"{time.monotonic() - t0:,.0f} s   ", end="", file=sys.stderr, flush=True)
+
+    return show
+
+
+def run(args: argparse.Namespace) -> int:
+    scenario = _restrict(load_scenario(args.scenario), args.vehicles)
+    out = Path(args.out)
+    check_out_dir(out, force=args.force)  # refuse before spending the planning budget
+    problem = scenario.problem
+    changes: dict[str, Any] = {}
+    for key, field in (("method", "method"), ("solver", "solver"), ("seed", "seed")):
+        if getattr(args, key) is not None:
+            changes[field] = getattr(args, key)
+    if args.time_limit is not None:
+        if not (args.time_limit > 0 and math.isfinite(args.time_limit)):
+            raise ScenarioError([f"--time-limit must be a positive number of seconds, got {args.time_limit}"])
+        changes["time_limit_s"] = args.time_limit
+    if args.tolerance is not None and not (args.tolerance > 0 and math.isfinite(args.tolerance)):
+        raise ScenarioError([f"--tolerance must be a positive number of metres, got {args.tolerance}"])
+    if changes:
+        problem = problem.with_planner(**changes)
+        scenario = replace(scenario, problem=problem)
+    covered = covered_from(args.covered_from, scenario) if args.covered_from else None
+
+    from tic3_mav.plan import plan as run_planner
+
+    show = not args.quiet and not args.json and sys.stderr.isatty()
+    if show:
+        print(f"tic3 plan: {scenario.name}, {len(problem.vehicles)} vehicles, method {problem.planner.method}, "
+              f"budget {problem.planner.time_limit_s:g} s", file=sys.stderr)
+    t0 = time.perf_counter()
+    plan = run_planner(problem, time_limit_s=problem.planner.time_limit_s, covered=covered,
+                       progress=_progress_printer(show))
+    wall_s = time.perf_counter() - t0
+    if show:
+        print(file=sys.stderr)
+    if plan.status == PlanStatus.INFEASIBLE or not plan.trajectories:
+        why = plan.diagnostics.get("reason") or plan.diagnostics.get("message") or "no trajectories"
+        raise PlanningError(f"{scenario.path}: the planner found no plan ({why})")
+
+    evaluation = evaluate(problem, plan.trajectories)
+    export = prepare_export(problem, plan, evaluation, firmware=args.firmware, tolerance_m=args.tolerance)
+    start_ns = (time.time_ns() // 1_000_000_000) * 1_000_000_000
+    extra: dict[str, Any] = {"mission_start_unix_ns": start_ns, "planning_wall_s": wall_s}
+    if args.covered_from:
+        extra["covered_from"] = str(args.covered_from)
+        extra["coverage_with_covered_from"] = float(
+            covered_geometry(problem, plan.trajectories, already_covered=covered).area) / problem.area_m2
+    folder = write_plan_folder(out, scenario, plan, evaluation, export=export, force=True, extra=extra)
+    mcap_path = None
+    if not args.no_mcap:
+        mcap_path = _write_mcap(out / "plan.mcap", scenario, export, evaluation, start_ns)
+
+    ok = evaluation.all_ok and export.waypoint_no_fly_ok()
+    if args.json:
+        doc = dict(folder.summary)
+        doc["ok"] = ok
+        doc["files"] = [str(f) for f in folder.files] + ([str(mcap_path)] if mcap_path else [])
+        print(json.dumps(doc, indent=2))
+    elif not args.quiet:
+        print(report_text(scenario, folder, mcap_path))
+    return 0 if ok else 1
+
+
+def _write_mcap(path: Path, scenario: Scenario, export: PlanExport, evaluation: Evaluation,
+                start_ns: int) -> Path:
+    from tic3_mav.log import write_plan_mcap
+
+    try:
+        write_plan_mcap(path, scenario=scenario, plan=export.plan, missions=export.missions,
+                        evaluation=evaluation, mission_start_unix_ns=start_ns)
+    except OSError as e:
+        raise ExportError(f"cannot write {path}: {e.strerror or e}") from None
+    return path
+
+
+def report_text(scenario: Scenario, folder: PlanFolder, mcap_path: Path | None) -> str:
+    """The human-readable result of ``tic3 plan``."""
+    ex = folder.export
+    ev, wev = ex.evaluation, ex.waypoint_evaluation
+    plan = ex.plan
+    lines = [
+        f"{scenario.name}: {plan.method} plan, status {plan.status.value}, planner runtime {plan.runtime_s:,.1f} s",
+        f"coverage (exact): trajectories {100 * ev.coverage_fraction:.2f} %, waypoint paths "
+        f"{100 * wev.coverage_fraction:.2f} % ({ex.coverage_gap_points:+.2f} points lost)",
+    ]
+    if "coverage_with_covered_from" in folder.summary:
+        lines.append(f"coverage with --covered-from: {100 * folder.summary['coverage_with_covered_from']:.2f} %")
+    lines.append("constraints (planned trajectories):")
+    lines += ["  " + c.line() for c in ev.checks]
+    wnf = wev.check("no_fly")
+    mark = "ok  " if wnf.ok else "FAIL"
+    lines.append(f"  {mark} {'no_fly (waypoint legs)':<22} margin {wnf.margin:,.2f} {wnf.unit}  {wnf.detail}")
+    lines.append(f"  {'vehicle':<10} {'type':<10} {'wpts':>5} {'items':>5} {'max dev':>9} {'tol':>8} "
+                 f"{'length':>10} {'flight':>10} {'cov traj':>8} {'cov wpts':>8} {'exit err':>14}")
+    for r in ex.vehicle_rows():
+        e = r["exit_error"]
+        lines.append(
+            f"  {r['vehicle']:<10} {r['type']:<10} {r['waypoints']:>5} {r['mission_items']:>5} "
+            f"{_m(r['max_deviation_m']):>9} {_m(r['tolerance_m']):>8} {_m(r['trajectory_length_m']):>10} "
+            f"{r['flight_time_s'] / 60:>6.1f} min {100 * (r['coverage_trajectory'] or 0):>7.2f}% "
+            f"{100 * (r['coverage_waypoints'] or 0):>7.2f}% {_m(e['trajectory_distance_m']):>7}/"
+            f"{e['trajectory_time_s']:+.0f} s")
+    lines.append(f"wrote {folder.path}/: " + ", ".join(sorted({f.name for f in folder.files if f.parent == folder.path}
+                                                             | ({mcap_path.name} if mcap_path else set()))))
+    return "\n".join(lines)
+
+
+def _m(x: float) -> str:
+    return f"{x / 1000:,.2f} km" if abs(x) >= 10_000 else f"{x:,.1f} m"

@@ -96,9 +96,12 @@ class PlanExport:
         return rows
 
 
-def vehicle_tolerance_m(problem: Problem, vehicle: Vehicle, tolerance_m: float | None = None) -> float:
-    """The cross-track tolerance for one vehicle: the argument, else the scenario's ``[mission]
-    waypoint_tolerance``, else 2 % of the footprint radius."""
+def vehicle_tolerance_m(problem: Problem, vehicle: Vehicle,
+                        tolerance_m: float | dict[str, float] | None = None) -> float:
+    """The cross-track tolerance for one vehicle: the argument (one value, or per vehicle name), else the
+    scenario's ``[mission] waypoint_tolerance``, else 2 % of the footprint radius."""
+    if isinstance(tolerance_m, dict):
+        tolerance_m = tolerance_m.get(vehicle.name)
     if tolerance_m is not None:
         return float(tolerance_m)
     if problem.mission.waypoint_tolerance_m is not None:
@@ -107,7 +110,7 @@ def vehicle_tolerance_m(problem: Problem, vehicle: Vehicle, tolerance_m: float |
 
 
 def prepare_export(problem: Problem, plan: Plan, evaluation: Evaluation | None = None, *,
-                   firmware: str | None = None, tolerance_m: float | None = None,
+                   firmware: str | None = None, tolerance_m: float | dict[str, float] | None = None,
                    include_home: bool | None = None) -> PlanExport:
     """Waypoints (no leg through a no-fly zone), one mission per vehicle with the problem's geofence, and
     the exact evaluation of the waypoint paths. ``firmware`` defaults to the scenario's ``[mission]``."""

@@ -161,8 +161,9 @@ def write_exports(out_dir: Path, scenario: Scenario, export: PlanExport, formats
 
 
 def write_plan_folder(out_dir: str | Path, scenario: Scenario, plan: Plan, evaluation: Evaluation | None = None, *,
-                      firmware: str | None = None, tolerance_m: float | None = None, force: bool = False,
-                      export: PlanExport | None = None, extra: dict[str, Any] | None = None) -> PlanFolder:
+                      firmware: str | None = None, tolerance_m: float | dict[str, float] | None = None,
+                      force: bool = False, export: PlanExport | None = None,
+                      extra: dict[str, Any] | None = None) -> PlanFolder:
     """Prepare the missions of ``plan`` (unless ``export`` is given) and write the whole plan folder.
 
     ``scenario.problem`` must be the problem the plan was made for (restricted to its vehicles).

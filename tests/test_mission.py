@@ -1,0 +1,149 @@
+"""to_mission: the item sequences per vehicle kind, home handling, and the MAVSDK upload preconditions."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from tests.mission_fixtures import mixed_scenario
+from tic3_mav.mission import (
+    MAV_CMD_DO_CHANGE_SPEED,
+    MAV_CMD_NAV_LAND,
+    MAV_CMD_NAV_LOITER_TIME,
+    MAV_CMD_NAV_LOITER_UNLIM,
+    MAV_CMD_NAV_RETURN_TO_LAUNCH,
+    MAV_CMD_NAV_TAKEOFF,
+    MAV_CMD_NAV_WAYPOINT,
+    MAV_FRAME_GLOBAL,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    MAV_FRAME_GLOBAL_TERRAIN_ALT,
+    MAV_FRAME_MISSION,
+    deg_to_e7,
+    fence_for_problem,
+    to_mission,
+    waypoint_acceptance_m,
+)
+from tic3_mav.plan.types import Trajectory
+from tic3_mav.waypoints import to_waypoints
+
+
+@pytest.fixture(scope="module")
+def scen(tmp_path_factory):
+    return mixed_scenario(tmp_path_factory.mktemp("m"))
+
+
+def _straight(v, *, duration_s: float) -> Trajectory:
+    """Entry to exit in a straight line taking ``duration_s`` (early when shorter than the task)."""
+    t = np.linspace(v.entry.t_s, v.entry.t_s + duration_s, 50)
+    u = (t - t[0]) / duration_s
+    x = v.entry.x_m + u * (v.exit.x_m - v.entry.x_m)
+    y = v.entry.y_m + u * (v.exit.y_m - v.entry.y_m)
+    h = np.full(50, math.atan2(v.exit.y_m - v.entry.y_m, v.exit.x_m - v.entry.x_m))
+    return Trajectory(v.name, t, x, y, h, np.zeros(50))
+
+
+def _mission(scen, name, *, fw="ardupilot", on_time=True, **kw):
+    p = scen.problem
+    v = p.vehicle(name)
+    d = math.hypot(v.exit.x_m - v.entry.x_m, v.exit.y_m - v.entry.y_m)
+    dur = v.task_s if on_time else d / v.speed_m_s
+    wp = to_waypoints(_straight(v, duration_s=dur), tolerance_m=1.0)
+    if on_time:  # stretch the speed so the straight leg arrives on time
+        v = replace(v, speed_m_s=d / v.task_s)
+    return to_mission(wp, v, p.frame, firmware=fw, fence=fence_for_problem(p), **kw), v
+
+
+def _check_invariants(m):
+    assert [it.seq for it in m.items] == list(range(len(m.items)))
+    assert sum(it.current for it in m.items) == 1
+    assert all(it.autocontinue == 1 for it in m.items)
+
+
+def test_fixed_wing_sequence(scen):
+    m, v = _mission(scen, "wing")
+    _check_invariants(m)
+    cmds = [it.command for it in m.items]
+    assert cmds == [MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_WAYPOINT, MAV_CMD_DO_CHANGE_SPEED, MAV_CMD_NAV_WAYPOINT,
+                    MAV_CMD_NAV_LOITER_UNLIM]
+    home, entry, speed = m.items[:3]
+    assert home.frame == MAV_FRAME_GLOBAL and home.current == 0 and home.z == pytest.approx(420.0)
+    assert entry.current == 1 and entry.frame == MAV_FRAME_GLOBAL_RELATIVE_ALT and entry.z == 120
+    lat, lon = scen.problem.frame.point_to_wgs84(v.entry.x_m, v.entry.y_m)
+    assert (entry.x, entry.y) == (deg_to_e7(lat), deg_to_e7(lon))
+    assert speed.frame == MAV_FRAME_MISSION and speed.params[:3] == (0.0, pytest.approx(v.speed_m_s), -1.0)
+    # Acceptance radius: 2 s of flight, at least 10 % of the turn radius.
+    assert entry.param2 == pytest.approx(max(2 * v.speed_m_s, 6.0), abs=0.05)
+    assert m.items[-1].param3 == pytest.approx(60.0)  # loiter on the turn radius
+
+
+def test_fixed_wing_early_arrival_loiters_until_exit_time(scen):
+    m, v = _mission(scen, "wing", on_time=False)
+    _check_invariants(m)
+    loiter = [it for it in m.items if it.command == MAV_CMD_NAV_LOITER_TIME]
+    assert len(loiter) == 1
+    d = math.hypot(v.exit.x_m - v.entry.x_m, v.exit.y_m - v.entry.y_m)
+    assert loiter[0].param1 == pytest.approx(v.task_s - d / v.speed_m_s, abs=0.1)
+    assert m.extras["wait_at_exit_s"] == pytest.approx(loiter[0].param1, abs=0.1)
+
+
+def test_multirotor_takeoff_waypoints_land(scen):
+    m, _ = _mission(scen, "quad")
+    _check_invariants(m)
+    cmds = [it.command for it in m.items]
+    assert cmds[:3] == [MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_TAKEOFF, MAV_CMD_DO_CHANGE_SPEED]
+    assert cmds[-1] == MAV_CMD_NAV_LAND and m.items[-1].z == 0.0
+    assert m.items[2].param1 == 1.0  # groundspeed
+    assert m.items[1].z == 60 and m.items[1].current == 1
+
+
+def test_multirotor_early_holds_at_exit(scen):
+    m, _ = _mission(scen, "quad", on_time=False)
+    last_wp = [it for it in m.items if it.command == MAV_CMD_NAV_WAYPOINT][-1]
+    assert last_wp.param1 > 60  # hold time in seconds
+    assert not any(it.command == MAV_CMD_NAV_LOITER_TIME for it in m.items)
+
+
+def test_surface_altitude_zero_and_rtl(scen):
+    m, _ = _mission(scen, "boat")
+    _check_invariants(m)
+    assert m.items[-1].command == MAV_CMD_NAV_RETURN_TO_LAUNCH
+    assert all(it.z == 0.0 for it in m.items[1:])
+    assert not any(it.command in (MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_LAND) for it in m.items)
+
+
+def test_px4_style_has_no_home_item(scen):
+    m, _ = _mission(scen, "quad", fw="px4")
+    _check_invariants(m)
+    assert m.items[0].command == MAV_CMD_NAV_TAKEOFF and m.items[0].current == 1
+    assert m.mav_autopilot == 12
+    m2, _ = _mission(scen, "quad", fw="ardupilot", include_home=False)
+    assert m2.items[0].command == MAV_CMD_NAV_TAKEOFF
+
+
+def test_altitude_frames(scen):
+    amsl, _ = _mission(scen, "wing", altitude_frame="amsl")
+    wp = amsl.items[1]
+    assert wp.frame == MAV_FRAME_GLOBAL and wp.z == pytest.approx(420 + 120)
+    terr, _ = _mission(scen, "wing", altitude_frame="terrain")
+    assert terr.items[1].frame == MAV_FRAME_GLOBAL_TERRAIN_ALT and terr.items[1].z == 120
+    with pytest.raises(ValueError, match="altitude frame"):
+        _mission(scen, "wing", altitude_frame="agl")
+    with pytest.raises(ValueError, match="firmware"):
+        _mission(scen, "wing", fw="inav")
+
+
+def test_fence_is_area_inclusion_plus_no_fly_exclusions(scen):
+    fence = fence_for_problem(scen.problem)
+    assert [f.inclusion for f in fence] == [True, False]
+    assert len(fence[0].vertices_latlon) == 4 and len(fence[1].vertices_latlon) == 4
+    lat, lon = scen.problem.frame.point_to_wgs84(1300, 500)
+    assert min(math.hypot(a - lat, b - lon) for a, b in fence[1].vertices_latlon) < 1e-9
+    items = _mission(scen, "wing")[0].fence_items()
+    assert [int(i.param1) for i in items] == [4] * 8
+
+
+def test_acceptance_never_swallows_the_next_waypoint():
+    assert waypoint_acceptance_m(40.0, [100.0, 10.0, 100.0]) == [40.0, 4.5, 4.5, 40.0]
