@@ -43,6 +43,7 @@ class VehicleRecord:
     total: int = 0
     mission_state: int = 0
     reached: list[int] = field(default_factory=list)
+    reached_t_s: dict[int, float] = field(default_factory=dict)
     completed_t_s: float | None = None
     last_t_s: float = 0.0
     heartbeats: int = 0
@@ -178,6 +179,7 @@ class TelemetryRecorder:
                 rec.completed_t_s = rec.last_t_s  # events are sent before the same step's telemetry
         elif kind == "MISSION_ITEM_REACHED":
             rec.reached.append(int(m.seq))
+            rec.reached_t_s.setdefault(int(m.seq), rec.last_t_s)
         elif kind == "COMMAND_ACK":
             self._acks[(link.name, int(m.command))] = int(m.result)
         elif kind == "HEARTBEAT":

@@ -55,6 +55,7 @@ class VehicleReplay:
     track: Trajectory | None
     completed: bool
     completion_t_s: float | None
+    exit_arrival_t_s: float | None
     exit_error_m: float | None
     exit_time_error_s: float | None
     within_exit_tolerance: bool
@@ -337,6 +338,19 @@ def _track(rec: VehicleRecord, problem: Problem | None, spec: VehicleSpec) -> Tr
     return Trajectory(spec.name, t.copy(), np.asarray(x, float), np.asarray(y, float), heading, kappa)
 
 
+#: Items that end at the exit: the last of them reached is the vehicle's arrival at its exit (what follows
+#: is the end action: LAND, RTL). LOITER_TIME reports reached when its time is up, LOITER_UNLIM on arrival.
+_EXIT_ITEMS = frozenset({16, 17, 19})
+
+
+def exit_arrival_t_s(mission: Mission, rec: VehicleRecord) -> float | None:
+    """Mission time at which the vehicle reached the last waypoint / loiter item of its mission."""
+    for it in reversed(mission.items):
+        if it.command in _EXIT_ITEMS and (it.x or it.y):
+            return rec.reached_t_s.get(it.seq)
+    return None
+
+
 def _measure(scenario: Scenario | None, missions: Sequence[Mission], specs: Sequence[VehicleSpec],
              records: dict[str, VehicleRecord], urls: dict[str, str], uploads: dict[str, Any], *, dt: float,
              speedup: float | None, via: str, wall_s: float, sim_s: float, upload_wall_s: float,
@@ -347,21 +361,25 @@ def _measure(scenario: Scenario | None, missions: Sequence[Mission], specs: Sequ
     for m, s in zip(missions, specs, strict=True):
         rec = records[s.name]
         tr = _track(rec, problem, s)
-        err_m = err_t = None
+        err_m = err_t = t_exit = None
         ok = False
         intrusion = 0.0
         if tr is not None:
             tracks.append(tr)
+            t_exit = exit_arrival_t_s(m, rec)
             if problem is not None:
                 v = problem.vehicle(s.name)
-                err_m = math.hypot(tr.x_m[-1] - v.exit.x_m, tr.y_m[-1] - v.exit.y_m)
-                err_t = (rec.completed_t_s if rec.completed_t_s is not None else tr.end_t_s) - v.exit.t_s
+                if t_exit is None:
+                    t_exit = tr.end_t_s
+                # Where it ends (landed, or at the loiter point) against α_d; when it got there against α_t.
+                err_m = math.hypot(float(tr.x_m[-1]) - v.exit.x_m, float(tr.y_m[-1]) - v.exit.y_m)
+                err_t = t_exit - v.exit.t_s
                 ok = rec.complete and err_m <= v.exit.distance_tolerance_m and abs(err_t) <= v.exit.time_tolerance_s
                 intrusion = no_fly_intrusion_m(problem, tr)
         up = uploads.get(s.name)
         out.append(VehicleReplay(
             vehicle=s.name, sysid=s.sysid, url=urls[s.name], track=tr, completed=rec.complete,
-            completion_t_s=rec.completed_t_s, exit_error_m=err_m, exit_time_error_s=err_t, within_exit_tolerance=ok,
+            completion_t_s=rec.completed_t_s, exit_arrival_t_s=t_exit, exit_error_m=err_m, exit_time_error_s=err_t, within_exit_tolerance=ok,
             no_fly_intrusion_m=intrusion, mission_items=len(m.items), reached_items=len(set(rec.reached)),
             upload=up.to_dict() if up is not None and hasattr(up, "to_dict") else {}))
     ev = None
@@ -399,7 +417,8 @@ def replay_document(r: ReplayResult, *, plan_dir: str = "") -> dict[str, Any]:
         tr = v.track
         vehicles.append({
             "vehicle": v.vehicle, "sysid": v.sysid, "endpoint": v.url, "completed": v.completed,
-            "completion_t_s": num(v.completion_t_s), "exit_error_m": num(v.exit_error_m),
+            "completion_t_s": num(v.completion_t_s), "exit_arrival_t_s": num(v.exit_arrival_t_s),
+            "exit_error_m": num(v.exit_error_m),
             "exit_time_error_s": num(v.exit_time_error_s), "within_exit_tolerance": v.within_exit_tolerance,
             "no_fly_intrusion_m": num(v.no_fly_intrusion_m), "mission_items": v.mission_items,
             "reached_items": v.reached_items,

@@ -313,8 +313,10 @@ class VehicleModel:
 
     @property
     def _lookahead_m(self) -> float:
+        """Pure-pursuit look-ahead: half a turn radius (a ρ-radius arc is then flown ~0.13 ρ inside),
+        at least half a second of travel."""
         s = self.spec
-        return max(s.lookahead_factor * s.turn_radius_m, 2.0 * self.speed_setpoint_m_s, 1.0)
+        return max(0.5 * s.lookahead_factor * s.turn_radius_m, 0.5 * self.speed_setpoint_m_s, 1.0)
 
     def _steer_to_heading(self, desired_rad: float, dt_s: float, *, feed_forward_rad_s: float = 0.0) -> None:
         st = self.state

@@ -162,7 +162,8 @@ def test_plain_protocol_upload_survives_20_percent_loss_both_ways(one_vehicle) -
 
 def test_rtl_land_loiter_commands_change_mode() -> None:
     mission = sample_mission(kind="multirotor", speed_m_s=8.0)
-    with running_fleet([spec_for(mission)], speedup=None) as fleet:
+    # speed-up, not lock-step: this client does not read while it waits, and lock-step would wait for it
+    with running_fleet([spec_for(mission)], speedup=40.0) as fleet:
         gcs = Gcs(fleet.urls()["uav1"])
         try:
             assert gcs.upload(mission.items, 0) == 0

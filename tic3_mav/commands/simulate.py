@@ -162,8 +162,9 @@ def _print_summary(doc: dict, plan_dir: Path) -> None:
             print(f"  {v['vehicle']:<10} INCOMPLETE: reached {v['reached_items']} of {v['mission_items']} items")
             continue
         mark = "ok  " if v["within_exit_tolerance"] else "FAIL"
-        print(f"  {mark} {v['vehicle']:<10} done at {v['completion_t_s'] / 60:7.1f} min, exit error "
-              f"{v['exit_error_m']:,.0f} m / {v['exit_time_error_s']:+.0f} s, no-fly {v['no_fly_intrusion_m']:.0f} m")
+        print(f"  {mark} {v['vehicle']:<10} at its exit {v['exit_arrival_t_s'] / 60:7.1f} min (error "
+              f"{v['exit_error_m']:,.0f} m / {v['exit_time_error_s']:+.0f} s), mission complete "
+              f"{v['completion_t_s'] / 60:.1f} min, no-fly {v['no_fly_intrusion_m']:.0f} m")
     f = doc.get("fleet") or {}
     if f:
         line = f"flown coverage {100 * f['coverage_fraction']:.2f} %"
