@@ -1,0 +1,96 @@
+"""The plan folder: every file written atomically, refused over a foreign folder, read back exactly."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from tests.mission_fixtures import mixed_scenario, synthetic_plan
+from tic3_mav.errors import ExportError
+from tic3_mav.evaluate import evaluate
+from tic3_mav.export.folder import load_missions, read_plan_folder, write_plan_folder
+
+
+@pytest.fixture(scope="module")
+def written(tmp_path_factory):
+    base = tmp_path_factory.mktemp("folder")
+    s = mixed_scenario(base)
+    plan = synthetic_plan(s.problem)
+    ev = evaluate(s.problem, plan.trajectories)
+    out = base / "out"
+    return s, plan, ev, write_plan_folder(out, s, plan, ev)
+
+
+def test_all_files_are_there_and_no_temporaries(written):
+    s, _, _, pf = written
+    names = sorted(p.name for p in pf.path.iterdir())
+    want = sorted([f"{v}.{ext}" for v in ("wing", "quad", "boat") for ext in ("plan", "waypoints")]
+                  + ["plan.geojson", "summary.json", "plan.json", "scenario.toml"])
+    assert names == want  # no ".part" leftovers
+    assert (pf.path / "scenario.toml").read_text(encoding="utf-8") == s.text
+
+
+def test_summary_content(written):
+    _, plan, ev, pf = written
+    doc = json.loads((pf.path / "summary.json").read_text(encoding="utf-8"))
+    assert doc["format"] == "tic3-plan-summary" and doc["scenario"] == "mixed"
+    assert doc["coverage"]["trajectory"] == pytest.approx(ev.coverage_fraction)
+    assert abs(doc["coverage"]["trajectory"] - doc["coverage"]["waypoints"]) < 0.01
+    assert {c["name"] for c in doc["checks"]} >= {"no_fly", "separation", "curvature", "entry", "exit"}
+    assert doc["planner_settings"]["method"] == plan.settings.method
+    for row in doc["vehicles"]:
+        assert row["waypoints"] >= 2 and row["max_deviation_m"] <= row["tolerance_m"] + 1e-9
+        assert row["trajectory_length_m"] > 0 and row["flight_time_s"] > 0
+        assert set(row["exit_error"]) >= {"trajectory_distance_m", "trajectory_time_s"}
+
+
+def test_read_back_plan_and_scenario(written):
+    s, plan, _, pf = written
+    s2, plan2 = read_plan_folder(pf.path)
+    assert s2.name == s.name and [v.name for v in s2.problem.vehicles] == ["wing", "quad", "boat"]
+    assert plan2.status == plan.status and plan2.method == plan.method
+    for a, b in zip(plan2.trajectories, plan.trajectories, strict=True):
+        assert a.vehicle == b.vehicle and np.array_equal(a.x_m, b.x_m) and np.array_equal(a.t_s, b.t_s)
+
+
+def test_load_missions_equals_what_was_exported(written):
+    _, _, _, pf = written
+    missions = load_missions(pf.path)
+    assert [m.vehicle for m in missions] == ["wing", "quad", "boat"]
+    for m, ve in zip(missions, pf.export.vehicles, strict=True):
+        assert m.sysid == ve.vehicle.sysid and m.kind == ve.vehicle.kind.value
+        assert len(m.items) == len(ve.mission.items)
+        assert all(a.same_as(b) for a, b in zip(m.items, ve.mission.items, strict=True))
+        assert len(m.fence) == 2
+
+
+def test_refuses_a_foreign_folder(tmp_path, written):
+    s, plan, ev, _ = written
+    foreign = tmp_path / "photos"
+    foreign.mkdir()
+    (foreign / "holiday.jpg").write_bytes(b"\xff\xd8")
+    with pytest.raises(ExportError, match="not a tic3 plan folder"):
+        write_plan_folder(foreign, s, plan, ev)
+    assert sorted(p.name for p in foreign.iterdir()) == ["holiday.jpg"]
+    write_plan_folder(foreign, s, plan, ev, force=True)
+    assert (foreign / "summary.json").is_file() and (foreign / "holiday.jpg").is_file()
+
+
+def test_refreshes_its_own_folder(tmp_path, written):
+    s, plan, ev, _ = written
+    out = tmp_path / "again"
+    write_plan_folder(out, s, plan, ev)
+    write_plan_folder(out, s, plan, ev)  # a tic3 plan folder may be refreshed
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    write_plan_folder(empty, s, plan, ev)
+
+
+def test_read_errors_name_the_file(tmp_path):
+    with pytest.raises(ExportError, match="no such plan folder"):
+        read_plan_folder(tmp_path / "nope")
+    (tmp_path / "plan.json").write_text('{"format": "something-else"}', encoding="utf-8")
+    with pytest.raises(ExportError, match=r"plan\.json: not a tic3-plan file"):
+        read_plan_folder(tmp_path)
