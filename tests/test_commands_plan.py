@@ -1,0 +1,188 @@
+"""``tic3 plan`` and ``tic3 export`` end to end (the planner replaced by a synthetic one, except in the slow
+paper test, which runs the real planner and loads every .plan with MAVSDK)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import tic3_mav.plan as planner_pkg
+from tests.conftest import MISSIONS
+from tests.mission_fixtures import MIXED_SCENARIO, synthetic_plan
+from tic3_mav.cli import main
+from tic3_mav.plan.types import Plan, Trajectory
+
+
+@pytest.fixture
+def scenario_file(tmp_path: Path) -> Path:
+    p = tmp_path / "mixed.toml"
+    p.write_text(MIXED_SCENARIO, encoding="utf-8")
+    return p
+
+
+@pytest.fixture
+def fake_planner(monkeypatch):
+    calls: list[dict] = []
+
+    def fake(problem, *, time_limit_s=None, covered=None, progress=None):
+        calls.append({"vehicles": [v.name for v in problem.vehicles], "time_limit_s": time_limit_s,
+                      "covered": covered, "method": problem.planner.method, "seed": problem.planner.seed})
+        return synthetic_plan(problem)
+
+    monkeypatch.setattr(planner_pkg, "plan", fake)
+    return calls
+
+
+def _run(args, capsys):
+    rc = main(args)
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+def test_plan_writes_the_folder_and_reports(scenario_file, tmp_path, fake_planner, capsys):
+    out = tmp_path / "out"
+    rc, stdout, stderr = _run(["plan", str(scenario_file), "--out", str(out), "--no-mcap", "--time-limit", "5",
+                               "--seed", "3", "--method", "lawnmower"], capsys)
+    assert rc == 0, stderr
+    assert fake_planner[0]["time_limit_s"] == 5 and fake_planner[0]["seed"] == 3
+    assert fake_planner[0]["method"] == "lawnmower"
+    for v in ("wing", "quad", "boat"):
+        assert (out / f"{v}.plan").is_file() and (out / f"{v}.waypoints").is_file()
+        assert v in stdout
+    for f in ("plan.geojson", "summary.json", "plan.json", "scenario.toml"):
+        assert (out / f).is_file()
+    assert "coverage (exact): trajectories" in stdout and "waypoint paths" in stdout
+    assert "no_fly (waypoint legs)" in stdout and "FAIL" not in stdout
+    assert stderr == ""  # progress only on a TTY
+
+
+def test_plan_json_and_quiet(scenario_file, tmp_path, fake_planner, capsys):
+    rc, stdout, _ = _run(["plan", str(scenario_file), "--out", str(tmp_path / "a"), "--no-mcap", "--json",
+                          "--vehicles", "quad,boat", "--firmware", "px4"], capsys)
+    assert rc == 0
+    doc = json.loads(stdout)
+    assert doc["ok"] is True and doc["firmware"] == "px4"
+    assert [r["vehicle"] for r in doc["vehicles"]] == ["quad", "boat"]
+    assert fake_planner[0]["vehicles"] == ["quad", "boat"]
+    assert json.loads((tmp_path / "a" / "quad.plan").read_text())["mission"]["firmwareType"] == 12
+    assert not (tmp_path / "a" / "wing.plan").exists()
+    rc, stdout, stderr = _run(["plan", str(scenario_file), "--out", str(tmp_path / "b"), "--no-mcap", "--quiet"],
+                              capsys)
+    assert rc == 0 and stdout == "" and stderr == ""
+
+
+def test_plan_writes_the_mcap_log(scenario_file, tmp_path, fake_planner, capsys):
+    rc, _, stderr = _run(["plan", str(scenario_file), "--out", str(tmp_path / "m"), "--quiet"], capsys)
+    assert rc == 0, stderr
+    assert (tmp_path / "m" / "plan.mcap").stat().st_size > 0
+    start = json.loads((tmp_path / "m" / "plan.json").read_text())["mission_start_unix_ns"]
+    from tic3_mav.log import mission_start_unix_ns
+
+    assert mission_start_unix_ns(tmp_path / "m" / "plan.mcap") == start
+
+
+def test_bad_input_exits_2_with_a_message(scenario_file, tmp_path, fake_planner, capsys):
+    rc, _, stderr = _run(["plan", str(scenario_file), "--out", str(tmp_path / "x"), "--vehicles", "quad,heli"],
+                         capsys)
+    assert rc == 2 and "unknown vehicle(s) heli" in stderr and "Traceback" not in stderr
+    rc, _, stderr = _run(["plan", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "x")], capsys)
+    assert rc == 2 and "no such file" in stderr
+    rc, _, stderr = _run(["plan", str(scenario_file), "--out", str(tmp_path / "x"), "--time-limit", "-1"], capsys)
+    assert rc == 2 and "--time-limit" in stderr
+    assert not fake_planner
+
+
+def test_refuses_a_foreign_folder_before_planning(scenario_file, tmp_path, fake_planner, capsys):
+    foreign = tmp_path / "docs"
+    foreign.mkdir()
+    (foreign / "thesis.tex").write_text("x")
+    rc, _, stderr = _run(["plan", str(scenario_file), "--out", str(foreign), "--no-mcap"], capsys)
+    assert rc == 1 and "not a tic3 plan folder" in stderr and "--force" in stderr
+    assert not fake_planner
+    rc, _, _ = _run(["plan", str(scenario_file), "--out", str(foreign), "--no-mcap", "--force", "-q"], capsys)
+    assert rc == 0
+
+
+def test_hard_constraint_failure_exits_1(scenario_file, tmp_path, monkeypatch, capsys):
+    def through_the_block(problem, **kw):
+        plan = synthetic_plan(problem)
+        trs = []
+        for tr in plan.trajectories:
+            if tr.vehicle == "wing":  # straight across the no-fly block, ignoring the exit time
+                n = 200
+                x = np.linspace(200, 2800, n)
+                y = np.linspace(0, 2000, n)
+                t = np.linspace(0, 480, n)
+                tr = Trajectory("wing", t, x, y, np.full(n, np.arctan2(2000, 2600)), np.zeros(n))
+            trs.append(tr)
+        return Plan(plan.method, plan.status, tuple(trs), plan.settings, 0.0)
+
+    monkeypatch.setattr(planner_pkg, "plan", through_the_block)
+    rc, stdout, _ = _run(["plan", str(scenario_file), "--out", str(tmp_path / "f"), "--no-mcap"], capsys)
+    assert rc == 1
+    assert "FAIL no_fly" in stdout
+    assert (tmp_path / "f" / "summary.json").is_file()  # written anyway, for inspection
+    assert json.loads((tmp_path / "f" / "summary.json").read_text())["all_ok"] is False
+
+
+def test_covered_from_passes_previous_coverage(scenario_file, tmp_path, fake_planner, capsys):
+    first = tmp_path / "first"
+    assert _run(["plan", str(scenario_file), "--out", str(first), "--no-mcap", "-q", "--vehicles", "boat"],
+                capsys)[0] == 0
+    rc, stdout, _ = _run(["plan", str(scenario_file), "--out", str(tmp_path / "second"), "--no-mcap", "--json",
+                          "--vehicles", "wing,quad", "--covered-from", str(first)], capsys)
+    assert rc == 0
+    covered = fake_planner[1]["covered"]
+    assert covered is not None and covered.area > 0
+    doc = json.loads(stdout)
+    assert doc["covered_from"] == str(first)
+    assert doc["coverage_with_covered_from"] > doc["coverage"]["trajectory"]
+
+
+def test_export_rewrites_one_format(scenario_file, tmp_path, fake_planner, capsys):
+    out = tmp_path / "out"
+    assert _run(["plan", str(scenario_file), "--out", str(out), "--no-mcap", "-q"], capsys)[0] == 0
+    before = (out / "quad.plan").read_text()
+    (out / "quad.waypoints").unlink()
+    rc, stdout, _ = _run(["export", str(out), "--format", "waypoints"], capsys)
+    assert rc == 0 and "quad.waypoints" in stdout
+    assert (out / "quad.waypoints").read_text().startswith("QGC WPL 110\n")
+    rc, stdout, _ = _run(["export", str(out), "--format", "plan", "--firmware", "px4", "--json"], capsys)
+    assert rc == 0 and json.loads(stdout)["firmware"] == "px4"
+    after = json.loads((out / "quad.plan").read_text())
+    assert after["mission"]["firmwareType"] == 12
+    assert len(after["mission"]["items"]) == len(json.loads(before)["mission"]["items"])  # home was never an item
+    rc, _, _ = _run(["export", str(out), "--format", "plan", "--firmware", "ardupilot", "-q"], capsys)
+    assert rc == 0 and (out / "quad.plan").read_text() == before  # same plan, same file
+    rc, _, stderr = _run(["export", str(tmp_path), "--format", "geojson"], capsys)
+    assert rc == 1 and "plan.json" in stderr
+
+
+@pytest.mark.slow
+def test_paper_plan_end_to_end_loads_in_mavsdk(tmp_path, capsys):
+    """The issue's acceptance: the paper scenario, the real planner, all files, MAVSDK loads every .plan,
+    waypoint-path coverage within 1 point of the trajectories', no leg in the no-fly zone."""
+    from tests.mavsdk_ground import mavsdk_ground_station
+
+    out = tmp_path / "paper"
+    rc, stdout, stderr = _run(["plan", str(MISSIONS / "tic3_paper.toml"), "--out", str(out), "--time-limit", "20",
+                               "--json"], capsys)
+    assert rc == 0, stderr
+    doc = json.loads(stdout)
+    names = ["uav1", "uav2", "usv", "tactical"]
+    for v in names:
+        for ext in ("plan", "waypoints"):
+            assert (out / f"{v}.{ext}").is_file()
+    for f in ("plan.geojson", "summary.json", "plan.json", "scenario.toml", "plan.mcap"):
+        assert (out / f).is_file()
+    assert abs(doc["coverage"]["difference_points"]) < 1.0
+    assert all(c["ok"] for c in doc["waypoint_checks"] if c["name"] == "no_fly")
+    with mavsdk_ground_station(autopilot=3, mav_type=1) as gs:
+        for v in names:
+            data = gs.mission_raw.import_qgroundcontrol_mission(str(out / f"{v}.plan"))
+            row = next(r for r in doc["vehicles"] if r["vehicle"] == v)
+            assert len(data.mission_items) == row["mission_items"]
+            assert len(data.geofence_items) == 8  # area (4) + no-fly (4)
