@@ -56,7 +56,8 @@ METHOD = "lawnmower"
 
 @dataclass(frozen=True)
 class Cut:
-    """One guillotine split: the first ``k`` vehicles of the group go to the side below a line at ``angle_rad``."""
+    """One guillotine split: the first ``k`` vehicles of the group go to the right of a line heading
+    ``angle_rad`` (so 0: they go south, π/2: east, π: north, 3π/2: west)."""
 
     k: int
     angle_rad: float
@@ -562,13 +563,38 @@ def _region_angles(region: BaseGeometry) -> list[float]:
     return [a, (a + math.pi / 2) % math.pi]
 
 
+SOUTH_FIRST, WEST_FIRST = 0.0, 1.5 * math.pi
+
+
+def _side_strip_layouts(problem: Problem) -> list[Layout]:
+    """One vehicle takes a full-width strip along one side of Ω; the others share the rest in strips
+    across it, in their natural order (e.g. a long-endurance plane sweeping the north edge)."""
+    mid = {v.name: ((v.entry.x_m + v.exit.x_m) / 2, (v.entry.y_m + v.exit.y_m) / 2) for v in problem.vehicles}
+    names = [v.name for v in problem.vehicles]
+    n = len(names)
+    if n < 3:
+        return []
+    out = []
+    for name in names:
+        others = [m for m in names if m != name]
+        by_x = sorted(others, key=lambda m: mid[m][0])
+        by_y = sorted(others, key=lambda m: mid[m][1])
+        across_x = tuple(Cut(1, WEST_FIRST) for _ in range(n - 2))
+        across_y = tuple(Cut(1, SOUTH_FIRST) for _ in range(n - 2))
+        out.append(Layout((*by_x, name), (Cut(n - 1, SOUTH_FIRST), *across_x)))  # name along the north edge
+        out.append(Layout((name, *by_x), (Cut(1, SOUTH_FIRST), *across_x)))  # south edge
+        out.append(Layout((name, *by_y), (Cut(1, WEST_FIRST), *across_y)))  # west edge
+        out.append(Layout((*by_y, name), (Cut(n - 1, WEST_FIRST), *across_y)))  # east edge
+    return out
+
+
 def _natural_orders(problem: Problem) -> list[tuple[tuple[str, ...], float]]:
     """Vehicle orders a user would pick: by the east (x) or north (y) position of the middle of each
     vehicle's entry and exit, for strips across that axis."""
     mid = {v.name: ((v.entry.x_m + v.exit.x_m) / 2, (v.entry.y_m + v.exit.y_m) / 2) for v in problem.vehicles}
     by_x = tuple(sorted(mid, key=lambda n: mid[n][0]))
     by_y = tuple(sorted(mid, key=lambda n: mid[n][1]))
-    return [(by_x, math.pi / 2), (by_y, 0.0)]
+    return [(by_x, WEST_FIRST), (by_y, SOUTH_FIRST)]
 
 
 def _structured_layouts(problem: Problem, rng: random.Random, *, cap: int = 600) -> list[Layout]:
@@ -582,6 +608,7 @@ def _structured_layouts(problem: Problem, rng: random.Random, *, cap: int = 600)
         if n >= 3:
             k = n // 2
             first.append(Layout(order, (Cut(k, ang), *(Cut(max(1, m // 2), ang) for m in (k, n - k) if m > 1))))
+    first += _side_strip_layouts(problem)
     if math.factorial(n) <= cap // 4:
         orders = [tuple(p) for p in itertools.permutations(names)]
     else:
@@ -608,7 +635,7 @@ def _random_layout(names: list[str], rng: random.Random) -> Layout:
     cuts = []
     for _ in range(len(names) - 1):
         cuts.append(Cut(rng.randint(1, max(1, len(names) - 1)),
-                        rng.choice([0.0, math.pi / 2, 0.0, math.pi / 2, rng.uniform(0, math.pi)])))
+                        rng.choice([0.0, math.pi / 2, math.pi, 1.5 * math.pi, rng.uniform(0, 2 * math.pi)])))
     factors = tuple(rng.uniform(0.75, 1.3) for _ in names)
     return Layout(tuple(perm), tuple(cuts), factors)
 
@@ -624,8 +651,9 @@ def _mutate(layout: Layout, names: list[str], rng: random.Random) -> Layout:
         factors[i] = min(2.0, max(0.5, factors[i] * math.exp(rng.gauss(0.0, 0.12))))
     elif move < 0.7 and cuts:
         i = rng.randrange(len(cuts))
-        ang = cuts[i].angle_rad + rng.gauss(0.0, 0.15) if rng.random() < 0.6 else rng.choice([0.0, math.pi / 2])
-        cuts[i] = Cut(cuts[i].k, ang % math.pi)
+        ang = (cuts[i].angle_rad + rng.gauss(0.0, 0.15) if rng.random() < 0.6 else
+               rng.choice([0.0, math.pi / 2, math.pi, 1.5 * math.pi]))
+        cuts[i] = Cut(cuts[i].k, ang % (2 * math.pi))
     elif move < 0.85 and cuts:
         i = rng.randrange(len(cuts))
         cuts[i] = Cut(rng.randint(1, max(1, len(names) - 1)), cuts[i].angle_rad)
