@@ -143,3 +143,35 @@ def test_as_trajectory_keeps_times_and_positions():
     w = wp.as_trajectory()
     assert np.array_equal(w.t_s, wp.t_s) and np.array_equal(w.x_m, wp.x_m)
     assert w.start_t_s == tr.start_t_s and w.end_t_s == tr.end_t_s
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    radius_m=st.floats(5.0, 3000.0),
+    pts=st.lists(st.tuples(st.floats(-25, 25), st.floats(-25, 25)), min_size=1, max_size=4),
+    tol_factor=st.floats(0.05, 3.0),
+    max_turn=st.floats(0.3, math.pi),
+    where=st.floats(0.1, 0.9),
+    size=st.floats(0.1, 0.95),
+)
+def test_zone_placed_on_a_leg_is_avoided_after_repair(radius_m, pts, tol_factor, max_turn, where, size):
+    """A no-fly zone put between a leg and the path it replaces (so the trajectory avoids it and the
+    plain waypoint path does not) must be avoided by the repaired waypoints, within the tolerance."""
+    route = _route(pts, radius_m, Point(1e9, 1e9).buffer(1), avoid=False)
+    if route is None or route.length_m < radius_m:
+        return
+    tr = route_to_trajectory("v", route, speed_m_s=20.0, t0_s=0.0, dt_s=max(1.0, radius_m / 100))
+    tol = tol_factor * radius_m
+    plain = to_waypoints(tr, tolerance_m=tol, max_turn_rad=max_turn)
+    pts_on_legs = plain.xy[:-1] + where * (plain.xy[1:] - plain.xy[:-1])
+    gap = shapely.distance(shapely.points(pts_on_legs), tr.line())
+    k = int(np.argmax(gap))
+    if gap[k] < 1e-3 * radius_m:
+        return
+    zone = Point(pts_on_legs[k]).buffer(size * gap[k])
+    assert tr.line().intersection(zone).length == 0
+    assert plain.line().intersection(zone).length > 0
+    fixed = to_waypoints(tr, tolerance_m=tol, max_turn_rad=max_turn, no_fly=[zone])
+    assert fixed.no_fly_splits > 0
+    assert fixed.line().intersection(zone).length <= 1e-6
+    assert fixed.max_deviation_m <= tol + 1e-6 and leg_deviation(tr, fixed) <= tol + 1e-6
