@@ -193,6 +193,12 @@ class PlannerSettings:
     # TIC³ search: number of settings variants to run (each a full receding-horizon plan; the best exact
     # coverage wins); 0 = as many as time_limit_s allows, 1 = one run with exactly these settings
     variants: int = 0
+    # beam search over the curvature sequences: keep the best beam_width partial sequences per step
+    # (0 = enumerate all 3^horizon, the paper's exhaustive enumeration)
+    beam_width: int = 0
+    # cells whose lattice neighbours are seen, outside Ω or in another region are worth (1 + edge_bonus x
+    # that fraction): the sweep hugs edges (contour-parallel) instead of leaving slivers
+    edge_bonus: float = 0.0
 
 
 @dataclass(frozen=True)
