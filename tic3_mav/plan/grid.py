@@ -98,6 +98,20 @@ class HexGrid:
         """
         return self.cells_within(x_m, y_m, footprint_radius_m - inset * self.radius_m)
 
+    def neighbours(self) -> NDArray[np.int64]:
+        """(n, 6) indices of each cell's lattice neighbours in Ω^d (-1 where the neighbour is not a cell)."""
+        r = self.row[:, None]
+        c = self.col[:, None]
+        odd = (self.row & 1)[:, None]
+        dr = np.array([[0, 0, -1, -1, 1, 1]])
+        dc_even = np.array([[-1, 1, -1, 0, -1, 0]])
+        dc_odd = np.array([[-1, 1, 0, 1, 0, 1]])
+        rr = r + dr
+        cc = c + np.where(odd == 1, dc_odd, dc_even)
+        nrow, ncol = self.index.shape
+        ok = (rr >= 0) & (rr < nrow) & (cc >= 0) & (cc < ncol)
+        return np.where(ok, self.index[np.clip(rr, 0, nrow - 1), np.clip(cc, 0, ncol - 1)], -1)
+
     def cells_in_geometry(self, geom: BaseGeometry, *, fraction: float = 0.5) -> NDArray[np.bool_]:
         """Boolean mask of cells whose disk has at least ``fraction`` of its Ω-part inside ``geom``.
 

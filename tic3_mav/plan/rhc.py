@@ -156,6 +156,8 @@ class _Ctx:
         shapely.prepare(self.area_cover)
         self.bends: dict[str, tuple[float, float]] = {}
         self.corridor: frozenset[str] = frozenset()
+        self.neighbours = grid.neighbours()
+        self.seen: NDArray[np.bool_] | None = None
         self._reach: dict[float, NDArray[np.bool_]] = {}
         self._blockers: dict[float, tuple[BaseGeometry | None, BaseGeometry | None]] = {}
 
@@ -180,6 +182,12 @@ class _Ctx:
         done = np.array([o.done for o in states] + [True])  # index -1 (unassigned) counts as done
         full = (self.region == me) | done[self.region]
         out = np.where(full, w, self.problem.planner.foreign_cell_weight * w)
+        beta = self.problem.planner.edge_bonus
+        if beta > 0 and self.seen is not None:
+            # cells next to seen ground, another region or outside Ω are worth more: sweeps hug edges
+            nb = self.neighbours
+            closed = np.where(nb >= 0, self.seen[np.maximum(nb, 0)] | (self.region[np.maximum(nb, 0)] != me), True)
+            out = out * (1.0 + beta * closed.mean(axis=1))
         # a corridor vehicle's cells will be seen on its way: worth nothing to the others meanwhile
         for name in self.corridor:
             k = [v.name for v in self.problem.vehicles].index(name)
@@ -219,7 +227,7 @@ def _expand(ctx: _Ctx, st: _VState, seen: NDArray[np.bool_], others: list[_VStat
     hist_t = np.zeros((1, 0))
     hist_x = np.zeros((1, 0))
     hist_y = np.zeros((1, 0))
-    hist_cells: list[list[NDArray[np.int64]]] = [[]]
+    hist_cells: list[NDArray[np.int64]] = [np.zeros(0, dtype=np.int64)]
     t0 = st.t
     best: tuple | None = None
     same_alt = [o for o in others if math.isclose(o.setup.vehicle.altitude_m, v.altitude_m, abs_tol=1e-6)]
@@ -269,24 +277,42 @@ def _expand(ctx: _Ctx, st: _VState, seen: NDArray[np.bool_], others: list[_VStat
         node, ci = node[order], ci[order]
         bounds = np.searchsorted(node, np.arange(len(keep) + 1))
         new_cells = [np.unique(ci[bounds[k]:bounds[k + 1]]) for k in range(len(keep))]
-        hist_cells = [[*hist_cells[p], new_cells[k]] for k, p in enumerate(par.tolist())]
+        hist_cells = [np.union1d(hist_cells[p], new_cells[k]) for k, p in enumerate(par.tolist())]
         hist_lev = np.concatenate([hist_lev[par], clev[:, None]], axis=1)
         hist_t = np.concatenate([hist_t[par], ts], axis=1)
         hist_x = np.concatenate([hist_x[par], xs], axis=1)
         hist_y = np.concatenate([hist_y[par], ys], axis=1)
         px, py, pth, plev = xs[:, -1], ys[:, -1], ths[:, -1], clev
+        beam = ctx.problem.planner.beam_width
+        if beam > 0 and len(hist_cells) > beam and d < su.horizon and values is not None:
+            # beam search: keep the best partial sequences (same score as the leaves, heading term aside)
+            cost = _leaf_cost(ctx, st, seen, values, hist_cells, slack, px, py, pth, t0 + d * prims.step_s,
+                              heading=False)
+            score = np.array([values[c].sum() for c in hist_cells]) - cost
+            top = np.sort(np.argsort(-score, kind="stable")[:beam])
+            hist_cells = [hist_cells[k] for k in top.tolist()]
+            hist_lev, hist_t, hist_x, hist_y = hist_lev[top], hist_t[top], hist_x[top], hist_y[top]
+            px, py, pth, plev, slack = px[top], py[top], pth[top], plev[top], slack[top]
         best = (hist_lev, hist_cells, slack, hist_t, hist_x, hist_y, px, py, pth, d)
     if best is None:
         return None
-    hist_lev, hist_cells, slack, hist_t, hist_x, hist_y, px, py, pth, d = best
-    leaf_cells = [np.unique(np.concatenate(c)) if c else np.zeros(0, dtype=np.int64) for c in hist_cells]
+    hist_lev, leaf_cells, slack, hist_t, hist_x, hist_y, px, py, pth, d = best
+    cost = _leaf_cost(ctx, st, seen, values, leaf_cells, slack, px, py, pth, t0 + d * prims.step_s, heading=True)
+    return _Tree(hist_lev, leaf_cells, cost, hist_t, hist_x, hist_y, q, d)
+
+
+def _leaf_cost(ctx: _Ctx, st: _VState, seen: NDArray[np.bool_], values: NDArray[np.float64] | None,
+               cells: list[NDArray[np.int64]], slack: NDArray[np.float64], px: NDArray[np.float64],
+               py: NDArray[np.float64], pth: NDArray[np.float64], t_s: float, *, heading: bool) -> NDArray[np.float64]:
+    """Terminal cost (eqs. 25-26, weighted) + cost-to-go - heading value of sequences ending at (px, py, pth)."""
     s = ctx.problem.planner
+    su = st.setup
     cost = su.terminal_weight_m2_s * terminal_cost(slack, t_safe_s=s.t_safe_s, epsilon_s=s.epsilon_s)
     if s.cost_to_go > 0:
-        cost = cost + s.cost_to_go * _cost_to_go(ctx, st, seen, px, py, t0 + d * prims.step_s)
-    if s.heading_value > 0 and values is not None:
-        cost = cost - s.heading_value * _heading_value(ctx, st, seen, values, leaf_cells, px, py, pth)
-    return _Tree(hist_lev, leaf_cells, cost, hist_t, hist_x, hist_y, q, d)
+        cost = cost + s.cost_to_go * _cost_to_go(ctx, st, seen, px, py, t_s)
+    if heading and s.heading_value > 0 and values is not None:
+        cost = cost - s.heading_value * _heading_value(ctx, st, seen, values, cells, px, py, pth)
+    return cost
 
 
 def _heading_value(ctx: _Ctx, st: _VState, seen: NDArray[np.bool_], values: NDArray[np.float64],
@@ -298,7 +324,7 @@ def _heading_value(ctx: _Ctx, st: _VState, seen: NDArray[np.bool_], values: NDAr
     Rewards sequences that end pointing into uncovered ground rather than at covered ground or a boundary.
     """
     su = st.setup
-    length = su.horizon * su.prims.step_s * su.vehicle.speed_m_s
+    length = min(su.horizon, 3) * su.prims.step_s * su.vehicle.speed_m_s
     n = max(2, math.ceil(length / min(ctx.grid.radius_m, 0.5 * su.vehicle.footprint_radius_m)))
     s = length * np.arange(1, n + 1) / n
     xs = x[:, None] + np.cos(th)[:, None] * s[None, :]
@@ -349,7 +375,12 @@ def _cost_to_go(ctx: _Ctx, st: _VState, seen: NDArray[np.bool_], x: NDArray[np.f
     dexit = np.hypot(grid.xy_m[:, 0] - ex.x_m, grid.xy_m[:, 1] - ex.y_m)
     beta = ctx.problem.planner.sweep_order
     if ctx.region is not None:
-        mine = todo & (ctx.region == _index_of(ctx, st))
+        me = _index_of(ctx, st)
+        for name in ctx.corridor:
+            k = [u.name for u in ctx.problem.vehicles].index(name)
+            if k != me and name in ctx.bends:
+                todo = todo & (ctx.region != k)
+        mine = todo & (ctx.region == me)
         if np.any(mine):
             todo = mine
     if not np.any(todo):
@@ -662,7 +693,7 @@ def allocate_regions(problem: Problem, grid: HexGrid, seen: NDArray[np.bool_], *
             taken |= mask
         else:
             free.append(i)
-    if free:
+    if free and problem.planner.allocation != "corridor":
         if problem.planner.allocation == "lp":
             sub = _transport(problem, grid, taken, free, efficiency=efficiency)
         else:
@@ -886,6 +917,7 @@ def _plan_once(problem: Problem, *, time_limit_s: float, covered: BaseGeometry |
     ctx = _Ctx(problem, grid, region)
     ctx.bends = {problem.vehicles[i].name: b for i, b in bends.items()}
     ctx.corridor = frozenset(ctx.bends)
+    ctx.seen = seen
     states = []
     for v in problem.vehicles:
         su = vehicle_setup(problem, v, grid)
