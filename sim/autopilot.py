@@ -170,6 +170,7 @@ class MockAutopilot:
         self.sim_t_s = 0.0
         self.mission_started = False
         self.completed_at_s: float | None = None
+        self.completion_state: tuple[float, float, float, float, float] | None = None  # t, x, y, heading, dist
         self._rates = {k: v for k, v in self.options.rates_hz.items() if v > 0}
         self._next_due: dict[int, float] = dict.fromkeys(self._rates, 0.0)
         self._last_heartbeat_wall = -1e9
@@ -578,6 +579,8 @@ class MockAutopilot:
             self._send_mission_current()
         if ev.completed and self.completed_at_s is None:
             self.completed_at_s = sim_t_s
+            st = self.model.state
+            self.completion_state = (sim_t_s, st.x_m, st.y_m, st.heading_rad, st.distance_m)
         if ev.landed and self.spec.kind == "multirotor":
             self.armed = False  # auto-disarm after landing
         self.emit_due(sim_t_s)

@@ -135,16 +135,16 @@ def sitl_port_free(port: int, host: str = "127.0.0.1") -> bool:
     return True
 
 
-def endpoints_for(n: int, *, sitl_ports: bool, host: str = "127.0.0.1", udp_gcs: str | None = None
+def endpoints_for(n: int, *, base_port: int = SITL_BASE_PORT, host: str = "127.0.0.1", udp_gcs: str | None = None
                   ) -> list[tuple[str, ...]]:
-    """Endpoint strings per vehicle: TCP 5760 + 10·i when ``sitl_ports`` (error if taken), else free ports;
-    plus ``udpout:HOST:PORT`` to a ground station when ``udp_gcs`` is given."""
+    """Endpoint strings per vehicle: TCP ``base_port`` + 10·i (ArduPilot SITL's 5760 + 10·i; an error if one
+    is taken), or free ports when ``base_port`` is 0; plus ``udpout:HOST:PORT`` to a ground station."""
     out = []
     for i in range(n):
-        port = SITL_BASE_PORT + SITL_PORT_STEP * i if sitl_ports else 0
-        if sitl_ports and not sitl_port_free(port, host):
+        port = base_port + SITL_PORT_STEP * i if base_port else 0
+        if port and not sitl_port_free(port, host):
             raise SimulationError(f"TCP port {port} on {host} is in use (another SITL or tic3 simulate?); "
-                                  "stop it or run without --serve's SITL ports (--free-ports)")
+                                  "stop it or choose other ports with --base-port (0 = any free port)")
         eps = [f"tcp:{host}:{port}"]
         if udp_gcs:
             eps.append(f"udpout:{udp_gcs}")
@@ -379,7 +379,8 @@ def _measure(scenario: Scenario | None, missions: Sequence[Mission], specs: Sequ
         up = uploads.get(s.name)
         out.append(VehicleReplay(
             vehicle=s.name, sysid=s.sysid, url=urls[s.name], track=tr, completed=rec.complete,
-            completion_t_s=rec.completed_t_s, exit_arrival_t_s=t_exit, exit_error_m=err_m, exit_time_error_s=err_t, within_exit_tolerance=ok,
+            completion_t_s=rec.completed_t_s, exit_arrival_t_s=t_exit, exit_error_m=err_m, exit_time_error_s=err_t,
+            within_exit_tolerance=ok,
             no_fly_intrusion_m=intrusion, mission_items=len(m.items), reached_items=len(set(rec.reached)),
             upload=up.to_dict() if up is not None and hasattr(up, "to_dict") else {}))
     ev = None

@@ -35,6 +35,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--serve", action="store_true",
                    help="start the fleet on TCP 127.0.0.1:5760+10·i and run until Ctrl-C (no replay)")
     p.add_argument("--preload", action="store_true", help="with --serve: upload the missions before serving")
+    p.add_argument("--base-port", type=int, default=5760, metavar="PORT",
+                   help="with --serve: vehicle i serves TCP PORT + 10·i (default 5760, ArduPilot SITL's; "
+                   "0 picks free ports)")
     p.add_argument("--udp-gcs", metavar="HOST:PORT", default=None,
                    help="with --serve: also send each vehicle's MAVLink to a ground station's UDP port "
                    "(QGroundControl listens on 127.0.0.1:14550)")
@@ -81,7 +84,7 @@ def _serve(args: argparse.Namespace, scenario, missions) -> int:
 
     problem = scenario.problem
     specs = [spec_from(m, problem.vehicle(m.vehicle), problem) for m in missions]
-    eps = endpoints_for(len(specs), sitl_ports=True, udp_gcs=args.udp_gcs)
+    eps = endpoints_for(len(specs), base_port=args.base_port, udp_gcs=args.udp_gcs)
     opts = [AutopilotOptions(endpoints=e) for e in eps]
     step = args.step or choose_step_s(specs, missions)
     with Fleet(specs, options=opts, step_s=step, speedup=args.speedup or 1.0) as fleet:

@@ -1,0 +1,132 @@
+"""``tic3 simulate``: a plan folder flown on the mock fleet over real MAVLink, measured, written."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+
+from tests.conftest import MINIMAL_SCENARIO
+from tic3_mav.cli import main
+
+pytestmark = pytest.mark.sim
+REPO = Path(__file__).resolve().parent.parent
+
+
+def make_plan_folder(scenario_path: Path, out: Path, *, method: str = "lawnmower", time_limit_s: float = 3.0) -> Path:
+    """A plan folder as ``tic3 plan`` writes it (planner, evaluation, missions, summary.json)."""
+    from tic3_mav.evaluate import evaluate
+    from tic3_mav.export.folder import write_plan_folder
+    from tic3_mav.plan import plan
+    from tic3_mav.scenario import load_scenario
+
+    s = load_scenario(scenario_path)
+    p = s.problem.with_planner(method=method)
+    s = replace(s, problem=p)
+    pl = plan(p, time_limit_s=time_limit_s)
+    write_plan_folder(out, s, pl, evaluate(p, pl.trajectories), force=True)
+    return out
+
+
+@pytest.fixture(scope="module")
+def mini_plan(tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("mini")
+    (d / "mini.toml").write_text(MINIMAL_SCENARIO, encoding="utf-8")
+    return make_plan_folder(d / "mini.toml", d / "plan")
+
+
+def test_simulate_writes_replay_json_that_matches_the_plan(mini_plan: Path, capsys) -> None:
+    rc = main(["simulate", str(mini_plan), "--json", "--no-mcap"])
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    brief = json.loads(out)
+    assert brief["all_complete"] is True
+    doc = json.loads((mini_plan / "replay.json").read_text())
+    summary = json.loads((mini_plan / "summary.json").read_text())
+    flown = doc["fleet"]["coverage_fraction"]
+    assert abs(flown - summary["coverage"]["waypoints"]) <= 0.02
+    assert doc["difference"]["coverage_points_vs_waypoints"] == pytest.approx(
+        100 * (flown - summary["coverage"]["waypoints"]))
+    for v in doc["vehicles"]:
+        assert v["completed"] and v["within_exit_tolerance"], v["vehicle"]
+        assert v["no_fly_intrusion_m"] == 0.0
+        assert len(v["track"]["t_s"]) > 10 and v["track"]["t_s"][0] < 2.0
+        assert v["upload"]["verified"] is True
+    # the report helper's reader takes the flown tracks back
+    from tic3_mav.export.folder import read_plan_folder
+    from tic3_mav.report.replay import flown_tracks
+
+    scenario, _ = read_plan_folder(mini_plan)
+    tracks = flown_tracks(doc, scenario.problem)
+    assert {t.vehicle for t in tracks} == {v["vehicle"] for v in doc["vehicles"]}
+
+
+def test_simulate_refuses_a_missing_folder_without_a_traceback(tmp_path: Path, capsys) -> None:
+    rc = main(["simulate", str(tmp_path / "nope")])
+    err = capsys.readouterr().err
+    assert rc != 0 and "no such plan folder" in err and "Traceback" not in err
+
+
+def test_simulate_serve_preloads_and_stops_on_ctrl_c(mini_plan: Path) -> None:
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, "-m", "tic3_mav.cli", "simulate", str(mini_plan), "--serve",
+                             "--preload", "--base-port", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=env, cwd=REPO)
+    try:
+        lines = []
+        end = time.monotonic() + 30
+        while time.monotonic() < end:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            if line.startswith("serving"):
+                break
+        assert lines and lines[-1].startswith("serving"), (lines, proc.stderr.read() if proc.poll() else "")
+        first = lines[0].split()
+        assert first[0] == "a" and first[1:3] == ["sysid", "1"] and first[3].startswith("tcp:127.0.0.1:")
+        c = mavutil.mavlink_connection(first[3], source_system=255, autoreconnect=False)
+        try:
+            assert c.wait_heartbeat(timeout=5).get_srcSystem() == 1
+            c.mav.mission_request_list_send(1, 1, 0)
+            cnt = c.recv_match(type="MISSION_COUNT", blocking=True, timeout=5)
+            assert cnt is not None and cnt.count > 3  # --preload uploaded the mission
+        finally:
+            c.close()
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=15) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        proc.stdout.close()
+        proc.stderr.close()
+
+
+@pytest.mark.slow
+def test_simulate_the_paper_plan_under_a_minute(tmp_path: Path, capsys) -> None:
+    """The issue's acceptance run: the paper scenario's plan flown in < 60 s wall, flown coverage within
+    2 points of the waypoint-path coverage, every vehicle within α_d of its exit."""
+    folder = make_plan_folder(REPO / "missions" / "tic3_paper.toml", tmp_path / "paper", method="tic3",
+                              time_limit_s=60.0)
+    t0 = time.monotonic()
+    rc = main(["simulate", str(folder), "--quiet"])
+    wall = time.monotonic() - t0
+    doc = json.loads((folder / "replay.json").read_text())
+    summary = json.loads((folder / "summary.json").read_text())
+    assert rc == 0 and doc["all_complete"]
+    assert wall < 60.0, f"tic3 simulate took {wall:.1f} s"
+    assert abs(doc["fleet"]["coverage_fraction"] - summary["coverage"]["waypoints"]) <= 0.02
+    from tic3_mav.scenario import load_scenario
+
+    problem = load_scenario(folder / "scenario.toml").problem
+    for v in doc["vehicles"]:
+        assert v["exit_error_m"] <= problem.vehicle(v["vehicle"]).exit.distance_tolerance_m, v["vehicle"]
