@@ -152,3 +152,17 @@ def test_sim_start_after_upload():
         r = link.upload(m, f.urls()[m.vehicle], via="pymavlink", timeout_s=4.0, start=True)
         assert r.started
         assert f.wait_until(lambda fl: fl.autopilot(m.vehicle).mission_started, timeout_s=3.0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("via", ["pymavlink", "mavsdk"])
+def test_sim_twenty_percent_packet_loss_both_ways_still_uploads_and_verifies(via):
+    from sim.autopilot import LinkFaults
+    m = make_mission()
+    opts = AutopilotOptions(faults=LinkFaults(drop_in_fraction=0.2, drop_out_fraction=0.2, seed=11))
+    with fleet_of([spec(m)], opts) as f:
+        r = link.upload(m, f.urls()[m.vehicle], via=via, timeout_s=5.0)
+        assert r.verified is True and r.retries > 0
+        held = f.call(lambda: f.autopilot(m.vehicle).mission_items)
+        assert all(a.first_difference(b, ignore_current=True) is None for a, b in zip(m.items[1:], held[1:],
+                                                                                       strict=True))

@@ -51,6 +51,17 @@ class ProtocolTiming:
     retries: int = 5
     command_timeout_s: float = 1.0
     command_retries: int = 3
+    #: Pace item resends by the measured round trip (4 × smoothed RTT, at least ``min_item_timeout_s``,
+    #: never more than ``item_timeout_s``); a transfer still gives up only after the spec's silence of
+    #: ``retries`` × ``item_timeout_s``. On a lossy fast link this is several times quicker; on a slow
+    #: radio it is the spec's pacing.
+    adaptive: bool = True
+    min_item_timeout_s: float = 0.03
+
+    @property
+    def item_budget_s(self) -> float:
+        """Silence after which an item transfer is given up (the spec's resends × timeout)."""
+        return (self.retries + 1) * self.item_timeout_s
 
 
 def command_name(cmd: int) -> str:
@@ -83,6 +94,7 @@ class PymavlinkSession:
         self.retries = 0
         self.signed = signing_key is not None
         self._answered = False  # did the vehicle ever answer one of our requests?
+        self._srtt_s: float | None = None  # smoothed item round-trip time
         self.link = MavlinkLink(endpoint, signing_key=signing_key, tap=tap, source_sysid=source_sysid,
                                 connect_timeout_s=timeout_s)
         try:
@@ -187,6 +199,15 @@ class PymavlinkSession:
             self._answered = True
         return m
 
+    def _sample_rtt(self, rtt_s: float) -> None:
+        self._srtt_s = rtt_s if self._srtt_s is None else 0.875 * self._srtt_s + 0.125 * rtt_s
+
+    def _item_timeout(self) -> float:
+        t = self.timing
+        if not t.adaptive or self._srtt_s is None:
+            return t.item_timeout_s
+        return min(t.item_timeout_s, max(t.min_item_timeout_s, 4.0 * self._srtt_s))
+
     def _send_item(self, item: MissionItem, legacy: bool) -> None:
         t = self.info
         if legacy:
@@ -218,20 +239,24 @@ class PymavlinkSession:
         send_count()
         highest = -1  # highest seq the vehicle asked for
         last_seq, last_legacy = -1, False
-        left = timing.retries
+        left = timing.retries  # resends of MISSION_COUNT
+        sent_at, resent = time.monotonic(), False
+        progress_at = time.monotonic()
         while True:
-            timeout = timing.default_timeout_s if highest < 0 else timing.item_timeout_s
+            timeout = timing.default_timeout_s if highest < 0 else self._item_timeout()
             m = self._wait(lambda m: m.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")
                            and getattr(m, "mission_type", 0) == mission_type, timeout)
+            now = time.monotonic()
             if m is None:
-                if left <= 0:
-                    where = ("no MISSION_REQUEST after MISSION_COUNT" if highest < 0 else
-                             f"no answer after item {last_seq + 1}/{n}")
+                if (highest < 0 and left <= 0) or (highest >= 0 and now - progress_at >= timing.item_budget_s):
+                    where = ("no MISSION_REQUEST after MISSION_COUNT "
+                             f"({timing.retries} resends, {timing.default_timeout_s:g} s each)" if highest < 0 else
+                             f"no answer after item {last_seq + 1}/{n} for {now - progress_at:.2g} s")
                     raise LinkLostError(
-                        f"{self.endpoint}: link lost during {kind} upload: {where} "
-                        f"({timing.retries} resends, {timeout:g} s each).{self._silence_hint()}")
+                        f"{self.endpoint}: link lost during {kind} upload: {where}.{self._silence_hint()}")
                 left -= 1
                 self.retries += 1
+                resent = True
                 if last_seq < 0:
                     send_count()
                 else:
@@ -256,14 +281,17 @@ class PymavlinkSession:
             seq = int(m.seq)
             if not 0 <= seq < n:
                 raise LinkError(f"{self.endpoint}: the vehicle asked for {kind} item {seq} of {n} (protocol error)")
+            if seq > highest:
+                if seq == last_seq + 1 and not resent and last_seq >= 0:
+                    self._sample_rtt(now - sent_at)  # Karn: only round trips without a resend
+                highest = seq
+                progress_at = now
+                if on_item is not None:
+                    on_item(seq + 1, n)
             legacy = m.get_type() == "MISSION_REQUEST" and not int_ok
             self._send_item(items[seq], legacy)
             last_seq, last_legacy = seq, legacy
-            left = timing.retries
-            if seq > highest:
-                highest = seq
-                if on_item is not None:
-                    on_item(seq + 1, n)
+            sent_at, resent = time.monotonic(), False
 
     def download_items(self, mission_type: int) -> tuple[MissionItem, ...]:
         """The items the vehicle holds for ``mission_type``."""
@@ -291,16 +319,22 @@ class PymavlinkSession:
         out: list[MissionItem] = []
         for seq in range(n):
             got = None
-            for _ in range(timing.retries + 1):
+            first_at = time.monotonic()
+            tries = 0
+            while got is None and time.monotonic() - first_at < timing.item_budget_s:
+                sent_at = time.monotonic()
                 self.link.mav.mission_request_int_send(t.sysid, t.compid, seq, mission_type)
                 got = self._wait(lambda m, s=seq: m.get_type() in ("MISSION_ITEM_INT", "MISSION_ITEM")
                                  and m.seq == s and getattr(m, "mission_type", 0) == mission_type,
-                                 timing.item_timeout_s)
-                if got is not None:
-                    break
-                self.retries += 1
+                                 self._item_timeout())
+                if got is None:
+                    self.retries += 1
+                    tries += 1
+                elif tries == 0:
+                    self._sample_rtt(time.monotonic() - sent_at)
             if got is None:
-                raise LinkLostError(f"{self.endpoint}: link lost during {kind} download at item {seq}/{n}")
+                raise LinkLostError(f"{self.endpoint}: link lost during {kind} download at item {seq}/{n} "
+                                    f"(no answer for {timing.item_budget_s:.2g} s)")
             if got.get_type() == "MISSION_ITEM":
                 x, y = round(got.x * 1e7), round(got.y * 1e7)
             else:

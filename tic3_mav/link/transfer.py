@@ -127,6 +127,20 @@ def _transfer(session: Session, items: tuple[MissionItem, ...], mission_type: in
         raise type(e)(f"{e} {_cleanup(session, mission_type)}") from None
 
 
+def _download(session: Session, mission_type: int, transfer_retries: int) -> tuple[MissionItem, ...]:
+    """Download one item type, restarting after a lost link ``transfer_retries`` times."""
+    for attempt in range(transfer_retries + 1):
+        try:
+            return session.download_items(mission_type)
+        except LinkLostError as e:
+            if attempt == transfer_retries:
+                raise LinkLostError(f"{e} (verification download; gave up after {attempt + 1} attempts; the "
+                                    "uploaded items were accepted by the vehicle but could not be read back)") \
+                    from None
+            session.retries += 1
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
 def _cleanup(session: Session, mission_type: int) -> str:
     kind = MISSION_TYPE_NAMES[mission_type]
     try:
@@ -188,7 +202,7 @@ def upload(mission: Mission, url: str | Endpoint, *, via: str = "mavsdk", timeou
             note = verify_mod.verify_note(mission.firmware, len(mission.items))
             total = sum(1 for items, _ in stages if items)
             for k, (items, mtype) in enumerate((s for s in stages if s[0]), start=1):
-                got = session.download_items(mtype)
+                got = _download(session, mtype, transfer_retries)
                 diff = verify_mod.first_difference(items, got, firmware=mission.firmware, mission_type=mtype)
                 _progress(progress, name, str(ep), "verify", k, total)
                 if diff is not None:
