@@ -120,7 +120,7 @@ def _plan_polygons(doc: Any, layer: Any) -> list[PolygonLatLon]:
         raise ValueError(f"layer must be 'inclusion' or 'exclusion' for a .plan, got {layer!r}")
     want_inclusion = layer != "exclusion"
     polys = (doc.get("geoFence") or {}).get("polygons") or []
-    fence = [(_latlon_list(p.get("polygon"), f"geoFence.polygons[{k}].polygon"), [])
+    fence: list[PolygonLatLon] = [(_latlon_list(p.get("polygon"), f"geoFence.polygons[{k}].polygon"), [])
              for k, p in enumerate(polys) if isinstance(p, dict) and bool(p.get("inclusion", True)) == want_inclusion]
     if fence:
         return fence

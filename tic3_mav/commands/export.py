@@ -15,7 +15,7 @@ from tic3_mav.export.bundle import prepare_export
 from tic3_mav.export.folder import plan_folder_settings, read_plan_folder, write_exports
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("export", help="re-export a plan folder as QGC .plan, .waypoints or GeoJSON",
                        description="Rebuild the missions of a plan folder written by 'tic3 plan' from its plan.json "
                        "and rewrite the files of one format: plan (<vehicle>.plan for QGroundControl/MAVSDK), "

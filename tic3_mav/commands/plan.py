@@ -14,6 +14,7 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -32,7 +33,7 @@ from tic3_mav.plan.types import PlanStatus
 from tic3_mav.scenario import Scenario, load_scenario
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "plan", help="plan a scenario and write its missions (QGC .plan, .waypoints, GeoJSON, MCAP)",
         description="Plan cooperative coverage for a scenario, evaluate it exactly, turn the trajectories into "
@@ -93,7 +94,7 @@ def covered_from(folder: str, scenario: Scenario) -> BaseGeometry:
     return _move_frame(seen, prev_s.frame, scenario.frame)
 
 
-def _progress_printer(enabled: bool):  # type: ignore[no-untyped-def]
+def _progress_printer(enabled: bool) -> Callable[[int, int, float, float], None] | None:
     if not enabled:
         return None
     t0 = time.monotonic()

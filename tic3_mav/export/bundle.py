@@ -17,6 +17,11 @@ from tic3_mav.problem import Problem, Vehicle
 from tic3_mav.waypoints import Waypoints, default_tolerance_m, to_waypoints
 
 
+def _extra(mission: Mission, key: str, default: float = 0.0) -> float:
+    v = mission.extras.get(key, default)
+    return float(v) if isinstance(v, int | float) else default
+
+
 @dataclass(frozen=True, eq=False)
 class VehicleExport:
     """One vehicle's planned trajectory, its waypoints and its mission."""
@@ -36,8 +41,7 @@ class VehicleExport:
         v, tr = self.vehicle, self.trajectory
         d = math.hypot(tr.x_m[-1] - v.exit.x_m, tr.y_m[-1] - v.exit.y_m)
         dw = math.hypot(self.waypoints.x_m[-1] - v.exit.x_m, self.waypoints.y_m[-1] - v.exit.y_m)
-        t_arrive = float(self.mission.extras.get("arrival_t_s", math.nan)) + float(
-            self.mission.extras.get("wait_at_exit_s", 0.0))
+        t_arrive = _extra(self.mission, "arrival_t_s", math.nan) + _extra(self.mission, "wait_at_exit_s")
         return {"trajectory_distance_m": d, "trajectory_time_s": tr.end_t_s - v.exit.t_s,
                 "waypoints_distance_m": dw, "waypoints_time_s": t_arrive - v.exit.t_s}
 
@@ -87,7 +91,7 @@ class PlanExport:
                 "trajectory_length_m": tr.length_m, "waypoint_path_length_m": wp.length_m,
                 "flight_time_s": tr.duration_s,
                 "waypoint_flight_time_s": wp.length_m / v.speed_m_s
-                + float(ve.mission.extras.get("wait_at_exit_s", 0.0)),
+                + _extra(ve.mission, "wait_at_exit_s"),
                 "wait_at_exit_s": ve.mission.extras.get("wait_at_exit_s", 0.0),
                 "coverage_trajectory": self.evaluation.per_vehicle_fraction.get(v.name),
                 "coverage_waypoints": self.waypoint_evaluation.per_vehicle_fraction.get(v.name),
