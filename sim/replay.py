@@ -211,13 +211,15 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
                faults: LinkFaults | None = None, sim_time_limit_s: float | None = None,
                wall_time_limit_s: float = 600.0, upload_timeout_s: float = 15.0,
                progress: ProgressFn | None = None, mcap_path: str | Path | None = None,
-               log_telemetry: bool = False, planned: dict[str, Any] | None = None) -> ReplayResult:
+               log_telemetry: bool = False, planned: dict[str, Any] | None = None,
+               mission_start_unix_ns: int | None = None) -> ReplayResult:
     """Fly ``missions`` on a mock fleet and measure the flown tracks (see the module docstring).
 
     ``speedup`` None = lock-step as fast as possible. Missions all start at simulated t = 0 (the clock is
     held while they are uploaded and started). ``mcap_path`` writes the replay MCAP through
     :class:`tic3_mav.log.replay.ReplayLogger` (positions, mission-protocol and command traffic both ways;
-    every telemetry message too with ``log_telemetry``).
+    every telemetry message too with ``log_telemetry``; the plan's paths beside them, on the plan's clock
+    ``mission_start_unix_ns`` when given).
     """
     if not missions:
         raise SimulationError("the plan folder has no missions to fly")
@@ -234,7 +236,8 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
     if mcap_path is not None and scenario is not None:
         from tic3_mav.log.replay import ReplayLogger
 
-        logger = ReplayLogger.open(mcap_path, scenario=scenario, missions=list(missions),
+        logger = ReplayLogger.open(mcap_path, scenario=scenario, missions=list(missions), plan=plan,
+                                   mission_start_unix_ns=mission_start_unix_ns,
                                    position_period_s=max(1.0, position_period_s(problem, specs, dt)))
     sim_clock = {"t": 0.0}
     try:

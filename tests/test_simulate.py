@@ -44,7 +44,7 @@ def mini_plan(tmp_path_factory) -> Path:
 
 
 def test_simulate_writes_replay_json_that_matches_the_plan(mini_plan: Path, capsys) -> None:
-    rc = main(["simulate", str(mini_plan), "--json", "--no-mcap"])
+    rc = main(["simulate", str(mini_plan), "--json"])
     out = capsys.readouterr().out
     assert rc == 0, out
     brief = json.loads(out)
@@ -60,6 +60,15 @@ def test_simulate_writes_replay_json_that_matches_the_plan(mini_plan: Path, caps
         assert v["no_fly_intrusion_m"] == 0.0
         assert len(v["track"]["t_s"]) > 10 and v["track"]["t_s"][0] < 2.0
         assert v["upload"]["verified"] is True
+    # replay.mcap read back with the mcap library: flown positions of every vehicle and the upload traffic
+    from mcap.reader import make_reader
+
+    with open(mini_plan / "replay.mcap", "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        topics = {c.topic for c in reader.get_summary().channels.values()}
+        n = sum(1 for _ in reader.iter_messages(topics=["/vehicles/a/position"]))
+    assert n > 100
+    assert {"/vehicles/b/position", "/mavlink/a/MISSION_ITEM_INT", "/mavlink/b/MISSION_ITEM_REACHED"} <= topics
     # the report helper's reader takes the flown tracks back
     from tic3_mav.export.folder import read_plan_folder
     from tic3_mav.report.replay import flown_tracks

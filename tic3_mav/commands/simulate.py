@@ -139,10 +139,16 @@ def _replay(args: argparse.Namespace, plan_dir: Path, scenario, plan, missions) 
 
     bar = _Bar(sys.stderr.isatty() and not args.quiet and not args.json)
     planned = planned_figures(plan_dir)
+    start_ns = None
+    if not args.no_mcap:
+        from tic3_mav.log.summary import mission_start_for_folder
+
+        start_ns = mission_start_for_folder(plan_dir)  # replay.mcap on plan.mcap's clock
     try:
         result = run_replay(scenario, plan, missions, speedup=args.speedup, via=args.via, step_s=args.step,
                             progress=bar, mcap_path=None if args.no_mcap else plan_dir / "replay.mcap",
-                            log_telemetry=args.log_telemetry, wall_time_limit_s=args.wall_limit, planned=planned)
+                            log_telemetry=args.log_telemetry, wall_time_limit_s=args.wall_limit, planned=planned,
+                            mission_start_unix_ns=start_ns)
     finally:
         bar.end()
     doc = replay_document(result, plan_dir=str(plan_dir))
