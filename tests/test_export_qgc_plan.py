@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from tests.mavsdk_ground import from_mavsdk, mavsdk_ground_station, same_content
-from tests.mission_fixtures import synthetic_plan
+from tests.mission_fixtures import mixed_scenario, synthetic_plan
 from tic3_mav.errors import ExportError
 from tic3_mav.export.bundle import prepare_export
 from tic3_mav.export.qgc_plan import plan_text, read_plan, read_plan_text, write_plan
@@ -22,9 +22,11 @@ from tic3_mav.mission import (
 )
 
 
-@pytest.fixture(scope="module")
-def exports(paper_scenario):
-    p = paper_scenario.problem
+@pytest.fixture(scope="module", params=["paper", "mixed"])
+def exports(request, paper_scenario, tmp_path_factory):
+    """Missions for both firmwares: the paper fleet (fixed wings, a boat) or the mixed one (with a multirotor)."""
+    s = paper_scenario if request.param == "paper" else mixed_scenario(tmp_path_factory.mktemp("mixed"))
+    p = s.problem
     plan = synthetic_plan(p)
     return {fw: prepare_export(p, plan, firmware=fw) for fw in ("ardupilot", "px4")}
 
@@ -77,7 +79,7 @@ def test_mavsdk_imports_ardupilot_plan_item_by_item(exports, ardupilot_gcs, tmp_
 def test_mavsdk_imports_px4_plan_item_by_item(exports, px4_gcs, tmp_path: Path):
     for ve in exports["px4"].vehicles:
         m = ve.mission
-        assert m.items[0].command != 16 or m.kind != "multirotor"
+        assert m.items[0].command != 16 or m.kind == "fixed_wing"  # no home item; a wing starts at a waypoint
         f = write_plan(tmp_path / f"{m.vehicle}.plan", m)
         data = px4_gcs.mission_raw.import_qgroundcontrol_mission(str(f))
         got = [from_mavsdk(i) for i in data.mission_items]
@@ -88,8 +90,8 @@ def test_mavsdk_imports_px4_plan_item_by_item(exports, px4_gcs, tmp_path: Path):
         _assert_fence(m, data.geofence_items)
 
 
-def test_plan_structure_is_what_qgc_writes(exports):
-    m = exports["ardupilot"].vehicle("uav1").mission
+def test_plan_structure_is_what_qgc_writes(paper_scenario):
+    m = prepare_export(paper_scenario.problem, synthetic_plan(paper_scenario.problem)).vehicle("uav1").mission
     doc = json.loads(plan_text(m))
     assert doc["fileType"] == "Plan" and doc["version"] == 1 and doc["groundStation"] == "QGroundControl"
     ms = doc["mission"]
