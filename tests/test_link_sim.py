@@ -128,7 +128,7 @@ def test_sim_signed_upload_with_the_right_key():
         assert r.verified and r.signed
 
 
-def test_sim_link_drop_mid_upload_pymavlink():
+def test_sim_tcp_link_drop_mid_upload_reconnects_and_retries():
     m = make_mission(fence=False, rally=False)
     with fleet_of([spec(m)]) as f:
         ap = f.autopilot(m.vehicle)
@@ -137,13 +137,29 @@ def test_sim_link_drop_mid_upload_pymavlink():
         def tap(direction, msg, _t):
             if direction == "tx" and msg.get_type() == "MISSION_ITEM_INT" and msg.seq == 15 and not dropped:
                 dropped.append(True)
-                f.call(ap.drop_link)  # TCP clients closed by the vehicle, mid-transfer
+                f.call(ap.drop_link)  # the vehicle closes our TCP connection mid-transfer
+
+        r = link.upload(m, f.urls()[m.vehicle], via="pymavlink", timeout_s=4.0, timing=FAST, tap=tap)
+        assert dropped and r.verified and r.retries >= 1
+
+
+def test_sim_tcp_link_dropping_every_time_fails_clearly():
+    m = make_mission(fence=False, rally=False)
+    with fleet_of([spec(m)]) as f:
+        ap = f.autopilot(m.vehicle)
+
+        def tap(direction, msg, _t):
+            if direction == "tx" and msg.get_type() == "MISSION_ITEM_INT" and msg.seq == 15:
+                f.call(ap.drop_link)
 
         with pytest.raises(link.LinkLostError) as e:
-            link.upload(m, f.urls()[m.vehicle], via="pymavlink", timeout_s=4.0, timing=FAST, tap=tap)
+            link.upload(m, f.urls()[m.vehicle], via="pymavlink", timeout_s=4.0, timing=FAST, tap=tap,
+                        transfer_retries=1)
         msg = str(e.value)
-        assert "closed the TCP connection" in msg or "reset" in msg
-        assert "may hold a partial mission" in msg or "cleared" in msg
+        assert ("closed the TCP connection" in msg or "reset by the other side" in msg) and \
+            "Gave up after 2 attempts" in msg
+        assert "The partial mission was cleared from the vehicle" in msg  # reconnected to clear it
+        assert f.call(lambda: f.autopilot(m.vehicle).mission_items) == ()
 
 
 def test_sim_start_after_upload():

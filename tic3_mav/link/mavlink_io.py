@@ -58,6 +58,7 @@ class MavlinkLink:
         self._listen: socket.socket | None = None
         self._fd: int | None = None
         self._closed = False
+        self.broken = False  # the other side closed or reset the connection (TCP)
         self._last_hb_s = -1e9
         self.rx_count = 0
         self.bad_count = 0
@@ -145,7 +146,8 @@ class MavlinkLink:
             else:
                 self._sock.sendall(bytes(buf))
         except (BrokenPipeError, ConnectionResetError) as e:
-            raise LinkLostError(f"{self.endpoint}: the connection was closed by the other side ({e})") from None
+            self.broken = True
+            raise LinkLostError(f"{self.endpoint}: the connection was closed by the other side ({e}).") from None
         except BlockingIOError:
             pass  # a full socket buffer drops a packet, as a radio would; the protocol retries
 
@@ -173,9 +175,11 @@ class MavlinkLink:
         except ConnectionRefusedError:
             return b""  # udpout: nobody listening (yet); ICMP error surfaced on recv
         except ConnectionResetError:
-            raise LinkLostError(f"{self.endpoint}: the connection was reset by the other side") from None
+            self.broken = True
+            raise LinkLostError(f"{self.endpoint}: the connection was reset by the other side.") from None
         if not data and self.endpoint.scheme in ("tcpout", "tcpin"):
-            raise LinkLostError(f"{self.endpoint}: the vehicle closed the TCP connection")
+            self.broken = True
+            raise LinkLostError(f"{self.endpoint}: the vehicle closed the TCP connection.")
         return data
 
     # ---- messages -------------------------------------------------------------------------------------

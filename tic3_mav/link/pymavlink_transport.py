@@ -95,8 +95,9 @@ class PymavlinkSession:
         self.signed = signing_key is not None
         self._answered = False  # did the vehicle ever answer one of our requests?
         self._srtt_s: float | None = None  # smoothed item round-trip time
-        self.link = MavlinkLink(endpoint, signing_key=signing_key, tap=tap, source_sysid=source_sysid,
-                                connect_timeout_s=timeout_s)
+        self._link_args = {"signing_key": signing_key, "tap": tap, "source_sysid": source_sysid,
+                           "connect_timeout_s": timeout_s}
+        self.link = MavlinkLink(endpoint, **self._link_args)  # type: ignore[arg-type]
         try:
             self.info = self._wait_autopilot(expected_sysid, timeout_s)
             self.info = self._ask_capabilities()
@@ -175,6 +176,17 @@ class PymavlinkSession:
                                        int(m.capabilities))
                 return info
         return info
+
+    def recover(self) -> None:
+        """After the other side closed the connection (TCP): reconnect and wait for the same autopilot."""
+        if not self.link.broken:
+            return
+        self.link.close()
+        self.link = MavlinkLink(self.endpoint, **self._link_args)  # type: ignore[arg-type]
+        info = self.info
+        self.info = self._wait_autopilot(info.sysid, 2 * self.timing.default_timeout_s + 1.0)
+        self.info = VehicleInfo(self.info.sysid, self.info.compid, self.info.mav_type, self.info.autopilot,
+                                info.capabilities)
 
     def supports(self, capability_bit: int) -> bool | None:
         """True/False from AUTOPILOT_VERSION.capabilities; None when the vehicle never said."""

@@ -115,6 +115,7 @@ def _transfer(session: Session, items: tuple[MissionItem, ...], mission_type: in
                 if attempt == transfer_retries:
                     raise LinkLostError(f"{first} Gave up after {transfer_retries + 1} attempts.") from None
                 session.retries += 1
+                _recover(session, first)
     except ItemRejectedError as e:
         if mission_type == MAV_MISSION_TYPE_FENCE and e.result.endswith("UNSUPPORTED"):
             raise FenceNotSupportedError(
@@ -125,6 +126,17 @@ def _transfer(session: Session, items: tuple[MissionItem, ...], mission_type: in
                                 command=e.command) from None
     except LinkError as e:
         raise type(e)(f"{e} {_cleanup(session, mission_type)}") from None
+
+
+def _recover(session: Session, cause: LinkLostError) -> None:
+    """Reconnect a connection the vehicle closed (TCP), so the next attempt has a link to run on."""
+    recover = getattr(session, "recover", None)
+    if recover is None:
+        return
+    try:
+        recover()
+    except LinkError as e:
+        raise LinkLostError(f"{cause} Reconnecting failed: {e}") from None
 
 
 def _download(session: Session, mission_type: int, transfer_retries: int) -> tuple[MissionItem, ...]:
@@ -138,12 +150,16 @@ def _download(session: Session, mission_type: int, transfer_retries: int) -> tup
                                     "uploaded items were accepted by the vehicle but could not be read back)") \
                     from None
             session.retries += 1
+            _recover(session, e)
     raise AssertionError("unreachable")  # pragma: no cover
 
 
 def _cleanup(session: Session, mission_type: int) -> str:
     kind = MISSION_TYPE_NAMES[mission_type]
     try:
+        recover = getattr(session, "recover", None)
+        if recover is not None:
+            recover()
         session.clear(mission_type, retries=1)
     except LinkError as e:
         return (f"The vehicle may hold a partial {kind}: clearing it failed ({e}). Clear it (e.g. in "
