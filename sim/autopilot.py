@@ -125,8 +125,10 @@ class AutopilotOptions:
     ``endpoints``: ``tcp:HOST:PORT`` / ``udpout:HOST:PORT`` / ``udpin:HOST:PORT`` strings (port 0 = free).
     ``signing_key``: require MAVLink 2 signing with this 32-byte key (unsigned packets are ignored, ours are
     signed). ``silent``: send nothing and ignore everything (a dead radio). ``no_ack_commands``: command
-    ids received but never acknowledged. ``require_arming``: AUTO / MISSION_START fly only once armed
-    (otherwise starting a mission arms the vehicle, as a GCS "start mission" button does).
+    ids received but never acknowledged. ``drop_link_after_items``: close every TCP client once this many
+    mission items (any type) have been received, once (a link lost mid-upload). ``require_arming``: AUTO /
+    MISSION_START fly only once armed (otherwise starting a mission arms the vehicle, as a GCS "start
+    mission" button does).
     """
 
     endpoints: tuple[str, ...] = ("tcp:127.0.0.1:0",)
@@ -135,6 +137,7 @@ class AutopilotOptions:
     signing_key: bytes | None = None
     silent: bool = False
     no_ack_commands: frozenset[int] = frozenset()
+    drop_link_after_items: int | None = None
     require_arming: bool = False
     reboot_s: float = 1.0
     rates_hz: dict[int, float] = field(default_factory=lambda: dict(DEFAULT_RATES_HZ))
@@ -176,6 +179,7 @@ class MockAutopilot:
         self._last_heartbeat_wall = -1e9
         self._rebooting_until_wall: float | None = None
         self._delayed: list[tuple[float, str, Channel, Any, bytes]] = []
+        self._items_received = 0
         self.counters = {"rx": 0, "tx": 0, "rx_dropped": 0, "tx_dropped": 0, "rx_delayed": 0, "tx_delayed": 0}
 
     # ------------------------------------------------------------------------------------- properties
@@ -287,6 +291,11 @@ class MockAutopilot:
             return
         kind = msg.get_type()
         reply = self.reply_to(ch)
+        if kind in ("MISSION_ITEM_INT", "MISSION_ITEM") and self.options.drop_link_after_items is not None:
+            self._items_received += 1
+            if self._items_received == self.options.drop_link_after_items:
+                self.drop_link()
+                return
         if self.missions.handle(msg, reply, _now()):
             return
         if kind == "COMMAND_LONG":
@@ -467,6 +476,10 @@ class MockAutopilot:
         self.boot_sim_t_s = self.sim_t_s
         self._delayed.clear()
         self._rebooting_until_wall = _now() + self.options.reboot_s
+
+    def set_silent(self, silent: bool = True) -> None:
+        """Go silent (send nothing, ignore everything) or come back, at runtime."""
+        self.silent = silent
 
     def on_client(self) -> None:
         """A ground station connected: greet it with a heartbeat at the next wall-clock poll."""

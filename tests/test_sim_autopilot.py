@@ -137,3 +137,22 @@ def test_set_message_interval_changes_the_stream_rate() -> None:
             assert g.command(511, 9999, 1000).result == mavutil.mavlink.MAV_RESULT_DENIED
         finally:
             g.close()
+
+
+def test_drop_link_after_k_items_and_delayed_packets() -> None:
+    from sim.autopilot import LinkFaults
+
+    m = sample_mission()
+    opts = AutopilotOptions(drop_link_after_items=3, faults=LinkFaults(delay_out_s=0.3, delay_fraction=1.0))
+    with running_fleet([spec_for(m)], options=opts, paused=True) as fleet:
+        g = Gcs(fleet.urls()["uav1"])
+        try:
+            t0 = time.monotonic()
+            ack = g.command(512, 148)
+            assert ack is not None and time.monotonic() - t0 >= 0.3  # every outgoing packet delayed 0.3 s
+            with pytest.raises(AssertionError, match="timed out"):
+                g.upload(m.items, timeout_s=0.5, retries=2)
+            ap = fleet.autopilot(1)
+            assert fleet.call(lambda: ap.missions.plans[0]) == ()  # nothing half-stored
+        finally:
+            g.close()

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import math
 import threading
+import time
 
 import pytest
 
@@ -57,9 +59,10 @@ def port_of(fleet, name: str) -> int:
     return fleet.autopilot(name).endpoints[0].port
 
 
-@pytest.mark.parametrize("firmware", ["ardupilot", "px4"])
-def test_mavsdk_uploads_downloads_identical_starts_and_sees_the_end(gcs, firmware: str) -> None:
-    mission = sample_mission(firmware=firmware)
+@pytest.mark.parametrize(("firmware", "kind"), [("ardupilot", "fixed_wing"), ("px4", "fixed_wing"),
+                                                ("ardupilot", "multirotor"), ("ardupilot", "surface")])
+def test_mavsdk_uploads_downloads_identical_starts_and_sees_the_end(gcs, firmware: str, kind: str) -> None:
+    mission = sample_mission(firmware=firmware, kind=kind, speed_m_s=20.0 if kind == "fixed_wing" else 8.0)
     with running_fleet([spec_for(mission)]) as fleet:
         system = gcs(port_of(fleet, "uav1"))
         raw = MissionRaw(system)
@@ -83,6 +86,21 @@ def test_mavsdk_uploads_downloads_identical_starts_and_sees_the_end(gcs, firmwar
         assert done.wait(30.0), f"MAVSDK never saw the mission finish; progress {progress[-5:]}"
         assert progress[-1] == (len(mission.items), len(mission.items))
         assert fleet.call(lambda: fleet.autopilot("uav1").model.mission_complete)
+        # MAVSDK's telemetry reads the mock's GLOBAL_POSITION_INT (clock held so the vehicle stays put)
+        from mavsdk.plugins.telemetry import Telemetry
+
+        tel = Telemetry(system)
+        time.sleep(0.3)
+        fleet.pause()
+        time.sleep(0.3)
+        end = time.monotonic() + 5.0
+        pos = tel.position()
+        while not math.isfinite(pos.latitude_deg) and time.monotonic() < end:
+            time.sleep(0.1)
+            pos = tel.position()
+        ap = fleet.autopilot("uav1")
+        lat, lon = fleet.call(ap.model.position_wgs84)
+        assert abs(pos.latitude_deg - lat) < 1e-3 and abs(pos.longitude_deg - lon) < 1e-3
 
 
 def _retry(call, attempts: int = 6):
