@@ -282,8 +282,12 @@ def coverage_time_png(inp: ReportInput, summary: Summary, *, width_in: float = 9
         if v.name in tl.per_vehicle:
             ax.axvline(v.exit.t_s / div, color=colours[v.name], lw=0.8, ls=":", alpha=0.8)
     final = 100 * float(tl.fleet[-1])
-    ax.annotate(f"{final:.1f} %", (float(tl.t_s[-1]) / div, final), xytext=(-40, 6), textcoords="offset points",
-                fontsize=9, fontweight="bold")
+    label = f"{final:.1f} %"
+    if replay:
+        assert summary.flown_timeline is not None
+        label = f"planned {final:.1f} %, flown {100 * float(summary.flown_timeline.fleet[-1]):.1f} %"
+    ax.annotate(label, (float(tl.t_s[-1]) / div, final), xytext=(-6, 7), textcoords="offset points",
+                fontsize=9, fontweight="bold", ha="right")
     ax.set_xlim(0, t_end / div * 1.01)
     ax.set_ylim(0, 105)
     ax.set_xlabel(f"mission time ({unit}); dotted verticals: each vehicle's exit time")
