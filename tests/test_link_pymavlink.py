@@ -8,6 +8,8 @@ import threading
 import time
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from tests.link_double import Behaviour, DoubleAutopilot, free_port, make_mission
@@ -315,3 +317,31 @@ def test_empty_mission_is_refused_before_connecting():
     from dataclasses import replace
     with pytest.raises(LinkError, match="uav1: the mission has no items"):
         link.upload(replace(make_mission(), items=()), "udpin://127.0.0.1:1", via="pymavlink")
+
+
+_f32 = st.floats(-1e5, 1e5, width=32, allow_nan=False)
+_item_fields = st.tuples(st.sampled_from([0, 2, 3, 10]), st.sampled_from([16, 17, 19, 21, 22, 178, 206]),
+                         st.booleans(), _f32, _f32, _f32, st.one_of(_f32, st.just(float("nan"))),
+                         st.integers(-900_000_000, 900_000_000), st.integers(-1_800_000_000, 1_800_000_000),
+                         st.floats(-500, 5000, width=32))
+
+
+@pytest.fixture(scope="module")
+def shared_session():
+    d = DoubleAutopilot(Behaviour())
+    s = link.open_session(d.url_for_gcs, via="pymavlink", sysid=1, timeout_s=3.0, timing=FAST)
+    yield s
+    s.close()
+    d.close()
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(fields=st.lists(_item_fields, min_size=1, max_size=30), mission_type=st.sampled_from([0, 1, 2]))
+def test_round_trip_over_the_wire_is_exact(shared_session, fields, mission_type):
+    items = tuple(MissionItem(i, fr, cmd, int(i == 0), int(ac), p1, p2, p3, p4, x, y, z, mission_type)
+                  for i, (fr, cmd, ac, p1, p2, p3, p4, x, y, z) in enumerate(fields))
+    shared_session.upload_items(items, mission_type)
+    got = shared_session.download_items(mission_type)
+    assert len(got) == len(items)
+    for a, b in zip(items, got, strict=True):
+        assert a.first_difference(b) is None

@@ -162,10 +162,11 @@ def test_sim_tcp_link_dropping_every_time_fails_clearly():
         assert f.call(lambda: f.autopilot(m.vehicle).mission_items) == ()
 
 
-def test_sim_start_after_upload():
+@pytest.mark.parametrize("via", ["mavsdk", "pymavlink"])
+def test_sim_start_after_upload(via):
     m = make_mission()
     with fleet_of([spec(m)]) as f:
-        r = link.upload(m, f.urls()[m.vehicle], via="pymavlink", timeout_s=4.0, start=True)
+        r = link.upload(m, f.urls()[m.vehicle], via=via, timeout_s=4.0, start=True)
         assert r.started
         assert f.wait_until(lambda fl: fl.autopilot(m.vehicle).mission_started, timeout_s=3.0)
 
