@@ -157,9 +157,9 @@ class PlannerSettings:
     horizon_steps: int = 3
     step_s: float | None = None
     transition_s: float | None = None
-    curvature_levels: int = 2
+    curvature_levels: int = 1
     cell_radius_m: float | None = None
-    resolution: float = 0.5
+    resolution: float = 0.35
     t_safe_s: float = 600.0
     epsilon_s: float = 1.0
     execute_steps: int = 1
@@ -184,8 +184,9 @@ class PlannerSettings:
     foreign_cell_weight: float = 0.3
     # cost-to-go target: the uncovered cell minimising transit - sweep_order·distance(cell, exit)
     sweep_order: float = 0.0
-    # how cells are allotted to vehicles: "power" (capacity-balanced power diagram) or "lp" (transport LP)
-    allocation: str = "power"
+    # how cells are allotted to vehicles: "corridor" (only low-slack vehicles get their swath reserved, the
+    # others roam), "power" (capacity-balanced power diagram) or "lp" (transport LP)
+    allocation: str = "corridor"
     # x value of the unseen cells a straight flight from the end of a sequence would see next
     heading_value: float = 0.5
     # cost-to-go as a potential field of uncovered own cells with decay length potential_length·r (0: nearest cell)
@@ -199,6 +200,11 @@ class PlannerSettings:
     # cells whose lattice neighbours are seen, outside Ω or in another region are worth (1 + edge_bonus x
     # that fraction): the sweep hugs edges (contour-parallel) instead of leaving slivers
     edge_bonus: float = 0.0
+    # cost-to-go targets: cells around which a footprint pass sees at least this fraction of open cells
+    # (thin leftovers along another vehicle's swath do not pull a vehicle into loops); 0 = any cell
+    thin_target: float = 0.7
+    # value (x weight) of cells another vehicle plans to see over the rest of its chosen sequence
+    intent_weight: float = 0.3
 
 
 @dataclass(frozen=True)
