@@ -376,9 +376,12 @@ def _planner_spec() -> dict[str, tuple[str, Any]]:
         "terminal_weight": ("float", (0.0, 1000.0)),
         "regions": ("bool", None),
         "foreign_cell_weight": ("float", (0.0, 1.0)),
-        "allocation": ("str", ("power", "lp")),
+        "allocation": ("str", ("corridor", "power", "lp")),
         "heading_value": ("float", (0.0, 10.0)),
         "variants": ("int", 0),
+        "thin_target": ("float", (0.0, 1.0)),
+        "intent_weight": ("float", (0.0, 1.0)),
+        "beam_width": ("int", 0),
     }
 
 
