@@ -113,6 +113,7 @@ class _VState:
     segments: list[Segment] = field(default_factory=list)
     final: Trajectory | None = None
     done: bool = False
+    intent: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     # committed samples (t, x, y) for separation checks of later decisions
     ct: list[NDArray[np.float64]] = field(default_factory=list)
     cx: list[NDArray[np.float64]] = field(default_factory=list)
@@ -158,6 +159,7 @@ class _Ctx:
         self.corridor: frozenset[str] = frozenset()
         self.neighbours = grid.neighbours()
         self.seen: NDArray[np.bool_] | None = None
+        self.states_done: dict[str, bool] = {}
         self._reach: dict[float, NDArray[np.bool_]] = {}
         self._blockers: dict[float, tuple[BaseGeometry | None, BaseGeometry | None]] = {}
 
@@ -177,7 +179,7 @@ class _Ctx:
         of vehicles already flying their final approach; ``foreign_cell_weight`` x weight elsewhere."""
         w = self.grid.weight_m2
         if self.region is None:
-            return w
+            return self._intent(st, states, w.copy())
         me = _index_of(self, st)
         done = np.array([o.done for o in states] + [True])  # index -1 (unassigned) counts as done
         full = (self.region == me) | done[self.region]
@@ -188,11 +190,21 @@ class _Ctx:
             nb = self.neighbours
             closed = np.where(nb >= 0, self.seen[np.maximum(nb, 0)] | (self.region[np.maximum(nb, 0)] != me), True)
             out = out * (1.0 + beta * closed.mean(axis=1))
+        out = self._intent(st, states, out)
         # a corridor vehicle's cells will be seen on its way: worth nothing to the others meanwhile
         for name in self.corridor:
             k = [v.name for v in self.problem.vehicles].index(name)
             if k != me and not done[k]:
                 out[self.region == k] = 0.0
+        return out
+
+    def _intent(self, st: _VState, states: list[_VState], out: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Scale by ``intent_weight`` the cells other vehicles plan to see over the rest of their sequences."""
+        iw = self.problem.planner.intent_weight
+        if iw < 1.0:
+            for o in states:
+                if o is not st and not o.done and o.intent.size:
+                    out[o.intent] *= iw
         return out
 
     def reachable_for(self, st: _VState) -> NDArray[np.bool_]:
@@ -378,11 +390,18 @@ def _cost_to_go(ctx: _Ctx, st: _VState, seen: NDArray[np.bool_], x: NDArray[np.f
         me = _index_of(ctx, st)
         for name in ctx.corridor:
             k = [u.name for u in ctx.problem.vehicles].index(name)
-            if k != me and name in ctx.bends:
+            if k != me and not ctx.states_done.get(name, False):
                 todo = todo & (ctx.region != k)
         mine = todo & (ctx.region == me)
         if np.any(mine):
             todo = mine
+    thin = ctx.problem.planner.thin_target
+    if thin > 0 and np.any(todo):
+        # a pass over the target should see a fair share of a footprint's worth of open cells
+        frac = _open_mass_fraction(grid, todo, su.seen_radius_m)
+        thick = todo & (frac >= thin)
+        if np.any(thick):
+            todo = thick
     if not np.any(todo):
         return np.zeros(len(x))
     idx = np.nonzero(todo)[0]
@@ -400,6 +419,20 @@ def _cost_to_go(ctx: _Ctx, st: _VState, seen: NDArray[np.bool_], x: NDArray[np.f
     if not np.all(np.isfinite(best)):
         return np.where(np.isfinite(best), per_m * best, 0.0) if np.any(np.isfinite(best)) else np.zeros(len(x))
     return per_m * best
+
+
+def _open_mass_fraction(grid: HexGrid, open_: NDArray[np.bool_], radius_m: float) -> NDArray[np.float64]:
+    """For each cell: weight of open cells with centres within ``radius_m`` over that of a full disk of cells."""
+    idx = np.nonzero(open_)[0]
+    out = np.zeros(grid.n)
+    if idx.size == 0 or radius_m <= 0:
+        return out
+    pi, ci = grid.cells_within(grid.xy_m[idx, 0], grid.xy_m[idx, 1], radius_m)
+    keep = open_[ci]
+    mass = np.bincount(pi[keep], weights=grid.weight_m2[ci[keep]], minlength=idx.size)
+    full = math.pi * radius_m**2 / (1.5 * math.sqrt(3.0) * grid.radius_m**2) * math.pi * grid.radius_m**2
+    out[idx] = mass / full
+    return out
 
 
 def _index_of(ctx: _Ctx, st: _VState) -> int:
@@ -516,6 +549,8 @@ def _commit(st: _VState, tree: _Tree, leaf: int, steps: int, seen: NDArray[np.bo
     st.cy.append(ys)
     _, ci = grid.seen_by_disk(xs, ys, su.seen_radius_m)
     seen[ci] = True
+    cells = tree.leaf_cells[leaf]
+    st.intent = cells[~seen[cells]]
 
 
 def _end_pose(st: _VState, tree: _Tree, leaf: int, k: int) -> tuple[float, float, float]:
@@ -818,13 +853,15 @@ def _transport(problem: Problem, grid: HexGrid, seen: NDArray[np.bool_], vehicle
 
 #: Settings the variant search draws from (each a PlannerSettings field and its candidate values).
 VARIANT_SPACE: dict[str, tuple] = {
-    "curvature_levels": (1, 2),
-    "horizon_steps": (3, 4, 5),
-    "allocation": ("power", "lp"),
+    "resolution": (0.3, 0.35, 0.4),
+    "curvature_levels": (1, 1, 2),
+    "horizon_steps": (3, 4),
+    "allocation": ("corridor", "corridor", "lp", "power"),
     "heading_value": (0.0, 0.5),
-    "foreign_cell_weight": (0.0, 0.3, 1.0),
+    "thin_target": (0.5, 0.7),
+    "intent_weight": (0.0, 0.3, 1.0),
     "planning_radius_factor": (0.8, 1.0, 1.2),
-    "cell_inset": (0.0, 0.5),
+    "cell_inset": (0.0, 0.0, 0.5),
     "turn_per_step_rad": (math.pi / 2, math.pi / 3),
 }
 
@@ -939,6 +976,7 @@ def _plan_once(problem: Problem, *, time_limit_s: float, covered: BaseGeometry |
         if not active:
             break
         t_now = min(st.t for st in active)
+        ctx.states_done = {st.name: st.done for st in states}
         deciders = [st for st in active if st.t <= t_now + 1e-6]
         elapsed = time.perf_counter() - t_start
         late = elapsed > budget
