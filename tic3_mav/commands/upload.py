@@ -151,6 +151,7 @@ class ProgressBoard:
         self.lines = {j.mission.vehicle: f"connecting to {j.endpoint}" for j in jobs}
         self._lock = threading.Lock()
         self._drawn = False
+        self._last_draw_s = 0.0
 
     def _draw(self) -> None:
         if self._drawn:
@@ -165,7 +166,9 @@ class ProgressBoard:
             return
         with self._lock:
             self.lines[vehicle] = text
-            if self.tty:
+            now = time.monotonic()
+            if self.tty and (milestone or now - self._last_draw_s >= 0.1):  # at most 10 redraws a second
+                self._last_draw_s = now
                 self._draw()
             elif milestone:
                 print(f"{vehicle:<{self.width}}  {text}", file=sys.stderr, flush=True)
@@ -178,6 +181,12 @@ class ProgressBoard:
         else:
             text = f"{p.stage} {p.done}/{p.total} items sent"
         self.set(p.vehicle, text, milestone=p.done == p.total and p.stage not in ("verify", "start"))
+
+    def finish(self) -> None:
+        """Draw the final state (the last update may have been throttled)."""
+        if self.tty:
+            with self._lock:
+                self._draw()
 
 
 # ---- running --------------------------------------------------------------------------------------------
@@ -263,6 +272,7 @@ def run(args: argparse.Namespace) -> int:
                     board.set(name, "START FAILED", milestone=True)
             with ThreadPoolExecutor(max_workers=len(jobs), thread_name_prefix="tic3-start") as pool:
                 list(pool.map(go, jobs))
+    board.finish()
     wall_s = time.monotonic() - t0
     ok = not errors and not start_errors
     if args.json:
