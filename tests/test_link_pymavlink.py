@@ -345,3 +345,12 @@ def test_round_trip_over_the_wire_is_exact(shared_session, fields, mission_type)
     assert len(got) == len(items)
     for a, b in zip(items, got, strict=True):
         assert a.first_difference(b) is None
+
+
+@pytest.mark.parametrize("via", ["pymavlink", "mavsdk"])
+def test_udpin_vehicle_sends_to_us(double, via):
+    """SITL style: the vehicle sends to the ground station's UDP port; we listen (udpin)."""
+    gcs_port = free_port()
+    d = double(gcs_port=gcs_port)
+    r = link.upload(make_mission(), f"udpin://127.0.0.1:{gcs_port}", via=via, timeout_s=3.0, timing=FAST)
+    assert r.verified and len(d.state.stored[0]) == 40
