@@ -150,3 +150,17 @@ def test_mavsdk_rejects_what_we_reject_too(ardupilot_gcs):
 def test_reader_names_the_problem(text, msg):
     with pytest.raises(ExportError, match=msg):
         read_plan_text(text, vehicle="v", source="f.plan")
+
+
+def test_rally_points_come_back_from_mavsdk(exports, ardupilot_gcs, tmp_path: Path):
+    from tic3_mav.mission import RallyPoint
+
+    m = exports["ardupilot"].vehicles[0].mission
+    m = replace(m, rally=(RallyPoint(m.home_lat_deg + 0.01, m.home_lon_deg, 80.0),
+                          RallyPoint(m.home_lat_deg, m.home_lon_deg + 0.01, 90.0)))
+    data = ardupilot_gcs.mission_raw.import_qgroundcontrol_mission(str(write_plan(tmp_path / "r.plan", m)))
+    got = [from_mavsdk(i) for i in data.rally_items]
+    want = m.rally_items()
+    assert len(got) == 2
+    for a, b in zip(got, want, strict=True):
+        assert (a.x, a.y, a.command) == (b.x, b.y, b.command) and math.isclose(a.z, b.z)
