@@ -118,9 +118,6 @@ def test_sim_signing_refused_by_mavsdk_transport():
         link.upload(m, f.urls()[m.vehicle], via="mavsdk", timeout_s=4.0, signing_key=KEY)
 
 
-@pytest.mark.xfail(reason="sim signs with signing timestamp 1; the MAVLink signing spec (and pymavlink) reject a "
-                   "new stream more than 1 min behind the receiver's clock, so its replies are dropped. "
-                   "Signed uploads are proved against tests/link_double.py meanwhile.", strict=False)
 def test_sim_signed_upload_with_the_right_key():
     m = make_mission()
     with fleet_of([spec(m)], AutopilotOptions(signing_key=KEY)) as f:
