@@ -180,3 +180,11 @@ def test_sim_twenty_percent_packet_loss_both_ways_still_uploads_and_verifies(via
         held = f.call(lambda: f.autopilot(m.vehicle).mission_items)
         assert all(a.first_difference(b, ignore_current=True) is None for a, b in zip(m.items[1:], held[1:],
                                                                                        strict=True))
+
+
+@pytest.mark.parametrize("via", ["mavsdk", "pymavlink"])
+def test_sim_drop_link_after_items_is_survived_by_a_retry(via):
+    m = make_mission(fence=False, rally=False)
+    with fleet_of([spec(m)], AutopilotOptions(drop_link_after_items=15)) as f:
+        r = link.upload(m, f.urls()[m.vehicle], via=via, timeout_s=4.0)
+        assert r.verified and r.retries >= 1
