@@ -205,6 +205,8 @@ class PlannerSettings:
     thin_target: float = 0.7
     # value (x weight) of cells another vehicle plans to see over the rest of its chosen sequence
     intent_weight: float = 0.3
+    # cost-to-go targets within claim_radius_factor x r_footprint of another vehicle's target are its own
+    claim_radius_factor: float = 0.0
 
 
 @dataclass(frozen=True)
