@@ -114,6 +114,7 @@ class _VState:
     final: Trajectory | None = None
     done: bool = False
     intent: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    target: tuple[float, float] | None = None
     # committed samples (t, x, y) for separation checks of later decisions
     ct: list[NDArray[np.float64]] = field(default_factory=list)
     cx: list[NDArray[np.float64]] = field(default_factory=list)
@@ -141,6 +142,7 @@ class _Tree:
     leaf_y: NDArray[np.float64]
     step_samples: int
     depth: int
+    leaf_target: NDArray[np.float64] | None = None  # (L, 2) the cost-to-go target of each leaf
 
 
 class _Ctx:
@@ -160,6 +162,8 @@ class _Ctx:
         self.neighbours = grid.neighbours()
         self.seen: NDArray[np.bool_] | None = None
         self.states_done: dict[str, bool] = {}
+        self.states: list[_VState] = []
+        self.last_targets: NDArray[np.float64] | None = None
         self._reach: dict[float, NDArray[np.bool_]] = {}
         self._blockers: dict[float, tuple[BaseGeometry | None, BaseGeometry | None]] = {}
 
@@ -188,7 +192,9 @@ class _Ctx:
         if beta > 0 and self.seen is not None:
             # cells next to seen ground, another region or outside Ω are worth more: sweeps hug edges
             nb = self.neighbours
-            closed = np.where(nb >= 0, self.seen[np.maximum(nb, 0)] | (self.region[np.maximum(nb, 0)] != me), True)
+            nbc = np.maximum(nb, 0)
+            other = (self.region[nbc] >= 0) & (self.region[nbc] != me)
+            closed = np.where(nb >= 0, self.seen[nbc] | other, True)
             out = out * (1.0 + beta * closed.mean(axis=1))
         out = self._intent(st, states, out)
         # a corridor vehicle's cells will be seen on its way: worth nothing to the others meanwhile
@@ -309,8 +315,9 @@ def _expand(ctx: _Ctx, st: _VState, seen: NDArray[np.bool_], others: list[_VStat
     if best is None:
         return None
     hist_lev, leaf_cells, slack, hist_t, hist_x, hist_y, px, py, pth, d = best
+    ctx.last_targets = None
     cost = _leaf_cost(ctx, st, seen, values, leaf_cells, slack, px, py, pth, t0 + d * prims.step_s, heading=True)
-    return _Tree(hist_lev, leaf_cells, cost, hist_t, hist_x, hist_y, q, d)
+    return _Tree(hist_lev, leaf_cells, cost, hist_t, hist_x, hist_y, q, d, ctx.last_targets)
 
 
 def _leaf_cost(ctx: _Ctx, st: _VState, seen: NDArray[np.bool_], values: NDArray[np.float64] | None,
@@ -402,7 +409,19 @@ def _cost_to_go(ctx: _Ctx, st: _VState, seen: NDArray[np.bool_], x: NDArray[np.f
         thick = todo & (frac >= thin)
         if np.any(thick):
             todo = thick
+    claim = ctx.problem.planner.claim_radius_factor
+    if claim > 0 and np.any(todo):
+        # targets other vehicles are heading for are theirs (no two vehicles race for the same ground)
+        free = todo.copy()
+        for o in ctx.states:
+            if o is st or o.done or o.target is None:
+                continue
+            rc = claim * o.setup.vehicle.footprint_radius_m
+            free &= np.hypot(grid.xy_m[:, 0] - o.target[0], grid.xy_m[:, 1] - o.target[1]) > rc
+        if np.any(free):
+            todo = free
     if not np.any(todo):
+        ctx.last_targets = None
         return np.zeros(len(x))
     idx = np.nonzero(todo)[0]
     c = grid.xy_m[idx]
@@ -416,6 +435,7 @@ def _cost_to_go(ctx: _Ctx, st: _VState, seen: NDArray[np.bool_], x: NDArray[np.f
     late = hop + np.maximum(dexit[idx] - r, 0.0)[None, :] > budget
     score = np.where(late, np.inf, hop - beta * dexit[idx][None, :])
     best = np.min(score, axis=1)
+    ctx.last_targets = c[np.argmin(score, axis=1)]
     if not np.all(np.isfinite(best)):
         return np.where(np.isfinite(best), per_m * best, 0.0) if np.any(np.isfinite(best)) else np.zeros(len(x))
     return per_m * best
@@ -551,6 +571,8 @@ def _commit(st: _VState, tree: _Tree, leaf: int, steps: int, seen: NDArray[np.bo
     seen[ci] = True
     cells = tree.leaf_cells[leaf]
     st.intent = cells[~seen[cells]]
+    st.target = None if tree.leaf_target is None else (float(tree.leaf_target[leaf, 0]),
+                                                        float(tree.leaf_target[leaf, 1]))
 
 
 def _end_pose(st: _VState, tree: _Tree, leaf: int, k: int) -> tuple[float, float, float]:
@@ -960,6 +982,7 @@ def _plan_once(problem: Problem, *, time_limit_s: float, covered: BaseGeometry |
         su = vehicle_setup(problem, v, grid)
         _check_entry(ctx, v)
         states.append(_VState(su, v.entry.x_m, v.entry.y_m, v.entry.heading_rad, v.entry.t_s, su.prims.m))
+    ctx.states = states
     diag: dict = {"stages": 0, "ip_solves": 0, "separable_stages": 0, "ip_solve_s": [], "ip_sizes": [],
                   "cell_radius_m": r, "cells": grid.n, "degraded": False,
                   "vehicles": {st.name: {"step_s": st.setup.prims.step_s, "hold_s": st.setup.prims.hold_s,
