@@ -53,7 +53,7 @@ class _WireWatch:
         self.highest_request: dict[int, int] = {}
         self.last_ack: dict[int, int] = {}
         self.on_request: Callable[[int, int], None] | None = None
-        self.ack_seen = threading.Event()
+        self._ack_cv = threading.Condition(self._lock)
         self._sysid = sysid
         self._direct = None
         self._subs: list[Any] = []
@@ -69,7 +69,12 @@ class _WireWatch:
         with self._lock:
             self.highest_request.pop(mission_type, None)
             self.last_ack.pop(mission_type, None)
-            self.ack_seen.clear()
+
+    def wait_ack(self, mission_type: int, timeout_s: float) -> int | None:
+        """The MISSION_ACK type seen for ``mission_type`` since the last reset, waiting up to ``timeout_s``."""
+        with self._ack_cv:
+            self._ack_cv.wait_for(lambda: mission_type in self.last_ack, timeout=timeout_s)
+            return self.last_ack.get(mission_type)
 
     def _on_message(self, msg: Any, _ud: Any) -> None:
         if msg.system_id != self._sysid:
@@ -83,7 +88,7 @@ class _WireWatch:
         with self._lock:
             if msg.message_name == "MISSION_ACK":
                 self.last_ack[mtype] = int(fields.get("type", 0))
-                self.ack_seen.set()
+                self._ack_cv.notify_all()
             else:
                 seq = int(fields.get("seq", 0))
                 if seq > self.highest_request.get(mtype, -1):
@@ -180,7 +185,7 @@ class MavsdkSession:
         from mavsdk.plugins.mission_raw import MissionRawResult as R
         result = e.result
         if self._watch is not None and result not in (R.TIMEOUT, R.NO_SYSTEM):
-            self._watch.ack_seen.wait(0.5)  # MavlinkDirect callbacks may trail MAVSDK's own result
+            self._watch.wait_ack(mission_type, 0.5)  # MavlinkDirect callbacks may trail MAVSDK's own result
         ack = self._watch.last_ack.get(mission_type) if self._watch else None
         highest = self._watch.highest_request.get(mission_type, -1) if self._watch else -1
         if result in (R.TIMEOUT, R.NO_SYSTEM):
