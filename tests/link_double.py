@@ -128,7 +128,7 @@ class DoubleAutopilot:
         last_hb = 0.0
         while not self._stop.is_set():
             now = time.monotonic()
-            if now - last_hb >= 0.5:
+            if now - last_hb >= 0.2:
                 last_hb = now
                 self._hb_mav.heartbeat_send(self.b.mav_type, self.b.autopilot,
                                             mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0,
