@@ -324,6 +324,8 @@ class MockAutopilot:
         if cmd in self.options.no_ack_commands:
             return
         src = (msg.get_srcSystem(), msg.get_srcComponent())
+        # Unused params arrive as NaN (MAVSDK sends them so): read them as 0 here.
+        p = [float(x) if isinstance(x, int | float) and math.isfinite(x) else 0.0 for x in p]
         result, after = self._command(cmd, p, is_int=is_int, reply=reply, src=src)
         reply(self.mav.command_ack_encode(cmd, result, 0, 0, src[0], src[1]))
         if after is not None:

@@ -71,6 +71,8 @@ class Fleet:
         self._anchor_sim = 0.0
         self.autopilots: list[MockAutopilot] = []
         self.error: BaseException | None = None
+        #: Exceptions raised while handling a peer's packets (the fleet keeps running; tests assert none).
+        self.handler_errors: list[str] = []
         try:
             for spec, o in zip(specs, opts, strict=True):
                 ap = MockAutopilot(spec, o, tap=tap)
@@ -224,19 +226,26 @@ class Fleet:
                 events = self._selector.select(timeout)
                 with self._lock:
                     for key, mask in events:
-                        ap, ep = key.data[0], key.data[1]
-                        ch = key.data[2] if len(key.data) > 2 else None
-                        if mask & selectors.EVENT_WRITE and isinstance(ch, TcpChannel):
-                            ch.flush()
-                        if mask & selectors.EVENT_READ:
-                            new = ep.on_readable(key.fileobj, ap.on_message)
-                            if new is not None:
-                                self._reap_closed()  # a closed client's fd may be reused by this one
-                                self._selector.register(new.sock, selectors.EVENT_READ, (ap, ep, new))
-                                ap.on_client()
+                        try:
+                            self._service(key, mask)
+                        except Exception as e:  # a bad packet or peer must not take the vehicle down
+                            if len(self.handler_errors) < 100:
+                                self.handler_errors.append(f"{type(e).__name__}: {e}")
                     self._reap_closed()
         except BaseException as e:  # pragma: no cover - surfaced through wait_until / tests
             self.error = e
+
+    def _service(self, key: selectors.SelectorKey, mask: int) -> None:
+        ap, ep = key.data[0], key.data[1]
+        ch = key.data[2] if len(key.data) > 2 else None
+        if mask & selectors.EVENT_WRITE and isinstance(ch, TcpChannel):
+            ch.flush()
+        if mask & selectors.EVENT_READ:
+            new = ep.on_readable(key.fileobj, ap.on_message)
+            if new is not None:
+                self._reap_closed()  # a closed client's fd may be reused by this one
+                self._selector.register(new.sock, selectors.EVENT_READ, (ap, ep, new))
+                ap.on_client()
 
     def _update_write_interest(self) -> None:
         for key in list(self._selector.get_map().values()):

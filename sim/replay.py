@@ -80,6 +80,7 @@ class ReplayResult:
     via: str
     upload_wall_s: float
     mcap_path: str | None = None
+    sim_warnings: tuple[str, ...] = ()
 
     @property
     def all_complete(self) -> bool:
@@ -298,6 +299,7 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
                 fleet.pause()
                 recorder.poll(0.05)
             records = dict(recorder.records)
+            warnings = tuple(fleet.handler_errors)
     except BaseException:
         if logger is not None:
             logger.close(complete=False, reason="simulation failed")
@@ -305,6 +307,7 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
     result = _measure(scenario, missions, specs, records, urls, uploads, dt=dt, speedup=speedup, via=via,
                       wall_s=time.monotonic() - t_wall0, sim_s=sim_s, upload_wall_s=upload_wall_s,
                       planned=planned or {})
+    result = replace(result, sim_warnings=warnings)
     if logger is not None:
         summary = {"replay": "all missions complete" if result.all_complete else "some missions incomplete",
                    "coverage_flown": result.coverage_fraction}
@@ -449,5 +452,6 @@ def replay_document(r: ReplayResult, *, plan_dir: str = "") -> dict[str, Any]:
         "format": REPLAY_FORMAT, "version": REPLAY_VERSION, "scenario": r.scenario, "plan_dir": plan_dir,
         "all_complete": r.all_complete, "wall_s": r.wall_s, "upload_wall_s": r.upload_wall_s, "sim_s": r.sim_s,
         "step_s": r.step_s, "speedup": r.speedup, "via": r.via, "mcap": r.mcap_path,
-        "fleet": fleet, "planned": r.planned, "difference": diff, "vehicles": vehicles,
+        "fleet": fleet, "planned": r.planned, "difference": diff, "sim_warnings": list(r.sim_warnings),
+        "vehicles": vehicles,
     }

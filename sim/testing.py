@@ -124,10 +124,15 @@ def spec_for(mission: Mission, *, turn_radius_m: float | None = None, heading_ra
 @contextlib.contextmanager
 def running_fleet(specs: Sequence[VehicleSpec], *, options: AutopilotOptions | Sequence[AutopilotOptions] | None = None,
                   step_s: float = 0.1, speedup: float | None = None, paused: bool = False) -> Iterator[Fleet]:
-    """A started fleet on free loopback ports that is always closed (thread joined, sockets closed)."""
+    """A started fleet on free loopback ports that is always closed (thread joined, sockets closed); on
+    exit it fails the test if the fleet thread died or a packet handler raised."""
     fleet = Fleet(specs, options=options, step_s=step_s, speedup=speedup, paused=paused)
     try:
         fleet.start()
         yield fleet
     finally:
         fleet.close()
+    if fleet.error is not None:
+        raise AssertionError(f"the fleet thread failed: {fleet.error!r}")
+    if fleet.handler_errors:
+        raise AssertionError(f"the mock raised while handling packets: {fleet.handler_errors[:5]}")

@@ -111,7 +111,8 @@ def test_simulate_serve_preloads_and_stops_on_ctrl_c(mini_plan: Path) -> None:
         finally:
             c.close()
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=15) == 0
+        rc = proc.wait(timeout=15)
+        assert rc == 0, proc.stderr.read()
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -139,3 +140,21 @@ def test_simulate_the_paper_plan_under_a_minute(tmp_path: Path, capsys) -> None:
     problem = load_scenario(folder / "scenario.toml").problem
     for v in doc["vehicles"]:
         assert v["exit_error_m"] <= problem.vehicle(v["vehicle"]).exit.distance_tolerance_m, v["vehicle"]
+
+
+def test_simulate_with_a_speedup_takes_about_sim_time_over_n(mini_plan: Path, capsys) -> None:
+    rc = main(["simulate", str(mini_plan), "--speedup", "900", "--no-mcap", "--json"])
+    doc = json.loads(capsys.readouterr().out)
+    assert rc == 0 and doc["all_complete"] and doc["speedup"] == 900
+    flight_wall = doc["wall_s"] - doc["upload_wall_s"]
+    assert flight_wall >= 0.9 * doc["sim_s"] / 900
+
+
+def test_progress_bar_line(capsys) -> None:
+    from tic3_mav.commands.simulate import _Bar
+
+    bar = _Bar(True)
+    bar(600.0, 1200.0, {"a": (3, 10, False), "b": (9, 9, True)})
+    bar.end()
+    err = capsys.readouterr().err
+    assert "[##########----------]" in err and "a 3/10" in err and "b done" in err and err.endswith("\n")
