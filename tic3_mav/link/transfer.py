@@ -219,7 +219,8 @@ def upload(mission: Mission, url: str | Endpoint, *, via: str = "mavsdk", timeou
             total = sum(1 for items, _ in stages if items)
             for k, (items, mtype) in enumerate((s for s in stages if s[0]), start=1):
                 got = _download(session, mtype, transfer_retries)
-                diff = verify_mod.first_difference(items, got, firmware=mission.firmware, mission_type=mtype)
+                diff = verify_mod.first_difference(items, got, firmware=mission.firmware, mission_type=mtype,
+                                                   kind=mission.kind)
                 _progress(progress, name, str(ep), "verify", k, total)
                 if diff is not None:
                     cleaned = _cleanup(session, MAV_MISSION_TYPE_MISSION)
@@ -303,7 +304,7 @@ def verify(mission: Mission, url: str | Endpoint, *, via: str = "mavsdk", sysid:
             if not items and mtype != MAV_MISSION_TYPE_MISSION:
                 continue
             diff = verify_mod.first_difference(items, s.download_items(mtype), firmware=mission.firmware,
-                                               mission_type=mtype)
+                                               mission_type=mtype, kind=mission.kind)
             if diff is not None:
                 break
         note = verify_mod.verify_note(mission.firmware, len(mission.items))
