@@ -133,3 +133,34 @@ def test_entry_inside_no_fly_is_a_planning_error():
     bad = Vehicle(**{**p.vehicles[0].__dict__, "entry": Pose(3000.0, 2000.0, 0.0, 0.0)})
     with pytest.raises(PlanningError, match="no-fly"):
         plan(Problem("bad", p.frame, p.area, p.no_fly, (bad,), p.d_safe_m, planner=p.planner))
+
+
+def test_exit_behind_a_no_fly_zone():
+    # entry straight below the box, exit straight above it: every way to the exit goes around the box
+    area = box(0, 0, 6000, 6000)
+    nf = (NoFlyZone("wall", box(1000, 2500, 5000, 3500)),)
+    v = _vehicle("a", 1, (3000, 0, math.pi / 2), (3000, 6000), 700.0)
+    p = Problem("wall", LocalFrame.at(0.0, 0.0), area, nf, (v,), d_safe_m=300.0,
+                planner=PlannerSettings(time_limit_s=20.0, variants=1))
+    pl = plan(p)
+    ev = evaluate(p, pl.trajectories)
+    assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
+    assert ev.check("no_fly").margin >= 0
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_random_boxes_never_entered(seed):
+    rng = np.random.default_rng(seed)
+    area = box(0, 0, 8000, 6000)
+    zones = []
+    for k in range(3):
+        x0, y0 = rng.uniform(1500, 6000), rng.uniform(1000, 4500)
+        zones.append(NoFlyZone(f"z{k}", box(x0, y0, x0 + rng.uniform(300, 1200), y0 + rng.uniform(300, 1200))))
+    v1 = _vehicle("a", 1, (500, 0, math.pi / 2), (7500, 6000), 800.0)
+    v2 = _vehicle("b", 2, (7500, 0, math.pi / 2), (500, 6000), 800.0, alt=200.0)
+    p = Problem("boxes", LocalFrame.at(0.0, 0.0), area, tuple(zones), (v1, v2), d_safe_m=300.0,
+                planner=PlannerSettings(time_limit_s=20.0, variants=1))
+    pl = plan(p)
+    ev = evaluate(p, pl.trajectories)
+    assert ev.check("no_fly").ok, ev.check("no_fly").line()
+    assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
