@@ -273,3 +273,20 @@ def make_mission(*, n: int = 40, firmware: str = "px4", sysid: int = 1, vehicle:
             FencePolygon(False, ((47.394, 8.548), (47.396, 8.548), (47.395, 8.550))))
     return Mission(vehicle, sysid, "fixed_wing", firmware, 47.3977, 8.5456, 488.0, 18.0, tuple(items),
                    fence=poly if fence else (), rally=(RallyPoint(47.3951, 8.5502, 60.0),) if rally else ())
+
+
+def write_paper_folder(out, *, planner: str = "synthetic"):
+    """A plan folder for the paper scenario written by the missions helper's exporter. ``synthetic``
+    (entry -> exit transits, instant) or ``lawnmower`` (the real baseline planner, ~30 s here)."""
+    from tests.conftest import MISSIONS
+    from tic3_mav.export.folder import write_plan_folder
+    from tic3_mav.scenario import load_scenario
+    s = load_scenario(MISSIONS / "tic3_paper.toml")
+    if planner == "lawnmower":
+        from tic3_mav.plan.lawnmower import plan_lawnmower
+        plan = plan_lawnmower(s.problem, time_limit_s=60)
+    else:
+        from tests.mission_fixtures import synthetic_plan
+        plan = synthetic_plan(s.problem)
+    write_plan_folder(out, s, plan, None)
+    return out

@@ -354,3 +354,19 @@ def test_udpin_vehicle_sends_to_us(double, via):
     d = double(gcs_port=gcs_port)
     r = link.upload(make_mission(), f"udpin://127.0.0.1:{gcs_port}", via=via, timeout_s=3.0, timing=FAST)
     assert r.verified and len(d.state.stored[0]) == 40
+
+
+def test_exported_plan_files_reach_mission_raw_server_exactly(mission_raw_server, tmp_path):
+    """The missions helper's exported uav1.plan, read back and uploaded: MAVSDK's server gets every item."""
+    from tests.link_double import write_paper_folder
+    from tic3_mav.export.folder import load_missions
+    url, received, done = mission_raw_server
+    mission = next(m for m in load_missions(write_paper_folder(tmp_path / "paper")) if m.vehicle == "uav1")
+    link.upload(mission, url, via="pymavlink", timeout_s=5.0, sysid=1, fence=False, rally=False)
+    assert done.wait(3.0)
+    _result, items = received[-1]
+    assert len(items) == len(mission.items) > 10
+    for want, got in zip(mission.items, items, strict=True):
+        got_item = MissionItem(got.seq, got.frame, got.command, got.current, got.autocontinue, got.param1,
+                               got.param2, got.param3, got.param4, got.x, got.y, got.z, got.mission_type)
+        assert want.first_difference(got_item) is None

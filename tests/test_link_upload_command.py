@@ -13,7 +13,7 @@ import pytest
 from sim.autopilot import AutopilotOptions
 from sim.fleet import Fleet
 from sim.vehicle import VehicleSpec
-from tests.conftest import MISSIONS
+from tests.link_double import write_paper_folder
 from tic3_mav.cli import main
 from tic3_mav.mission import Mission
 
@@ -31,13 +31,7 @@ def _quiet_mavsdk():
 def paper_dir(tmp_path_factory):
     """A plan folder for the paper scenario (4 vehicles, area fence + no-fly exclusion), written by the
     missions helper's exporter from a quick synthetic plan (the real planners take minutes here)."""
-    from tests.mission_fixtures import synthetic_plan
-    from tic3_mav.export.folder import write_plan_folder
-    from tic3_mav.scenario import load_scenario
-    s = load_scenario(MISSIONS / "tic3_paper.toml")
-    out = tmp_path_factory.mktemp("paper")
-    write_plan_folder(out, s, synthetic_plan(s.problem), None)
-    return out
+    return write_paper_folder(tmp_path_factory.mktemp("paper"))
 
 
 @pytest.fixture(scope="module")
@@ -171,3 +165,19 @@ def test_usage_errors_are_clear(paper_dir, monkeypatch, tmp_path):
     code, _, err = run_cli(["upload", str(tmp_path / "nope"), "--connect", "udpin://127.0.0.1:1"], monkeypatch)
     assert code == 1 and "no such file or folder" in err
     assert "Traceback" not in err
+
+
+@pytest.mark.slow
+def test_fleet_upload_of_a_lawnmower_plan_of_the_paper_scenario(tmp_path, monkeypatch):
+    """The real baseline planner's plan of the paper scenario, exported and uploaded in one command."""
+    from tic3_mav.export.folder import load_missions
+    d = write_paper_folder(tmp_path / "paper", planner="lawnmower")
+    missions = load_missions(d)
+    with fleet_of([spec(m) for m in missions]) as f:
+        code, out, err = run_cli(["upload", str(d), *connects(f), "--json"], monkeypatch)
+        assert code == 0, err
+        doc = json.loads(out)
+        assert [r["vehicle"] for r in doc["vehicles"]] == [m.vehicle for m in missions]
+        assert all(r["verified"] is True for r in doc["vehicles"])
+        for m in missions:
+            assert len(f.call(lambda m=m: f.autopilot(m.vehicle).mission_items)) == len(m.items)
