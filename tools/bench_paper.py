@@ -44,6 +44,8 @@ class Run:
     time_limit_s: float
     copies: int = 1  # 1 = the paper's four vehicles; 2 = 8 vehicles; 4 = 16 vehicles
     quick: bool = False
+    max_layouts: int | None = None  # lawnmower: a fixed amount of search work instead of the time limit
+    growth: bool = False  # a fixed-work row for the planner-time-growth comparison
 
 
 def runs() -> list[Run]:
@@ -61,6 +63,10 @@ def runs() -> list[Run]:
         Run("lawnmower", "lawnmower", {}, 60.0, copies=4),
         Run("tic3 fast", "tic3", {"horizon_steps": 1}, 10.0, copies=4),
         Run("tic3 default", "tic3", {}, 60.0, copies=4),
+        # Fixed work (no time limit reached): how planning time grows with the fleet.
+        *(Run("lawnmower, 20 layouts", "lawnmower", {}, 3600.0, copies=c, max_layouts=20, growth=True)
+          for c in (1, 2, 4)),
+        *(Run("tic3, one RHC pass", "tic3", {"variants": 1}, 3600.0, copies=c, growth=True) for c in (1, 2, 4)),
     ]
 
 
@@ -127,7 +133,12 @@ def worker(spec: dict[str, Any]) -> dict[str, Any]:
         except ImportError:
             return {"missing": "the TIC³ planner (tic3_mav/plan/rhc.py) is not committed yet"}
     t0 = time.perf_counter()
-    result = plan(problem, time_limit_s=spec["time_limit_s"])
+    if spec.get("max_layouts") is not None:
+        from tic3_mav.plan.lawnmower import plan_lawnmower
+
+        result = plan_lawnmower(problem, time_limit_s=spec["time_limit_s"], max_layouts=spec["max_layouts"])
+    else:
+        result = plan(problem, time_limit_s=spec["time_limit_s"])
     plan_s = time.perf_counter() - t0
     t1 = time.perf_counter()
     ev = evaluate(problem, result.trajectories)
@@ -153,7 +164,7 @@ def worker(spec: dict[str, Any]) -> dict[str, Any]:
 
 def run_one(run: Run, *, scenario: Path, python: str) -> dict[str, Any]:
     spec = {"scenario": str(scenario), "method": run.method, "settings": run.settings,
-            "time_limit_s": run.time_limit_s, "copies": run.copies}
+            "time_limit_s": run.time_limit_s, "copies": run.copies, "max_layouts": run.max_layouts}
     t0 = time.perf_counter()
     with tempfile.TemporaryFile(mode="w+") as errf:
         proc = subprocess.Popen([python, str(Path(__file__).resolve()), "--worker", json.dumps(spec)],
@@ -184,7 +195,9 @@ def run_one(run: Run, *, scenario: Path, python: str) -> dict[str, Any]:
 def _fmt_row(run: Run, r: dict[str, Any]) -> str:
     fleet = f"{4 * run.copies}"
     settings = ", ".join(f"{k}={v}" for k, v in run.settings.items()) or "scenario defaults"
-    settings += f", limit {run.time_limit_s:g} s"
+    if run.max_layouts is not None:
+        settings += f", {run.max_layouts} layouts"
+    settings += ", no time limit" if run.time_limit_s >= 3600 else f", limit {run.time_limit_s:g} s"
     if "missing" in r:
         return f"| {fleet} | {run.label} | {settings} | — | — | — | — | — | not run: {r['missing']} |"
     if "error" in r:
@@ -298,16 +311,15 @@ def auto_notes(rows: list[tuple[Run, dict[str, Any]]]) -> list[str]:
         notes.append("Not run because the TIC³ planner is not committed yet: " + ", ".join(missing) + ".")
     errors = [f"{run.label} ({4 * run.copies} vehicles): {r['error']}" for run, r in rows if "error" in r]
     notes += [f"Error: {e}" for e in errors]
-    for copies in (2, 4):
-        for method in ("lawnmower", "tic3"):
-            one = [r for run, r in rows if run.copies == 1 and run.method == method and "plan_s" in r
-                   and run.time_limit_s == 60.0 and not run.settings]
-            many = [r for run, r in rows if run.copies == copies and run.method == method and "plan_s" in r
-                    and run.time_limit_s == 60.0 and not run.settings]
-            if one and many:
-                notes.append(f"{method}, default settings: planning {one[0]['plan_s']:.1f} s for 4 vehicles → "
-                             f"{many[0]['plan_s']:.1f} s for {4 * copies} ({many[0]['plan_s'] / one[0]['plan_s']:.2f}×;"
-                             f" both under a 60 s limit).")
+    for method in ("lawnmower", "tic3"):
+        grow = sorted(((run.copies, r) for run, r in rows if run.growth and run.method == method and "plan_s" in r),
+                      key=lambda cr: cr[0])
+        if len(grow) >= 2:
+            label = next(run.label for run, _ in rows if run.growth and run.method == method)
+            steps = " → ".join(f"{r['plan_s']:.1f} s ({4 * c} vehicles)" for c, r in grow)
+            base_s = grow[0][1]["plan_s"]
+            ratio = ", ".join(f"{r['plan_s'] / base_s:.1f}× at {4 * c}" for c, r in grow[1:]) if base_s > 0 else ""
+            notes.append(f"Planning time growth, {label} (fixed work): {steps}; {ratio}.")
     return notes
 
 
