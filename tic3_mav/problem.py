@@ -192,8 +192,9 @@ class PlannerSettings:
     # cost-to-go as a potential field of uncovered own cells with decay length potential_length·r (0: nearest cell)
     potential_length: float = 0.0
     # TIC³ search: number of settings variants to run (each a full receding-horizon plan; the best exact
-    # coverage wins); 0 = as many as time_limit_s allows, 1 = one run with exactly these settings
-    variants: int = 0
+    # coverage wins), stopped early by time_limit_s; 0 = as many as time_limit_s allows, 1 = one run with
+    # exactly these settings. A fixed count keeps the plan deterministic whenever the search completes.
+    variants: int = 24
     # beam search over the curvature sequences: keep the best beam_width partial sequences per step
     # (0 = enumerate all 3^horizon, the paper's exhaustive enumeration)
     beam_width: int = 0
