@@ -614,12 +614,16 @@ def timed_exit_route(problem: Problem, v: Vehicle, pose: tuple[float, float, flo
     def transit(p: tuple[float, float, float]) -> dubins.Route | None:
         return dubins.transit_route(p, goal, v.turn_radius_m, obstacles, goal_heading=ex.heading_rad)
 
-    def timed(route: dubins.Route) -> dubins.Route | None:
+    circle_s = 2 * np.pi * v.turn_radius_m / v.speed_m_s
+
+    def timed(route: dubins.Route, *, short_waits: bool = True) -> dubins.Route | None:
         arrive = t0_s + route.length_m / v.speed_m_s
         if abs(arrive - ex.t_s) <= tol:
             return route
         if arrive > ex.t_s:
             return None
+        if not short_waits and ex.t_s - arrive < circle_s:
+            return None  # the caller's turn-angle scan handles waits shorter than a loiter circle
         try:
             out = dubins.loiter_until(route, speed_m_s=v.speed_m_s, t0_s=t0_s, due_t_s=ex.t_s, tolerance_s=tol,
                                       radius_m=v.turn_radius_m, obstacles=obstacles)
@@ -648,7 +652,7 @@ def timed_exit_route(problem: Problem, v: Vehicle, pose: tuple[float, float, flo
                 rest = transit(pre.end_pose())
                 if rest is None:
                     continue
-                got = timed(pre.then(rest))
+                got = timed(pre.then(rest), short_waits=False)
                 if got is not None:
                     return got
     # last resort: the shortest transit, arriving early (reported by the exit check)
