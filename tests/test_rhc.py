@@ -164,3 +164,17 @@ def test_random_boxes_never_entered(seed):
     ev = evaluate(p, pl.trajectories)
     assert ev.check("no_fly").ok, ev.check("no_fly").line()
     assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
+
+
+def test_progress_and_diagnostics():
+    calls = []
+    p = small_problem()
+    pl = plan(p, progress=lambda k, n, cov, left: calls.append((k, n, cov, left)))
+    assert calls and calls[-1][0] == pl.diagnostics["stages"]
+    assert all(0.0 <= c[2] <= 1.0 for c in calls)
+    assert [c[0] for c in calls] == sorted(c[0] for c in calls)
+    d = pl.diagnostics
+    assert set(d["margins"]) >= {"no_fly", "separation", "curvature", "entry", "exit"}
+    assert all(m["ok"] for m in d["margins"].values())
+    assert d["exact_coverage"] == pytest.approx(evaluate(p, pl.trajectories).coverage_fraction, abs=1e-5)
+    assert set(d["vehicles"]) == {"a", "b"} and all(v["step_s"] > 0 for v in d["vehicles"].values())

@@ -944,8 +944,6 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
     discretisation and objective settings (:data:`VARIANT_SPACE`), each a full run; the plan that keeps every
     hard constraint and sees the most of Ω (exactly, :func:`tic3_mav.evaluate.evaluate`) wins.
     """
-    from tic3_mav.evaluate import evaluate
-
     t_start = time.perf_counter()
     s = problem.planner
     budget = float(time_limit_s if time_limit_s is not None else s.time_limit_s)
@@ -969,11 +967,11 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
             if k == 0:
                 raise
             continue
-        ev = evaluate(problem, pl.trajectories)
         last_s = time.perf_counter() - t0
-        score = (ev.all_ok and pl.status == PlanStatus.EXACT, ev.coverage_fraction)
+        cov = float(pl.diagnostics["exact_coverage"])
+        score = (pl.status == PlanStatus.EXACT, cov)
         tried.append({"settings": {kk: (round(vv, 4) if isinstance(vv, float) else vv) for kk, vv in ch.items()},
-                      "coverage": round(ev.coverage_fraction, 4), "ok": bool(score[0]), "wall_s": round(last_s, 2)})
+                      "coverage": round(cov, 4), "ok": bool(score[0]), "wall_s": round(last_s, 2)})
         if best is None or score > best[0]:
             best = (score, pl)
         if progress is not None:
@@ -1075,6 +1073,16 @@ def _plan_once(problem: Problem, *, time_limit_s: float, covered: BaseGeometry |
         if d > ex.distance_tolerance_m or abs(dt) > ex.time_tolerance_s:
             status = PlanStatus.APPROXIMATE
     diag["planner_cell_coverage"] = cov_f[-1]
+    # constraint margins from the independent evaluator (positive = satisfied)
+    from tic3_mav.evaluate import evaluate
+
+    ev = evaluate(problem, trajs)
+    diag["margins"] = {c.name: {"ok": c.ok, "margin": (None if not math.isfinite(c.margin) else round(c.margin, 3)),
+                                "unit": c.unit} for c in ev.checks}
+    diag["exact_coverage"] = round(ev.coverage_fraction, 5)
+    if not ev.all_ok:
+        status = PlanStatus.APPROXIMATE
+    diag["ip_solve_s_total"] = round(float(sum(diag["ip_solve_s"])), 3)
     return Plan(method="tic3", status=status, trajectories=trajs, settings=s, runtime_s=runtime,
                 coverage_t_s=np.asarray(cov_t), coverage_fraction=np.asarray(cov_f), diagnostics=diag)
 
