@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from shapely.geometry import LineString, Polygon, box
 
 from tic3_mav.evaluate import evaluate
@@ -166,3 +168,27 @@ def test_paper_scenario_baseline():
     ev = evaluate(p, plan.trajectories)
     assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
     assert ev.coverage_fraction >= 0.72
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.floats(8_000, 20_000), st.floats(6_000, 15_000), st.floats(0.2, 0.6), st.floats(0.2, 0.6),
+       st.floats(0.1, 0.9), st.floats(0.1, 0.9), st.floats(1.2, 3.0), st.integers(0, 3))
+def test_random_fields_keep_every_constraint(w, h, nfx, nfy, ex, xx, slack, seed):
+    """Random rectangles with a no-fly block: each plan keeps out of it, flies its turns, ends on time."""
+    area = box(0, 0, w, h)
+    cx, cy = nfx * w + 0.2 * w, nfy * h + 0.2 * h
+    nofly = NoFlyZone("nf", box(cx - 0.1 * w, cy - 0.1 * h, cx + 0.1 * w, cy + 0.1 * h))
+    speed, rho = 20.0, 60.0
+    entry = (ex * w, 0.0, math.pi / 2)
+    exit_xy = (xx * w, h)
+    t_exit = slack * math.hypot(exit_xy[0] - entry[0], h) / speed + 600.0
+    v1 = _vehicle("p", 1, speed=speed, rho=rho, alt=100.0, r=600.0, entry=entry, exit_xy=exit_xy, t_exit=t_exit)
+    v2 = _vehicle("q", 2, speed=15.0, rho=30.0, alt=200.0, r=400.0, entry=(w, 0.5 * h, math.pi),
+                  exit_xy=(0.0, 0.5 * h), t_exit=slack * w / 15.0 + 600.0)
+    p = Problem("rnd", LocalFrame.at(45.0, 7.0), area, (nofly,), (v1, v2), d_safe_m=50.0,
+                planner=PlannerSettings(method="lawnmower"))
+    plan = plan_lawnmower(p, time_limit_s=20.0, max_layouts=3, seed=seed)
+    ev = evaluate(p, plan.trajectories)
+    assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
+    for tr in plan.trajectories:
+        assert tr.line().intersection(nofly.polygon).length == 0.0
