@@ -46,6 +46,7 @@ class Behaviour:
     require_signing: bytes | None = None     # reject unsigned or badly signed traffic; sign replies
     home_overwrite: tuple[int, int, float] | None = None  # ArduPilot: seq 0 replaced by (x, y, z)
     answer_commands: bool = True
+    drop_final_ack: bool = False             # store the upload but never send its final MISSION_ACK
 
 
 @dataclass
@@ -208,7 +209,8 @@ class DoubleAutopilot:
                     items[0] = (0, 0, 16, s0[3], 1, 0.0, 0.0, 0.0, 0.0, hx, hy, hz, 0)
                 self.state.stored[up["type"]] = items
                 self._upload = None
-                self.mav.mission_ack_send(*src, mavlink.MAV_MISSION_ACCEPTED, m.mission_type)
+                if not self.b.drop_final_ack:
+                    self.mav.mission_ack_send(*src, mavlink.MAV_MISSION_ACCEPTED, m.mission_type)
             else:
                 self._request(src, up["next"], up["type"])
         elif t == "MISSION_REQUEST_LIST":

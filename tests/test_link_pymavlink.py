@@ -370,3 +370,10 @@ def test_exported_plan_files_reach_mission_raw_server_exactly(mission_raw_server
         got_item = MissionItem(got.seq, got.frame, got.command, got.current, got.autocontinue, got.param1,
                                got.param2, got.param3, got.param4, got.x, got.y, got.z, got.mission_type)
         assert want.first_difference(got_item) is None
+
+
+def test_lost_final_ack_is_confirmed_by_download_not_cleared(double):
+    d = double(Behaviour(drop_final_ack=True))
+    r = _up(make_mission(fence=False, rally=False), d)
+    assert r.verified and len(d.state.stored[0]) == 40 and d.state.clears == []
+    assert r.warnings == ("no final MISSION_ACK for the mission; confirmed by downloading it",)

@@ -287,6 +287,10 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(out, indent=2))
     elif not args.quiet:
         print(_table(jobs, results, errors, started if args.start else None))
+    if not args.quiet:
+        for n, r in results.items():
+            for w in r.warnings:
+                print(f"tic3 upload: {n}: warning: {w}", file=sys.stderr)
     for n, msg in {**errors, **start_errors}.items():
         print(f"tic3 upload: {n}: {msg}", file=sys.stderr)
     return 0 if ok else 1

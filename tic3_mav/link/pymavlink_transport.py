@@ -95,6 +95,9 @@ class PymavlinkSession:
         self.signed = signing_key is not None
         self._answered = False  # did the vehicle ever answer one of our requests?
         self._srtt_s: float | None = None  # smoothed item round-trip time
+        #: item types whose upload sent every item but got no (or an ambiguous) final MISSION_ACK
+        self.unconfirmed: set[int] = set()
+        self.warnings: list[str] = []
         self._link_args = {"signing_key": signing_key, "tap": tap, "source_sysid": source_sysid,
                            "connect_timeout_s": timeout_s}
         self.link = MavlinkLink(endpoint, **self._link_args)  # type: ignore[arg-type]
@@ -260,6 +263,9 @@ class PymavlinkSession:
                            and getattr(m, "mission_type", 0) == mission_type, timeout)
             now = time.monotonic()
             if m is None:
+                if highest == n - 1 and now - progress_at >= timing.item_budget_s:
+                    self.unconfirmed.add(mission_type)  # every item went out; only the final ACK is missing
+                    return
                 if (highest < 0 and left <= 0) or (highest >= 0 and now - progress_at >= timing.item_budget_s):
                     where = ("no MISSION_REQUEST after MISSION_COUNT "
                              f"({timing.retries} resends, {timing.default_timeout_s:g} s each)" if highest < 0 else
@@ -281,6 +287,10 @@ class PymavlinkSession:
                     raise LinkError(f"{self.endpoint}: the vehicle accepted the {kind} after only {highest + 1} "
                                     f"of {n} items (protocol error); it may hold a partial {kind}")
                 res = mission_result_name(m.type)
+                if highest == n - 1 and resent:
+                    # an error answering our resend of the last item: the first ACK may have been lost
+                    self.unconfirmed.add(mission_type)
+                    return
                 if last_seq < 0:
                     raise ItemRejectedError(
                         f"{self.endpoint}: the vehicle rejected the {kind} upload ({n} items) with {res}",

@@ -93,8 +93,22 @@ def open_session(url: str | Endpoint, *, via: str = "mavsdk", sysid: int | None 
     raise LinkError(f"unknown transport {via!r} (use one of {', '.join(VIAS)})")
 
 
+def _confirm_by_download(session: Session, items: tuple[MissionItem, ...], mission_type: int, *, firmware: str,
+                         kind: str) -> None:
+    """Every item went out but the final MISSION_ACK never came: read the items back to decide."""
+    name = MISSION_TYPE_NAMES[mission_type]
+    got = session.download_items(mission_type)
+    diff = verify_mod.first_difference(items, got, firmware=firmware, mission_type=mission_type, kind=kind)
+    if diff is not None:
+        raise LinkLostError(f"{session.endpoint}: no final MISSION_ACK for the {name} upload, and the vehicle "
+                            f"holds something else ({diff}).")
+    getattr(session, "unconfirmed", set()).discard(mission_type)
+    getattr(session, "warnings", []).append(f"no final MISSION_ACK for the {name}; confirmed by downloading it")
+
+
 def _transfer(session: Session, items: tuple[MissionItem, ...], mission_type: int, *, vehicle: str,
-              progress: ProgressFn | None, transfer_retries: int) -> None:
+              progress: ProgressFn | None, transfer_retries: int, firmware: str = "px4",
+              kind_: str = "fixed_wing") -> None:
     """Upload one item type, restarting the whole transfer after a lost link ``transfer_retries`` times;
     on failure clear that type and re-raise with what the vehicle now holds."""
     kind = MISSION_TYPE_NAMES[mission_type]
@@ -109,6 +123,8 @@ def _transfer(session: Session, items: tuple[MissionItem, ...], mission_type: in
         for attempt in range(transfer_retries + 1):
             try:
                 session.upload_items(items, mission_type, on_item)
+                if mission_type in getattr(session, "unconfirmed", ()):
+                    _confirm_by_download(session, items, mission_type, firmware=firmware, kind=kind_)
                 return
             except LinkLostError as e:
                 first = first or e
@@ -210,7 +226,7 @@ def upload(mission: Mission, url: str | Endpoint, *, via: str = "mavsdk", timeou
         for items, mtype in stages:
             if items:
                 _transfer(session, items, mtype, vehicle=name, progress=progress,
-                          transfer_retries=transfer_retries)
+                          transfer_retries=transfer_retries, firmware=mission.firmware, kind_=mission.kind)
         upload_s = time.monotonic() - t_up
         verified: bool | None = None
         note = ""
@@ -246,7 +262,8 @@ def _result(mission: Mission, ep: Endpoint, session: Session, fence_items: tuple
                           mission_items=len(mission.items), fence_items=len(fence_items),
                           rally_items=len(rally_items), verified=verified, elapsed_s=time.monotonic() - t0,
                           upload_s=upload_s, verify_note=note, difference=diff, started=started,
-                          retries=session.retries, signed=session.signed)
+                          retries=session.retries, signed=session.signed,
+                          warnings=tuple(getattr(session, "warnings", ())))
 
 
 @dataclass(frozen=True)
