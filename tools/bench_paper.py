@@ -280,6 +280,20 @@ def render(rows: list[tuple[Run, dict[str, Any]]], *, quick: bool, info: dict[st
         "",
         table,
         "",
+        "## What the rows are",
+        "",
+        "- **lawnmower** (`tic3_mav/plan/lawnmower.py`): what a QGroundControl Survey user would fly, done "
+        "carefully. Ω is split among the vehicles in proportion to 2·r·v·T by guillotine cuts (strips, "
+        "two-level splits, one vehicle along an edge); each vehicle flies boustrophedon lanes at most 2r apart "
+        "with Dubins turns, leaves its lanes when the shortest no-fly-avoiding route to its exit would "
+        "otherwise be late, and loiters if early. A seeded search (cut order and direction, region sizes, lane "
+        "direction and order, lane-end inset) scores layouts on a raster and measures the best three exactly.",
+        "- **tic3** (`tic3_mav/plan/rhc.py`): the receding-horizon IP of the paper with the planner's own "
+        "additions; the settings column lists what differs from the scenario's `[planner]` table.",
+        "- **fixed-work rows** (no time limit): the lawnmower with exactly 20 layouts and one TIC³ receding-horizon "
+        "pass (`variants=1`), for 4, 8 and 16 vehicles: how planning time grows with the fleet when the "
+        "budget does not cap it.",
+        "",
         "## Machine",
         "",
         mach,
