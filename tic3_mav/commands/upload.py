@@ -42,7 +42,7 @@ line is a passphrase; the key is then SHA-256(passphrase), as MAVProxy's 'signin
 """
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "upload", help="upload missions, geofence and rally points to vehicles over MAVLink, verified",
         description="Upload a plan's missions to vehicles over MAVLink: geofence (area as inclusion fence, "
@@ -126,8 +126,8 @@ def _jobs(args: argparse.Namespace) -> list[Job]:
         m = by_name[name]
         sysid = args.sysid if args.sysid is not None else (m.sysid if from_scenario else 1)
         jobs.append(Job(replace(m, sysid=sysid), parse_url(url), sysid))
-    names = [j.mission.vehicle for j in jobs]
-    dup = sorted({n for n in names if names.count(n) > 1})
+    vehicles = [j.mission.vehicle for j in jobs]
+    dup = sorted({n for n in vehicles if vehicles.count(n) > 1})
     if dup:
         raise Tic3Error(f"--connect names {', '.join(dup)} more than once")
     eps = [j.endpoint.mavsdk_url for j in jobs]

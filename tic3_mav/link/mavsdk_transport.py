@@ -287,8 +287,9 @@ class MavsdkSession:
                                f"(MAVSDK {e.result.name})") from None
 
     def close(self) -> None:
-        if getattr(self, "_watch", None) is not None:
-            self._watch.close()
+        watch = getattr(self, "_watch", None)
+        if watch is not None:
+            watch.close()
             self._watch = None
         m = getattr(self, "_mavsdk", None)
         if m is not None:
