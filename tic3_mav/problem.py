@@ -195,6 +195,8 @@ class PlannerSettings:
     # coverage wins), stopped early by time_limit_s; 0 = as many as time_limit_s allows, 1 = one run with
     # exactly these settings. A fixed count keeps the plan deterministic whenever the search completes.
     variants: int = 24
+    # worker processes for the search (0 = min(2, CPU count), 1 = in this process)
+    workers: int = 0
     # beam search over the curvature sequences: keep the best beam_width partial sequences per step
     # (0 = enumerate all 3^horizon, the paper's exhaustive enumeration)
     beam_width: int = 0
