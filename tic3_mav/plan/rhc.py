@@ -27,8 +27,11 @@ Frame: local metres, seconds from mission start.
 from __future__ import annotations
 
 import math
+import multiprocessing as mp
+import os
 import time
 from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -941,8 +944,11 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
 
     With ``planner.variants`` = 1 one receding-horizon run with the given settings. Otherwise (0 = as many
     as the time budget allows) a seeded search: the given settings first, then variants of the
-    discretisation and objective settings (:data:`VARIANT_SPACE`), each a full run; the plan that keeps every
-    hard constraint and sees the most of Ω (exactly, :func:`tic3_mav.evaluate.evaluate`) wins.
+    discretisation and objective settings (:func:`variants`), each a full run, ``planner.workers`` at a time
+    in worker processes (0 = up to two, the cores a small machine has); the plan that keeps every hard
+    constraint and sees the most of Ω (exactly, :func:`tic3_mav.evaluate.evaluate`) wins, ties going to the
+    earlier variant. The plan is deterministic whenever the search completes its ``variants`` within the
+    time budget (``diagnostics["search"]["complete"]``).
     """
     t_start = time.perf_counter()
     s = problem.planner
@@ -951,40 +957,90 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
         return _plan_once(problem, time_limit_s=budget, covered=covered, progress=progress)
     n_max = s.variants if s.variants > 0 else 10_000
     todo = variants(s, min(n_max, 400))
-    best: tuple[tuple[bool, float], Plan] | None = None
-    tried: list[dict[str, object]] = []
-    last_s = 0.0
-    for k, ch in enumerate(todo):
-        elapsed = time.perf_counter() - t_start
-        left = budget - elapsed
-        if k > 0 and left < 1.2 * last_s:
-            break
-        t0 = time.perf_counter()
-        sub = problem.with_planner(**ch) if ch else problem
-        try:
-            pl = _plan_once(sub, time_limit_s=max(left, 0.5), covered=covered, progress=None)
-        except PlanningError:
+    workers = s.workers if s.workers > 0 else min(2, os.cpu_count() or 1)
+    results: dict[int, Plan] = {}
+    walls: dict[int, float] = {}
+    errors: dict[int, str] = {}
+    first_error: PlanningError | None = None
+
+    def est_run_s() -> float:
+        return max(walls.values()) if walls else 0.0
+
+    def record(k: int, outcome: Plan | PlanningError, wall_s: float) -> None:
+        nonlocal first_error
+        if isinstance(outcome, PlanningError):
+            errors[k] = str(outcome)
             if k == 0:
-                raise
-            continue
-        last_s = time.perf_counter() - t0
-        cov = float(pl.diagnostics["exact_coverage"])
-        score = (pl.status == PlanStatus.EXACT, cov)
-        tried.append({"settings": {kk: (round(vv, 4) if isinstance(vv, float) else vv) for kk, vv in ch.items()},
-                      "coverage": round(cov, 4), "ok": bool(score[0]), "wall_s": round(last_s, 2)})
-        if best is None or score > best[0]:
-            best = (score, pl)
+                first_error = outcome
+            return
+        results[k] = outcome
+        walls[k] = wall_s
         if progress is not None:
-            est = k + 1 + max(0, int((budget - (time.perf_counter() - t_start)) / max(last_s, 1e-3)))
-            progress(k + 1, min(est, len(todo)), best[0][1], budget - (time.perf_counter() - t_start))
-    assert best is not None
-    pl = best[1]
+            best_cov = max(float(p.diagnostics["exact_coverage"]) for p in results.values())
+            left = budget - (time.perf_counter() - t_start)
+            est = len(results) + max(0, int(left / max(est_run_s(), 1e-3)) * workers)
+            progress(len(results), min(est, len(todo)), best_cov, left)
+
+    if workers <= 1 or len(todo) == 1:
+        for k, ch in enumerate(todo):
+            left = budget - (time.perf_counter() - t_start)
+            if k > 0 and left < 1.2 * est_run_s():
+                break
+            t0 = time.perf_counter()
+            record(k, _run_variant(problem, ch, max(left, 0.5), covered), time.perf_counter() - t0)
+            if first_error is not None:
+                raise first_error
+    else:
+        ctx_name = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(ctx_name)) as pool:
+            running: dict[Future, tuple[int, float]] = {}
+            nxt = 0
+            while nxt < len(todo) or running:
+                left = budget - (time.perf_counter() - t_start)
+                while (nxt < len(todo) and len(running) < workers
+                       and (nxt == 0 or left >= 1.2 * est_run_s()) and (nxt < workers or walls)):
+                    fut = pool.submit(_run_variant, problem, todo[nxt], max(left, 0.5), covered)
+                    running[fut] = (nxt, time.perf_counter())
+                    nxt += 1
+                if not running:
+                    break
+                done, _ = wait(list(running), return_when=FIRST_COMPLETED)
+                for fut in done:
+                    k, t0 = running.pop(fut)
+                    record(k, fut.result(), time.perf_counter() - t0)
+                if first_error is not None:
+                    for fut in running:
+                        fut.cancel()
+                    raise first_error
+                if budget - (time.perf_counter() - t_start) < 1.2 * est_run_s():
+                    nxt = len(todo)  # no time for another run: let the running ones finish
+    if not results:
+        raise PlanningError("the TIC³ search produced no plan: " + "; ".join(errors.values()))
+    order = sorted(results)
+    tried = [{"settings": {kk: (round(vv, 4) if isinstance(vv, float) else vv) for kk, vv in todo[k].items()},
+              "coverage": round(float(results[k].diagnostics["exact_coverage"]), 4),
+              "ok": results[k].status == PlanStatus.EXACT, "wall_s": round(walls[k], 2)} for k in order]
+    # best: every constraint kept, then coverage; ties go to the earlier variant (deterministic)
+    k_best = max(order, key=lambda k: (results[k].status == PlanStatus.EXACT,
+                                       float(results[k].diagnostics["exact_coverage"]), -k))
+    pl = results[k_best]
     diag = dict(pl.diagnostics)
-    diag["search"] = {"variants_tried": len(tried), "best": tried[[t["coverage"] for t in tried].index(
-        round(best[0][1], 4))]["settings"] if tried else {}, "tried": tried}
+    diag["search"] = {"variants_tried": len(order), "variants_planned": len(todo), "workers": workers,
+                      "best_index": k_best, "best": tried[order.index(k_best)]["settings"], "tried": tried,
+                      "complete": len(order) + len(errors) == len(todo)}
     return Plan(method=pl.method, status=pl.status, trajectories=pl.trajectories, settings=pl.settings,
                 runtime_s=time.perf_counter() - t_start, coverage_t_s=pl.coverage_t_s,
                 coverage_fraction=pl.coverage_fraction, diagnostics=diag)
+
+
+def _run_variant(problem: Problem, changes: dict[str, object], time_limit_s: float,
+                 covered: BaseGeometry | None) -> Plan | PlanningError:
+    """One search variant (top level so that worker processes can run it); planning errors are returned."""
+    sub = problem.with_planner(**changes) if changes else problem
+    try:
+        return _plan_once(sub, time_limit_s=time_limit_s, covered=covered, progress=None)
+    except PlanningError as e:
+        return e
 
 
 def _plan_once(problem: Problem, *, time_limit_s: float, covered: BaseGeometry | None,
