@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import stat
 
 import pytest
 from hypothesis import given
@@ -99,6 +100,29 @@ def test_existing_file_untouched_until_finish(tmp_path) -> None:
     assert path.read_bytes() == b"old"
     log.abort()
     assert path.read_bytes() == b"old" and os.listdir(tmp_path) == ["x.mcap"]
+
+
+def _finished_log(path) -> None:
+    with McapLog(path, clock=START) as log:
+        log.add("/area", GEOJSON, 0.0, fx.geojson_message([]))
+
+
+def test_new_file_gets_the_umask_mode_like_every_other_output(tmp_path) -> None:
+    mask = os.umask(0o022)
+    try:
+        _finished_log(tmp_path / "x.mcap")
+    finally:
+        os.umask(mask)
+    # mkstemp's 0600 would make plan.mcap the only file of a plan folder others cannot read
+    assert stat.S_IMODE(os.stat(tmp_path / "x.mcap").st_mode) == 0o644
+
+
+def test_replaced_file_keeps_its_mode(tmp_path) -> None:
+    path = tmp_path / "x.mcap"
+    path.write_bytes(b"old")
+    os.chmod(path, 0o640)
+    _finished_log(path)
+    assert stat.S_IMODE(os.stat(path).st_mode) == 0o640 and path.read_bytes() != b"old"
 
 
 def test_time_going_backwards(tmp_path) -> None:

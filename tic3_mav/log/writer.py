@@ -39,6 +39,7 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, IndexType, Writer
 
 from tic3_mav import __version__
+from tic3_mav.fileio import _target_mode as target_mode
 from tic3_mav.log.schemas import schema_for
 
 #: MCAP profile: none of the registered profiles (ros1, ros2) applies to JSON + JSON Schema.
@@ -158,6 +159,9 @@ class McapLog:
             raise RuntimeError(f"{self.path}: log already started")
         self.path.parent.mkdir(parents=True, exist_ok=True)
         fd, self._tmp = tempfile.mkstemp(prefix="." + self.path.name + ".", suffix=".part", dir=self.path.parent)
+        # mkstemp creates 0600; give the log the mode every other output file gets (umask, or the replaced
+        # file's), as tic3_mav.fileio.atomic_open does.
+        os.fchmod(fd, target_mode(self.path))
         self._file = os.fdopen(fd, "wb")
         self._writer = Writer(self._file, chunk_size=self._chunk_size, compression=CompressionType.ZSTD,
                               index_types=IndexType.ALL, enable_crcs=True, enable_data_crcs=True)
