@@ -486,6 +486,36 @@ def _min_sep(a: VehicleRoute, b: VehicleRoute, problem: Problem, dt_s: float = 1
     return float(np.min(np.hypot(xa - xb, ya - yb)))
 
 
+def _prefer_union(options: dict[str, list[tuple[float, VehicleRoute, Sweep, NDArray[np.bool_]]]],
+                  ras: _Raster, rounds: int = 2) -> None:
+    """Reorder each vehicle's options (in place) so the first is the one adding most to the fleet's union.
+
+    Coordinate ascent from every vehicle's own best: a sweep that mostly re-sees a neighbour's ground
+    loses to one that sees new ground. On-time options always rank before late ones.
+    """
+    names = list(options)
+    pick = {n: 0 for n in names}
+    base = ras.seen0.ravel()
+    for _ in range(rounds):
+        changed = False
+        for n in names:
+            others = base.copy()
+            for m in names:
+                if m != n:
+                    others |= options[m][pick[m]][3]
+            gains = [float((o[3] & ~others).sum()) - (0.0 if o[1].on_time else 1e9) for o in options[n]]
+            best = int(np.argmax(gains))
+            if gains[best] > gains[pick[n]]:
+                pick[n] = best
+                changed = True
+        if not changed:
+            break
+    for n in names:
+        if pick[n]:
+            opts = options[n]
+            options[n] = [opts[pick[n]], *opts[:pick[n]], *opts[pick[n] + 1:]]
+
+
 def _choose_separated(options: dict[str, list[tuple[float, VehicleRoute, Sweep, NDArray[np.int64]]]],
                       problem: Problem, pairs: list[tuple[str, str]]) -> dict[str, int] | None:
     """Each vehicle's best option such that every same-altitude pair stays ≥ d_safe apart (with 5 % margin).
@@ -698,6 +728,7 @@ def _evaluate_layout(layout: Layout, free: BaseGeometry, weights: dict[str, floa
             return None
         opts.sort(key=lambda o: -o[0])
         options[v.name] = opts
+    _prefer_union(options, ras)
     choice = _choose_separated(options, problem, pairs)
     if choice is None:
         return None
