@@ -377,3 +377,15 @@ def test_lost_final_ack_is_confirmed_by_download_not_cleared(double):
     r = _up(make_mission(fence=False, rally=False), d)
     assert r.verified and len(d.state.stored[0]) == 40 and d.state.clears == []
     assert r.warnings == ("no final MISSION_ACK for the mission; confirmed by downloading it",)
+
+
+@pytest.mark.parametrize("via", ["pymavlink", "mavsdk"])
+def test_two_vehicles_sending_to_one_udp_port_each_get_their_own_mission(double, via):
+    """A shared ground-station port (udpin) with two autopilots: the right sysid is picked and answered."""
+    gcs_port = free_port()
+    d1 = double(Behaviour(sysid=1), gcs_port=gcs_port)
+    d2 = double(Behaviour(sysid=2), gcs_port=gcs_port)
+    url = f"udpin://127.0.0.1:{gcs_port}"
+    r = link.upload(make_mission(sysid=2), url, via=via, timeout_s=3.0, timing=FAST)
+    assert r.sysid == 2 and r.verified
+    assert len(d2.state.stored[0]) == 40 and d1.state.stored[0] == [] and d1.state.received_count == 0

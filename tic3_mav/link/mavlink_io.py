@@ -33,6 +33,8 @@ MAVLINK_IFLAG_SIGNED = 0x01
 #: Signing timestamps count 10 µs units since 2015-01-01 00:00 UTC (MAVLink signing spec).
 _SIGNING_EPOCH_S = 1420070400
 HEARTBEAT_PERIOD_S = 1.0
+#: udpin: a peer silent this long is no longer sent to (unless it is the only one)
+PEER_TIMEOUT_S = 10.0
 
 
 def signing_timestamp_now() -> int:
@@ -53,7 +55,9 @@ class MavlinkLink:
         self.endpoint = endpoint
         self._tap = tap
         self._heartbeat = heartbeat
-        self._remote: tuple[str, int] | None = None
+        #: udpin: every peer heard from (address -> last time), all sent to, as MAVSDK and mavutil do, so
+        #: several vehicles sending to one ground-station port each get the packets meant for them
+        self._peers: dict[tuple[str, int], float] = {}
         self._sock: socket.socket | None = None
         self._listen: socket.socket | None = None
         self._fd: int | None = None
@@ -138,8 +142,12 @@ class MavlinkLink:
             elif self._sock is None:
                 return  # tcpin before a client connected: nowhere to send yet
             elif self.endpoint.scheme == "udpin":
-                if self._remote is not None:
-                    self._sock.sendto(bytes(buf), self._remote)
+                now = time.monotonic()
+                for addr, seen in list(self._peers.items()):
+                    if now - seen > PEER_TIMEOUT_S and len(self._peers) > 1:
+                        del self._peers[addr]
+                        continue
+                    self._sock.sendto(bytes(buf), addr)
             elif self.endpoint.scheme == "udpout":
                 with contextlib.suppress(ConnectionRefusedError):
                     self._sock.send(bytes(buf))
@@ -167,7 +175,7 @@ class MavlinkLink:
         try:
             if self.endpoint.scheme == "udpin":
                 data, addr = self._sock.recvfrom(65535)
-                self._remote = addr
+                self._peers[addr] = time.monotonic()
                 return data
             data = self._sock.recv(65535)
         except (BlockingIOError, InterruptedError):

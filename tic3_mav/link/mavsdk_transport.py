@@ -162,7 +162,7 @@ class MavsdkSession:
                     return s
                 s.destroy()
                 if ap and wrong_deadline is None:
-                    wrong_deadline = time.monotonic() + 2.0
+                    wrong_deadline = time.monotonic() + 3.0  # every autopilot on the link beats within 3 s
             now = time.monotonic()
             if now >= deadline or (wrong_deadline is not None and now >= wrong_deadline):
                 break

@@ -128,7 +128,7 @@ class PymavlinkSession:
                 if expected is None or sid == expected:
                     return VehicleInfo(sysid=sid, compid=cid, mav_type=m.type, autopilot=m.autopilot)
                 if wrong_deadline is None:  # other autopilots on this link answer within ~1.5 heartbeats
-                    wrong_deadline = time.monotonic() + 2.0
+                    wrong_deadline = time.monotonic() + 3.0  # every autopilot on the link beats within 3 s
         autopilots = sorted(sid for (sid, _c), (t, ap) in heard.items()
                             if ap != MAV_AUTOPILOT_INVALID and t not in _NON_AUTOPILOT_TYPES)
         if autopilots:
