@@ -31,7 +31,7 @@ from sim.transport import TcpChannel
 from sim.vehicle import VehicleSpec
 
 #: Unsent bytes towards one peer above which lock-step pauses (the peer reads slower than we simulate).
-BACKPRESSURE_BYTES = 256 * 1024
+BACKPRESSURE_BYTES = 16 * 1024
 #: Wall time one loop iteration may spend stepping before it services the sockets again.
 STEP_BUDGET_S = 0.01
 
@@ -216,6 +216,7 @@ class Fleet:
                         ap.poll_wall(now)
                     for fn in self._step_listeners:
                         fn(self)
+                    self._flush_all()
                     self._update_write_interest()
                 if more:
                     timeout = 0.0
@@ -231,9 +232,17 @@ class Fleet:
                         except Exception as e:  # a bad packet or peer must not take the vehicle down
                             if len(self.handler_errors) < 100:
                                 self.handler_errors.append(f"{type(e).__name__}: {e}")
+                    self._flush_all()
                     self._reap_closed()
         except BaseException as e:  # pragma: no cover - surfaced through wait_until / tests
             self.error = e
+
+    def _flush_all(self) -> None:
+        for ap in self.autopilots:
+            for ep in ap.endpoints:
+                for ch in ep.channels:
+                    if ch.backlog:
+                        ch.flush()
 
     def _service(self, key: selectors.SelectorKey, mask: int) -> None:
         ap, ep = key.data[0], key.data[1]

@@ -59,6 +59,8 @@ class _Link:
         self.sysid = sysid
         self.sock = socket.create_connection((host, port), timeout=timeout_s)
         self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        # Small receive buffer: the simulator's lock-step then waits for us instead of running ahead.
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 32 * 1024)
         self.sock.setblocking(False)
         self.mav = mavlink2.MAVLink(_Writer(self.sock), srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
         self.mav.robust_parsing = True

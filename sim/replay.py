@@ -81,6 +81,7 @@ class ReplayResult:
     upload_wall_s: float
     mcap_path: str | None = None
     sim_warnings: tuple[str, ...] = ()
+    mcap_close_s: float = 0.0
 
     @property
     def all_complete(self) -> bool:
@@ -207,6 +208,13 @@ def position_period_s(problem: Problem | None, specs: Sequence[VehicleSpec], ste
     return max(step_s, min(1.0, period))
 
 
+def mcap_position_period_s(problem: Problem | None) -> float:
+    """Positions in replay.mcap: about 3000 per vehicle over the longest task, at most one per second
+    (the flown coverage still uses every recorded sample)."""
+    longest = max((v.exit.t_s for v in problem.vehicles), default=0.0) if problem is not None else 0.0
+    return max(1.0, longest / 3000.0)
+
+
 def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[Mission], *,
                speedup: float | None = None, via: str = "pymavlink", step_s: float | None = None,
                faults: LinkFaults | None = None, sim_time_limit_s: float | None = None,
@@ -239,7 +247,7 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
 
         logger = ReplayLogger.open(mcap_path, scenario=scenario, missions=list(missions), plan=plan,
                                    mission_start_unix_ns=mission_start_unix_ns,
-                                   position_period_s=max(1.0, position_period_s(problem, specs, dt)))
+                                   position_period_s=mcap_position_period_s(problem))
     sim_clock = {"t": 0.0}
     try:
         with Fleet(specs, options=opts, step_s=dt, speedup=speedup, paused=True,
@@ -281,12 +289,19 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
                 end = time.monotonic() + wall_time_limit_s
                 last_report = 0.0
                 expected = max([v.exit.t_s for v in vehicles.values()] or [0.0])
+                last_data = time.monotonic()
                 while not recorder.all_complete:
-                    recorder.poll(0.05)
+                    if recorder.poll(0.05):
+                        last_data = time.monotonic()
                     now = time.monotonic()
                     if fleet.error is not None:
                         raise SimulationError(f"the simulator failed: {fleet.error!r}")
-                    if now > end or fleet.t_s >= sim_time_limit_s:
+                    # Stop on what the ground station has seen, not on the fleet's clock (which runs ahead
+                    # by whatever is still in the sockets): every unfinished vehicle reported the time limit,
+                    # or the fleet stopped at the limit and nothing more arrives.
+                    seen = min((r.last_t_s for r in recorder.records.values() if not r.complete), default=0.0)
+                    stalled = fleet.t_s >= sim_time_limit_s and now - last_data > 1.0
+                    if now > end or seen >= sim_time_limit_s or stalled:
                         break
                     if progress is not None and now - last_report > 0.2:
                         last_report = now
@@ -311,7 +326,9 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
     if logger is not None:
         summary = {"replay": "all missions complete" if result.all_complete else "some missions incomplete",
                    "coverage_flown": result.coverage_fraction}
+        t_close = time.monotonic()
         logger.close(summary)
+        result = replace(result, mcap_close_s=time.monotonic() - t_close)
         result = replace(result, mcap_path=str(logger.path))
     return result
 
@@ -452,6 +469,7 @@ def replay_document(r: ReplayResult, *, plan_dir: str = "") -> dict[str, Any]:
         "format": REPLAY_FORMAT, "version": REPLAY_VERSION, "scenario": r.scenario, "plan_dir": plan_dir,
         "all_complete": r.all_complete, "wall_s": r.wall_s, "upload_wall_s": r.upload_wall_s, "sim_s": r.sim_s,
         "step_s": r.step_s, "speedup": r.speedup, "via": r.via, "mcap": r.mcap_path,
+        "mcap_close_s": r.mcap_close_s,
         "fleet": fleet, "planned": r.planned, "difference": diff, "sim_warnings": list(r.sim_warnings),
         "vehicles": vehicles,
     }

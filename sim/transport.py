@@ -19,6 +19,10 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 #: Drop outgoing telemetry for a peer whose unsent backlog exceeds this many bytes (a stalled reader).
 MAX_BACKLOG_BYTES = 4 * 1024 * 1024
+#: Kernel send buffer of an accepted TCP client.
+KERNEL_SNDBUF_BYTES = 32 * 1024
+#: A TCP peer's queued bytes are written as soon as they reach this size (else at the end of the loop turn).
+FLUSH_BYTES = 16 * 1024
 
 
 @dataclass(frozen=True)
@@ -90,7 +94,8 @@ class TcpChannel(Channel):
             self.dropped_bytes += len(data)
             return
         self.backlog += data
-        self.flush()
+        if len(self.backlog) >= FLUSH_BYTES:
+            self.flush()  # otherwise the fleet flushes once per loop turn: one syscall for many packets
 
     def flush(self) -> None:
         while self.backlog and not self.closed:
@@ -175,6 +180,9 @@ class Endpoint:
                 return None
             conn.setblocking(False)
             conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            # A small kernel buffer keeps lock-step honest: our own backlog, not the kernel's, absorbs a slow
+            # reader, so the fleet sees the backpressure instead of racing megabytes ahead.
+            conn.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, KERNEL_SNDBUF_BYTES)
             ch = TcpChannel(conn, peer, self.sysid, signing_key=self.signing_key)
             self.channels.append(ch)
             return ch

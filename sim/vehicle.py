@@ -155,6 +155,8 @@ class VehicleModel:
         self.spec = spec
         self.frame = LocalFrame.at(spec.home_lat_deg, spec.home_lon_deg, alt_amsl_m=spec.home_alt_amsl_m)
         self.items: tuple[MissionItem, ...] = ()
+        self._wgs84_cache: tuple[tuple[float, float], tuple[float, float]] | None = None
+        self._local_cache: dict[tuple[int, int], tuple[float, float]] = {}
         self.reset()
 
     # ------------------------------------------------------------------------------------------ control
@@ -249,15 +251,21 @@ class VehicleModel:
 
     # -------------------------------------------------------------------------------------- position
     def position_wgs84(self) -> tuple[float, float]:
-        """(lat_deg, lon_deg) of the vehicle."""
-        return self.frame.point_to_wgs84(self.state.x_m, self.state.y_m)
+        """(lat_deg, lon_deg) of the vehicle (cached per position: several telemetry messages ask per step)."""
+        key = (self.state.x_m, self.state.y_m)
+        if self._wgs84_cache is None or self._wgs84_cache[0] != key:
+            self._wgs84_cache = (key, self.frame.point_to_wgs84(*key))
+        return self._wgs84_cache[1]
 
     def item_local(self, it: MissionItem) -> tuple[float, float, float]:
         """An item's position in the local frame (x_m, y_m, alt above home m); (0, 0) coordinates = here."""
         if it.x == 0 and it.y == 0:
             x, y = self.state.x_m, self.state.y_m
         else:
-            x, y = self.frame.point_to_local(it.x * 1e-7, it.y * 1e-7)
+            xy = self._local_cache.get((it.x, it.y))
+            if xy is None:
+                xy = self._local_cache[(it.x, it.y)] = self.frame.point_to_local(it.x * 1e-7, it.y * 1e-7)
+            x, y = xy
         alt = float(it.z)
         if it.frame in (MAV_FRAME_GLOBAL, 5):
             alt -= self.spec.home_alt_amsl_m

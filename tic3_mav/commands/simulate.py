@@ -186,3 +186,5 @@ def _print_summary(doc: dict, plan_dir: Path) -> None:
         sep = f.get("min_same_altitude_separation_m")
         print("min same-altitude separation " + ("n/a" if sep is None else f"{sep:,.0f} m"))
     print(f"wrote {plan_dir / 'replay.json'}" + (f" and {doc['mcap']}" if doc.get("mcap") else ""))
+    for w in doc.get("sim_warnings") or []:
+        print(f"warning: the simulator met a bad packet: {w}")
