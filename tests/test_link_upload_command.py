@@ -181,3 +181,16 @@ def test_fleet_upload_of_a_lawnmower_plan_of_the_paper_scenario(tmp_path, monkey
         assert all(r["verified"] is True for r in doc["vehicles"])
         for m in missions:
             assert len(f.call(lambda m=m: f.autopilot(m.vehicle).mission_items)) == len(m.items)
+
+
+def test_lone_plan_file_expects_sysid_1(paper_dir, paper_missions, monkeypatch, tmp_path):
+    import shutil
+    lone = tmp_path / "copy_of_usv.plan"
+    shutil.copy(paper_dir / "usv.plan", lone)
+    m = next(x for x in paper_missions if x.vehicle == "usv")
+    with fleet_of([spec(m, sysid=1)]) as f:
+        code, out, err = run_cli(["upload", str(lone), "--connect", f.urls()["usv"], "--via", "pymavlink"],
+                                 monkeypatch)
+        assert code == 0, err
+        assert out.splitlines()[1].split()[0] == "copy_of_usv"
+        assert len(f.call(lambda: f.autopilot("usv").mission_items)) == len(m.items)
