@@ -389,3 +389,13 @@ def test_two_vehicles_sending_to_one_udp_port_each_get_their_own_mission(double,
     r = link.upload(make_mission(sysid=2), url, via=via, timeout_s=3.0, timing=FAST)
     assert r.sysid == 2 and r.verified
     assert len(d2.state.stored[0]) == 40 and d1.state.stored[0] == [] and d1.state.received_count == 0
+
+
+@pytest.mark.parametrize("via", ["pymavlink", "mavsdk"])
+def test_port_already_in_use_is_explained(via):
+    import socket
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as busy:
+        busy.bind(("127.0.0.1", 0))
+        port = busy.getsockname()[1]
+        with pytest.raises(LinkError, match="already listen"):
+            link.upload(make_mission(), f"udpin://127.0.0.1:{port}", via=via, timeout_s=1.0)

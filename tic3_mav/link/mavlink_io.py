@@ -118,7 +118,9 @@ class MavlinkLink:
         except OSError as e:
             self.close()
             what = "bind" if ep.scheme in ("udpin", "tcpin") else "open"
-            raise LinkError(f"{ep}: cannot {what} ({e.strerror or e})") from None
+            hint = (" - another program (QGroundControl, MAVProxy, a second tic3) already listens on this port"
+                    if e.errno == errno.EADDRINUSE else "")
+            raise LinkError(f"{ep}: cannot {what} ({e.strerror or e}){hint}") from None
         if self._sock is not None:
             self._sock.setblocking(False)
 

@@ -139,7 +139,9 @@ class MavsdkSession:
         try:
             res = self._mavsdk.add_any_connection(endpoint.mavsdk_url)
             if res != ConnectionResult.SUCCESS:
-                raise LinkError(f"{endpoint}: MAVSDK cannot open the connection ({res.name})")
+                hint = (" - another program (QGroundControl, MAVProxy, a second tic3) may already listen on "
+                        "this port" if res == ConnectionResult.BIND_ERROR else "")
+                raise LinkError(f"{endpoint}: MAVSDK cannot open the connection ({res.name}){hint}")
             self._system = self._wait_autopilot(expected_sysid, timeout_s)
             sysid = self._system.get_system_id()
             self.info = VehicleInfo(sysid=sysid, compid=1)
