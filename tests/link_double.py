@@ -47,6 +47,7 @@ class Behaviour:
     home_overwrite: tuple[int, int, float] | None = None  # ArduPilot: seq 0 replaced by (x, y, z)
     answer_commands: bool = True
     drop_final_ack: bool = False             # store the upload but never send its final MISSION_ACK
+    arm_result: int = mavlink.MAV_RESULT_ACCEPTED  # e.g. DENIED: pre-arm checks failing
 
 
 @dataclass
@@ -247,8 +248,9 @@ class DoubleAutopilot:
             self.mav.autopilot_version_send(self.b.capabilities, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
                                             0, 0, 0, [0] * 18)
         elif c == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-            self.state.armed = bool(m.param1)
-            self.mav.command_ack_send(c, mavlink.MAV_RESULT_ACCEPTED)
+            if self.b.arm_result == mavlink.MAV_RESULT_ACCEPTED:
+                self.state.armed = bool(m.param1)
+            self.mav.command_ack_send(c, self.b.arm_result)
         elif c in (mavlink.MAV_CMD_MISSION_START, mavlink.MAV_CMD_DO_SET_MODE):
             ok = self.state.armed and bool(self.state.stored[0])
             self.state.started = self.state.started or ok

@@ -399,3 +399,12 @@ def test_port_already_in_use_is_explained(via):
         port = busy.getsockname()[1]
         with pytest.raises(LinkError, match="already listen"):
             link.upload(make_mission(), f"udpin://127.0.0.1:{port}", via=via, timeout_s=1.0)
+
+
+@pytest.mark.parametrize("via", ["pymavlink", "mavsdk"])
+def test_arming_refused_is_named_and_nothing_starts(double, via):
+    d = double(Behaviour(arm_result=mavlink.MAV_RESULT_DENIED))
+    with pytest.raises(link.CommandError) as e:
+        link.upload(make_mission(), d.url_for_gcs, via=via, timeout_s=3.0, timing=FAST, start=True)
+    assert "refused" in str(e.value) and ("MAV_RESULT_DENIED" in str(e.value) or "COMMAND_DENIED" in str(e.value))
+    assert not d.state.started and len(d.state.stored[0]) == 40

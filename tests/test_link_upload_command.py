@@ -194,3 +194,15 @@ def test_lone_plan_file_expects_sysid_1(paper_dir, paper_missions, monkeypatch, 
         assert code == 0, err
         assert out.splitlines()[1].split()[0] == "copy_of_usv"
         assert len(f.call(lambda: f.autopilot("usv").mission_items)) == len(m.items)
+
+
+def test_verify_only_compares_without_uploading(paper_dir, paper_missions, monkeypatch):
+    m = paper_missions[0]
+    with fleet_of([spec(m)]) as f:
+        args = ["upload", str(paper_dir), *connects(f), "--verify-only", "--via", "pymavlink"]
+        code, out, err = run_cli(args, monkeypatch)
+        assert code == 1 and "differ from the plan: mission: the vehicle holds 0 items" in err
+        assert run_cli(["upload", str(paper_dir), *connects(f)], monkeypatch)[0] == 0
+        code, out, err = run_cli(args, monkeypatch)
+        assert code == 0, err
+        assert out.splitlines()[1].split()[4] == "yes"

@@ -25,6 +25,7 @@ from tic3_mav.errors import ExportError, LinkError, Tic3Error
 from tic3_mav.link import TransferProgress, TransferResult, load_signing_key, parse_url
 from tic3_mav.link import start as link_start
 from tic3_mav.link import upload as link_upload
+from tic3_mav.link import verify as link_verify
 from tic3_mav.link.types import VIAS
 from tic3_mav.link.url import Endpoint
 from tic3_mav.mission import Mission
@@ -62,6 +63,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-fence", action="store_true", help="do not upload the geofence")
     p.add_argument("--no-rally", action="store_true", help="do not upload rally points")
     p.add_argument("--no-verify", action="store_true", help="skip the download-and-compare check")
+    p.add_argument("--verify-only", action="store_true",
+                   help="upload nothing: download from each vehicle and compare with the plan")
     p.add_argument("--start", action="store_true",
                    help="arm and start every mission after all uploads verified (asks first)")
     p.add_argument("--yes", "-y", action="store_true", help="do not ask before --start")
@@ -228,6 +231,8 @@ def run(args: argparse.Namespace) -> int:
         raise Tic3Error(MAVSDK_SIGNING_MESSAGE)
     if args.start and args.no_verify:
         raise Tic3Error("--start needs the verification: drop --no-verify")
+    if args.verify_only and (args.start or args.no_verify):
+        raise Tic3Error("--verify-only uploads and starts nothing: drop --start / --no-verify")
     if args.start and not args.yes and not _confirm(jobs):
         print("tic3 upload: not confirmed; nothing was uploaded", file=sys.stderr)
         return 1
@@ -240,9 +245,15 @@ def run(args: argparse.Namespace) -> int:
     def one(job: Job) -> None:
         name = job.mission.vehicle
         try:
-            r = link_upload(job.mission, job.endpoint, via=args.via, timeout_s=args.timeout,
-                            verify=not args.no_verify, sysid=job.sysid, signing_key=key,
-                            progress=board.progress, fence=not args.no_fence, rally=not args.no_rally)
+            if args.verify_only:
+                r = link_verify(job.mission, job.endpoint, via=args.via, timeout_s=args.timeout, sysid=job.sysid,
+                                signing_key=key, fence=not args.no_fence, rally=not args.no_rally)
+                if not r.verified:
+                    errors[name] = f"{job.endpoint}: the vehicle's items differ from the plan: {r.difference}"
+            else:
+                r = link_upload(job.mission, job.endpoint, via=args.via, timeout_s=args.timeout,
+                                verify=not args.no_verify, sysid=job.sysid, signing_key=key,
+                                progress=board.progress, fence=not args.no_fence, rally=not args.no_rally)
             results[name] = r
             board.set(name, _done_text(r), milestone=True)
         except LinkError as e:
