@@ -123,10 +123,12 @@ def test_simulate_serve_preloads_and_stops_on_ctrl_c(mini_plan: Path) -> None:
 
 @pytest.mark.slow
 def test_simulate_the_paper_plan_under_a_minute(tmp_path: Path, capsys) -> None:
-    """The issue's acceptance run: the paper scenario's plan flown in < 60 s wall, flown coverage within
-    2 points of the waypoint-path coverage, every vehicle within α_d of its exit."""
-    folder = make_plan_folder(REPO / "missions" / "tic3_paper.toml", tmp_path / "paper", method="tic3",
-                              time_limit_s=60.0)
+    """The issue's acceptance run: ``tic3 plan`` on the paper scenario, then ``tic3 simulate`` on its folder
+    in < 60 s wall (MCAP included), flown coverage within 2 points of the waypoint-path coverage, every
+    vehicle ends within α_d of its exit."""
+    folder = tmp_path / "paper"
+    assert main(["plan", str(REPO / "missions" / "tic3_paper.toml"), "--out", str(folder), "--quiet"]) == 0
+    capsys.readouterr()
     t0 = time.monotonic()
     rc = main(["simulate", str(folder), "--quiet"])
     wall = time.monotonic() - t0
