@@ -482,16 +482,18 @@ def shortest_polyline(start_xy: tuple[float, float], goal_xy: tuple[float, float
     nodes = [start_xy, goal_xy, *verts]
     n = len(nodes)
     adj: list[list[tuple[int, float]]] = [[] for _ in range(n)]
-    for i in range(n):
-        for j in range(i + 1, n):
-            if i == 0 and j == 1:
-                ok = _visible(nodes[i], nodes[j], b_start) and _visible(nodes[i], nodes[j], b_goal)
-            else:
-                ok = _visible(nodes[i], nodes[j], b_start if i == 0 else b_goal if i == 1 else half)
-            if ok:
-                w = math.dist(nodes[i], nodes[j])
-                adj[i].append((j, w))
-                adj[j].append((i, w))
+    pts = np.asarray(nodes, dtype=float)
+    ii, jj = np.triu_indices(n, k=1)
+    lines = shapely.linestrings(np.stack([pts[ii], pts[jj]], axis=1))
+    blocked = np.zeros(len(ii), dtype=bool)
+    rules = ((ii == 0, b_start), (ii == 1, b_goal), (ii >= 2, half), ((ii == 0) & (jj == 1), b_goal))
+    for mask, blocker in rules:
+        if np.any(mask) and not blocker.is_empty:
+            blocked[mask] |= shapely.intersects(lines[mask], blocker)
+    for i, j in zip(ii[~blocked].tolist(), jj[~blocked].tolist(), strict=True):
+        w = math.dist(nodes[i], nodes[j])
+        adj[i].append((j, w))
+        adj[j].append((i, w))
     dist = [math.inf] * n
     prev = [-1] * n
     dist[0] = 0.0
