@@ -197,6 +197,9 @@ class PlannerSettings:
     variants: int = 24
     # worker processes for the search (0 = min(2, CPU count), 1 = in this process)
     workers: int = 0
+    # stage IPs with at most this many sequence combinations are solved by exact enumeration (no solver
+    # start-up); larger ones go to the solver (0 = always the solver)
+    ip_enumerate_max: int = 20000
     # beam search over the curvature sequences: keep the best beam_width partial sequences per step
     # (0 = enumerate all 3^horizon, the paper's exhaustive enumeration)
     beam_width: int = 0
