@@ -382,6 +382,7 @@ def _planner_spec() -> dict[str, tuple[str, Any]]:
         "thin_target": ("float", (0.0, 1.0)),
         "intent_weight": ("float", (0.0, 1.0)),
         "beam_width": ("int", 0),
+        "workers": ("int", 0),
     }
 
 
