@@ -127,10 +127,15 @@ class _VState:
     def name(self) -> str:
         return self.setup.vehicle.name
 
-    def committed(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    def committed(self, since_t_s: float = -math.inf
+                  ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """Committed samples (t, x, y), from the last piece that starts before ``since_t_s`` on."""
         if not self.ct:
             return np.array([self.t]), np.array([self.x]), np.array([self.y])
-        return np.concatenate(self.ct), np.concatenate(self.cx), np.concatenate(self.cy)
+        k = len(self.ct) - 1
+        while k > 0 and self.ct[k][0] > since_t_s:
+            k -= 1
+        return np.concatenate(self.ct[k:]), np.concatenate(self.cx[k:]), np.concatenate(self.cy[k:])
 
 
 @dataclass(frozen=True, eq=False)
@@ -277,7 +282,7 @@ def _expand(ctx: _Ctx, st: _VState, seen: NDArray[np.bool_], others: list[_VStat
         slack = v.exit.t_s - t_end - su.timer.min_time_s(ex, ey, eth)
         valid &= slack >= 0
         for o in same_alt:
-            ot, ox, oy = o.committed()
+            ot, ox, oy = o.committed(since_t_s=float(ts[0, 0]))
             if ot[-1] < ts[0, 0]:
                 continue
             oxi = np.interp(ts, ot, ox, left=np.nan, right=np.nan)
@@ -407,9 +412,19 @@ def _cost_to_go(ctx: _Ctx, st: _VState, seen: NDArray[np.bool_], x: NDArray[np.f
             todo = mine
     thin = ctx.problem.planner.thin_target
     if thin > 0 and np.any(todo):
-        # a pass over the target should see a fair share of a footprint's worth of open cells
-        frac = _open_mass_fraction(grid, todo, su.seen_radius_m)
-        thick = todo & (frac >= thin)
+        # a pass over the target should see a fair share of a footprint's worth of open cells; tested on
+        # the cells nearest the sequences' ends first (the target is the nearest thick one), then on all
+        cand = np.nonzero(todo)[0]
+        dn = np.min((x[:, None] - grid.xy_m[cand, 0][None, :]) ** 2 + (y[:, None] - grid.xy_m[cand, 1][None, :]) ** 2,
+                    axis=0)
+        near = cand[np.argsort(dn, kind="stable")[:96]]
+        frac = _open_mass_fraction(grid, todo, su.seen_radius_m, at=near)
+        if not np.any(frac[near] >= thin) and len(near) < len(cand):
+            frac = _open_mass_fraction(grid, todo, su.seen_radius_m)
+            thick = todo & (frac >= thin)
+        else:
+            thick = np.zeros(grid.n, dtype=bool)
+            thick[near[frac[near] >= thin]] = True
         if np.any(thick):
             todo = thick
     claim = ctx.problem.planner.claim_radius_factor
@@ -444,9 +459,11 @@ def _cost_to_go(ctx: _Ctx, st: _VState, seen: NDArray[np.bool_], x: NDArray[np.f
     return per_m * best
 
 
-def _open_mass_fraction(grid: HexGrid, open_: NDArray[np.bool_], radius_m: float) -> NDArray[np.float64]:
-    """For each cell: weight of open cells with centres within ``radius_m`` over that of a full disk of cells."""
-    idx = np.nonzero(open_)[0]
+def _open_mass_fraction(grid: HexGrid, open_: NDArray[np.bool_], radius_m: float, *,
+                        at: NDArray[np.int64] | None = None) -> NDArray[np.float64]:
+    """Per cell (the open ones, or those in ``at``): weight of open cells with centres within ``radius_m``
+    over that of a full disk of cells (0 elsewhere)."""
+    idx = np.nonzero(open_)[0] if at is None else at
     out = np.zeros(grid.n)
     if idx.size == 0 or radius_m <= 0:
         return out
@@ -508,6 +525,10 @@ def _solve_stage(ctx: _Ctx, trees: list[_Tree], states: list[_VState], values: l
     if len(contested) == 0 and not conflicts:
         diag["separable_stages"] += 1
         return [int(np.argmax(c)) for c in coef]
+    sizes = [len(t.leaf_cells) for t in trees]
+    if math.prod(sizes) <= ctx.problem.planner.ip_enumerate_max:
+        diag["ip_enumerated"] += 1
+        return _enumerate_stage(trees, coef, contested, grid_w, conflicts)
     # the IP
     scale = 1.0 / max(float(grid_w.max()), 1.0)
     prob = pulp.LpProblem("tic3_stage", pulp.LpMaximize)
@@ -546,6 +567,38 @@ def _solve_stage(ctx: _Ctx, trees: list[_Tree], states: list[_VState], values: l
             k = int(np.argmax(coef[a]))
         pick.append(k)
     return pick
+
+
+def _enumerate_stage(trees: list[_Tree], coef: list[NDArray[np.float64]], contested: NDArray[np.int64],
+                     grid_w: NDArray[np.float64], conflicts: list[tuple[int, int, int, int]]) -> list[int]:
+    """The stage IP solved exactly by enumerating every combination (small instances: no solver start-up).
+
+    Same model as the PuLP IP: Σ own coefficients + the weight of each contested cell seen by a chosen
+    sequence, over combinations that violate no conflict constraint; ties go to the first combination.
+    """
+    n = len(trees)
+    sizes = [len(t.leaf_cells) for t in trees]
+    grids = np.meshgrid(*[np.arange(k) for k in sizes], indexing="ij")
+    combo = np.stack([g.ravel() for g in grids], axis=1)  # (K, n)
+    total = np.zeros(len(combo))
+    for a in range(n):
+        total += coef[a][combo[:, a]]
+    if len(contested):
+        pos = {int(c): j for j, c in enumerate(contested.tolist())}
+        seen_any = np.zeros((len(combo), len(contested)), dtype=bool)
+        for a, t in enumerate(trees):
+            cover = np.zeros((sizes[a], len(contested)), dtype=bool)
+            for i, cells in enumerate(t.leaf_cells):
+                js = [pos[c] for c in cells.tolist() if c in pos]
+                cover[i, js] = True
+            seen_any |= cover[combo[:, a]]
+        total += seen_any.astype(float) @ grid_w[contested]
+    for a, i, b, j in conflicts:
+        total[(combo[:, a] == i) & (combo[:, b] == j)] = -np.inf
+    k = int(np.argmax(total))
+    if not np.isfinite(total[k]):  # every combination conflicts: the least bad own choice per vehicle
+        return [int(np.argmax(c)) for c in coef]
+    return [int(v) for v in combo[k]]
 
 
 def _commit(st: _VState, tree: _Tree, leaf: int, steps: int, seen: NDArray[np.bool_], grid: HexGrid) -> None:
@@ -1067,7 +1120,8 @@ def _plan_once(problem: Problem, *, time_limit_s: float, covered: BaseGeometry |
         _check_entry(ctx, v)
         states.append(_VState(su, v.entry.x_m, v.entry.y_m, v.entry.heading_rad, v.entry.t_s, su.prims.m))
     ctx.states = states
-    diag: dict = {"stages": 0, "ip_solves": 0, "separable_stages": 0, "ip_solve_s": [], "ip_sizes": [],
+    diag: dict = {"stages": 0, "ip_solves": 0, "ip_enumerated": 0, "separable_stages": 0,
+                  "ip_solve_s": [], "ip_sizes": [],
                   "cell_radius_m": r, "cells": grid.n, "degraded": False,
                   "vehicles": {st.name: {"step_s": st.setup.prims.step_s, "hold_s": st.setup.prims.hold_s,
                                          "transition_s": st.setup.prims.transition_s,
