@@ -178,3 +178,42 @@ def test_progress_and_diagnostics():
     assert all(m["ok"] for m in d["margins"].values())
     assert d["exact_coverage"] == pytest.approx(evaluate(p, pl.trajectories).coverage_fraction, abs=1e-5)
     assert set(d["vehicles"]) == {"a", "b"} and all(v["step_s"] > 0 for v in d["vehicles"].values())
+
+
+@pytest.mark.parametrize("solver", ["cbc", "highs"])
+def test_solver_and_enumeration_agree(monkeypatch, solver):
+    """Every coupled stage IP is solved both by the MILP solver and by enumeration: same optimum value."""
+    from dataclasses import replace
+
+    from tic3_mav.plan import rhc
+
+    gaps = []
+    real = rhc._solve_stage
+
+    def objective(trees, values, pick):
+        # the stage model: own cells at the vehicle's values, contested cells once at the best value
+        sets = [np.unique(np.concatenate(t.leaf_cells)) for t in trees]
+        uc, cnt = np.unique(np.concatenate(sets), return_counts=True)
+        contested = uc[cnt > 1] if len(trees) > 1 else uc[:0]
+        total, seen_contested = 0.0, set()
+        for t, wv, k in zip(trees, values, pick, strict=True):
+            cells = t.leaf_cells[k]
+            own = cells[~np.isin(cells, contested)]
+            total += wv[own].sum() - t.leaf_cost[k]
+            seen_contested |= set(cells[np.isin(cells, contested)].tolist())
+        wmax = np.max(np.array(values), axis=0)
+        return total + sum(wmax[c] for c in seen_contested)
+
+    def both(ctx, trees, states, values, *, time_limit_s, diag):
+        pick_enum = real(ctx, trees, states, values, time_limit_s=time_limit_s, diag=diag)
+        ctx_ip = rhc._Ctx(replace(ctx.problem, planner=replace(ctx.problem.planner, ip_enumerate_max=0)),
+                          ctx.grid, ctx.region)
+        pick_ip = real(ctx_ip, trees, states, values, time_limit_s=time_limit_s, diag=diag)
+        a, b = objective(trees, values, pick_enum), objective(trees, values, pick_ip)
+        gaps.append(abs(a - b) / max(abs(a), abs(b), 1.0))
+        return pick_enum
+
+    monkeypatch.setattr(rhc, "_solve_stage", both)
+    pl = plan(small_problem(solver=solver))
+    assert pl.diagnostics["ip_solves"] > 0
+    assert gaps and max(gaps) < 1e-4
