@@ -64,6 +64,7 @@ class Fleet:
         self.steps = 0
         self._lock = threading.RLock()
         self._paused = paused
+        self._hold_at: float | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._selector = selectors.DefaultSelector()
@@ -133,6 +134,14 @@ class Fleet:
         with self._lock:
             self._paused = True
 
+    def hold_at(self, t_s: float | None) -> None:
+        """Pause the clock by itself when it reaches ``t_s`` (simulated seconds, to the step); None cancels.
+
+        Lets a ground station start a vehicle at an exact mission time even when the clock runs as fast as
+        possible: wait for :attr:`paused`, send the commands, :meth:`resume`."""
+        with self._lock:
+            self._hold_at = t_s
+
     def resume(self) -> None:
         with self._lock:
             self._paused = False
@@ -169,11 +178,17 @@ class Fleet:
                         return True
         return False
 
-    def _step_once(self) -> None:
+    def _step_once(self) -> bool:
+        """One step of every vehicle; False (and the clock paused) instead when a hold time is reached."""
+        if self._hold_at is not None and self.t_s + self.step_s > self._hold_at + 1e-9:
+            self._paused = True
+            self._hold_at = None
+            return False
         self.steps += 1
         self.t_s = self.steps * self.step_s
         for ap in self.autopilots:
             ap.step(self.step_s, self.t_s)
+        return True
 
     def _advance(self, wall_s: float) -> bool:
         """Step the clock as the mode says; True when more steps are due right now (as-fast-as-possible)."""
@@ -181,13 +196,15 @@ class Fleet:
             return False
         if self.sim_time_limit_s is not None and self.t_s >= self.sim_time_limit_s:
             return False
-        active = any(ap.active for ap in self.autopilots)
+        # A pending hold (a vehicle waiting for its start time) counts as activity: get there fast.
+        active = self._hold_at is not None or any(ap.active for ap in self.autopilots)
         if self.speedup is None and active:
             t_end = time.monotonic() + STEP_BUDGET_S
             while time.monotonic() < t_end:
                 if self._backpressured():
                     return False
-                self._step_once()
+                if not self._step_once():
+                    return False
                 if self.sim_time_limit_s is not None and self.t_s >= self.sim_time_limit_s:
                     return False
             self._anchor_wall, self._anchor_sim = wall_s, self.t_s
@@ -196,7 +213,8 @@ class Fleet:
         target = self._anchor_sim + (wall_s - self._anchor_wall) * rate
         n = 0
         while self.t_s + self.step_s <= target + 1e-9 and n < 2000:
-            self._step_once()
+            if not self._step_once():
+                return False
             n += 1
         if n >= 2000:  # cannot keep up: re-anchor instead of accumulating debt
             self._anchor_wall, self._anchor_sim = wall_s, self.t_s

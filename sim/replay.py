@@ -264,7 +264,16 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
             uploads = _upload_all(missions, urls, via=via, timeout_s=upload_timeout_s,
                                   tap_for=tap_for if logger is not None else None)
             upload_wall_s = time.monotonic() - t_up
-            _start_all(missions, urls, via=via, timeout_s=upload_timeout_s)
+            # Vehicles start at their entry times: those at t = 0 now, the others when the held clock gets there.
+            entry_t = {m.vehicle: (vehicles[m.vehicle].entry.t_s if m.vehicle in vehicles else 0.0) for m in missions}
+            groups = sorted({round(t / dt) * dt for t in entry_t.values()})
+            pending = [[m for m in missions if abs(round(entry_t[m.vehicle] / dt) * dt - g) < 1e-9] for g in groups]
+            start_times = dict.fromkeys(entry_t, 0.0)
+            if groups[0] <= 0.0:
+                _start_all(pending.pop(0), urls, via=via, timeout_s=upload_timeout_s)
+                groups.pop(0)
+            if groups:
+                fleet.hold_at(groups[0])
             fast = speedup is None or speedup > 20
             quiet = {0: 0.0 if fast else 1.0, 1: 0.1, 24: 0.0, 30: 0.0, 74: 0.2, 42: 0.1 if fast else 1.0}
             noisy = {"GLOBAL_POSITION_INT", "ATTITUDE", "VFR_HUD", "SYS_STATUS", "GPS_RAW_INT", "HEARTBEAT"}
@@ -293,6 +302,14 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
                 while not recorder.all_complete:
                     if recorder.poll(0.05):
                         last_data = time.monotonic()
+                    if groups and fleet.paused:
+                        groups.pop(0)
+                        group = pending.pop(0)
+                        _start_all(group, urls, via=via, timeout_s=upload_timeout_s)
+                        for m in group:
+                            start_times[m.vehicle] = fleet.t_s
+                        fleet.hold_at(groups[0] if groups else None)
+                        fleet.resume()
                     now = time.monotonic()
                     if fleet.error is not None:
                         raise SimulationError(f"the simulator failed: {fleet.error!r}")
@@ -319,7 +336,8 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
         if logger is not None:
             logger.close(complete=False, reason="simulation failed")
         raise
-    result = _measure(scenario, missions, specs, records, urls, uploads, dt=dt, speedup=speedup, via=via,
+    result = _measure(scenario, missions, specs, records, urls, uploads, start_times, dt=dt, speedup=speedup,
+                      via=via,
                       wall_s=time.monotonic() - t_wall0, sim_s=sim_s, upload_wall_s=upload_wall_s,
                       planned=planned or {})
     result = replace(result, sim_warnings=warnings)
@@ -333,14 +351,19 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
     return result
 
 
-def _track(rec: VehicleRecord, problem: Problem | None, spec: VehicleSpec) -> Trajectory | None:
-    """The flown track up to mission completion, in the scenario frame (or the vehicle's home frame)."""
+def _track(rec: VehicleRecord, problem: Problem | None, spec: VehicleSpec, *, start_t_s: float = 0.0
+           ) -> Trajectory | None:
+    """The flown track from the vehicle's start to mission completion, in the scenario frame (or the
+    vehicle's home frame)."""
     t = np.frombuffer(rec.t_s, dtype=float)
-    if len(t) < 2:
-        return None
     lat = np.frombuffer(rec.lat_deg, dtype=float)
     lon = np.frombuffer(rec.lon_deg, dtype=float)
     hdg = np.frombuffer(rec.heading_deg, dtype=float)
+    if start_t_s > 0:
+        keep = t >= start_t_s - 1e-6
+        t, lat, lon, hdg = t[keep], lat[keep], lon[keep], hdg[keep]
+    if len(t) < 2:
+        return None
     if problem is not None:
         x, y = problem.frame.to_local(lat, lon)
     else:
@@ -375,7 +398,8 @@ def exit_arrival_t_s(mission: Mission, rec: VehicleRecord) -> float | None:
 
 
 def _measure(scenario: Scenario | None, missions: Sequence[Mission], specs: Sequence[VehicleSpec],
-             records: dict[str, VehicleRecord], urls: dict[str, str], uploads: dict[str, Any], *, dt: float,
+             records: dict[str, VehicleRecord], urls: dict[str, str], uploads: dict[str, Any],
+             start_times: dict[str, float], *, dt: float,
              speedup: float | None, via: str, wall_s: float, sim_s: float, upload_wall_s: float,
              planned: dict[str, Any]) -> ReplayResult:
     problem = scenario.problem if scenario is not None else None
@@ -383,7 +407,7 @@ def _measure(scenario: Scenario | None, missions: Sequence[Mission], specs: Sequ
     tracks = []
     for m, s in zip(missions, specs, strict=True):
         rec = records[s.name]
-        tr = _track(rec, problem, s)
+        tr = _track(rec, problem, s, start_t_s=start_times.get(s.name, 0.0))
         err_m = err_t = t_exit = None
         ok = False
         intrusion = 0.0

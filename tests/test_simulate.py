@@ -160,3 +160,18 @@ def test_progress_bar_line(capsys) -> None:
     bar.end()
     err = capsys.readouterr().err
     assert "[##########----------]" in err and "a 3/10" in err and "b done" in err and err.endswith("\n")
+
+
+def test_a_vehicle_entering_later_starts_at_its_entry_time(tmp_path: Path, capsys) -> None:
+    old = 'entry = { xy = [1900, 0], heading_deg = 0, t_s = 0 }'
+    assert old in MINIMAL_SCENARIO
+    (tmp_path / "late.toml").write_text(MINIMAL_SCENARIO.replace(old, old.replace("t_s = 0", "t_s = 240")))
+    folder = make_plan_folder(tmp_path / "late.toml", tmp_path / "plan")
+    assert main(["simulate", str(folder), "--no-mcap", "--json"]) == 0
+    capsys.readouterr()
+    doc = json.loads((folder / "replay.json").read_text())
+    late = next(v for v in doc["vehicles"] if v["vehicle"] == "b")
+    early = next(v for v in doc["vehicles"] if v["vehicle"] == "a")
+    assert late["track"]["t_s"][0] == pytest.approx(240.0, abs=1.0)
+    assert early["track"]["t_s"][0] < 1.0
+    assert late["within_exit_tolerance"] and early["within_exit_tolerance"]
