@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
+    from shapely.geometry.base import BaseGeometry
+
     from tic3_mav.geo import LocalFrame
     from tic3_mav.problem import Problem, Vehicle
     from tic3_mav.waypoints import Waypoints
@@ -213,9 +215,47 @@ ACCEPTANCE_S = {"fixed_wing": 2.0, "multirotor": 1.0, "surface": 2.0}
 SPEED_TYPE = {"fixed_wing": 0.0, "multirotor": 1.0, "surface": 1.0}
 
 
-def fence_for_problem(problem: Problem) -> tuple[FencePolygon, ...]:
-    """The geofence of a problem in WGS84: Ω's exterior as inclusion, its holes and every no-fly zone as
-    exclusion polygons (rings not closed, in the frame's order)."""
+#: The least distance (m) a geofence keeps from a planned path (GPS error, wind, tracking error).
+MIN_FENCE_MARGIN_M = 10.0
+
+
+def fence_margin_m(vehicle: Vehicle) -> float:
+    """How far (m) a vehicle may stray from its planned path without breaching the geofence: the larger of
+    its waypoint acceptance radius, its turn radius (an aircraft overshoots a turn by up to about that) and
+    :data:`MIN_FENCE_MARGIN_M`."""
+    return float(max(acceptance_radius_m(vehicle), vehicle.turn_radius_m, MIN_FENCE_MARGIN_M))
+
+
+def flight_envelope(vehicle: Vehicle, paths: Sequence[BaseGeometry]) -> BaseGeometry:
+    """The ground (local metres) a vehicle flying ``paths`` (its trajectory and waypoint legs) may cover:
+    the paths, its exit loiter circle (aircraft) and its return-to-launch leg (``end_action = "rtl"``),
+    grown by :func:`fence_margin_m`."""
+    import shapely
+    from shapely.geometry import LineString, Point
+
+    margin = fence_margin_m(vehicle)
+    parts = [g.simplify(margin / 4) for g in paths if not g.is_empty]
+    ex, en = vehicle.exit, vehicle.entry
+    if vehicle.kind.value == "fixed_wing":
+        parts.append(Point(ex.x_m, ex.y_m).buffer(vehicle.turn_radius_m, quad_segs=8))
+    if vehicle.end_action == "rtl":
+        parts.append(LineString([(ex.x_m, ex.y_m), (en.x_m, en.y_m)]))
+    return shapely.union_all([g.buffer(margin, quad_segs=4) for g in parts])
+
+
+def fence_for_problem(problem: Problem, *, envelopes: Sequence[BaseGeometry] = ()) -> tuple[FencePolygon, ...]:
+    """The geofence of a problem in WGS84 (rings not closed, in the frame's order).
+
+    Without ``envelopes``: Ω's exterior as inclusion, its holes and every no-fly zone as exclusion polygons.
+    With the fleet's flight envelopes (:func:`flight_envelope`, local metres) and a planner that may leave Ω
+    (``keep_inside_area`` false, the default), the fence must not cut through the planned flight, or the
+    autopilot would abort the mission on a breach: the inclusion polygon is Ω's outline grown to contain
+    every envelope (simplified, still containing them), and a hole of Ω an envelope enters is not fenced (a
+    hole is only not to be covered; a [[no_fly]] zone keeps vehicles out). No-fly zones are always fenced.
+    """
+    import shapely
+    from shapely.geometry import Polygon
+
     frame = problem.frame
     out: list[FencePolygon] = []
 
@@ -224,8 +264,25 @@ def fence_for_problem(problem: Problem) -> tuple[FencePolygon, ...]:
         lat, lon = frame.to_wgs84([p[0] for p in xy], [p[1] for p in xy])
         return tuple((float(a), float(b)) for a, b in zip(lat, lon, strict=True))
 
-    out.append(FencePolygon(True, ring(problem.area.exterior.coords)))
-    out.extend(FencePolygon(False, ring(h.coords)) for h in problem.area.interiors)
+    outer = Polygon(problem.area.exterior)
+    envs = [e for e in envelopes if not e.is_empty]
+    if problem.planner.keep_inside_area or not envs:
+        out.append(FencePolygon(True, ring(problem.area.exterior.coords)))
+        out.extend(FencePolygon(False, ring(h.coords)) for h in problem.area.interiors)
+    else:
+        if all(outer.covers(e) for e in envs):
+            out.append(FencePolygon(True, ring(problem.area.exterior.coords)))
+        else:
+            grown = shapely.union_all([outer, *envs])
+            shape = (Polygon(grown.exterior) if isinstance(grown, Polygon)
+                     else Polygon(grown.convex_hull.exterior))  # pieces apart (cannot happen for real paths)
+            tol = max(1.0, 0.25 * min(fence_margin_m(v) for v in problem.vehicles))
+            simple = Polygon(shape.buffer(1.5 * tol, join_style="mitre").exterior).simplify(tol)
+            if not (isinstance(simple, Polygon) and simple.is_valid and simple.covers(shape)):
+                simple = shape
+            out.append(FencePolygon(True, ring(simple.exterior.coords)))
+        out.extend(FencePolygon(False, ring(h.coords)) for h in problem.area.interiors
+                   if not any(e.intersects(Polygon(h)) for e in envs))
     for z in problem.no_fly:
         polys = list(getattr(z.polygon, "geoms", [z.polygon]))
         for p in polys:

@@ -196,6 +196,16 @@ def report_text(scenario: Scenario, folder: PlanFolder, mcap_path: Path | None) 
     wnf = wev.check("no_fly")
     mark = "ok  " if wnf.ok else "FAIL"
     lines.append(f"  {mark} {'no_fly (waypoint legs)':<22} margin {wnf.margin:,.2f} {wnf.unit}  {wnf.detail}")
+    fs = folder.summary.get("geofence") or {}
+    if fs.get("inclusion_beyond_area_m", 0) > 0 or fs.get("holes_fenced", 0) < fs.get("holes", 0):
+        msg = "geofence: every no-fly zone excluded"
+        if fs.get("inclusion_beyond_area_m", 0) > 0:
+            msg += (f"; the inclusion polygon reaches up to {_m(fs['inclusion_beyond_area_m'])} beyond the area "
+                    "to contain the planned paths")
+        if fs.get("holes_fenced", 0) < fs.get("holes", 0):
+            msg += (f"; {fs['holes'] - fs['holes_fenced']} of the area's {fs['holes']} holes not fenced "
+                    "(a path crosses them)")
+        lines.append(msg)
     lines.append(f"  {'vehicle':<10} {'type':<10} {'wpts':>5} {'items':>5} {'max dev':>9} {'tol':>8} "
                  f"{'length':>10} {'flight':>10} {'cov traj':>8} {'cov wpts':>8} {'exit err':>14}")
     for r in ex.vehicle_rows():

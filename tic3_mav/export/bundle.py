@@ -10,8 +10,11 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import shapely
+from shapely.geometry import Polygon
+
 from tic3_mav.evaluate import Evaluation, evaluate
-from tic3_mav.mission import Mission, fence_for_problem, to_mission
+from tic3_mav.mission import Mission, fence_for_problem, flight_envelope, to_mission
 from tic3_mav.plan.types import Plan, Trajectory
 from tic3_mav.problem import Problem, Vehicle
 from tic3_mav.waypoints import Waypoints, default_tolerance_m, to_waypoints
@@ -77,6 +80,24 @@ class PlanExport:
     def waypoint_no_fly_ok(self) -> bool:
         return self.waypoint_evaluation.check("no_fly").ok
 
+    def fence_summary(self) -> dict[str, Any]:
+        """The fleet's geofence in numbers: polygon counts, how far (m) the inclusion polygon reaches beyond
+        Ω's outline (grown to contain the planned flight) and how many of Ω's holes are fenced."""
+        fence = self.vehicles[0].mission.fence if self.vehicles else ()
+        frame, area = self.problem.frame, self.problem.area
+        outer = Polygon(area.exterior)
+        beyond = 0.0
+        for f in fence:
+            if f.inclusion and f.vertices_latlon:
+                x, y = frame.to_local([p[0] for p in f.vertices_latlon], [p[1] for p in f.vertices_latlon])
+                beyond = max(beyond, float(shapely.distance(outer, shapely.points(x, y)).max()))
+        return {"inclusion_polygons": sum(1 for f in fence if f.inclusion),
+                "exclusion_polygons": sum(1 for f in fence if not f.inclusion),
+                "inclusion_beyond_area_m": beyond,
+                "holes": len(area.interiors),
+                "holes_fenced": len(fence) - sum(1 for f in fence if f.inclusion) - sum(
+                    len(getattr(z.polygon, "geoms", [z.polygon])) for z in self.problem.no_fly)}
+
     def vehicle_rows(self) -> list[dict[str, Any]]:
         """Per-vehicle figures for tables and summary.json."""
         rows = []
@@ -116,21 +137,25 @@ def vehicle_tolerance_m(problem: Problem, vehicle: Vehicle,
 def prepare_export(problem: Problem, plan: Plan, evaluation: Evaluation | None = None, *,
                    firmware: str | None = None, tolerance_m: float | dict[str, float] | None = None,
                    include_home: bool | None = None) -> PlanExport:
-    """Waypoints (no leg through a no-fly zone), one mission per vehicle with the problem's geofence, and
-    the exact evaluation of the waypoint paths. ``firmware`` defaults to the scenario's ``[mission]``."""
+    """Waypoints (no leg through a no-fly zone), one mission per vehicle with the fleet's geofence (Ω grown to
+    contain every planned path with its margin, no-fly zones excluded), and the exact evaluation of the
+    waypoint paths. ``firmware`` defaults to the scenario's ``[mission]``."""
     fw = firmware or problem.mission.firmware
     alt_frame = problem.mission.altitude_frame
-    fence = fence_for_problem(problem)
     no_fly = [z.polygon for z in problem.no_fly]
     if evaluation is None:
         evaluation = evaluate(problem, plan.trajectories)
-    out: list[VehicleExport] = []
     tols: dict[str, float] = {}
+    legs: list[tuple[Vehicle, Trajectory, Waypoints]] = []
     for tr in plan.trajectories:
         v = problem.vehicle(tr.vehicle)
         tol = vehicle_tolerance_m(problem, v, tolerance_m)
         tols[v.name] = tol
-        wp = to_waypoints(tr, tolerance_m=tol, no_fly=no_fly)
+        legs.append((v, tr, to_waypoints(tr, tolerance_m=tol, no_fly=no_fly)))
+    # One fence for the fleet, grown where the planned flight leaves Ω (else the autopilot aborts on a breach).
+    fence = fence_for_problem(problem, envelopes=[flight_envelope(v, [tr.line(), wp.line()]) for v, tr, wp in legs])
+    out: list[VehicleExport] = []
+    for v, tr, wp in legs:
         mission = to_mission(wp, v, problem.frame, firmware=fw, altitude_frame=alt_frame, fence=fence,
                              include_home=include_home)
         out.append(VehicleExport(v, tr, wp, mission))

@@ -105,6 +105,7 @@ def summary_dict(scenario: Scenario, export: PlanExport, *, extra: dict[str, Any
         "checks": checks(ev), "all_ok": ev.all_ok,
         "waypoint_checks": [c for c in checks(wev) if c["name"] in ("no_fly", "separation", "inside_area")],
         "vehicles": export.vehicle_rows(),
+        "geofence": export.fence_summary(),
     }
     if extra:
         d.update(extra)
