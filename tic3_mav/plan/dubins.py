@@ -433,12 +433,37 @@ def route_clear(route: Route, obstacles: Sequence[BaseGeometry] | BaseGeometry |
     parts = getattr(obs, "geoms", [obs])
     if all(ax1 < b[0] or ax0 > b[2] or ay1 < b[1] or ay0 > b[3] for b in (g.bounds for g in parts)):
         return True
-    line = route.line()
-    if not line.intersects(obs):
-        return True
-    if line.within(obs):
-        return False
-    return float(line.intersection(obs).length) <= 1e-6
+    # Segment by segment: a straight is tested exactly; an arc is clear when its whole turning circle is
+    # (chords of it stay inside that disk too); the other arcs are tested as sampled polylines.
+    straights: list[tuple[tuple[float, float], tuple[float, float]]] = []
+    centres: list[tuple[float, float]] = []
+    arcs: list[tuple[Pose2, Segment]] = []
+    p = route.start
+    for seg in route.segments:
+        if seg.length_m <= 0:
+            continue
+        q = advance(p, seg.curvature_1_m, seg.length_m)
+        if seg.curvature_1_m == 0:
+            straights.append(((p[0], p[1]), (q[0], q[1])))
+        else:
+            k = seg.curvature_1_m
+            centres.append((p[0] - math.sin(p[2]) / k, p[1] + math.cos(p[2]) / k))
+            arcs.append((p, seg))
+        p = q
+    if straights:
+        lines = shapely.linestrings(np.asarray(straights, dtype=float))
+        for ln in lines[shapely.intersects(lines, obs)]:
+            if float(ln.intersection(obs).length) > 1e-6:
+                return False
+    if centres:
+        d = shapely.distance(shapely.points(np.asarray(centres, dtype=float)), obs)
+        for (p0, seg), dc in zip(arcs, d, strict=True):
+            if dc > 1.0 / abs(seg.curvature_1_m):
+                continue
+            line = Route(p0, (seg,)).line()
+            if line.intersects(obs) and float(line.intersection(obs).length) > 1e-6:
+                return False
+    return True
 
 
 def _visible(a: tuple[float, float], b: tuple[float, float], blocker: BaseGeometry) -> bool:
