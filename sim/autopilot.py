@@ -413,8 +413,8 @@ class MockAutopilot:
             return MAV_RESULT_ACCEPTED, None
         if cmd == 510:  # GET_MESSAGE_INTERVAL
             mid = int(p[0])
-            rate = self._rates.get(mid)
-            interval = -1 if rate is None else int(1e6 / rate)
+            rate_hz = self._rates.get(mid)
+            interval = -1 if rate_hz is None else int(1e6 / rate_hz)
             return MAV_RESULT_ACCEPTED, (lambda: reply(self.mav.message_interval_encode(mid, interval)))
         if cmd == 246:  # PREFLIGHT_REBOOT_SHUTDOWN
             if int(p[0]) == 1:

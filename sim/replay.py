@@ -257,6 +257,7 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
             def tap_for(name: str) -> Any:
                 def tap(direction: str, msg: Any, _t: float) -> None:
                     # the link's "tx" is what the ground station sent to the vehicle: "out" of the GCS
+                    assert logger is not None
                     logger.log_mavlink(name, "out" if direction == "tx" else "in", msg, sim_clock["t"])
                 return tap
 

@@ -50,8 +50,8 @@ def sample_mission(*, vehicle: str = "uav1", sysid: int = 1, kind: str = "fixed_
     pts: list[tuple[float, float]] = []
     for k in range(legs):
         x = k * spacing_m
-        ys = (0.0, leg_m) if k % 2 == 0 else (leg_m, 0.0)
-        pts += [(x, ys[0]), (x, ys[1])]
+        ends = (0.0, leg_m) if k % 2 == 0 else (leg_m, 0.0)
+        pts += [(x, ends[0]), (x, ends[1])]
     items: list[MissionItem] = []
 
     def add(frame_id: int, cmd: int, p: tuple[float, float, float, float], xy: tuple[float, float] | None,
@@ -82,8 +82,8 @@ def sample_mission(*, vehicle: str = "uav1", sysid: int = 1, kind: str = "fixed_
     xs = [p[0] for p in pts]
     ys = [p[1] for p in pts]
     m = 200.0
-    box = [(min(xs) - m, min(ys) - m), (max(xs) + m + spacing_m, min(ys) - m), (max(xs) + m + spacing_m, max(ys) + m),
-           (min(xs) - m, max(ys) + m)]
+    x0, x1, y0, y1 = min(xs) - m, max(xs) + m + spacing_m, min(ys) - m, max(ys) + m
+    box = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
     hole = [(-150.0, -150.0), (-100.0, -150.0), (-100.0, -100.0), (-150.0, -100.0)]
     fence = (FencePolygon(True, tuple(frame.point_to_wgs84(*p) for p in box)),
              FencePolygon(False, tuple(frame.point_to_wgs84(*p) for p in hole)))

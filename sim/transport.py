@@ -81,6 +81,9 @@ class Channel:
     def wants_write(self) -> bool:
         return bool(self.backlog)
 
+    def close(self) -> None:
+        self.closed = True
+
 
 class TcpChannel(Channel):
     def __init__(self, sock: socket.socket, peer: tuple[str, int], sysid: int, *, signing_key: bytes | None) -> None:
@@ -183,12 +186,12 @@ class Endpoint:
             # A small kernel buffer keeps lock-step honest: our own backlog, not the kernel's, absorbs a slow
             # reader, so the fleet sees the backpressure instead of racing megabytes ahead.
             conn.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, KERNEL_SNDBUF_BYTES)
-            ch = TcpChannel(conn, peer, self.sysid, signing_key=self.signing_key)
-            self.channels.append(ch)
-            return ch
+            new = TcpChannel(conn, peer, self.sysid, signing_key=self.signing_key)
+            self.channels.append(new)
+            return new
         if self.spec.kind == "tcp":
-            ch = next((c for c in self.channels if isinstance(c, TcpChannel) and c.sock is sock), None)
-            if ch is None:
+            client = next((c for c in self.channels if isinstance(c, TcpChannel) and c.sock is sock), None)
+            if client is None:
                 return None
             try:
                 data = sock.recv(65536)
@@ -197,11 +200,11 @@ class Endpoint:
             except OSError:
                 data = b""
             if not data:
-                ch.close()
-                self.channels.remove(ch)
+                client.close()
+                self.channels.remove(client)
                 return None
-            for m in ch.feed(data):
-                handle(ch, m, bytes(m.get_msgbuf()))
+            for m in client.feed(data):
+                handle(client, m, bytes(m.get_msgbuf()))
             return None
         for _ in range(64):
             try:
@@ -210,7 +213,8 @@ class Endpoint:
                 return None
             except OSError:
                 return None
-            ch = next((c for c in self.channels if isinstance(c, UdpChannel) and c.addr == addr), None)
+            ch: Channel | None = next((c for c in self.channels if isinstance(c, UdpChannel) and c.addr == addr),
+                                      None)
             if ch is None:
                 if self.spec.kind == "udpout":
                     ch = self.channels[0]  # replies from the GCS to our ephemeral port

@@ -16,13 +16,14 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from tic3_mav.commands import add_output_flags
 from tic3_mav.errors import Tic3Error
 from tic3_mav.fileio import write_text_atomic
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "simulate", help="fly a plan folder on mock MAVLink autopilots and measure what was covered",
         description="Fly the missions of a plan folder (written by 'tic3 plan') on simulated vehicles behind "
@@ -91,7 +92,7 @@ def _serve(args: argparse.Namespace, scenario, missions) -> int:
         urls = fleet.urls()
         if args.preload:
             _upload_all(missions, urls, via=args.via, timeout_s=15.0, tap_for=None)
-        rows = [{"vehicle": ap.spec.name, "sysid": ap.spec.sysid, "endpoints": ap.urls,
+        rows: list[dict[str, Any]] = [{"vehicle": ap.spec.name, "sysid": ap.spec.sysid, "endpoints": ap.urls,
                  "mission_items": len(ap.mission_items)} for ap in fleet.autopilots]
         if args.json:
             print(json.dumps({"serving": rows, "speedup": args.speedup or 1.0, "step_s": step}, indent=2), flush=True)
