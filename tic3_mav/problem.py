@@ -213,6 +213,9 @@ class PlannerSettings:
     intent_weight: float = 0.3
     # cost-to-go targets within claim_radius_factor x r_footprint of another vehicle's target are its own
     claim_radius_factor: float = 0.0
+    # open cells in thin leftovers (open mass within r_footprint below a full disk) are worth up to
+    # (1 + thin_bonus) x their weight: sweeps take edge strips while passing rather than leave them
+    thin_bonus: float = 0.0
 
 
 @dataclass(frozen=True)
