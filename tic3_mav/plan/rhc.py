@@ -26,11 +26,13 @@ Frame: local metres, seconds from mission start.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import multiprocessing as mp
 import os
+import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 
@@ -210,6 +212,18 @@ class _Ctx:
             k = [v.name for v in self.problem.vehicles].index(name)
             if k != me and not done[k]:
                 out[self.region == k] = 0.0
+        tb = self.problem.planner.thin_bonus
+        if tb > 0 and self.seen is not None:
+            # open ground in thin leftovers (strips narrower than a swath along edges and seen ground) is
+            # worth more now: passing by later for it would cost a whole pass for part of a swath
+            su = st.setup
+            reach = su.horizon * su.prims.step_s * su.vehicle.speed_m_s + 2.0 * su.vehicle.footprint_radius_m
+            _, near = self.grid.cells_within(np.array([st.x]), np.array([st.y]), reach)
+            open_ = (out > 0) & ~self.seen
+            near = near[open_[near]]
+            if near.size:
+                frac = _open_mass_fraction(self.grid, open_, su.seen_radius_m, at=near)
+                out[near] *= 1.0 + tb * np.clip(1.0 - frac[near], 0.0, 1.0)
         return out
 
     def _intent(self, st: _VState, states: list[_VState], out: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -552,9 +566,11 @@ def _solve_stage(ctx: _Ctx, trees: list[_Tree], states: list[_VState], values: l
     t0 = time.perf_counter()
     if solver_name == "highs":
         solver = pulp.HiGHS(msg=False, timeLimit=time_limit_s)
+        with _quiet_stdout():  # highspy prints its banner on every model, whatever msg says
+            prob.solve(solver)
     else:
         solver = pulp.PULP_CBC_CMD(msg=False, timeLimit=max(1, math.ceil(time_limit_s)))
-    prob.solve(solver)
+        prob.solve(solver)
     dt = time.perf_counter() - t0
     diag["ip_solves"] += 1
     diag["ip_solve_s"].append(round(dt, 4))
@@ -567,6 +583,20 @@ def _solve_stage(ctx: _Ctx, trees: list[_Tree], states: list[_VState], values: l
             k = int(np.argmax(coef[a]))
         pick.append(k)
     return pick
+
+
+@contextlib.contextmanager
+def _quiet_stdout() -> Iterator[None]:
+    """Silence the process's stdout (file descriptor 1) for a solver library that writes to it directly."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 def _enumerate_stage(trees: list[_Tree], coef: list[NDArray[np.float64]], contested: NDArray[np.int64],
