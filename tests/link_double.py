@@ -48,6 +48,7 @@ class Behaviour:
     answer_commands: bool = True
     drop_final_ack: bool = False             # store the upload but never send its final MISSION_ACK
     arm_result: int = mavlink.MAV_RESULT_ACCEPTED  # e.g. DENIED: pre-arm checks failing
+    mission_start_supported: bool = True     # False: MISSION_START answered UNSUPPORTED (DO_SET_MODE works)
 
 
 @dataclass
@@ -58,6 +59,7 @@ class State:
     armed: bool = False
     started: bool = False
     clears: list[int] = field(default_factory=list)
+    mode_params: tuple[float, float, float] | None = None
 
 
 class DoubleAutopilot:
@@ -251,7 +253,11 @@ class DoubleAutopilot:
             if self.b.arm_result == mavlink.MAV_RESULT_ACCEPTED:
                 self.state.armed = bool(m.param1)
             self.mav.command_ack_send(c, self.b.arm_result)
+        elif c == mavlink.MAV_CMD_MISSION_START and not self.b.mission_start_supported:
+            self.mav.command_ack_send(c, mavlink.MAV_RESULT_UNSUPPORTED)
         elif c in (mavlink.MAV_CMD_MISSION_START, mavlink.MAV_CMD_DO_SET_MODE):
+            if c == mavlink.MAV_CMD_DO_SET_MODE:
+                self.state.mode_params = (m.param1, m.param2, m.param3)
             ok = self.state.armed and bool(self.state.stored[0])
             self.state.started = self.state.started or ok
             self.mav.command_ack_send(c, mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_DENIED)

@@ -408,3 +408,14 @@ def test_arming_refused_is_named_and_nothing_starts(double, via):
         link.upload(make_mission(), d.url_for_gcs, via=via, timeout_s=3.0, timing=FAST, start=True)
     assert "refused" in str(e.value) and ("MAV_RESULT_DENIED" in str(e.value) or "COMMAND_DENIED" in str(e.value))
     assert not d.state.started and len(d.state.stored[0]) == 40
+
+
+@pytest.mark.parametrize(("autopilot", "mav_type", "mode"), [
+    (mavlink.MAV_AUTOPILOT_PX4, mavlink.MAV_TYPE_FIXED_WING, (1.0, 4.0, 4.0)),
+    (mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, mavlink.MAV_TYPE_QUADROTOR, (1.0, 3.0, 0.0)),
+    (mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, mavlink.MAV_TYPE_SURFACE_BOAT, (1.0, 10.0, 0.0)),
+])
+def test_start_falls_back_to_auto_mode_when_mission_start_is_unsupported(double, autopilot, mav_type, mode):
+    d = double(Behaviour(autopilot=autopilot, mav_type=mav_type, mission_start_supported=False))
+    r = _up(make_mission(firmware="px4"), d, start=True, verify=False)
+    assert r.started and d.state.started and d.state.mode_params == mode

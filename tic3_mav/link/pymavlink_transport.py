@@ -410,10 +410,29 @@ class PymavlinkSession:
         raise CommandError(f"{self.endpoint}: no COMMAND_ACK for {command_name(cmd)} after "
                            f"{timing.command_retries + 1} sends")
 
+    def _auto_mode(self) -> tuple[float, float, float] | None:
+        """DO_SET_MODE params (base mode, custom mode, custom sub mode) for AUTO/mission, as MAVSDK sends
+        them: PX4 main mode 4 (AUTO) sub mode 4 (MISSION); ArduPilot AUTO is 3 on copters, 10 on planes
+        and rovers. None when the autopilot is neither."""
+        custom_enabled = float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+        if self.info.autopilot == mavlink.MAV_AUTOPILOT_PX4:
+            return (custom_enabled, 4.0, 4.0)
+        if self.info.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA:
+            copter = self.info.mav_type in (2, 3, 4, 13, 14, 15)  # quad, coax, heli, hexa, octo, tri
+            return (custom_enabled, 3.0 if copter else 10.0, 0.0)
+        return None
+
     def arm_and_start(self, n_items: int) -> None:
-        """Arm (MAV_CMD_COMPONENT_ARM_DISARM) and start (MAV_CMD_MISSION_START, first..last item)."""
+        """Arm (MAV_CMD_COMPONENT_ARM_DISARM), then start with MAV_CMD_MISSION_START (first..last item);
+        a vehicle that refuses MISSION_START as unsupported is switched to AUTO/mission with DO_SET_MODE."""
         self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-        self.command(mavlink.MAV_CMD_MISSION_START, 0, max(n_items - 1, 0))
+        try:
+            self.command(mavlink.MAV_CMD_MISSION_START, 0, max(n_items - 1, 0))
+        except CommandError as e:
+            mode = self._auto_mode()
+            if mode is None or "UNSUPPORTED" not in str(e):
+                raise
+            self.command(mavlink.MAV_CMD_DO_SET_MODE, *mode)
 
     def close(self) -> None:
         self.link.close()
