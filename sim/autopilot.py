@@ -22,7 +22,7 @@ import math
 import random
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
@@ -180,6 +180,7 @@ class MockAutopilot:
         self._rebooting_until_wall: float | None = None
         self._delayed: list[tuple[float, str, Channel, Any, bytes]] = []
         self._items_received = 0
+        self.params: dict[str, float] = _default_params(spec)
         self.counters = {"rx": 0, "tx": 0, "rx_dropped": 0, "tx_dropped": 0, "rx_delayed": 0, "tx_delayed": 0}
 
     # ------------------------------------------------------------------------------------- properties
@@ -316,7 +317,20 @@ class MockAutopilot:
         elif kind == "TIMESYNC" and int(msg.tc1) == 0:
             reply(self.mav.timesync_encode(int(self._time_boot_s() * 1e9), int(msg.ts1)))
         elif kind == "PARAM_REQUEST_LIST":
-            reply(self.mav.param_value_encode(b"SYSID_THISMAV", float(self.spec.sysid), 2, 1, 0))
+            for i, name in enumerate(self.params):
+                reply(self._param_value(name, i))
+        elif kind == "PARAM_REQUEST_READ":
+            names = list(self.params)
+            pid = _param_id(msg.param_id)
+            idx = int(msg.param_index)
+            name = pid if pid in self.params else (names[idx] if 0 <= idx < len(names) and not pid else None)
+            if name is not None:
+                reply(self._param_value(name, names.index(name)))
+        elif kind == "PARAM_SET":
+            name = _param_id(msg.param_id)
+            if name in self.params:  # unknown names are ignored, as ArduPilot does
+                self._set_param(name, float(msg.param_value))
+                self.broadcast(self._param_value(name, list(self.params).index(name)))
 
     # ------------------------------------------------------------------------------------------ commands
     def _on_command(self, msg: Any, reply: Callable[[Any], None], p: list[float], *, is_int: bool) -> None:
@@ -427,6 +441,22 @@ class MockAutopilot:
         return MAV_RESULT_UNSUPPORTED, None
 
     _streamable = frozenset({0, 1, 24, 30, 33, 42, 74, 242, 148})
+
+    def _param_value(self, name: str, index: int) -> Any:
+        int_param = name in _INT_PARAMS
+        ptype = mavlink2.MAV_PARAM_TYPE_INT32 if int_param else mavlink2.MAV_PARAM_TYPE_REAL32
+        value = self.params[name]
+        if int_param:  # ArduPilot sends integers bytewise-cast into the float field; we send the value
+            value = float(int(value))
+        return self.mav.param_value_encode(name.encode("ascii"), value, ptype, len(self.params), index)
+
+    def _set_param(self, name: str, value: float) -> None:
+        """Store a parameter; the ones the model knows change its behaviour at once."""
+        self.params[name] = value
+        if name in ("WP_RADIUS", "NAV_ACC_RAD") and value > 0:
+            self.model.spec = replace(self.model.spec, default_acceptance_radius_m=value)
+        elif name in _SPEED_PARAMS and value > 0:
+            self.model.speed_setpoint_m_s = value / (100.0 if name == "WPNAV_SPEED" else 1.0)
 
     def _set_mode_from_custom(self, base_mode: int, custom: int, sub: int | None) -> bool:
         if not base_mode & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
@@ -638,6 +668,32 @@ class MockAutopilot:
     def close(self) -> None:
         for ep in self.endpoints:
             ep.close()
+
+
+_INT_PARAMS = frozenset({"SYSID_THISMAV", "MAV_SYS_ID"})
+_SPEED_PARAMS = frozenset({"AIRSPEED_CRUISE", "WPNAV_SPEED", "CRUISE_SPEED", "FW_AIRSPD_TRIM", "MPC_XY_CRUISE",
+                           "GND_SPEED_THR_SC"})
+
+
+def _default_params(spec: VehicleSpec) -> dict[str, float]:
+    """The few parameters a ground station reads first, with the firmware's names and units."""
+    acc = spec.acceptance_radius_m
+    v = spec.cruise_speed_m_s
+    if spec.firmware == "px4":
+        speed = {"fixed_wing": "FW_AIRSPD_TRIM", "multirotor": "MPC_XY_CRUISE", "surface": "GND_SPEED_THR_SC"}
+        return {"MAV_SYS_ID": float(spec.sysid), "NAV_ACC_RAD": acc, speed[spec.kind]: v}
+    if spec.kind == "fixed_wing":
+        return {"SYSID_THISMAV": float(spec.sysid), "WP_RADIUS": acc, "AIRSPEED_CRUISE": v,
+                "WP_LOITER_RAD": spec.loiter_radius_m}
+    if spec.kind == "multirotor":
+        return {"SYSID_THISMAV": float(spec.sysid), "WP_RADIUS": acc, "WPNAV_SPEED": 100.0 * v}
+    return {"SYSID_THISMAV": float(spec.sysid), "WP_RADIUS": acc, "CRUISE_SPEED": v}
+
+
+def _param_id(raw: Any) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return str(raw).split("\x00", 1)[0]
 
 
 class _Sink:

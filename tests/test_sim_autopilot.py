@@ -156,3 +156,31 @@ def test_drop_link_after_k_items_and_delayed_packets() -> None:
             assert fleet.call(lambda: ap.missions.plans[0]) == ()  # nothing half-stored
         finally:
             g.close()
+
+
+def test_parameters_list_read_and_set_change_the_model() -> None:
+    m = sample_mission(kind="multirotor")
+    with running_fleet([spec_for(m)], paused=True) as fleet:
+        c = mavutil.mavlink_connection(fleet.urls()["uav1"], source_system=255, autoreconnect=False)
+        try:
+            assert c.wait_heartbeat(timeout=5) is not None
+            c.mav.param_request_list_send(1, 1)
+            got = {}
+            while True:
+                p = c.recv_match(type="PARAM_VALUE", blocking=True, timeout=2)
+                if p is None:
+                    break
+                got[p.param_id] = p
+                if len(got) == p.param_count:
+                    break
+            assert {"SYSID_THISMAV", "WP_RADIUS", "WPNAV_SPEED"} <= set(got)
+            assert got["SYSID_THISMAV"].param_value == 1
+            c.mav.param_set_send(1, 1, b"WPNAV_SPEED", 750.0, mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
+            echo = c.recv_match(type="PARAM_VALUE", blocking=True, timeout=2)
+            assert echo.param_id == "WPNAV_SPEED" and echo.param_value == 750.0
+            ap = fleet.autopilot(1)
+            assert fleet.call(lambda: ap.model.speed_setpoint_m_s) == pytest.approx(7.5)
+            c.mav.param_request_read_send(1, 1, b"WP_RADIUS", -1)
+            assert c.recv_match(type="PARAM_VALUE", blocking=True, timeout=2).param_id == "WP_RADIUS"
+        finally:
+            c.close()

@@ -113,3 +113,21 @@ def test_udpout_to_a_ground_station_port_and_udpin() -> None:
             assert out.wait_heartbeat(timeout=3) is not None
         finally:
             out.close()
+
+
+def test_tap_sees_every_raw_packet_both_ways() -> None:
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+    seen: list[tuple[str, bytes, int]] = []
+    m = sample_mission()
+    fleet = Fleet([spec_for(m)], paused=True, tap=lambda d, data, _w, _t, sysid: seen.append((d, data, sysid)))
+    with fleet:
+        g = Gcs(fleet.urls()["uav1"])
+        try:
+            assert g.command(512, 148).result == 0
+        finally:
+            g.close()
+    parser = mavlink2.MAVLink(None)
+    kinds = {(d, parser.decode(bytearray(data)).get_type()) for d, data, _ in seen}
+    assert ("rx", "COMMAND_LONG") in kinds and ("tx", "COMMAND_ACK") in kinds and ("tx", "HEARTBEAT") in kinds
+    assert {s for _, _, s in seen} == {1}
