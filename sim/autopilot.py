@@ -323,14 +323,14 @@ class MockAutopilot:
             names = list(self.params)
             pid = _param_id(msg.param_id)
             idx = int(msg.param_index)
-            name = pid if pid in self.params else (names[idx] if 0 <= idx < len(names) and not pid else None)
-            if name is not None:
-                reply(self._param_value(name, names.index(name)))
+            found = pid if pid in self.params else (names[idx] if 0 <= idx < len(names) and not pid else None)
+            if found is not None:
+                reply(self._param_value(found, names.index(found)))
         elif kind == "PARAM_SET":
-            name = _param_id(msg.param_id)
-            if name in self.params:  # unknown names are ignored, as ArduPilot does
-                self._set_param(name, float(msg.param_value))
-                self.broadcast(self._param_value(name, list(self.params).index(name)))
+            pname = _param_id(msg.param_id)
+            if pname in self.params:  # unknown names are ignored, as ArduPilot does
+                self._set_param(pname, float(msg.param_value))
+                self.broadcast(self._param_value(pname, list(self.params).index(pname)))
 
     # ------------------------------------------------------------------------------------------ commands
     def _on_command(self, msg: Any, reply: Callable[[Any], None], p: list[float], *, is_int: bool) -> None:
