@@ -192,3 +192,11 @@ def test_random_fields_keep_every_constraint(w, h, nfx, nfy, ex, xx, slack, seed
     assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
     for tr in plan.trajectories:
         assert tr.line().intersection(nofly.polygon).length == 0.0
+
+
+def test_no_vehicles_is_a_planning_error():
+    from tic3_mav.errors import PlanningError
+
+    p = small_problem()
+    with pytest.raises(PlanningError, match="no vehicles"):
+        plan_lawnmower(p.with_vehicles([]), time_limit_s=1.0)

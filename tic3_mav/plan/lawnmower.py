@@ -30,6 +30,7 @@ from shapely.geometry import LineString, MultiPolygon, Polygon
 from shapely.geometry.base import BaseGeometry
 from shapely.ops import unary_union
 
+from tic3_mav.errors import PlanningError
 from tic3_mav.evaluate import evaluate
 from tic3_mav.plan.dubins import (
     DistanceField,
@@ -809,6 +810,8 @@ def plan_lawnmower(problem: Problem, *, time_limit_s: float | None = None, cover
     every ``dt_s`` seconds (finer on turns).
     """
     t_start = time.perf_counter()
+    if not problem.vehicles:
+        raise PlanningError("the problem has no vehicles to plan for")
     limit = problem.planner.time_limit_s if time_limit_s is None else time_limit_s
     seed = problem.planner.seed if seed is None else seed
     # Leave room for the exact evaluation of the finalists (about a second each on the paper scenario).
