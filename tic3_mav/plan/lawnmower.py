@@ -337,11 +337,11 @@ def sweep_route(v: Vehicle, region: BaseGeometry, sweep: Sweep, ctx: _Ctx, *, lo
     # inside the next lane or turn; the real exit route then corrects the cut until it is on time.
     lo_i, hi_i = 0, len(stations)
     while hi_i - lo_i > 1:
-        mid = (lo_i + hi_i) // 2
-        if cost(stations[mid]) <= budget:
-            lo_i = mid
+        mid_i = (lo_i + hi_i) // 2
+        if cost(stations[mid_i]) <= budget:
+            lo_i = mid_i
         else:
-            hi_i = mid
+            hi_i = mid_i
     cut = stations[lo_i]
     if hi_i < len(stations):
         lo, hi = stations[lo_i], stations[hi_i]
@@ -517,7 +517,7 @@ def _prefer_union(options: dict[str, list[tuple[float, VehicleRoute, Sweep, NDAr
             options[n] = [opts[pick[n]], *opts[:pick[n]], *opts[pick[n] + 1:]]
 
 
-def _choose_separated(options: dict[str, list[tuple[float, VehicleRoute, Sweep, NDArray[np.int64]]]],
+def _choose_separated(options: dict[str, list[tuple[float, VehicleRoute, Sweep, NDArray[np.bool_]]]],
                       problem: Problem, pairs: list[tuple[str, str]]) -> dict[str, int] | None:
     """Each vehicle's best option such that every same-altitude pair stays ≥ d_safe apart (with 5 % margin).
 
@@ -645,9 +645,9 @@ def _structured_layouts(problem: Problem, rng: random.Random, *, cap: int = 600)
     else:
         orders = []
         for _ in range(cap // 4):
-            perm = names[:]
-            rng.shuffle(perm)
-            orders.append(tuple(perm))
+            shuffled = names[:]
+            rng.shuffle(shuffled)
+            orders.append(tuple(shuffled))
     rest: list[Layout] = []
     for perm in orders:
         for ang in (math.pi / 2, 0.0):
@@ -710,7 +710,7 @@ def _evaluate_layout(layout: Layout, free: BaseGeometry, weights: dict[str, floa
     for name, f in zip(layout.order, layout.weight_factors, strict=False):
         w[name] = weights[name] * f
     regions = guillotine_regions(free, layout.order, w, layout.cuts)
-    options: dict[str, list[tuple[float, VehicleRoute, Sweep, NDArray[np.int64]]]] = {}
+    options: dict[str, list[tuple[float, VehicleRoute, Sweep, NDArray[np.bool_]]]] = {}
     for v in problem.vehicles:
         opts = []
         for sw in _sweeps_for(regions[v.name], rng):
