@@ -31,7 +31,7 @@ sys.path.insert(0, str(ROOT))
 from tic3_mav.evaluate import evaluate  # noqa: E402
 from tic3_mav.fileio import write_bytes_atomic, write_text_atomic  # noqa: E402
 from tic3_mav.report import ReportInput, coverage_map_png, coverage_time_png, summarise  # noqa: E402
-from tic3_mav.scenario import load_scenario  # noqa: E402
+from tic3_mav.scenario import Scenario, load_scenario  # noqa: E402
 
 PAPER_LONG = (0.90, 61 * 60.0)
 PAPER_FAST = (0.83, 83.0)
@@ -78,7 +78,7 @@ def planner_available(method: str) -> str | None:
     return None
 
 
-def do_run(run: Run, scenario, img_dir: Path) -> dict[str, Any]:  # type: ignore[no-untyped-def]
+def do_run(run: Run, scenario: Scenario, img_dir: Path) -> dict[str, Any]:
     why = planner_available(run.method)
     if why is not None:
         return {"available": False, "reason": why}
@@ -179,7 +179,7 @@ def _secs(s: float | None) -> str:
     return f"{s / 60:.0f} min" if s >= 600 else f"{s:.0f} s" if s >= 10 else f"{s:.1f} s"
 
 
-def write_doc(path: Path, scenario, rs: list[Run], machine_desc: str, started: str) -> None:  # type: ignore[no-untyped-def]
+def write_doc(path: Path, scenario: Scenario, rs: list[Run], machine_desc: str, started: str) -> None:
     p = scenario.problem
     ceil = p.sweep_ceiling_fraction
     lines = [

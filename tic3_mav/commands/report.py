@@ -23,7 +23,7 @@ from tic3_mav.report.replay import flown_tracks
 REPORT_FILES = ("coverage_map.png", "coverage_time.png", "report.html")
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "report", help="coverage map, coverage-over-time plot, HTML page and summary table for a plan folder",
         description="Render DIR/coverage_map.png, DIR/coverage_time.png and a self-contained DIR/report.html "
@@ -115,6 +115,8 @@ def _summarise_mcap_direct(path: Path) -> dict[str, Any]:
             reader = make_reader(f)
             summ = reader.get_summary()
             channels: dict[int, dict[str, Any]] = {}
+            t0: int | None
+            t1: int | None
             if summ is not None and summ.statistics is not None:
                 for cid, ch in summ.channels.items():
                     schema = summ.schemas.get(ch.schema_id)

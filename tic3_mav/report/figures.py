@@ -10,8 +10,10 @@ from __future__ import annotations
 import io
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
+from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import to_rgb
 from matplotlib.figure import Figure
@@ -77,7 +79,7 @@ def geometry_path(geom: BaseGeometry, *, scale: float = 1e-3) -> MplPath | None:
     return MplPath(np.concatenate(verts), np.concatenate(codes))
 
 
-def _add_geom(ax, geom: BaseGeometry, **kw) -> None:  # type: ignore[no-untyped-def]
+def _add_geom(ax: Axes, geom: BaseGeometry, **kw: Any) -> None:
     path = geometry_path(geom)
     if path is not None:
         ax.add_patch(PathPatch(path, **kw))
@@ -226,7 +228,7 @@ def coverage_map_png(inp: ReportInput, *, width_in: float = 10.0) -> bytes:
     return _png(fig, canvas)
 
 
-def _scale_bar(fig: Figure, ax, length_km: float) -> None:  # type: ignore[no-untyped-def]
+def _scale_bar(fig: Figure, ax: Axes, length_km: float) -> None:
     """A scale bar of ``length_km`` drawn in the right-hand panel, below the legend (never over the map)."""
     pos = ax.get_position()
     x0, x1 = ax.get_xlim()
