@@ -186,3 +186,22 @@ def test_paper_plan_end_to_end_loads_in_mavsdk(tmp_path, capsys):
             row = next(r for r in doc["vehicles"] if r["vehicle"] == v)
             assert len(data.mission_items) == row["mission_items"]
             assert len(data.geofence_items) == 8  # area (4) + no-fly (4)
+
+
+def test_an_out_dir_that_cannot_be_created_is_refused_before_planning(scenario_file, tmp_path, fake_planner,
+                                                                      capsys):
+    (tmp_path / "file.txt").write_text("x")
+    rc, _, stderr = _run(["plan", str(scenario_file), "--out", str(tmp_path / "file.txt" / "out")], capsys)
+    assert rc == 1 and "cannot write the plan folder" in stderr
+    assert not fake_planner  # no planning budget spent on a folder that could not be written
+
+
+def test_replanning_a_folder_drops_the_old_replay(scenario_file, tmp_path, fake_planner, capsys):
+    out = tmp_path / "p"
+    assert _run(["plan", str(scenario_file), "--out", str(out), "-q"], capsys)[0] == 0
+    (out / "replay.json").write_text("{}")
+    rc, stdout, _ = _run(["plan", str(scenario_file), "--out", str(out), "--vehicles", "wing,quad", "--no-mcap"],
+                         capsys)
+    assert rc == 0 and "removed what belonged to the previous plan" in stdout
+    for gone in ("replay.json", "plan.mcap", "boat.plan", "boat.waypoints"):
+        assert gone in stdout and not (out / gone).exists()

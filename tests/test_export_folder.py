@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -10,7 +11,7 @@ import pytest
 from tests.mission_fixtures import mixed_scenario, synthetic_plan
 from tic3_mav.errors import ExportError
 from tic3_mav.evaluate import evaluate
-from tic3_mav.export.folder import load_missions, read_plan_folder, write_plan_folder
+from tic3_mav.export.folder import check_out_dir, load_missions, read_plan_folder, write_plan_folder
 
 
 @pytest.fixture(scope="module")
@@ -94,3 +95,40 @@ def test_read_errors_name_the_file(tmp_path):
     (tmp_path / "plan.json").write_text('{"format": "something-else"}', encoding="utf-8")
     with pytest.raises(ExportError, match=r"plan\.json: not a tic3-plan file"):
         read_plan_folder(tmp_path)
+
+
+def test_refresh_removes_the_previous_plans_replay_report_and_dropped_vehicles(tmp_path, written):
+    s, plan, ev, _ = written
+    out = tmp_path / "refresh"
+    write_plan_folder(out, s, plan, ev)
+    for name in ("replay.json", "replay.mcap", "report.html", "coverage_map.png", "plan.mcap", "notes.txt"):
+        (out / name).write_bytes(b"old")
+    # the same folder planned again for two of the three vehicles
+    keep = [tr for tr in plan.trajectories if tr.vehicle != "boat"]
+    s2 = replace(s, problem=s.problem.with_vehicles([tr.vehicle for tr in keep]))
+    plan2 = replace(plan, trajectories=tuple(keep))
+    pf = write_plan_folder(out, s2, plan2, evaluate(s2.problem, plan2.trajectories))
+    names = sorted(p.name for p in out.iterdir())
+    # a replay or report of the old plan would be shown as if it were this plan's; boat.plan would be uploaded
+    assert names == sorted([f"{v}.{ext}" for v in ("wing", "quad") for ext in ("plan", "waypoints")]
+                           + ["plan.geojson", "summary.json", "plan.json", "scenario.toml", "notes.txt"])
+    assert {p.name for p in pf.removed} == {"boat.plan", "boat.waypoints", "replay.json", "replay.mcap",
+                                            "report.html", "coverage_map.png", "plan.mcap"}
+
+
+def test_forced_write_into_a_foreign_folder_removes_nothing(tmp_path, written):
+    s, plan, ev, _ = written
+    foreign = tmp_path / "site"
+    foreign.mkdir()
+    (foreign / "report.html").write_text("my own page")
+    write_plan_folder(foreign, s, plan, ev, force=True)
+    assert (foreign / "report.html").read_text() == "my own page"
+
+
+def test_an_out_dir_that_cannot_be_written_is_refused_up_front(tmp_path):
+    (tmp_path / "file.txt").write_text("x")
+    with pytest.raises(ExportError, match=r"cannot write the plan folder .*file\.txt"):
+        check_out_dir(tmp_path / "file.txt" / "plans" / "a")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file.txt"]
+    check_out_dir(tmp_path / "new" / "deeper")  # creatable: fine, and nothing is left behind
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file.txt"]

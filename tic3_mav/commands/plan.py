@@ -161,6 +161,7 @@ def run(args: argparse.Namespace) -> int:
         doc = dict(folder.summary)
         doc["ok"] = ok
         doc["files"] = [str(f) for f in folder.files] + ([str(mcap_path)] if mcap_path else [])
+        doc["removed"] = [str(f) for f in folder.removed if not f.exists()]
         print(json.dumps(doc, indent=2))
     elif not args.quiet:
         print(report_text(scenario, folder, mcap_path))
@@ -216,6 +217,10 @@ def report_text(scenario: Scenario, folder: PlanFolder, mcap_path: Path | None) 
             f"{r['flight_time_s'] / 60:>6.1f} min {100 * (r['coverage_trajectory'] or 0):>7.2f}% "
             f"{100 * (r['coverage_waypoints'] or 0):>7.2f}% {_m(e['trajectory_distance_m']):>7}/"
             f"{e['trajectory_time_s']:+.0f} s")
+    rewritten = {f.name for f in folder.files} | ({mcap_path.name} if mcap_path else set())
+    gone = sorted(f.name for f in folder.removed if f.name not in rewritten)
+    if gone:
+        lines.append("removed what belonged to the previous plan in this folder: " + ", ".join(gone))
     lines.append(f"wrote {folder.path}/: " + ", ".join(sorted({f.name for f in folder.files if f.parent == folder.path}
                                                              | ({mcap_path.name} if mcap_path else set()))))
     return "\n".join(lines)

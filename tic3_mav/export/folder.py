@@ -3,13 +3,16 @@
 DIR/<vehicle>.plan, DIR/<vehicle>.waypoints, DIR/plan.geojson, DIR/summary.json, DIR/plan.json
 (trajectories + settings: enough to re-export or report without planning again) and DIR/scenario.toml
 (the scenario text as it was planned). Every file is written atomically. A folder that exists, is not
-empty and has no tic3 ``summary.json`` is refused unless ``force``.
+empty and has no tic3 ``summary.json`` is refused unless ``force``; refreshing a tic3 plan folder removes
+the previous plan's replay, report, MCAP and the mission files of vehicles no longer planned.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
+import tempfile
 import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -44,6 +47,8 @@ class PlanFolder:
     files: tuple[Path, ...]
     export: PlanExport
     summary: dict[str, Any]
+    #: files of the previous plan removed on refresh (see :func:`remove_stale_files`)
+    removed: tuple[Path, ...] = ()
 
 
 def _jsonable(obj: Any) -> Any:
@@ -66,22 +71,71 @@ def _jsonable(obj: Any) -> Any:
     return str(obj)
 
 
-def check_out_dir(out_dir: Path, *, force: bool = False) -> None:
-    """Refuse a folder that exists, is not empty and is not a tic3 plan folder (unless ``force``)."""
-    if not out_dir.exists():
-        return
-    if not out_dir.is_dir():
-        raise ExportError(f"{out_dir} exists and is not a folder")
-    if force or not any(out_dir.iterdir()):
-        return
-    summary = out_dir / "summary.json"
+#: Files tic3 derives from a plan folder's plan (tic3 plan's MCAP, tic3 simulate, tic3 report): stale, and
+#: removed, once the folder is refreshed with a new plan.
+DERIVED_FILES = ("plan.mcap", "replay.json", "replay.mcap", "coverage_map.png", "coverage_time.png", "report.html")
+
+
+def is_plan_folder(out_dir: Path) -> bool:
+    """True when ``out_dir`` holds a tic3 summary.json (a plan folder tic3 wrote)."""
     try:
-        ok = json.loads(summary.read_text(encoding="utf-8")).get("format") == SUMMARY_FORMAT
+        return json.loads((out_dir / "summary.json").read_text(encoding="utf-8")).get("format") == SUMMARY_FORMAT
     except (OSError, ValueError, AttributeError):
-        ok = False
-    if not ok:
-        raise ExportError(f"{out_dir} exists, is not empty and is not a tic3 plan folder (no tic3 summary.json); "
-                          "choose another --out or pass --force to write into it")
+        return False
+
+
+def check_out_dir(out_dir: Path, *, force: bool = False) -> None:
+    """Refuse a folder that exists, is not empty and is not a tic3 plan folder (unless ``force``), or that
+    cannot be created or written (checked with a temporary probe, so no planning budget is spent in vain)."""
+    if out_dir.exists():
+        if not out_dir.is_dir():
+            raise ExportError(f"{out_dir} exists and is not a folder")
+        if not force and any(out_dir.iterdir()) and not is_plan_folder(out_dir):
+            raise ExportError(f"{out_dir} exists, is not empty and is not a tic3 plan folder (no tic3 summary.json); "
+                              "choose another --out or pass --force to write into it")
+    _probe_writable(out_dir)
+
+
+def _probe_writable(out_dir: Path) -> None:
+    base = out_dir
+    while not base.exists() and base != base.parent:
+        base = base.parent
+    try:
+        if not base.is_dir():
+            raise NotADirectoryError(20, "not a folder", str(base))
+        if base == out_dir:
+            fd, probe = tempfile.mkstemp(prefix=".tic3-probe-", dir=out_dir)
+            os.close(fd)
+            os.unlink(probe)
+        else:
+            os.rmdir(tempfile.mkdtemp(prefix=".tic3-probe-", dir=base))
+    except OSError as e:
+        where = "" if base == out_dir else f" (in {base})"
+        raise ExportError(f"cannot write the plan folder {out_dir}{where}: {e.strerror or e}") from None
+
+
+def remove_stale_files(out_dir: Path, vehicles: list[str]) -> list[Path]:
+    """Before a tic3 plan folder is refreshed: remove what belongs to the previous plan only, i.e. the
+    mission files of vehicles the new plan does not have and :data:`DERIVED_FILES` (a replay or report of
+    the old plan shown with the new one would mislead). Nothing is removed from a folder tic3 did not write."""
+    if not is_plan_folder(out_dir):
+        return []
+    try:
+        old = json.loads((out_dir / "plan.json").read_text(encoding="utf-8")).get("vehicles") or []
+    except (OSError, ValueError, AttributeError):
+        old = []
+    names = [f"{v}.{ext}" for v in old if isinstance(v, str) and v not in vehicles and "/" not in v
+             for ext in ("plan", "waypoints")]
+    removed = []
+    for name in [*names, *DERIVED_FILES]:
+        f = out_dir / name
+        if f.is_file():
+            try:
+                f.unlink()
+            except OSError as e:
+                raise ExportError(f"cannot remove the stale {f} of the previous plan: {e.strerror or e}") from None
+            removed.append(f)
+    return removed
 
 
 def summary_dict(scenario: Scenario, export: PlanExport, *, extra: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -173,6 +227,7 @@ def write_plan_folder(out_dir: str | Path, scenario: Scenario, plan: Plan, evalu
     check_out_dir(out, force=force)
     if export is None:
         export = prepare_export(scenario.problem, plan, evaluation, firmware=firmware, tolerance_m=tolerance_m)
+    removed = remove_stale_files(out, [ve.name for ve in export.vehicles]) if out.is_dir() else []
     try:
         out.mkdir(parents=True, exist_ok=True)
         files = write_exports(out, scenario, export, ("plan", "waypoints", "geojson"))
@@ -190,7 +245,7 @@ def write_plan_folder(out_dir: str | Path, scenario: Scenario, plan: Plan, evalu
         files.append(write_text_atomic(out / "summary.json", json.dumps(summary, indent=2, allow_nan=False) + "\n"))
     except OSError as e:
         raise ExportError(f"cannot write the plan folder {out}: {e.strerror or e}") from None
-    return PlanFolder(out, tuple(files), export, summary)
+    return PlanFolder(out, tuple(files), export, summary, tuple(removed))
 
 
 def _read_json(path: Path, fmt: str) -> dict[str, Any]:
