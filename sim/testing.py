@@ -132,6 +132,8 @@ def running_fleet(specs: Sequence[VehicleSpec], *, options: AutopilotOptions | S
         yield fleet
     finally:
         fleet.close()
+    if fleet.running:
+        raise AssertionError("the fleet thread is still running after close()")
     if fleet.error is not None:
         raise AssertionError(f"the fleet thread failed: {fleet.error!r}")
     if fleet.handler_errors:
