@@ -188,6 +188,15 @@ def test_paper_plan_end_to_end_loads_in_mavsdk(tmp_path, capsys):
             assert len(data.geofence_items) == 8  # area (4) + no-fly (4)
 
 
+def test_flag_mistakes_exit_2_before_planning(scenario_file, tmp_path, fake_planner, capsys):
+    rc, _, stderr = _run(["plan", str(scenario_file), "--out", str(tmp_path / "x"), "--covered-from",
+                          str(tmp_path / "no-such-plan")], capsys)
+    assert rc == 2 and "--covered-from" in stderr and "no such plan folder" in stderr
+    rc, _, stderr = _run(["plan", str(scenario_file), "--out", str(tmp_path / "x"), "--vehicles", ","], capsys)
+    assert rc == 2 and "no vehicle named" in stderr and "(none)" not in stderr
+    assert not fake_planner and not (tmp_path / "x").exists()
+
+
 def test_an_out_dir_that_cannot_be_created_is_refused_before_planning(scenario_file, tmp_path, fake_planner,
                                                                       capsys):
     (tmp_path / "file.txt").write_text("x")

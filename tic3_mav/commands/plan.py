@@ -66,8 +66,11 @@ def _restrict(scenario: Scenario, names: str | None) -> Scenario:
     wanted = [n.strip() for n in names.split(",") if n.strip()]
     known = [v.name for v in scenario.problem.vehicles]
     unknown = [n for n in wanted if n not in known]
-    if unknown or not wanted:
-        raise ScenarioError([f"{scenario.path}: --vehicles: unknown vehicle(s) {', '.join(unknown) or '(none)'}"
+    if not wanted:
+        raise ScenarioError([f"--vehicles {names!r}: no vehicle named (the scenario {scenario.path} has "
+                             f"{', '.join(known)})"])
+    if unknown:
+        raise ScenarioError([f"{scenario.path}: --vehicles: unknown vehicle(s) {', '.join(unknown)}"
                              f" (the scenario has {', '.join(known)})"])
     if len(set(wanted)) != len(wanted):
         raise ScenarioError([f"{scenario.path}: --vehicles: a vehicle is named twice"])
@@ -125,7 +128,12 @@ def run(args: argparse.Namespace) -> int:
     if changes:
         problem = problem.with_planner(**changes)
         scenario = replace(scenario, problem=problem)
-    covered = covered_from(args.covered_from, scenario) if args.covered_from else None
+    covered = None
+    if args.covered_from:
+        try:
+            covered = covered_from(args.covered_from, scenario)
+        except ExportError as e:  # a flag naming a folder that is not a plan folder: bad input, before planning
+            raise ScenarioError([f"--covered-from {args.covered_from}: {e}"]) from None
 
     from tic3_mav.plan import plan as run_planner
 
