@@ -57,11 +57,15 @@ def test_rows_say_what_happened(bench):
     ok = bench._fmt_row(run, {"coverage": 0.8, "ceiling": 0.959, "plan_s": 9.5, "wall_s": 11.0,
                               "peak_rss_mb": 300.0, "failed": [], "status": "exact"})
     cells = [c.strip() for c in ok.strip("|").split("|")]
-    assert cells[3] == "80.0" and cells[4] == f"{80 / 0.959:.1f}" and cells[8] == "all ok (exact)"
+    assert cells[3] == "80.0" and cells[4] == f"{80 / 0.959:.1f}" and cells[5] == "—"
+    assert cells[9] == "all ok (exact)"
+    assert len(cells) == bench.HEADER.splitlines()[0].count("|") - 1
     bad = bench._fmt_row(run, {"coverage": 0.8, "ceiling": 0.959, "plan_s": 9.5, "wall_s": 11.0,
                                "peak_rss_mb": 300.0, "failed": ["separation"], "status": "approximate"})
     assert "FAIL: separation" in bad
-    assert not math.isnan(float(cells[7]))
+    assert not math.isnan(float(cells[8]))
+    for row in (missing, err, bad):
+        assert row.count("|") == ok.count("|")
 
 
 def test_worker_runs_the_lawnmower_in_process(bench):

@@ -151,6 +151,7 @@ def worker(spec: dict[str, Any]) -> dict[str, Any]:
         "startup_s": t0 - t_import,
         "status": str(result.status),
         "coverage": ev.coverage_fraction,
+        "planner_estimate": float(result.coverage_fraction[-1]) if len(result.coverage_fraction) else None,
         "ceiling": problem.sweep_ceiling_fraction,
         "failed": [c.name for c in ev.checks if not c.ok],
         "checks": len(ev.checks),
@@ -199,19 +200,21 @@ def _fmt_row(run: Run, r: dict[str, Any]) -> str:
         settings += f", {run.max_layouts} layouts"
     settings += ", no time limit" if run.time_limit_s >= 3600 else f", limit {run.time_limit_s:g} s"
     if "missing" in r:
-        return f"| {fleet} | {run.label} | {settings} | — | — | — | — | — | not run: {r['missing']} |"
+        return f"| {fleet} | {run.label} | {settings} | — | — | — | — | — | — | not run: {r['missing']} |"
     if "error" in r:
-        return f"| {fleet} | {run.label} | {settings} | — | — | — | {r['wall_s']:.1f} | — | error: {r['error']} |"
+        return f"| {fleet} | {run.label} | {settings} | — | — | — | — | {r['wall_s']:.1f} | — | error: {r['error']} |"
     cov = 100 * r["coverage"]
+    est = r.get("planner_estimate")
+    est_s = "—" if est is None else f"{100 * est:.1f}"
     of_ceiling = 100 * r["coverage"] / r["ceiling"] if r["ceiling"] > 0 else math.nan
     ok = "all ok" if not r["failed"] else "FAIL: " + ", ".join(r["failed"])
     rss = r.get("peak_rss_mb", math.nan)
-    return (f"| {fleet} | {run.label} | {settings} | {cov:.1f} | {of_ceiling:.1f} | {r['plan_s']:.1f} | "
+    return (f"| {fleet} | {run.label} | {settings} | {cov:.1f} | {of_ceiling:.1f} | {est_s} | {r['plan_s']:.1f} | "
             f"{r['wall_s']:.1f} | {rss:.0f} | {ok} ({r['status']}) |")
 
 
-HEADER = ("| vehicles | method | settings | coverage % (exact) | % of ceiling | plan s | wall s | peak RSS MB |"
-          " constraints (status) |\n|---:|---|---|---:|---:|---:|---:|---:|---|")
+HEADER = ("| vehicles | method | settings | coverage % (exact) | % of ceiling | planner's estimate % | plan s |"
+          " wall s | peak RSS MB | constraints (status) |\n|---:|---|---|---:|---:|---:|---:|---:|---:|---|")
 
 
 def machine() -> dict[str, str]:
@@ -274,7 +277,8 @@ def render(rows: list[tuple[Run, dict[str, Any]]], *, quick: bool, info: dict[st
         "Coverage is exact (`tic3_mav.evaluate`: paths buffered by their footprints, union ∩ Ω, area). "
         "The ceiling is Σ 2·r·v·T / |Ω| (95.9 % for the paper's fleet): no plan can pass it by much. "
         "*plan s* is the `plan()` call; *wall s* the whole fresh subprocess (imports, scenario, planning, "
-        "exact evaluation); *peak RSS* the subprocess's maximum resident memory.",
+        "exact evaluation); *peak RSS* the subprocess's maximum resident memory; *planner's estimate* is the "
+        "planner's own (cell/raster) coverage count, shown beside the exact figure.",
         "",
         f"Targets (issue 3): {TARGETS}.",
         "",
