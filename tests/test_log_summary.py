@@ -63,18 +63,22 @@ def test_unreadable_files(tmp_path, capsys) -> None:
         summarise_mcap(tmp_path / "missing.mcap")
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(b"not an mcap file at all")
-    with pytest.raises(McapReadError, match=r"bad\.mcap"):
+    with pytest.raises(McapReadError, match=r"bad\.mcap: not an MCAP file"):
         summarise_mcap(bad)
     assert print_summary(bad) == 1
-    assert "bad.mcap" in capsys.readouterr().out
+    out = capsys.readouterr()
+    assert "bad.mcap" in out.err and out.out == ""  # errors on stderr, stdout stays clean for --json
+    with pytest.raises(McapReadError, match="is a folder"):
+        summarise_mcap(tmp_path)
 
 
 def test_truncated_file_is_reported(plan_mcap, tmp_path) -> None:
     _, _, path = plan_mcap
     cut = tmp_path / "cut.mcap"
-    cut.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
-    with pytest.raises(McapReadError, match=r"cut\.mcap"):
-        summarise_mcap(cut)
+    for size in (1000, path.stat().st_size // 2, path.stat().st_size - 3):
+        cut.write_bytes(path.read_bytes()[:size])
+        with pytest.raises(McapReadError, match=r"cut\.mcap: incomplete MCAP file: it ends without the MCAP footer"):
+            summarise_mcap(cut)
 
 
 def test_corrupted_chunk_fails_the_crc(plan_mcap, tmp_path) -> None:

@@ -9,7 +9,10 @@ from tic3_mav.log.summary import print_summary
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m tic3_mav.log", description=__doc__)
+    ap = argparse.ArgumentParser(
+        prog="python -m tic3_mav.log",
+        description="Print what MCAP files hold: channels, message counts, time range, completeness and "
+        "metadata, read back with the mcap library (CRCs checked). Exits 1 if a file cannot be read.")
     ap.add_argument("files", nargs="+", help="MCAP files written by tic3 (plan.mcap, replay.mcap) or any MCAP")
     ap.add_argument("--json", action="store_true", help="one JSON document per file")
     args = ap.parse_args(argv)

@@ -8,6 +8,7 @@ record with CRC checks to get each channel's own time range and to prove the fil
 from __future__ import annotations
 
 import json
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -91,11 +92,36 @@ class McapSummary:
         }
 
 
+#: Every MCAP file starts and ends with these 8 bytes (MCAP spec, "Magic").
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def _check_magic(path: Path) -> None:
+    """Plain reasons for the two commonest unreadable files: not MCAP at all, or cut short."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(len(MCAP_MAGIC))
+            f.seek(max(0, path.stat().st_size - len(MCAP_MAGIC)))
+            tail = f.read(len(MCAP_MAGIC))
+    except FileNotFoundError:
+        raise McapReadError(f"{path}: no such file") from None
+    except OSError as e:
+        raise McapReadError(f"{path}: cannot read: {e.strerror or e}") from None
+    if head != MCAP_MAGIC:
+        raise McapReadError(f"{path}: not an MCAP file (it does not start with the MCAP magic bytes)")
+    if tail != MCAP_MAGIC or path.stat().st_size < 2 * len(MCAP_MAGIC):
+        raise McapReadError(f"{path}: incomplete MCAP file: it ends without the MCAP footer (cut short, or its "
+                            "writer was killed before it finished)")
+
+
 def summarise_mcap(path: str | Path, *, scan: bool = True) -> McapSummary:
     """Read ``path``'s header, summary, metadata and (``scan``) every message with CRC checks.
 
     Raises :class:`McapReadError` with the file name when it is missing or not a valid MCAP file."""
     path = Path(path)
+    if path.is_dir():
+        raise McapReadError(f"{path}: is a folder, not an MCAP file")
+    _check_magic(path)
     try:
         size = path.stat().st_size
         with open(path, "rb") as f:
@@ -179,7 +205,7 @@ def print_summary(path: str | Path, *, as_json: bool = False) -> int:
     try:
         s = summarise_mcap(path)
     except McapReadError as e:
-        print(f"error: {e}")
+        print(f"error: {e}", file=sys.stderr)
         return 1
     print(json.dumps(s.to_dict(), indent=2) if as_json else format_summary(s))
     return 0
