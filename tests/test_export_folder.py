@@ -97,6 +97,16 @@ def test_read_errors_name_the_file(tmp_path):
         read_plan_folder(tmp_path)
 
 
+def test_missing_scenario_copy_is_named_once(tmp_path, written):
+    s, plan, ev, _ = written
+    out = tmp_path / "noscen"
+    write_plan_folder(out, s, plan, ev)
+    (out / "scenario.toml").unlink()
+    with pytest.raises(ExportError) as e:
+        read_plan_folder(out)
+    assert str(e.value).count("scenario.toml") == 1 and "no such file" in str(e.value)
+
+
 def test_refresh_removes_the_previous_plans_replay_report_and_dropped_vehicles(tmp_path, written):
     s, plan, ev, _ = written
     out = tmp_path / "refresh"

@@ -274,7 +274,9 @@ def read_plan_folder(path: str | Path) -> tuple[Scenario, Plan]:
         if orig.is_file() and copy is not None and orig.read_text(encoding="utf-8") == copy:
             scenario = load_scenario(orig)
         else:
-            raise ExportError(f"{d / 'scenario.toml'}: " + "; ".join(first.problems)) from None
+            where = str(d / "scenario.toml")
+            text = "; ".join(first.problems)
+            raise ExportError(text if text.startswith(where) else f"{where}: {text}") from None
     try:
         trajectories = tuple(Trajectory.from_dict(t) for t in doc["trajectories"])
         settings_d = {k: v for k, v in (doc.get("settings") or {}).items()
