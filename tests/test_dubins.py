@@ -248,3 +248,15 @@ def test_distance_field_matches_visibility_graph():
         assert field.distance_m(start) <= ref + 1e-6
         assert field.distance_m(start) >= ref - 4 * RHO
     assert field.distance_m((60_000.0, -100_000.0)) == pytest.approx(math.dist((60_000.0, -100_000.0), goal))
+
+
+@pytest.mark.parametrize("wait_s", [70.0, 100.0, 130.0])
+def test_short_wait_keeps_a_prescribed_end_heading(wait_s):
+    base = dubins_shortest((0.0, 0.0, 0.3), (100_000.0, 20_000.0, -1.0), RHO)
+    due = base.length_m / 111.0 + wait_s
+    r = loiter_until(base, speed_m_s=111.0, t0_s=0.0, due_t_s=due, tolerance_s=30.0, radius_m=RHO,
+                     keep_end_heading=True)
+    assert abs(r.length_m / 111.0 - due) <= 30.0
+    e = r.end_pose()
+    assert math.hypot(e[0] - 100_000.0, e[1] - 20_000.0) < 1e-6
+    assert abs(math.remainder(e[2] - -1.0, 2 * math.pi)) < 1e-6

@@ -200,3 +200,17 @@ def test_no_vehicles_is_a_planning_error():
     p = small_problem()
     with pytest.raises(PlanningError, match="no vehicles"):
         plan_lawnmower(p.with_vehicles([]), time_limit_s=1.0)
+
+
+def test_prescribed_exit_heading_is_flown():
+    from dataclasses import replace
+
+    p = small_problem()
+    a = p.vehicle("a")
+    a2 = replace(a, exit=replace(a.exit, heading_rad=0.0))  # leave heading east
+    p2 = replace(p, vehicles=(a2, p.vehicle("boat")))
+    plan = plan_lawnmower(p2, time_limit_s=5.0, max_layouts=4)
+    ev = evaluate(p2, plan.trajectories)
+    assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
+    tr = plan.trajectory("a")
+    assert abs(math.remainder(float(tr.heading_rad[-1]) - 0.0, 2 * math.pi)) < 1e-6

@@ -670,8 +670,8 @@ def loiter_circle(pose: Pose2, radius_m: float, *, turns: float = 1.0, left: boo
 
 def loiter_until(route: Route, *, speed_m_s: float, t0_s: float, due_t_s: float, tolerance_s: float,
                  radius_m: float, max_loiter_radius_m: float | None = None,
-                 obstacles: Sequence[BaseGeometry] | BaseGeometry | None = None, at_m: float | None = None
-                 ) -> Route:
+                 obstacles: Sequence[BaseGeometry] | BaseGeometry | None = None, at_m: float | None = None,
+                 keep_end_heading: bool = False) -> Route:
     """``route`` made long enough that, flown from ``t0_s``, it ends within ``tolerance_s`` of ``due_t_s``.
 
     A vehicle that would arrive early circles near the end: whole circles of radius in
@@ -680,7 +680,8 @@ def loiter_until(route: Route, *, speed_m_s: float, t0_s: float, due_t_s: float,
     instead (a via point beside it, chosen so the arrival falls inside the tolerance). Loiters that would
     enter an obstacle are tried on the other side. The route is returned unchanged when it is on time or
     late (lateness cannot be fixed here). ``at_m`` loiters that far along the route instead of at its end
-    (circles only, no widening). Raises ValueError when no fix was found.
+    (circles only, no widening). ``keep_end_heading`` makes a widened approach end with the route's final
+    heading too (for exits with a prescribed heading). Raises ValueError when no fix was found.
     """
     arrive = t0_s + route.length_m / speed_m_s
     wait = due_t_s - arrive
@@ -707,10 +708,12 @@ def loiter_until(route: Route, *, speed_m_s: float, t0_s: float, due_t_s: float,
         where = f"{at_m:,.0f} m along the route" if at_m is not None else "the end of the route"
         raise ValueError(f"no clear loiter of {extra:,.0f} m at {where}")
     # Waits shorter than one circle: widen the last approach through a via point beside it (heading free).
-    return _stretch(route, extra_m=extra, tol_m=tolerance_s * speed_m_s, radius_m=radius_m, obs=obs)
+    return _stretch(route, extra_m=extra, tol_m=tolerance_s * speed_m_s, radius_m=radius_m, obs=obs,
+                    end_heading=route.end_pose()[2] if keep_end_heading else None)
 
 
-def _stretch(route: Route, *, extra_m: float, tol_m: float, radius_m: float, obs: BaseGeometry) -> Route:
+def _stretch(route: Route, *, extra_m: float, tol_m: float, radius_m: float, obs: BaseGeometry,
+             end_heading: float | None = None) -> Route:
     """Lengthen ``route`` by ``extra_m`` (± ``tol_m``) by re-flying its tail through a via point beside it."""
     target = route.length_m + extra_m
     end = route.end_pose()
@@ -731,7 +734,7 @@ def _stretch(route: Route, *, extra_m: float, tol_m: float, radius_m: float, obs
                 leg1 = _clear_leg(p0, via, radius_m, obs, None)
                 if leg1 is None:
                     continue
-                leg2 = _clear_leg(leg1.end_pose(), (end[0], end[1]), radius_m, obs, None)
+                leg2 = _clear_leg(leg1.end_pose(), (end[0], end[1]), radius_m, obs, end_heading)
                 if leg2 is None:
                     continue
                 cand = head.then(leg1).then(leg2)

@@ -375,7 +375,8 @@ def sweep_route(v: Vehicle, region: BaseGeometry, sweep: Sweep, ctx: _Ctx, *, lo
         try:
             longer = loiter_until(full, speed_m_s=v.speed_m_s, t0_s=v.entry.t_s, due_t_s=v.exit.t_s,
                                   tolerance_s=v.exit.time_tolerance_s, radius_m=v.turn_radius_m,
-                                  obstacles=ctx.obstacles, at_m=head.length_m if loiter_at == "sweep_end" else None)
+                                  obstacles=ctx.obstacles, at_m=head.length_m if loiter_at == "sweep_end" else None,
+                                  keep_end_heading=v.exit.heading_rad is not None)
             loiter_s = (longer.length_m - full.length_m) / v.speed_m_s
             full = longer
         except ValueError:
