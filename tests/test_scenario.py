@@ -148,6 +148,9 @@ def test_exit_outside_area(write_scenario):
     msg = only_problem(write_scenario(replace=[("exit = { xy = [1900, 900], t_min = 30 }",
                                                 "exit = { xy = [2500, 900], t_min = 30 }")]))
     assert "vehicles[1] 'b'" in msg and "exit (2500 m, 900 m) lies outside the area" in msg
+    msg = only_problem(write_scenario(replace=[("exit = { xy = [1900, 900], t_min = 30 }",
+                                                "exit = { xy = [5000, 900], t_min = 30 }")]))
+    assert "lies outside the area (3,000 m away)" in msg and "e+0" not in msg
 
 
 def test_entry_outside_area_in_km(paper_scenario, write_scenario):

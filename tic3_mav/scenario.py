@@ -212,6 +212,11 @@ class _Ctx:
         return f"({x_m / f:g} {self.unit}, {y_m / f:g} {self.unit})"
 
 
+def _fmt_distance(v: float) -> str:
+    """A distance for a message: whole units from 100 up ("3,000"), else 3 significant digits ("0.25")."""
+    return f"{v:,.0f}" if abs(v) >= 100 else f"{v:.3g}"
+
+
 def _read_xy_list(c: _Ctx, val: Any, where: str, key: str, *, latlon: bool) -> list[tuple[float, float]] | None:
     if not isinstance(val, list) or not all(
         isinstance(p, list) and len(p) == 2 and all(isinstance(q, int | float) and not isinstance(q, bool) for q in p)
@@ -516,7 +521,8 @@ def _check_vehicle_geometry(c: _Ctx, i: int, v: Vehicle, area: Polygon, no_fly: 
         pt = Point(x, y)
         if not area.buffer(1.0).covers(pt):
             d = area.exterior.distance(pt) if not area.contains(pt) else 0.0
-            c.r.err(where, f"{label} {c.fmt_xy(x, y)} lies outside the area ({d / c.unit_m:,.3g} {c.unit} away)")
+            away = _fmt_distance(d / c.unit_m)
+            c.r.err(where, f"{label} {c.fmt_xy(x, y)} lies outside the area ({away} {c.unit} away)")
         for z in no_fly:
             if z.polygon.contains(pt):
                 c.r.err(where, f"{label} {c.fmt_xy(x, y)} lies inside no-fly zone '{z.name}'")
