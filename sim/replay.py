@@ -398,6 +398,16 @@ def exit_arrival_t_s(mission: Mission, rec: VehicleRecord) -> float | None:
     return None
 
 
+def exit_distance_m(tr: Trajectory, v: Vehicle) -> float:
+    """How close the flown track came to the exit point while the exit was due: the smallest distance over
+    the samples within ±α_t of the exit time, the final position included (a vehicle that finished early
+    is judged where it ended)."""
+    window = np.abs(tr.t_s - v.exit.t_s) <= v.exit.time_tolerance_s
+    window[-1] = True
+    d = np.hypot(tr.x_m[window] - v.exit.x_m, tr.y_m[window] - v.exit.y_m)
+    return float(np.min(d))
+
+
 def _measure(scenario: Scenario | None, missions: Sequence[Mission], specs: Sequence[VehicleSpec],
              records: dict[str, VehicleRecord], urls: dict[str, str], uploads: dict[str, Any],
              start_times: dict[str, float], *, dt: float,
@@ -419,8 +429,7 @@ def _measure(scenario: Scenario | None, missions: Sequence[Mission], specs: Sequ
                 v = problem.vehicle(s.name)
                 if t_exit is None:
                     t_exit = tr.end_t_s
-                # Where it ends (landed, or at the loiter point) against α_d; when it got there against α_t.
-                err_m = math.hypot(float(tr.x_m[-1]) - v.exit.x_m, float(tr.y_m[-1]) - v.exit.y_m)
+                err_m = exit_distance_m(tr, v)
                 err_t = t_exit - v.exit.t_s
                 ok = rec.complete and err_m <= v.exit.distance_tolerance_m and abs(err_t) <= v.exit.time_tolerance_s
                 intrusion = no_fly_intrusion_m(problem, tr)

@@ -174,7 +174,7 @@ class VehicleModel:
         self._target: _Target | None = None
         self._hold_center: tuple[float, float] | None = None
         self._hold_radius_m: float | None = None
-        self._hold_direction = 1
+        self._hold_direction = -1
         self._hold_alt_m = self.state.alt_m
         self._loiter_started_s: float | None = None
         self._loiter_turned_rad = 0.0
@@ -223,9 +223,9 @@ class VehicleModel:
         return True
 
     def hold(self, *, center_xy_m: tuple[float, float] | None = None, radius_m: float | None = None,
-             direction: int = 1) -> None:
+             direction: int = -1) -> None:
         """Loiter (fixed wing), hover (multirotor) or stop (surface): at the current position, or circling
-        ``center_xy_m`` at ``radius_m`` (direction +1 counter-clockwise, -1 clockwise) when given."""
+        ``center_xy_m`` at ``radius_m`` (direction +1 counter-clockwise, -1 clockwise, the default) when given."""
         self.phase = FlightPhase.HOLD
         self._hold_center = center_xy_m
         self._hold_radius_m = radius_m
@@ -409,8 +409,9 @@ class VehicleModel:
             self._hold_center = (st.x_m, st.y_m)
             if self.spec.kind == "fixed_wing":
                 r = self.spec.loiter_radius_m
-                # Circle to the left, the centre one radius to the left of the current track.
-                self._hold_center = (st.x_m - r * math.sin(st.heading_rad), st.y_m + r * math.cos(st.heading_rad))
+                # Circle clockwise (the autopilots' default), the centre one radius right of the current track.
+                self._hold_center = (st.x_m + r * math.sin(st.heading_rad), st.y_m - r * math.cos(st.heading_rad))
+                self._hold_direction = -1
         if self.spec.kind == "fixed_wing":
             st.speed_m_s = self.speed_setpoint_m_s
             r = self._hold_radius_m if self._hold_radius_m is not None else self.spec.loiter_radius_m
@@ -431,7 +432,7 @@ class VehicleModel:
             if d > 2 * self.spec.loiter_radius_m:
                 self._steer_to_heading(math.atan2(-st.y_m, -st.x_m), dt_s)
             else:
-                self._orbit(0.0, 0.0, self.spec.loiter_radius_m, 1, dt_s)
+                self._orbit(0.0, 0.0, self.spec.loiter_radius_m, -1, dt_s)
             self._climb_to(max(self.spec.altitude_m, 30.0 if self.airborne else 0.0), dt_s)
             return
         if d <= max(1.0, st.speed_m_s * dt_s):
@@ -631,7 +632,7 @@ class VehicleModel:
             if dist > self.spec.loiter_radius_m * 1.5:
                 self._pursue_leg(tgt, dt_s)
             else:
-                self._orbit(tgt.x_m, tgt.y_m, self.spec.loiter_radius_m, 1, dt_s)
+                self._orbit(tgt.x_m, tgt.y_m, self.spec.loiter_radius_m, -1, dt_s)
                 self._climb_to(0.0, dt_s)
             if st.alt_m <= 0.01 and self.airborne is False:
                 self._finish_item(ev)
@@ -681,9 +682,9 @@ class VehicleModel:
                 self._target.from_x_m, self._target.from_y_m = prev
         tgt = self._target
         radius_param = float(it.param2 if cmd == MAV_CMD_NAV_LOITER_TO_ALT else it.param3)
-        direction = -1 if radius_param < 0 else 1
-        if cmd == MAV_CMD_NAV_LOITER_TO_ALT:
-            direction = -1 if it.param2 < 0 else 1
+        # MAVLink: a positive radius loiters clockwise, a negative one counter-clockwise (0: clockwise, the
+        # autopilots' default). Our direction is +1 counter-clockwise, -1 clockwise.
+        direction = 1 if radius_param < 0 else -1
         radius = max(abs(radius_param), self.spec.loiter_radius_m if self.spec.kind == "fixed_wing" else 0.0)
         st.speed_m_s = self.speed_setpoint_m_s
         self._climb_to(tgt.alt_m, dt_s)

@@ -121,3 +121,20 @@ def test_any_single_waypoint_is_reached_with_bounded_turn_rate(x: float, y: floa
     _, _, rates = fly(model, dt_s=0.2, limit_s=2000.0)
     assert model.mission_complete
     assert np.max(np.abs(rates), initial=0.0) <= 20.0 / rho + 1e-9
+
+
+@pytest.mark.parametrize(("radius_param", "clockwise"), [(200.0, True), (-200.0, False), (0.0, True)])
+def test_loiter_direction_follows_the_sign_of_the_radius(radius_param: float, clockwise: bool) -> None:
+    m = sample_mission(kind="fixed_wing", loiter_s=120.0)
+    last = m.items[-1]
+    items = (*m.items[:-1], MissionItem(last.seq, last.frame, last.command, 0, 1, 120.0, 0.0, radius_param, 0.0,
+                                        last.x, last.y, last.z))
+    model = VehicleModel(spec_for(m, turn_radius_m=100.0))
+    model.set_mission(items)
+    model.start_mission()
+    rates = []
+    while not model.mission_complete:
+        model.step(0.1)
+        if model._loiter_started_s is not None:
+            rates.append(model.state.turn_rate_rad_s)
+    assert (np.mean(rates) < 0) == clockwise  # negative turn rate = clockwise in the x-east/y-north frame
