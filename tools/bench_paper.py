@@ -110,6 +110,18 @@ def scaled_problem(problem: Any, copies: int) -> Any:
                                vehicles=tuple(vehicles))
 
 
+def _work(diag: dict[str, Any]) -> str | None:
+    """How much search the planner did (its own diagnostics), to explain run-to-run differences."""
+    if "layouts_tried" in diag:
+        return f"{int(diag['layouts_tried'])} layouts"
+    search = diag.get("search")
+    if isinstance(search, dict) and "variants_tried" in search:
+        return f"{int(search['variants_tried'])} variants"
+    if "stages" in diag:
+        return f"{diag['stages']} stages"
+    return None
+
+
 def worker(spec: dict[str, Any]) -> dict[str, Any]:
     t_import = time.perf_counter()
     from tic3_mav.evaluate import evaluate
@@ -152,6 +164,7 @@ def worker(spec: dict[str, Any]) -> dict[str, Any]:
         "status": str(result.status),
         "coverage": ev.coverage_fraction,
         "planner_estimate": float(result.coverage_fraction[-1]) if len(result.coverage_fraction) else None,
+        "work": _work(result.diagnostics),
         "ceiling": problem.sweep_ceiling_fraction,
         "failed": [c.name for c in ev.checks if not c.ok],
         "checks": len(ev.checks),
@@ -324,6 +337,10 @@ def auto_notes(rows: list[tuple[Run, dict[str, Any]]]) -> list[str]:
         notes.append(f"Best lawnmower on the paper scenario: {100 * b:.1f} %.")
         for run, r in tic:
             notes.append(f"{run.label}: {100 * (r['coverage'] - b):+.1f} points over the best lawnmower.")
+    work = [f"{run.label} ({4 * run.copies} vehicles): {r['work']}" for run, r in rows if r.get("work")]
+    if work:
+        notes.append("Search work done within each budget (anytime planners: more work on a less loaded machine): "
+                     + "; ".join(work) + ".")
     missing = [run.label for run, r in rows if "missing" in r]
     if missing:
         notes.append("Not run because the TIC³ planner is not committed yet: " + ", ".join(missing) + ".")
