@@ -85,11 +85,12 @@ class _Writer:
 class TelemetryRecorder:
     """Records every vehicle's telemetry over its own TCP link. Use as a context manager (closes sockets).
 
-    ``vehicles``: (name, sysid, "tcp:HOST:PORT"). ``on_message`` sees every received message (for logs).
+    ``vehicles``: (name, sysid, "tcp:HOST:PORT"). ``on_message`` sees every received message and
+    ``on_send`` every message we send (for logs).
     """
 
     def __init__(self, vehicles: list[tuple[str, int, str]], *, on_message: MessageHook | None = None,
-                 connect_timeout_s: float = 5.0) -> None:
+                 on_send: MessageHook | None = None, connect_timeout_s: float = 5.0) -> None:
         self.records = {name: VehicleRecord(name, sysid) for name, sysid, _ in vehicles}
         self.on_message = on_message
         self._sel = selectors.DefaultSelector()
@@ -99,6 +100,8 @@ class TelemetryRecorder:
             for name, sysid, url in vehicles:
                 _, host, port = url.split(":")
                 link = _Link(name, sysid, host, int(port), timeout_s=connect_timeout_s)
+                if on_send is not None:
+                    link.mav.set_send_callback(lambda m, n=name: on_send(n, m))
                 self._links.append(link)
                 self._sel.register(link.sock, selectors.EVENT_READ, link)
         except BaseException:

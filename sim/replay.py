@@ -292,7 +292,12 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
                 if log_telemetry or kind not in noisy:
                     logger.log_mavlink(name, "in", m, t)
 
-            recorder = TelemetryRecorder([(s.name, s.sysid, urls[s.name]) for s in specs], on_message=on_message)
+            def on_send(name: str, m: Any) -> None:
+                if logger is not None:
+                    logger.log_mavlink(name, "out", m, sim_clock["t"])
+
+            recorder = TelemetryRecorder([(s.name, s.sysid, urls[s.name]) for s in specs], on_message=on_message,
+                                         on_send=on_send)
             with recorder:
                 recorder.set_rates({MSG_GLOBAL_POSITION_INT: 1.0 / position_period_s(problem, specs, dt), **quiet})
                 fleet.resume()
