@@ -200,6 +200,14 @@ class PlannerSettings:
     # stage IPs with at most this many sequence combinations are solved by exact enumeration (no solver
     # start-up); larger ones go to the solver (0 = always the solver)
     ip_enumerate_max: int = 20000
+    # best-response refinement after the search: re-plan one vehicle at a time with the others' whole
+    # trajectories fixed (kept when the fleet's exact coverage grows), refine_rounds passes over the
+    # fleet, on the refine_top best plans, with refine_share of the time budget, each re-plan tried with
+    # refine_tries settings (the plan's own and local perturbations); 0 rounds = off
+    refine_rounds: int = 3
+    refine_top: int = 4
+    refine_share: float = 0.4
+    refine_tries: int = 3
     # beam search over the curvature sequences: keep the best beam_width partial sequences per step
     # (0 = enumerate all 3^horizon, the paper's exhaustive enumeration)
     beam_width: int = 0
