@@ -1036,10 +1036,14 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
     t_start = time.perf_counter()
     s = problem.planner
     budget = float(time_limit_s if time_limit_s is not None else s.time_limit_s)
-    if s.variants == 1:
+    do_refine = s.refine_rounds > 0 and len(problem.vehicles) > 1
+    search_budget = budget * (1.0 - s.refine_share) if do_refine else budget
+    if s.variants == 1 and not do_refine:
         return _plan_once(problem, time_limit_s=budget, covered=covered, progress=progress)
     n_max = s.variants if s.variants > 0 else 10_000
     todo = variants(s, min(n_max, 400))
+    if s.variants == 1:
+        todo = [{}]
     workers = s.workers if s.workers > 0 else min(2, os.cpu_count() or 1)
     results: dict[int, Plan] = {}
     walls: dict[int, float] = {}
@@ -1060,13 +1064,13 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
         walls[k] = wall_s
         if progress is not None:
             best_cov = max(float(p.diagnostics["exact_coverage"]) for p in results.values())
-            left = budget - (time.perf_counter() - t_start)
+            left = search_budget - (time.perf_counter() - t_start)
             est = len(results) + max(0, int(left / max(est_run_s(), 1e-3)) * workers)
             progress(len(results), min(est, len(todo)), best_cov, left)
 
     if workers <= 1 or len(todo) == 1:
         for k, ch in enumerate(todo):
-            left = budget - (time.perf_counter() - t_start)
+            left = search_budget - (time.perf_counter() - t_start)
             if k > 0 and left < 1.2 * est_run_s():
                 break
             t0 = time.perf_counter()
@@ -1079,7 +1083,7 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
             running: dict[Future, tuple[int, float]] = {}
             nxt = 0
             while nxt < len(todo) or running:
-                left = budget - (time.perf_counter() - t_start)
+                left = search_budget - (time.perf_counter() - t_start)
                 while (nxt < len(todo) and len(running) < workers
                        and (nxt == 0 or left >= 1.2 * est_run_s()) and (nxt < workers or walls)):
                     fut = pool.submit(_run_variant, problem, todo[nxt], max(left, 0.5), covered)
@@ -1095,7 +1099,7 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
                     for fut in running:
                         fut.cancel()
                     raise first_error
-                if budget - (time.perf_counter() - t_start) < 1.2 * est_run_s():
+                if search_budget - (time.perf_counter() - t_start) < 1.2 * est_run_s():
                     nxt = len(todo)  # no time for another run: let the running ones finish
     if not results:
         raise PlanningError("the TIC³ search produced no plan: " + "; ".join(errors.values()))
@@ -1103,32 +1107,110 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
     tried = [{"settings": {kk: (round(vv, 4) if isinstance(vv, float) else vv) for kk, vv in todo[k].items()},
               "coverage": round(float(results[k].diagnostics["exact_coverage"]), 4),
               "ok": results[k].status == PlanStatus.EXACT, "wall_s": round(walls[k], 2)} for k in order]
+    def score(pl: Plan, k: int) -> tuple[bool, float, int]:
+        return pl.status == PlanStatus.EXACT, float(pl.diagnostics["exact_coverage"]), -k
+
     # best: every constraint kept, then coverage; ties go to the earlier variant (deterministic)
-    k_best = max(order, key=lambda k: (results[k].status == PlanStatus.EXACT,
-                                       float(results[k].diagnostics["exact_coverage"]), -k))
+    ranked = sorted(order, key=lambda k: score(results[k], k), reverse=True)
+    k_best = ranked[0]
     pl = results[k_best]
+    refined_log: list[dict[str, object]] = []
+    if do_refine:
+        # best-response refinement of the best few joint plans, sharing what is left of the budget
+        top = ranked[: max(1, s.refine_top)]
+        for j, k in enumerate(top):
+            left = budget - (time.perf_counter() - t_start)
+            if left <= 0.5:
+                break
+            got, log = refine(problem, results[k], todo[k], time_limit_s=left / (len(top) - j), covered=covered,
+                              rounds=s.refine_rounds, n_tries=s.refine_tries)
+            refined_log.append({"variant": k, "coverage": float(got.diagnostics["exact_coverage"]), "steps": log})
+            if score(got, k) > score(pl, k_best):
+                pl, k_best = got, k
+            if progress is not None:
+                progress(len(order) + j + 1, len(order) + len(top), float(pl.diagnostics["exact_coverage"]),
+                         budget - (time.perf_counter() - t_start))
     diag = dict(pl.diagnostics)
     diag["search"] = {"variants_tried": len(order), "variants_planned": len(todo), "workers": workers,
                       "best_index": k_best, "best": tried[order.index(k_best)]["settings"], "tried": tried,
-                      "complete": len(order) + len(errors) == len(todo)}
+                      "complete": len(order) + len(errors) == len(todo), "refined": refined_log}
     return Plan(method=pl.method, status=pl.status, trajectories=pl.trajectories, settings=pl.settings,
                 runtime_s=time.perf_counter() - t_start, coverage_t_s=pl.coverage_t_s,
                 coverage_fraction=pl.coverage_fraction, diagnostics=diag)
 
 
 def _run_variant(problem: Problem, changes: dict[str, object], time_limit_s: float,
-                 covered: BaseGeometry | None) -> Plan | PlanningError:
+                 covered: BaseGeometry | None, fixed: dict[str, Trajectory] | None = None) -> Plan | PlanningError:
     """One search variant (top level so that worker processes can run it); planning errors are returned."""
     sub = problem.with_planner(**changes) if changes else problem
     try:
-        return _plan_once(sub, time_limit_s=time_limit_s, covered=covered, progress=None)
+        return _plan_once(sub, time_limit_s=time_limit_s, covered=covered, progress=None, fixed=fixed)
     except PlanningError as e:
         return e
 
 
+def refine(problem: Problem, plan: Plan, changes: dict[str, object], *, time_limit_s: float,
+           covered: BaseGeometry | None, rounds: int, n_tries: int = 1) -> tuple[Plan, list[dict[str, object]]]:
+    """Best-response refinement: re-plan one vehicle at a time with every other trajectory fixed.
+
+    The re-planned vehicle knows the others' whole coverage (not only what they have seen so far), so it
+    stops sweeping ground another vehicle sweeps later and goes for the real holes; a re-plan is kept when
+    the fleet's exact coverage grows and every hard constraint still holds. Vehicles are taken in order of
+    their marginal contribution (smallest first), ``rounds`` times over or until the time is up; each
+    re-plan is tried with the plan's settings and ``n_tries`` - 1 local perturbations of them.
+    """
+    from tic3_mav.evaluate import coverage_fraction
+
+    t_start = time.perf_counter()
+    best = plan
+    best_cov = float(plan.diagnostics["exact_coverage"])
+    log: list[dict[str, object]] = []
+    # the plan's own settings first, then a few local perturbations (seeded) for each re-planned vehicle
+    sub = problem.with_planner(**changes) if changes else problem
+    local = [v for v in variants(sub.planner, 3 * max(1, n_tries))[1:] if set(v) <= set(LOCAL_SPACE)]
+    tries: list[dict[str, object]] = [{}, *local[: max(0, n_tries - 1)]]
+    for rnd in range(rounds):
+        trajs = {tr.vehicle: tr for tr in best.trajectories}
+        marginal = {name: best_cov - coverage_fraction(problem, [t for n, t in trajs.items() if n != name])
+                    for name in trajs}
+        improved = False
+        for name in sorted(trajs, key=lambda n: (marginal[n], n)):
+            left = time_limit_s - (time.perf_counter() - t_start)
+            if left <= 0.5:
+                return best, log
+            fixed = {n: t for n, t in trajs.items() if n != name}
+            for j, ch in enumerate(tries):
+                left = time_limit_s - (time.perf_counter() - t_start)
+                if left <= 0.5:
+                    return best, log
+                t0 = time.perf_counter()
+                got = _run_variant(problem, {**changes, **ch}, left, covered, fixed)
+                entry: dict[str, object] = {"round": rnd, "vehicle": name, "try": j,
+                                            "wall_s": round(time.perf_counter() - t0, 2)}
+                if isinstance(got, PlanningError):
+                    entry["error"] = str(got)
+                else:
+                    cov = float(got.diagnostics["exact_coverage"])
+                    entry["coverage"] = round(cov, 4)
+                    if got.status == PlanStatus.EXACT and cov > best_cov + 1e-4:
+                        best, best_cov, improved = got, cov, True
+                        trajs = {tr.vehicle: tr for tr in best.trajectories}
+                        fixed = {n: t for n, t in trajs.items() if n != name}
+                        entry["kept"] = True
+                log.append(entry)
+        if not improved:
+            break
+    return best, log
+
+
 def _plan_once(problem: Problem, *, time_limit_s: float, covered: BaseGeometry | None,
-               progress: ProgressFn | None) -> Plan:
-    """One receding-horizon run with the problem's settings."""
+               progress: ProgressFn | None, fixed: dict[str, Trajectory] | None = None) -> Plan:
+    """One receding-horizon run with the problem's settings.
+
+    ``fixed``: trajectories of some of the problem's vehicles that are kept as they are; their ground counts
+    as seen and same-altitude vehicles keep d_safe from them (used by the best-response refinement).
+    """
+    fixed = fixed or {}
     t_start = time.perf_counter()
     s: PlannerSettings = problem.planner
     budget = float(time_limit_s if time_limit_s is not None else s.time_limit_s)
@@ -1149,6 +1231,19 @@ def _plan_once(problem: Problem, *, time_limit_s: float, covered: BaseGeometry |
         su = vehicle_setup(problem, v, grid)
         _check_entry(ctx, v)
         states.append(_VState(su, v.entry.x_m, v.entry.y_m, v.entry.heading_rad, v.entry.t_s, su.prims.m))
+    for st in states:
+        tr = fixed.get(st.name)
+        if tr is None:
+            continue
+        st.done = True
+        st.final = tr
+        st.ct, st.cx, st.cy = [tr.t_s], [tr.x_m], [tr.y_m]
+        v = st.setup.vehicle
+        # the planner's own seen rule along the fixed path, sampled at most half a cell apart
+        ts = np.arange(tr.start_t_s, tr.end_t_s, 0.5 * grid.radius_m / v.speed_m_s)
+        fx, fy = tr.position_at(np.append(ts, tr.end_t_s))
+        _, ci = grid.seen_by_disk(fx, fy, st.setup.seen_radius_m)
+        seen[ci] = True
     ctx.states = states
     diag: dict = {"stages": 0, "ip_solves": 0, "ip_enumerated": 0, "separable_stages": 0,
                   "ip_solve_s": [], "ip_sizes": [],
@@ -1201,7 +1296,7 @@ def _plan_once(problem: Problem, *, time_limit_s: float, covered: BaseGeometry |
         if progress is not None:
             progress(stage, max(n_est, stage), frac, budget - (time.perf_counter() - t_start))
     diag["stages"] = stage
-    trajs = tuple(_trajectory(st) for st in states)
+    trajs = tuple(fixed[st.name] if st.name in fixed else _trajectory(st) for st in states)
     runtime = time.perf_counter() - t_start
     status = PlanStatus.TIMEOUT if diag["degraded"] else PlanStatus.EXACT
     diag["exit_error"] = {}
