@@ -175,3 +175,16 @@ def test_a_vehicle_entering_later_starts_at_its_entry_time(tmp_path: Path, capsy
     assert late["track"]["t_s"][0] == pytest.approx(240.0, abs=1.0)
     assert early["track"]["t_s"][0] < 1.0
     assert late["within_exit_tolerance"] and early["within_exit_tolerance"]
+
+
+@pytest.mark.slow
+def test_simulate_over_a_lossy_link_still_uploads_verifies_and_flies(mini_plan: Path, capsys) -> None:
+    """20 % of the packets lost both ways on every link: tic3_mav.link still uploads and verifies, the
+    recorder still sees every mission to its end."""
+    rc = main(["simulate", str(mini_plan), "--packet-loss", "0.2", "--seed", "5", "--no-mcap", "--json"])
+    doc = json.loads(capsys.readouterr().out)
+    assert rc == 0 and doc["all_complete"]
+    full = json.loads((mini_plan / "replay.json").read_text())
+    assert all(v["upload"]["verified"] for v in full["vehicles"])
+    summary = json.loads((mini_plan / "summary.json").read_text())
+    assert abs(full["fleet"]["coverage_fraction"] - summary["coverage"]["waypoints"]) <= 0.02

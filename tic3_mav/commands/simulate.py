@@ -46,6 +46,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="upload transport of tic3_mav.link (default pymavlink: its traffic goes into the MCAP)")
     p.add_argument("--step", type=float, default=None, metavar="S",
                    help="simulation step in seconds (default: chosen from the vehicles' speeds and radii)")
+    p.add_argument("--packet-loss", type=float, default=0.0, metavar="F",
+                   help="drop this fraction of MAVLink packets in each direction on every vehicle's link "
+                   "(seeded; tests the upload and the recording against a bad link)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the packet-loss draws (default 0)")
     p.add_argument("--no-mcap", action="store_true", help="do not write DIR/replay.mcap")
     p.add_argument("--log-telemetry", action="store_true",
                    help="log every telemetry message in replay.mcap (large), not only positions and the "
@@ -70,6 +74,8 @@ def run(args: argparse.Namespace) -> int:
     plan_dir = Path(args.plan_dir)
     if args.speedup is not None and not args.speedup > 0:
         raise Tic3Error(f"--speedup must be > 0, got {args.speedup:g}")
+    if not 0.0 <= args.packet_loss < 1.0:
+        raise Tic3Error(f"--packet-loss must be in [0, 1), got {args.packet_loss:g}")
     if args.preload and not args.serve:
         raise Tic3Error("--preload only makes sense with --serve (the default run always uploads)")
     scenario, plan, missions = _load(plan_dir)
@@ -79,14 +85,15 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _serve(args: argparse.Namespace, scenario, missions) -> int:
-    from sim.autopilot import AutopilotOptions
+    from sim.autopilot import AutopilotOptions, LinkFaults
     from sim.fleet import Fleet
     from sim.replay import _upload_all, choose_step_s, endpoints_for, spec_from
 
     problem = scenario.problem
     specs = [spec_from(m, problem.vehicle(m.vehicle), problem) for m in missions]
     eps = endpoints_for(len(specs), base_port=args.base_port, udp_gcs=args.udp_gcs)
-    opts = [AutopilotOptions(endpoints=e) for e in eps]
+    faults = LinkFaults(args.packet_loss, args.packet_loss, seed=args.seed)
+    opts = [AutopilotOptions(endpoints=e, faults=faults) for e in eps]
     step = args.step or choose_step_s(specs, missions)
     with Fleet(specs, options=opts, step_s=step, speedup=args.speedup or 1.0) as fleet:
         urls = fleet.urls()
@@ -136,6 +143,7 @@ class _Bar:
 
 
 def _replay(args: argparse.Namespace, plan_dir: Path, scenario, plan, missions) -> int:
+    from sim.autopilot import LinkFaults
     from sim.replay import planned_figures, replay_document, run_replay
 
     bar = _Bar(sys.stderr.isatty() and not args.quiet and not args.json)
@@ -146,7 +154,9 @@ def _replay(args: argparse.Namespace, plan_dir: Path, scenario, plan, missions) 
 
         start_ns = mission_start_for_folder(plan_dir)  # replay.mcap on plan.mcap's clock
     try:
+        faults = LinkFaults(args.packet_loss, args.packet_loss, seed=args.seed) if args.packet_loss else None
         result = run_replay(scenario, plan, missions, speedup=args.speedup, via=args.via, step_s=args.step,
+                            faults=faults,
                             progress=bar, mcap_path=None if args.no_mcap else plan_dir / "replay.mcap",
                             log_telemetry=args.log_telemetry, wall_time_limit_s=args.wall_limit, planned=planned,
                             mission_start_unix_ns=start_ns)
