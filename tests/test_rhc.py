@@ -41,6 +41,7 @@ def small_problem(**planner) -> Problem:
     v1 = _vehicle("a", 1, (1000, 0, math.pi / 2), (1000, 4000), 700.0)
     v2 = _vehicle("b", 2, (5000, 0, math.pi / 2), (5000, 4000), 700.0)
     planner.setdefault("variants", 1)
+    planner.setdefault("refine_rounds", 0)
     settings = PlannerSettings(time_limit_s=20.0, **planner)
     return Problem("small", LocalFrame.at(0.0, 0.0), area, nf, (v1, v2), d_safe_m=300.0, planner=settings)
 
@@ -70,6 +71,17 @@ def test_variant_search_keeps_the_best():
     assert ev.coverage_fraction == pytest.approx(max(t["coverage"] for t in tried if t["ok"]), abs=1e-4)
 
 
+def test_refinement_only_improves():
+    base = plan(small_problem())
+    p = small_problem(refine_rounds=2, refine_top=1, refine_tries=2)
+    pl = plan(p)
+    ev = evaluate(p, pl.trajectories)
+    assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
+    assert ev.coverage_fraction >= evaluate(p, base.trajectories).coverage_fraction - 1e-9
+    steps = pl.diagnostics["search"]["refined"][0]["steps"]
+    assert steps and {s["vehicle"] for s in steps} <= {"a", "b"}
+
+
 def test_deterministic():
     p = small_problem()
     a, b = plan(p), plan(p)
@@ -93,7 +105,7 @@ def test_same_altitude_separation_is_kept():
     v1 = _vehicle("a", 1, (1800, 0, math.pi / 2), (1000, 4000), 500.0)
     v2 = _vehicle("b", 2, (2200, 0, math.pi / 2), (3000, 4000), 500.0)
     p = Problem("sep", LocalFrame.at(0.0, 0.0), area, (), (v1, v2), d_safe_m=350.0,
-                planner=PlannerSettings(time_limit_s=20.0, variants=1))
+                planner=PlannerSettings(time_limit_s=20.0, variants=1, refine_rounds=0))
     pl = plan(p)
     ev = evaluate(p, pl.trajectories)
     assert ev.check("separation").ok, ev.check("separation").line()
@@ -141,7 +153,7 @@ def test_exit_behind_a_no_fly_zone():
     nf = (NoFlyZone("wall", box(1000, 2500, 5000, 3500)),)
     v = _vehicle("a", 1, (3000, 0, math.pi / 2), (3000, 6000), 700.0)
     p = Problem("wall", LocalFrame.at(0.0, 0.0), area, nf, (v,), d_safe_m=300.0,
-                planner=PlannerSettings(time_limit_s=20.0, variants=1))
+                planner=PlannerSettings(time_limit_s=20.0, variants=1, refine_rounds=0))
     pl = plan(p)
     ev = evaluate(p, pl.trajectories)
     assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
@@ -159,7 +171,7 @@ def test_random_boxes_never_entered(seed):
     v1 = _vehicle("a", 1, (500, 0, math.pi / 2), (7500, 6000), 800.0)
     v2 = _vehicle("b", 2, (7500, 0, math.pi / 2), (500, 6000), 800.0, alt=200.0)
     p = Problem("boxes", LocalFrame.at(0.0, 0.0), area, tuple(zones), (v1, v2), d_safe_m=300.0,
-                planner=PlannerSettings(time_limit_s=20.0, variants=1))
+                planner=PlannerSettings(time_limit_s=20.0, variants=1, refine_rounds=0))
     pl = plan(p)
     ev = evaluate(p, pl.trajectories)
     assert ev.check("no_fly").ok, ev.check("no_fly").line()
