@@ -388,6 +388,10 @@ def _planner_spec() -> dict[str, tuple[str, Any]]:
         "intent_weight": ("float", (0.0, 1.0)),
         "beam_width": ("int", 0),
         "workers": ("int", 0),
+        "refine_rounds": ("int", 0),
+        "refine_top": ("int", 1),
+        "refine_tries": ("int", 1),
+        "refine_share": ("float", (0.0, 0.9)),
     }
 
 
