@@ -17,7 +17,7 @@ from shapely.geometry import Polygon
 
 from tests.mission_fixtures import MIXED_SCENARIO
 from tic3_mav.export.bundle import prepare_export
-from tic3_mav.mission import fence_from_items, fence_margin_m
+from tic3_mav.mission import MAX_GROWN_FENCE_VERTICES, fence_from_items, fence_margin_m
 from tic3_mav.plan.types import Plan, PlanStatus, Trajectory
 from tic3_mav.scenario import load_scenario
 
@@ -122,3 +122,25 @@ def test_keep_inside_area_keeps_the_area_fence(tmp_path):
     inc = next(p for i, p in fence if i)
     assert inc.area == pytest.approx(Polygon(problem.area.exterior).area, rel=1e-4)  # 1e-7° items
     assert sum(1 for i, _ in fence if not i) == 2  # hole and no-fly block
+
+
+def test_a_path_bulging_out_many_times_still_gives_a_fence_autopilots_can_store(tmp_path):
+    # a lawnmower-like multirotor path turning 30 times just outside the south edge
+    sc = _scenario(tmp_path)
+    problem = sc.problem.with_vehicles(["quad"])
+    quad = problem.vehicle("quad")
+    pts = [(quad.entry.x_m, quad.entry.y_m)]
+    for i in range(30):
+        x = 150 + 90 * i
+        pts += [(x, 200), (x, -40 - 3 * (i % 4)), (x + 45, -40), (x + 45, 200)]
+    pts.append((quad.exit.x_m, quad.exit.y_m))
+    tr = _polyline("quad", pts, quad.speed_m_s)
+    plan = Plan("test", PlanStatus.EXACT, (tr,), problem.planner, 0.0, np.array([0.0]), np.array([0.0]), {})
+    export = prepare_export(problem, plan)
+    fence = _fence_local(problem, export.vehicles[0].mission)
+    inc = next(p for i, p in fence if i)
+    assert len(inc.exterior.coords) - 1 <= MAX_GROWN_FENCE_VERTICES  # PX4 keeps 64 fence items in all
+    assert inc.buffer(1e-3).covers(tr.line().buffer(0.99 * fence_margin_m(quad)))
+    assert inc.buffer(1e-3).covers(export.vehicles[0].waypoints.line())
+    # the path reaches 49 m out; simplifying (tol up to 4 margins, outline grown by 1.5 tol) adds at most 6 more
+    assert export.fence_summary()["inclusion_beyond_area_m"] < 49 + 7 * fence_margin_m(quad)

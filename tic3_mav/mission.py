@@ -276,10 +276,7 @@ def fence_for_problem(problem: Problem, *, envelopes: Sequence[BaseGeometry] = (
             grown = shapely.union_all([outer, *envs])
             shape = (Polygon(grown.exterior) if isinstance(grown, Polygon)
                      else Polygon(grown.convex_hull.exterior))  # pieces apart (cannot happen for real paths)
-            tol = max(1.0, 0.25 * min(fence_margin_m(v) for v in problem.vehicles))
-            simple = Polygon(shape.buffer(1.5 * tol, join_style="mitre").exterior).simplify(tol)
-            if not (isinstance(simple, Polygon) and simple.is_valid and simple.covers(shape)):
-                simple = shape
+            simple = _few_vertices(shape, problem, len(outer.exterior.coords) - 1)
             out.append(FencePolygon(True, ring(simple.exterior.coords)))
         out.extend(FencePolygon(False, ring(h.coords)) for h in problem.area.interiors
                    if not any(e.intersects(Polygon(h)) for e in envs))
@@ -288,6 +285,48 @@ def fence_for_problem(problem: Problem, *, envelopes: Sequence[BaseGeometry] = (
         for p in polys:
             out.append(FencePolygon(False, ring(p.exterior.coords)))
     return tuple(out)
+
+
+#: Vertices a grown inclusion polygon may have: autopilots keep few fence points (PX4 stores 64 fence items
+#: in all by default), so the outline is simplified until it fits, leaving room for the exclusion polygons.
+MAX_GROWN_FENCE_VERTICES = 40
+
+
+def _few_vertices(shape: BaseGeometry, problem: Problem, n_area: int) -> BaseGeometry:
+    """A polygon containing ``shape`` with at most max(MAX_GROWN_FENCE_VERTICES, n_area) vertices.
+
+    The outline is grown by 1.5·tol and simplified by tol (Douglas-Peucker moves it by at most tol), tol
+    raised up to a few vehicle margins; if that is not enough, bumps of the outline (a path leaving Ω at
+    every turn) are merged by a morphological closing of growing radius (it only fills bays, never reaches
+    past the convex hull); the convex hull is the last resort."""
+    from shapely.geometry import Polygon
+
+    limit = max(MAX_GROWN_FENCE_VERTICES, n_area)
+    margin = min(fence_margin_m(v) for v in problem.vehicles)
+
+    def fits(g: BaseGeometry) -> bool:
+        return len(g.exterior.coords) - 1 <= limit
+
+    def simplified(g: BaseGeometry, tol: float) -> BaseGeometry | None:
+        out = Polygon(g.buffer(1.5 * tol, join_style="mitre").exterior).simplify(tol)
+        return out if isinstance(out, Polygon) and out.is_valid and out.covers(shape) else None
+
+    tol = max(1.0, 0.25 * margin)
+    best = shape
+    while tol <= 4 * margin:
+        best = simplified(shape, tol) or best
+        if fits(best):
+            return best
+        tol *= 1.6
+    radius, size = margin, math.sqrt(shape.area)
+    while radius < size:
+        closed = shape.buffer(radius, quad_segs=4).buffer(-radius, quad_segs=4).union(shape)
+        if isinstance(closed, Polygon):
+            cand = simplified(Polygon(closed.exterior), max(1.0, 0.25 * margin))
+            if cand is not None and fits(cand):
+                return cand
+        radius *= 2
+    return simplified(shape.convex_hull, max(1.0, 0.25 * margin)) or shape.convex_hull
 
 
 def acceptance_radius_m(vehicle: Vehicle) -> float:
