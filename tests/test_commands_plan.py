@@ -214,3 +214,10 @@ def test_replanning_a_folder_drops_the_old_replay(scenario_file, tmp_path, fake_
     assert rc == 0 and "removed what belonged to the previous plan" in stdout
     for gone in ("replay.json", "plan.mcap", "boat.plan", "boat.waypoints"):
         assert gone in stdout and not (out / gone).exists()
+
+
+def test_exit_time_errors_never_print_minus_zero():
+    from tic3_mav.commands.plan import signed_s
+
+    assert [signed_s(x) for x in (-0.3, 0.0, -0.0, 0.4, 13.6, -2.5, float("nan"))] == \
+        ["+0", "+0", "+0", "+0", "+14", "-2", "n/a"]

@@ -224,7 +224,7 @@ def report_text(scenario: Scenario, folder: PlanFolder, mcap_path: Path | None) 
             f"{_m(r['max_deviation_m']):>9} {_m(r['tolerance_m']):>8} {_m(r['trajectory_length_m']):>10} "
             f"{r['flight_time_s'] / 60:>6.1f} min {100 * (r['coverage_trajectory'] or 0):>7.2f}% "
             f"{100 * (r['coverage_waypoints'] or 0):>7.2f}% {_m(e['trajectory_distance_m']):>7}/"
-            f"{e['trajectory_time_s']:+.0f} s")
+            f"{signed_s(e['trajectory_time_s'])} s")
     rewritten = {f.name for f in folder.files} | ({mcap_path.name} if mcap_path else set())
     gone = sorted(f.name for f in folder.removed if f.name not in rewritten)
     if gone:
@@ -232,6 +232,11 @@ def report_text(scenario: Scenario, folder: PlanFolder, mcap_path: Path | None) 
     lines.append(f"wrote {folder.path}/: " + ", ".join(sorted({f.name for f in folder.files if f.parent == folder.path}
                                                              | ({mcap_path.name} if mcap_path else set()))))
     return "\n".join(lines)
+
+
+def signed_s(t_s: float) -> str:
+    """Whole seconds with a sign, never "-0" ("+0", "-3", "+14")."""
+    return f"{round(t_s):+d}" if math.isfinite(t_s) else "n/a"
 
 
 def _m(x: float) -> str:
