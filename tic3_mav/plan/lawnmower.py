@@ -756,10 +756,12 @@ def _search(problem: Problem, *, covered: BaseGeometry | None, time_limit_s: flo
     best: list[_Candidate] = []
     tried = 0
     seen_layouts: set[Layout] = set()
+    stopped_by = "layouts"
     while True:
         if max_layouts is not None and tried >= max_layouts:
             break
         if tried > 0 and time.perf_counter() - t0 > time_limit_s:
+            stopped_by = "time"
             break
         if tried < len(structured):
             layout, sweep_rng = structured[tried], None
@@ -780,7 +782,9 @@ def _search(problem: Problem, *, covered: BaseGeometry | None, time_limit_s: flo
         del best[keep:]
         if len(names) == 1 and tried >= 8:
             break
-    stats = {"layouts_tried": float(tried), "search_s": time.perf_counter() - t0,
+    if stopped_by == "time" or (best and time.perf_counter() - t0 > time_limit_s):
+        stopped_by = "time"
+    stats = {"layouts_tried": float(tried), "search_s": time.perf_counter() - t0, "stopped_by": stopped_by,
              "raster_cell_m": ras.cell_m}
     return best, stats
 
@@ -802,11 +806,24 @@ def allocate_regions(problem: Problem, *, covered: BaseGeometry | None = None, t
     return dict(best[0].regions)
 
 
+#: Layouts per second of budget the default search plans for (four vehicles; a loaded 2-core machine does
+#: 5-7): the search stops after that many layouts, so that the plan does not depend on the
+#: machine's speed; the time limit only cuts it short on a slower machine ("stopped_by": "time").
+LAYOUTS_PER_S_4_VEHICLES = 6.0
+
+
+def default_layouts(search_s: float, n_vehicles: int) -> int:
+    """How many layouts the default search evaluates for a search budget of ``search_s`` seconds."""
+    return max(4, round(LAYOUTS_PER_S_4_VEHICLES * search_s * 4 / max(n_vehicles, 1)))
+
+
 def plan_lawnmower(problem: Problem, *, time_limit_s: float | None = None, covered: BaseGeometry | None = None,
                    seed: int | None = None, max_layouts: int | None = None, dt_s: float = 10.0) -> Plan:
     """The lawnmower baseline plan for every vehicle of ``problem`` (see the module docstring).
 
-    ``time_limit_s`` (default: the scenario's planner time limit) bounds the layout search; ``covered`` is
+    ``time_limit_s`` (default: the scenario's planner time limit) sizes the layout search (``max_layouts``,
+    default :func:`default_layouts` of the budget, so the same scenario and seed give the same plan on any
+    machine fast enough; the time limit still stops a slower one, diagnostics say which); ``covered`` is
     ground already seen (local metres), left out of the split and counted as seen; trajectories are sampled
     every ``dt_s`` seconds (finer on turns).
     """
@@ -817,6 +834,8 @@ def plan_lawnmower(problem: Problem, *, time_limit_s: float | None = None, cover
     seed = problem.planner.seed if seed is None else seed
     # Leave room for the exact evaluation of the finalists (about a second each on the paper scenario).
     search_limit = max(0.5, 0.85 * limit - 1.0)
+    if max_layouts is None:
+        max_layouts = default_layouts(search_limit, len(problem.vehicles))
     best, stats = _search(problem, covered=covered, time_limit_s=search_limit, seed=seed,
                           max_layouts=max_layouts)
     if not best:
