@@ -113,7 +113,8 @@ def scaled_problem(problem: Any, copies: int) -> Any:
 def _work(diag: dict[str, Any]) -> str | None:
     """How much search the planner did (its own diagnostics), to explain run-to-run differences."""
     if "layouts_tried" in diag:
-        return f"{int(diag['layouts_tried'])} layouts"
+        cut = " (cut short by the time limit)" if diag.get("stopped_by") == "time" else ""
+        return f"{int(diag['layouts_tried'])} layouts{cut}"
     search = diag.get("search")
     if isinstance(search, dict) and "variants_tried" in search:
         return f"{int(search['variants_tried'])} variants"
