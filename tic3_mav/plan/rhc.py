@@ -48,7 +48,7 @@ from tic3_mav.plan.grid import HexGrid, default_cell_radius_m, hex_grid
 from tic3_mav.plan.primitives import PrimitiveSet, Segment, concatenate, primitive_set, sample_segments
 from tic3_mav.plan.terminal import ExitTimer, exit_timer, terminal_cost
 from tic3_mav.plan.types import Plan, PlanStatus, Trajectory
-from tic3_mav.problem import PlannerSettings, Problem, Vehicle
+from tic3_mav.problem import PlannerSettings, Pose, Problem, Vehicle
 
 ProgressFn = Callable[[int, int, float, float], None]
 
@@ -120,6 +120,8 @@ class _VState:
     done: bool = False
     intent: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     target: tuple[float, float] | None = None
+    prefix: Trajectory | None = None  # a kept beginning (refinement), the segments start where it ends
+    decisions: list[tuple[float, float, float, float, int]] = field(default_factory=list)
     # committed samples (t, x, y) for separation checks of later decisions
     ct: list[NDArray[np.float64]] = field(default_factory=list)
     cx: list[NDArray[np.float64]] = field(default_factory=list)
@@ -650,6 +652,7 @@ def _commit(st: _VState, tree: _Tree, leaf: int, steps: int, seen: NDArray[np.bo
     st.x, st.y, st.th = end_pose
     st.t = st.t + k * prims.step_s
     st.level = lev
+    st.decisions.append((st.t, st.x, st.y, st.th, st.level))
     st.ct.append(ts)
     st.cx.append(xs)
     st.cy.append(ys)
@@ -747,10 +750,14 @@ def timed_exit_route(problem: Problem, v: Vehicle, pose: tuple[float, float, flo
 
 def _trajectory(st: _VState) -> Trajectory:
     v = st.setup.vehicle
-    e = v.entry
     parts = []
+    start = v.entry
+    if st.prefix is not None:
+        parts.append(st.prefix)
+        pre = st.prefix
+        start = Pose(float(pre.x_m[-1]), float(pre.y_m[-1]), float(pre.heading_rad[-1]), pre.end_t_s)
     if st.segments:
-        parts.append(sample_segments(v.name, e, v.speed_m_s, st.segments, max_spacing_m=2000.0))
+        parts.append(sample_segments(v.name, start, v.speed_m_s, st.segments, max_spacing_m=2000.0))
     if st.final is not None:
         parts.append(st.final)
     if not parts:
@@ -1140,11 +1147,13 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
 
 
 def _run_variant(problem: Problem, changes: dict[str, object], time_limit_s: float,
-                 covered: BaseGeometry | None, fixed: dict[str, Trajectory] | None = None) -> Plan | PlanningError:
+                 covered: BaseGeometry | None, fixed: dict[str, Trajectory] | None = None,
+                 resume: dict[str, tuple[Trajectory, list]] | None = None) -> Plan | PlanningError:
     """One search variant (top level so that worker processes can run it); planning errors are returned."""
     sub = problem.with_planner(**changes) if changes else problem
     try:
-        return _plan_once(sub, time_limit_s=time_limit_s, covered=covered, progress=None, fixed=fixed)
+        return _plan_once(sub, time_limit_s=time_limit_s, covered=covered, progress=None, fixed=fixed,
+                          resume=resume)
     except PlanningError as e:
         return e
 
@@ -1161,6 +1170,13 @@ def refine(problem: Problem, plan: Plan, changes: dict[str, object], *, time_lim
     """
     from tic3_mav.evaluate import coverage_fraction
 
+    def accept(got: Plan, name: str) -> Plan:
+        """``got`` with the decision states of the vehicles it kept fixed carried over from ``best``."""
+        dec = dict(best.diagnostics.get("decision_states", {}))
+        dec[name] = got.diagnostics.get("decision_states", {}).get(name, [])
+        got.diagnostics["decision_states"] = dec
+        return got
+
     t_start = time.perf_counter()
     best = plan
     best_cov = float(plan.diagnostics["exact_coverage"])
@@ -1169,12 +1185,36 @@ def refine(problem: Problem, plan: Plan, changes: dict[str, object], *, time_lim
     sub = problem.with_planner(**changes) if changes else problem
     local = [v for v in variants(sub.planner, 3 * max(1, n_tries))[1:] if set(v) <= set(LOCAL_SPACE)]
     tries: list[dict[str, object]] = [{}, *local[: max(0, n_tries - 1)]]
+    tail_fracs = (0.75, 0.5, 0.25)
     for rnd in range(rounds):
         trajs = {tr.vehicle: tr for tr in best.trajectories}
         marginal = {name: best_cov - coverage_fraction(problem, [t for n, t in trajs.items() if n != name])
                     for name in trajs}
         improved = False
         for name in sorted(trajs, key=lambda n: (marginal[n], n)):
+            # tail re-plans first: keep the vehicle's beginning, re-plan from a later decision on
+            dec = best.diagnostics.get("decision_states", {}).get(name, [])
+            for frac in tail_fracs if len(dec) >= 4 else ():
+                left = time_limit_s - (time.perf_counter() - t_start)
+                if left <= 0.5:
+                    return best, log
+                cut = dec[: max(1, int(frac * len(dec)))]
+                fixed = {n: t for n, t in trajs.items() if n != name}
+                t0 = time.perf_counter()
+                got = _run_variant(problem, changes, left, covered, fixed, {name: (trajs[name], cut)})
+                entry_t: dict[str, object] = {"round": rnd, "vehicle": name, "from_t_s": round(cut[-1][0], 1),
+                                              "wall_s": round(time.perf_counter() - t0, 2)}
+                if isinstance(got, PlanningError):
+                    entry_t["error"] = str(got)
+                else:
+                    cov = float(got.diagnostics["exact_coverage"])
+                    entry_t["coverage"] = round(cov, 4)
+                    if got.status == PlanStatus.EXACT and cov > best_cov + 1e-4:
+                        best, best_cov, improved = accept(got, name), cov, True
+                        trajs = {tr.vehicle: tr for tr in best.trajectories}
+                        dec = best.diagnostics.get("decision_states", {}).get(name, [])
+                        entry_t["kept"] = True
+                log.append(entry_t)
             left = time_limit_s - (time.perf_counter() - t_start)
             if left <= 0.5:
                 return best, log
@@ -1193,7 +1233,7 @@ def refine(problem: Problem, plan: Plan, changes: dict[str, object], *, time_lim
                     cov = float(got.diagnostics["exact_coverage"])
                     entry["coverage"] = round(cov, 4)
                     if got.status == PlanStatus.EXACT and cov > best_cov + 1e-4:
-                        best, best_cov, improved = got, cov, True
+                        best, best_cov, improved = accept(got, name), cov, True
                         trajs = {tr.vehicle: tr for tr in best.trajectories}
                         fixed = {n: t for n, t in trajs.items() if n != name}
                         entry["kept"] = True
@@ -1204,13 +1244,17 @@ def refine(problem: Problem, plan: Plan, changes: dict[str, object], *, time_lim
 
 
 def _plan_once(problem: Problem, *, time_limit_s: float, covered: BaseGeometry | None,
-               progress: ProgressFn | None, fixed: dict[str, Trajectory] | None = None) -> Plan:
+               progress: ProgressFn | None, fixed: dict[str, Trajectory] | None = None,
+               resume: dict[str, tuple[Trajectory, list]] | None = None) -> Plan:
     """One receding-horizon run with the problem's settings.
 
     ``fixed``: trajectories of some of the problem's vehicles that are kept as they are; their ground counts
     as seen and same-altitude vehicles keep d_safe from them (used by the best-response refinement).
+    ``resume``: per vehicle, a trajectory and its decision states [t, x, y, heading, level] up to the one
+    to resume from (the last): the trajectory up to that time is kept and the vehicle is planned on from there.
     """
     fixed = fixed or {}
+    resume = resume or {}
     t_start = time.perf_counter()
     s: PlannerSettings = problem.planner
     budget = float(time_limit_s if time_limit_s is not None else s.time_limit_s)
@@ -1232,6 +1276,25 @@ def _plan_once(problem: Problem, *, time_limit_s: float, covered: BaseGeometry |
         _check_entry(ctx, v)
         states.append(_VState(su, v.entry.x_m, v.entry.y_m, v.entry.heading_rad, v.entry.t_s, su.prims.m))
     for st in states:
+        if st.name in resume:
+            tr, decided = resume[st.name]
+            t_r, x_r, y_r, _th_r, lev_r = decided[-1]
+            lev_r = int(lev_r)
+            keep = tr.t_s <= t_r + 1e-9
+            st.prefix = Trajectory(tr.vehicle, tr.t_s[keep], tr.x_m[keep], tr.y_m[keep], tr.heading_rad[keep],
+                                   tr.curvature_1_m[keep])
+            gap_m = math.hypot(st.prefix.x_m[-1] - x_r, st.prefix.y_m[-1] - y_r)
+            if abs(st.prefix.end_t_s - t_r) > 1e-6 or gap_m > 1.0:
+                raise PlanningError(f"vehicle {st.name!r}: cannot resume at t = {t_r:.1f} s (no sample there)")
+            # continue exactly from the kept path's last sample (same pose as the decision state)
+            st.x, st.y, st.th = float(st.prefix.x_m[-1]), float(st.prefix.y_m[-1]), float(st.prefix.heading_rad[-1])
+            st.t, st.level = float(st.prefix.end_t_s), lev_r
+            st.ct, st.cx, st.cy = [st.prefix.t_s], [st.prefix.x_m], [st.prefix.y_m]
+            ts = np.arange(tr.start_t_s, t_r, 0.5 * grid.radius_m / st.setup.vehicle.speed_m_s)
+            fx, fy = tr.position_at(np.append(ts, t_r))
+            _, ci = grid.seen_by_disk(fx, fy, st.setup.seen_radius_m)
+            seen[ci] = True
+            continue
         tr = fixed.get(st.name)
         if tr is None:
             continue
@@ -1308,6 +1371,11 @@ def _plan_once(problem: Problem, *, time_limit_s: float, covered: BaseGeometry |
         if d > ex.distance_tolerance_m or abs(dt) > ex.time_tolerance_s:
             status = PlanStatus.APPROXIMATE
     diag["planner_cell_coverage"] = cov_f[-1]
+    diag["decision_states"] = {st.name: [[float(a) for a in d[:4]] + [int(d[4])] for d in st.decisions]
+                               for st in states}
+    for st in states:  # a resumed vehicle keeps its earlier decisions
+        if st.name in resume:
+            diag["decision_states"][st.name] = [list(d) for d in resume[st.name][1]] + diag["decision_states"][st.name]
     # constraint margins from the independent evaluator (positive = satisfied)
     from tic3_mav.evaluate import evaluate
 
