@@ -228,3 +228,14 @@ def test_area_from_geojson(tmp_path, write_scenario):
     msg = only_problem(write_scenario(replace=[("polygon = [[0, 0], [2000, 0], [2000, 1000], [0, 1000]]",
                                                 'geojson = "missing.geojson"')]))
     assert "area.geojson 'missing.geojson'" in msg
+
+
+def test_area_file_with_swapped_coordinates_says_so_once(tmp_path, write_scenario):
+    s = load_scenario(write_scenario())
+    ring = [list(s.frame.point_to_wgs84(x, y)) for x, y in [(0, 0), (2000, 0), (2000, 1000), (0, 1000), (0, 0)]]
+    gj = {"type": "Polygon", "coordinates": [ring]}  # [lat, lon]: the classic GeoJSON mistake
+    (tmp_path / "swapped.geojson").write_text(json.dumps(gj))
+    msg = only_problem(write_scenario(replace=[("polygon = [[0, 0], [2000, 0], [2000, 1000], [0, 1000]]",
+                                                'geojson = "swapped.geojson"')]))
+    assert "area.geojson 'swapped.geojson'" in msg and "km from the frame origin" in msg
+    assert "look swapped" in msg  # one root cause, not every entry and exit "outside the area"

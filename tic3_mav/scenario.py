@@ -267,6 +267,29 @@ def _ring(c: _Ctx, pts: list[tuple[float, float]] | None, where: str, what: str)
     return pts
 
 
+#: A polygon read from a file farther than this from the frame origin is a mistake (swapped coordinates, or
+#: the wrong [frame] origin): the local frame is meant for areas of a few hundred km.
+FAR_FROM_ORIGIN_M = 1_000_000.0
+
+
+def _far_from_origin(c: _Ctx, ring_latlon: list[tuple[float, float]]) -> str | None:
+    """Why a ring read from a file cannot be meant for this frame, or None."""
+    def nearest_m(pts: list[tuple[float, float]]) -> float:
+        if not all(-90 <= a <= 90 and -180 <= b <= 180 for a, b in pts):
+            return math.inf
+        xy = [c.frame.point_to_local(a, b) for a, b in pts]
+        return min(math.hypot(x, y) for x, y in xy) if xy else math.inf
+
+    d = nearest_m(ring_latlon)
+    if d <= FAR_FROM_ORIGIN_M:
+        return None
+    hint = "check the file and the [frame] origin"
+    if nearest_m([(b, a) for a, b in ring_latlon]) <= FAR_FROM_ORIGIN_M:
+        hint = ("its latitudes and longitudes look swapped (GeoJSON puts longitude first: [lon, lat]; "
+                "a QGroundControl .plan puts latitude first)")
+    return f"the polygon lies {d / 1000:,.0f} km from the frame origin; {hint}"
+
+
 def _read_polygon(c: _Ctx, d: dict[str, Any], where: str, what: str, *, allow_file: bool = True) -> Polygon | None:
     """A polygon from ``polygon``/``polygon_latlon`` (+ optional ``holes``/``holes_latlon``) or a file."""
     sources = [k for k in ("polygon", "polygon_latlon", "geojson", "qgc_plan") if k in d]
@@ -297,6 +320,10 @@ def _read_polygon(c: _Ctx, d: dict[str, Any], where: str, what: str, *, allow_fi
                     " (set 'layer' to a feature name to choose one)")
             return None
         ext, file_holes = polys[0]
+        far = _far_from_origin(c, ext)
+        if far is not None:
+            c.r.err(where, f"{_join(where, src)} '{fname}': {far}")
+            return None
         file_shell = [c.frame.point_to_local(lat, lon) for lat, lon in ext]
         hole_rings = [[c.frame.point_to_local(lat, lon) for lat, lon in h] for h in file_holes]
         return _check_polygon(c, Polygon(file_shell, hole_rings), where, what)
