@@ -213,7 +213,11 @@ class MockAutopilot:
     @property
     def active(self) -> bool:
         """True while the vehicle moves (the fleet runs lock-step as fast as possible only then)."""
-        return self.model.phase not in (FlightPhase.IDLE, FlightPhase.LANDED) and self._rebooting_until_wall is None
+        if self._rebooting_until_wall is not None:
+            return False
+        if self.model.phase == FlightPhase.IDLE:
+            return self.spec.kind == "fixed_wing" and self.spec.circle_before_start
+        return self.model.phase != FlightPhase.LANDED
 
     def _home_item(self) -> MissionItem:
         s = self.spec

@@ -68,6 +68,9 @@ class VehicleSpec:
     fixed wing starts in flight at ``altitude_m`` above home (it "arrives in flight" at the entry point),
     multirotors and surface vehicles start at rest at home. ``start_lat_deg``/``start_lon_deg`` put the
     vehicle somewhere else than home at boot (e.g. a plane arriving over its entry point).
+    ``circle_before_start``: a fixed wing circles its start point (clockwise, loiter radius) until the
+    mission starts, as a real plane waiting in the air does; otherwise it is held there ("staged"), which
+    lets a replay start exactly at the entry pose.
     """
 
     name: str
@@ -87,6 +90,7 @@ class VehicleSpec:
     lookahead_factor: float = 1.0
     start_lat_deg: float | None = None
     start_lon_deg: float | None = None
+    circle_before_start: bool = False
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -286,6 +290,8 @@ class VehicleModel:
             self._rtl_step(dt_s)
         elif self.phase == FlightPhase.LAND:
             self._land_step(dt_s, ev)
+        elif self.phase == FlightPhase.IDLE and self.spec.kind == "fixed_wing" and self.spec.circle_before_start:
+            self._staging_orbit(dt_s)
         else:
             st.speed_m_s = 0.0
             st.turn_rate_rad_s = 0.0
@@ -420,6 +426,18 @@ class VehicleModel:
             st.speed_m_s = 0.0
             st.turn_rate_rad_s = 0.0
         self._climb_to(self._hold_alt_m, dt_s)
+
+    def _staging_orbit(self, dt_s: float) -> None:
+        """Circle the start point at cruise speed until the mission starts (see ``circle_before_start``)."""
+        s = self.spec
+        x0, y0 = (0.0, 0.0) if s.start_lat_deg is None or s.start_lon_deg is None else \
+            self.frame.point_to_local(s.start_lat_deg, s.start_lon_deg)
+        r = s.loiter_radius_m
+        self.state.speed_m_s = self.speed_setpoint_m_s
+        # centre one radius right of the start pose, so the circle passes through the entry point
+        cx, cy = x0 + r * math.sin(s.initial_heading_rad), y0 - r * math.cos(s.initial_heading_rad)
+        self._orbit(cx, cy, r, -1, dt_s)
+        self.state.climb_m_s = 0.0
 
     def _hold_step(self, dt_s: float) -> None:
         self._hold_here(dt_s)

@@ -138,3 +138,20 @@ def test_loiter_direction_follows_the_sign_of_the_radius(radius_param: float, cl
         if model._loiter_started_s is not None:
             rates.append(model.state.turn_rate_rad_s)
     assert (np.mean(rates) < 0) == clockwise  # negative turn rate = clockwise in the x-east/y-north frame
+
+
+def test_a_plane_waiting_for_its_start_circles_through_its_entry_point() -> None:
+    from dataclasses import replace
+
+    m = sample_mission(kind="fixed_wing")
+    spec = replace(spec_for(m, turn_radius_m=80.0), circle_before_start=True)
+    model = VehicleModel(spec)
+    model.set_mission(m.items)
+    xy = []
+    for _ in range(600):
+        model.step(0.1)
+        xy.append((model.state.x_m, model.state.y_m))
+    xy = np.array(xy)
+    assert model.phase == FlightPhase.IDLE and model.state.speed_m_s == pytest.approx(spec.cruise_speed_m_s)
+    assert np.min(np.hypot(*xy.T)) < 5.0  # passes over the start point each turn
+    assert np.max(np.hypot(*xy.T)) == pytest.approx(2 * spec.loiter_radius_m, rel=0.1)

@@ -15,6 +15,7 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -90,7 +91,8 @@ def _serve(args: argparse.Namespace, scenario, missions) -> int:
     from sim.replay import _upload_all, choose_step_s, endpoints_for, spec_from
 
     problem = scenario.problem
-    specs = [spec_from(m, problem.vehicle(m.vehicle), problem) for m in missions]
+    # Planes wait in the air circling their entry point, as real ones would, until a ground station starts them.
+    specs = [replace(spec_from(m, problem.vehicle(m.vehicle), problem), circle_before_start=True) for m in missions]
     eps = endpoints_for(len(specs), base_port=args.base_port, udp_gcs=args.udp_gcs)
     faults = LinkFaults(args.packet_loss, args.packet_loss, seed=args.seed)
     opts = [AutopilotOptions(endpoints=e, faults=faults) for e in eps]
