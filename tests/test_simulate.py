@@ -188,3 +188,11 @@ def test_simulate_over_a_lossy_link_still_uploads_verifies_and_flies(mini_plan: 
     assert all(v["upload"]["verified"] for v in full["vehicles"])
     summary = json.loads((mini_plan / "summary.json").read_text())
     assert abs(full["fleet"]["coverage_fraction"] - summary["coverage"]["waypoints"]) <= 0.02
+
+
+@pytest.mark.parametrize("bad", [["--speedup", "0"], ["--step", "-1"], ["--packet-loss", "1.5"],
+                                 ["--serve", "--udp-gcs", "localhost"], ["--preload"]])
+def test_bad_options_are_refused_with_a_message(mini_plan: Path, capsys, bad: list[str]) -> None:
+    rc = main(["simulate", str(mini_plan), *bad])
+    err = capsys.readouterr().err
+    assert rc != 0 and err.startswith("tic3 simulate: ") and "Traceback" not in err

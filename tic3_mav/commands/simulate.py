@@ -75,6 +75,14 @@ def run(args: argparse.Namespace) -> int:
     plan_dir = Path(args.plan_dir)
     if args.speedup is not None and not args.speedup > 0:
         raise Tic3Error(f"--speedup must be > 0, got {args.speedup:g}")
+    if args.step is not None and not 0 < args.step <= 10:
+        raise Tic3Error(f"--step must be in (0, 10] seconds, got {args.step:g}")
+    if not args.wall_limit > 0:
+        raise Tic3Error(f"--wall-limit must be > 0, got {args.wall_limit:g}")
+    if args.udp_gcs is not None:
+        host, _, port = args.udp_gcs.rpartition(":")
+        if not host or not port.isdigit() or not 0 < int(port) < 65536:
+            raise Tic3Error(f"--udp-gcs {args.udp_gcs!r}: expected HOST:PORT, e.g. 127.0.0.1:14550")
     if not 0.0 <= args.packet_loss < 1.0:
         raise Tic3Error(f"--packet-loss must be in [0, 1), got {args.packet_loss:g}")
     if args.preload and not args.serve:
