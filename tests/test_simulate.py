@@ -196,3 +196,15 @@ def test_bad_options_are_refused_with_a_message(mini_plan: Path, capsys, bad: li
     rc = main(["simulate", str(mini_plan), *bad])
     err = capsys.readouterr().err
     assert rc != 0 and err.startswith("tic3 simulate: ") and "Traceback" not in err
+
+
+def test_px4_plan_folder_from_tic3_plan_flown_through_mavsdk(tmp_path: Path, capsys) -> None:
+    (tmp_path / "mini.toml").write_text(MINIMAL_SCENARIO, encoding="utf-8")
+    folder = tmp_path / "px4"
+    assert main(["plan", str(tmp_path / "mini.toml"), "--out", str(folder), "--method", "lawnmower",
+                 "--time-limit", "3", "--firmware", "px4", "--quiet"]) == 0
+    assert main(["simulate", str(folder), "--via", "mavsdk", "--no-mcap", "--json"]) == 0
+    capsys.readouterr()
+    doc = json.loads((folder / "replay.json").read_text())
+    assert doc["all_complete"] and doc["via"] == "mavsdk"
+    assert all(v["upload"]["verified"] and v["within_exit_tolerance"] for v in doc["vehicles"])
