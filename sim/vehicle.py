@@ -332,15 +332,15 @@ class VehicleModel:
         s = self.spec
         return max(0.5 * s.lookahead_factor * s.turn_radius_m, 0.5 * self.speed_setpoint_m_s, 1.0)
 
-    def _steer_to_heading(self, desired_rad: float, dt_s: float, *, feed_forward_rad_s: float = 0.0) -> None:
+    def _steer_to_heading(self, desired_rad: float, dt_s: float) -> None:
         st = self.state
         err = math.remainder(desired_rad - st.heading_rad, 2 * math.pi)
         v = max(st.speed_m_s, 1e-6)
         # Pure pursuit: curvature 2 sin(η)/L; a turn rate that would overshoot the error in one step is cut.
-        w = feed_forward_rad_s + 2.0 * v * math.sin(err) / self._lookahead_m
+        w = 2.0 * v * math.sin(err) / self._lookahead_m
         if abs(err) > math.pi / 2:
             w = math.copysign(self._max_turn_rate, err)
-        w = max(-abs(err) / dt_s, min(abs(err) / dt_s, w)) if feed_forward_rad_s == 0.0 else w
+        w = max(-abs(err) / dt_s, min(abs(err) / dt_s, w))
         lim = self._max_turn_rate
         st.turn_rate_rad_s = max(-lim, min(lim, w))
 
@@ -652,8 +652,6 @@ class VehicleModel:
             else:
                 self._orbit(tgt.x_m, tgt.y_m, self.spec.loiter_radius_m, -1, dt_s)
                 self._climb_to(0.0, dt_s)
-            if st.alt_m <= 0.01 and self.airborne is False:
-                self._finish_item(ev)
             if st.alt_m + st.climb_m_s * dt_s <= 0.01 and dist <= self.spec.loiter_radius_m * 1.5:
                 st.climb_m_s = -st.alt_m / dt_s
                 st.speed_m_s = 0.0

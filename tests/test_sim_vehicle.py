@@ -155,3 +155,25 @@ def test_a_plane_waiting_for_its_start_circles_through_its_entry_point() -> None
     assert model.phase == FlightPhase.IDLE and model.state.speed_m_s == pytest.approx(spec.cruise_speed_m_s)
     assert np.min(np.hypot(*xy.T)) < 5.0  # passes over the start point each turn
     assert np.max(np.hypot(*xy.T)) == pytest.approx(2 * spec.loiter_radius_m, rel=0.1)
+
+
+@pytest.mark.parametrize(("kind", "end_cmd"), [("fixed_wing", 21), ("multirotor", 20), ("surface", 20)])
+def test_missions_ending_in_land_or_rtl_complete_on_the_ground_or_at_home(kind: str, end_cmd: int) -> None:
+    m = sample_mission(kind=kind, speed_m_s=15.0 if kind == "fixed_wing" else 6.0, altitude_m=60.0)
+    body = [it for it in m.items if it.command not in (19, 21)]
+    last = body[-1]
+    if end_cmd == 21:
+        end = MissionItem(len(body), 3, 21, 0, 1, 0, 0, 0, math.nan, last.x, last.y, 0.0)
+    else:
+        end = MissionItem(len(body), 2, 20, 0, 1, 0, 0, 0, 0, 0, 0, 0.0)
+    model = VehicleModel(spec_for(m, turn_radius_m=60.0 if kind == "fixed_wing" else 1.0))
+    model.set_mission((*body, end))
+    model.start_mission()
+    reached, _, _ = fly(model, dt_s=0.1, limit_s=4000.0)
+    assert model.mission_complete and reached[-1] == end.seq
+    for _ in range(2000):  # what follows the end: landed, or home
+        model.step(0.1)
+    if kind == "surface":
+        assert math.hypot(model.state.x_m, model.state.y_m) < 2.0 and model.state.speed_m_s == 0.0
+    else:
+        assert model.phase == FlightPhase.LANDED and model.state.alt_m == pytest.approx(0.0, abs=0.05)
