@@ -440,8 +440,6 @@ class MockAutopilot:
                     return MAV_RESULT_DENIED, None
                 return MAV_RESULT_ACCEPTED, self.reboot
             return MAV_RESULT_UNSUPPORTED, None
-        if cmd == 66 or cmd == 2504 or cmd == 2505:
-            return MAV_RESULT_UNSUPPORTED, None
         return MAV_RESULT_UNSUPPORTED, None
 
     _streamable = frozenset({0, 1, 24, 30, 33, 42, 74, 242, 148})
@@ -645,7 +643,9 @@ class MockAutopilot:
                 self._next_due[mid] = due + interval if sim_t_s - due < interval else sim_t_s + interval
                 if mid == 0:
                     self._last_heartbeat_wall = _now()
-                self.broadcast(self._telemetry(mid), telemetry=mid != 0)
+                msg = self._message_by_id(mid)
+                if msg is not None:
+                    self.broadcast(msg, telemetry=mid != 0)
 
     def poll_wall(self, wall_s: float) -> None:
         """Wall-clock duties: heartbeats while the clock is slow or paused, protocol timeouts, delays."""

@@ -184,3 +184,15 @@ def test_parameters_list_read_and_set_change_the_model() -> None:
             assert c.recv_match(type="PARAM_VALUE", blocking=True, timeout=2).param_id == "WP_RADIUS"
         finally:
             c.close()
+
+
+def test_home_position_and_autopilot_version_can_be_streamed() -> None:
+    m = sample_mission()
+    with running_fleet([spec_for(m)], speedup=5.0) as fleet:
+        g = Gcs(fleet.urls()["uav1"])
+        try:
+            assert g.command(511, 242, 1e6).result == 0  # HOME_POSITION at 1 Hz of simulated time
+            assert g.command(511, 148, 1e6).result == 0
+            assert g.recv(["HOME_POSITION"], 2.0) is not None and g.recv(["AUTOPILOT_VERSION"], 2.0) is not None
+        finally:
+            g.close()
