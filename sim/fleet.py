@@ -187,7 +187,11 @@ class Fleet:
         self.steps += 1
         self.t_s = self.steps * self.step_s
         for ap in self.autopilots:
-            ap.step(self.step_s, self.t_s)
+            try:
+                ap.step(self.step_s, self.t_s)
+            except Exception as e:  # one vehicle's bug must not stop the others; tests assert none
+                if len(self.handler_errors) < 100:
+                    self.handler_errors.append(f"{ap.spec.name} step: {type(e).__name__}: {e}")
         return True
 
     def _advance(self, wall_s: float) -> bool:

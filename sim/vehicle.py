@@ -271,7 +271,9 @@ class VehicleModel:
                 xy = self._local_cache[(it.x, it.y)] = self.frame.point_to_local(it.x * 1e-7, it.y * 1e-7)
             x, y = xy
         alt = float(it.z)
-        if it.frame in (MAV_FRAME_GLOBAL, 5):
+        if not math.isfinite(alt):
+            alt = self.state.alt_m  # NaN altitude: keep the current one
+        elif it.frame in (MAV_FRAME_GLOBAL, 5):
             alt -= self.spec.home_alt_amsl_m
         if self.spec.kind == "surface":
             alt = 0.0
