@@ -985,6 +985,9 @@ VARIANT_SPACE: dict[str, tuple] = {
 }
 
 
+#: Below this time budget (s) the search is skipped in favour of refining the given settings' plan.
+SEARCH_MIN_BUDGET_S = 20.0
+
 #: Local perturbations (multiplicative factors) of continuous settings around the given ones.
 LOCAL_SPACE: dict[str, tuple[float, ...]] = {
     "resolution": (0.9, 0.95, 1.05, 1.1),
@@ -1038,7 +1041,8 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
     in worker processes (0 = up to two, the cores a small machine has); the plan that keeps every hard
     constraint and sees the most of Ω (exactly, :func:`tic3_mav.evaluate.evaluate`) wins, ties going to the
     earlier variant. The plan is deterministic whenever the search completes its ``variants`` within the
-    time budget (``diagnostics["search"]["complete"]``).
+    time budget (``diagnostics["search"]["complete"]``). Below :data:`SEARCH_MIN_BUDGET_S` of budget the
+    search is skipped and the time goes to the refinement of the given settings' plan.
     """
     t_start = time.perf_counter()
     s = problem.planner
@@ -1049,8 +1053,8 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
         return _plan_once(problem, time_limit_s=budget, covered=covered, progress=progress)
     n_max = s.variants if s.variants > 0 else 10_000
     todo = variants(s, min(n_max, 400))
-    if s.variants == 1:
-        todo = [{}]
+    if s.variants == 1 or (do_refine and budget < SEARCH_MIN_BUDGET_S):
+        todo = [{}]  # a short budget is better spent refining the plan of the given settings
     workers = s.workers if s.workers > 0 else min(2, os.cpu_count() or 1)
     results: dict[int, Plan] = {}
     walls: dict[int, float] = {}
