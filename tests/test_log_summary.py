@@ -89,3 +89,18 @@ def test_corrupted_chunk_fails_the_crc(plan_mcap, tmp_path) -> None:
     bad.write_bytes(bytes(data))
     with pytest.raises(McapReadError):
         summarise_mcap(bad)
+
+
+def test_command_line_reader_closing_the_pipe_is_no_traceback(plan_mcap) -> None:
+    import subprocess
+    import sys
+
+    _, _, path = plan_mcap
+    for _ in range(3):  # `python -m tic3_mav.log plan.mcap | head -1`: the reader goes away early
+        p = subprocess.Popen([sys.executable, "-m", "tic3_mav.log", str(path), str(path), str(path)],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        p.stdout.read(10)
+        p.stdout.close()
+        err = p.stderr.read().decode()
+        p.stderr.close()
+        assert p.wait(timeout=60) == 0 and "Traceback" not in err, err
