@@ -15,11 +15,23 @@ Vehicles may have different step lengths (a slow ship and a fast aircraft): stag
 IP holds the vehicles whose step ends at that time. Cells only one vehicle's sequences can see enter that
 vehicle's sequence coefficients directly, so the IP has y variables only for contested cells (an exact
 reformulation); when no cell or conflict couples the deciding vehicles the IP separates and each vehicle's
-part is solved by enumeration (also exact).
+part is solved by enumeration (also exact); small coupled IPs (``ip_enumerate_max`` combinations) are
+enumerated too, larger ones go to CBC or HiGHS through PuLP.
 
-Beyond the paper's terms, the objective subtracts a cost-to-go (``planner.cost_to_go``): the area the vehicle
-would sweep uselessly while transiting from the end of a sequence to the nearest uncovered cells of the
-region it was allotted, so that it does not meander over covered ground (see :func:`allocate_regions`).
+Beyond the paper's terms (each can be switched off; the paper's plain RHC is ``regions = false,
+cost_to_go = 0, heading_value = 0, thin_target = 0, intent_weight = 1, cell_inset = 1``):
+
+- per-vehicle discretisation (:func:`vehicle_setup`): the largest curvature level is 1/max(ρ, r_footprint),
+  a step turns 90° at that level (at most T_i/24), so a half turn joins adjacent sweeps;
+- corridor vehicles (slack v·T - d(entry, exit) below the footprint diameter, the paper's USV) get the best
+  single-bend route and its swath reserved (:func:`allocate_regions`); ``allocation = "power"|"lp"`` also
+  allots the rest of Ω to the other vehicles;
+- a cost-to-go: the area swept uselessly while transiting from the end of a sequence to the nearest
+  "thick" uncovered cell (one a footprint pass would see a fair share around) still reachable in time;
+- a heading value (unseen cells straight ahead of a sequence's end) and shared intent (cells another
+  vehicle plans to see over the rest of its chosen sequence are worth less to the others);
+- a settings search (:func:`variants`, worker processes) and a best-response refinement (:func:`refine`:
+  one vehicle, or its tail, re-planned with every other trajectory fixed, kept when exact coverage grows).
 
 Frame: local metres, seconds from mission start.
 """
