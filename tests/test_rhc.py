@@ -229,3 +229,13 @@ def test_solver_and_enumeration_agree(monkeypatch, solver):
     pl = plan(small_problem(solver=solver))
     assert pl.diagnostics["ip_solves"] > 0
     assert gaps and max(gaps) < 1e-4
+
+
+def test_unreachable_exit_and_bad_settings_are_planning_errors():
+    p = small_problem()
+    late = Vehicle(**{**p.vehicles[0].__dict__,
+                      "exit": ExitState(1000.0, 4000.0, 60.0, None, 100.0, 30.0)})  # 4 km in 60 s at 20 m/s
+    with pytest.raises(PlanningError, match="cannot reach its exit"):
+        plan(Problem("late", p.frame, p.area, p.no_fly, (late,), p.d_safe_m, planner=p.planner))
+    with pytest.raises(PlanningError, match="allocation"):
+        plan(small_problem(allocation="voronoi"))

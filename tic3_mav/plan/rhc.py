@@ -1058,6 +1058,7 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
     """
     t_start = time.perf_counter()
     s = problem.planner
+    _check_settings(s)
     budget = float(time_limit_s if time_limit_s is not None else s.time_limit_s)
     do_refine = s.refine_rounds > 0 and len(problem.vehicles) > 1
     search_budget = budget * (1.0 - s.refine_share) if do_refine else budget
@@ -1423,6 +1424,21 @@ def _mark_final(st: _VState, seen: NDArray[np.bool_], grid: HexGrid) -> None:
     st.ct.append(tr.t_s)
     st.cx.append(tr.x_m)
     st.cy.append(tr.y_m)
+
+
+def _check_settings(s: PlannerSettings) -> None:
+    """Reject settings the planner cannot use, naming the [planner] key."""
+    problems = []
+    if s.allocation not in ("corridor", "power", "lp"):
+        problems.append(f"planner.allocation must be 'corridor', 'power' or 'lp', got {s.allocation!r}")
+    if s.solver not in ("cbc", "highs"):
+        problems.append(f"planner.solver must be 'cbc' or 'highs', got {s.solver!r}")
+    if s.horizon_steps < 1 or s.curvature_levels < 1 or s.execute_steps < 1:
+        problems.append("planner.horizon_steps, curvature_levels and execute_steps must be at least 1")
+    if not 0.0 <= s.refine_share < 1.0:
+        problems.append(f"planner.refine_share must be in [0, 1), got {s.refine_share}")
+    if problems:
+        raise PlanningError("; ".join(problems))
 
 
 def _check_entry(ctx: _Ctx, v: Vehicle) -> None:
