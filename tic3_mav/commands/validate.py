@@ -6,6 +6,7 @@ import argparse
 import json
 
 from tic3_mav.commands import add_output_flags
+from tic3_mav.errors import ScenarioError
 from tic3_mav.scenario import describe, load_scenario
 
 
@@ -19,7 +20,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    s = load_scenario(args.scenario)
+    try:
+        s = load_scenario(args.scenario)
+    except ScenarioError as e:
+        if args.json:  # scripts reading stdout get a verdict too; the problems also go to stderr (exit 2)
+            print(json.dumps({"scenario": str(args.scenario), "ok": False, "problems": e.problems}, indent=2))
+        raise
     if args.json:
         p = s.problem
         print(json.dumps({
