@@ -132,14 +132,19 @@ def test_covered_from_passes_previous_coverage(scenario_file, tmp_path, fake_pla
     first = tmp_path / "first"
     assert _run(["plan", str(scenario_file), "--out", str(first), "--no-mcap", "-q", "--vehicles", "boat"],
                 capsys)[0] == 0
-    rc, stdout, _ = _run(["plan", str(scenario_file), "--out", str(tmp_path / "second"), "--no-mcap", "--json",
-                          "--vehicles", "wing,quad", "--covered-from", str(first)], capsys)
+    rc, stdout, stderr = _run(["plan", str(scenario_file), "--out", str(tmp_path / "second"), "--no-mcap", "--json",
+                               "--vehicles", "wing,quad", "--covered-from", str(first)], capsys)
     assert rc == 0
     covered = fake_planner[1]["covered"]
     assert covered is not None and covered.area > 0
     doc = json.loads(stdout)
     assert doc["covered_from"] == str(first)
     assert doc["coverage_with_covered_from"] > doc["coverage"]["trajectory"]
+    assert "warning" not in stderr
+    # planning the boat again on top of its own earlier plan is almost surely a forgotten --vehicles
+    rc, _, stderr = _run(["plan", str(scenario_file), "--out", str(tmp_path / "third"), "--no-mcap", "-q",
+                          "--covered-from", str(first)], capsys)
+    assert rc == 0 and "warning" in stderr and "already plans boat" in stderr and "--vehicles" in stderr
 
 
 def test_export_rewrites_one_format(scenario_file, tmp_path, fake_planner, capsys):

@@ -93,6 +93,10 @@ def _move_frame(geom: BaseGeometry, src: LocalFrame, dst: LocalFrame) -> BaseGeo
 def covered_from(folder: str, scenario: Scenario) -> BaseGeometry:
     """Ground already seen by a previous plan folder's trajectories, in this scenario's local frame."""
     prev_s, prev_plan = read_plan_folder(folder)
+    both = sorted({tr.vehicle for tr in prev_plan.trajectories} & {v.name for v in scenario.problem.vehicles})
+    if both:  # the same vehicle cannot fly both plans; most likely --vehicles was forgotten
+        print(f"tic3 plan: warning: --covered-from {folder} already plans {', '.join(both)}, which this plan "
+              "plans again (restrict it with --vehicles)", file=sys.stderr)
     seen = covered_geometry(prev_s.problem, prev_plan.trajectories)
     return _move_frame(seen, prev_s.frame, scenario.frame)
 
