@@ -13,6 +13,7 @@ import tic3_mav.plan as planner_pkg
 from tests.conftest import MISSIONS
 from tests.mission_fixtures import MIXED_SCENARIO, synthetic_plan
 from tic3_mav.cli import main
+from tic3_mav.export.folder import load_missions
 from tic3_mav.plan.types import Plan, Trajectory
 
 
@@ -185,12 +186,16 @@ def test_paper_plan_end_to_end_loads_in_mavsdk(tmp_path, capsys):
         assert (out / f).is_file()
     assert abs(doc["coverage"]["difference_points"]) < 1.0
     assert all(c["ok"] for c in doc["waypoint_checks"] if c["name"] == "no_fly")
+    missions = {m.vehicle: m for m in load_missions(out)}
     with mavsdk_ground_station(autopilot=3, mav_type=1) as gs:
         for v in names:
             data = gs.mission_raw.import_qgroundcontrol_mission(str(out / f"{v}.plan"))
             row = next(r for r in doc["vehicles"] if r["vehicle"] == v)
             assert len(data.mission_items) == row["mission_items"]
-            assert len(data.geofence_items) == 8  # area (4) + no-fly (4)
+            # the area (grown where the paths leave it) as inclusion, the no-fly zone (4 vertices) as exclusion
+            fence = missions[v].fence_items()
+            assert len(data.geofence_items) == len(fence) and 4 + 4 <= len(fence) <= 40 + 4
+            assert sum(1 for it in data.geofence_items if it.command == 5002) == 4  # exclusion vertices
 
 
 def test_flag_mistakes_exit_2_before_planning(scenario_file, tmp_path, fake_planner, capsys):
