@@ -231,3 +231,13 @@ def test_exit_time_errors_never_print_minus_zero():
 
     assert [signed_s(x) for x in (-0.3, 0.0, -0.0, 0.4, 13.6, -2.5, float("nan"))] == \
         ["+0", "+0", "+0", "+0", "+14", "-2", "n/a"]
+
+
+def test_an_unchanged_area_fence_is_not_reported_as_grown(tmp_path, fake_planner, capsys):
+    p = tmp_path / "inside.toml"
+    p.write_text(MIXED_SCENARIO + "\n[planner]\nkeep_inside_area = true\n", encoding="utf-8")
+    out = tmp_path / "o"
+    _, stdout, _ = _run(["plan", str(p), "--out", str(out), "--no-mcap"], capsys)  # (exit 1 or 0: not the point)
+    fs = json.loads((out / "summary.json").read_text())["geofence"]
+    assert fs["inclusion_beyond_area_m"] < 0.5 and fs["holes_fenced"] == fs["holes"]
+    assert "geofence:" not in stdout  # not "reaches up to 0.0 m beyond the area"

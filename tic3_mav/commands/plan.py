@@ -210,9 +210,10 @@ def report_text(scenario: Scenario, folder: PlanFolder, mcap_path: Path | None) 
     mark = "ok  " if wnf.ok else "FAIL"
     lines.append(f"  {mark} {'no_fly (waypoint legs)':<22} margin {wnf.margin:,.2f} {wnf.unit}  {wnf.detail}")
     fs = folder.summary.get("geofence") or {}
-    if fs.get("inclusion_beyond_area_m", 0) > 0 or fs.get("holes_fenced", 0) < fs.get("holes", 0):
+    grown = fs.get("inclusion_beyond_area_m", 0) >= 0.5  # (not the 1e-7° rounding of an unchanged outline)
+    if grown or fs.get("holes_fenced", 0) < fs.get("holes", 0):
         msg = "geofence: every no-fly zone excluded"
-        if fs.get("inclusion_beyond_area_m", 0) > 0:
+        if grown:
             msg += (f"; the inclusion polygon reaches up to {_m(fs['inclusion_beyond_area_m'])} beyond the area "
                     "to contain the planned paths")
         if fs.get("holes_fenced", 0) < fs.get("holes", 0):
