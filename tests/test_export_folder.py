@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from tests.mission_fixtures import mixed_scenario, synthetic_plan
-from tic3_mav.errors import ExportError
+from tic3_mav.errors import ExportError, ScenarioError
 from tic3_mav.evaluate import evaluate
 from tic3_mav.export.folder import check_out_dir, load_missions, read_plan_folder, write_plan_folder
 
@@ -142,3 +142,20 @@ def test_an_out_dir_that_cannot_be_written_is_refused_up_front(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file.txt"]
     check_out_dir(tmp_path / "new" / "deeper")  # creatable: fine, and nothing is left behind
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file.txt"]
+
+
+def test_an_area_file_named_like_an_output_is_refused(tmp_path, written):
+    s, plan, ev, _ = written
+    # the area drawn in a GIS and saved as "plan.geojson": the folder copy would overwrite the exported
+    # plan.geojson (or be overwritten by `tic3 export --format geojson`, breaking the folder's scenario)
+    ring = [list(s.frame.point_to_wgs84(x, y))[::-1] for x, y in [(0, 0), (3000, 0), (3000, 2000), (0, 2000), (0, 0)]]
+    (tmp_path / "plan.geojson").write_text(json.dumps({"type": "Polygon", "coordinates": [ring]}))
+    p = tmp_path / "s.toml"
+    p.write_text(s.text.replace("polygon = [[0, 0], [3000, 0], [3000, 2000], [0, 2000]]", 'geojson = "plan.geojson"',
+                                1), encoding="utf-8")
+    from tic3_mav.scenario import load_scenario
+
+    s2 = load_scenario(p)
+    with pytest.raises(ScenarioError, match=r"'plan\.geojson' the scenario refers to has the name of a file"):
+        write_plan_folder(tmp_path / "out", s2, plan, ev)
+    assert not (tmp_path / "out").exists()

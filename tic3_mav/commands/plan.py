@@ -27,7 +27,13 @@ from tic3_mav.commands import add_output_flags
 from tic3_mav.errors import ExportError, PlanningError, ScenarioError
 from tic3_mav.evaluate import Evaluation, covered_geometry, evaluate
 from tic3_mav.export.bundle import PlanExport, prepare_export
-from tic3_mav.export.folder import PlanFolder, check_out_dir, read_plan_folder, write_plan_folder
+from tic3_mav.export.folder import (
+    PlanFolder,
+    check_out_dir,
+    check_referenced_files,
+    read_plan_folder,
+    write_plan_folder,
+)
 from tic3_mav.geo import LocalFrame
 from tic3_mav.plan.types import PlanStatus
 from tic3_mav.scenario import Scenario, load_scenario
@@ -118,6 +124,7 @@ def run(args: argparse.Namespace) -> int:
     scenario = _restrict(load_scenario(args.scenario), args.vehicles)
     out = Path(args.out)
     check_out_dir(out, force=args.force)  # refuse before spending the planning budget
+    check_referenced_files(scenario)
     problem = scenario.problem
     changes: dict[str, Any] = {}
     for key, field in (("method", "method"), ("solver", "solver"), ("seed", "seed")):

@@ -202,6 +202,23 @@ def _referenced_files(text: str) -> list[str]:
     return out
 
 
+def output_names(vehicles: list[str]) -> set[str]:
+    """Every file name tic3 writes into a plan folder (itself and by simulate/report)."""
+    return ({f"{v}.{ext}" for v in vehicles for ext in ("plan", "waypoints")}
+            | {"plan.geojson", "summary.json", "plan.json", "scenario.toml"} | set(DERIVED_FILES))
+
+
+def check_referenced_files(scenario: Scenario) -> None:
+    """Refuse a scenario whose area/no-fly file (copied beside scenario.toml in the plan folder) has the name
+    of a plan-folder output: one would overwrite the other (raises ScenarioError, exit 2)."""
+    taken = output_names([v.name for v in scenario.problem.vehicles])
+    clash = sorted({rel for rel in _referenced_files(scenario.text) if rel in taken})
+    if clash:
+        raise ScenarioError([f"{scenario.path}: the file '{rel}' the scenario refers to has the name of a file "
+                             "tic3 writes into the plan folder (it is copied there beside scenario.toml); "
+                             "rename it" for rel in clash])
+
+
 def write_exports(out_dir: Path, scenario: Scenario, export: PlanExport, formats: tuple[str, ...]) -> list[Path]:
     """Write the per-vehicle/fleet mission files of the given formats (plan, waypoints, geojson)."""
     files: list[Path] = []
@@ -225,6 +242,7 @@ def write_plan_folder(out_dir: str | Path, scenario: Scenario, plan: Plan, evalu
     ``extra`` adds keys to summary.json and plan.json (e.g. ``covered_from``). Raises ExportError."""
     out = Path(out_dir)
     check_out_dir(out, force=force)
+    check_referenced_files(scenario)
     if export is None:
         export = prepare_export(scenario.problem, plan, evaluation, firmware=firmware, tolerance_m=tolerance_m)
     removed = remove_stale_files(out, [ve.name for ve in export.vehicles]) if out.is_dir() else []
