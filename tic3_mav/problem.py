@@ -206,8 +206,10 @@ class PlannerSettings:
     # refine_tries settings (the plan's own and local perturbations); 0 rounds = off
     refine_rounds: int = 3
     refine_top: int = 4
-    refine_share: float = 0.4
+    refine_share: float = 0.15
     refine_tries: int = 3
+    # inside the search, each variant's plan gets one refinement pass of up to this long (s; 0 = only the top ones)
+    refine_each_s: float = 4.0
     # beam search over the curvature sequences: keep the best beam_width partial sequences per step
     # (0 = enumerate all 3^horizon, the paper's exhaustive enumeration)
     beam_width: int = 0
