@@ -1062,6 +1062,8 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
     budget = float(time_limit_s if time_limit_s is not None else s.time_limit_s)
     do_refine = s.refine_rounds > 0 and len(problem.vehicles) > 1
     search_budget = budget * (1.0 - s.refine_share) if do_refine else budget
+    # each variant's plan gets a short refinement of its own inside the search (local optima differ a lot)
+    quick = s.refine_each_s if do_refine else 0.0
     if s.variants == 1 and not do_refine:
         return _plan_once(problem, time_limit_s=budget, covered=covered, progress=progress)
     n_max = s.variants if s.variants > 0 else 10_000
@@ -1098,7 +1100,8 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
             if k > 0 and left < 1.2 * est_run_s():
                 break
             t0 = time.perf_counter()
-            record(k, _run_variant(problem, ch, max(left, 0.5), covered), time.perf_counter() - t0)
+            record(k, _run_variant(problem, ch, max(left, 0.5), covered, quick_refine_s=quick, rounds=1),
+                   time.perf_counter() - t0)
             if first_error is not None:
                 raise first_error
     else:
@@ -1110,7 +1113,8 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
                 left = search_budget - (time.perf_counter() - t_start)
                 while (nxt < len(todo) and len(running) < workers
                        and (nxt == 0 or left >= 1.2 * est_run_s()) and (nxt < workers or walls)):
-                    fut = pool.submit(_run_variant, problem, todo[nxt], max(left, 0.5), covered)
+                    fut = pool.submit(_run_variant, problem, todo[nxt], max(left, 0.5), covered, None, None,
+                                      quick_refine_s=quick, rounds=1)
                     running[fut] = (nxt, time.perf_counter())
                     nxt += 1
                 if not running:
@@ -1130,6 +1134,8 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
     order = sorted(results)
     tried = [{"settings": {kk: (round(vv, 4) if isinstance(vv, float) else vv) for kk, vv in todo[k].items()},
               "coverage": round(float(results[k].diagnostics["exact_coverage"]), 4),
+              "unrefined": round(float(results[k].diagnostics.get("unrefined_coverage",
+                                                                  results[k].diagnostics["exact_coverage"])), 4),
               "ok": results[k].status == PlanStatus.EXACT, "wall_s": round(walls[k], 2)} for k in order]
     def score(pl: Plan, k: int) -> tuple[bool, float, int]:
         return pl.status == PlanStatus.EXACT, float(pl.diagnostics["exact_coverage"]), -k
@@ -1165,25 +1171,39 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
 
 def _run_variant(problem: Problem, changes: dict[str, object], time_limit_s: float,
                  covered: BaseGeometry | None, fixed: dict[str, Trajectory] | None = None,
-                 resume: dict[str, tuple[Trajectory, list]] | None = None) -> Plan | PlanningError:
-    """One search variant (top level so that worker processes can run it); planning errors are returned."""
+                 resume: dict[str, tuple[Trajectory, list]] | None = None, *, quick_refine_s: float = 0.0,
+                 rounds: int = 0) -> Plan | PlanningError:
+    """One search variant (top level so that worker processes can run it); planning errors are returned.
+
+    With ``quick_refine_s`` > 0 the variant's plan is refined (:func:`refine`) for at most that long.
+    """
     sub = problem.with_planner(**changes) if changes else problem
+    t0 = time.perf_counter()
     try:
-        return _plan_once(sub, time_limit_s=time_limit_s, covered=covered, progress=None, fixed=fixed,
-                          resume=resume)
+        pl = _plan_once(sub, time_limit_s=time_limit_s, covered=covered, progress=None, fixed=fixed,
+                        resume=resume)
     except PlanningError as e:
         return e
+    if quick_refine_s > 0 and rounds > 0 and len(problem.vehicles) > 1:
+        before = float(pl.diagnostics["exact_coverage"])
+        left = min(quick_refine_s, time_limit_s - (time.perf_counter() - t0))
+        if left > 0.5:
+            pl, _ = refine(problem, pl, changes, time_limit_s=left, covered=covered, rounds=rounds, tails=False)
+            pl.diagnostics["unrefined_coverage"] = before
+    return pl
 
 
 def refine(problem: Problem, plan: Plan, changes: dict[str, object], *, time_limit_s: float,
-           covered: BaseGeometry | None, rounds: int, n_tries: int = 1) -> tuple[Plan, list[dict[str, object]]]:
+           covered: BaseGeometry | None, rounds: int, n_tries: int = 1, tails: bool = True
+           ) -> tuple[Plan, list[dict[str, object]]]:
     """Best-response refinement: re-plan one vehicle at a time with every other trajectory fixed.
 
     The re-planned vehicle knows the others' whole coverage (not only what they have seen so far), so it
     stops sweeping ground another vehicle sweeps later and goes for the real holes; a re-plan is kept when
     the fleet's exact coverage grows and every hard constraint still holds. Vehicles are taken in order of
     their marginal contribution (smallest first), ``rounds`` times over or until the time is up; each
-    re-plan is tried with the plan's settings and ``n_tries`` - 1 local perturbations of them.
+    re-plan is tried with the plan's settings and ``n_tries`` - 1 local perturbations of them; with ``tails``
+    a vehicle's tail is re-planned first (its beginning kept) from three of its decision states.
     """
     from tic3_mav.evaluate import coverage_fraction
 
@@ -1202,7 +1222,7 @@ def refine(problem: Problem, plan: Plan, changes: dict[str, object], *, time_lim
     sub = problem.with_planner(**changes) if changes else problem
     local = [v for v in variants(sub.planner, 3 * max(1, n_tries))[1:] if set(v) <= set(LOCAL_SPACE)]
     tries: list[dict[str, object]] = [{}, *local[: max(0, n_tries - 1)]]
-    tail_fracs = (0.75, 0.5, 0.25)
+    tail_fracs = (0.75, 0.5, 0.25) if tails else ()
     for rnd in range(rounds):
         trajs = {tr.vehicle: tr for tr in best.trajectories}
         marginal = {name: best_cov - coverage_fraction(problem, [t for n, t in trajs.items() if n != name])
