@@ -419,11 +419,13 @@ def _planner_spec() -> dict[str, tuple[str, Any]]:
         "refine_top": ("int", 1),
         "refine_tries": ("int", 1),
         "refine_share": ("float", (0.0, 0.9)),
+        "refine_each": ("time", None),
     }
 
 
 _PLANNER_FIELD = {"step": "step_s", "transition": "transition_s", "cell_radius": "cell_radius_m",
-                  "t_safe": "t_safe_s", "epsilon": "epsilon_s", "time_limit": "time_limit_s"}
+                  "t_safe": "t_safe_s", "epsilon": "epsilon_s", "time_limit": "time_limit_s",
+                  "refine_each": "refine_each_s"}
 
 
 def _read_planner(r: _Reader, d: dict[str, Any] | None) -> PlannerSettings:
