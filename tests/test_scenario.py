@@ -239,3 +239,17 @@ def test_area_file_with_swapped_coordinates_says_so_once(tmp_path, write_scenari
                                                 'geojson = "swapped.geojson"')]))
     assert "area.geojson 'swapped.geojson'" in msg and "km from the frame origin" in msg
     assert "look swapped" in msg  # one root cause, not every entry and exit "outside the area"
+
+
+def test_same_altitude_entries_closer_than_d_safe(write_scenario):
+    # two surface vessels leaving the same jetty at the same time, 10 m apart, d_safe 30 m
+    second = ('[[vehicles]]\nname = "c"\ntype = "surface"\nspeed_m_s = 3\nturn_radius_m = 10\n'
+              'footprint = { type = "disk", radius_m = 100 }\nentry = { xy = [1890, 0], heading_deg = 0, t_s = 0 }\n'
+              'exit = { xy = [1800, 900], t_min = 30 }\n')
+    base = write_scenario().read_text()
+    msg = only_problem(write_scenario(base + second))
+    assert "vehicles[2] 'c'" in msg and "entry is 10 m from the entry of 'b'" in msg and "d_safe 30 m" in msg
+    # the same jetty, but leaving ten minutes later: fine
+    later = second.replace("[1890, 0], heading_deg = 0, t_s = 0", "[1890, 0], heading_deg = 0, t_min = 10")
+    assert "t_min = 10" in later
+    load_scenario(write_scenario(base + later.replace("t_min = 30", "t_min = 40")))

@@ -669,6 +669,8 @@ def _build(r: _Reader, doc: dict[str, Any], text: str, path: Path) -> Scenario:
             _check_vehicle_geometry(c, i, v, area, no_fly)
         vehicles.append(v)
 
+    if d_safe is not None:
+        _check_start_separation(c, vehicles, float(d_safe))
     planner = _read_planner(r, r.table(doc, "", "planner", required=False))
     mission = _read_mission(r, r.table(doc, "", "mission", required=False))
     if r.problems:
@@ -676,6 +678,21 @@ def _build(r: _Reader, doc: dict[str, Any], text: str, path: Path) -> Scenario:
     assert area is not None and d_safe is not None
     problem = Problem(name, frame, area, tuple(no_fly), tuple(vehicles), d_safe, planner, mission)
     return Scenario(path, text, name, description, problem, unit)
+
+
+def _check_start_separation(c: _Ctx, vehicles: list[Vehicle], d_safe_m: float) -> None:
+    """Two vehicles at the same altitude entering at the same time closer than d_safe: no plan can keep
+    them apart (the evaluator's rule, checked from t = 0), so say so here instead of after planning."""
+    for j, b in enumerate(vehicles):
+        for a in vehicles[:j]:
+            if not math.isclose(a.altitude_m, b.altitude_m, abs_tol=1e-6) or abs(a.entry.t_s - b.entry.t_s) > 1e-6:
+                continue
+            d = math.hypot(a.entry.x_m - b.entry.x_m, a.entry.y_m - b.entry.y_m)
+            if d < d_safe_m:
+                c.r.err(f"vehicles[{j}] '{b.name}'",
+                        f"entry is {d / c.unit_m:,.3g} {c.unit} from the entry of '{a.name}' (same time and "
+                        f"altitude), closer than [fleet] d_safe {d_safe_m / c.unit_m:,.3g} {c.unit}: no plan can "
+                        "keep them apart (give one another altitude, entry point or entry time)")
 
 
 def settings_dict(s: PlannerSettings | MissionSettings) -> dict[str, Any]:
