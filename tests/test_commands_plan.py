@@ -241,3 +241,18 @@ def test_an_unchanged_area_fence_is_not_reported_as_grown(tmp_path, fake_planner
     fs = json.loads((out / "summary.json").read_text())["geofence"]
     assert fs["inclusion_beyond_area_m"] < 0.5 and fs["holes_fenced"] == fs["holes"]
     assert "geofence:" not in stdout  # not "reaches up to 0.0 m beyond the area"
+
+
+def test_plan_writes_a_foxglove_layout_for_its_scenario_once(scenario_file, tmp_path, fake_planner, capsys):
+    out = tmp_path / "fx"
+    rc, stdout, _ = _run(["plan", str(scenario_file), "--out", str(out)], capsys)
+    assert rc == 0 and "import the layout" in stdout
+    text = (out / "foxglove_layout.json").read_text()
+    layout = json.loads(text)
+    assert "configById" in layout and all(f"/vehicles/{v}/position" in text for v in ("wing", "quad", "boat"))
+    (out / "foxglove_layout.json").write_text(text.replace('"layout"', '"layout"', 1) + " ")  # the user's edit
+    edited = (out / "foxglove_layout.json").read_text()
+    assert _run(["plan", str(scenario_file), "--out", str(out), "-q"], capsys)[0] == 0
+    assert (out / "foxglove_layout.json").read_text() == edited  # never overwritten
+    assert _run(["plan", str(scenario_file), "--out", str(tmp_path / "nm"), "--no-mcap", "-q"], capsys)[0] == 0
+    assert not (tmp_path / "nm" / "foxglove_layout.json").exists()

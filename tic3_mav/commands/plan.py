@@ -174,16 +174,19 @@ def run(args: argparse.Namespace) -> int:
     mcap_path = None
     if not args.no_mcap:
         mcap_path = _write_mcap(out / "plan.mcap", scenario, export, evaluation, start_ns)
+    layout_path = _write_layout(out / "foxglove_layout.json", scenario) if mcap_path else None
 
     ok = evaluation.all_ok and export.waypoint_no_fly_ok()
     if args.json:
         doc = dict(folder.summary)
         doc["ok"] = ok
-        doc["files"] = [str(f) for f in folder.files] + ([str(mcap_path)] if mcap_path else [])
+        doc["files"] = [str(f) for f in folder.files] + [str(f) for f in (mcap_path, layout_path) if f]
         doc["removed"] = [str(f) for f in folder.removed if not f.exists()]
         print(json.dumps(doc, indent=2))
     elif not args.quiet:
         print(report_text(scenario, folder, mcap_path))
+        if layout_path:
+            print(f"Foxglove: open {mcap_path} and import the layout {layout_path}")
     return 0 if ok else 1
 
 
@@ -197,6 +200,19 @@ def _write_mcap(path: Path, scenario: Scenario, export: PlanExport, evaluation: 
     except OSError as e:
         raise ExportError(f"cannot write {path}: {e.strerror or e}") from None
     return path
+
+
+def _write_layout(path: Path, scenario: Scenario) -> Path | None:
+    """DIR/foxglove_layout.json for this scenario's vehicles and map view, the first time only: a layout
+    the user has adjusted in that file is never overwritten (delete it to get a fresh one)."""
+    from tic3_mav.log import write_foxglove_layout
+
+    if path.exists():
+        return path
+    try:
+        return write_foxglove_layout(path, scenario.problem)
+    except OSError as e:
+        raise ExportError(f"cannot write {path}: {e.strerror or e}") from None
 
 
 def report_text(scenario: Scenario, folder: PlanFolder, mcap_path: Path | None) -> str:
