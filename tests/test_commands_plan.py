@@ -256,3 +256,12 @@ def test_plan_writes_a_foxglove_layout_for_its_scenario_once(scenario_file, tmp_
     assert (out / "foxglove_layout.json").read_text() == edited  # never overwritten
     assert _run(["plan", str(scenario_file), "--out", str(tmp_path / "nm"), "--no-mcap", "-q"], capsys)[0] == 0
     assert not (tmp_path / "nm" / "foxglove_layout.json").exists()
+
+
+def test_progress_line_never_shows_negative_budget(capsys):
+    from tic3_mav.commands.plan import _progress_printer
+
+    show = _progress_printer(True)
+    show(2, 2, 0.793, -0.4)  # the planner may report slightly past its budget
+    err = capsys.readouterr().err
+    assert "0 s of budget left" in err and "-0 s" not in err

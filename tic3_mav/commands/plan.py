@@ -113,7 +113,7 @@ def _progress_printer(enabled: bool) -> Callable[[int, int, float, float], None]
     t0 = time.monotonic()
 
     def show(stage: int, n_stages: int, coverage: float, time_left_s: float) -> None:
-        left = f", {time_left_s:,.0f} s of budget left" if math.isfinite(time_left_s) else ""
+        left = f", {max(0.0, time_left_s):,.0f} s of budget left" if math.isfinite(time_left_s) else ""
         print(f"\r  stage {stage}/{n_stages}: coverage {100 * coverage:5.1f} %{left}, "
               f"{time.monotonic() - t0:,.0f} s   ", end="", file=sys.stderr, flush=True)
 
