@@ -66,7 +66,8 @@ def runs() -> list[Run]:
         # Fixed work (no time limit reached): how planning time grows with the fleet.
         *(Run("lawnmower, 20 layouts", "lawnmower", {}, 3600.0, copies=c, max_layouts=20, growth=True)
           for c in (1, 2, 4)),
-        *(Run("tic3, one RHC pass", "tic3", {"variants": 1}, 3600.0, copies=c, growth=True) for c in (1, 2, 4)),
+        *(Run("tic3, one RHC pass", "tic3", {"variants": 1, "refine_rounds": 0}, 3600.0, copies=c, growth=True)
+          for c in (1, 2, 4)),
     ]
 
 
@@ -309,8 +310,8 @@ def render(rows: list[tuple[Run, dict[str, Any]]], *, quick: bool, info: dict[st
         "- **tic3** (`tic3_mav/plan/rhc.py`): the receding-horizon IP of the paper with the planner's own "
         "additions; the settings column lists what differs from the scenario's `[planner]` table.",
         "- **fixed-work rows** (no time limit): the lawnmower with exactly 20 layouts and one TIC³ receding-horizon "
-        "pass (`variants=1`), for 4, 8 and 16 vehicles: how planning time grows with the fleet when the "
-        "budget does not cap it.",
+        "pass (`variants=1, refine_rounds=0`), for 4, 8 and 16 vehicles: how planning time grows with the fleet "
+        "when the budget does not cap it.",
         "",
         "## Machine",
         "",
