@@ -144,3 +144,16 @@ def test_a_path_bulging_out_many_times_still_gives_a_fence_autopilots_can_store(
     assert inc.buffer(1e-3).covers(export.vehicles[0].waypoints.line())
     # the path reaches 49 m out; simplifying (tol up to 4 margins, outline grown by 1.5 tol) adds at most 6 more
     assert export.fence_summary()["inclusion_beyond_area_m"] < 49 + 7 * fence_margin_m(quad)
+
+
+def test_a_return_to_launch_through_a_no_fly_zone_is_a_warning(tmp_path):
+    from tests.mission_fixtures import mixed_scenario, synthetic_plan
+
+    sc = mixed_scenario(tmp_path)
+    # the boat ends with RTL: straight from its exit (100, 1900) to home (2900, 100), across the no-fly block
+    export = prepare_export(sc.problem, synthetic_plan(sc.problem))
+    warnings = export.warnings()
+    assert len(warnings) == 1 and warnings[0].startswith("boat:") and "'block'" in warnings[0]
+    quiet = sc.problem.with_vehicles(["wing", "quad"])
+    plan = synthetic_plan(quiet)
+    assert prepare_export(quiet, plan).warnings() == []

@@ -233,6 +233,7 @@ def report_text(scenario: Scenario, folder: PlanFolder, mcap_path: Path | None) 
     mark = "ok  " if wnf.ok else "FAIL"
     lines.append(f"  {mark} {'no_fly (waypoint legs)':<22} margin {wnf.margin:,.2f} {wnf.unit}  {wnf.detail}")
     fs = folder.summary.get("geofence") or {}
+    lines += [f"WARNING {w}" for w in folder.summary.get("warnings") or []]
     grown = fs.get("inclusion_beyond_area_m", 0) >= 0.5  # (not the 1e-7° rounding of an unchanged outline)
     if grown or fs.get("holes_fenced", 0) < fs.get("holes", 0):
         msg = "geofence: every no-fly zone excluded"

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import shapely
-from shapely.geometry import Polygon
+from shapely.geometry import LineString, Polygon
 
 from tic3_mav.evaluate import Evaluation, evaluate
 from tic3_mav.mission import Mission, fence_for_problem, flight_envelope, to_mission
@@ -79,6 +79,23 @@ class PlanExport:
 
     def waypoint_no_fly_ok(self) -> bool:
         return self.waypoint_evaluation.check("no_fly").ok
+
+    def warnings(self) -> list[str]:
+        """Hazards of the missions that are not planner constraints: a return-to-launch (``end_action =
+        "rtl"``) flies straight from the exit to home (the entry); through a no-fly zone that is a breach."""
+        out = []
+        for ve in self.vehicles:
+            v = ve.vehicle
+            if v.end_action != "rtl":
+                continue
+            leg = LineString([(ve.waypoints.x_m[-1], ve.waypoints.y_m[-1]), (v.entry.x_m, v.entry.y_m)])
+            for z in self.problem.no_fly:
+                inside = float(leg.intersection(z.polygon).length)
+                if inside > 1e-6:
+                    out.append(f"{v.name}: its return to launch flies straight from the exit to home and crosses "
+                               f"the no-fly zone '{z.name}' ({inside:,.0f} m inside); choose another end_action "
+                               "or an exit with a clear line home")
+        return out
 
     def fence_summary(self) -> dict[str, Any]:
         """The fleet's geofence in numbers: polygon counts, how far (m) the inclusion polygon reaches beyond

@@ -160,6 +160,7 @@ def summary_dict(scenario: Scenario, export: PlanExport, *, extra: dict[str, Any
         "waypoint_checks": [c for c in checks(wev) if c["name"] in ("no_fly", "separation", "inside_area")],
         "vehicles": export.vehicle_rows(),
         "geofence": export.fence_summary(),
+        "warnings": export.warnings(),
     }
     if extra:
         d.update(extra)
