@@ -54,6 +54,8 @@ def runs(args: argparse.Namespace, defaults_limit_s: float) -> list[Run]:
             args.long_limit_s, PAPER_LONG),
         Run("paper-fast", "short horizon (paper Fig. 5)", "tic3", {"horizon_steps": args.fast_horizon},
             args.fast_limit_s, PAPER_FAST),
+        Run("paper-fast-83s", "short horizon, the paper's 83 s", "tic3", {"horizon_steps": args.fast_horizon},
+            PAPER_FAST[1], PAPER_FAST),
         Run("default", "our defaults (scenario's [planner])", "tic3", {}, defaults_limit_s),
         Run("lawnmower", "lawnmower baseline (QGC Survey-style)", "lawnmower", {}, args.lawnmower_limit_s),
     ]
@@ -184,14 +186,14 @@ def reading(rs: list[Run]) -> list[str]:
     """Plain sentences comparing the measured rows with the paper's figures and with the baseline."""
     got = {r.key: r.result for r in rs if r.result.get("available") and "error" not in r.result}
     out: list[str] = []
-    for key, (pc, pt) in (("paper-long", PAPER_LONG), ("paper-fast", PAPER_FAST)):
+    for key, (pc, pt) in (("paper-long", PAPER_LONG), ("paper-fast", PAPER_FAST), ("paper-fast-83s", PAPER_FAST)):
         if key in got:
             c, w = got[key]["coverage_fraction"], got[key]["wall_s"]
             gap = 100 * (c - pc)
             out.append(f"- {next(r.label for r in rs if r.key == key)}: {100 * c:.1f} % in {_secs(w)}, "
                        f"{abs(gap):.1f} points {'above' if gap >= 0 else 'below'} the paper's ≈ {100 * pc:.0f} % "
                        f"(paper: {_secs(pt)} of planning; ours {w / pt:.2g}× that time).")
-    tic3 = [k for k in ("paper-long", "default", "paper-fast") if k in got]
+    tic3 = [k for k in ("paper-long", "default", "paper-fast", "paper-fast-83s") if k in got]
     if tic3 and "lawnmower" in got:
         best = max(tic3, key=lambda k: got[k]["coverage_fraction"])
         d = 100 * (got[best]["coverage_fraction"] - got["lawnmower"]["coverage_fraction"])
@@ -309,7 +311,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fast-horizon", type=int, default=1, help="horizon steps of the fast run")
     ap.add_argument("--fast-limit-s", type=float, default=10.0, help="time budget of the fast run (paper: 83 s)")
     ap.add_argument("--lawnmower-limit-s", type=float, default=60.0)
-    ap.add_argument("--only", default="", help="comma-separated run keys (paper-long, paper-fast, default, lawnmower)")
+    ap.add_argument("--only", default="",
+                    help="comma-separated run keys (paper-long, paper-fast, paper-fast-83s, default, lawnmower)")
     args = ap.parse_args(argv)
     started = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M")
     scenario = load_scenario(args.scenario)
