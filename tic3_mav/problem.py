@@ -210,6 +210,8 @@ class PlannerSettings:
     refine_tries: int = 3
     # inside the search, each variant's plan gets one refinement pass of up to this long (s; 0 = only the top ones)
     refine_each_s: float = 4.0
+    # corridor vehicles fly the corridor_rank-th best single-bend route (0 = the one that sees most)
+    corridor_rank: int = 0
     # beam search over the curvature sequences: keep the best beam_width partial sequences per step
     # (0 = enumerate all 3^horizon, the paper's exhaustive enumeration)
     beam_width: int = 0
