@@ -800,7 +800,7 @@ def detour_m(v: Vehicle, xy_m: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def corridor_route(problem: Problem, v: Vehicle, grid: HexGrid, seen: NDArray[np.bool_], *,
-                   n_grid: int = 24) -> tuple[tuple[float, float], NDArray[np.bool_]]:
+                   n_grid: int = 24, rank: int = 0) -> tuple[tuple[float, float], NDArray[np.bool_]]:
     """For a vehicle with little slack: the bend point b of the route entry → b → exit that sees most cells.
 
     Grid search over b inside Ω's bounds with |entry b| + |b exit| within the vehicle's travel, counting the
@@ -827,7 +827,15 @@ def corridor_route(problem: Problem, v: Vehicle, grid: HexGrid, seen: NDArray[np
     d2 = seg_dist(v.exit.x_m, v.exit.y_m, bx, by)
     dmin = np.minimum(d1, d2)
     score = (dmin <= r) @ w
-    k = int(np.argmax(score))
+    # rank > 0: the rank-th best bend among those at least a footprint radius from every better one
+    order = np.argsort(-score, kind="stable")
+    chosen: list[int] = []
+    for j in order.tolist():
+        if all(math.hypot(bx[j] - bx[i], by[j] - by[i]) >= r for i in chosen):
+            chosen.append(j)
+        if len(chosen) > rank:
+            break
+    k = chosen[min(rank, len(chosen) - 1)]
     # cells the route's footprint reaches into (centre within r + cell radius) count as its own: a partly
     # seen edge cell is not worth another vehicle's trip
     return (float(bx[k]), float(by[k])), dmin[k] <= r + grid.radius_m
@@ -852,7 +860,7 @@ def allocate_regions(problem: Problem, grid: HexGrid, seen: NDArray[np.bool_], *
         v = problem.vehicles[i]
         slack = v.speed_m_s * v.task_s - v.straight_line_to_exit_m
         if slack < 2.0 * v.footprint_radius_m:
-            b, mask = corridor_route(problem, v, grid, taken)
+            b, mask = corridor_route(problem, v, grid, taken, rank=problem.planner.corridor_rank)
             bends[i] = b
             mine = mask & ~taken
             out[mine] = i
