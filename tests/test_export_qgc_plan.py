@@ -127,7 +127,8 @@ def test_plan_round_trip_is_exact(exports, tmp_path: Path):
 
 
 def test_mavsdk_rejects_what_we_reject_too(ardupilot_gcs):
-    """An integer autoContinue is silently read as 0 by MAVSDK: our writer never emits it, our reader reads 0."""
+    """An integer autoContinue is silently read as 0 by MAVSDK (the mission would stop at that item): our
+    writer never emits it, and our reader refuses it with a message instead of uploading a stalling mission."""
     doc = {"fileType": "Plan", "version": 1, "groundStation": "QGroundControl",
            "mission": {"version": 2, "firmwareType": 3, "vehicleType": 2, "cruiseSpeed": 5, "hoverSpeed": 5,
                        "plannedHomePosition": [47.0, 8.0, 400], "globalPlanAltitudeMode": 1,
@@ -137,7 +138,10 @@ def test_mavsdk_rejects_what_we_reject_too(ardupilot_gcs):
     text = json.dumps(doc)
     got = ardupilot_gcs.mission_raw.import_qgroundcontrol_mission_from_string(text)
     assert got.mission_items[1].autocontinue == 0
-    assert read_plan_text(text, vehicle="x").items[1].autocontinue == 0
+    with pytest.raises(ExportError, match=r"items\[0\]\.autoContinue must be true or false .*got 1"):
+        read_plan_text(text, vehicle="x")
+    doc["mission"]["items"][0]["autoContinue"] = True
+    assert read_plan_text(json.dumps(doc), vehicle="x").items[1].autocontinue == 1
 
 
 @pytest.mark.parametrize("text, msg", [
@@ -146,6 +150,17 @@ def test_mavsdk_rejects_what_we_reject_too(ardupilot_gcs):
     ('{"fileType": "Plan"}', "mission.items"),
     ('{"fileType": "Plan", "mission": {"items": [{"type": "ComplexItem"}]}}', "SimpleItem"),
     ('{"fileType": "Plan", "mission": {"items": [{"type": "SimpleItem", "params": [1]}]}}', "7 numbers"),
+    # hand-edited files: every mistake is a message naming the item, never a traceback
+    ('{"fileType": "Plan", "mission": {"items": [{"type": "SimpleItem", "command": 16, "autoContinue": true, '
+     '"params": [0, 0, 0, 0, 47, 8, 50]}]}}', r"items\[0\] has no 'frame'"),
+    ('{"fileType": "Plan", "mission": {"items": [{"type": "SimpleItem", "frame": 3, "command": 16, '
+     '"autoContinue": true, "params": [0, 0, 0, null, null, 8, 50]}]}}', "has no latitude/longitude"),
+    ('{"fileType": "Plan", "mission": {"items": [{"type": "SimpleItem", "frame": "x", "command": 16, '
+     '"autoContinue": true, "params": [0, 0, 0, null, 47, 8, 50]}]}}', "must be integers"),
+    ('{"fileType": "Plan", "mission": {"firmwareType": "px4", "items": []}}', "firmwareType"),
+    ('{"fileType": "Plan", "mission": {"plannedHomePosition": [null, 8, 0], "items": []}}', "plannedHomePosition"),
+    ('{"fileType": "Plan", "mission": {"items": []}, "geoFence": {"polygons": [7]}}', r"geoFence\.polygons\[0\]"),
+    ('{"fileType": "Plan", "mission": {"items": []}, "rallyPoints": {"points": [[1, 2]]}}', "rallyPoints"),
 ])
 def test_reader_names_the_problem(text, msg):
     with pytest.raises(ExportError, match=msg):

@@ -128,6 +128,10 @@ def _param(v: Any) -> float:
     return math.nan if v is None else float(v)
 
 
+#: Commands whose latitude/longitude must be given (0 would be a real place): waypoint and loiters.
+_NEEDS_POSITION = frozenset({16, 17, 18, 19, 31})
+
+
 def read_plan_text(text: str, *, vehicle: str, sysid: int = 1, kind: str | None = None,
                    firmware: str | None = None, source: str = "<plan>") -> Mission:
     """A Mission from ``.plan`` text (SimpleItems only). For ArduPilot the planned home becomes item 0,
@@ -141,12 +145,18 @@ def read_plan_text(text: str, *, vehicle: str, sysid: int = 1, kind: str | None 
     m = doc.get("mission")
     if not isinstance(m, dict) or not isinstance(m.get("items"), list):
         raise ExportError(f"{source}: no 'mission.items' list")
-    fw = firmware or _FIRMWARE_FOR_AUTOPILOT.get(int(m.get("firmwareType", 3)), "ardupilot")
-    kd = kind or _KIND_FOR_TYPE.get(int(m.get("vehicleType", 2)), "multirotor")
+    try:
+        fw = firmware or _FIRMWARE_FOR_AUTOPILOT.get(int(m.get("firmwareType", 3)), "ardupilot")
+        kd = kind or _KIND_FOR_TYPE.get(int(m.get("vehicleType", 2)), "multirotor")
+    except (TypeError, ValueError):
+        raise ExportError(f"{source}: mission.firmwareType and mission.vehicleType must be integers") from None
     home = m.get("plannedHomePosition") or [0.0, 0.0, 0.0]
-    if not (isinstance(home, list) and len(home) == 3):
-        raise ExportError(f"{source}: mission.plannedHomePosition must be [lat, lon, alt]")
-    home_lat, home_lon, home_alt = (float(home[0]), float(home[1]), _param(home[2]))
+    try:
+        if not (isinstance(home, list) and len(home) == 3):
+            raise TypeError
+        home_lat, home_lon, home_alt = (float(home[0]), float(home[1]), _param(home[2]))
+    except (TypeError, ValueError):
+        raise ExportError(f"{source}: mission.plannedHomePosition must be [lat, lon, alt] numbers") from None
     items: list[MissionItem] = []
     if fw == "ardupilot":
         items.append(MissionItem(0, MAV_FRAME_GLOBAL, MAV_CMD_NAV_WAYPOINT, 0, 1, 0.0, 0.0, 0.0, 0.0,
@@ -159,20 +169,41 @@ def read_plan_text(text: str, *, vehicle: str, sysid: int = 1, kind: str | None 
         if not isinstance(p, list) or len(p) != 7:
             raise ExportError(f"{source}: mission.items[{k}].params must be a list of 7 numbers")
         seq = len(items)
-        lat, lon = _param(p[4]), _param(p[5])
-        items.append(MissionItem(seq, int(it["frame"]), int(it["command"]), 1 if seq == first else 0,
-                                 1 if it.get("autoContinue") is True else 0,
-                                 _param(p[0]), _param(p[1]), _param(p[2]), _param(p[3]),
+        where = f"{source}: mission.items[{k}]"
+        missing = [key for key in ("frame", "command", "autoContinue") if key not in it]
+        if missing:
+            raise ExportError(f"{where} has no {', '.join(repr(x) for x in missing)}")
+        if not isinstance(it["autoContinue"], bool):
+            raise ExportError(f"{where}.autoContinue must be true or false (a JSON boolean), got "
+                              f"{it['autoContinue']!r}: MAVSDK and QGroundControl read 1 as false and stop there")
+        try:
+            frame, command = int(it["frame"]), int(it["command"])
+            params = [_param(x) for x in p]
+        except (TypeError, ValueError):
+            raise ExportError(f"{where}: frame and command must be integers, params numbers or null") from None
+        lat, lon = params[4], params[5]
+        if command in _NEEDS_POSITION and (math.isnan(lat) or math.isnan(lon)):
+            raise ExportError(f"{where} (command {command}) has no latitude/longitude (params[4:6] are null); "
+                              "a vehicle would fly to 0°, 0°")
+        items.append(MissionItem(seq, frame, command, 1 if seq == first else 0, 1 if it["autoContinue"] else 0,
+                                 params[0], params[1], params[2], params[3],
                                  0 if math.isnan(lat) else deg_to_e7(lat), 0 if math.isnan(lon) else deg_to_e7(lon),
-                                 _param(p[6]) if p[6] is not None else 0.0))
+                                 0.0 if math.isnan(params[6]) else params[6]))
     fence = []
     for k, poly in enumerate((doc.get("geoFence") or {}).get("polygons") or []):
         try:
             verts = tuple((float(a), float(b)) for a, b in poly["polygon"])
-        except (KeyError, TypeError, ValueError):
+            inclusion = poly.get("inclusion", True)
+        except (KeyError, TypeError, ValueError, AttributeError):
             raise ExportError(f"{source}: geoFence.polygons[{k}] is not a list of [lat, lon]") from None
-        fence.append(FencePolygon(bool(poly.get("inclusion", True)), verts))
-    rally = [RallyPoint(float(a), float(b), float(c)) for a, b, c in (doc.get("rallyPoints") or {}).get("points") or []]
+        if not isinstance(inclusion, bool):
+            raise ExportError(f"{source}: geoFence.polygons[{k}].inclusion must be true or false")
+        fence.append(FencePolygon(inclusion, verts))
+    try:
+        rally = [RallyPoint(float(a), float(b), float(c))
+                 for a, b, c in (doc.get("rallyPoints") or {}).get("points") or []]
+    except (TypeError, ValueError, AttributeError):
+        raise ExportError(f"{source}: rallyPoints.points must be a list of [lat, lon, alt]") from None
     alt = next((x.z for x in items[first:] if x.frame != MAV_FRAME_MISSION and x.z), 0.0)
     return Mission(vehicle=vehicle, sysid=sysid, kind=kd, firmware=fw, home_lat_deg=home_lat, home_lon_deg=home_lon,
                    home_alt_amsl_m=0.0 if math.isnan(home_alt) else home_alt,
