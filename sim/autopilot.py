@@ -29,7 +29,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from sim.mission_protocol import MissionProtocolOptions, MissionServer
 from sim.transport import Channel, Endpoint, EndpointSpec
-from sim.vehicle import NAV_COMMANDS, FlightPhase, MissionEvents, VehicleModel, VehicleSpec
+from sim.vehicle import MAX_SPEED_FACTOR, NAV_COMMANDS, FlightPhase, MissionEvents, VehicleModel, VehicleSpec
 from tic3_mav.mission import (
     MAV_AUTOPILOT_FOR_FIRMWARE,
     MAV_FRAME_GLOBAL,
@@ -394,7 +394,7 @@ class MockAutopilot:
             return MAV_RESULT_ACCEPTED, None
         if cmd == 178:  # DO_CHANGE_SPEED
             if p[1] > 0:
-                self.model.speed_setpoint_m_s = float(p[1])
+                self.model.speed_setpoint_m_s = min(float(p[1]), MAX_SPEED_FACTOR * self.spec.cruise_speed_m_s)
             return MAV_RESULT_ACCEPTED, None
         if cmd == 193:  # DO_PAUSE_CONTINUE
             if int(p[0]) == 0:
@@ -431,6 +431,8 @@ class MockAutopilot:
             return MAV_RESULT_ACCEPTED, None
         if cmd == 510:  # GET_MESSAGE_INTERVAL
             mid = int(p[0])
+            if not 0 <= mid <= 0xFFFF:
+                return MAV_RESULT_DENIED, None
             rate_hz = self._rates.get(mid)
             interval = -1 if rate_hz is None else int(1e6 / rate_hz)
             return MAV_RESULT_ACCEPTED, (lambda: reply(self.mav.message_interval_encode(mid, interval)))
@@ -454,11 +456,14 @@ class MockAutopilot:
 
     def _set_param(self, name: str, value: float) -> None:
         """Store a parameter; the ones the model knows change its behaviour at once."""
+        if not math.isfinite(value):
+            return
         self.params[name] = value
         if name in ("WP_RADIUS", "NAV_ACC_RAD") and value > 0:
             self.model.spec = replace(self.model.spec, default_acceptance_radius_m=value)
         elif name in _SPEED_PARAMS and value > 0:
-            self.model.speed_setpoint_m_s = value / (100.0 if name == "WPNAV_SPEED" else 1.0)
+            v = value / (100.0 if name == "WPNAV_SPEED" else 1.0)
+            self.model.speed_setpoint_m_s = min(v, MAX_SPEED_FACTOR * self.spec.cruise_speed_m_s)
 
     def _set_mode_from_custom(self, base_mode: int, custom: int, sub: int | None) -> bool:
         if not base_mode & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:

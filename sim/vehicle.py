@@ -47,6 +47,8 @@ NAV_COMMANDS = frozenset({
 })
 
 KINDS = ("fixed_wing", "multirotor", "surface")
+#: A commanded speed (DO_CHANGE_SPEED, parameters) is capped at this multiple of the cruise speed.
+MAX_SPEED_FACTOR = 3.0
 
 
 class FlightPhase(StrEnum):
@@ -512,11 +514,12 @@ class VehicleModel:
             it = self.items[self.current_seq]
             if it.command in NAV_COMMANDS:
                 break
-            if it.command == MAV_CMD_DO_CHANGE_SPEED and it.param2 > 0:
-                self.speed_setpoint_m_s = float(it.param2)
+            if it.command == MAV_CMD_DO_CHANGE_SPEED and math.isfinite(it.param2) and it.param2 > 0:
+                self.speed_setpoint_m_s = min(float(it.param2), MAX_SPEED_FACTOR * self.spec.cruise_speed_m_s)
             if it.command == MAV_CMD_DO_JUMP and it.autocontinue:
                 n = self._jump_counts.get(self.current_seq, 0)
-                if it.param2 < 0 or n < int(it.param2):
+                repeat = it.param2 if math.isfinite(it.param2) else (-1.0 if it.param2 > 0 else 0.0)
+                if math.isfinite(it.param1) and (repeat < 0 or n < int(repeat)):
                     self._jump_counts[self.current_seq] = n + 1
                     self.current_seq = max(int(it.param1), self.first_seq)
                     ev.current_changed = True
@@ -700,6 +703,8 @@ class VehicleModel:
                 self._target.from_x_m, self._target.from_y_m = prev
         tgt = self._target
         radius_param = float(it.param2 if cmd == MAV_CMD_NAV_LOITER_TO_ALT else it.param3)
+        if not math.isfinite(radius_param):
+            radius_param = 0.0
         # MAVLink: a positive radius loiters clockwise, a negative one counter-clockwise (0: clockwise, the
         # autopilots' default). Our direction is +1 counter-clockwise, -1 clockwise.
         direction = 1 if radius_param < 0 else -1
