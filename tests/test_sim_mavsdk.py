@@ -130,3 +130,27 @@ def test_mavsdk_upload_survives_20_percent_loss_both_ways(gcs) -> None:
         ap = fleet.autopilot("uav1")
         counters = fleet.call(lambda: dict(ap.counters))
         assert counters["rx_dropped"] > 0 and counters["tx_dropped"] > 0, counters
+
+
+def test_mavsdk_listening_on_udp_finds_a_mock_that_sends_to_it() -> None:
+    """The QGroundControl set-up: the ground station listens (udpin), the vehicle sends to its port."""
+    import socket
+
+    from mavsdk.plugins.mission_raw import MissionRaw as Raw
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    mission = sample_mission()
+    m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    try:
+        m.add_any_connection(f"udpin://127.0.0.1:{port}")
+        opts = AutopilotOptions(endpoints=(f"udpout:127.0.0.1:{port}",))
+        with running_fleet([spec_for(mission)], options=opts, paused=True):
+            system = m.first_autopilot(10.0)
+            assert system is not None
+            raw = Raw(system)
+            raw.upload_mission([to_raw(it) for it in mission.items])
+            assert_same(mission.items, [from_raw(r) for r in raw.download_mission()])
+    finally:
+        m.destroy()
