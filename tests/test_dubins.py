@@ -260,3 +260,9 @@ def test_short_wait_keeps_a_prescribed_end_heading(wait_s):
     e = r.end_pose()
     assert math.hypot(e[0] - 100_000.0, e[1] - 20_000.0) < 1e-6
     assert abs(math.remainder(e[2] - -1.0, 2 * math.pi)) < 1e-6
+
+
+def test_to_point_at_the_start_is_not_a_full_circle():
+    """Hypothesis found it: a point 4e-9 m beside the start gave a 961 m circle (RS) instead of ~0."""
+    p = dubins_to_point((0.0, 0.0, 0.0), (0.0, 3.811093650786558e-09), 153.0)
+    assert p.length_m < 1e-6

@@ -284,6 +284,9 @@ def dubins_to_point_paths(start: Pose2, xy: tuple[float, float], radius_m: float
         raise ValueError(f"turn radius must be positive, got {radius_m}")
     x, y, h = start
     px, py = xy
+    near = math.hypot(px - x, py - y)
+    if near <= 1e-7 * max(1.0, radius_m):  # already there (to rounding): not a full circle back to it
+        return [Route(start, (Segment(0.0, near),), "S")]
     out: list[Route] = []
     for sgn, letter in ((1.0, "L"), (-1.0, "R")):
         k = sgn / radius_m
