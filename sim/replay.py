@@ -26,7 +26,7 @@ from sim.fleet import Fleet
 from sim.recorder import MSG_GLOBAL_POSITION_INT, TelemetryRecorder, VehicleRecord
 from sim.vehicle import VehicleSpec
 from tic3_mav.errors import LinkError, Tic3Error
-from tic3_mav.evaluate import Evaluation, evaluate, no_fly_intrusion_m
+from tic3_mav.evaluate import Check, Evaluation, evaluate, no_fly_intrusion_m
 from tic3_mav.mission import Mission
 from tic3_mav.plan.types import Plan, Trajectory
 from tic3_mav.problem import Problem, Vehicle
@@ -86,6 +86,11 @@ class ReplayResult:
     @property
     def all_complete(self) -> bool:
         return all(v.completed for v in self.vehicles)
+
+    @property
+    def failed_checks(self) -> tuple[Check, ...]:
+        """The flown hard-constraint checks that failed (no-fly, separation, exit, geofence)."""
+        return () if self.evaluation is None else tuple(c for c in self.evaluation.checks if not c.ok)
 
     @property
     def coverage_fraction(self) -> float | None:
@@ -403,6 +408,60 @@ def exit_arrival_t_s(mission: Mission, rec: VehicleRecord) -> float | None:
     return None
 
 
+def exit_reached_t_s(mission: Mission, rec: VehicleRecord, tr: Trajectory, v: Vehicle, problem: Problem) -> float:
+    """When the vehicle reached its exit point within α_d (mission time, s): the first flown sample within α_d
+    of the exit after the vehicle reached the last waypoint of its mission farther than α_d from the exit (the
+    start of the track when there is none: a vehicle starting near its exit must first leave). A vehicle that
+    never comes within α_d is timed at its closest approach after that waypoint (its distance check fails).
+
+    This is the exit time of the paper (arrival within α_d), not the mission's completion: a multirotor's
+    landing or a plane's loiter that follows does not count.
+    """
+    r = v.exit.distance_tolerance_m
+    t_from = float(tr.t_s[0])
+    way = [it for it in mission.items if it.command in _APPROACH_ITEMS and (it.x or it.y) and it.seq in rec.reached_t_s]
+    if way:
+        xs, ys = problem.frame.to_local(np.array([it.x * 1e-7 for it in way]), np.array([it.y * 1e-7 for it in way]))
+        for it, x, y in zip(reversed(way), np.atleast_1d(xs)[::-1], np.atleast_1d(ys)[::-1], strict=True):
+            if math.hypot(float(x) - v.exit.x_m, float(y) - v.exit.y_m) > r:
+                t_from = float(rec.reached_t_s[it.seq])
+                break
+    after = tr.t_s >= t_from - 1e-9
+    if not after.any():
+        after[-1] = True
+    t = tr.t_s[after]
+    d = np.hypot(tr.x_m[after] - v.exit.x_m, tr.y_m[after] - v.exit.y_m)
+    inside = np.flatnonzero(d <= r)
+    return float(t[inside[0]] if len(inside) else t[int(np.argmin(d))])
+
+
+#: Items whose reaching marks the approach to the exit (waypoints, take-off), not the loiters that end a mission.
+_APPROACH_ITEMS = frozenset({16, 22})
+
+
+def exit_check(vehicles: Sequence[VehicleReplay], problem: Problem) -> Check:
+    """The flown exit check: every vehicle completed and reached its exit within α_d, within α_t of the exit
+    time (margin: the unused share of the tighter tolerance, as tic3_mav.evaluate's planned exit check)."""
+    ok = True
+    margin = math.inf
+    parts = []
+    for r in vehicles:
+        x = problem.vehicle(r.vehicle).exit
+        if r.exit_error_m is None or r.exit_time_error_s is None:
+            ok = False
+            margin = min(margin, -1.0)
+            parts.append(f"{r.vehicle} no flown track")
+            continue
+        d, dt = r.exit_error_m, r.exit_time_error_s
+        ok &= r.within_exit_tolerance
+        share_t = 1.0 - abs(dt) / x.time_tolerance_s if x.time_tolerance_s > 0 else (1.0 if abs(dt) < 1e-6 else -1.0)
+        share_d = 1.0 - d / x.distance_tolerance_m if x.distance_tolerance_m > 0 else (1.0 if d < 1e-6 else -1.0)
+        margin = min(margin, share_d, share_t)
+        dt_text = "+0" if abs(dt) < 0.5 else f"{dt:+.0f}"
+        parts.append(f"{r.vehicle} {d:,.0f} m / {dt_text} s" + ("" if r.completed else " (incomplete)"))
+    return Check("exit", ok, margin, "of α_d/α_t", "; ".join(parts))
+
+
 def exit_distance_m(tr: Trajectory, v: Vehicle) -> float:
     """How close the flown track came to the exit point while the exit was due: the smallest distance over
     the samples within ±α_t of the exit time, the final position included (a vehicle that finished early
@@ -432,8 +491,7 @@ def _measure(scenario: Scenario | None, missions: Sequence[Mission], specs: Sequ
             t_exit = exit_arrival_t_s(m, rec)
             if problem is not None:
                 v = problem.vehicle(s.name)
-                if t_exit is None:
-                    t_exit = tr.end_t_s
+                t_exit = exit_reached_t_s(m, rec, tr, v, problem)
                 err_m = exit_distance_m(tr, v)
                 err_t = t_exit - v.exit.t_s
                 ok = rec.complete and err_m <= v.exit.distance_tolerance_m and abs(err_t) <= v.exit.time_tolerance_s
@@ -449,6 +507,10 @@ def _measure(scenario: Scenario | None, missions: Sequence[Mission], specs: Sequ
     if problem is not None and tracks:
         ev = evaluate(problem.with_vehicles([tr.vehicle for tr in tracks]), tracks, check_curvature=False,
                       check_entry=False)
+        # The evaluator's exit check judges where a path ends (here: after landing / loitering); the flown exit
+        # is the arrival within α_d (exit_reached_t_s), so that check is replaced by the replay's own.
+        checks = (*(c for c in ev.checks if c.name != "exit"), exit_check(out, problem))
+        ev = replace(ev, checks=checks)
     return ReplayResult(scenario=scenario.name if scenario is not None else "", vehicles=tuple(out), evaluation=ev,
                         planned=planned, wall_s=wall_s, sim_s=sim_s, step_s=dt, speedup=speedup, via=via,
                         upload_wall_s=upload_wall_s)

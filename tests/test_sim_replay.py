@@ -39,3 +39,61 @@ def test_step_is_fine_enough_for_the_tightest_vehicle() -> None:
     dt = choose_step_s([spec_for(slow), spec_for(fast, turn_radius_m=60.0)], [slow, fast])
     assert dt <= 0.1 * 60.0 / 30.0 + 1e-9 and dt >= 0.02
     assert exit_arrival_t_s(slow, type("R", (), {"reached_t_s": {}})()) is None
+
+
+def _problem(write_scenario):
+    from tic3_mav.scenario import load_scenario
+
+    return load_scenario(write_scenario(replace=[("exit = { xy = [1900, 900], t_min = 30 }",
+                                                  "exit = { xy = [1900, 900], t_min = 30, distance_tolerance_m = 50, "
+                                                  "time_tolerance_s = 30 }")])).problem
+
+
+def _waypoint_mission(problem, name: str, pts: list[tuple[float, float]]):
+    from tic3_mav.mission import MissionItem, deg_to_e7
+
+    items = []
+    for i, (x, y) in enumerate(pts):
+        lat, lon = problem.frame.point_to_wgs84(x, y)
+        items.append(MissionItem(i, 3, 16, int(i == 0), 1, 0.0, 1.0, 0.0, 0.0, deg_to_e7(lat), deg_to_e7(lon), 0.0))
+    from tic3_mav.mission import Mission
+
+    return Mission(vehicle=name, sysid=2, kind="surface", firmware="px4", home_lat_deg=0.0, home_lon_deg=0.0,
+                   home_alt_amsl_m=0.0, cruise_speed_m_s=3.0, items=tuple(items))
+
+
+def test_flown_exit_time_is_the_arrival_within_alpha_d_not_the_end_of_the_track(write_scenario) -> None:
+    """The vehicle starts at its exit point, flies away and back, reaches the exit (within α_d = 50 m) at
+    t = 1800 s and then holds there for 300 s until its mission completes: the exit time error is 0 s (the
+    arrival), neither the start at the exit (t = 0) nor the end of the track (+300 s)."""
+    import numpy as np
+
+    from sim.replay import exit_reached_t_s
+    from tic3_mav.plan.types import Trajectory
+
+    p = _problem(write_scenario)
+    v = p.vehicle("b")
+    m = _waypoint_mission(p, "b", [(1900, 900), (1900, 0), (1900, 900)])
+    t = np.arange(0.0, 2101.0, 1.0)
+    # out 0 -> 900 s (900 m south... at 1 m/s), back 900 -> 1800 s, then still at the exit until 2100 s
+    y = np.where(t <= 900, 900 - t, np.where(t <= 1800, t - 900, 900.0))
+    tr = Trajectory("b", t, np.full_like(t, 1900.0), y, np.zeros_like(t), np.zeros_like(t))
+    rec = type("R", (), {"reached_t_s": {0: 0.0, 1: 900.0, 2: 1800.0}})()
+    assert exit_reached_t_s(m, rec, tr, v, p) == pytest.approx(1800.0 - 50.0)
+    # never within α_d after the far waypoint: timed at its closest approach
+    y2 = np.where(t <= 900, 900 - t, np.minimum(t - 900, 800.0))
+    tr2 = Trajectory("b", t, np.full_like(t, 1900.0), y2, np.zeros_like(t), np.zeros_like(t))
+    assert exit_reached_t_s(m, rec, tr2, v, p) == pytest.approx(1700.0)
+
+
+def test_flown_exit_check_fails_for_a_late_or_distant_vehicle(write_scenario) -> None:
+    from sim.replay import VehicleReplay, exit_check
+
+    p = _problem(write_scenario)
+
+    def vr(err_m: float, err_t: float, ok: bool) -> VehicleReplay:
+        return VehicleReplay("b", 2, "", None, True, 0.0, 0.0, err_m, err_t, ok, 0.0, 3, 3)
+
+    assert exit_check([vr(10.0, 5.0, True)], p).ok
+    bad = exit_check([vr(10.0, 45.0, False)], p)
+    assert not bad.ok and bad.margin < 0 and "b 10 m / +45 s" in bad.detail

@@ -208,3 +208,26 @@ def test_px4_plan_folder_from_tic3_plan_flown_through_mavsdk(tmp_path: Path, cap
     doc = json.loads((folder / "replay.json").read_text())
     assert doc["all_complete"] and doc["via"] == "mavsdk"
     assert all(v["upload"]["verified"] and v["within_exit_tolerance"] for v in doc["vehicles"])
+
+
+def test_a_failed_flown_constraint_is_printed_and_exits_1(mini_plan: Path, tmp_path: Path, capsys) -> None:
+    """The plan folder's scenario now wants b at its exit 30 min later than the plan flies it: the flown exit
+    check fails, the flown checks are printed as ``tic3 plan`` prints its own, exit 1, replay.json written."""
+    import shutil
+
+    folder = tmp_path / "late_exit"
+    shutil.copytree(mini_plan, folder)
+    sc = folder / "scenario.toml"
+    text = sc.read_text(encoding="utf-8")
+    assert "t_min = 30" in text
+    sc.write_text(text.replace("t_min = 30", "t_min = 60"), encoding="utf-8")
+    rc = main(["simulate", str(folder), "--no-mcap"])
+    out = capsys.readouterr().out
+    assert rc == 1, out
+    assert "constraints (flown tracks):" in out
+    assert "FAIL exit" in out and "ok   no_fly" in out
+    doc = json.loads((folder / "replay.json").read_text())
+    assert doc["all_complete"] is True
+    assert {c["name"]: c["ok"] for c in doc["fleet"]["checks"]}["exit"] is False
+    assert main(["simulate", str(folder), "--no-mcap", "-q"]) == 1
+    assert "flown check failed: exit" in capsys.readouterr().err

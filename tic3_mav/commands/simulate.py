@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from dataclasses import replace
@@ -180,7 +181,19 @@ def _replay(args: argparse.Namespace, plan_dir: Path, scenario, plan, missions) 
         print(json.dumps(brief, indent=2))
     elif not args.quiet:
         _print_summary(doc, plan_dir)
-    return 0 if result.all_complete else 1
+    if args.quiet and not args.json:
+        for c in result.failed_checks:
+            print(f"tic3 simulate: flown check failed: {c.name}: {c.detail}", file=sys.stderr)
+    return 0 if result.all_complete and not result.failed_checks else 1
+
+
+def check_lines(doc: dict) -> list[str]:
+    """replay.json's flown constraint checks, one line each as ``tic3 plan`` prints its own."""
+    from tic3_mav.evaluate import Check
+
+    checks = (doc.get("fleet") or {}).get("checks") or []
+    return ["  " + Check(c["name"], c["ok"], math.inf if c["margin"] is None else c["margin"], c["unit"],
+                         c.get("detail") or "").line() for c in checks]
 
 
 def _print_summary(doc: dict, plan_dir: Path) -> None:
@@ -206,6 +219,9 @@ def _print_summary(doc: dict, plan_dir: Path) -> None:
         print(line)
         sep = f.get("min_same_altitude_separation_m")
         print("min same-altitude separation " + ("n/a" if sep is None else f"{sep:,.0f} m"))
+        print("constraints (flown tracks):")
+        for line in check_lines(doc):
+            print(line)
     print(f"wrote {plan_dir / 'replay.json'}" + (f" and {doc['mcap']}" if doc.get("mcap") else ""))
     for w in doc.get("sim_warnings") or []:
         print(f"warning: the simulator met a bad packet: {w}")
