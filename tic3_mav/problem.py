@@ -228,6 +228,13 @@ class PlannerSettings:
     # open cells in thin leftovers (open mass within r_footprint below a full disk) are worth up to
     # (1 + thin_bonus) x their weight: sweeps take edge strips while passing rather than leave them
     thin_bonus: float = 0.0
+    # safety margins TIC³ plans with, beyond the hard limits the evaluator checks (flown paths deviate from
+    # planned ones): same-altitude vehicles are planned d_safe + separation_margin_m apart, None = max(10 %
+    # of d_safe, 2 x (waypoint tolerance + 0.5 s of flight at cruise speed)) over the same-altitude vehicles;
+    # no-fly zones are inflated by no_fly_margin_m for every planned path, None = per vehicle
+    # max(0.1·ρ, 2 x waypoint tolerance) + 2 m (an autopilot's fence margin, e.g. ArduPilot FENCE_MARGIN)
+    separation_margin_m: float | None = None
+    no_fly_margin_m: float | None = None
 
 
 @dataclass(frozen=True)
