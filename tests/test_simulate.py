@@ -231,3 +231,23 @@ def test_a_failed_flown_constraint_is_printed_and_exits_1(mini_plan: Path, tmp_p
     assert {c["name"]: c["ok"] for c in doc["fleet"]["checks"]}["exit"] is False
     assert main(["simulate", str(folder), "--no-mcap", "-q"]) == 1
     assert "flown check failed: exit" in capsys.readouterr().err
+
+
+def test_report_shows_the_replays_flown_exit_error(mini_plan: Path, tmp_path: Path, capsys) -> None:
+    """tic3 report's flown exit error is replay.json's (arrival within α_d), not the track's end."""
+    import shutil
+
+    from tic3_mav.commands.report import load_report_input
+    from tic3_mav.report.model import summarise
+
+    folder = tmp_path / "rep"
+    shutil.copytree(mini_plan, folder)
+    main(["simulate", str(folder), "--no-mcap", "-q"])
+    capsys.readouterr()
+    doc = json.loads((folder / "replay.json").read_text())
+    inp, _ = load_report_input(folder)
+    rows = {r.vehicle: r for r in summarise(inp, timeline_points=4).rows}
+    for v in doc["vehicles"]:
+        print(v["vehicle"], v["exit_time_error_s"], v["track"]["t_s"][-1])
+        assert rows[v["vehicle"]].flown_exit_time_error_s == pytest.approx(v["exit_time_error_s"])
+        assert rows[v["vehicle"]].flown_exit_error_m == pytest.approx(v["exit_error_m"])

@@ -18,7 +18,7 @@ from tic3_mav.commands import add_output_flags
 from tic3_mav.errors import ExportError
 from tic3_mav.fileio import write_bytes_atomic
 from tic3_mav.report import ReportInput, format_table, render_report
-from tic3_mav.report.replay import flown_tracks
+from tic3_mav.report.replay import flown_exit_errors, flown_tracks
 
 REPORT_FILES = ("coverage_map.png", "coverage_time.png", "report.html")
 
@@ -74,6 +74,7 @@ def load_report_input(folder: Path, *, use_replay: bool = True) -> tuple[ReportI
         missions = ()
         notes.append(f"no waypoints in the report: {e}")
     flown: tuple = ()
+    flown_exit: dict[str, tuple[float, float]] = {}
     source = ""
     replay = folder / "replay.json"
     if use_replay and replay.is_file():
@@ -84,8 +85,10 @@ def load_report_input(folder: Path, *, use_replay: bool = True) -> tuple[ReportI
         if not isinstance(doc, dict):
             raise ExportError(f"{replay}: expected a JSON object")
         flown = flown_tracks(doc, scenario.problem, source=str(replay), notes=notes)
+        flown_exit = flown_exit_errors(doc)
         source = str(replay)
-    return ReportInput(scenario.name, scenario.problem, plan, missions, flown, scenario.description, source), notes
+    return ReportInput(scenario.name, scenario.problem, plan, missions, flown, scenario.description, source,
+                       flown_exit=flown_exit), notes
 
 
 def mcap_summaries(folder: Path) -> list[tuple[dict[str, Any], str]]:

@@ -95,6 +95,9 @@ class ReportInput:
     flown: tuple[Trajectory, ...] = ()
     description: str = ""
     replay_source: str = ""
+    flown_exit: dict[str, tuple[float, float]] = field(default_factory=dict)
+    """Per vehicle, replay.json's (exit_error_m, exit_time_error_s): the sim's arrival within α_d, used
+    instead of the flown track's end (which is after landing / loitering) when present."""
 
     @property
     def has_replay(self) -> bool:
@@ -251,6 +254,8 @@ def summarise(inp: ReportInput, *, timeline_points: int = 48, progress: object =
         d, dt, ok = _exit_error(p, tr)
         f = flown.get(tr.vehicle)
         fd = _exit_error(p, f) if f is not None else None
+        if f is not None and v.name in inp.flown_exit:
+            fd = (*inp.flown_exit[v.name], True)
         rows.append(VehicleRow(
             vehicle=v.name, kind=v.kind.value, sysid=v.sysid,
             waypoints=len(wps[v.name]) if v.name in wps else None,

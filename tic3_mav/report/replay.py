@@ -89,3 +89,18 @@ def flown_tracks(doc: dict[str, Any], problem: Problem, *, source: str = "replay
             h = np.arctan2(np.gradient(y), np.gradient(x))
         out.append(Trajectory(name, t, x, y, h, np.zeros(len(t))))
     return tuple(out)
+
+
+def flown_exit_errors(doc: dict[str, Any]) -> dict[str, tuple[float, float]]:
+    """Per vehicle, the replay's own flown exit error (``exit_error_m``, ``exit_time_error_s``: arrival within
+    α_d minus the exit time, as ``tic3 simulate`` measures it); vehicles without both numbers are left out."""
+    out: dict[str, tuple[float, float]] = {}
+    try:
+        entries = _vehicle_entries(doc)
+    except ValueError:
+        return out
+    for name, v in entries:
+        d, t = v.get("exit_error_m"), v.get("exit_time_error_s")
+        if isinstance(d, int | float) and isinstance(t, int | float) and not isinstance(d, bool):
+            out[name] = (float(d), float(t))
+    return out
