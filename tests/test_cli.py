@@ -57,3 +57,20 @@ def test_validate_bad_file_exits_2_without_traceback(write_scenario):
 
 def test_commands_registry_matches():
     assert [m.__name__.rsplit(".", 1)[1] for m in COMMANDS] == SUBCOMMANDS
+
+
+def test_json_failure_prints_a_verdict_on_stdout(write_scenario, capsys):
+    path = write_scenario(replace=[("speed_m_s = 20", "speed_m_s = -1")])
+    assert main(["validate", str(path), "--json"]) == 2
+    cap = capsys.readouterr()
+    doc = json.loads(cap.out)
+    assert doc["ok"] is False and doc["exit_code"] == 2 and doc["scenario"] == str(path)
+    assert any("'speed_m_s' must be positive" in p for p in doc["problems"])
+    assert "'speed_m_s' must be positive" in cap.err
+
+
+def test_json_failure_of_another_command(tmp_path, capsys):
+    assert main(["export", str(tmp_path / "nope"), "--format", "plan", "--json"]) == 2
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["ok"] is False and doc["command"] == "export" and doc["problems"]
+

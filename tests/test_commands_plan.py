@@ -101,7 +101,7 @@ def test_refuses_a_foreign_folder_before_planning(scenario_file, tmp_path, fake_
     foreign.mkdir()
     (foreign / "thesis.tex").write_text("x")
     rc, _, stderr = _run(["plan", str(scenario_file), "--out", str(foreign), "--no-mcap"], capsys)
-    assert rc == 1 and "not a tic3 plan folder" in stderr and "--force" in stderr
+    assert rc == 2 and "not a tic3 plan folder" in stderr and "--force" in stderr
     assert not fake_planner
     rc, _, _ = _run(["plan", str(scenario_file), "--out", str(foreign), "--no-mcap", "--force", "-q"], capsys)
     assert rc == 0
@@ -164,7 +164,7 @@ def test_export_rewrites_one_format(scenario_file, tmp_path, fake_planner, capsy
     rc, _, _ = _run(["export", str(out), "--format", "plan", "--firmware", "ardupilot", "-q"], capsys)
     assert rc == 0 and (out / "quad.plan").read_text() == before  # same plan, same file
     rc, _, stderr = _run(["export", str(tmp_path), "--format", "geojson"], capsys)
-    assert rc == 1 and "plan.json" in stderr
+    assert rc == 2 and "plan.json" in stderr
 
 
 @pytest.mark.slow
@@ -211,7 +211,7 @@ def test_an_out_dir_that_cannot_be_created_is_refused_before_planning(scenario_f
                                                                       capsys):
     (tmp_path / "file.txt").write_text("x")
     rc, _, stderr = _run(["plan", str(scenario_file), "--out", str(tmp_path / "file.txt" / "out")], capsys)
-    assert rc == 1 and "cannot write the plan folder" in stderr
+    assert rc == 2 and "cannot write the plan folder" in stderr
     assert not fake_planner  # no planning budget spent on a folder that could not be written
 
 

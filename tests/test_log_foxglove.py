@@ -68,4 +68,4 @@ def test_scene_entities_validate() -> None:
 
 def test_module_main_prints(tmp_path, capsys) -> None:
     assert log_main.main([str(tmp_path / "none.mcap")]) == 1
-    assert "no such file" in capsys.readouterr().out
+    assert "no such file" in capsys.readouterr().err

@@ -8,6 +8,9 @@ without a traceback.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import json
+import os
 import sys
 from collections.abc import Sequence
 
@@ -34,6 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    want_json = bool(getattr(args, "json", False))
     try:
         return int(args.func(args))
     except ScenarioError as e:
@@ -41,13 +45,32 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(line, file=sys.stderr)
         n = len(e.problems)
         print(f"{n} problem{'s' if n != 1 else ''} found", file=sys.stderr)
+        _json_failure(want_json, args, e.exit_code, e.problems)
         return e.exit_code
     except Tic3Error as e:
         print(f"tic3 {args.command}: {e}", file=sys.stderr)
+        _json_failure(want_json, args, e.exit_code, [str(e)])
         return e.exit_code
     except KeyboardInterrupt:
         print(f"tic3 {args.command}: interrupted", file=sys.stderr)
+        _json_failure(want_json, args, 130, ["interrupted"])
         return 130
+    except BrokenPipeError:
+        # The reader (e.g. `| head`) closed early: no traceback, and none at interpreter exit either.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 1
+
+
+def _json_failure(want_json: bool, args: argparse.Namespace, exit_code: int, problems: list[str]) -> None:
+    """With --json, a failure still prints a JSON document on stdout (the messages also go to stderr)."""
+    if not want_json:
+        return
+    doc: dict[str, object] = {"ok": False, "command": args.command, "exit_code": exit_code, "problems": problems}
+    if isinstance(getattr(args, "scenario", None), str):
+        doc["scenario"] = args.scenario
+    with contextlib.suppress(BrokenPipeError, ValueError):
+        print(json.dumps(doc, indent=2))
 
 
 if __name__ == "__main__":  # pragma: no cover

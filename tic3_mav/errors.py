@@ -24,7 +24,9 @@ class PlanningError(Tic3Error):
 
 
 class ExportError(Tic3Error):
-    """A plan folder or mission file could not be written or read."""
+    """A plan folder or mission file could not be read or written: bad input (exit 2), like a bad scenario."""
+
+    exit_code = 2
 
 
 class LinkError(Tic3Error):

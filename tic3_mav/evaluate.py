@@ -40,7 +40,17 @@ class Check:
 
     def line(self) -> str:
         mark = "ok  " if self.ok else "FAIL"
-        return f"{mark} {self.name:<22} margin {self.margin:,.2f} {self.unit}  {self.detail}".rstrip()
+        return f"{mark} {self.name:<22} margin {format_margin(self.margin, self.unit)}  {self.detail}".rstrip()
+
+
+def format_margin(margin: float, unit: str) -> str:
+    """A check margin for people: '∞', no '-0.00', thousands separators, the unit."""
+    if not math.isfinite(margin):
+        return "∞" if margin > 0 else "-∞"
+    text = f"{margin:,.2f}"
+    if text.lstrip("-") == "0.00":
+        text = "0.00"
+    return f"{text} {unit}"
 
 
 @dataclass(frozen=True)
@@ -240,8 +250,9 @@ def evaluate(problem: Problem, trajectories: Sequence[Trajectory], *, separation
             dt = abs(tr.start_t_s - e.t_s)
             if d + dt + h > worst_d + worst_h:
                 worst_d, worst_h, who = d + dt, h, tr.vehicle
-        checks.append(Check("entry", worst_d <= 1e-3 and worst_h <= 1e-6, -worst_d, "m",
-                            f"worst start offset {worst_d:.3g} m / {math.degrees(worst_h):.3g}° ({who})"))
+        detail = (f"every trajectory starts at its entry pose (within {max(worst_d, 1e-9):.1g} m)"
+                  if not who else f"worst start offset {worst_d:.3g} m / {math.degrees(worst_h):.3g}° ({who})")
+        checks.append(Check("entry", worst_d <= 1e-3 and worst_h <= 1e-6, -worst_d, "m", detail))
 
     exit_errs = []
     ok = True
@@ -252,9 +263,12 @@ def evaluate(problem: Problem, trajectories: Sequence[Trajectory], *, separation
         dt = tr.end_t_s - x.t_s
         this_ok = d <= x.distance_tolerance_m + 1e-6 and abs(dt) <= x.time_tolerance_s + 1e-6
         ok &= this_ok
-        margin = min(margin, x.distance_tolerance_m - d, x.time_tolerance_s - abs(dt))
-        exit_errs.append(f"{tr.vehicle} {d:,.0f} m / {dt:+.0f} s")
-    checks.append(Check("exit", ok, margin, "m|s", "; ".join(exit_errs)))
+        # Margin as the unused share of the tighter tolerance (1 = dead on, 0 = at a tolerance, < 0 outside).
+        share_t = 1.0 - abs(dt) / x.time_tolerance_s if x.time_tolerance_s > 0 else (1.0 if abs(dt) < 1e-6 else -1.0)
+        margin = min(margin, 1.0 - d / x.distance_tolerance_m, share_t)
+        dt_text = "+0" if abs(dt) < 0.5 else f"{dt:+.0f}"
+        exit_errs.append(f"{tr.vehicle} {d:,.0f} m / {dt_text} s")
+    checks.append(Check("exit", ok, margin, "of α_d/α_t", "; ".join(exit_errs)))
 
     if problem.planner.keep_inside_area:
         outside = {tr.vehicle: float(tr.line().difference(problem.area.buffer(1e-6)).length) for tr in trajectories}

@@ -6,7 +6,6 @@ import argparse
 import json
 
 from tic3_mav.commands import add_output_flags
-from tic3_mav.errors import ScenarioError
 from tic3_mav.scenario import describe, load_scenario
 
 
@@ -20,12 +19,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        s = load_scenario(args.scenario)
-    except ScenarioError as e:
-        if args.json:  # scripts reading stdout get a verdict too; the problems also go to stderr (exit 2)
-            print(json.dumps({"scenario": str(args.scenario), "ok": False, "problems": e.problems}, indent=2))
-        raise
+    s = load_scenario(args.scenario)  # a ScenarioError is printed by tic3_mav.cli (also as JSON with --json)
     if args.json:
         p = s.problem
         print(json.dumps({
