@@ -147,24 +147,41 @@ def test_start_with_yes_arms_and_starts_after_verification(paper_dir, paper_miss
 
 def test_usage_errors_are_clear(paper_dir, monkeypatch, tmp_path):
     code, _, err = run_cli(["upload", str(paper_dir)], monkeypatch)
-    assert code == 1 and "no --connect given" in err and "uav1" in err
+    assert code == 2 and "no --connect given" in err and "uav1" in err
     code, _, err = run_cli(["upload", str(paper_dir), "--connect", "udpin://127.0.0.1:14550"], monkeypatch)
-    assert code == 1 and "name the vehicle (VEHICLE=URL)" in err
+    assert code == 2 and "name the vehicle (VEHICLE=URL)" in err
     code, _, err = run_cli(["upload", str(paper_dir), "--connect", "plane9=udpin://127.0.0.1:14550"], monkeypatch)
-    assert code == 1 and "no mission for vehicle 'plane9'" in err
+    assert code == 2 and "no mission for vehicle 'plane9'" in err
     code, _, err = run_cli(["upload", str(paper_dir), "--connect", "uav1=udpin://127.0.0.1:1", "--sysid", "3"],
                            monkeypatch)
-    assert code == 1 and "--sysid is for a single-file upload" in err
+    assert code == 2 and "--sysid is for a single-file upload" in err
     code, _, err = run_cli(["upload", str(paper_dir), "--connect", "uav1=bogus://x"], monkeypatch)
-    assert code == 1 and "unknown scheme 'bogus'" in err
+    assert code == 2 and "unknown scheme 'bogus'" in err
     key = tmp_path / "k.bin"
     key.write_bytes(bytes(32))
     code, _, err = run_cli(["upload", str(paper_dir / "uav1.plan"), "--connect", "udpin://127.0.0.1:1",
                             "--signing-key", str(key)], monkeypatch)
-    assert code == 1 and "MAVSDK 4.x does not implement MAVLink 2 message signing" in err
+    assert code == 2 and "MAVSDK 4.x does not implement MAVLink 2 message signing" in err
     code, _, err = run_cli(["upload", str(tmp_path / "nope"), "--connect", "udpin://127.0.0.1:1"], monkeypatch)
-    assert code == 1 and "no such file or folder" in err
+    assert code == 2 and "no such file or folder" in err
     assert "Traceback" not in err
+    # bad input is exit 2 (link failures are 1): bad URLs, a missing key file, missing plan file / folder
+    cases = [
+        (["upload", str(paper_dir / "uav1.plan"), "--connect", "foo://x"], "unknown scheme 'foo'"),
+        (["upload", str(paper_dir / "uav1.plan"), "--connect", "tcpout://127.0.0.1"], "HOST:PORT"),
+        (["upload", str(paper_dir / "uav1.plan"), "--connect", "udpin://127.0.0.1:1", "--via", "pymavlink",
+          "--signing-key", "/nope"], "signing key file /nope"),
+        (["upload", str(tmp_path / "gone.plan"), "--connect", "udpin://127.0.0.1:1"], "no such file or folder"),
+        (["upload", str(paper_dir / "uav1.plan")], "no --connect given"),
+    ]
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    cases.append((["upload", str(empty), "--connect", "a=udpin://127.0.0.1:1"], str(empty)))
+    for argv, text in cases:
+        code, _, err = run_cli(argv, monkeypatch)
+        assert code == 2 and text in err and "Traceback" not in err, (argv, code, err)
+
+
 
 
 @pytest.mark.slow

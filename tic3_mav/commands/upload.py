@@ -223,16 +223,35 @@ def _quiet_mavsdk_logs(show_errors: bool) -> None:
     log_subscribe(handler)
 
 
+class UploadInputError(Tic3Error):
+    """Bad arguments or input of ``tic3 upload`` (target, --connect, --signing-key, option combination): exit 2.
+    Failures on the link stay :class:`LinkError` (exit 1)."""
+
+    exit_code = 2
+
+
+def _checked_input(args: argparse.Namespace) -> tuple[list[Job], bytes | None]:
+    """The jobs and signing key from the arguments; every problem with them is an :class:`UploadInputError`
+    (parse_url and load_signing_key raise LinkError for a bad URL or key file: here that is bad input)."""
+    try:
+        jobs = _jobs(args)
+        key = load_signing_key(args.signing_key) if args.signing_key else None
+        if key is not None and args.via == "mavsdk":
+            from tic3_mav.link.mavsdk_transport import MAVSDK_SIGNING_MESSAGE
+            raise Tic3Error(MAVSDK_SIGNING_MESSAGE)
+        if args.start and args.no_verify:
+            raise Tic3Error("--start needs the verification: drop --no-verify")
+        if args.verify_only and (args.start or args.no_verify):
+            raise Tic3Error("--verify-only uploads and starts nothing: drop --start / --no-verify")
+    except UploadInputError:
+        raise
+    except Tic3Error as e:
+        raise UploadInputError(str(e)) from None
+    return jobs, key
+
+
 def run(args: argparse.Namespace) -> int:
-    jobs = _jobs(args)
-    key = load_signing_key(args.signing_key) if args.signing_key else None
-    if key is not None and args.via == "mavsdk":
-        from tic3_mav.link.mavsdk_transport import MAVSDK_SIGNING_MESSAGE
-        raise Tic3Error(MAVSDK_SIGNING_MESSAGE)
-    if args.start and args.no_verify:
-        raise Tic3Error("--start needs the verification: drop --no-verify")
-    if args.verify_only and (args.start or args.no_verify):
-        raise Tic3Error("--verify-only uploads and starts nothing: drop --start / --no-verify")
+    jobs, key = _checked_input(args)
     if args.start and not args.yes and not _confirm(jobs):
         print("tic3 upload: not confirmed; nothing was uploaded", file=sys.stderr)
         return 1
