@@ -102,6 +102,8 @@ def test_simulate_serve_preloads_and_stops_on_ctrl_c(mini_plan: Path) -> None:
         assert lines and lines[-1].startswith("serving"), (lines, proc.stderr.read() if proc.poll() else "")
         first = lines[0].split()
         assert first[0] == "a" and first[1:3] == ["sysid", "1"] and first[3].startswith("tcp:127.0.0.1:")
+        assert lines[0].rstrip().endswith(f"--connect a=tcpout://{first[3].removeprefix('tcp:')}")
+        assert any(line.startswith(f"upload with: tic3 upload {mini_plan} --connect a=") for line in lines)
         c = mavutil.mavlink_connection(first[3], source_system=255, autoreconnect=False)
         try:
             assert c.wait_heartbeat(timeout=5).get_srcSystem() == 1
@@ -251,3 +253,18 @@ def test_report_shows_the_replays_flown_exit_error(mini_plan: Path, tmp_path: Pa
         print(v["vehicle"], v["exit_time_error_s"], v["track"]["t_s"][-1])
         assert rows[v["vehicle"]].flown_exit_time_error_s == pytest.approx(v["exit_time_error_s"])
         assert rows[v["vehicle"]].flown_exit_error_m == pytest.approx(v["exit_error_m"])
+
+
+def test_serve_prints_the_ready_to_paste_connect_form() -> None:
+    from tic3_mav.commands.simulate import connect_arg, serve_lines
+
+    rows = [{"vehicle": "quad1", "sysid": 1, "endpoints": ("tcp:127.0.0.1:5760", "udpout:127.0.0.1:14550"),
+             "connect": connect_arg("quad1", ("tcp:127.0.0.1:5760", "udpout:127.0.0.1:14550"))},
+            {"vehicle": "quad2", "sysid": 2, "endpoints": ("tcp:127.0.0.1:5770",),
+             "connect": connect_arg("quad2", ("tcp:127.0.0.1:5770",))}]
+    lines = serve_lines(rows, "out/f")
+    assert lines[0].split()[:4] == ["quad1", "sysid", "1", "tcp:127.0.0.1:5760"]
+    assert lines[0].endswith("--connect quad1=tcpout://127.0.0.1:5760")
+    assert lines[-1] == ("upload with: tic3 upload out/f --connect quad1=tcpout://127.0.0.1:5760 "
+                         "--connect quad2=tcpout://127.0.0.1:5770")
+    assert connect_arg("x", ("udpout:1.2.3.4:5",)) is None

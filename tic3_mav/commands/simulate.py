@@ -111,12 +111,13 @@ def _serve(args: argparse.Namespace, scenario, missions) -> int:
         if args.preload:
             _upload_all(missions, urls, via=args.via, timeout_s=15.0, tap_for=None)
         rows: list[dict[str, Any]] = [{"vehicle": ap.spec.name, "sysid": ap.spec.sysid, "endpoints": ap.urls,
+                 "connect": connect_arg(ap.spec.name, ap.urls),
                  "mission_items": len(ap.mission_items)} for ap in fleet.autopilots]
         if args.json:
             print(json.dumps({"serving": rows, "speedup": args.speedup or 1.0, "step_s": step}, indent=2), flush=True)
         elif not args.quiet:
-            for r in rows:
-                print(f"{r['vehicle']:<8} sysid {r['sysid']:<3} " + "  ".join(r["endpoints"]), flush=True)
+            for line in serve_lines(rows, args.plan_dir):
+                print(line, flush=True)
             print(f"serving {len(rows)} simulated vehicle{'s' if len(rows) != 1 else ''} "
                   f"({'missions preloaded' if args.preload else 'no missions loaded'}); Ctrl-C stops", flush=True)
         try:
@@ -127,6 +128,30 @@ def _serve(args: argparse.Namespace, scenario, missions) -> int:
         if fleet.error is not None:
             raise Tic3Error(f"the simulator failed: {fleet.error!r}")
     return 0
+
+
+def connect_arg(vehicle: str, endpoints: list[str] | tuple[str, ...]) -> str | None:
+    """The ready-to-paste ``--connect VEHICLE=tcpout://HOST:PORT`` of ``tic3 upload`` for a served vehicle
+    (its first TCP endpoint, ``tcp:HOST:PORT``); None when it has none."""
+    for e in endpoints:
+        if e.startswith("tcp:"):
+            return f"--connect {vehicle}=tcpout://{e.removeprefix('tcp:')}"
+    return None
+
+
+def serve_lines(rows: list[dict[str, Any]], plan_dir: str) -> list[str]:
+    """What ``--serve`` prints per vehicle (name, sysid, endpoints, its --connect form) and the whole
+    ``tic3 upload`` command for the fleet."""
+    lines = []
+    for r in rows:
+        line = f"{r['vehicle']:<8} sysid {r['sysid']:<3} " + "  ".join(r["endpoints"])
+        if r.get("connect"):
+            line += f"   {r['connect']}"
+        lines.append(line)
+    connects = [r["connect"] for r in rows if r.get("connect")]
+    if connects:
+        lines.append(f"upload with: tic3 upload {plan_dir} " + " ".join(connects))
+    return lines
 
 
 class _Bar:
