@@ -239,3 +239,46 @@ def test_unreachable_exit_and_bad_settings_are_planning_errors():
         plan(Problem("late", p.frame, p.area, p.no_fly, (late,), p.d_safe_m, planner=p.planner))
     with pytest.raises(PlanningError, match="allocation"):
         plan(small_problem(allocation="voronoi"))
+
+
+def _small_field(**planner):
+    from pathlib import Path
+
+    from tic3_mav.scenario import load_scenario
+
+    root = Path(__file__).resolve().parents[1]
+    p = load_scenario(root / "missions" / "small_field.toml").problem
+    planner.setdefault("variants", 1)
+    planner.setdefault("refine_rounds", 0)
+    return p.with_planner(**planner)
+
+
+def test_planned_safety_margins_small_field():
+    """Flown paths deviate from planned ones: the plan keeps d_safe + a margin and a no-fly clearance."""
+    from tic3_mav.evaluate import min_separation
+    from tic3_mav.plan.rhc import no_fly_margin_m, separation_margin_m
+
+    p = _small_field(time_limit_s=20.0)
+    sep_m = separation_margin_m(p)
+    # three quads at 12 m/s, 0.8 m waypoint tolerance: 2 x (0.8 + 6) m beyond d_safe 20 m
+    assert sep_m == pytest.approx(13.6)
+    nf_m = no_fly_margin_m(p, p.vehicles[0])
+    assert nf_m == pytest.approx(2 * 0.8 + 2.0)
+    pl = plan(p)
+    ev = evaluate(p, pl.trajectories)
+    assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
+    assert min_separation(p, pl.trajectories)[0] >= p.d_safe_m + sep_m - 0.5
+    assert ev.check("no_fly").margin >= nf_m - 0.5
+
+
+def test_explicit_no_fly_margin_is_kept():
+    # every way to the exit goes around the wall: the route keeps the margin (also the final approach)
+    area = box(0, 0, 6000, 6000)
+    nf = (NoFlyZone("wall", box(1000, 2500, 5000, 3500)),)
+    v = _vehicle("a", 1, (3000, 0, math.pi / 2), (3000, 6000), 700.0)
+    p = Problem("wall", LocalFrame.at(0.0, 0.0), area, nf, (v,), d_safe_m=300.0,
+                planner=PlannerSettings(time_limit_s=20.0, variants=1, refine_rounds=0, no_fly_margin_m=400.0))
+    pl = plan(p)
+    ev = evaluate(p, pl.trajectories)
+    assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
+    assert ev.check("no_fly").margin >= 400.0 - 1.0

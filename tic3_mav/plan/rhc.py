@@ -21,6 +21,9 @@ enumerated too, larger ones go to CBC or HiGHS through PuLP.
 Beyond the paper's terms (each can be switched off; the paper's plain RHC is ``regions = false,
 cost_to_go = 0, heading_value = 0, thin_target = 0, intent_weight = 1, cell_inset = 1``):
 
+- safety margins: same-altitude vehicles are planned d_safe + :func:`separation_margin_m` apart and every
+  path (sequences, final approach) keeps :func:`no_fly_margin_m` from the no-fly zones; every step end keeps
+  a clear turning circle so that the final approach always has a way out;
 - per-vehicle discretisation (:func:`vehicle_setup`): the largest curvature level is 1/max(ρ, r_footprint),
   a step turns 90° at that level (at most T_i/24), so a half turn joins adjacent sweeps;
 - corridor vehicles (slack v·T - d(entry, exit) below the footprint diameter, the paper's USV) get the best
@@ -77,7 +80,53 @@ class VehicleSetup:
     timer: ExitTimer
     sweep_rate_m2_s: float
     terminal_weight_m2_s: float
-    clearance_m: float = 0.0
+    clearance_m: float = 0.0  # no-fly margin + chord sagitta: how far sampled paths keep from a no-fly zone
+    no_fly_margin_m: float = 0.0  # the planned clearance to every no-fly zone (see :func:`no_fly_margin_m`)
+
+
+#: Cross-track error allowed for in the separation margin: half a second of flight at cruise speed.
+ALONG_TRACK_ERROR_S = 0.5
+
+#: An autopilot's fence margin (ArduPilot FENCE_MARGIN defaults to 2 m) added to the no-fly margin.
+FENCE_MARGIN_M = 2.0
+
+
+def _tolerance_m(problem: Problem, v: Vehicle) -> float:
+    from tic3_mav.waypoints import default_tolerance_m
+
+    if problem.mission.waypoint_tolerance_m is not None:
+        return float(problem.mission.waypoint_tolerance_m)
+    return default_tolerance_m(v.footprint_radius_m)
+
+
+def separation_margin_m(problem: Problem) -> float:
+    """Metres beyond d_safe the planner keeps same-altitude vehicles apart (``planner.separation_margin_m``).
+
+    Default: max(10 % of d_safe, 2 x (waypoint tolerance + :data:`ALONG_TRACK_ERROR_S` of flight)) over the
+    vehicles that share an altitude with another: each of two vehicles flies its waypoint legs within the
+    tolerance of the plan (cross-track) and may run a little early or late along it.
+    """
+    s = problem.planner
+    if s.separation_margin_m is not None:
+        return float(s.separation_margin_m)
+    worst = 0.0
+    for v in problem.vehicles:
+        if any(o is not v and math.isclose(o.altitude_m, v.altitude_m, abs_tol=1e-6) for o in problem.vehicles):
+            worst = max(worst, _tolerance_m(problem, v) + ALONG_TRACK_ERROR_S * v.speed_m_s)
+    return max(0.1 * problem.d_safe_m, 2.0 * worst)
+
+
+def no_fly_margin_m(problem: Problem, v: Vehicle) -> float:
+    """Planned clearance (m) of vehicle ``v``'s paths to every no-fly zone (``planner.no_fly_margin_m``).
+
+    Default: max(0.1·ρ, 2 x waypoint tolerance) + :data:`FENCE_MARGIN_M`: the exported waypoint legs stay
+    within the tolerance of the planned path and the autopilot tracks them within about as much again; a
+    tenth of the turn radius covers turns overshooting in wind; the autopilot's own fence margin on top.
+    """
+    s = problem.planner
+    if s.no_fly_margin_m is not None:
+        return float(s.no_fly_margin_m)
+    return max(0.1 * v.turn_radius_m, 2.0 * _tolerance_m(problem, v)) + FENCE_MARGIN_M
 
 
 def vehicle_setup(problem: Problem, v: Vehicle, grid: HexGrid) -> VehicleSetup:
@@ -107,14 +156,15 @@ def vehicle_setup(problem: Problem, v: Vehicle, grid: HexGrid) -> VehicleSetup:
     tau = step * np.arange(1, q + 1) / q
     # the chords between samples may cut inside an arc by at most its sagitta: keep that much clear
     chord = v.speed_m_s * step / q
-    clearance = chord * chord * float(np.max(np.abs(prims.levels_1_m))) / 8.0 + 1.0
-    margin = 3.0 * v.turn_radius_m
+    nf_margin = no_fly_margin_m(problem, v)
+    clearance = chord * chord * float(np.max(np.abs(prims.levels_1_m))) / 8.0 + 1.0 + nf_margin
+    margin = 3.0 * v.turn_radius_m + nf_margin
     timer = exit_timer((v.exit.x_m, v.exit.y_m), [z.polygon for z in problem.no_fly], speed_m_s=v.speed_m_s,
                        turn_radius_m=v.turn_radius_m, margin_m=margin)
     rate = 2.0 * R * v.speed_m_s
     tw = s.terminal_weight if s.terminal_weight is not None else 1.0
     return VehicleSetup(v, prims, s.horizon_steps, tau, R - s.cell_inset * grid.radius_m, timer, rate,
-                        tw * rate * step * s.epsilon_s, clearance)
+                        tw * rate * step * s.epsilon_s, clearance, nf_margin)
 
 
 @dataclass
@@ -190,6 +240,18 @@ class _Ctx:
         self.last_targets: NDArray[np.float64] | None = None
         self._reach: dict[float, NDArray[np.bool_]] = {}
         self._blockers: dict[float, tuple[BaseGeometry | None, BaseGeometry | None]] = {}
+        self._grown: dict[float, BaseGeometry | None] = {}
+        #: same-altitude vehicles are planned at least this far apart (d_safe + the separation margin)
+        self.sep_need_m = problem.d_safe_m + separation_margin_m(problem)
+
+    def grown_no_fly(self, margin_m: float) -> BaseGeometry | None:
+        """The no-fly union grown by ``margin_m`` (mitred corners), prepared; None without no-fly zones."""
+        if margin_m not in self._grown:
+            g = self.no_fly.buffer(margin_m, join_style="mitre", mitre_limit=2.0) if self.no_fly is not None else None
+            if g is not None:
+                shapely.prepare(g)
+            self._grown[margin_m] = g
+        return self._grown[margin_m]
 
     def blockers(self, clearance_m: float) -> tuple[BaseGeometry | None, BaseGeometry | None]:
         """(no-fly grown by the clearance, Ω shrunk by it when paths must stay inside), prepared."""
@@ -309,6 +371,11 @@ def _expand(ctx: _Ctx, st: _VState, seen: NDArray[np.bool_], others: list[_VStat
         t_end = t0 + d * prims.step_s
         slack = v.exit.t_s - t_end - su.timer.min_time_s(ex, ey, eth)
         valid &= slack >= 0
+        grown = ctx.grown_no_fly(su.no_fly_margin_m)
+        if grown is not None:
+            # every step end is a possible start of the final approach: it must keep a way out (a turning
+            # circle of radius ρ clear of the grown no-fly zones, on which the vehicle can turn to any heading)
+            valid &= _escape_clear(grown, ex, ey, eth, v.turn_radius_m)
         for o in same_alt:
             ot, ox, oy = o.committed(since_t_s=float(ts[0, 0]))
             if ot[-1] < ts[0, 0]:
@@ -316,7 +383,7 @@ def _expand(ctx: _Ctx, st: _VState, seen: NDArray[np.bool_], others: list[_VStat
             oxi = np.interp(ts, ot, ox, left=np.nan, right=np.nan)
             oyi = np.interp(ts, ot, oy, left=np.nan, right=np.nan)
             dist = np.hypot(xs - oxi, ys - oyi)
-            close = np.nanmin(np.where(np.isnan(dist), np.inf, dist), axis=1) < ctx.problem.d_safe_m * 1.05
+            close = np.nanmin(np.where(np.isnan(dist), np.inf, dist), axis=1) < ctx.sep_need_m * 1.05
             valid &= ~close
         if not np.any(valid):
             break
@@ -354,6 +421,17 @@ def _expand(ctx: _Ctx, st: _VState, seen: NDArray[np.bool_], others: list[_VStat
     ctx.last_targets = None
     cost = _leaf_cost(ctx, st, seen, values, leaf_cells, slack, px, py, pth, t0 + d * prims.step_s, heading=True)
     return _Tree(hist_lev, leaf_cells, cost, hist_t, hist_x, hist_y, q, d, ctx.last_targets)
+
+
+def _escape_clear(grown: BaseGeometry, x: NDArray[np.float64], y: NDArray[np.float64], th: NDArray[np.float64],
+                  radius_m: float) -> NDArray[np.bool_]:
+    """Per pose: whether its left or its right turning circle of ``radius_m`` keeps out of ``grown``."""
+    sn, cs = np.sin(th), np.cos(th)
+    ok = np.zeros(len(x), dtype=bool)
+    for side in (1.0, -1.0):
+        c = shapely.points(np.stack([x - side * radius_m * sn, y + side * radius_m * cs], axis=-1))
+        ok |= shapely.distance(grown, c) >= radius_m * (1.0 + 1e-6)
+    return ok
 
 
 def _leaf_cost(ctx: _Ctx, st: _VState, seen: NDArray[np.bool_], values: NDArray[np.float64] | None,
@@ -521,7 +599,7 @@ def _solve_stage(ctx: _Ctx, trees: list[_Tree], states: list[_VState], values: l
         contested = np.zeros(0, dtype=np.int64)
     # conflicts between same-altitude deciding vehicles
     conflicts: list[tuple[int, int, int, int]] = []
-    dsafe = ctx.problem.d_safe_m
+    dsafe = ctx.sep_need_m
     for a in range(n):
         for b in range(a + 1, n):
             va, vb = states[a].setup.vehicle, states[b].setup.vehicle
@@ -687,24 +765,62 @@ def _end_pose(st: _VState, tree: _Tree, leaf: int, k: int) -> tuple[float, float
 
 
 def _final_approach(ctx: _Ctx, st: _VState) -> None:
-    """Fly to the exit now: a Dubins route around the no-fly zones, timed to arrive within α_t of t_exit."""
+    """Fly to the exit now: a Dubins route around the no-fly zones, timed to arrive within α_t of t_exit.
+
+    The route keeps the vehicle's no-fly margin (the same grown zones the sequences were checked against)
+    and, where some timing of it can, d_safe + the separation margin from the committed paths of the
+    same-altitude vehicles.
+    """
     v = st.setup.vehicle
-    route = timed_exit_route(ctx.problem, v, (st.x, st.y, st.th), st.t)
-    dt = min(5.0, 0.2 * v.turn_radius_m / v.speed_m_s)
-    st.final = dubins.route_to_trajectory(v.name, route, speed_m_s=v.speed_m_s, t0_s=st.t, dt_s=max(dt, 0.5))
+    dt = max(0.5, min(5.0, 0.2 * v.turn_radius_m / v.speed_m_s))
+    same_alt = [o for o in ctx.states if o is not st
+                and math.isclose(o.setup.vehicle.altitude_m, v.altitude_m, abs_tol=1e-6)]
+    others = [o.committed(since_t_s=st.t) for o in same_alt]
+    others = [c for c in others if c[0][-1] >= st.t]
+
+    def separated(route: dubins.Route) -> bool:
+        if not others:
+            return True
+        tr = dubins.route_to_trajectory(v.name, route, speed_m_s=v.speed_m_s, t0_s=st.t, dt_s=dt)
+        for ot, ox, oy in others:
+            oxi = np.interp(tr.t_s, ot, ox, left=np.nan, right=np.nan)
+            oyi = np.interp(tr.t_s, ot, oy, left=np.nan, right=np.nan)
+            d = np.hypot(tr.x_m - oxi, tr.y_m - oyi)
+            if np.any(d[~np.isnan(d)] < ctx.sep_need_m):
+                return False
+        return True
+
+    route = timed_exit_route(ctx.problem, v, (st.x, st.y, st.th), st.t, margin_m=st.setup.no_fly_margin_m,
+                             accept=separated)
+    st.final = dubins.route_to_trajectory(v.name, route, speed_m_s=v.speed_m_s, t0_s=st.t, dt_s=dt)
     st.done = True
 
 
-def timed_exit_route(problem: Problem, v: Vehicle, pose: tuple[float, float, float], t0_s: float) -> dubins.Route:
+def timed_exit_route(problem: Problem, v: Vehicle, pose: tuple[float, float, float], t0_s: float, *,
+                     margin_m: float | None = None,
+                     accept: Callable[[dubins.Route], bool] | None = None) -> dubins.Route:
     """A clear Dubins route from ``pose`` at ``t0_s`` to ``v``'s exit arriving within half of α_t of t_exit.
 
     The shortest transit (:func:`dubins.transit_route`) lengthened by :func:`dubins.loiter_until`; when that
     cannot hit the window (a wait shorter than a loiter circle), an initial turn of angle φ (radius ρ to 2ρ,
     either side) is prepended and φ scanned: the route's length varies continuously with φ from the shortest
-    transit to one full circle longer, so some φ lands in the window. Raises PlanningError otherwise.
+    transit to one full circle longer, so some φ lands in the window. The no-fly zones are grown by
+    ``margin_m`` (default :func:`no_fly_margin_m`; less where the pose or the exit is closer than that).
+    When no direct transit exists (a pose facing a zone) the pre-turn scan also looks for one. ``accept``
+    (e.g. a separation test) rejects timed routes; the first timed one is returned when none is accepted.
+    Raises PlanningError when there is no route.
     """
     ex = v.exit
-    obstacles = [z.polygon for z in problem.no_fly]
+    m = no_fly_margin_m(problem, v) if margin_m is None else float(margin_m)
+    obstacles: list[BaseGeometry] = []
+    if problem.no_fly and m > 0:
+        raw = problem.no_fly_union
+        near = min(float(raw.distance(shapely.Point(pose[0], pose[1]))),
+                   float(raw.distance(shapely.Point(ex.x_m, ex.y_m))))
+        m = min(m, 0.9 * near)
+        obstacles.append(raw.buffer(m, join_style="mitre", mitre_limit=2.0) if m > 0 else raw)
+    else:
+        obstacles.extend(z.polygon for z in problem.no_fly)
     if problem.planner.keep_inside_area:
         minx, miny, maxx, maxy = problem.area.bounds
         pad = max(maxx - minx, maxy - miny)
@@ -732,32 +848,49 @@ def timed_exit_route(problem: Problem, v: Vehicle, pose: tuple[float, float, flo
             return None
         return out if abs(t0_s + out.length_m / v.speed_m_s - ex.t_s) <= tol + 1e-6 else None
 
+    def scan(*, want_timed: bool) -> Iterator[dubins.Route]:
+        for scale in (1.0, 1.5, 2.0):
+            radius = scale * v.turn_radius_m
+            for left in (True, False):
+                k = (1.0 if left else -1.0) / radius
+                for phi in np.linspace(0.0, 2 * np.pi, 145)[1:]:
+                    pre = dubins.Route(pose, (dubins.Segment(k, float(phi) * radius),), "turn")
+                    if not dubins.route_clear(pre, obstacles):
+                        continue
+                    rest = transit(pre.end_pose())
+                    if rest is None:
+                        continue
+                    if not want_timed:
+                        yield pre.then(rest)
+                        return
+                    got = timed(pre.then(rest), short_waits=False)
+                    if got is not None:
+                        yield got
+
     base = transit(pose)
+    if base is None:
+        # facing a zone: turn first (on a clear circle) until a transit exists
+        base = next(scan(want_timed=False), None)
     if base is None:
         raise PlanningError(f"vehicle {v.name!r}: no route to its exit avoiding the no-fly zones from "
                             f"({pose[0]:.0f}, {pose[1]:.0f}) m at t = {t0_s:.0f} s")
     if t0_s + base.length_m / v.speed_m_s > ex.t_s + ex.time_tolerance_s:
         raise PlanningError(f"vehicle {v.name!r}: cannot reach its exit by t = {ex.t_s:.0f} s "
                             f"(needs {base.length_m / v.speed_m_s:.0f} s from t = {t0_s:.0f} s)")
-    got = timed(base)
-    if got is not None:
-        return got
-    for scale in (1.0, 1.5, 2.0):
-        radius = scale * v.turn_radius_m
-        for left in (True, False):
-            k = (1.0 if left else -1.0) / radius
-            for phi in np.linspace(0.0, 2 * np.pi, 145)[1:]:
-                pre = dubins.Route(pose, (dubins.Segment(k, float(phi) * radius),), "turn")
-                if not dubins.route_clear(pre, obstacles):
-                    continue
-                rest = transit(pre.end_pose())
-                if rest is None:
-                    continue
-                got = timed(pre.then(rest), short_waits=False)
-                if got is not None:
-                    return got
-    # last resort: the shortest transit, arriving early (reported by the exit check)
-    return base
+    first: dubins.Route | None = timed(base)
+    if first is not None and (accept is None or accept(first)):
+        return first
+    for n_seen, got in enumerate(scan(want_timed=True)):
+        if first is None:
+            first = got
+            if accept is None:
+                return got
+        if accept is not None and accept(got):
+            return got
+        if n_seen >= 24:  # enough alternatives tried
+            break
+    # last resort: the first timed route, else the shortest transit arriving early (reported by the exit check)
+    return first if first is not None else base
 
 
 def _trajectory(st: _VState) -> Trajectory:
@@ -1356,6 +1489,8 @@ def _plan_once(problem: Problem, *, time_limit_s: float, covered: BaseGeometry |
     diag: dict = {"stages": 0, "ip_solves": 0, "ip_enumerated": 0, "separable_stages": 0,
                   "ip_solve_s": [], "ip_sizes": [],
                   "cell_radius_m": r, "cells": grid.n, "degraded": False,
+                  "safety_margins": {"separation_m": round(ctx.sep_need_m - problem.d_safe_m, 3),
+                                     "no_fly_m": {st.name: round(st.setup.no_fly_margin_m, 3) for st in states}},
                   "vehicles": {st.name: {"step_s": st.setup.prims.step_s, "hold_s": st.setup.prims.hold_s,
                                          "transition_s": st.setup.prims.transition_s,
                                          "max_planning_curvature_1_m": float(st.setup.prims.levels_1_m[-1]),
@@ -1440,7 +1575,7 @@ def _shorter(su: VehicleSetup) -> VehicleSetup:
     if su.horizon == 1:
         return su
     return VehicleSetup(su.vehicle, su.prims, 1, su.sample_tau_s, su.seen_radius_m, su.timer, su.sweep_rate_m2_s,
-                        su.terminal_weight_m2_s)
+                        su.terminal_weight_m2_s, su.clearance_m, su.no_fly_margin_m)
 
 
 def _mark_final(st: _VState, seen: NDArray[np.bool_], grid: HexGrid) -> None:
