@@ -27,12 +27,14 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from sim.geofence import FENCE_ACTIONS, FenceBreach, FenceMonitor
 from sim.mission_protocol import MissionProtocolOptions, MissionServer
 from sim.transport import Channel, Endpoint, EndpointSpec
 from sim.vehicle import MAX_SPEED_FACTOR, NAV_COMMANDS, FlightPhase, MissionEvents, VehicleModel, VehicleSpec
 from tic3_mav.mission import (
     MAV_AUTOPILOT_FOR_FIRMWARE,
     MAV_FRAME_GLOBAL,
+    MAV_MISSION_TYPE_FENCE,
     MAV_MISSION_TYPE_MISSION,
     MAV_TYPE_FOR_KIND,
     MissionItem,
@@ -128,7 +130,10 @@ class AutopilotOptions:
     ids received but never acknowledged. ``drop_link_after_items``: close every TCP client once this many
     mission items (any type) have been received, once (a link lost mid-upload). ``require_arming``: AUTO /
     MISSION_START fly only once armed (otherwise starting a mission arms the vehicle, as a GCS "start
-    mission" button does).
+    mission" button does). ``fence_action``: what a breach of the uploaded geofence does: ``"report"``
+    (default: recorded in :attr:`MockAutopilot.fence_breaches` and announced by STATUSTEXT, the flight goes on,
+    so a replay measures the plan) or ``"rtl"`` (switch to RTL, as ArduPilot FENCE_ACTION=1); with ``"rtl"``
+    the fence is also a pre-arm check: arming or MISSION_START outside it is DENIED with a STATUSTEXT.
     """
 
     endpoints: tuple[str, ...] = ("tcp:127.0.0.1:0",)
@@ -142,6 +147,11 @@ class AutopilotOptions:
     reboot_s: float = 1.0
     rates_hz: dict[int, float] = field(default_factory=lambda: dict(DEFAULT_RATES_HZ))
     heartbeat_wall_s: float = 1.0
+    fence_action: str = "report"
+
+    def __post_init__(self) -> None:
+        if self.fence_action not in FENCE_ACTIONS:
+            raise ValueError(f"fence_action {self.fence_action!r}: one of {', '.join(FENCE_ACTIONS)}")
 
 
 class MockAutopilot:
@@ -166,6 +176,8 @@ class MockAutopilot:
         self.rng = random.Random(self.options.faults.seed * 1_000_003 + spec.sysid)
         self.silent = self.options.silent
         self.armed = False
+        self.fence = FenceMonitor()
+        self._fence_breaches: list[FenceBreach] = []  # of fences replaced since (a re-upload keeps the record)
         self.mode = _INITIAL_MODE[spec.kind] if spec.firmware == "ardupilot" else "MANUAL"
         if self.mode not in self.modes:
             self.mode = next(iter(self.modes))
@@ -224,7 +236,30 @@ class MockAutopilot:
         return MissionItem(0, MAV_FRAME_GLOBAL, 16, 0, 1, 0.0, 0.0, 0.0, 0.0, deg_to_e7(s.home_lat_deg),
                            deg_to_e7(s.home_lon_deg), float(s.home_alt_amsl_m), MAV_MISSION_TYPE_MISSION)
 
+    @property
+    def fence_breaches(self) -> tuple[FenceBreach, ...]:
+        """Every geofence breach since boot (simulated time), of the fence held then."""
+        return (*self._fence_breaches, *self.fence.breaches)
+
+    def _fence_prearm_failure(self) -> str | None:
+        """With an enforcing fence (fence_action != report): why arming here is refused, else None."""
+        if self.options.fence_action == "report" or not self.fence.enabled:
+            return None
+        st = self.model.state
+        bad = self.fence.violated(st.x_m, st.y_m)
+        if not bad:
+            return None
+        i = bad[0]
+        return f"PreArm: vehicle {'outside inclusion' if self.fence.inclusion[i] else 'inside exclusion'} fence {i}"
+
+    def _refuse_arming(self, reply: Callable[[Any], None], text: str) -> tuple[int, None]:
+        reply(self.mav.statustext_encode(3, text.encode()[:50]))  # MAV_SEVERITY_ERROR
+        return MAV_RESULT_DENIED, None
+
     def _on_plan_change(self, mission_type: int, items: tuple[MissionItem, ...]) -> None:
+        if mission_type == MAV_MISSION_TYPE_FENCE:
+            self._fence_breaches.extend(self.fence.breaches)
+            self.fence = FenceMonitor.from_items(items, self.model.frame)
         if mission_type == MAV_MISSION_TYPE_MISSION:
             self.model.set_mission(self.missions.items(MAV_MISSION_TYPE_MISSION))
             self.mission_started = self.mission_started and bool(items)
@@ -354,6 +389,9 @@ class MockAutopilot:
         """Execute a command: (MAV_RESULT, something to do after the ACK went out)."""
         if cmd == 400:  # COMPONENT_ARM_DISARM
             if p[0] >= 0.5:
+                why = None if self.armed or int(p[1]) == 21196 else self._fence_prearm_failure()
+                if why is not None:
+                    return self._refuse_arming(reply, why)
                 self.armed = True
                 if self.mode == "AUTO" and self.mission_state in (MISSION_STATE_NOT_STARTED, MISSION_STATE_PAUSED):
                     self._begin_mission()
@@ -368,6 +406,9 @@ class MockAutopilot:
                 return MAV_RESULT_FAILED, None
             if self.options.require_arming and not self.armed:
                 return MAV_RESULT_DENIED, None
+            why = None if self.armed else self._fence_prearm_failure()
+            if why is not None:  # starting a mission arms the vehicle: the same pre-arm check
+                return self._refuse_arming(reply, why)
             first = int(p[0])
             self.mode = "AUTO"
             self._begin_mission(first_seq=first if first > 0 else None)
@@ -504,6 +545,8 @@ class MockAutopilot:
     def reboot(self) -> None:
         """Restart: the mission, fence and rally are forgotten; silent for ``reboot_s`` (wall clock)."""
         self.missions.forget()
+        self._fence_breaches.extend(self.fence.breaches)
+        self.fence = FenceMonitor()
         self.model.set_mission(())
         self.model.reset()
         self.armed = False
@@ -635,6 +678,13 @@ class MockAutopilot:
             self.completion_state = (sim_t_s, st.x_m, st.y_m, st.heading_rad, st.distance_m)
         if ev.landed and self.spec.kind == "multirotor":
             self.armed = False  # auto-disarm after landing
+        if self.armed and self.fence.enabled:
+            st = self.model.state
+            for b in self.fence.update(sim_t_s, st.x_m, st.y_m):
+                self.broadcast(self.mav.statustext_encode(
+                    2, f"Fence breach: {b.kind} polygon {b.polygon}".encode()))  # MAV_SEVERITY_CRITICAL
+                if self.options.fence_action == "rtl" and self.mode != "RTL":
+                    self._set_mode("RTL")
         self.emit_due(sim_t_s)
         return ev
 

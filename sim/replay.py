@@ -23,6 +23,7 @@ import numpy as np
 
 from sim.autopilot import AutopilotOptions, LinkFaults
 from sim.fleet import Fleet
+from sim.geofence import FenceBreach
 from sim.recorder import MSG_GLOBAL_POSITION_INT, TelemetryRecorder, VehicleRecord
 from sim.vehicle import VehicleSpec
 from tic3_mav.errors import LinkError, Tic3Error
@@ -63,6 +64,8 @@ class VehicleReplay:
     mission_items: int
     reached_items: int
     upload: dict[str, Any] = field(default_factory=dict)
+    fence_breaches: tuple[FenceBreach, ...] = ()
+    fence_polygons: int = 0
 
 
 @dataclass(frozen=True)
@@ -82,6 +85,9 @@ class ReplayResult:
     mcap_path: str | None = None
     sim_warnings: tuple[str, ...] = ()
     mcap_close_s: float = 0.0
+    checks: tuple[Check, ...] = ()
+    """The flown hard-constraint checks: no_fly, separation (evaluator), exit (arrival within α_d/α_t),
+    geofence (the mock autopilots' own fence checks); without a scenario only geofence."""
 
     @property
     def all_complete(self) -> bool:
@@ -90,7 +96,7 @@ class ReplayResult:
     @property
     def failed_checks(self) -> tuple[Check, ...]:
         """The flown hard-constraint checks that failed (no-fly, separation, exit, geofence)."""
-        return () if self.evaluation is None else tuple(c for c in self.evaluation.checks if not c.ok)
+        return tuple(c for c in self.checks if not c.ok)
 
     @property
     def coverage_fraction(self) -> float | None:
@@ -341,13 +347,15 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
                 sim_s = fleet.t_s
                 fleet.pause()
                 recorder.poll(0.05)
+                fences = fleet.call(lambda: {ap.spec.name: (ap.fence_breaches, len(ap.fence.polygons))
+                                             for ap in fleet.autopilots})
             records = dict(recorder.records)
             warnings = tuple(fleet.handler_errors)
     except BaseException:
         if logger is not None:
             logger.close(complete=False, reason="simulation failed")
         raise
-    result = _measure(scenario, missions, specs, records, urls, uploads, start_times, dt=dt, speedup=speedup,
+    result = _measure(scenario, missions, specs, records, urls, uploads, start_times, fences, dt=dt, speedup=speedup,
                       via=via,
                       wall_s=time.monotonic() - t_wall0, sim_s=sim_s, upload_wall_s=upload_wall_s,
                       planned=planned or {})
@@ -462,6 +470,21 @@ def exit_check(vehicles: Sequence[VehicleReplay], problem: Problem) -> Check:
     return Check("exit", ok, margin, "of α_d/α_t", "; ".join(parts))
 
 
+def fence_check(vehicles: Sequence[VehicleReplay]) -> Check:
+    """The geofence check of the flight: no mock autopilot saw its position breach its uploaded fence (margin:
+    minus the deepest breach, m)."""
+    if not any(r.fence_polygons for r in vehicles):
+        return Check("geofence", True, math.inf, "m", "no geofence uploaded")
+    bad = [(r.vehicle, b) for r in vehicles for b in r.fence_breaches]
+    if not bad:
+        return Check("geofence", True, math.inf, "m", "no vehicle breached its uploaded fence")
+    worst = max(b.depth_m for _, b in bad)
+    detail = "; ".join(f"{name} {b.describe()}" for name, b in bad[:6])
+    if len(bad) > 6:
+        detail += f"; {len(bad) - 6} more"
+    return Check("geofence", False, -worst, "m", detail)
+
+
 def exit_distance_m(tr: Trajectory, v: Vehicle) -> float:
     """How close the flown track came to the exit point while the exit was due: the smallest distance over
     the samples within ±α_t of the exit time, the final position included (a vehicle that finished early
@@ -474,7 +497,8 @@ def exit_distance_m(tr: Trajectory, v: Vehicle) -> float:
 
 def _measure(scenario: Scenario | None, missions: Sequence[Mission], specs: Sequence[VehicleSpec],
              records: dict[str, VehicleRecord], urls: dict[str, str], uploads: dict[str, Any],
-             start_times: dict[str, float], *, dt: float,
+             start_times: dict[str, float], fences: dict[str, tuple[tuple[FenceBreach, ...], int]] | None = None,
+             *, dt: float,
              speedup: float | None, via: str, wall_s: float, sim_s: float, upload_wall_s: float,
              planned: dict[str, Any]) -> ReplayResult:
     problem = scenario.problem if scenario is not None else None
@@ -497,12 +521,14 @@ def _measure(scenario: Scenario | None, missions: Sequence[Mission], specs: Sequ
                 ok = rec.complete and err_m <= v.exit.distance_tolerance_m and abs(err_t) <= v.exit.time_tolerance_s
                 intrusion = no_fly_intrusion_m(problem, tr)
         up = uploads.get(s.name)
+        breaches, n_fence = (fences or {}).get(s.name, ((), 0))
         out.append(VehicleReplay(
             vehicle=s.name, sysid=s.sysid, url=urls[s.name], track=tr, completed=rec.complete,
             completion_t_s=rec.completed_t_s, exit_arrival_t_s=t_exit, exit_error_m=err_m, exit_time_error_s=err_t,
             within_exit_tolerance=ok,
             no_fly_intrusion_m=intrusion, mission_items=len(m.items), reached_items=len(set(rec.reached)),
-            upload=up.to_dict() if up is not None and hasattr(up, "to_dict") else {}))
+            upload=up.to_dict() if up is not None and hasattr(up, "to_dict") else {},
+            fence_breaches=tuple(breaches), fence_polygons=n_fence))
     ev = None
     if problem is not None and tracks:
         ev = evaluate(problem.with_vehicles([tr.vehicle for tr in tracks]), tracks, check_curvature=False,
@@ -511,7 +537,11 @@ def _measure(scenario: Scenario | None, missions: Sequence[Mission], specs: Sequ
         # is the arrival within α_d (exit_reached_t_s), so that check is replaced by the replay's own.
         checks = (*(c for c in ev.checks if c.name != "exit"), exit_check(out, problem))
         ev = replace(ev, checks=checks)
+    all_checks = (*(ev.checks if ev is not None else ()), fence_check(out))
+    if ev is not None:
+        ev = replace(ev, checks=all_checks)
     return ReplayResult(scenario=scenario.name if scenario is not None else "", vehicles=tuple(out), evaluation=ev,
+                        checks=all_checks,
                         planned=planned, wall_s=wall_s, sim_s=sim_s, step_s=dt, speedup=speedup, via=via,
                         upload_wall_s=upload_wall_s)
 
@@ -532,6 +562,12 @@ def planned_figures(plan_dir: Path) -> dict[str, Any]:
             "separation_margin_m": sep.get("margin")}
 
 
+def check_dicts(checks: Sequence[Check]) -> list[dict[str, Any]]:
+    """Checks as JSON (an infinite margin as null)."""
+    return [{"name": c.name, "ok": c.ok, "margin": c.margin if math.isfinite(c.margin) else None, "unit": c.unit,
+             "detail": c.detail} for c in checks]
+
+
 def replay_document(r: ReplayResult, *, plan_dir: str = "") -> dict[str, Any]:
     """The content of DIR/replay.json."""
     def num(v: float | None) -> float | None:
@@ -549,6 +585,8 @@ def replay_document(r: ReplayResult, *, plan_dir: str = "") -> dict[str, Any]:
             "reached_items": v.reached_items,
             "flown_length_m": num(tr.length_m) if tr is not None else None,
             "upload": v.upload,
+            "fence_polygons": v.fence_polygons,
+            "fence_breaches": [b.to_dict() for b in v.fence_breaches],
             "track": {"t_s": [], "x_m": [], "y_m": [], "heading_rad": []} if tr is None else {
                 "t_s": np.round(tr.t_s, 3).tolist(), "x_m": np.round(tr.x_m, 2).tolist(),
                 "y_m": np.round(tr.y_m, 2).tolist(), "heading_rad": np.round(tr.heading_rad, 5).tolist()},
@@ -560,8 +598,7 @@ def replay_document(r: ReplayResult, *, plan_dir: str = "") -> dict[str, Any]:
         fleet = {"coverage_fraction": ev.coverage_fraction, "covered_area_km2": ev.covered_area_m2 / 1e6,
                  "per_vehicle_fraction": ev.per_vehicle_fraction,
                  "min_same_altitude_separation_m": num(ev.min_separation_m),
-                 "checks": [{"name": c.name, "ok": c.ok, "margin": num(c.margin), "unit": c.unit, "detail": c.detail}
-                            for c in ev.checks]}
+                 "checks": check_dicts(r.checks)}
         for key in ("coverage_trajectory", "coverage_waypoints"):
             planned = r.planned.get(key)
             if isinstance(planned, int | float):
@@ -571,6 +608,7 @@ def replay_document(r: ReplayResult, *, plan_dir: str = "") -> dict[str, Any]:
         "all_complete": r.all_complete, "wall_s": r.wall_s, "upload_wall_s": r.upload_wall_s, "sim_s": r.sim_s,
         "step_s": r.step_s, "speedup": r.speedup, "via": r.via, "mcap": r.mcap_path,
         "mcap_close_s": r.mcap_close_s,
-        "fleet": fleet, "planned": r.planned, "difference": diff, "sim_warnings": list(r.sim_warnings),
+        "checks": check_dicts(r.checks), "fleet": fleet, "planned": r.planned, "difference": diff,
+        "sim_warnings": list(r.sim_warnings),
         "vehicles": vehicles,
     }

@@ -216,7 +216,7 @@ def check_lines(doc: dict) -> list[str]:
     """replay.json's flown constraint checks, one line each as ``tic3 plan`` prints its own."""
     from tic3_mav.evaluate import Check
 
-    checks = (doc.get("fleet") or {}).get("checks") or []
+    checks = doc.get("checks") or (doc.get("fleet") or {}).get("checks") or []
     return ["  " + Check(c["name"], c["ok"], math.inf if c["margin"] is None else c["margin"], c["unit"],
                          c.get("detail") or "").line() for c in checks]
 
@@ -244,6 +244,7 @@ def _print_summary(doc: dict, plan_dir: Path) -> None:
         print(line)
         sep = f.get("min_same_altitude_separation_m")
         print("min same-altitude separation " + ("n/a" if sep is None else f"{sep:,.0f} m"))
+    if check_lines(doc):
         print("constraints (flown tracks):")
         for line in check_lines(doc):
             print(line)
