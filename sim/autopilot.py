@@ -120,6 +120,10 @@ class LinkFaults:
         return bool(self.drop_in_fraction or self.drop_out_fraction or self.delay_in_s or self.delay_out_s)
 
 
+#: How often the fence is checked (simulated s): ArduPilot's fence check runs at 10 Hz.
+FENCE_CHECK_PERIOD_S = 0.1
+
+
 @dataclass(frozen=True)
 class AutopilotOptions:
     """How one mock autopilot behaves on the link (defaults: a healthy ArduPilot-like vehicle).
@@ -177,6 +181,7 @@ class MockAutopilot:
         self.silent = self.options.silent
         self.armed = False
         self.fence = FenceMonitor()
+        self._next_fence_check_s = 0.0
         self._fence_breaches: list[FenceBreach] = []  # of fences replaced since (a re-upload keeps the record)
         self.mode = _INITIAL_MODE[spec.kind] if spec.firmware == "ardupilot" else "MANUAL"
         if self.mode not in self.modes:
@@ -678,7 +683,8 @@ class MockAutopilot:
             self.completion_state = (sim_t_s, st.x_m, st.y_m, st.heading_rad, st.distance_m)
         if ev.landed and self.spec.kind == "multirotor":
             self.armed = False  # auto-disarm after landing
-        if self.armed and self.fence.enabled:
+        if self.armed and self.fence.enabled and sim_t_s + 1e-9 >= self._next_fence_check_s:
+            self._next_fence_check_s = sim_t_s + FENCE_CHECK_PERIOD_S
             st = self.model.state
             for b in self.fence.update(sim_t_s, st.x_m, st.y_m):
                 self.broadcast(self.mav.statustext_encode(

@@ -57,6 +57,7 @@ class FenceMonitor:
         self.inclusion = list(inclusion)
         for p in self.polygons:
             shapely.prepare(p)
+        self._bounds = [p.bounds for p in self.polygons]
         self._open: dict[int, FenceBreach] = {}
         self._closed: list[FenceBreach] = []
 
@@ -85,7 +86,9 @@ class FenceMonitor:
         """Indices of the polygons this position breaches."""
         out = []
         for i, (p, inc) in enumerate(zip(self.polygons, self.inclusion, strict=True)):
-            inside = bool(shapely.contains_xy(p, x_m, y_m))
+            x0, y0, x1, y1 = self._bounds[i]
+            # bounding box first (cheap): most positions are far outside most exclusion zones
+            inside = x0 <= x_m <= x1 and y0 <= y_m <= y1 and bool(shapely.contains_xy(p, x_m, y_m))
             if inside != inc:
                 out.append(i)
         return out
