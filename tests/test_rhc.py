@@ -282,3 +282,16 @@ def test_explicit_no_fly_margin_is_kept():
     ev = evaluate(p, pl.trajectories)
     assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
     assert ev.check("no_fly").margin >= 400.0 - 1.0
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_small_field_never_traps_a_vehicle(seed):
+    """Regression: with the budget spent (one-step horizon from the first stage) a quad was driven within a
+    few metres of the farmyard facing it and the plan failed with "no route to its exit avoiding the no-fly
+    zones". Step ends now keep a clear turning circle and the final approach may turn first."""
+    p = _small_field(time_limit_s=0.01, seed=seed)
+    pl = plan(p)
+    assert pl.status == PlanStatus.TIMEOUT and pl.diagnostics["degraded_at_stage"] == 0
+    ev = evaluate(p, pl.trajectories)
+    assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
+    assert ev.coverage_fraction > 0.7
