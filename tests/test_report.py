@@ -180,12 +180,14 @@ def test_flown_tracks_from_local_and_wgs84(scenario):
     # the sim's replay.json shape: a list of vehicles, one never flew, one did not finish
     notes: list[str] = []
     trs = flown_tracks({"vehicles": [
-        {"vehicle": "quad1", "completed": False, "track": {"t_s": t, "x_m": x, "y_m": y, "heading_rad": [0.0] * 4}},
+        {"vehicle": "quad1", "completed": False, "track": {"t_s": t, "x_m": x, "y_m": y, "heading_rad": [0.0] * 4},
+         "fence_breaches": [{"polygon": 1}]},
         {"vehicle": "quad2", "completed": False, "track": {"t_s": [], "x_m": [], "y_m": [], "heading_rad": []}},
     ]}, p, notes=notes)
     assert [tr.vehicle for tr in trs] == ["quad1"] and np.all(trs[0].heading_rad == 0.0)
     assert any("quad2" in n and "no flown track" in n for n in notes)
     assert any("quad1" in n and "did not complete" in n for n in notes)
+    assert any("quad1" in n and "geofence 1 time" in n for n in notes)
 
 
 def test_waypoints_in_local_frame_round_trip(report_input):

@@ -81,6 +81,9 @@ def flown_tracks(doc: dict[str, Any], problem: Problem, *, source: str = "replay
         if len(t) < 2:
             notes.append(f"{source}: vehicle '{name}' has no flown track (fewer than 2 samples); left out")
             continue
+        breaches = v.get("fence_breaches")
+        if isinstance(breaches, list) and breaches:
+            notes.append(f"{source}: vehicle '{name}' breached its geofence {len(breaches)} time(s) in the replay")
         if v.get("completed") is False:
             notes.append(f"{source}: vehicle '{name}' did not complete its mission in the replay")
         if "heading_rad" in c and len(c["heading_rad"]) == len(ok):
