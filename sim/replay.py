@@ -417,13 +417,15 @@ def exit_arrival_t_s(mission: Mission, rec: VehicleRecord) -> float | None:
 
 
 def exit_reached_t_s(mission: Mission, rec: VehicleRecord, tr: Trajectory, v: Vehicle, problem: Problem) -> float:
-    """When the vehicle reached its exit point within α_d (mission time, s): the first flown sample within α_d
-    of the exit after the vehicle reached the last waypoint of its mission farther than α_d from the exit (the
-    start of the track when there is none: a vehicle starting near its exit must first leave). A vehicle that
-    never comes within α_d is timed at its closest approach after that waypoint (its distance check fails).
+    """When the vehicle was at its exit point within α_d (mission time, s), for the exit time error.
 
-    This is the exit time of the paper (arrival within α_d), not the mission's completion: a multirotor's
-    landing or a plane's loiter that follows does not count.
+    Considered: the flown samples within α_d of the exit after the vehicle reached the last waypoint of its
+    mission farther than α_d from the exit (the start of the track when there is none: a vehicle starting
+    near its exit must first leave). Of those, the one nearest the exit time: a late vehicle is timed at its
+    first arrival within α_d; an early one that waits at the exit (a multirotor's hold, a plane's loiter
+    passing through the exit point) at the exit time itself, or its pass nearest to it. A vehicle that never
+    comes within α_d is timed at its closest approach (its distance check fails). The mission's completion
+    (after a landing, a final loiter) does not count.
     """
     r = v.exit.distance_tolerance_m
     t_from = float(tr.t_s[0])
@@ -440,7 +442,9 @@ def exit_reached_t_s(mission: Mission, rec: VehicleRecord, tr: Trajectory, v: Ve
     t = tr.t_s[after]
     d = np.hypot(tr.x_m[after] - v.exit.x_m, tr.y_m[after] - v.exit.y_m)
     inside = np.flatnonzero(d <= r)
-    return float(t[inside[0]] if len(inside) else t[int(np.argmin(d))])
+    if not len(inside):
+        return float(t[int(np.argmin(d))])
+    return float(t[inside[int(np.argmin(np.abs(t[inside] - v.exit.t_s)))]])
 
 
 #: Items whose reaching marks the approach to the exit (waypoints, take-off), not the loiters that end a mission.

@@ -66,6 +66,8 @@ def test_flown_exit_time_is_the_arrival_within_alpha_d_not_the_end_of_the_track(
     """The vehicle starts at its exit point, flies away and back, reaches the exit (within α_d = 50 m) at
     t = 1800 s and then holds there for 300 s until its mission completes: the exit time error is 0 s (the
     arrival), neither the start at the exit (t = 0) nor the end of the track (+300 s)."""
+    import math
+
     import numpy as np
 
     from sim.replay import exit_reached_t_s
@@ -79,11 +81,20 @@ def test_flown_exit_time_is_the_arrival_within_alpha_d_not_the_end_of_the_track(
     y = np.where(t <= 900, 900 - t, np.where(t <= 1800, t - 900, 900.0))
     tr = Trajectory("b", t, np.full_like(t, 1900.0), y, np.zeros_like(t), np.zeros_like(t))
     rec = type("R", (), {"reached_t_s": {0: 0.0, 1: 900.0, 2: 1800.0}})()
-    assert exit_reached_t_s(m, rec, tr, v, p) == pytest.approx(1800.0 - 50.0)
+    assert exit_reached_t_s(m, rec, tr, v, p) == pytest.approx(1800.0)  # within α_d from 1750 s on
+    # late: back at 0.75 m/s, within α_d of the exit only from 900 + 850 / 0.75 s on: timed at that arrival
+    late = np.where(t <= 900, 900 - t, np.minimum(0.75 * (t - 900), 900.0))
+    tr_late = Trajectory("b", t, np.full_like(t, 1900.0), late, np.zeros_like(t), np.zeros_like(t))
+    assert exit_reached_t_s(m, rec, tr_late, v, p) == pytest.approx(math.ceil(900 + 850 / 0.75))
     # never within α_d after the far waypoint: timed at its closest approach
     y2 = np.where(t <= 900, 900 - t, np.minimum(t - 900, 800.0))
     tr2 = Trajectory("b", t, np.full_like(t, 1900.0), y2, np.zeros_like(t), np.zeros_like(t))
     assert exit_reached_t_s(m, rec, tr2, v, p) == pytest.approx(1700.0)
+    # early (exit at 1800 s): back at the exit at 1500 s and waiting there, so at the exit at 1800 s: 0 s
+    y3 = np.where(t <= 600, 900 - 1.5 * t, np.where(t <= 1200, 1.5 * (t - 600), 900.0))
+    tr3 = Trajectory("b", t, np.full_like(t, 1900.0), y3, np.zeros_like(t), np.zeros_like(t))
+    rec3 = type("R", (), {"reached_t_s": {0: 0.0, 1: 600.0, 2: 1200.0}})()
+    assert exit_reached_t_s(m, rec3, tr3, v, p) == pytest.approx(1800.0)
 
 
 def test_flown_exit_check_fails_for_a_late_or_distant_vehicle(write_scenario) -> None:
