@@ -134,7 +134,7 @@ def test_sweep_route_is_cut_to_reach_the_exit_on_time():
     vr = sweep_route(v, p.area, Sweep(math.pi / 2, False, False, 0.2), ctx)
     assert vr is not None and vr.on_time
     assert vr.lanes_flown < vr.lanes_total  # the whole area is far too big for one plane
-    assert route_clear(vr.route, ctx.obstacles)
+    assert route_clear(vr.route, ctx.obstacles["a"])
     end = vr.route.end_pose()
     assert math.hypot(end[0] - v.exit.x_m, end[1] - v.exit.y_m) < 1e-3
 
@@ -214,3 +214,15 @@ def test_prescribed_exit_heading_is_flown():
     assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
     tr = plan.trajectory("a")
     assert abs(math.remainder(float(tr.heading_rad[-1]) - 0.0, 2 * math.pi)) < 1e-6
+
+
+def test_plans_keep_the_planners_safety_margins(small_plan):
+    from tic3_mav.plan.lawnmower import planned_margins
+
+    p, plan = small_plan
+    sep_margin, nofly = planned_margins(p)
+    assert sep_margin > 0 and all(m > 0 for m in nofly.values())
+    ev = evaluate(p, plan.trajectories)
+    assert ev.min_separation_m is not None and ev.min_separation_m >= p.d_safe_m + sep_margin - 1.0
+    for tr in plan.trajectories:
+        assert tr.line().distance(p.no_fly[0].polygon) >= nofly[tr.vehicle] - 0.5

@@ -227,48 +227,73 @@ class _Ctx:
     """Per-problem precomputed geometry shared by every route built in a search."""
 
     problem: Problem
-    obstacles: BaseGeometry  # no-fly union (and the outside of Ω when keep_inside_area)
+    obstacles: dict[str, BaseGeometry]  # per vehicle: no-fly zones grown by its margin (+ outside of Ω if kept in)
     fly: dict[str, BaseGeometry]  # per vehicle: where lanes may lie
     exit_field: dict[str, DistanceField] = field(default_factory=dict)
+    separation_m: float = 0.0  # planned distance between same-altitude vehicles (d_safe + margin)
+
+
+def planned_margins(problem: Problem) -> tuple[float, dict[str, float]]:
+    """Safety margins the baseline plans with, the same as the TIC³ planner's (so both are compared on
+    equal terms): metres beyond d_safe between same-altitude vehicles, and per vehicle the clearance kept
+    from the no-fly zones (reduced for a vehicle whose entry or exit lies closer than that)."""
+    from tic3_mav.plan.rhc import no_fly_margin_m, separation_margin_m
+
+    nofly = problem.no_fly_union
+    margins = {}
+    for v in problem.vehicles:
+        m = no_fly_margin_m(problem, v)
+        if not nofly.is_empty:
+            near = min(nofly.distance(shapely.Point(v.entry.x_m, v.entry.y_m)),
+                       nofly.distance(shapely.Point(v.exit.x_m, v.exit.y_m)))
+            m = min(m, 0.9 * float(near))
+        margins[v.name] = max(0.0, m)
+    return separation_margin_m(problem), margins
 
 
 def _make_ctx(problem: Problem) -> _Ctx:
-    obs_parts: list[BaseGeometry] = [z.polygon for z in problem.no_fly]
+    sep_margin, nofly_margin = planned_margins(problem)
+    outside: list[BaseGeometry] = []
     if problem.planner.keep_inside_area:
         minx, miny, maxx, maxy = problem.area.bounds
         pad = max(maxx - minx, maxy - miny)
         frame = shapely.box(minx - pad, miny - pad, maxx + pad, maxy + pad)
-        obs_parts.append(frame.difference(problem.area))
-    obstacles = unary_union(obs_parts) if obs_parts else Polygon()
+        outside.append(frame.difference(problem.area))
+    obstacles: dict[str, BaseGeometry] = {}
     fly = {}
     for v in problem.vehicles:
+        grown = [z.polygon.buffer(nofly_margin[v.name], join_style="mitre") if nofly_margin[v.name] > 0
+                 else z.polygon for z in problem.no_fly]
+        parts = grown + outside
+        obs = unary_union(parts) if parts else Polygon()
+        shapely.prepare(obs)
+        obstacles[v.name] = obs
         margin = 1.2 * v.turn_radius_m
         allowed: BaseGeometry = problem.area.buffer(2.0 * v.footprint_radius_m)
         if problem.planner.keep_inside_area:
             allowed = problem.area.buffer(-margin)
         if problem.no_fly:
-            allowed = allowed.difference(problem.no_fly_union.buffer(margin))
+            allowed = allowed.difference(problem.no_fly_union.buffer(margin + nofly_margin[v.name]))
         fly[v.name] = allowed
-    shapely.prepare(obstacles)
-    fields = {v.name: distance_field((v.exit.x_m, v.exit.y_m), obstacles, margin_m=3.0 * v.turn_radius_m)
+    fields = {v.name: distance_field((v.exit.x_m, v.exit.y_m), obstacles[v.name], margin_m=3.0 * v.turn_radius_m)
               for v in problem.vehicles}
-    return _Ctx(problem, obstacles, fly, fields)
+    return _Ctx(problem, obstacles, fly, fields, problem.d_safe_m + sep_margin)
 
 
 def _connect(pose: Pose2, goal: Pose2, v: Vehicle, ctx: _Ctx) -> Route | None:
     for r in dubins_paths(pose, goal, v.turn_radius_m)[:4]:
-        if route_clear(r, ctx.obstacles):
+        if route_clear(r, ctx.obstacles[v.name]):
             return r
-    return transit_route(pose, (goal[0], goal[1]), v.turn_radius_m, ctx.obstacles, goal_heading=goal[2])
+    return transit_route(pose, (goal[0], goal[1]), v.turn_radius_m, ctx.obstacles[v.name], goal_heading=goal[2])
 
 
 def _exit_route(pose: Pose2, v: Vehicle, ctx: _Ctx) -> Route | None:
     ex = (v.exit.x_m, v.exit.y_m)
     if v.exit.heading_rad is None:
         for r in dubins_to_point_paths(pose, ex, v.turn_radius_m):
-            if route_clear(r, ctx.obstacles):
+            if route_clear(r, ctx.obstacles[v.name]):
                 return r
-        return transit_route(pose, ex, v.turn_radius_m, ctx.obstacles)
+        return transit_route(pose, ex, v.turn_radius_m, ctx.obstacles[v.name])
     return _connect(pose, (ex[0], ex[1], v.exit.heading_rad), v, ctx)
 
 
@@ -280,7 +305,7 @@ def _exit_estimate(pose: Pose2, v: Vehicle, ctx: _Ctx) -> float:
         direct = dubins_to_point_paths(pose, ex, v.turn_radius_m)[0]
     else:
         direct = dubins_paths(pose, (ex[0], ex[1], v.exit.heading_rad), v.turn_radius_m)[0]
-    if route_clear(direct, ctx.obstacles):
+    if route_clear(direct, ctx.obstacles[v.name]):
         return direct.length_m
     return ctx.exit_field[v.name].distance_m((pose[0], pose[1])) + math.pi * v.turn_radius_m
 
@@ -375,7 +400,8 @@ def sweep_route(v: Vehicle, region: BaseGeometry, sweep: Sweep, ctx: _Ctx, *, lo
         try:
             longer = loiter_until(full, speed_m_s=v.speed_m_s, t0_s=v.entry.t_s, due_t_s=v.exit.t_s,
                                   tolerance_s=v.exit.time_tolerance_s, radius_m=v.turn_radius_m,
-                                  obstacles=ctx.obstacles, at_m=head.length_m if loiter_at == "sweep_end" else None,
+                                  obstacles=ctx.obstacles[v.name],
+                                  at_m=head.length_m if loiter_at == "sweep_end" else None,
                                   keep_end_heading=v.exit.heading_rad is not None)
             loiter_s = (longer.length_m - full.length_m) / v.speed_m_s
             full = longer
@@ -519,8 +545,8 @@ def _prefer_union(options: dict[str, list[tuple[float, VehicleRoute, Sweep, NDAr
 
 
 def _choose_separated(options: dict[str, list[tuple[float, VehicleRoute, Sweep, NDArray[np.bool_]]]],
-                      problem: Problem, pairs: list[tuple[str, str]]) -> dict[str, int] | None:
-    """Each vehicle's best option such that every same-altitude pair stays ≥ d_safe apart (with 5 % margin).
+                      problem: Problem, pairs: list[tuple[str, str]], need_m: float) -> dict[str, int] | None:
+    """Each vehicle's best option such that every same-altitude pair stays ≥ ``need_m`` apart (d_safe + margin).
 
     Depth-first over the vehicles that share an altitude, options best first; None when no combination
     keeps them apart (within a bounded number of tries).
@@ -530,7 +556,7 @@ def _choose_separated(options: dict[str, list[tuple[float, VehicleRoute, Sweep, 
     if not involved:
         return choice
     partners = {n: {b if a == n else a for a, b in pairs if n in (a, b)} for n in involved}
-    need = problem.d_safe_m * 1.05
+    need = need_m
     budget = [2000]
     sep_cache: dict[tuple[str, int, str, int], bool] = {}
 
@@ -731,7 +757,7 @@ def _evaluate_layout(layout: Layout, free: BaseGeometry, weights: dict[str, floa
         opts.sort(key=lambda o: -o[0])
         options[v.name] = opts
     _prefer_union(options, ras)
-    choice = _choose_separated(options, problem, pairs)
+    choice = _choose_separated(options, problem, pairs, ctx.separation_m)
     if choice is None:
         return None
     routes = {n: options[n][choice[n]][1] for n in options}
