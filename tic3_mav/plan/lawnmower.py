@@ -22,6 +22,7 @@ import random
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import shapely
@@ -769,7 +770,7 @@ def _evaluate_layout(layout: Layout, free: BaseGeometry, weights: dict[str, floa
 
 
 def _search(problem: Problem, *, covered: BaseGeometry | None, time_limit_s: float, seed: int,
-            max_layouts: int | None, keep: int = 3) -> tuple[list[_Candidate], dict[str, float]]:
+            max_layouts: int | None, keep: int = 3) -> tuple[list[_Candidate], dict[str, Any]]:
     t0 = time.perf_counter()
     ctx = _make_ctx(problem)
     ras = _make_raster(problem, covered)
