@@ -85,8 +85,21 @@ def test_fixed_wing_early_arrival_loiters_until_exit_time(scen):
     loiter = [it for it in m.items if it.command == MAV_CMD_NAV_LOITER_TIME]
     assert len(loiter) == 1
     d = math.hypot(v.exit.x_m - v.entry.x_m, v.exit.y_m - v.entry.y_m)
-    assert loiter[0].param1 == pytest.approx(v.task_s - d / v.speed_m_s, abs=0.1)
+    wait = v.task_s - d / v.speed_m_s
+    lap = 2 * math.pi * v.turn_radius_m / v.speed_m_s
+    # whole laps nearest the wait (the vehicle leaves the loiter at the exit point), at most half a lap off
+    laps = loiter[0].param1 / lap
+    assert loiter[0].param1 == pytest.approx(round(laps) * lap, abs=0.06) and round(laps) >= 1
+    assert abs(loiter[0].param1 - wait) <= lap / 2 + 0.1
     assert m.extras["wait_at_exit_s"] == pytest.approx(loiter[0].param1, abs=0.1)
+    # the circle (radius ρ) passes through the exit point, tangent to the arrival direction
+    cx, cy = scen.problem.frame.point_to_local(loiter[0].lat_deg, loiter[0].lon_deg)
+    assert math.hypot(cx - v.exit.x_m, cy - v.exit.y_m) == pytest.approx(v.turn_radius_m, abs=0.5)
+    h = math.atan2(v.exit.y_m - v.entry.y_m, v.exit.x_m - v.entry.x_m)
+    assert (cx - v.exit.x_m) * math.cos(h) + (cy - v.exit.y_m) * math.sin(h) == pytest.approx(0.0, abs=0.5)
+    # straight path (no turn): on the right, clockwise (positive radius)
+    assert loiter[0].param3 == pytest.approx(v.turn_radius_m)
+    assert (cx - v.exit.x_m) * math.sin(h) - (cy - v.exit.y_m) * math.cos(h) > 0
 
 
 def test_multirotor_takeoff_waypoints_land(scen):

@@ -108,3 +108,37 @@ def test_flown_exit_check_fails_for_a_late_or_distant_vehicle(write_scenario) ->
     assert exit_check([vr(10.0, 5.0, True)], p).ok
     bad = exit_check([vr(10.0, 45.0, False)], p)
     assert not bad.ok and bad.margin < 0 and "b 10 m / +45 s" in bad.detail
+
+
+def test_an_early_plane_loiters_through_its_exit_and_ends_within_alpha_d(write_scenario) -> None:
+    """Plane a flies straight to its exit ~1400 s early; its α_d (100 m) is smaller than its turn radius
+    (200 m). to_mission's exit loiter passes through the exit point and lasts whole laps, so the simulated
+    plane ends its mission at the exit, within α_d and α_t (a circle centred on the exit ended 200 m away)."""
+    import math
+
+    import numpy as np
+
+    from tic3_mav.mission import to_mission
+    from tic3_mav.plan.types import Trajectory
+    from tic3_mav.scenario import load_scenario
+    from tic3_mav.waypoints import to_waypoints
+
+    s = load_scenario(write_scenario(replace=[
+        ("turn_radius_m = 50", "turn_radius_m = 200"),
+        ("exit = { xy = [1900, 1000], t_min = 10 }",
+         "exit = { xy = [1900, 1000], t_min = 25, distance_tolerance_m = 100, time_tolerance_s = 60 }")]))
+    v = s.problem.vehicle("a")
+    d = math.hypot(v.exit.x_m - v.entry.x_m, v.exit.y_m - v.entry.y_m)
+    t = np.linspace(0.0, d / v.speed_m_s, 40)
+    u = t / t[-1]
+    h = np.full(40, math.atan2(v.exit.y_m - v.entry.y_m, v.exit.x_m - v.entry.x_m))
+    tr = Trajectory("a", t, v.entry.x_m + u * (v.exit.x_m - v.entry.x_m), v.entry.y_m + u * (v.exit.y_m - v.entry.y_m),
+                    h, np.zeros(40))
+    m = to_mission(to_waypoints(tr, tolerance_m=1.0), v, s.problem.frame)
+    assert any(it.command == 19 for it in m.items)
+    r = run_replay(s, None, [m], wall_time_limit_s=60.0)
+    a = r.vehicles[0]
+    assert a.completed and a.track is not None
+    end_d = math.hypot(a.track.x_m[-1] - v.exit.x_m, a.track.y_m[-1] - v.exit.y_m)
+    assert end_d <= v.exit.distance_tolerance_m, end_d
+    assert a.within_exit_tolerance, (a.exit_error_m, a.exit_time_error_s)

@@ -13,6 +13,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 if TYPE_CHECKING:
     from shapely.geometry.base import BaseGeometry
 
@@ -237,7 +239,8 @@ def flight_envelope(vehicle: Vehicle, paths: Sequence[BaseGeometry]) -> BaseGeom
     parts = [g.simplify(margin / 4) for g in paths if not g.is_empty]
     ex, en = vehicle.exit, vehicle.entry
     if vehicle.kind.value == "fixed_wing":
-        parts.append(Point(ex.x_m, ex.y_m).buffer(vehicle.turn_radius_m, quad_segs=8))
+        # the exit loiter circle passes through the exit point (exit_loiter): it lies within 2ρ of it
+        parts.append(Point(ex.x_m, ex.y_m).buffer(2 * vehicle.turn_radius_m, quad_segs=8))
     if vehicle.end_action == "rtl":
         parts.append(LineString([(ex.x_m, ex.y_m), (en.x_m, en.y_m)]))
     return shapely.union_all([g.buffer(margin, quad_segs=4) for g in parts])
@@ -351,6 +354,37 @@ def waypoint_acceptance_m(base_m: float, leg_lengths_m: Sequence[float]) -> list
     return out
 
 
+def exit_loiter(waypoints: Waypoints, vehicle: Vehicle, wait_s: float) -> tuple[float, float, float, float] | None:
+    """The loiter an early fixed wing flies at its exit: (centre x_m, y_m local, signed radius m (MAVLink:
+    positive clockwise), duration s), or None when no whole lap fits the wait.
+
+    The circle has the turn radius ρ and passes through the exit point, tangent to the arrival direction
+    (the exit heading, else the last leg's): its centre is ρ off the exit on the side the plan last turned
+    (right, clockwise, when it did not turn). The duration is the whole number of laps (at cruise speed) nearest
+    the wait, so the vehicle leaves the loiter at the exit point, at most half a lap from the exit time. (A
+    circle centred on the exit would leave it ρ away, beyond α_d when ρ > α_d.) ArduPilot flies LOITER_TIME on
+    its WP_LOITER_RAD (it keeps only the sign of param3): set that to ρ.
+    """
+    rho = float(vehicle.turn_radius_m)
+    lap_s = 2 * math.pi * rho / float(vehicle.speed_m_s)
+    laps = round(wait_s / lap_s) if lap_s > 0 else 0
+    if laps < 1:
+        return None
+    ex, ey = float(waypoints.x_m[-1]), float(waypoints.y_m[-1])
+    if vehicle.exit.heading_rad is not None:
+        h = float(vehicle.exit.heading_rad)
+    elif waypoints.count >= 2 and math.hypot(ex - waypoints.x_m[-2], ey - waypoints.y_m[-2]) > 1e-6:
+        h = math.atan2(ey - float(waypoints.y_m[-2]), ex - float(waypoints.x_m[-2]))
+    else:
+        h = float(waypoints.heading_rad[-1])
+    kappa = np.asarray(waypoints.reference.curvature_1_m, dtype=float)
+    turns = kappa[np.abs(kappa) > 1e-9]
+    left = bool(len(turns)) and float(turns[-1]) > 0  # CCW curvature: the plan turns left
+    side = 1.0 if left else -1.0  # +1: centre on the left (counter-clockwise loiter)
+    cx, cy = ex - side * rho * math.sin(h), ey + side * rho * math.cos(h)
+    return cx, cy, (-rho if left else rho), round(laps * lap_s, 1)
+
+
 def to_mission(waypoints: Waypoints, vehicle: Vehicle, frame: LocalFrame, *, firmware: str = "ardupilot",
                altitude_frame: str = "relative", home_latlon: tuple[float, float] | None = None,
                fence: Sequence[FencePolygon] = (), rally: Sequence[RallyPoint] = (),
@@ -359,9 +393,10 @@ def to_mission(waypoints: Waypoints, vehicle: Vehicle, frame: LocalFrame, *, fir
     """The MAVLink mission that flies ``waypoints`` (local metres) with ``vehicle``, geo-referenced by ``frame``.
 
     Items per kind: fixed_wing: entry NAV_WAYPOINT, DO_CHANGE_SPEED (airspeed), NAV_WAYPOINT legs, then
-    NAV_LOITER_TIME at the exit when the waypoint path arrives early (by more than the exit's time
-    tolerance, or ``early_threshold_s``); multirotor: NAV_TAKEOFF at the entry, DO_CHANGE_SPEED, legs, a hold
-    at the exit when early, then NAV_LAND; surface: DO_CHANGE_SPEED and legs at altitude 0. ``end_action``
+    NAV_LOITER_TIME through the exit point when the waypoint path arrives early (by more than the exit's
+    time tolerance, or ``early_threshold_s``; :func:`exit_loiter`); multirotor: NAV_TAKEOFF at the entry,
+    DO_CHANGE_SPEED, legs, a hold at the exit when early, then NAV_LAND; surface: DO_CHANGE_SPEED and legs
+    at altitude 0. ``end_action``
     adds RTL / NAV_LOITER_UNLIM / NAV_LAND after the exit. Home is seq 0 (frame GLOBAL, AMSL) for ArduPilot;
     ``include_home=False`` (the default for PX4) leaves it out. Exactly one item has current = 1 (the first
     after home), autocontinue is 1 everywhere, seq is contiguous from 0.
@@ -398,15 +433,17 @@ def to_mission(waypoints: Waypoints, vehicle: Vehicle, frame: LocalFrame, *, fir
     early = wait_s > max(threshold, 1.0)
     speed = float(vehicle.speed_m_s)
     n = waypoints.count
+    loiter: tuple[float, float, float, float] | None = None
     if kind == "fixed_wing":
         nav(MAV_CMD_NAV_WAYPOINT, 0.0, acc[0], 0.0, nan, lat[0], lon[0], z)
         do(MAV_CMD_DO_CHANGE_SPEED, SPEED_TYPE[kind], speed, -1.0, 0.0)
         for i in range(1, n):
             nav(MAV_CMD_NAV_WAYPOINT, 0.0, acc[i], 0.0, nan, lat[i], lon[i], z)
-        if early:
-            # param3 > 0: clockwise loiter (ArduPilot/PX4 convention) on the turn radius.
-            nav(MAV_CMD_NAV_LOITER_TIME, round(wait_s, 1), 0.0, float(vehicle.turn_radius_m), 0.0,
-                lat[-1], lon[-1], z)
+        loiter = exit_loiter(waypoints, vehicle, wait_s) if early else None
+        if loiter is not None:
+            cx, cy, signed_radius, loiter_s = loiter
+            clat, clon = frame.point_to_wgs84(cx, cy)
+            nav(MAV_CMD_NAV_LOITER_TIME, loiter_s, 0.0, signed_radius, 0.0, clat, clon, z)
     elif kind == "multirotor":
         nav(MAV_CMD_NAV_TAKEOFF, 0.0, 0.0, 0.0, nan, lat[0], lon[0], z)
         do(MAV_CMD_DO_CHANGE_SPEED, SPEED_TYPE[kind], speed, -1.0, 0.0)
@@ -428,6 +465,10 @@ def to_mission(waypoints: Waypoints, vehicle: Vehicle, frame: LocalFrame, *, fir
         radius = float(vehicle.turn_radius_m) if kind == "fixed_wing" else 0.0
         nav(MAV_CMD_NAV_LOITER_UNLIM, 0.0, 0.0, radius, nan, lat[-1], lon[-1], z)
 
+    # A fixed wing waits whole loiter laps (exit_loiter), the others hold the wait at the exit waypoint.
+    wait_at_exit_s = 0.0
+    if early:
+        wait_at_exit_s = float(max(wait_s, 0.0)) if kind != "fixed_wing" else (loiter[3] if loiter else 0.0)
     home_alt = ground_amsl_m
     items: list[MissionItem] = []
     if include_home:
@@ -443,6 +484,6 @@ def to_mission(waypoints: Waypoints, vehicle: Vehicle, frame: LocalFrame, *, fir
         cruise_speed_m_s=speed, items=tuple(items), fence=tuple(fence), rally=tuple(rally),
         hover_speed_m_s=speed if kind == "multirotor" else 5.0, altitude_m=alt_rel,
         extras={"acceptance_radius_m": base_acc, "waypoints": n, "arrival_t_s": float(t_arrive),
-                "wait_at_exit_s": float(max(wait_s, 0.0)) if early else 0.0, "altitude_frame": altitude_frame,
+                "wait_at_exit_s": wait_at_exit_s, "altitude_frame": altitude_frame,
                 "has_home_item": include_home},
     )
