@@ -295,3 +295,59 @@ def test_small_field_never_traps_a_vehicle(seed):
     ev = evaluate(p, pl.trajectories)
     assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
     assert ev.coverage_fraction > 0.7
+
+
+class _Clock:
+    """A stand-in for the ``time`` module inside rhc: the clocks run ``rate`` / ``wall_rate`` times fast."""
+
+    def __init__(self, rate: float, wall_rate: float = 1.0) -> None:
+        import time as real
+
+        self._real, self._p0, self._w0 = real, real.perf_counter(), real.time()
+        self.rate, self.wall_rate = rate, wall_rate
+
+    def perf_counter(self) -> float:
+        return self._p0 + self.rate * (self._real.perf_counter() - self._p0)
+
+    def time(self) -> float:
+        return self._w0 + self.wall_rate * (self._real.time() - self._w0)
+
+    def monotonic(self) -> float:
+        return self.perf_counter()
+
+
+def _search_problem():
+    return small_problem(variants=0, refine_rounds=1, refine_top=1, refine_tries=1, refine_each_s=0.5,
+                         refine_share=0.3).with_planner(time_limit_s=3.0)
+
+
+def test_same_seed_same_plan_on_a_slower_machine(monkeypatch):
+    """The amount of search and refinement work is decided from the budget, not the clock: a run whose
+    clock runs three times as fast (a slower machine) gives the identical plan."""
+    from tic3_mav.plan import rhc
+
+    monkeypatch.setattr(rhc, "SEARCH_MIN_BUDGET_S", 2.0)  # a search on a small problem in test time
+    p = _search_problem()
+    a = plan(p)
+    monkeypatch.setattr(rhc, "time", _Clock(3.0))
+    b = plan(p)
+    for pl in (a, b):
+        assert pl.status == PlanStatus.EXACT and "clock_cut" not in pl.diagnostics
+    sa, sb = a.diagnostics["search"], b.diagnostics["search"]
+    assert sa["variants_tried"] == sb["variants_tried"] >= 2
+    assert [len(r["steps"]) for r in sa["refined"]] == [len(r["steps"]) for r in sb["refined"]]
+    assert sum(len(r["steps"]) for r in sa["refined"]) >= 2
+    for ta, tb in zip(a.trajectories, b.trajectories, strict=True):
+        assert np.array_equal(ta.t_s, tb.t_s) and np.array_equal(ta.x_m, tb.x_m) and np.array_equal(ta.y_m, tb.y_m)
+
+
+def test_much_slower_machine_is_cut_and_says_so(monkeypatch):
+    from tic3_mav.plan import rhc
+
+    monkeypatch.setattr(rhc, "SEARCH_MIN_BUDGET_S", 2.0)
+    monkeypatch.setattr(rhc, "time", _Clock(40.0, 40.0))  # the work takes 40 x as long as estimated
+    pl = plan(_search_problem())
+    assert pl.status == PlanStatus.TIMEOUT
+    assert pl.diagnostics["clock_cut"]
+    ev = evaluate(_search_problem(), pl.trajectories)
+    assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]

@@ -129,6 +129,53 @@ def no_fly_margin_m(problem: Problem, v: Vehicle) -> float:
     return max(0.1 * v.turn_radius_m, 2.0 * _tolerance_m(problem, v)) + FENCE_MARGIN_M
 
 
+def _step_s(s: PlannerSettings, v: Vehicle) -> float:
+    """δ1 + δ2 of vehicle ``v``: ``step_s``, else a step turning ``turn_per_step_rad`` at the largest level."""
+    if s.step_s:
+        return float(s.step_s)
+    rho_p = max(v.turn_radius_m, s.planning_radius_factor * v.footprint_radius_m)
+    step = min(s.turn_per_step_rad * rho_p / v.speed_m_s, v.task_s / s.min_steps)
+    # never a step shorter than the vehicle needs to turn at its own limit by that angle
+    return max(step, s.turn_per_step_rad * v.turn_radius_m / v.speed_m_s)
+
+
+#: Seconds per (vehicle stage x sequence x cell of Ω's covering) of one receding-horizon run, measured on
+#: the 2-core development machine shared with other jobs (small field 38 ns, paper scenario 54 ns) and
+#: rounded up: the work the search and the refinement do is sized with this, not with the clock.
+RUN_COST_S = 60e-9
+
+#: Fixed seconds per run (setup, region allotment, the exact evaluation of the result).
+RUN_OVERHEAD_S = 0.5
+
+#: The search sizes its work for this many runs at a time: a constant, not the machine's core count, so that
+#: the same scenario and seed give the same plan on any machine.
+PLANNED_PARALLELISM = 2
+
+#: The clock cuts the work short only past this multiple of the time budget (a machine much slower than
+#: :data:`RUN_COST_S` assumes); the plan is then marked TIMEOUT and ``diagnostics["clock_cut"]`` says where.
+CLOCK_CUT_FACTOR = 1.25
+
+
+def estimate_run_s(problem: Problem, *, vehicles: frozenset[str] | None = None, share: float = 1.0) -> float:
+    """Conservative wall seconds of one receding-horizon run of ``problem`` (:data:`RUN_COST_S` model).
+
+    ``vehicles``: only these are planned (a refinement re-plan with the others fixed); ``share``: the
+    fraction of their task that is planned (a tail re-plan). A function of the problem and its settings only.
+    """
+    s = problem.planner
+    r = default_cell_radius_m(problem)
+    cells = float(problem.area.buffer(r).area) / (1.5 * math.sqrt(3.0) * r * r)
+    seqs = sum(3**d for d in range(1, s.horizon_steps + 1))
+    if s.beam_width > 0:
+        seqs = min(seqs, 3 * s.beam_width * s.horizon_steps)
+    work = 0.0
+    for v in problem.vehicles:
+        if vehicles is not None and v.name not in vehicles:
+            continue
+        work += math.ceil(share * v.task_s / _step_s(s, v)) * seqs * cells
+    return RUN_OVERHEAD_S + RUN_COST_S * work
+
+
 def vehicle_setup(problem: Problem, v: Vehicle, grid: HexGrid) -> VehicleSetup:
     """Per-vehicle primitives: a planning turn radius suited to the footprint, δ1/δ2 from it and the task.
 
@@ -139,12 +186,7 @@ def vehicle_setup(problem: Problem, v: Vehicle, grid: HexGrid) -> VehicleSetup:
     s = problem.planner
     R = v.footprint_radius_m
     rho_p = max(v.turn_radius_m, s.planning_radius_factor * R)
-    if s.step_s:
-        step = float(s.step_s)
-    else:
-        step = min(s.turn_per_step_rad * rho_p / v.speed_m_s, v.task_s / s.min_steps)
-        # never a step shorter than the vehicle needs to turn at its own limit by that angle
-        step = max(step, s.turn_per_step_rad * v.turn_radius_m / v.speed_m_s)
+    step = _step_s(s, v)
     trans = float(s.transition_s) if s.transition_s else 0.25 * step
     trans = min(trans, 0.5 * step)
     hold = step - trans
@@ -1188,37 +1230,61 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
              progress: ProgressFn | None = None) -> Plan:
     """Run the TIC³ receding-horizon planner on ``problem`` (see the module docstring).
 
-    With ``planner.variants`` = 1 one receding-horizon run with the given settings. Otherwise (0 = as many
-    as the time budget allows) a seeded search: the given settings first, then variants of the
-    discretisation and objective settings (:func:`variants`), each a full run, ``planner.workers`` at a time
-    in worker processes (0 = up to two, the cores a small machine has); the plan that keeps every hard
-    constraint and sees the most of Ω (exactly, :func:`tic3_mav.evaluate.evaluate`) wins, ties going to the
-    earlier variant. The plan is deterministic whenever the search completes its ``variants`` within the
-    time budget (``diagnostics["search"]["complete"]``). Below :data:`SEARCH_MIN_BUDGET_S` of budget the
-    search is skipped and the time goes to the refinement of the given settings' plan.
+    With ``planner.variants`` = 1 and no refinement: one receding-horizon run with the given settings.
+    Otherwise a seeded search: the given settings first, then variants of the discretisation and objective
+    settings (:func:`variants`), each a full run (refined once, ``refine_each_s``), ``planner.workers`` at a
+    time in worker processes (0 = up to two); the plan that keeps every hard constraint and sees the most of Ω
+    (exactly, :func:`tic3_mav.evaluate.evaluate`) wins, ties going to the earlier variant; then the
+    best-response refinement of the best ``refine_top`` plans. Below :data:`SEARCH_MIN_BUDGET_S` of budget
+    the search is skipped and the time goes to the refinement of the given settings' plan.
+
+    Deterministic: how many variants are run and how many re-plans the refinements try is decided from
+    the time budget and :func:`estimate_run_s` (a conservative cost model), never from the clock, so the
+    same scenario and seed give the same plan on any machine. The clock only cuts the work short on a
+    machine much slower than the model (past :data:`CLOCK_CUT_FACTOR` x the budget): the plan is then
+    TIMEOUT and ``diagnostics["clock_cut"]`` records it.
     """
     t_start = time.perf_counter()
     s = problem.planner
     _check_settings(s)
     budget = float(time_limit_s if time_limit_s is not None else s.time_limit_s)
     do_refine = s.refine_rounds > 0 and len(problem.vehicles) > 1
+    if s.variants == 1 and not do_refine:
+        return _plan_once(problem, time_limit_s=budget, covered=covered, progress=progress)
+    deadline = time.time() + CLOCK_CUT_FACTOR * budget  # safety only (cross-process clock)
     search_budget = budget * (1.0 - s.refine_share) if do_refine else budget
     # each variant's plan gets a short refinement of its own inside the search (local optima differ a lot)
     quick = s.refine_each_s if do_refine else 0.0
-    if s.variants == 1 and not do_refine:
-        return _plan_once(problem, time_limit_s=budget, covered=covered, progress=progress)
     n_max = s.variants if s.variants > 0 else 10_000
-    todo = variants(s, min(n_max, 400))
+    cands = variants(s, min(n_max, 400))
     if s.variants == 1 or (do_refine and budget < SEARCH_MIN_BUDGET_S):
-        todo = [{}]  # a short budget is better spent refining the plan of the given settings
+        cands = [{}]  # a short budget is better spent refining the plan of the given settings
+    # size the search up front: variants while their estimated cost fits the search budget
+    capacity = PLANNED_PARALLELISM * search_budget
+    todo: list[dict[str, object]] = []
+    est: list[float] = []
+    for ch in cands:
+        sub = problem.with_planner(**ch) if ch else problem
+        e = estimate_run_s(sub) + quick
+        if todo and sum(est) + e > capacity:
+            break
+        todo.append(ch)
+        est.append(e)
+    search_est_s = sum(est) / PLANNED_PARALLELISM
     workers = s.workers if s.workers > 0 else min(2, os.cpu_count() or 1)
     results: dict[int, Plan] = {}
     walls: dict[int, float] = {}
     errors: dict[int, str] = {}
     first_error: PlanningError | None = None
+    clock_cut: list[str] = []
+    n_refine_est = [0]  # estimated number of re-plans of the final refinement (for progress)
+    refine_budget = max(0.0, budget - search_est_s) if do_refine else 0.0
 
-    def est_run_s() -> float:
-        return max(walls.values()) if walls else 0.0
+    def n_total() -> int:
+        return len(todo) + n_refine_est[0]
+
+    def best_cov() -> float:
+        return max((float(p.diagnostics["exact_coverage"]) for p in results.values()), default=0.0)
 
     def record(k: int, outcome: Plan | PlanningError, wall_s: float) -> None:
         nonlocal first_error
@@ -1230,19 +1296,31 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
         results[k] = outcome
         walls[k] = wall_s
         if progress is not None:
-            best_cov = max(float(p.diagnostics["exact_coverage"]) for p in results.values())
-            left = search_budget - (time.perf_counter() - t_start)
-            est = len(results) + max(0, int(left / max(est_run_s(), 1e-3)) * workers)
-            progress(len(results), min(est, len(todo)), best_cov, left)
+            progress(len(results) + len(errors), n_total(), best_cov(), budget - (time.perf_counter() - t_start))
+
+    if do_refine:
+        top_n = min(max(1, s.refine_top), len(todo))
+        per_top = refine_budget / top_n
+        n_refine_est[0] = top_n * max(0, int(per_top / max(estimate_run_s(problem) / len(problem.vehicles), 1e-3)))
+
+    def inner(k: int) -> ProgressFn | None:
+        if progress is None:
+            return None
+
+        def show(stage: int, n_stages: int, frac: float, _left: float) -> None:
+            # one in-process run: its share of the work so far, the best exact coverage (or its own so far)
+            progress(k + 1 if stage >= n_stages else k, n_total(), max(best_cov(), frac),
+                     budget - (time.perf_counter() - t_start))
+        return show
 
     if workers <= 1 or len(todo) == 1:
         for k, ch in enumerate(todo):
-            left = search_budget - (time.perf_counter() - t_start)
-            if k > 0 and left < 1.2 * est_run_s():
+            if k > 0 and time.time() > deadline:
+                clock_cut.append(f"search: {k} of {len(todo)} variants run")
                 break
             t0 = time.perf_counter()
-            record(k, _run_variant(problem, ch, max(left, 0.5), covered, quick_refine_s=quick, rounds=1),
-                   time.perf_counter() - t0)
+            record(k, _run_variant(problem, ch, max(deadline - time.time(), 0.5), covered, quick_refine_s=quick,
+                                   rounds=1, deadline=deadline, progress=inner(k)), time.perf_counter() - t0)
             if first_error is not None:
                 raise first_error
     else:
@@ -1251,25 +1329,28 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
             running: dict[Future, tuple[int, float]] = {}
             nxt = 0
             while nxt < len(todo) or running:
-                left = search_budget - (time.perf_counter() - t_start)
-                while (nxt < len(todo) and len(running) < workers
-                       and (nxt == 0 or left >= 1.2 * est_run_s()) and (nxt < workers or walls)):
-                    fut = pool.submit(_run_variant, problem, todo[nxt], max(left, 0.5), covered, None, None,
-                                      quick_refine_s=quick, rounds=1)
+                while nxt < len(todo) and len(running) < workers:
+                    if nxt > 0 and time.time() > deadline:
+                        clock_cut.append(f"search: {nxt} of {len(todo)} variants started")
+                        nxt = len(todo)
+                        break
+                    fut = pool.submit(_run_variant, problem, todo[nxt], max(deadline - time.time(), 0.5), covered,
+                                      None, None, quick_refine_s=quick, rounds=1, deadline=deadline)
                     running[fut] = (nxt, time.perf_counter())
                     nxt += 1
                 if not running:
                     break
-                done, _ = wait(list(running), return_when=FIRST_COMPLETED)
+                done, _ = wait(list(running), timeout=1.0, return_when=FIRST_COMPLETED)
                 for fut in done:
                     k, t0 = running.pop(fut)
                     record(k, fut.result(), time.perf_counter() - t0)
+                if not done and progress is not None:
+                    progress(len(results) + len(errors), n_total(), best_cov(),
+                             budget - (time.perf_counter() - t_start))
                 if first_error is not None:
                     for fut in running:
                         fut.cancel()
                     raise first_error
-                if search_budget - (time.perf_counter() - t_start) < 1.2 * est_run_s():
-                    nxt = len(todo)  # no time for another run: let the running ones finish
     if not results:
         raise PlanningError("the TIC³ search produced no plan: " + "; ".join(errors.values()))
     order = sorted(results)
@@ -1278,6 +1359,10 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
               "unrefined": round(float(results[k].diagnostics.get("unrefined_coverage",
                                                                   results[k].diagnostics["exact_coverage"])), 4),
               "ok": results[k].status == PlanStatus.EXACT, "wall_s": round(walls[k], 2)} for k in order]
+    for k in order:
+        if results[k].diagnostics.get("clock_cut"):
+            clock_cut.append(f"variant {k}: " + "; ".join(results[k].diagnostics["clock_cut"]))
+
     def score(pl: Plan, k: int) -> tuple[bool, float, int]:
         return pl.status == PlanStatus.EXACT, float(pl.diagnostics["exact_coverage"]), -k
 
@@ -1287,25 +1372,42 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
     pl = results[k_best]
     refined_log: list[dict[str, object]] = []
     if do_refine:
-        # best-response refinement of the best few joint plans, sharing what is left of the budget
+        # best-response refinement of the best few joint plans, sharing the rest of the (estimated) budget
         top = ranked[: max(1, s.refine_top)]
+        done_before = len(order) + len(errors)
         for j, k in enumerate(top):
-            left = budget - (time.perf_counter() - t_start)
-            if left <= 0.5:
+            if time.time() > deadline:
+                clock_cut.append(f"refinement: {j} of {len(top)} plans refined")
                 break
-            got, log = refine(problem, results[k], todo[k], time_limit_s=left / (len(top) - j), covered=covered,
-                              rounds=s.refine_rounds, n_tries=s.refine_tries)
+
+            def step(n_done: int, cov: float, _j: int = j, _best: float = float(pl.diagnostics["exact_coverage"])
+                     ) -> None:
+                if progress is not None:
+                    progress(min(done_before + _j * (n_refine_est[0] // max(1, len(top))) + n_done, n_total()),
+                             n_total(), max(cov, _best),
+                             budget - (time.perf_counter() - t_start))
+
+            got, log = refine(problem, results[k], todo[k], time_limit_s=refine_budget / len(top), covered=covered,
+                              rounds=s.refine_rounds, n_tries=s.refine_tries, deadline=deadline, on_step=step)
             refined_log.append({"variant": k, "coverage": float(got.diagnostics["exact_coverage"]), "steps": log})
+            clock_cut.extend(f"refinement of variant {k}: {e['clock_cut']}" for e in log if "clock_cut" in e)
             if score(got, k) > score(pl, k_best):
                 pl, k_best = got, k
-            if progress is not None:
-                progress(len(order) + j + 1, len(order) + len(top), float(pl.diagnostics["exact_coverage"]),
-                         budget - (time.perf_counter() - t_start))
+        if progress is not None:
+            progress(n_total(), n_total(), float(pl.diagnostics["exact_coverage"]),
+                     budget - (time.perf_counter() - t_start))
     diag = dict(pl.diagnostics)
     diag["search"] = {"variants_tried": len(order), "variants_planned": len(todo), "workers": workers,
+                      "planned_parallelism": PLANNED_PARALLELISM, "estimated_s": round(search_est_s, 2),
+                      "refine_budget_s": round(refine_budget, 2),
                       "best_index": k_best, "best": tried[order.index(k_best)]["settings"], "tried": tried,
                       "complete": len(order) + len(errors) == len(todo), "refined": refined_log}
-    return Plan(method=pl.method, status=pl.status, trajectories=pl.trajectories, settings=pl.settings,
+    status = pl.status
+    if clock_cut:
+        diag["clock_cut"] = clock_cut
+        if status == PlanStatus.EXACT:
+            status = PlanStatus.TIMEOUT
+    return Plan(method=pl.method, status=status, trajectories=pl.trajectories, settings=pl.settings,
                 runtime_s=time.perf_counter() - t_start, coverage_t_s=pl.coverage_t_s,
                 coverage_fraction=pl.coverage_fraction, diagnostics=diag)
 
@@ -1313,38 +1415,45 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
 def _run_variant(problem: Problem, changes: dict[str, object], time_limit_s: float,
                  covered: BaseGeometry | None, fixed: dict[str, Trajectory] | None = None,
                  resume: dict[str, tuple[Trajectory, list]] | None = None, *, quick_refine_s: float = 0.0,
-                 rounds: int = 0) -> Plan | PlanningError:
+                 rounds: int = 0, deadline: float | None = None,
+                 progress: ProgressFn | None = None) -> Plan | PlanningError:
     """One search variant (top level so that worker processes can run it); planning errors are returned.
 
-    With ``quick_refine_s`` > 0 the variant's plan is refined (:func:`refine`) for at most that long.
+    ``time_limit_s`` only degrades the run when the clock passes it (a safety cut); with ``quick_refine_s``
+    > 0 the variant's plan is refined (:func:`refine`) with that much estimated work.
     """
     sub = problem.with_planner(**changes) if changes else problem
-    t0 = time.perf_counter()
     try:
-        pl = _plan_once(sub, time_limit_s=time_limit_s, covered=covered, progress=None, fixed=fixed,
+        pl = _plan_once(sub, time_limit_s=time_limit_s, covered=covered, progress=progress, fixed=fixed,
                         resume=resume)
     except PlanningError as e:
         return e
     if quick_refine_s > 0 and rounds > 0 and len(problem.vehicles) > 1:
         before = float(pl.diagnostics["exact_coverage"])
-        left = min(quick_refine_s, time_limit_s - (time.perf_counter() - t0))
-        if left > 0.5:
-            pl, _ = refine(problem, pl, changes, time_limit_s=left, covered=covered, rounds=rounds, tails=False)
-            pl.diagnostics["unrefined_coverage"] = before
+        pl, log = refine(problem, pl, changes, time_limit_s=quick_refine_s, covered=covered, rounds=rounds,
+                         tails=False, deadline=deadline)
+        pl.diagnostics["unrefined_coverage"] = before
+        cut = [e["clock_cut"] for e in log if "clock_cut" in e]
+        if cut:
+            pl.diagnostics["clock_cut"] = list(pl.diagnostics.get("clock_cut", [])) + cut
     return pl
 
 
 def refine(problem: Problem, plan: Plan, changes: dict[str, object], *, time_limit_s: float,
-           covered: BaseGeometry | None, rounds: int, n_tries: int = 1, tails: bool = True
+           covered: BaseGeometry | None, rounds: int, n_tries: int = 1, tails: bool = True,
+           deadline: float | None = None, on_step: Callable[[int, float], None] | None = None
            ) -> tuple[Plan, list[dict[str, object]]]:
     """Best-response refinement: re-plan one vehicle at a time with every other trajectory fixed.
 
     The re-planned vehicle knows the others' whole coverage (not only what they have seen so far), so it
     stops sweeping ground another vehicle sweeps later and goes for the real holes; a re-plan is kept when
     the fleet's exact coverage grows and every hard constraint still holds. Vehicles are taken in order of
-    their marginal contribution (smallest first), ``rounds`` times over or until the time is up; each
+    their marginal contribution (smallest first), ``rounds`` times over or until ``time_limit_s`` of
+    *estimated* work (:func:`estimate_run_s` of each re-plan, not the clock: deterministic) is spent; each
     re-plan is tried with the plan's settings and ``n_tries`` - 1 local perturbations of them; with ``tails``
     a vehicle's tail is re-planned first (its beginning kept) from three of its decision states.
+    ``deadline`` (time.time()) cuts the work short on a much slower machine (logged as ``clock_cut``);
+    ``on_step(n_replans, coverage)`` is called after each re-plan.
     """
     from tic3_mav.evaluate import coverage_fraction
 
@@ -1355,7 +1464,8 @@ def refine(problem: Problem, plan: Plan, changes: dict[str, object], *, time_lim
         got.diagnostics["decision_states"] = dec
         return got
 
-    t_start = time.perf_counter()
+    spent = 0.0
+    n_done = 0
     best = plan
     best_cov = float(plan.diagnostics["exact_coverage"])
     log: list[dict[str, object]] = []
@@ -1364,6 +1474,17 @@ def refine(problem: Problem, plan: Plan, changes: dict[str, object], *, time_lim
     local = [v for v in variants(sub.planner, 3 * max(1, n_tries))[1:] if set(v) <= set(LOCAL_SPACE)]
     tries: list[dict[str, object]] = [{}, *local[: max(0, n_tries - 1)]]
     tail_fracs = (0.75, 0.5, 0.25) if tails else ()
+
+    def affordable(cost_s: float) -> bool:
+        """Whether a re-plan of this estimated cost fits what is left (clock: safety cut only)."""
+        if spent + cost_s > time_limit_s:
+            return False
+        if deadline is not None and time.time() > deadline:
+            log.append({"clock_cut": f"stopped after {n_done} re-plans ({spent:.1f} of {time_limit_s:.1f} s "
+                                     "estimated): the clock passed the safety deadline"})
+            return False
+        return True
+
     for rnd in range(rounds):
         trajs = {tr.vehicle: tr for tr in best.trajectories}
         marginal = {name: best_cov - coverage_fraction(problem, [t for n, t in trajs.items() if n != name])
@@ -1373,13 +1494,16 @@ def refine(problem: Problem, plan: Plan, changes: dict[str, object], *, time_lim
             # tail re-plans first: keep the vehicle's beginning, re-plan from a later decision on
             dec = best.diagnostics.get("decision_states", {}).get(name, [])
             for frac in tail_fracs if len(dec) >= 4 else ():
-                left = time_limit_s - (time.perf_counter() - t_start)
-                if left <= 0.5:
+                cost = estimate_run_s(sub, vehicles=frozenset([name]), share=1.0 - frac)
+                if not affordable(cost):
                     return best, log
+                spent += cost
                 cut = dec[: max(1, int(frac * len(dec)))]
                 fixed = {n: t for n, t in trajs.items() if n != name}
                 t0 = time.perf_counter()
-                got = _run_variant(problem, changes, left, covered, fixed, {name: (trajs[name], cut)})
+                left_s = max((deadline - time.time()) if deadline is not None else 10.0 * cost, 0.5)
+                got = _run_variant(problem, changes, left_s, covered, fixed, {name: (trajs[name], cut)})
+                n_done += 1
                 entry_t: dict[str, object] = {"round": rnd, "vehicle": name, "from_t_s": round(cut[-1][0], 1),
                                               "wall_s": round(time.perf_counter() - t0, 2)}
                 if isinstance(got, PlanningError):
@@ -1393,16 +1517,18 @@ def refine(problem: Problem, plan: Plan, changes: dict[str, object], *, time_lim
                         dec = best.diagnostics.get("decision_states", {}).get(name, [])
                         entry_t["kept"] = True
                 log.append(entry_t)
-            left = time_limit_s - (time.perf_counter() - t_start)
-            if left <= 0.5:
-                return best, log
+                if on_step is not None:
+                    on_step(n_done, best_cov)
             fixed = {n: t for n, t in trajs.items() if n != name}
             for j, ch in enumerate(tries):
-                left = time_limit_s - (time.perf_counter() - t_start)
-                if left <= 0.5:
+                cost = estimate_run_s(sub.with_planner(**ch) if ch else sub, vehicles=frozenset([name]))
+                if not affordable(cost):
                     return best, log
+                spent += cost
                 t0 = time.perf_counter()
-                got = _run_variant(problem, {**changes, **ch}, left, covered, fixed)
+                left_s = max((deadline - time.time()) if deadline is not None else 10.0 * cost, 0.5)
+                got = _run_variant(problem, {**changes, **ch}, left_s, covered, fixed)
+                n_done += 1
                 entry: dict[str, object] = {"round": rnd, "vehicle": name, "try": j,
                                             "wall_s": round(time.perf_counter() - t0, 2)}
                 if isinstance(got, PlanningError):
@@ -1416,6 +1542,8 @@ def refine(problem: Problem, plan: Plan, changes: dict[str, object], *, time_lim
                         fixed = {n: t for n, t in trajs.items() if n != name}
                         entry["kept"] = True
                 log.append(entry)
+                if on_step is not None:
+                    on_step(n_done, best_cov)
         if not improved:
             break
     return best, log
