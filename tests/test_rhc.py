@@ -351,3 +351,23 @@ def test_much_slower_machine_is_cut_and_says_so(monkeypatch):
     assert pl.diagnostics["clock_cut"]
     ev = evaluate(_search_problem(), pl.trajectories)
     assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
+
+
+def test_progress_during_search_and_refinement():
+    """Short budgets: progress from the first stage on (not only once a whole run is done) and after each
+    re-plan of the refinement; stage counts never run backwards and never pass n_stages."""
+    import time
+
+    calls = []
+    t0 = time.perf_counter()
+    p = small_problem(refine_rounds=2, refine_top=1, refine_tries=2).with_planner(time_limit_s=6.0)
+    pl = plan(p, progress=lambda k, n, cov, left: calls.append((time.perf_counter() - t0, k, n, cov, left)))
+    wall = time.perf_counter() - t0
+    assert calls[0][0] < 0.25 * wall
+    assert any(k == 0 for _, k, _, _, _ in calls)  # inside the first run
+    n_runs = pl.diagnostics["search"]["variants_tried"]
+    during_refinement = [c for c in calls if c[1] > n_runs]
+    assert len(during_refinement) >= 2
+    assert [c[1] for c in calls] == sorted(c[1] for c in calls)
+    assert all(k <= n and 0.0 <= cov <= 1.0 for _, k, n, cov, _ in calls)
+    assert calls[-1][1] == calls[-1][2] and calls[-1][4] <= calls[0][4]
