@@ -184,6 +184,53 @@ def test_usage_errors_are_clear(paper_dir, monkeypatch, tmp_path):
 
 
 
+
+@pytest.mark.parametrize("via", ["pymavlink", "mavsdk"])
+def test_a_mission_for_other_firmware_is_refused_from_the_heartbeat(paper_dir, paper_missions, monkeypatch, via):
+    """An ArduPilot-exported mission and a vehicle whose HEARTBEAT says PX4 (autopilot 12): refused before
+    anything is sent, saying how to re-export, exit 2; --force uploads it anyway."""
+    from dataclasses import replace as dc_replace
+
+    m = next(x for x in paper_missions if x.vehicle == "uav1")
+    assert m.firmware == "ardupilot"
+    with fleet_of([dc_replace(spec(m), firmware="px4")]) as f:
+        code, _out, err = run_cli(["upload", str(paper_dir / "uav1.plan"), *connects(f), "--via", via,
+                                   "-q"], monkeypatch)
+        assert code == 2, err
+        assert "the vehicle runs PX4 (HEARTBEAT autopilot 12)" in err and "exported for ArduPilot" in err
+        assert "tic3 export DIR --format plan --firmware px4" in err and "--force" in err
+        assert f.call(lambda: f.autopilot("uav1").mission_items) == ()  # nothing was sent
+        code, _out, err = run_cli(["upload", str(paper_dir / "uav1.plan"), *connects(f), "--via", via,
+                                   "-q", "--force", "--no-verify"], monkeypatch)
+        assert code == 0, err
+        assert len(f.call(lambda: f.autopilot("uav1").mission_items)) == len(m.items)
+
+
+def test_firmware_mismatch_the_other_way_round(paper_missions):
+    from dataclasses import replace as dc_replace
+
+    from tic3_mav.link.transfer import firmware_mismatch
+
+    px4 = dc_replace(paper_missions[0], firmware="px4")
+    msg = firmware_mismatch(px4, 3)
+    assert msg is not None and "runs ArduPilot (HEARTBEAT autopilot 3)" in msg and "--firmware ardupilot" in msg
+    assert firmware_mismatch(px4, 12) is None and firmware_mismatch(px4, None) is None
+    assert firmware_mismatch(px4, 8) is None  # an autopilot tic3 does not export for: not judged
+
+
+def test_fleet_sysid_mismatch_suggests_the_scenario_or_a_lone_upload(paper_dir, paper_missions, monkeypatch):
+    """--sysid is refused for folders, so the folder upload's hint is the scenario's sysid or the lone .plan."""
+    m = next(x for x in paper_missions if x.vehicle == "uav2")
+    with fleet_of([spec(m, sysid=7)]) as f:
+        url = f.urls()["uav2"]
+        code, _out, err = run_cli(["upload", str(paper_dir), "--connect", f"uav2={url}", "--via", "pymavlink",
+                                   "-q", "--timeout", "3"], monkeypatch)
+        assert code == 1
+        assert "has system id 7, but the scenario gives uav2 sysid 2" in err
+        assert "set sysid = 7 for vehicle 'uav2' in the scenario" in err
+        assert f"tic3 upload {paper_dir / 'uav2.plan'} --connect tcpout://{url.removeprefix('tcp:')} --sysid 7" in err
+        assert "pass --sysid" not in err
+
 @pytest.mark.slow
 def test_fleet_upload_of_a_lawnmower_plan_of_the_paper_scenario(tmp_path, monkeypatch):
     """The real baseline planner's plan of the paper scenario, exported and uploaded in one command."""

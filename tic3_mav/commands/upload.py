@@ -26,7 +26,7 @@ from tic3_mav.link import TransferProgress, TransferResult, load_signing_key, pa
 from tic3_mav.link import start as link_start
 from tic3_mav.link import upload as link_upload
 from tic3_mav.link import verify as link_verify
-from tic3_mav.link.types import VIAS
+from tic3_mav.link.types import VIAS, FirmwareMismatchError, SysidMismatchError
 from tic3_mav.link.url import Endpoint
 from tic3_mav.mission import Mission
 
@@ -68,6 +68,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--start", action="store_true",
                    help="arm and start every mission after all uploads verified (asks first)")
     p.add_argument("--yes", "-y", action="store_true", help="do not ask before --start")
+    p.add_argument("--force", action="store_true",
+                   help="upload even when the vehicle's HEARTBEAT names another firmware (ArduPilot / PX4) "
+                   "than the mission was exported for")
     add_output_flags(p)
     p.set_defaults(func=run)
 
@@ -260,6 +263,7 @@ def run(args: argparse.Namespace) -> int:
     board = ProgressBoard(jobs, enabled=not args.quiet)
     results: dict[str, TransferResult] = {}
     errors: dict[str, str] = {}
+    input_errors: set[str] = set()  # vehicles refused for bad input (a mission exported for other firmware)
 
     def one(job: Job) -> None:
         name = job.mission.vehicle
@@ -272,11 +276,15 @@ def run(args: argparse.Namespace) -> int:
             else:
                 r = link_upload(job.mission, job.endpoint, via=args.via, timeout_s=args.timeout,
                                 verify=not args.no_verify, sysid=job.sysid, signing_key=key,
-                                progress=board.progress, fence=not args.no_fence, rally=not args.no_rally)
+                                progress=board.progress, fence=not args.no_fence, rally=not args.no_rally,
+                                force_firmware=args.force)
             results[name] = r
             board.set(name, _done_text(r), milestone=True)
         except LinkError as e:
-            errors[name] = str(e)
+            if isinstance(e, FirmwareMismatchError):
+                input_errors.add(name)
+            errors[name] = (fleet_sysid_hint(e, job, Path(args.target))
+                            if isinstance(e, SysidMismatchError) and Path(args.target).is_dir() else str(e))
             board.set(name, "FAILED", milestone=True)
 
     t0 = time.monotonic()
@@ -323,7 +331,23 @@ def run(args: argparse.Namespace) -> int:
                 print(f"tic3 upload: {n}: warning: {w}", file=sys.stderr)
     for n, msg in {**errors, **start_errors}.items():
         print(f"tic3 upload: {n}: {msg}", file=sys.stderr)
-    return 0 if ok else 1
+    if ok:
+        return 0
+    return 2 if input_errors and set(errors) == input_errors and not start_errors else 1
+
+
+def fleet_sysid_hint(e: SysidMismatchError, job: Job, folder: Path) -> str:
+    """The sysid-mismatch message for a folder upload, where --sysid is refused: fix the scenario's sysid,
+    or upload that vehicle's .plan alone with --sysid."""
+    name = job.mission.vehicle
+    if not e.heard:
+        return str(e)
+    heard = ", ".join(map(str, e.heard))
+    n = e.heard[0]
+    return (f"{job.endpoint}: the autopilot here has system id {heard}, but the scenario gives {name} sysid "
+            f"{job.sysid}. Check the connection; if this is {name}, set sysid = {n} for vehicle '{name}' in the "
+            f"scenario and write the plan folder again (tic3 plan / tic3 export), or upload its mission alone: "
+            f"tic3 upload {folder / (name + '.plan')} --connect {job.endpoint} --sysid {n}")
 
 
 def _done_text(r: TransferResult) -> str:

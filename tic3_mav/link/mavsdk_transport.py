@@ -118,6 +118,15 @@ def _from_mavsdk(r: Any) -> MissionItem:
                        float(r.z), int(r.mission_type))
 
 
+def _mav_autopilot(system: Any) -> int | None:
+    """The HEARTBEAT's MAV_AUTOPILOT as MAVSDK saw it (3 ArduPilot, 12 PX4), None when it does not say."""
+    try:
+        from mavsdk import Autopilot
+        return {Autopilot.ARDUPILOT: 3, Autopilot.PX4: 12}.get(system.autopilot_type())
+    except Exception:  # an older binding without System.autopilot_type()
+        return None
+
+
 class MavsdkSession:
     """An open MAVSDK ground-station instance talking to one autopilot over one endpoint."""
 
@@ -144,7 +153,7 @@ class MavsdkSession:
                 raise LinkError(f"{endpoint}: MAVSDK cannot open the connection ({res.name}){hint}")
             self._system = self._wait_autopilot(expected_sysid, timeout_s)
             sysid = self._system.get_system_id()
-            self.info = VehicleInfo(sysid=sysid, compid=1)
+            self.info = VehicleInfo(sysid=sysid, compid=1, autopilot=_mav_autopilot(self._system))
             self._raw = MissionRaw(self._system)
             self._watch = _WireWatch(self._system, sysid)
         except BaseException:
@@ -177,7 +186,7 @@ class MavsdkSession:
             raise SysidMismatchError(
                 f"{self.endpoint}: the autopilot here has system id {', '.join(map(str, autopilots))}, but the "
                 f"plan names sysid {expected}; check the connection, or pass --sysid {autopilots[0]} if this "
-                f"is the right vehicle (heard: {desc})")
+                f"is the right vehicle (heard: {desc})", heard=tuple(autopilots), expected=expected)
         raise NoHeartbeatError(f"{self.endpoint}: no autopilot heartbeat within {timeout_s:g} s; heard {desc}")
 
     def supports(self, capability_bit: int) -> bool | None:

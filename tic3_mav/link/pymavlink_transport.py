@@ -135,7 +135,8 @@ class PymavlinkSession:
             raise SysidMismatchError(
                 f"{self.endpoint}: the autopilot here has system id {', '.join(map(str, autopilots))}, "
                 f"but the plan names sysid {expected}; check the connection, or pass --sysid "
-                f"{autopilots[0]} if this is the right vehicle (heard: {describe_heard(heard)})")
+                f"{autopilots[0]} if this is the right vehicle (heard: {describe_heard(heard)})",
+                heard=tuple(autopilots), expected=expected)
         extra = ""
         if self.link.bad_signatures:
             extra = (f"; {self.link.bad_signatures} packets had a bad MAVLink signature "

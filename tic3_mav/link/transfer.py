@@ -24,6 +24,7 @@ from tic3_mav.link.types import (
     MISSION_TYPE_NAMES,
     VIAS,
     FenceNotSupportedError,
+    FirmwareMismatchError,
     ItemRejectedError,
     LinkLostError,
     ProgressFn,
@@ -192,13 +193,15 @@ def upload(mission: Mission, url: str | Endpoint, *, via: str = "mavsdk", timeou
            verify: bool = True, sysid: int | None = None, signing_key: bytes | str | Path | None = None,
            progress: ProgressFn | None = None, tap: TapFn | None = None, fence: bool = True,
            rally: bool = True, start: bool = False, timing: Any = None,
-           transfer_retries: int = 2) -> TransferResult:
+           transfer_retries: int = 2, force_firmware: bool = False) -> TransferResult:
     """Upload ``mission`` (and its geofence and rally points) to the vehicle at ``url``.
 
     ``sysid`` overrides ``mission.sysid`` as the system id the vehicle must have. ``verify`` downloads
     everything back and compares item by item (see :mod:`tic3_mav.link.verify`); a difference raises
     :class:`VerificationError` (the mission is cleared). ``start`` arms and starts the mission after a
     successful verification. ``signing_key`` is 32 raw bytes or a key file path (pymavlink only).
+    A vehicle whose HEARTBEAT names another firmware than ``mission.firmware`` (ArduPilot 3, PX4 12) is
+    refused before anything is sent (:class:`FirmwareMismatchError`) unless ``force_firmware``.
     Raises a :class:`LinkError` subclass with a message naming the endpoint on every failure.
     """
     t0 = time.monotonic()
@@ -212,6 +215,9 @@ def upload(mission: Mission, url: str | Endpoint, *, via: str = "mavsdk", timeou
     session = open_session(ep, via=via, sysid=expected, timeout_s=timeout_s, signing_key=signing_key, tap=tap,
                            timing=timing)
     try:
+        wrong = firmware_mismatch(mission, session.info.autopilot)
+        if wrong and not force_firmware:
+            raise FirmwareMismatchError(f"{ep}: {wrong}")
         if fence_items and session.supports(CAP_MISSION_FENCE) is False:
             raise FenceNotSupportedError(
                 f"{ep}: the vehicle does not support geofences (its AUTOPILOT_VERSION lacks "
@@ -253,6 +259,24 @@ def upload(mission: Mission, url: str | Endpoint, *, via: str = "mavsdk", timeou
                        started=started)
     finally:
         session.close()
+
+
+_FIRMWARE_NAME = {"ardupilot": "ArduPilot", "px4": "PX4"}
+_FIRMWARE_OF_AUTOPILOT = {3: "ardupilot", 12: "px4"}
+
+
+def firmware_mismatch(mission: Mission, autopilot: int | None) -> str | None:
+    """Why ``mission`` does not fit a vehicle whose HEARTBEAT says MAV_AUTOPILOT ``autopilot`` (None: it fits
+    or the vehicle did not say): ArduPilot and PX4 missions differ (home item at seq 0, frames, commands)."""
+    fw = _FIRMWARE_OF_AUTOPILOT.get(autopilot) if autopilot is not None else None
+    if fw is None or fw == mission.firmware:
+        return None
+    layout = ("with the home position at seq 0" if mission.firmware == "ardupilot" else
+              "without a home item at seq 0")
+    return (f"the vehicle runs {_FIRMWARE_NAME[fw]} (HEARTBEAT autopilot {autopilot}), but {mission.vehicle}'s "
+            f"mission was exported for {_FIRMWARE_NAME.get(mission.firmware, mission.firmware)} ({layout}); "
+            f"nothing was uploaded. Re-export it for this vehicle: tic3 export DIR --format plan --firmware {fw} "
+            f"(or set [mission] firmware = \"{fw}\" in the scenario), or pass --force to upload it as it is.")
 
 
 def _result(mission: Mission, ep: Endpoint, session: Session, fence_items: tuple[MissionItem, ...],

@@ -43,7 +43,19 @@ class NoHeartbeatError(LinkError):
 
 
 class SysidMismatchError(LinkError):
-    """Autopilots answered, but none with the system id the plan names."""
+    """Autopilots answered, but none with the system id the plan names (``heard``: their system ids)."""
+
+    def __init__(self, message: str, *, heard: tuple[int, ...] = (), expected: int | None = None) -> None:
+        super().__init__(message)
+        self.heard = tuple(heard)
+        self.expected = expected
+
+
+class FirmwareMismatchError(LinkError):
+    """The vehicle's HEARTBEAT names another autopilot firmware than the mission was exported for: the
+    mission is wrong input for this vehicle (exit 2), nothing was uploaded."""
+
+    exit_code = 2
 
 
 class ItemRejectedError(LinkError):
