@@ -270,3 +270,17 @@ def test_verify_only_compares_without_uploading(paper_dir, paper_missions, monke
         code, out, err = run_cli(args, monkeypatch)
         assert code == 0, err
         assert out.splitlines()[1].split()[4] == "yes"
+
+
+def test_mavsdk_upload_to_a_closed_tcp_port_says_connection_refused(paper_dir, monkeypatch):
+    import socket
+
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()  # nothing listens there now
+    code, _out, err = run_cli(["upload", str(paper_dir / "uav1.plan"), "--connect", f"tcpout://127.0.0.1:{port}",
+                               "--via", "mavsdk", "--timeout", "1", "-q"], monkeypatch)
+    assert code == 1
+    assert f"connection refused (is the vehicle or simulator listening on 127.0.0.1:{port}?)" in err
+    assert "heard nothing" not in err

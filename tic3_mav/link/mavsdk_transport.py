@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import socket
 import threading
 import time
 from collections.abc import Callable
@@ -127,6 +128,22 @@ def _mav_autopilot(system: Any) -> int | None:
         return None
 
 
+def tcp_refused(endpoint: Endpoint) -> str | None:
+    """For a ``tcpout`` endpoint nothing was heard on: "connection refused ..." when nothing listens on its
+    port (MAVSDK retries a refused TCP connection silently), else None. One short connect attempt, closed
+    at once; only made after the heartbeat wait failed, so it never competes with a working link."""
+    if endpoint.scheme != "tcpout":
+        return None
+    try:
+        with socket.create_connection((endpoint.host, endpoint.port), timeout=1.0):
+            return None
+    except ConnectionRefusedError:
+        return (f"connection refused (is the vehicle or simulator listening on {endpoint.host}:{endpoint.port}?); "
+                "nothing was uploaded")
+    except OSError:
+        return None
+
+
 class MavsdkSession:
     """An open MAVSDK ground-station instance talking to one autopilot over one endpoint."""
 
@@ -187,6 +204,10 @@ class MavsdkSession:
                 f"{self.endpoint}: the autopilot here has system id {', '.join(map(str, autopilots))}, but the "
                 f"plan names sysid {expected}; check the connection, or pass --sysid {autopilots[0]} if this "
                 f"is the right vehicle (heard: {desc})", heard=tuple(autopilots), expected=expected)
+        if not heard:
+            refused = tcp_refused(self.endpoint)
+            if refused:
+                raise NoHeartbeatError(f"{self.endpoint}: {refused}")
         raise NoHeartbeatError(f"{self.endpoint}: no autopilot heartbeat within {timeout_s:g} s; heard {desc}")
 
     def supports(self, capability_bit: int) -> bool | None:
