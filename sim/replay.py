@@ -235,7 +235,11 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
                mission_start_unix_ns: int | None = None) -> ReplayResult:
     """Fly ``missions`` on a mock fleet and measure the flown tracks (see the module docstring).
 
-    ``speedup`` None = lock-step as fast as possible. Missions all start at simulated t = 0 (the clock is
+    ``wall_time_limit_s``: the flight stops (vehicles left incomplete) once this much wall time has passed
+    since the call began: fleet start, uploads, starts and flight all count; an upload already running is
+    not interrupted (each waits at most ``upload_timeout_s`` for a heartbeat), and measuring and writing
+    replay.mcap afterwards are not limited. ``speedup`` None = lock-step as fast as possible. Missions all
+    start at simulated t = 0 (the clock is
     held while they are uploaded and started). ``mcap_path`` writes the replay MCAP through
     :class:`tic3_mav.log.replay.ReplayLogger` (positions, mission-protocol and command traffic both ways;
     every telemetry message too with ``log_telemetry``; the plan's paths beside them, on the plan's clock
@@ -312,7 +316,7 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
             with recorder:
                 recorder.set_rates({MSG_GLOBAL_POSITION_INT: 1.0 / position_period_s(problem, specs, dt), **quiet})
                 fleet.resume()
-                end = time.monotonic() + wall_time_limit_s
+                end = t_wall0 + wall_time_limit_s  # the limit counts the fleet start and the uploads too
                 last_report = 0.0
                 expected = max([v.exit.t_s for v in vehicles.values()] or [0.0])
                 last_data = time.monotonic()

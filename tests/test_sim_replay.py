@@ -142,3 +142,23 @@ def test_an_early_plane_loiters_through_its_exit_and_ends_within_alpha_d(write_s
     end_d = math.hypot(a.track.x_m[-1] - v.exit.x_m, a.track.y_m[-1] - v.exit.y_m)
     assert end_d <= v.exit.distance_tolerance_m, end_d
     assert a.within_exit_tolerance, (a.exit_error_m, a.exit_time_error_s)
+
+
+def test_the_wall_limit_counts_the_upload(monkeypatch) -> None:
+    """An upload that takes 1 s and a 1.2 s wall limit: the flight stops ~0.2 s later (it used to get the
+    whole 1.2 s after the upload)."""
+    import time
+
+    import sim.replay as replay_mod
+
+    real = replay_mod._upload_all
+
+    def slow_upload(*a, **kw):
+        time.sleep(1.0)
+        return real(*a, **kw)
+
+    monkeypatch.setattr(replay_mod, "_upload_all", slow_upload)
+    m = sample_mission(legs=8)
+    r = run_replay(None, None, [m], speedup=10.0, sim_time_limit_s=3000.0, wall_time_limit_s=1.2)
+    assert not r.all_complete
+    assert r.wall_s < 1.9, r.wall_s

@@ -57,7 +57,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="log every telemetry message in replay.mcap (large), not only positions and the "
                    "mission/command traffic")
     p.add_argument("--wall-limit", type=float, default=600.0, metavar="S",
-                   help="give up after S seconds of wall time (default 600)")
+                   help="stop the flight once S seconds of wall time have passed since the replay began "
+                   "(fleet start and uploads count; a running upload is finished first; measuring and writing "
+                   "the files afterwards are not limited) (default 600)")
     add_output_flags(p)
     p.set_defaults(func=run)
 
