@@ -268,3 +268,17 @@ def test_serve_prints_the_ready_to_paste_connect_form() -> None:
     assert lines[-1] == ("upload with: tic3 upload out/f --connect quad1=tcpout://127.0.0.1:5760 "
                          "--connect quad2=tcpout://127.0.0.1:5770")
     assert connect_arg("x", ("udpout:1.2.3.4:5",)) is None
+
+
+def test_quiet_run_without_mcap(mini_plan: Path, tmp_path: Path, capsys) -> None:
+    """QA: `tic3 simulate DIR --no-mcap -q` died with 'min() arg is an empty sequence' when the last vehicle
+    completed inside the recorder's poll (fixed in d4a9f21: the stop test takes min(..., default=0.0))."""
+    import shutil
+
+    folder = tmp_path / "q"
+    shutil.copytree(mini_plan, folder)
+    for _ in range(2):
+        rc = main(["simulate", str(folder), "--no-mcap", "-q"])
+        out, err = capsys.readouterr()
+        assert rc == 0 and out == "" and err == "", err
+    assert json.loads((folder / "replay.json").read_text())["all_complete"] is True
