@@ -337,7 +337,7 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
                     # Stop on what the ground station has seen, not on the fleet's clock (which runs ahead
                     # by whatever is still in the sockets): every unfinished vehicle reported the time limit,
                     # or the fleet stopped at the limit and nothing more arrives.
-                    seen = min((r.last_t_s for r in recorder.records.values() if not r.complete), default=0.0)
+                    seen = unfinished_seen_t_s(recorder.records.values())
                     stalled = fleet.t_s >= sim_time_limit_s and now - last_data > 1.0
                     if now > end or seen >= sim_time_limit_s or stalled:
                         break
@@ -372,6 +372,12 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
         result = replace(result, mcap_close_s=time.monotonic() - t_close)
         result = replace(result, mcap_path=str(logger.path))
     return result
+
+
+def unfinished_seen_t_s(records: Any) -> float:
+    """The latest simulated time the recorder has seen from every unfinished vehicle (0 when all finished:
+    the last one may complete inside the poll just made)."""
+    return min((r.last_t_s for r in records if not r.complete), default=0.0)
 
 
 def _track(rec: VehicleRecord, problem: Problem | None, spec: VehicleSpec, *, start_t_s: float = 0.0

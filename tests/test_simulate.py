@@ -282,3 +282,14 @@ def test_quiet_run_without_mcap(mini_plan: Path, tmp_path: Path, capsys) -> None
         out, err = capsys.readouterr()
         assert rc == 0 and out == "" and err == "", err
     assert json.loads((folder / "replay.json").read_text())["all_complete"] is True
+
+
+def test_the_stop_test_survives_every_vehicle_finishing_in_one_poll() -> None:
+    from sim.replay import unfinished_seen_t_s
+
+    rec = type("R", (), {})
+    done, busy = rec(), rec()
+    done.complete, done.last_t_s = True, 50.0
+    busy.complete, busy.last_t_s = False, 20.0
+    assert unfinished_seen_t_s([done, busy]) == 20.0
+    assert unfinished_seen_t_s([done, done]) == 0.0  # was: ValueError: min() arg is an empty sequence
