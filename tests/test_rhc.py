@@ -371,3 +371,38 @@ def test_progress_during_search_and_refinement():
     assert [c[1] for c in calls] == sorted(c[1] for c in calls)
     assert all(k <= n and 0.0 <= cov <= 1.0 for _, k, n, cov, _ in calls)
     assert calls[-1][1] == calls[-1][2] and calls[-1][4] <= calls[0][4]
+
+
+class _TickClock:
+    """A clock that advances ``tick_s`` at every perf_counter() read: the budget runs out at a fixed stage."""
+
+    def __init__(self, tick_s: float) -> None:
+        import time as real
+
+        self._real, self.tick_s, self.now = real, tick_s, 0.0
+
+    def perf_counter(self) -> float:
+        self.now += self.tick_s
+        return self.now
+
+    def time(self) -> float:
+        return self._real.time()
+
+    def monotonic(self) -> float:
+        return self.perf_counter()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("budget_s", [0.5, 1.0, 2.0])
+def test_small_field_budget_spent_mid_run_keeps_every_constraint(monkeypatch, budget_s):
+    """Once a run's budget is spent its horizon shrinks; the quads must still keep d_safe (final approaches
+    converging on pads 50 m apart used to take the first timed route whatever its separation) and the
+    no-fly zone (a one-step horizon could not undo a turn toward it)."""
+    from tic3_mav.plan import rhc
+
+    monkeypatch.setattr(rhc, "time", _TickClock(0.005))
+    p = _small_field(time_limit_s=budget_s)
+    pl = plan(p)
+    assert pl.diagnostics["degraded"] and pl.diagnostics["degraded_at_stage"] > 0
+    ev = evaluate(p, pl.trajectories)
+    assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]

@@ -140,9 +140,10 @@ def _step_s(s: PlannerSettings, v: Vehicle) -> float:
 
 
 #: Seconds per (vehicle stage x sequence x cell of Ω's covering) of one receding-horizon run, measured on
-#: the 2-core development machine shared with other jobs (small field 38 ns, paper scenario 54 ns) and
-#: rounded up: the work the search and the refinement do is sized with this, not with the clock.
-RUN_COST_S = 60e-9
+#: the 2-core development machine (one run alone: small field 38 ns, paper scenario 54 ns; two runs at a
+#: time beside other jobs up to twice that) and rounded up: the work the search and the refinement do is
+#: sized with this, not with the clock.
+RUN_COST_S = 80e-9
 
 #: Fixed seconds per run (setup, region allotment, the exact evaluation of the result).
 RUN_OVERHEAD_S = 0.5
@@ -417,7 +418,7 @@ def _expand(ctx: _Ctx, st: _VState, seen: NDArray[np.bool_], others: list[_VStat
         if grown is not None:
             # every step end is a possible start of the final approach: it must keep a way out (a turning
             # circle of radius ρ clear of the grown no-fly zones, on which the vehicle can turn to any heading)
-            valid &= _escape_clear(grown, ex, ey, eth, v.turn_radius_m)
+            valid &= _escape_clear(grown, ex, ey, eth, 1.0 / float(prims.levels_1_m[-1]))
         for o in same_alt:
             ot, ox, oy = o.committed(since_t_s=float(ts[0, 0]))
             if ot[-1] < ts[0, 0]:
@@ -820,27 +821,30 @@ def _final_approach(ctx: _Ctx, st: _VState) -> None:
     others = [o.committed(since_t_s=st.t) for o in same_alt]
     others = [c for c in others if c[0][-1] >= st.t]
 
-    def separated(route: dubins.Route) -> bool:
+    def separation(route: dubins.Route) -> float:
+        """Smallest distance to a committed same-altitude path minus the planned separation (m)."""
         if not others:
-            return True
+            return math.inf
         tr = dubins.route_to_trajectory(v.name, route, speed_m_s=v.speed_m_s, t0_s=st.t, dt_s=dt)
+        worst = math.inf
         for ot, ox, oy in others:
             oxi = np.interp(tr.t_s, ot, ox, left=np.nan, right=np.nan)
             oyi = np.interp(tr.t_s, ot, oy, left=np.nan, right=np.nan)
             d = np.hypot(tr.x_m - oxi, tr.y_m - oyi)
-            if np.any(d[~np.isnan(d)] < ctx.sep_need_m):
-                return False
-        return True
+            d = d[~np.isnan(d)]
+            if d.size:
+                worst = min(worst, float(d.min()))
+        return worst - ctx.sep_need_m
 
     route = timed_exit_route(ctx.problem, v, (st.x, st.y, st.th), st.t, margin_m=st.setup.no_fly_margin_m,
-                             accept=separated)
+                             score=separation if others else None)
     st.final = dubins.route_to_trajectory(v.name, route, speed_m_s=v.speed_m_s, t0_s=st.t, dt_s=dt)
     st.done = True
 
 
 def timed_exit_route(problem: Problem, v: Vehicle, pose: tuple[float, float, float], t0_s: float, *,
                      margin_m: float | None = None,
-                     accept: Callable[[dubins.Route], bool] | None = None) -> dubins.Route:
+                     score: Callable[[dubins.Route], float] | None = None) -> dubins.Route:
     """A clear Dubins route from ``pose`` at ``t0_s`` to ``v``'s exit arriving within half of α_t of t_exit.
 
     The shortest transit (:func:`dubins.transit_route`) lengthened by :func:`dubins.loiter_until`; when that
@@ -848,8 +852,8 @@ def timed_exit_route(problem: Problem, v: Vehicle, pose: tuple[float, float, flo
     either side) is prepended and φ scanned: the route's length varies continuously with φ from the shortest
     transit to one full circle longer, so some φ lands in the window. The no-fly zones are grown by
     ``margin_m`` (default :func:`no_fly_margin_m`; less where the pose or the exit is closer than that).
-    When no direct transit exists (a pose facing a zone) the pre-turn scan also looks for one. ``accept``
-    (e.g. a separation test) rejects timed routes; the first timed one is returned when none is accepted.
+    When no direct transit exists (a pose facing a zone) the pre-turn scan also looks for one. ``score``
+    (e.g. a separation margin) accepts a timed route when it is >= 0; when none is, the best scored one.
     Raises PlanningError when there is no route.
     """
     ex = v.exit
@@ -920,19 +924,25 @@ def timed_exit_route(problem: Problem, v: Vehicle, pose: tuple[float, float, flo
         raise PlanningError(f"vehicle {v.name!r}: cannot reach its exit by t = {ex.t_s:.0f} s "
                             f"(needs {base.length_m / v.speed_m_s:.0f} s from t = {t0_s:.0f} s)")
     first: dubins.Route | None = timed(base)
-    if first is not None and (accept is None or accept(first)):
-        return first
+    best: tuple[float, dubins.Route] | None = None
+    if first is not None:
+        if score is None:
+            return first
+        best = (score(first), first)
+        if best[0] >= 0:
+            return first
     for n_seen, got in enumerate(scan(want_timed=True)):
-        if first is None:
-            first = got
-            if accept is None:
-                return got
-        if accept is not None and accept(got):
+        if score is None:
             return got
-        if n_seen >= 24:  # enough alternatives tried
+        sc = score(got)
+        if sc >= 0:
+            return got
+        if best is None or sc > best[0]:
+            best = (sc, got)
+        if n_seen >= 48:  # enough alternatives tried
             break
-    # last resort: the first timed route, else the shortest transit arriving early (reported by the exit check)
-    return first if first is not None else base
+    # last resort: the best timed route, else the shortest transit arriving early (reported by the exit check)
+    return best[1] if best is not None else base
 
 
 def _trajectory(st: _VState) -> Trajectory:
@@ -1699,10 +1709,11 @@ def _plan_once(problem: Problem, *, time_limit_s: float, covered: BaseGeometry |
 
 
 def _shorter(su: VehicleSetup) -> VehicleSetup:
-    """The same vehicle with a one-step horizon (used once the time budget is spent)."""
-    if su.horizon == 1:
+    """The same vehicle with a two-step horizon (used once the time budget is spent): one step of lookahead
+    cannot see that a turn toward a no-fly zone needs two level changes to undo, two usually can."""
+    if su.horizon <= 2:
         return su
-    return VehicleSetup(su.vehicle, su.prims, 1, su.sample_tau_s, su.seen_radius_m, su.timer, su.sweep_rate_m2_s,
+    return VehicleSetup(su.vehicle, su.prims, 2, su.sample_tau_s, su.seen_radius_m, su.timer, su.sweep_rate_m2_s,
                         su.terminal_weight_m2_s, su.clearance_m, su.no_fly_margin_m)
 
 
