@@ -417,5 +417,6 @@ def test_arming_refused_is_named_and_nothing_starts(double, via):
 ])
 def test_start_falls_back_to_auto_mode_when_mission_start_is_unsupported(double, autopilot, mav_type, mode):
     d = double(Behaviour(autopilot=autopilot, mav_type=mav_type, mission_start_supported=False))
-    r = _up(make_mission(firmware="px4"), d, start=True, verify=False)
+    fw = "px4" if autopilot == mavlink.MAV_AUTOPILOT_PX4 else "ardupilot"  # (other firmware is refused)
+    r = _up(make_mission(firmware=fw), d, start=True, verify=False)
     assert r.started and d.state.started and d.state.mode_params == mode
