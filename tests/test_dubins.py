@@ -82,7 +82,8 @@ def test_random_poses_end_exactly_and_shortest(x0, y0, h0, x1, y1, h1, rho):
         assert d <= 1e-6 * scale and h <= 1e-6
         assert p.max_abs_curvature_1_m <= 1 / rho * (1 + 1e-12)
     shortest = paths[0]
-    assert shortest.length_m >= math.hypot(x1 - x0, y1 - y0) - 1e-6
+    # No path is shorter than the straight line, up to the end-point tolerance the paths are held to.
+    assert shortest.length_m >= math.hypot(x1 - x0, y1 - y0) - 1e-6 * scale
     ref = _lsl_rsr_reference(start, goal, rho)
     assert shortest.length_m <= min(ref.values()) + 1e-6 * scale
     by_word = {p.word: p.length_m for p in paths}
