@@ -191,9 +191,9 @@ class PlannerSettings:
     heading_value: float = 0.5
     # cost-to-go as a potential field of uncovered own cells with decay length potential_length·r (0: nearest cell)
     potential_length: float = 0.0
-    # TIC³ search: number of settings variants to run (each a full receding-horizon plan; the best exact
-    # coverage wins), stopped early by time_limit_s; 0 = as many as time_limit_s allows, 1 = one run with
-    # exactly these settings. A fixed count keeps the plan deterministic whenever the search completes.
+    # TIC³ search: at most this many settings variants (each a full receding-horizon plan; the best exact
+    # coverage wins), fewer when time_limit_s does not allow them by the planner's cost estimate (decided up
+    # front, not by the clock: deterministic); 0 = as many as time_limit_s allows, 1 = exactly these settings.
     variants: int = 24
     # worker processes for the search (0 = min(2, CPU count), 1 = in this process)
     workers: int = 0
