@@ -34,7 +34,9 @@ cost_to_go = 0, heading_value = 0, thin_target = 0, intent_weight = 1, cell_inse
 - a heading value (unseen cells straight ahead of a sequence's end) and shared intent (cells another
   vehicle plans to see over the rest of its chosen sequence are worth less to the others);
 - a settings search (:func:`variants`, worker processes) and a best-response refinement (:func:`refine`:
-  one vehicle, or its tail, re-planned with every other trajectory fixed, kept when exact coverage grows).
+  one vehicle, or its tail, re-planned with every other trajectory fixed, kept when exact coverage grows),
+  both sized up front from the time budget with :func:`estimate_run_s` (deterministic: the clock only cuts
+  a much slower machine short, and the plan says so).
 
 Frame: local metres, seconds from mission start.
 """
