@@ -142,10 +142,11 @@ def _step_s(s: PlannerSettings, v: Vehicle) -> float:
 
 
 #: Seconds per (vehicle stage x sequence x cell of Ω's covering) of one receding-horizon run, measured on
-#: the 2-core development machine (one run alone: small field 38 ns, paper scenario 54 ns; two runs at a
-#: time beside other jobs up to twice that) and rounded up: the work the search and the refinement do is
-#: sized with this, not with the clock.
-RUN_COST_S = 80e-9
+#: the 2-core development machine (one run alone: small field 38 ns, paper scenario 54 ns) and rounded up:
+#: the work the search and the refinement do is sized with this, not with the clock. With the conservative
+#: refinement estimates a 60 s paper plan takes about 40 s there; a machine loaded by other jobs to half
+#: its speed reaches the clock cut (:data:`CLOCK_CUT_FACTOR`).
+RUN_COST_S = 60e-9
 
 #: Fixed seconds per run (setup, region allotment, the exact evaluation of the result).
 RUN_OVERHEAD_S = 0.5
@@ -420,7 +421,7 @@ def _expand(ctx: _Ctx, st: _VState, seen: NDArray[np.bool_], others: list[_VStat
         if grown is not None:
             # every step end is a possible start of the final approach: it must keep a way out (a turning
             # circle of radius ρ clear of the grown no-fly zones, on which the vehicle can turn to any heading)
-            valid &= _escape_clear(grown, ex, ey, eth, 1.0 / float(prims.levels_1_m[-1]))
+            valid &= _escape_clear(grown, ex, ey, eth, v.turn_radius_m)
         for o in same_alt:
             ot, ox, oy = o.committed(since_t_s=float(ts[0, 0]))
             if ot[-1] < ts[0, 0]:
