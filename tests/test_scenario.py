@@ -253,3 +253,13 @@ def test_same_altitude_entries_closer_than_d_safe(write_scenario):
     later = second.replace("[1890, 0], heading_deg = 0, t_s = 0", "[1890, 0], heading_deg = 0, t_min = 10")
     assert "t_min = 10" in later
     load_scenario(write_scenario(base + later.replace("t_min = 30", "t_min = 40")))
+
+
+def test_planner_safety_margins_are_read(write_scenario):
+    table = "[planner]\nseparation_margin_m = 15\nno_fly_margin_km = 0.01\n\n[fleet]"
+    s = load_scenario(write_scenario(replace=[("[fleet]", table)]))
+    assert s.problem.planner.separation_margin_m == 15.0 and s.problem.planner.no_fly_margin_m == pytest.approx(10.0)
+    s0 = load_scenario(write_scenario(replace=[("[fleet]", "[planner]\nseparation_margin_m = 0\n\n[fleet]")]))
+    assert s0.problem.planner.separation_margin_m == 0.0
+    msg = only_problem(write_scenario(replace=[("[fleet]", "[planner]\nno_fly_margin_m = -1\n\n[fleet]")]))
+    assert "'no_fly_margin_m' must not be negative" in msg

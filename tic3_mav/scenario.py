@@ -420,12 +420,15 @@ def _planner_spec() -> dict[str, tuple[str, Any]]:
         "refine_tries": ("int", 1),
         "refine_share": ("float", (0.0, 0.9)),
         "refine_each": ("time", None),
+        "separation_margin": ("length", "nonneg"),
+        "no_fly_margin": ("length", "nonneg"),
     }
 
 
 _PLANNER_FIELD = {"step": "step_s", "transition": "transition_s", "cell_radius": "cell_radius_m",
                   "t_safe": "t_safe_s", "epsilon": "epsilon_s", "time_limit": "time_limit_s",
-                  "refine_each": "refine_each_s"}
+                  "refine_each": "refine_each_s", "separation_margin": "separation_margin_m",
+                  "no_fly_margin": "no_fly_margin_m"}
 
 
 def _read_planner(r: _Reader, d: dict[str, Any] | None) -> PlannerSettings:
@@ -441,7 +444,7 @@ def _read_planner(r: _Reader, d: dict[str, Any] | None) -> PlannerSettings:
         fname = _PLANNER_FIELD.get(k, k)
         v: Any
         if kind in UNITS:
-            v = r.quantity(d, "planner", k, kind, positive=True)
+            v = r.quantity(d, "planner", k, kind, positive=extra != "nonneg", nonneg=extra == "nonneg")
         elif kind == "int":
             v = r.number(d, "planner", k, integer=True, lo=extra)
         elif kind == "float":
