@@ -129,7 +129,8 @@ def test_simulate_the_paper_plan_under_a_minute(tmp_path: Path, capsys) -> None:
     in < 60 s wall (MCAP included), flown coverage within 2 points of the waypoint-path coverage, every
     vehicle ends within α_d of its exit."""
     folder = tmp_path / "paper"
-    assert main(["plan", str(REPO / "missions" / "tic3_paper.toml"), "--out", str(folder), "--quiet"]) == 0
+    assert main(["plan", str(REPO / "missions" / "tic3_paper.toml"), "--out", str(folder), "--quiet",
+                 "--time-limit", "15"]) == 0  # the plan is not what is measured here
     capsys.readouterr()
     t0 = time.monotonic()
     rc = main(["simulate", str(folder), "--quiet"])
