@@ -287,14 +287,14 @@ def make_mission(*, n: int = 40, firmware: str = "px4", sysid: int = 1, vehicle:
 
 def write_paper_folder(out, *, planner: str = "synthetic"):
     """A plan folder for the paper scenario written by the missions helper's exporter. ``synthetic``
-    (entry -> exit transits, instant) or ``lawnmower`` (the real baseline planner, ~30 s here)."""
+    (entry -> exit transits, instant) or ``lawnmower`` (the real baseline planner, ~10 s here)."""
     from tests.conftest import MISSIONS
     from tic3_mav.export.folder import write_plan_folder
     from tic3_mav.scenario import load_scenario
     s = load_scenario(MISSIONS / "tic3_paper.toml")
     if planner == "lawnmower":
         from tic3_mav.plan.lawnmower import plan_lawnmower
-        plan = plan_lawnmower(s.problem, time_limit_s=60)
+        plan = plan_lawnmower(s.problem, time_limit_s=10)  # a real plan; its quality is not under test
     else:
         from tests.mission_fixtures import synthetic_plan
         plan = synthetic_plan(s.problem)
