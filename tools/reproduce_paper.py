@@ -253,7 +253,9 @@ def write_doc(path: Path, scenario: Scenario, rs: list[Run], machine_desc: str, 
         "The paper reports about 90 % coverage after 61 min of planning (Fig. 4) and a faster solution: its "
         "text says \"80 % coverage and 83 seconds\", the caption of Fig. 5 says 83 %; we compare with 83 %. "
         "The paper's two runs differ in the planning horizon; its settings are not stated beyond that, so our "
-        "\"long\" and \"short\" rows choose a long and a short horizon, with a time budget this machine can afford.",
+        "\"long\" and \"short\" rows choose a long and a short horizon, with a time budget this machine can afford. "
+        "Our TIC³ planner sizes its search from the budget before it starts (so that a run is deterministic), and "
+        "may finish before the budget is spent: the wall-time column is what it used.",
         "",
     ]
     if (path.parent / "img" / "paper_compare.png").is_file() and any(r.result.get("timeline_t_s") for r in rs):
