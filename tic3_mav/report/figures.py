@@ -114,10 +114,7 @@ def coverage_map_png(inp: ReportInput, *, width_in: float = 10.0) -> bytes:
     """The coverage map as PNG bytes (axes in km of the local frame, x east, y north)."""
     p = inp.problem
     colours = colours_for(p)
-    minx, miny, maxx, maxy = p.area.bounds
-    for tr in (*inp.plan.trajectories, *inp.flown):
-        minx, miny = min(minx, float(tr.x_m.min())), min(miny, float(tr.y_m.min()))
-        maxx, maxy = max(maxx, float(tr.x_m.max())), max(maxy, float(tr.y_m.max()))
+    minx, miny, maxx, maxy = inp.extent_m()
     span_x, span_y = (maxx - minx) / 1e3, (maxy - miny) / 1e3
     pad = 0.06 * max(span_x, span_y)
     aspect = (span_y + 2 * pad) / (span_x + 2 * pad)

@@ -56,10 +56,7 @@ def interactive_map_svg(inp: ReportInput) -> str:
     """The SVG (km, y flipped for screen) with layers: area, no-fly, swaths, planned, waypoints, flown."""
     p = inp.problem
     colours = colours_for(p)
-    minx, miny, maxx, maxy = p.area.bounds
-    for tr in (*inp.plan.trajectories, *inp.flown):
-        minx, miny = min(minx, float(tr.x_m.min())), min(miny, float(tr.y_m.min()))
-        maxx, maxy = max(maxx, float(tr.x_m.max())), max(maxy, float(tr.y_m.max()))
+    minx, miny, maxx, maxy = inp.extent_m()
     w, h = (maxx - minx) / 1e3, (maxy - miny) / 1e3
     pad = 0.05 * max(w, h)
     vb = (minx / 1e3 - pad, -maxy / 1e3 - pad, w + 2 * pad, h + 2 * pad)

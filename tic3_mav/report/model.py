@@ -103,6 +103,14 @@ class ReportInput:
     def has_replay(self) -> bool:
         return bool(self.flown)
 
+    def extent_m(self) -> tuple[float, float, float, float]:
+        """(minx, miny, maxx, maxy) in local metres of the area and every planned or flown path."""
+        minx, miny, maxx, maxy = self.problem.area.bounds
+        for tr in (*self.plan.trajectories, *self.flown):
+            minx, miny = min(minx, float(tr.x_m.min())), min(miny, float(tr.y_m.min()))
+            maxx, maxy = max(maxx, float(tr.x_m.max())), max(maxy, float(tr.y_m.max()))
+        return minx, miny, maxx, maxy
+
 
 @dataclass(frozen=True)
 class VehicleRow:
