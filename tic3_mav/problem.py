@@ -235,6 +235,12 @@ class PlannerSettings:
     # max(0.1·ρ, 2 x waypoint tolerance) + 2 m (an autopilot's fence margin, e.g. ArduPilot FENCE_MARGIN)
     separation_margin_m: float | None = None
     no_fly_margin_m: float | None = None
+    # the global layout stage (tic3_mav.plan.layout): guide routes for the whole fleet chosen together by
+    # simulated annealing with layout_share of the budget, flown with Dubins legs; the receding-horizon IP then
+    # re-plans vehicles against it with the rest (kept when the fleet's exact coverage grows); False = the
+    # receding-horizon search alone
+    layout: bool = True
+    layout_share: float = 0.8
 
 
 @dataclass(frozen=True)

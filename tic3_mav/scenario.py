@@ -422,6 +422,8 @@ def _planner_spec() -> dict[str, tuple[str, Any]]:
         "refine_each": ("time", None),
         "separation_margin": ("length", "nonneg"),
         "no_fly_margin": ("length", "nonneg"),
+        "layout": ("bool", None),
+        "layout_share": ("float", (0.05, 1.0)),
     }
 
 

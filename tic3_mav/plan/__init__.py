@@ -1,4 +1,5 @@
-"""Planners: the TIC³ receding-horizon IP (:mod:`.rhc`) and the lawnmower baseline (:mod:`.lawnmower`).
+"""Planners: TIC³ (:mod:`.tic3`: the global layout of :mod:`.layout`, then the receding-horizon IP of
+:mod:`.rhc`) and the lawnmower baseline (:mod:`.lawnmower`).
 
 :func:`plan` is the single entry point; it dispatches on ``problem.planner.method``.
 """
@@ -27,9 +28,9 @@ def plan(problem: Problem, *, time_limit_s: float | None = None, covered: BaseGe
     method = problem.planner.method
     limit = time_limit_s if time_limit_s is not None else problem.planner.time_limit_s
     if method == "tic3":
-        from tic3_mav.plan.rhc import plan_rhc
+        from tic3_mav.plan.tic3 import plan_tic3
 
-        return plan_rhc(problem, time_limit_s=limit, covered=covered, progress=progress)
+        return plan_tic3(problem, time_limit_s=limit, covered=covered, progress=progress)
     if method == "lawnmower":
         from tic3_mav.plan.lawnmower import plan_lawnmower
 

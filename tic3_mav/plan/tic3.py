@@ -1,0 +1,186 @@
+"""The TIC³ planner: a global layout for the whole fleet, then the receding-horizon IP against it.
+
+Stage 1 (:mod:`.layout`, ``planner.layout_share`` of the budget): guide routes for every vehicle chosen
+together (which vehicle sweeps which ground, in an order that ends at its exit) by seeded simulated-annealing
+runs in worker processes, each flown as Dubins legs plus the timed final approach and measured exactly
+(:func:`tic3_mav.evaluate.evaluate`); the best run that keeps every hard constraint is the layout plan.
+
+Stage 2 (:mod:`.rhc`, the rest of the budget): the receding-horizon IP of the paper re-plans one vehicle at a
+time with every other trajectory fixed (best-response refinement, :func:`.rhc.refine`); a re-plan is kept
+only when the fleet's exact coverage grows and every constraint still holds.
+
+With ``planner.layout = false`` (or when no layout run gives a plan keeping every constraint) the planner is
+the receding-horizon search alone (:func:`.rhc.plan_rhc`).
+
+Deterministic: the runs and their iteration counts are decided from the budget by a cost model, never by
+the clock; the clock only cuts a machine much slower than the model (then the plan is TIMEOUT).
+
+Frame: local metres (x east, y north); times in seconds from mission start.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+from shapely.geometry.base import BaseGeometry
+
+from tic3_mav.errors import PlanningError
+from tic3_mav.evaluate import covered_geometry, evaluate
+from tic3_mav.plan import ProgressFn
+from tic3_mav.plan.layout import (
+    XY,
+    GuideRoutes,
+    LayoutRun,
+    fly_guides,
+    lawnmower_init,
+    layout_rounds,
+    raster_timeline,
+    run_layout,
+)
+from tic3_mav.plan.rhc import CLOCK_CUT_FACTOR, plan_rhc, refine
+from tic3_mav.plan.types import Plan, PlanStatus, Trajectory
+from tic3_mav.problem import Problem
+
+METHOD = "tic3"
+
+
+def plan_tic3(problem: Problem, *, time_limit_s: float | None = None, covered: BaseGeometry | None = None,
+              progress: ProgressFn | None = None) -> Plan:
+    """Plan every vehicle of ``problem`` with TIC³ (see the module docstring) within ``time_limit_s``."""
+    t_start = time.perf_counter()
+    s = problem.planner
+    budget = float(time_limit_s if time_limit_s is not None else s.time_limit_s)
+    if not problem.vehicles:
+        raise PlanningError("the problem has no vehicles to plan for")
+    if not s.layout:
+        return plan_rhc(problem, time_limit_s=budget, covered=covered, progress=progress)
+    deadline = time.time() + CLOCK_CUT_FACTOR * budget
+    workers = s.workers if s.workers > 0 else min(2, os.cpu_count() or 1)
+    layout_s = s.layout_share * budget if s.refine_rounds > 0 and len(problem.vehicles) > 1 else budget
+    first, second = layout_rounds(layout_s, workers=workers, seed=s.seed)
+    n_total = len(first) + len(second) + 1
+    if progress is not None:
+        progress(0, n_total, 0.0, budget)
+    candidates: list[tuple[bool, float, int, tuple[Trajectory, ...], GuideRoutes, dict[str, int], float]] = []
+    tried: list[dict[str, object]] = []
+    errors: list[str] = []
+
+    def measure(runs: list[LayoutRun], results: list[GuideRoutes | PlanningError]) -> None:
+        for run, got in zip(runs, results, strict=True):
+            k = len(tried)
+            info: dict[str, object] = {"seed": run.seed, "init": run.init}
+            if run.init == "continue":
+                info.update({"continues": run.parent, "reheats": run.reheats})
+            tried.append(info)
+            if isinstance(got, PlanningError):
+                errors.append(str(got))
+                info["error"] = str(got)
+                continue
+            try:
+                trajs, kept = fly_guides(problem, got)
+            except PlanningError as e:
+                errors.append(str(e))
+                info["error"] = str(e)
+                continue
+            ev = evaluate(problem, trajs)
+            # with ground already covered by others, runs compete on what the union sees
+            score = ev.coverage_fraction if covered is None else float(
+                covered_geometry(problem, trajs, already_covered=covered).area) / problem.area_m2
+            candidates.append((ev.all_ok, score, -k, trajs, got, kept, ev.coverage_fraction))
+            info.update({"iterations": got.iterations, "planned_iterations": run.iterations * max(1, run.reheats),
+                         "raster": round(got.raster_coverage, 4), "coverage": round(ev.coverage_fraction, 4),
+                         "ok": ev.all_ok, "failed": [c.name for c in ev.checks if not c.ok]})
+            if progress is not None:
+                good = [c[1] for c in candidates if c[0]]
+                progress(len(tried), n_total, max(good, default=0.0), budget - (time.perf_counter() - t_start))
+
+    try:
+        init = lawnmower_init(problem, covered=covered, seed=s.seed)
+    except PlanningError as e:  # the layout search then starts from the direct routes
+        errors.append(f"lawnmower start: {e}")
+        init = None
+        first = [LayoutRun(r.seed, "direct", r.iterations) for r in first]
+    measure(first, _run_all(problem, first, covered, deadline, workers, init=init))
+    if second:
+        # round two goes with the winners: the best layouts of round one (every constraint kept first)
+        ranked = sorted(candidates, key=lambda c: (c[0], c[1], c[2]), reverse=True)
+        starts = [ranked[r.parent][4] if r.parent < len(ranked) else None for r in second]
+        runs2 = [r for r, st in zip(second, starts, strict=True) if st is not None]
+        parents = [-ranked[r.parent][2] for r in runs2]
+        runs2 = [LayoutRun(r.seed, r.init, r.iterations, r.reheats, p) for r, p in zip(runs2, parents, strict=True)]
+        measure(runs2, _run_all(problem, runs2, covered, deadline, workers,
+                                starts=[st for st in starts if st is not None]))
+    ok = [c for c in candidates if c[0]]
+    layout_diag: dict[str, object] = {"runs": tried, "workers": workers, "budget_s": round(layout_s, 2),
+                                      "wall_s": round(time.perf_counter() - t_start, 2)}
+    if not ok:
+        # no layout keeps every constraint: the receding-horizon search alone, with what is left
+        left = max(1.0, budget - (time.perf_counter() - t_start))
+        pl = plan_rhc(problem, time_limit_s=left, covered=covered, progress=progress)
+        pl.diagnostics["layout"] = {**layout_diag, "used": False,
+                                    "reason": "no layout run kept every hard constraint"}
+        return pl
+    ok.sort(key=lambda c: (c[1], c[2]), reverse=True)
+    _, _score, negk, trajs, guides, kept, cov = ok[0]
+    layout_diag.update({"used": True, "best_run": -negk, "raster_coverage": round(guides.raster_coverage, 4),
+                        "coverage": round(cov, 4), "waypoints_kept": kept,
+                        "guides_m": {n: [[round(x, 1), round(y, 1)] for x, y in pts]
+                                     for n, pts in guides.points_m.items()}})
+    t_cov, f_cov = raster_timeline(problem, trajs, covered)
+    clock_cut = [f"layout run seed {r['seed']}: stopped at {r['iterations']} of {r['planned_iterations']} "
+                 "iterations (the clock passed the safety deadline)" for r in tried
+                 if "iterations" in r and r["iterations"] != r["planned_iterations"]]
+    base = Plan(METHOD, PlanStatus.EXACT, trajs, s, time.perf_counter() - t_start, t_cov, f_cov,
+                {"exact_coverage": cov, "layout": layout_diag, "stage": "layout"})
+    best = base
+    refine_s = budget * (1.0 - s.layout_share)
+    if s.refine_rounds > 0 and len(problem.vehicles) > 1 and refine_s > 0:
+        # stage 2: the receding-horizon IP re-plans one vehicle at a time against the others' layout paths
+        def step(n_done: int, c: float) -> None:
+            if progress is not None:
+                progress(len(tried), n_total, c, budget - (time.perf_counter() - t_start))
+
+        got, log = refine(problem, base, {}, time_limit_s=refine_s, covered=covered, rounds=s.refine_rounds,
+                          n_tries=s.refine_tries, tails=False, deadline=deadline, on_step=step)
+        clock_cut.extend(str(e["clock_cut"]) for e in log if "clock_cut" in e)
+        kept_rhc = sorted({str(e["vehicle"]) for e in log if e.get("kept")})
+        layout_diag["rhc_refinement"] = {"replans": sum(1 for e in log if "vehicle" in e),
+                                         "kept_for": kept_rhc, "coverage": round(float(
+                                             got.diagnostics["exact_coverage"]), 4), "steps": log}
+        if got is not base:
+            best = got
+    if progress is not None:
+        progress(n_total, n_total, float(best.diagnostics["exact_coverage"]), budget - (time.perf_counter() - t_start))
+    diag = dict(best.diagnostics)
+    diag["layout"] = layout_diag
+    diag["stage"] = "layout + receding-horizon refinement" if best is not base else "layout"
+    if errors:
+        diag["layout_errors"] = errors
+    status = best.status
+    if clock_cut:
+        diag["clock_cut"] = clock_cut
+        if status == PlanStatus.EXACT:
+            status = PlanStatus.TIMEOUT
+    return Plan(METHOD, status, best.trajectories, s, time.perf_counter() - t_start,
+                best.coverage_t_s if best is not base else t_cov,
+                best.coverage_fraction if best is not base else f_cov, diag)
+
+
+def _run_all(problem: Problem, runs: list[LayoutRun], covered: BaseGeometry | None, deadline: float,
+             workers: int, *, starts: list[GuideRoutes] | None = None, init: dict[str, list[XY]] | None = None
+             ) -> list[GuideRoutes | PlanningError]:
+    """The runs, ``workers`` at a time in worker processes (in this process for one worker or one run)."""
+    st: list[GuideRoutes | None] = list(starts) if starts is not None else [None] * len(runs)
+    if workers <= 1 or len(runs) == 1:
+        return [run_layout(problem, r, covered, deadline, s, init) for r, s in zip(runs, st, strict=True)]
+    ctx_name = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(ctx_name)) as pool:
+        futs = [pool.submit(run_layout, problem, r, covered, deadline, s, init)
+                for r, s in zip(runs, st, strict=True)]
+        return [f.result() for f in futs]
+
+
+__all__ = ["METHOD", "plan_tic3"]
