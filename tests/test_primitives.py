@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from tic3_mav.plan.primitives import (
@@ -23,16 +23,25 @@ from tic3_mav.plan.primitives import (
 from tic3_mav.problem import Pose
 
 
+def _simpson(f, t):
+    h = t[1] - t[0]
+    return h / 3.0 * (f[0] + f[-1] + 4.0 * f[1:-1:2].sum() + 2.0 * f[2:-1:2].sum())
+
+
 def _fine(pose, v, segments, n_per_s=200):
-    """Reference integration of eqs. 9-11: trapezoid rule on a very fine grid with exact θ(t)."""
+    """Reference integration of eqs. 9-11: composite Simpson rule on a very fine grid with exact θ(t).
+
+    (The trapezoid rule used before erred by up to ~1e-7 m on short, sharply changing transitions, more
+    than the error estimate below allowed for it: the reference, not the integrator, was off.)"""
     x, y, th = pose
     for seg in segments:
         n = max(2000, int(seg.duration_s * n_per_s))
+        n += n % 2  # Simpson needs an even number of intervals
         t = np.linspace(0.0, seg.duration_s, n + 1)
         a = 0.0 if seg.duration_s == 0 else (seg.kappa_end_1_m - seg.kappa_start_1_m) / seg.duration_s
         thet = th + v * (seg.kappa_start_1_m * t + 0.5 * a * t * t)
-        x += v * np.trapezoid(np.cos(thet), t)
-        y += v * np.trapezoid(np.sin(thet), t)
+        x += v * _simpson(np.cos(thet), t)
+        y += v * _simpson(np.sin(thet), t)
         th = float(thet[-1])
     return x, y, th
 
@@ -65,6 +74,7 @@ def test_constant_curvature_closed_form():
     v=st.floats(5.0, 120.0),
     th0=st.floats(-math.pi, math.pi),
 )
+@example(k0=0.001953125, k1=-0.0024218681978651654, dur=5.0, v=7.0, th0=0.0)  # beat the trapezoid reference
 def test_theorem1_integration_matches_fine_integration(k0, k1, dur, v, th0):
     seg = Segment(dur, k0, k1)
     x, y, th = integrate((100.0, -50.0, th0), v, [seg])

@@ -42,6 +42,7 @@ def small_problem(**planner) -> Problem:
     v2 = _vehicle("b", 2, (5000, 0, math.pi / 2), (5000, 4000), 700.0)
     planner.setdefault("variants", 1)
     planner.setdefault("refine_rounds", 0)
+    planner.setdefault("layout", False)  # these tests are of the receding-horizon stage (test_tic3: the pipeline)
     settings = PlannerSettings(time_limit_s=20.0, **planner)
     return Problem("small", LocalFrame.at(0.0, 0.0), area, nf, (v1, v2), d_safe_m=300.0, planner=settings)
 
@@ -105,7 +106,7 @@ def test_same_altitude_separation_is_kept():
     v1 = _vehicle("a", 1, (1800, 0, math.pi / 2), (1000, 4000), 500.0)
     v2 = _vehicle("b", 2, (2200, 0, math.pi / 2), (3000, 4000), 500.0)
     p = Problem("sep", LocalFrame.at(0.0, 0.0), area, (), (v1, v2), d_safe_m=350.0,
-                planner=PlannerSettings(time_limit_s=20.0, variants=1, refine_rounds=0))
+                planner=PlannerSettings(time_limit_s=20.0, variants=1, refine_rounds=0, layout=False))
     pl = plan(p)
     ev = evaluate(p, pl.trajectories)
     assert ev.check("separation").ok, ev.check("separation").line()
@@ -153,7 +154,7 @@ def test_exit_behind_a_no_fly_zone():
     nf = (NoFlyZone("wall", box(1000, 2500, 5000, 3500)),)
     v = _vehicle("a", 1, (3000, 0, math.pi / 2), (3000, 6000), 700.0)
     p = Problem("wall", LocalFrame.at(0.0, 0.0), area, nf, (v,), d_safe_m=300.0,
-                planner=PlannerSettings(time_limit_s=20.0, variants=1, refine_rounds=0))
+                planner=PlannerSettings(time_limit_s=20.0, variants=1, refine_rounds=0, layout=False))
     pl = plan(p)
     ev = evaluate(p, pl.trajectories)
     assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
@@ -171,7 +172,7 @@ def test_random_boxes_never_entered(seed):
     v1 = _vehicle("a", 1, (500, 0, math.pi / 2), (7500, 6000), 800.0)
     v2 = _vehicle("b", 2, (7500, 0, math.pi / 2), (500, 6000), 800.0, alt=200.0)
     p = Problem("boxes", LocalFrame.at(0.0, 0.0), area, tuple(zones), (v1, v2), d_safe_m=300.0,
-                planner=PlannerSettings(time_limit_s=20.0, variants=1, refine_rounds=0))
+                planner=PlannerSettings(time_limit_s=20.0, variants=1, refine_rounds=0, layout=False))
     pl = plan(p)
     ev = evaluate(p, pl.trajectories)
     assert ev.check("no_fly").ok, ev.check("no_fly").line()
@@ -250,6 +251,7 @@ def _small_field(**planner):
     p = load_scenario(root / "missions" / "small_field.toml").problem
     planner.setdefault("variants", 1)
     planner.setdefault("refine_rounds", 0)
+    planner.setdefault("layout", False)
     return p.with_planner(**planner)
 
 
@@ -277,7 +279,8 @@ def test_explicit_no_fly_margin_is_kept():
     nf = (NoFlyZone("wall", box(1000, 2500, 5000, 3500)),)
     v = _vehicle("a", 1, (3000, 0, math.pi / 2), (3000, 6000), 700.0)
     p = Problem("wall", LocalFrame.at(0.0, 0.0), area, nf, (v,), d_safe_m=300.0,
-                planner=PlannerSettings(time_limit_s=20.0, variants=1, refine_rounds=0, no_fly_margin_m=400.0))
+                planner=PlannerSettings(time_limit_s=20.0, variants=1, refine_rounds=0, no_fly_margin_m=400.0,
+                                        layout=False))
     pl = plan(p)
     ev = evaluate(p, pl.trajectories)
     assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]

@@ -49,25 +49,27 @@ class Run:
 
 
 def runs() -> list[Run]:
-    """The rows: the baseline, TIC³ from a short to a long horizon, then the scaling runs."""
+    """The rows: the baseline, TIC³ (fast, default, long; and its receding-horizon stage alone), scaling."""
+    rhc_alone = {"layout": False}
     return [
         Run("lawnmower", "lawnmower", {}, 60.0),
         Run("lawnmower (10 s)", "lawnmower", {}, 10.0, quick=True),
-        Run("tic3 fast (horizon 1)", "tic3", {"horizon_steps": 1}, 10.0, quick=True),
-        Run("tic3 horizon 2", "tic3", {"horizon_steps": 2}, 30.0),
-        Run("tic3 default (horizon 3)", "tic3", {}, 60.0),
-        Run("tic3 long (horizon 4)", "tic3", {"horizon_steps": 4}, 120.0),
+        Run("tic3 fast (10 s)", "tic3", {}, 10.0, quick=True),
+        Run("tic3 default", "tic3", {}, 60.0),
+        Run("tic3 long (180 s)", "tic3", {}, 180.0),
+        Run("tic3 receding horizon alone", "tic3", rhc_alone, 60.0),
+        Run("tic3 receding horizon alone, horizon 1", "tic3", {**rhc_alone, "horizon_steps": 1}, 10.0),
         Run("lawnmower", "lawnmower", {}, 60.0, copies=2),
-        Run("tic3 fast", "tic3", {"horizon_steps": 1}, 10.0, copies=2, quick=True),
+        Run("tic3 fast (10 s)", "tic3", {}, 10.0, copies=2, quick=True),
         Run("tic3 default", "tic3", {}, 60.0, copies=2),
         Run("lawnmower", "lawnmower", {}, 60.0, copies=4),
-        Run("tic3 fast", "tic3", {"horizon_steps": 1}, 10.0, copies=4),
+        Run("tic3 fast (10 s)", "tic3", {}, 10.0, copies=4),
         Run("tic3 default", "tic3", {}, 60.0, copies=4),
         # Fixed work (no time limit reached): how planning time grows with the fleet.
         *(Run("lawnmower, 20 layouts", "lawnmower", {}, 3600.0, copies=c, max_layouts=20, growth=True)
           for c in (1, 2, 4)),
-        *(Run("tic3, one RHC pass", "tic3", {"variants": 1, "refine_rounds": 0}, 3600.0, copies=c, growth=True)
-          for c in (1, 2, 4)),
+        *(Run("tic3, one RHC pass", "tic3", {**rhc_alone, "variants": 1, "refine_rounds": 0}, 3600.0, copies=c,
+              growth=True) for c in (1, 2, 4)),
     ]
 
 
@@ -113,6 +115,13 @@ def scaled_problem(problem: Any, copies: int) -> Any:
 
 def _work(diag: dict[str, Any]) -> str | None:
     """How much search the planner did (its own diagnostics), to explain run-to-run differences."""
+    lay = diag.get("layout")
+    if isinstance(lay, dict) and lay.get("used"):
+        its = sum(int(r.get("iterations", 0)) for r in lay.get("runs", []))
+        rhc = lay.get("rhc_refinement", {})
+        kept = ", ".join(rhc.get("kept_for", [])) or "none kept"
+        return (f"{len(lay.get('runs', []))} layout runs ({its:,} annealing iterations), "
+                f"{rhc.get('replans', 0)} receding-horizon re-plans ({kept})")
     if "layouts_tried" in diag:
         cut = " (cut short by the time limit)" if diag.get("stopped_by") == "time" else ""
         return f"{int(diag['layouts_tried'])} layouts{cut}"
@@ -307,8 +316,14 @@ def render(rows: list[tuple[Run, dict[str, Any]]], *, quick: bool, info: dict[st
         "with Dubins turns, leaves its lanes when the shortest no-fly-avoiding route to its exit would "
         "otherwise be late, and loiters if early. A seeded search (cut order and direction, region sizes, lane "
         "direction and order, lane-end inset) scores layouts on a raster and measures the best three exactly.",
-        "- **tic3** (`tic3_mav/plan/rhc.py`): the receding-horizon IP of the paper with the planner's own "
-        "additions; the settings column lists what differs from the scenario's `[planner]` table.",
+        "- **tic3** (`tic3_mav/plan/tic3.py`): the global layout stage (`layout.py`: guide routes for the whole "
+        "fleet chosen together by seeded simulated annealing on a raster of Ω, started from a quick lawnmower "
+        "plan, the best continued with low-temperature reheats; flown as Dubins legs with the timed final "
+        "approach, measured exactly) with 80 % of the budget, then the paper's receding-horizon IP "
+        "(`rhc.py`) re-plans one vehicle at a time against the others (kept only if the exact coverage "
+        "grows). *receding horizon alone* (`layout = false`) is the paper's method with this planner's "
+        "additions and no global layout. The settings column lists what differs from the scenario's "
+        "`[planner]` table.",
         "- **fixed-work rows** (no time limit): the lawnmower with exactly 20 layouts and one TIC³ receding-horizon "
         "pass (`variants=1, refine_rounds=0`), for 4, 8 and 16 vehicles: how planning time grows with the fleet "
         "when the budget does not cap it.",

@@ -1,11 +1,11 @@
 #!/usr/bin/env python
 """Rerun the seed paper's Section IV experiment and write docs/paper_reproduction.md.
 
-Runs missions/tic3_paper.toml with the settings that correspond to the paper's two results (a long
-planning horizon, ~90 % in 61 min; a short one, ~83 % in 83 s), with our defaults, and with the
-lawnmower baseline. Coverage is measured exactly from the planned paths (tic3_mav.evaluate), never
-from the planner's cells. Pictures go to docs/img/. A planner that is not in this build is reported as
-"not available", never faked.
+Runs missions/tic3_paper.toml with budgets that correspond to the paper's two results (long planning,
+~90 % in 61 min; fast, ~83 % in 83 s), with our defaults, with the receding horizon alone (no global
+layout stage) and with the lawnmower baseline. Coverage is measured exactly from the planned paths
+(tic3_mav.evaluate), never from the planner's cells. Pictures go to docs/img/. A planner that is not in
+this build is reported as "not available", never faked.
 
     python tools/reproduce_paper.py                 # all runs, default budgets
     python tools/reproduce_paper.py --long-limit-s 300 --only paper-fast,lawnmower
@@ -50,13 +50,12 @@ class Run:
 
 def runs(args: argparse.Namespace, defaults_limit_s: float) -> list[Run]:
     return [
-        Run("paper-long", "long horizon (paper Fig. 4)", "tic3", {"horizon_steps": args.long_horizon},
-            args.long_limit_s, PAPER_LONG),
-        Run("paper-fast", "short horizon (paper Fig. 5)", "tic3", {"horizon_steps": args.fast_horizon},
-            args.fast_limit_s, PAPER_FAST),
-        Run("paper-fast-83s", "short horizon, the paper's 83 s", "tic3", {"horizon_steps": args.fast_horizon},
-            PAPER_FAST[1], PAPER_FAST),
+        Run("paper-long", "long planning (paper Fig. 4)", "tic3", {}, args.long_limit_s, PAPER_LONG),
+        Run("paper-fast", "fast planning (paper Fig. 5)", "tic3", {}, args.fast_limit_s, PAPER_FAST),
+        Run("paper-fast-83s", "the paper's 83 s", "tic3", {}, PAPER_FAST[1], PAPER_FAST),
         Run("default", "our defaults (scenario's [planner])", "tic3", {}, defaults_limit_s),
+        Run("rhc-alone", "receding horizon alone (no global layout), horizon 4", "tic3",
+            {"layout": False, "horizon_steps": args.long_horizon}, defaults_limit_s),
         Run("lawnmower", "lawnmower baseline (QGC Survey-style)", "lawnmower", {}, args.lawnmower_limit_s),
     ]
 
@@ -252,9 +251,11 @@ def write_doc(path: Path, scenario: Scenario, rs: list[Run], machine_desc: str, 
         "",
         "The paper reports about 90 % coverage after 61 min of planning (Fig. 4) and a faster solution: its "
         "text says \"80 % coverage and 83 seconds\", the caption of Fig. 5 says 83 %; we compare with 83 %. "
-        "The paper's two runs differ in the planning horizon; its settings are not stated beyond that, so our "
-        "\"long\" and \"short\" rows choose a long and a short horizon, with a time budget this machine can afford. "
-        "Our TIC³ planner sizes its search from the budget before it starts (so that a run is deterministic), and "
+        "The paper's two runs differ in the planning horizon; its settings are not stated beyond that. Our TIC³ "
+        "planner adds a global layout stage (guide routes for the whole fleet chosen together, then the receding-"
+        "horizon IP re-plans against them), so our \"long\" and \"fast\" rows differ only in the time budget; "
+        "the \"receding horizon alone\" row is the paper's method without the layout stage. Our TIC³ planner "
+        "sizes its search from the budget before it starts (so that a run is deterministic), and "
         "may finish before the budget is spent: the wall-time column is what it used.",
         "",
     ]
@@ -284,8 +285,8 @@ def write_doc(path: Path, scenario: Scenario, rs: list[Run], machine_desc: str, 
         + ", ".join(f"{v.name} {v.turn_radius_m / 1000:g} km" for v in p.vehicles)
         + " (scenario file). Larger radii waste more time in turns.",
         "- **Discretisation and settings.** The paper states the method (curvature levels, δ1/δ2 steps, disk "
-        "cells, receding horizon, terminal cost) but not the numbers it used (m, δ1, δ2, r, horizon, t_safe). Our "
-        "\"long\" and \"short\" rows pick a long and a short horizon; the rest is ours.",
+        "cells, receding horizon, terminal cost) but not the numbers it used (m, δ1, δ2, r, horizon, t_safe); "
+        "those are ours, and so is the global layout stage in front of the receding horizon.",
         "- **How coverage is measured.** The paper does not say whether its 90 % / 83 % is the count of "
         "discretised cells or an exact area. Ours is the exact area of Ω within a footprint of any path; the "
         "planner's own cell estimate is listed beside it and is usually a little different.",
@@ -308,9 +309,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scenario", default=str(ROOT / "missions" / "tic3_paper.toml"))
     ap.add_argument("--out", default=str(ROOT / "docs" / "paper_reproduction.md"))
-    ap.add_argument("--long-horizon", type=int, default=4, help="horizon steps of the long-horizon run")
+    ap.add_argument("--long-horizon", type=int, default=4,
+                    help="horizon steps of the receding-horizon-alone run")
     ap.add_argument("--long-limit-s", type=float, default=300.0, help="time budget of the long-horizon run")
-    ap.add_argument("--fast-horizon", type=int, default=1, help="horizon steps of the fast run")
     ap.add_argument("--fast-limit-s", type=float, default=10.0, help="time budget of the fast run (paper: 83 s)")
     ap.add_argument("--lawnmower-limit-s", type=float, default=60.0)
     ap.add_argument("--only", default="",

@@ -467,7 +467,9 @@ class LayoutRun:
 
 
 def layout_rounds(budget_s: float, *, workers: int, seed: int) -> tuple[list[LayoutRun], list[LayoutRun]]:
-    """The runs of a layout search of ``budget_s`` per worker (model time), decided up front.
+    """The runs of a layout search of ``budget_s`` wall time on ``workers`` parallel workers (model time),
+    decided up front (callers pass the planned parallelism, not the CPU count, so the plan does not depend
+    on the machine).
 
     Every fresh run starts from the same quick lawnmower plan (computed once, :data:`LAWNMOWER_INIT_S` of the
     budget) with its own seed. Round one: two fresh runs per worker when the budget holds them and the reheats
@@ -541,11 +543,10 @@ def raster_timeline(problem: Problem, trajectories: Sequence[Trajectory], covere
     t0 = min(tr.start_t_s for tr in trajectories)
     for tr in trajectories:
         r = problem.vehicle(tr.vehicle).footprint_radius_m
-        k = math.ceil(r / ras.px_m)
+        k = math.ceil(r / ras.px_m) + 1
         di, dj = np.meshgrid(np.arange(-k, k + 1), np.arange(-k, k + 1))
-        keep = (di * ras.px_m) ** 2 + (dj * ras.px_m) ** 2 <= r * r
-        di, dj = di[keep], dj[keep]
-        # samples about a pixel apart along the path
+        di, dj = di.ravel(), dj.ravel()
+        # samples about a pixel apart along the path; a pixel is seen when its centre is within r of one
         s = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(tr.x_m), np.diff(tr.y_m)))])
         ss = np.linspace(0.0, s[-1], max(2, math.ceil(s[-1] / ras.px_m) + 1))
         x, y, t = np.interp(ss, s, tr.x_m), np.interp(ss, s, tr.y_m), np.interp(ss, s, tr.t_s)
@@ -555,6 +556,12 @@ def raster_timeline(problem: Problem, trajectories: Sequence[Trajectory], covere
         jj = (j[:, None] + dj[None, :]).ravel()
         tt = np.repeat(t, len(di))
         ok = (ii >= 0) & (ii < nx) & (jj >= 0) & (jj < ny)
+        ii, jj, tt = ii[ok], jj[ok], tt[ok]
+        px_x = ras.x0 + (ii + 0.5) * ras.px_m
+        px_y = ras.y0 + (jj + 0.5) * ras.px_m
+        near = (px_x - np.repeat(x, len(di))[ok]) ** 2 + (px_y - np.repeat(y, len(di))[ok]) ** 2 <= r * r
+        ii, jj, tt = ii[near], jj[near], tt[near]
+        ok = slice(None)
         np.minimum.at(first, (jj[ok], ii[ok]), tt[ok])
     total = float(ras.weight.sum()) or 1.0
     times = np.linspace(t0, t_end, n_points)

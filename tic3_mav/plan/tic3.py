@@ -40,7 +40,7 @@ from tic3_mav.plan.layout import (
     raster_timeline,
     run_layout,
 )
-from tic3_mav.plan.rhc import CLOCK_CUT_FACTOR, plan_rhc, refine
+from tic3_mav.plan.rhc import CLOCK_CUT_FACTOR, PLANNED_PARALLELISM, plan_rhc, refine
 from tic3_mav.plan.types import Plan, PlanStatus, Trajectory
 from tic3_mav.problem import Problem
 
@@ -60,7 +60,7 @@ def plan_tic3(problem: Problem, *, time_limit_s: float | None = None, covered: B
     deadline = time.time() + CLOCK_CUT_FACTOR * budget
     workers = s.workers if s.workers > 0 else min(2, os.cpu_count() or 1)
     layout_s = s.layout_share * budget if s.refine_rounds > 0 and len(problem.vehicles) > 1 else budget
-    first, second = layout_rounds(layout_s, workers=workers, seed=s.seed)
+    first, second = layout_rounds(layout_s, workers=PLANNED_PARALLELISM, seed=s.seed)
     n_total = len(first) + len(second) + 1
     if progress is not None:
         progress(0, n_total, 0.0, budget)
