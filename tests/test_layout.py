@@ -72,8 +72,9 @@ def test_raster_delta_matches_the_shapely_union(pts_a, pts_b):
     rb = [(b.entry.x_m, b.entry.y_m), *pts_b, (b.exit.x_m, b.exit.y_m)]
     s.set_route(0, ra)
     s.set_route(1, rb)
-    union = unary_union([LineString(ra).buffer(a.footprint_radius_m, quad_segs=64),
-                         LineString(rb).buffer(b.footprint_radius_m, quad_segs=64)]).intersection(p.area)
+    inset = 0.5 * ras.px_m  # pixels count half a pixel inside the footprint
+    union = unary_union([LineString(ra).buffer(a.footprint_radius_m - inset, quad_segs=64),
+                         LineString(rb).buffer(b.footprint_radius_m - inset, quad_segs=64)]).intersection(p.area)
     # pixels are 80 m: the sampled area is within a pixel ring of the true one
     perimeter_m = union.length
     assert abs(s.score - union.area) <= ras.px_m * perimeter_m + 4 * ras.px_m**2
@@ -103,9 +104,10 @@ def test_flown_guides_keep_every_constraint_and_see_what_the_raster_says():
     ev = evaluate(p, trajs)
     assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
     assert kept == {n: len(g.interior(n)) for n in g.points_m}
-    assert ev.coverage_fraction == pytest.approx(g.raster_coverage, abs=0.03)
+    # the raster counts a pixel when its centre is half a pixel inside a footprint: a lower estimate
+    assert g.raster_coverage - 0.01 <= ev.coverage_fraction <= g.raster_coverage + 0.1
     _t, f = raster_timeline(p, trajs, None)
-    assert np.all(np.diff(f) >= 0) and f[-1] == pytest.approx(ev.coverage_fraction, abs=0.03)
+    assert np.all(np.diff(f) >= 0) and f[-1] == pytest.approx(ev.coverage_fraction, abs=0.04)
 
 
 def test_guide_route_drops_what_it_cannot_fly_on_time():

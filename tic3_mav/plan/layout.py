@@ -22,7 +22,7 @@ import itertools
 import math
 import random
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,7 +34,7 @@ from shapely.ops import unary_union
 
 from tic3_mav.errors import PlanningError
 from tic3_mav.plan.dubins import Route
-from tic3_mav.plan.types import Trajectory
+from tic3_mav.plan.types import Plan, Trajectory
 from tic3_mav.problem import Problem, Vehicle
 
 MAX_PIXELS = 40_000
@@ -98,6 +98,61 @@ class _Search:
         self.fleet = np.zeros((ny, nx), dtype=np.int32)
         self.pts: list[list[XY]] = []
         self.score = 0.0
+        self._separation_model()
+
+    # -- separation of same-altitude vehicles ----------------------------------------------------------
+
+    def _separation_model(self) -> None:
+        """Same-altitude partners, the distance they are planned apart, and the common sample times.
+
+        A guide is timed as flown at constant speed along its model length (:meth:`leg_lengths_m`), holding
+        its entry before it starts and its exit after it arrives (a multirotor lands, a
+        fixed-wing loiters there). The planned distance is d_safe + the planner's separation margin + two
+        seconds of flight of the faster vehicle (flown Dubins timing differs from this model a little).
+        """
+        from tic3_mav.plan.rhc import separation_margin_m
+
+        vs = self.vehicles
+        self.partners: list[list[int]] = [[j for j, o in enumerate(vs) if j != k and math.isclose(
+            o.altitude_m, v.altitude_m, abs_tol=1e-6)] for k, v in enumerate(vs)]
+        self.pos: list[tuple[NDArray[np.float64], NDArray[np.float64]] | None] = [None] * len(vs)
+        self.viol = np.zeros((len(vs), len(vs)))
+        self.sep_t = np.zeros(0)
+        self.need_m = 0.0
+        if not any(self.partners):
+            return
+        self.need_m = self.problem.d_safe_m + separation_margin_m(self.problem) + 2.0 * max(
+            v.speed_m_s for k, v in enumerate(vs) if self.partners[k])
+        t0 = min(v.entry.t_s for v in vs)
+        t1 = max(v.exit.t_s for v in vs)
+        dt = min(self.need_m / (2.0 * v.speed_m_s) for k, v in enumerate(vs) if self.partners[k])
+        n = int(min(6000, max(2, math.ceil((t1 - t0) / dt) + 1)))
+        self.sep_t = np.linspace(t0, t1, n)
+        self.sep_dt = (t1 - t0) / max(1, n - 1)
+
+    def positions(self, k: int, pts: Sequence[XY]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Model positions of vehicle ``k`` along ``pts`` at the common sample times (see above)."""
+        v = self.vehicles[k]
+        p = np.asarray(pts)
+        tw = v.entry.t_s + np.concatenate([[0.0], np.cumsum(self.leg_lengths_m(k, pts))]) / v.speed_m_s
+        return np.interp(self.sep_t, tw, p[:, 0]), np.interp(self.sep_t, tw, p[:, 1])
+
+    def violation(self, k: int, pos: tuple[NDArray[np.float64], NDArray[np.float64]]) -> NDArray[np.float64]:
+        """Per partner j: ∫ max(0, need - distance) dt (m·s) between ``k`` at ``pos`` and ``j``'s current guide."""
+        out = np.zeros(len(self.vehicles))
+        for j in self.partners[k]:
+            pj = self.pos[j]
+            if pj is None:
+                continue
+            gap = self.need_m - np.hypot(pos[0] - pj[0], pos[1] - pj[1])
+            out[j] = float(np.clip(gap, 0.0, None).sum()) * self.sep_dt
+        return out
+
+    def set_positions(self, k: int, pos: tuple[NDArray[np.float64], NDArray[np.float64]],
+                      viol: NDArray[np.float64]) -> None:
+        self.pos[k] = pos
+        self.viol[k, :] = viol
+        self.viol[:, k] = viol
 
     # -- geometry ----------------------------------------------------------------------------------
 
@@ -124,16 +179,30 @@ class _Search:
         t = np.clip(((x - a[0]) * dx + (y - a[1]) * dy) / ll, 0.0, 1.0)
         return (x - a[0] - t * dx) ** 2 + (y - a[1] - t * dy) ** 2 <= r * r
 
-    def length_m(self, k: int, pts: Sequence[XY]) -> float:
-        """Polyline length plus ρ·|turn| at every corner (and at the entry, from its heading)."""
+    def leg_lengths_m(self, k: int, pts: Sequence[XY]) -> NDArray[np.float64]:
+        """Flown length of each leg: the turn-then-straight Dubins path (radius ρ) to its end point, starting
+        with the heading of the leg before (the entry heading for the first); a point inside the turning
+        circle costs a full circle more. Vectorised; the exact flown route differs by the heading error of
+        taking the previous leg's direction for the heading there."""
         v = self.vehicles[k]
+        rho = v.turn_radius_m
         p = np.asarray(pts)
         d = np.diff(p, axis=0)
-        seg = np.hypot(d[:, 0], d[:, 1])
+        ell = np.hypot(d[:, 0], d[:, 1])
         head = np.arctan2(d[:, 1], d[:, 0])
-        head = np.concatenate([[v.entry.heading_rad], head[seg > 0]])
-        turn = np.abs((np.diff(head) + np.pi) % (2 * np.pi) - np.pi)
-        return float(seg.sum() + v.turn_radius_m * turn.sum())
+        start = np.concatenate([[v.entry.heading_rad], head[:-1]])
+        rel = head - start
+        bx, by = ell * np.cos(rel), np.abs(ell * np.sin(rel))
+        dy = by - rho
+        dd = np.hypot(bx, dy)
+        t = np.sqrt(np.maximum(dd * dd - rho * rho, 0.0))
+        phi = (np.arctan2(dy, bx) + np.arctan2(rho, t)) % (2 * np.pi)
+        out = rho * phi + t
+        return np.where(dd < rho * (1 - 1e-9), 2 * np.pi * rho + ell, out)
+
+    def length_m(self, k: int, pts: Sequence[XY]) -> float:
+        """Model flown length of the guide (:meth:`leg_lengths_m` summed)."""
+        return float(self.leg_lengths_m(k, pts).sum())
 
     def clear(self, k: int, a: XY, b: XY) -> bool:
         f = self.forbidden[self.vehicles[k].name]
@@ -143,7 +212,9 @@ class _Search:
 
     def delta(self, k: int, old: Sequence[tuple[XY, XY]], new: Sequence[tuple[XY, XY]]
               ) -> tuple[float, tuple[slice, slice] | None, NDArray[np.int32] | None]:
-        r = self.vehicles[k].footprint_radius_m
+        # a pixel counts when its centre is half a pixel inside the footprint: sweeps exactly 2r apart on the
+        # raster leave slivers the exact (continuous) coverage sees, so lanes are made to overlap a little
+        r = self.vehicles[k].footprint_radius_m - 0.5 * self.ras.px_m
         box = self._bbox(list(old) + list(new), r)
         if box is None:
             return 0.0, None, None
@@ -173,6 +244,9 @@ class _Search:
         new = list(itertools.pairwise(pts))
         d, box, sub = self.delta(k, old, new)
         self.apply(k, box, sub, d)
+        if self.partners[k]:
+            pos = self.positions(k, pts)
+            self.set_positions(k, pos, self.violation(k, pos))
         if k < len(self.pts):
             self.pts[k] = pts
         else:
@@ -228,7 +302,7 @@ def optimise_layout(problem: Problem, *, iterations: int, seed: int = 0, covered
 
     ``init`` gives starting interior waypoints per vehicle (default: straight to the exit); ``reserve`` is the
     fraction of each vehicle's travel v·T kept back for what the polyline does not model (Dubins turns longer
-    than ρ·|turn|, the timed final approach). ``deadline`` (time.time()) is a safety cut for a machine much
+    than the model's, the timed final approach). ``deadline`` (time.time()) is a safety cut for a machine much
     slower than the cost model: the annealing then stops early and ``GuideRoutes.iterations`` says where.
     """
     rng = random.Random(seed)
@@ -257,6 +331,12 @@ def optimise_layout(problem: Problem, *, iterations: int, seed: int = 0, covered
     lengths = [search.length_m(k, search.pts[k]) for k in range(len(vs))]
     rate = [2.0 * v.footprint_radius_m for v in vs]
     n_hard = int(hard_share * iterations)
+
+    fits = all(ln <= b for ln, b in zip(lengths, search.budget, strict=True)) and not search.viol.any()
+    best_score = search.score if fits else -math.inf
+    # separation violations (m·s) cost what the vehicle would sweep meanwhile, per metre of intrusion
+    sep_rate = [2.0 * v.footprint_radius_m * v.speed_m_s / max(search.need_m, 1.0) for v in vs]
+    best_pts = [list(p) for p in search.pts]
 
     def excess(k: int, length: float) -> float:
         return max(0.0, length - search.budget[k]) * rate[k]
@@ -303,7 +383,8 @@ def optimise_layout(problem: Problem, *, iterations: int, seed: int = 0, covered
         dn = len(new) - len(pts)
         old_legs = list(zip(pts[lo:hi], pts[lo + 1:hi + 1], strict=True))
         new_legs = list(zip(new[lo:hi + dn], new[lo + 1:hi + dn + 1], strict=True))
-        if any(not (minx - span <= p[0] <= maxx + span and miny - span <= p[1] <= maxy + span) for p in new):
+        if any(not (minx - span <= p[0] <= maxx + span and miny - span <= p[1] <= maxy + span)
+               for p in new[lo + 1:hi + dn]):
             continue
         length = search.length_m(k, new)
         pen_old, pen_new = excess(k, lengths[k]), excess(k, length)
@@ -311,12 +392,29 @@ def optimise_layout(problem: Problem, *, iterations: int, seed: int = 0, covered
             continue
         if any(not search.clear(k, a, b) for a, b in new_legs):
             continue
+        if search.partners[k]:
+            pos = search.positions(k, new)
+            viol = search.violation(k, pos)
+            sep_old, sep_new = float(search.viol[k].sum()), float(viol.sum())
+            if hard and sep_new > 0 and sep_new >= sep_old:
+                continue
+        else:
+            sep_old = sep_new = 0.0
         d, box, sub = search.delta(k, old_legs, new_legs)
-        dj = d - lam * (pen_new - pen_old)
+        dj = d - lam * (pen_new - pen_old) - lam * sep_rate[k] * (sep_new - sep_old)
         if dj >= 0 or rng.random() < math.exp(dj / temp):
             search.apply(k, box, sub, d)
             search.pts[k] = new
             lengths[k] = length
+            if search.partners[k]:
+                search.set_positions(k, pos, viol)
+            if d > 0 and search.score > best_score and all(
+                    ln <= b for ln, b in zip(lengths, search.budget, strict=True)) and not search.viol.any():
+                best_score, best_pts = search.score, [list(p) for p in search.pts]
+    if best_score > search.score + 1e-6:  # annealing wandered off: return the best layout it saw
+        for k in range(len(vs)):
+            search.set_route(k, best_pts[k])
+            lengths[k] = search.length_m(k, best_pts[k])
     for k in range(len(vs)):  # still too long (rare): drop waypoints from the end until it fits
         while lengths[k] > search.budget[k] and len(search.pts[k]) > 2:
             search.set_route(k, search.pts[k][:-2] + search.pts[k][-1:])
@@ -349,14 +447,16 @@ def _obstacles(problem: Problem, v: Vehicle) -> BaseGeometry:
     return obs
 
 
-def guide_route(problem: Problem, v: Vehicle, waypoints: Sequence[XY]) -> tuple[Route, int]:
+def guide_route(problem: Problem, v: Vehicle, waypoints: Sequence[XY], *, avoid: Sequence[Trajectory] = ()
+                ) -> tuple[Route, int]:
     """A flyable route for ``v``: Dubins legs through the guide's waypoints, then the timed exit approach.
 
     Each leg is the shortest clear Dubins path to the next waypoint (heading free), or the clear transit
     around the no-fly zones; while the exit cannot be reached on time from the last waypoint, waypoints are
     dropped from the end (the first one dropped is tried at 3/4, 1/2 and 1/4 of its leg first). Returns the
     route and the number of waypoints kept. Raises PlanningError when even the direct route to the exit
-    fails (the same as every planner would).
+    fails (the same as every planner would). The final approach keeps d_safe + the separation margin from
+    the ``avoid`` trajectories (same-altitude vehicles flown already) when some timed approach can.
     """
     from tic3_mav.plan import dubins
     from tic3_mav.plan.rhc import timed_exit_route
@@ -364,6 +464,11 @@ def guide_route(problem: Problem, v: Vehicle, waypoints: Sequence[XY]) -> tuple[
     obs = _obstacles(problem, v)
     start: dubins.Pose2 = (v.entry.x_m, v.entry.y_m, v.entry.heading_rad)
     pts = [(float(p[0]), float(p[1])) for p in waypoints]
+    score = _separation_score(problem, v, avoid)
+
+    def exit_route(pose: dubins.Pose2, t_s: float) -> dubins.Route:
+        return timed_exit_route(problem, v, pose, t_s, score=None if score is None else lambda r: score(r, t_s))
+
     legs: list[dubins.Route] = []
 
     def fly_to(p: XY) -> bool:
@@ -381,7 +486,7 @@ def guide_route(problem: Problem, v: Vehicle, waypoints: Sequence[XY]) -> tuple[
         pose = legs[-1].end_pose() if legs else start
         t0 = v.entry.t_s + sum(leg.length_m for leg in legs) / v.speed_m_s
         try:
-            tail: dubins.Route | None = timed_exit_route(problem, v, pose, t0)
+            tail: dubins.Route | None = exit_route(pose, t0)
         except PlanningError:
             if not legs:
                 raise
@@ -405,7 +510,7 @@ def guide_route(problem: Problem, v: Vehicle, waypoints: Sequence[XY]) -> tuple[
                     pose = legs[-1].end_pose()
                     t1 = v.entry.t_s + sum(leg.length_m for leg in legs) / v.speed_m_s
                     try:
-                        tl = timed_exit_route(problem, v, pose, t1)
+                        tl = exit_route(pose, t1)
                     except PlanningError:
                         tl = None
                     if tl is not None and t1 + tl.length_m / v.speed_m_s <= v.exit.t_s + v.exit.time_tolerance_s:
@@ -417,17 +522,40 @@ def guide_route(problem: Problem, v: Vehicle, waypoints: Sequence[XY]) -> tuple[
 
 
 
+def _separation_score(problem: Problem, v: Vehicle, avoid: Sequence[Trajectory]
+                      ) -> Callable[[Route, float], float] | None:
+    """score(route, t0_s): the least distance (m) beyond d_safe + margin from ``avoid`` along the route."""
+    from tic3_mav.plan.dubins import sample_route
+    from tic3_mav.plan.rhc import separation_margin_m
+
+    if not avoid:
+        return None
+    need = problem.d_safe_m + separation_margin_m(problem)
+
+    def score(route: Route, t0_s: float) -> float:
+        t, x, y, _h, _k = sample_route(route, speed_m_s=v.speed_m_s, t0_s=t0_s, dt_s=0.5)
+        worst = math.inf
+        for o in avoid:
+            ox, oy = o.position_at(t)
+            worst = min(worst, float(np.min(np.hypot(x - ox, y - oy))))
+        return worst - need
+
+    return score
+
+
 def fly_guides(problem: Problem, guides: GuideRoutes, *, dt_s: float = 10.0) -> tuple[tuple[Trajectory, ...],
                                                                                      dict[str, int]]:
     """The guide routes as flyable trajectories (:func:`guide_route`), sampled every ``dt_s`` (finer on turns),
     and per vehicle the number of guide waypoints kept."""
     from tic3_mav.plan.dubins import route_to_trajectory
 
-    trajs = []
+    trajs: list[Trajectory] = []
     kept = {}
     for name in guides.points_m:
         v = problem.vehicle(name)
-        route, k = guide_route(problem, v, guides.interior(name))
+        partners = [tr for tr in trajs if math.isclose(problem.vehicle(tr.vehicle).altitude_m, v.altitude_m,
+                                                       abs_tol=1e-6)]
+        route, k = guide_route(problem, v, guides.interior(name), avoid=partners)
         kept[name] = k
         trajs.append(route_to_trajectory(name, route, speed_m_s=v.speed_m_s, t0_s=v.entry.t_s, dt_s=dt_s))
     return tuple(trajs), kept
@@ -437,14 +565,16 @@ def fly_guides(problem: Problem, guides: GuideRoutes, *, dt_s: float = 10.0) -> 
 
 #: annealing proposals per second of one core the search is sized with (measured about 4,000/s on the paper
 #: scenario on a 2-core AMD EPYC; sizing is by this model, never by the clock, so plans are deterministic)
-ITERATIONS_PER_S = 3500.0
+ITERATIONS_PER_S = 4000.0
 #: model cost (s) of the lawnmower plan a fresh run starts from
 LAWNMOWER_INIT_S = 2.5
 #: iterations of a fresh run (from the lawnmower plan or from the direct route) and of one reheat of a
 #: continued run (lower temperature, smaller moves: annealing again from a good layout keeps improving it)
-FRESH_ITERATIONS = 40_000
+FRESH_ITERATIONS = 24_000
 REHEAT_ITERATIONS = 25_000
 REHEAT = {"temp_start": 2e-4, "sigma_start": 0.04}
+#: at most this many waypoints per vehicle taken from the lawnmower plan (the simplification coarsens until so)
+MAX_INIT_WAYPOINTS = 200
 
 
 @dataclass(frozen=True)
@@ -492,15 +622,30 @@ def layout_rounds(budget_s: float, *, workers: int, seed: int) -> tuple[list[Lay
 
 def lawnmower_init(problem: Problem, *, covered: BaseGeometry | None, seed: int) -> dict[str, list[XY]]:
     """Interior waypoints of a quick lawnmower plan (12 layouts), simplified to its turn points."""
+    return lawnmower_start(problem, covered=covered, seed=seed)[0]
+
+
+def lawnmower_start(problem: Problem, *, covered: BaseGeometry | None, seed: int
+                    ) -> tuple[dict[str, list[XY]], Plan]:
+    """A quick lawnmower plan (12 layouts) and its interior waypoints, simplified to its turn points."""
     from tic3_mav.plan.lawnmower import plan_lawnmower
 
     lp = plan_lawnmower(problem, covered=covered, max_layouts=12, seed=seed)
     out: dict[str, list[XY]] = {}
+    info = lp.diagnostics.get("vehicles", {})
     for tr in lp.trajectories:
         v = problem.vehicle(tr.vehicle)
-        c = list(LineString(tr.xy).simplify(2.0 * v.turn_radius_m).coords)
+        # the sweep only: a vehicle done early loiters at its exit, and circles are no guide
+        loiter_s = float(info.get(tr.vehicle, {}).get("loiter_s", 0.0) or 0.0)
+        sweep = tr.until(tr.end_t_s - loiter_s) if 0 < loiter_s < tr.duration_s else tr
+        # turn points only (a multirotor's tiny turn radius would keep every sample of its turns)
+        tol = max(2.0 * v.turn_radius_m, 0.25 * v.footprint_radius_m)
+        c = list(LineString(sweep.xy).simplify(tol).coords)
+        while len(c) > MAX_INIT_WAYPOINTS:
+            tol *= 2.0
+            c = list(LineString(sweep.xy).simplify(tol).coords)
         out[tr.vehicle] = [(float(p[0]), float(p[1])) for p in c[1:-1]]
-    return out
+    return out, lp
 
 
 def run_layout(problem: Problem, run: LayoutRun, covered: BaseGeometry | None, deadline: float | None,
@@ -535,10 +680,14 @@ def run_layout(problem: Problem, run: LayoutRun, covered: BaseGeometry | None, d
 
 def raster_timeline(problem: Problem, trajectories: Sequence[Trajectory], covered: BaseGeometry | None, *,
                     n_points: int = 40) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """The planner's own (raster) coverage fraction of Ω over time: when each pixel is first seen."""
-    ras = _raster(problem, covered)
+    """The planner's own (raster) coverage fraction of Ω over time: when each pixel is first seen (ground
+    already ``covered`` counts as seen from the start)."""
+    ras = _raster(problem, None)
     ny, nx = ras.weight.shape
     first = np.full((ny, nx), np.inf)
+    if covered is not None and not covered.is_empty:
+        gx, gy = np.meshgrid(ras.cx, ras.cy)
+        first[shapely.contains_xy(covered, gx, gy)] = -np.inf
     t_end = max(tr.end_t_s for tr in trajectories)
     t0 = min(tr.start_t_s for tr in trajectories)
     for tr in trajectories:

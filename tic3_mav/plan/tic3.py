@@ -35,7 +35,7 @@ from tic3_mav.plan.layout import (
     GuideRoutes,
     LayoutRun,
     fly_guides,
-    lawnmower_init,
+    lawnmower_start,
     layout_rounds,
     raster_timeline,
     run_layout,
@@ -64,7 +64,7 @@ def plan_tic3(problem: Problem, *, time_limit_s: float | None = None, covered: B
     n_total = len(first) + len(second) + 1
     if progress is not None:
         progress(0, n_total, 0.0, budget)
-    candidates: list[tuple[bool, float, int, tuple[Trajectory, ...], GuideRoutes, dict[str, int], float]] = []
+    candidates: list[tuple[bool, float, int, tuple[Trajectory, ...], GuideRoutes | None, dict[str, int], float]] = []
     tried: list[dict[str, object]] = []
     errors: list[str] = []
 
@@ -98,15 +98,25 @@ def plan_tic3(problem: Problem, *, time_limit_s: float | None = None, covered: B
                 progress(len(tried), n_total, max(good, default=0.0), budget - (time.perf_counter() - t_start))
 
     try:
-        init = lawnmower_init(problem, covered=covered, seed=s.seed)
+        init, lawn = lawnmower_start(problem, covered=covered, seed=s.seed)
     except PlanningError as e:  # the layout search then starts from the direct routes
         errors.append(f"lawnmower start: {e}")
-        init = None
+        init, lawn = None, None
         first = [LayoutRun(r.seed, "direct", r.iterations) for r in first]
+    if lawn is not None and lawn.trajectories:
+        # the start itself competes: annealing that cannot beat the lawnmower plan does not replace it
+        ev = evaluate(problem, lawn.trajectories)
+        score = ev.coverage_fraction if covered is None else float(
+            covered_geometry(problem, lawn.trajectories, already_covered=covered).area) / problem.area_m2
+        tried.append({"seed": s.seed, "init": "lawnmower plan (the start, unchanged)",
+                      "coverage": round(ev.coverage_fraction, 4), "ok": ev.all_ok,
+                      "failed": [c.name for c in ev.checks if not c.ok]})
+        candidates.append((ev.all_ok, score, -(len(tried) - 1), lawn.trajectories, None, {},
+                           ev.coverage_fraction))
     measure(first, _run_all(problem, first, covered, deadline, workers, init=init))
     if second:
         # round two goes with the winners: the best layouts of round one (every constraint kept first)
-        ranked = sorted(candidates, key=lambda c: (c[0], c[1], c[2]), reverse=True)
+        ranked = sorted((c for c in candidates if c[4] is not None), key=lambda c: (c[0], c[1], c[2]), reverse=True)
         starts = [ranked[r.parent][4] if r.parent < len(ranked) else None for r in second]
         runs2 = [r for r, st in zip(second, starts, strict=True) if st is not None]
         parents = [-ranked[r.parent][2] for r in runs2]
@@ -125,10 +135,13 @@ def plan_tic3(problem: Problem, *, time_limit_s: float | None = None, covered: B
         return pl
     ok.sort(key=lambda c: (c[1], c[2]), reverse=True)
     _, _score, negk, trajs, guides, kept, cov = ok[0]
-    layout_diag.update({"used": True, "best_run": -negk, "raster_coverage": round(guides.raster_coverage, 4),
-                        "coverage": round(cov, 4), "waypoints_kept": kept,
-                        "guides_m": {n: [[round(x, 1), round(y, 1)] for x, y in pts]
-                                     for n, pts in guides.points_m.items()}})
+    layout_diag.update({"used": True, "best_run": -negk, "coverage": round(cov, 4)})
+    if guides is not None:
+        layout_diag.update({"raster_coverage": round(guides.raster_coverage, 4), "waypoints_kept": kept,
+                            "guides_m": {n: [[round(x, 1), round(y, 1)] for x, y in pts]
+                                         for n, pts in guides.points_m.items()}})
+    else:
+        layout_diag["best_is_the_lawnmower_start"] = True
     t_cov, f_cov = raster_timeline(problem, trajs, covered)
     clock_cut = [f"layout run seed {r['seed']}: stopped at {r['iterations']} of {r['planned_iterations']} "
                  "iterations (the clock passed the safety deadline)" for r in tried
