@@ -54,16 +54,16 @@ def runs() -> list[Run]:
     return [
         Run("lawnmower", "lawnmower", {}, 60.0),
         Run("lawnmower (10 s)", "lawnmower", {}, 10.0, quick=True),
-        Run("tic3 fast (10 s)", "tic3", {}, 10.0, quick=True),
+        Run("tic3 fast (8 s budget)", "tic3", {}, 8.0, quick=True),
         Run("tic3 default", "tic3", {}, 60.0),
         Run("tic3 long (180 s)", "tic3", {}, 180.0),
         Run("tic3 receding horizon alone", "tic3", rhc_alone, 60.0),
         Run("tic3 receding horizon alone, horizon 1", "tic3", {**rhc_alone, "horizon_steps": 1}, 10.0),
         Run("lawnmower", "lawnmower", {}, 60.0, copies=2),
-        Run("tic3 fast (10 s)", "tic3", {}, 10.0, copies=2, quick=True),
+        Run("tic3 fast (8 s budget)", "tic3", {}, 8.0, copies=2, quick=True),
         Run("tic3 default", "tic3", {}, 60.0, copies=2),
         Run("lawnmower", "lawnmower", {}, 60.0, copies=4),
-        Run("tic3 fast (10 s)", "tic3", {}, 10.0, copies=4),
+        Run("tic3 fast (8 s budget)", "tic3", {}, 8.0, copies=4),
         Run("tic3 default", "tic3", {}, 60.0, copies=4),
         # Fixed work (no time limit reached): how planning time grows with the fleet.
         *(Run("lawnmower, 20 layouts", "lawnmower", {}, 3600.0, copies=c, max_layouts=20, growth=True)

@@ -566,8 +566,9 @@ def fly_guides(problem: Problem, guides: GuideRoutes, *, dt_s: float = 10.0) -> 
 #: annealing proposals per second of one core the search is sized with (measured about 4,000/s on the paper
 #: scenario on a 2-core AMD EPYC; sizing is by this model, never by the clock, so plans are deterministic)
 ITERATIONS_PER_S = 4000.0
-#: model cost (s) of the lawnmower plan a fresh run starts from
-LAWNMOWER_INIT_S = 2.5
+#: model cost (s) per vehicle of the lawnmower plan the fresh runs start from (its layouts are fewer for a
+#: larger fleet: :func:`lawnmower_layouts`)
+LAWNMOWER_INIT_S = 0.6
 #: iterations of a fresh run (from the lawnmower plan or from the direct route) and of one reheat of a
 #: continued run (lower temperature, smaller moves: annealing again from a good layout keeps improving it)
 FRESH_ITERATIONS = 24_000
@@ -596,18 +597,24 @@ class LayoutRun:
         return self.iterations * max(1, self.reheats) / ITERATIONS_PER_S
 
 
-def layout_rounds(budget_s: float, *, workers: int, seed: int) -> tuple[list[LayoutRun], list[LayoutRun]]:
+def lawnmower_layouts(n_vehicles: int) -> int:
+    """Layouts the lawnmower start tries: 12 for four vehicles, fewer for more (its cost grows with the fleet)."""
+    return max(2, min(12, 48 // max(1, n_vehicles)))
+
+
+def layout_rounds(budget_s: float, *, workers: int, seed: int, n_vehicles: int = 4
+                  ) -> tuple[list[LayoutRun], list[LayoutRun]]:
     """The runs of a layout search of ``budget_s`` wall time on ``workers`` parallel workers (model time),
     decided up front (callers pass the planned parallelism, not the CPU count, so the plan does not depend
     on the machine).
 
-    Every fresh run starts from the same quick lawnmower plan (computed once, :data:`LAWNMOWER_INIT_S` of the
-    budget) with its own seed. Round one: two fresh runs per worker when the budget holds them and the reheats
-    after, else one per worker using the whole budget. Round two: the best ``workers`` layouts of round one
-    continued with reheats for the rest of the budget.
+    Every fresh run starts from the same quick lawnmower plan (computed once, :data:`LAWNMOWER_INIT_S` per
+    vehicle of the budget) with its own seed. Round one: two fresh runs per worker when the budget holds them
+    and the reheats after, else one per worker using the whole budget. Round two: the best ``workers``
+    layouts of round one continued with reheats for the rest of the budget.
     """
     w = max(1, workers)
-    budget_s = budget_s - LAWNMOWER_INIT_S / w
+    budget_s = budget_s - LAWNMOWER_INIT_S * n_vehicles / w
     fresh_s = FRESH_ITERATIONS / ITERATIONS_PER_S
     reheat_s = REHEAT_ITERATIONS / ITERATIONS_PER_S
     if budget_s < 2 * fresh_s + reheat_s:
@@ -621,16 +628,17 @@ def layout_rounds(budget_s: float, *, workers: int, seed: int) -> tuple[list[Lay
 
 
 def lawnmower_init(problem: Problem, *, covered: BaseGeometry | None, seed: int) -> dict[str, list[XY]]:
-    """Interior waypoints of a quick lawnmower plan (12 layouts), simplified to its turn points."""
+    """Interior waypoints of a quick lawnmower plan, simplified to its turn points (:func:`lawnmower_start`)."""
     return lawnmower_start(problem, covered=covered, seed=seed)[0]
 
 
 def lawnmower_start(problem: Problem, *, covered: BaseGeometry | None, seed: int
                     ) -> tuple[dict[str, list[XY]], Plan]:
-    """A quick lawnmower plan (12 layouts) and its interior waypoints, simplified to its turn points."""
+    """A quick lawnmower plan (:func:`lawnmower_layouts`) and its interior waypoints, simplified to its turn
+    points."""
     from tic3_mav.plan.lawnmower import plan_lawnmower
 
-    lp = plan_lawnmower(problem, covered=covered, max_layouts=12, seed=seed)
+    lp = plan_lawnmower(problem, covered=covered, max_layouts=lawnmower_layouts(len(problem.vehicles)), seed=seed)
     out: dict[str, list[XY]] = {}
     info = lp.diagnostics.get("vehicles", {})
     for tr in lp.trajectories:

@@ -60,7 +60,8 @@ def plan_tic3(problem: Problem, *, time_limit_s: float | None = None, covered: B
     deadline = time.time() + CLOCK_CUT_FACTOR * budget
     workers = s.workers if s.workers > 0 else min(2, os.cpu_count() or 1)
     layout_s = s.layout_share * budget if s.refine_rounds > 0 and len(problem.vehicles) > 1 else budget
-    first, second = layout_rounds(layout_s, workers=PLANNED_PARALLELISM, seed=s.seed)
+    first, second = layout_rounds(layout_s, workers=PLANNED_PARALLELISM, seed=s.seed,
+                                  n_vehicles=len(problem.vehicles))
     n_total = len(first) + len(second) + 1
     if progress is not None:
         progress(0, n_total, 0.0, budget)
