@@ -83,11 +83,7 @@ def test_refinement_only_improves():
     assert steps and {s["vehicle"] for s in steps} <= {"a", "b"}
 
 
-def test_deterministic():
-    p = small_problem()
-    a, b = plan(p), plan(p)
-    for ta, tb in zip(a.trajectories, b.trajectories, strict=True):
-        assert np.array_equal(ta.x_m, tb.x_m) and np.array_equal(ta.t_s, tb.t_s)
+# determinism of the receding horizon alone: tests/test_tic3.py::test_deterministic[False]
 
 
 def test_keep_inside_area_and_covered():

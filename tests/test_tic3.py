@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from tests.test_rhc import small_problem
 from tic3_mav.evaluate import evaluate
@@ -45,8 +46,11 @@ def test_layout_beats_the_receding_horizon_alone_here():
     assert a > b
 
 
-def test_deterministic():
-    p = _layout_problem()
+@pytest.mark.parametrize("layout", [True, False])
+def test_deterministic(layout):
+    """The same problem and seed give the identical plan, with the layout stage and with the receding
+    horizon alone."""
+    p = _layout_problem(layout=layout, refine_rounds=1 if layout else 0)
     a, b = plan(p), plan(p)
     for ta, tb in zip(a.trajectories, b.trajectories, strict=True):
         assert np.array_equal(ta.x_m, tb.x_m) and np.array_equal(ta.t_s, tb.t_s)
