@@ -22,7 +22,7 @@ import itertools
 import math
 import random
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -293,7 +293,7 @@ def _initial(problem: Problem, v: Vehicle, search: _Search, k: int, *, lead_m: f
 
 
 def optimise_layout(problem: Problem, *, iterations: int, seed: int = 0, covered: BaseGeometry | None = None,
-                    init: dict[str, Sequence[XY]] | None = None, reserve: float = 0.005,
+                    init: Mapping[str, Sequence[XY]] | None = None, reserve: float = 0.005,
                     vehicles: Sequence[str] | None = None, penalty_start: float = 0.3,
                     hard_share: float = 0.15, pixels_per_radius: float = 5.0,
                     temp_start: float = 2e-3, sigma_start: float = 0.15,
@@ -310,12 +310,13 @@ def optimise_layout(problem: Problem, *, iterations: int, seed: int = 0, covered
     vs = [problem.vehicle(n) for n in vehicles] if vehicles else list(problem.vehicles)
     search = _Search(problem, ras, _forbidden(problem), reserve, vs)
     for k, v in enumerate(vs):
+        start_pts: list[XY]
         if init and v.name in init:
-            pts = [(v.entry.x_m, v.entry.y_m), *[tuple(p) for p in init[v.name]], (v.exit.x_m, v.exit.y_m)]
-            pts = [(float(p[0]), float(p[1])) for p in pts]
+            start_pts = [(v.entry.x_m, v.entry.y_m), *[(float(p[0]), float(p[1])) for p in init[v.name]],
+                         (v.exit.x_m, v.exit.y_m)]
         else:
-            pts = _initial(problem, v, search, k, lead_m=2.0 * v.footprint_radius_m)
-        search.set_route(k, pts)
+            start_pts = _initial(problem, v, search, k, lead_m=2.0 * v.footprint_radius_m)
+        search.set_route(k, start_pts)
     minx, miny, maxx, maxy = problem.area.bounds
     span = max(maxx - minx, maxy - miny)
     total = float(ras.weight.sum())
@@ -356,7 +357,7 @@ def optimise_layout(problem: Problem, *, iterations: int, seed: int = 0, covered
         pts = search.pts[k]
         n_in = len(pts) - 2
         u = rng.random()
-        new = list(pts)
+        new: list[XY] = list(pts)
         if n_in == 0 or u < 0.25:  # insert a waypoint on a leg
             j = rng.randrange(len(pts) - 1)
             a, b = pts[j], pts[j + 1]
@@ -573,7 +574,8 @@ LAWNMOWER_INIT_S = 0.6
 #: continued run (lower temperature, smaller moves: annealing again from a good layout keeps improving it)
 FRESH_ITERATIONS = 24_000
 REHEAT_ITERATIONS = 25_000
-REHEAT = {"temp_start": 2e-4, "sigma_start": 0.04}
+REHEAT_TEMP_START = 2e-4
+REHEAT_SIGMA_START = 0.04
 #: at most this many waypoints per vehicle taken from the lawnmower plan (the simplification coarsens until so)
 MAX_INIT_WAYPOINTS = 200
 
@@ -673,7 +675,8 @@ def run_layout(problem: Problem, run: LayoutRun, covered: BaseGeometry | None, d
             done = 0
             for r in range(run.reheats):
                 g = optimise_layout(problem, iterations=run.iterations, seed=run.seed * 1000 + r, covered=covered,
-                                    init={n: g.interior(n) for n in g.points_m}, deadline=deadline, **REHEAT)
+                                    init={n: g.interior(n) for n in g.points_m}, deadline=deadline,
+                                    temp_start=REHEAT_TEMP_START, sigma_start=REHEAT_SIGMA_START)
                 done += g.iterations
                 if g.iterations < run.iterations:
                     break
@@ -701,8 +704,8 @@ def raster_timeline(problem: Problem, trajectories: Sequence[Trajectory], covere
     for tr in trajectories:
         r = problem.vehicle(tr.vehicle).footprint_radius_m
         k = math.ceil(r / ras.px_m) + 1
-        di, dj = np.meshgrid(np.arange(-k, k + 1), np.arange(-k, k + 1))
-        di, dj = di.ravel(), dj.ravel()
+        gi, gj = np.meshgrid(np.arange(-k, k + 1), np.arange(-k, k + 1))
+        di, dj = gi.ravel(), gj.ravel()
         # samples about a pixel apart along the path; a pixel is seen when its centre is within r of one
         s = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(tr.x_m), np.diff(tr.y_m)))])
         ss = np.linspace(0.0, s[-1], max(2, math.ceil(s[-1] / ras.px_m) + 1))
