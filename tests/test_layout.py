@@ -133,7 +133,8 @@ def test_layout_rounds_are_sized_from_the_budget():
     assert len(first) == 4 and len(second) == 2 and second[0].reheats >= 1
     assert {r.seed for r in first} | {r.seed for r in second} == set(range(7, 13))
     per_worker = (sum(r.model_s for r in first) + sum(r.model_s for r in second)) / 2
-    assert per_worker <= 48.0 and per_worker >= 0.8 * 48.0 - 4 * layout.LAWNMOWER_INIT_S
+    serial = 2 * layout.LAWNMOWER_INIT_S + 7 * 4 * layout.EVALUATE_S
+    assert per_worker <= 48.0 - serial and per_worker >= 0.8 * (48.0 - serial)
     assert layout.lawnmower_layouts(4) == 12 and layout.lawnmower_layouts(16) == 3
 
 

@@ -567,9 +567,11 @@ def fly_guides(problem: Problem, guides: GuideRoutes, *, dt_s: float = 10.0) -> 
 #: annealing proposals per second of one core the search is sized with (measured about 4,000/s on the paper
 #: scenario on a 2-core AMD EPYC; sizing is by this model, never by the clock, so plans are deterministic)
 ITERATIONS_PER_S = 4000.0
-#: model cost (s) per vehicle of the lawnmower plan the fresh runs start from (its layouts are fewer for a
-#: larger fleet: :func:`lawnmower_layouts`)
-LAWNMOWER_INIT_S = 0.6
+#: model cost (s) of the lawnmower plan the fresh runs start from, x sqrt(vehicles) (its layouts are fewer
+#: for a larger fleet, :func:`lawnmower_layouts`: measured 2.4 s for 4 vehicles, 2.6 s for 8)
+LAWNMOWER_INIT_S = 1.2
+#: model cost (s) per vehicle of flying one run's layout and measuring it exactly
+EVALUATE_S = 0.06
 #: iterations of a fresh run (from the lawnmower plan or from the direct route) and of one reheat of a
 #: continued run (lower temperature, smaller moves: annealing again from a good layout keeps improving it)
 FRESH_ITERATIONS = 24_000
@@ -610,18 +612,23 @@ def layout_rounds(budget_s: float, *, workers: int, seed: int, n_vehicles: int =
     decided up front (callers pass the planned parallelism, not the CPU count, so the plan does not depend
     on the machine).
 
-    Every fresh run starts from the same quick lawnmower plan (computed once, :data:`LAWNMOWER_INIT_S` per
-    vehicle of the budget) with its own seed. Round one: two fresh runs per worker when the budget holds them
-    and the reheats after, else one per worker using the whole budget. Round two: the best ``workers``
-    layouts of round one continued with reheats for the rest of the budget.
+    Every fresh run starts from the same quick lawnmower plan (computed once before the runs,
+    :data:`LAWNMOWER_INIT_S` x √vehicles) with its own seed, and every run's layout is flown and measured
+    exactly after it (:data:`EVALUATE_S` per vehicle); both are serial and come off the budget first. Round
+    one: two fresh runs per worker when the budget holds them and the reheats after, else one per worker using
+    the whole budget. Round two: the best ``workers`` layouts of round one continued with reheats for the
+    rest of the budget.
     """
     w = max(1, workers)
-    budget_s = budget_s - LAWNMOWER_INIT_S * n_vehicles / w
+    serial_s = LAWNMOWER_INIT_S * math.sqrt(max(1, n_vehicles))
     fresh_s = FRESH_ITERATIONS / ITERATIONS_PER_S
     reheat_s = REHEAT_ITERATIONS / ITERATIONS_PER_S
-    if budget_s < 2 * fresh_s + reheat_s:
-        its = max(2000, int(budget_s * ITERATIONS_PER_S))
+    two_rounds = budget_s - serial_s - EVALUATE_S * n_vehicles * (3 * w + 1)
+    if two_rounds < 2 * fresh_s + reheat_s:
+        left = budget_s - serial_s - EVALUATE_S * n_vehicles * (w + 1)
+        its = max(2000, int(left * ITERATIONS_PER_S))
         return [LayoutRun(seed + k, "lawnmower", its) for k in range(w)], []
+    budget_s = two_rounds
     first = [LayoutRun(seed + k, "lawnmower", FRESH_ITERATIONS) for k in range(2 * w)]
     spent = sum(r.model_s for r in first) / w
     n_reheats = max(1, int((budget_s - spent) / reheat_s))

@@ -45,6 +45,9 @@ from tic3_mav.plan.types import Plan, PlanStatus, Trajectory
 from tic3_mav.problem import Problem
 
 METHOD = "tic3"
+#: the layout stage is sized for this share of its budget: what the cost model leaves out (process start-up,
+#: the receding-horizon stage's own overheads, a loaded machine) comes out of the rest
+LAYOUT_MODEL_SHARE = 0.9
 
 
 def plan_tic3(problem: Problem, *, time_limit_s: float | None = None, covered: BaseGeometry | None = None,
@@ -59,7 +62,8 @@ def plan_tic3(problem: Problem, *, time_limit_s: float | None = None, covered: B
         return plan_rhc(problem, time_limit_s=budget, covered=covered, progress=progress)
     deadline = time.time() + CLOCK_CUT_FACTOR * budget
     workers = s.workers if s.workers > 0 else min(2, os.cpu_count() or 1)
-    layout_s = s.layout_share * budget if s.refine_rounds > 0 and len(problem.vehicles) > 1 else budget
+    share = s.layout_share if s.refine_rounds > 0 and len(problem.vehicles) > 1 else 1.0
+    layout_s = LAYOUT_MODEL_SHARE * share * budget
     first, second = layout_rounds(layout_s, workers=PLANNED_PARALLELISM, seed=s.seed,
                                   n_vehicles=len(problem.vehicles))
     n_total = len(first) + len(second) + 1
