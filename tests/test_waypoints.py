@@ -175,3 +175,20 @@ def test_zone_placed_on_a_leg_is_avoided_after_repair(radius_m, pts, tol_factor,
     assert fixed.no_fly_splits > 0
     assert fixed.line().intersection(zone).length <= 1e-6
     assert fixed.max_deviation_m <= tol + 1e-6 and leg_deviation(tr, fixed) <= tol + 1e-6
+
+
+def test_legs_made_by_the_turn_split_keep_the_tolerance():
+    """Regression: 100 samples of a planned uav1 path (paper scenario, columns t, x, y, heading, curvature)
+    where Douglas-Peucker kept a long chord over three gentle turns and the turn split then made a shorter
+    chord, which no one checked, 324 m from the path against a 300 m tolerance."""
+    import json
+    from pathlib import Path
+
+    rows = np.array(json.loads((Path(__file__).parent / "fixtures" / "uav1_turn_split_rows.json").read_text()))
+    tr = Trajectory("uav1", *(rows[:, k] for k in range(5)))
+    wp = to_waypoints(tr, tolerance_m=300.0)
+    assert wp.max_deviation_m <= 300.0
+    ref = wp.reference
+    for a, b in zip(wp.index[:-1], wp.index[1:], strict=True):
+        seg = LineString([(ref.x_m[a], ref.y_m[a]), (ref.x_m[b], ref.y_m[b])])
+        assert max(seg.distance(Point(ref.x_m[i], ref.y_m[i])) for i in range(a, b + 1)) <= 300.0 + 1e-6

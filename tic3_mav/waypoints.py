@@ -192,7 +192,11 @@ def to_waypoints(trajectory: Trajectory, *, tolerance_m: float, max_turn_rad: fl
     out = [keep[0]]
     for a, b in itertools.pairwise(keep):
         out.extend(_split_turns(heading, a, b, max_turn_rad))
-    idx_list = out
+    # A leg the turn split made is a new chord, not one Douglas-Peucker checked: split it again where the
+    # path runs farthest from it until every point is within the tolerance.
+    idx_list = [out[0]]
+    for a, b in itertools.pairwise(out):
+        idx_list.extend(_split_far(x, y, a, b, tolerance_m))
 
     # Repair 2: no leg may enter a no-fly zone that the path between its ends avoided.
     zones = _zones(no_fly)
@@ -224,6 +228,19 @@ def _match_indices(xy: NDArray[np.float64], coords: NDArray[np.float64]) -> NDAr
         j += 1
     out.append(n - 1)
     return np.asarray(out, dtype=np.int64)
+
+
+def _split_far(x: NDArray[np.float64], y: NDArray[np.float64], a: int, b: int, tolerance_m: float) -> list[int]:
+    """Indices after ``a`` up to and including ``b`` such that every point lies within the tolerance of its leg
+    (Douglas-Peucker on the one leg)."""
+    if b - a <= 1:
+        return [b]
+    d = _segment_distances(x[a + 1 : b], y[a + 1 : b], x[a], y[a], x[b], y[b])
+    k = int(np.argmax(d))
+    if d[k] <= tolerance_m:
+        return [b]
+    m = a + 1 + k
+    return _split_far(x, y, a, m, tolerance_m) + _split_far(x, y, m, b, tolerance_m)
 
 
 def _split_turns(heading: NDArray[np.float64], a: int, b: int, max_turn_rad: float) -> list[int]:
