@@ -91,3 +91,44 @@ def test_much_slower_machine_is_cut_and_says_so(monkeypatch):
     pl = plan(p)
     assert pl.status == PlanStatus.TIMEOUT and pl.diagnostics["clock_cut"]
     assert evaluate(p, pl.trajectories).all_ok
+
+
+def test_layout_that_breaks_separation_is_repaired_by_the_receding_horizon():
+    """Two aircraft at one altitude flying mirror-image direct routes meet in the middle at the same moment.
+    The repair re-plans one of them with the receding-horizon IP against the other (its conflict
+    constraints keep d_safe), and the result keeps every constraint."""
+    import math
+    import time
+
+    from shapely.geometry import box
+
+    from tests.test_rhc import _vehicle
+    from tic3_mav.geo import LocalFrame
+    from tic3_mav.plan.dubins import route_to_trajectory
+    from tic3_mav.plan.layout import guide_route
+    from tic3_mav.plan.tic3 import _repair_separation
+    from tic3_mav.problem import PlannerSettings, Problem
+
+    a = _vehicle("a", 1, (1000, 0, math.pi / 2), (5000, 4000), 330.0)
+    b = _vehicle("b", 2, (5000, 0, math.pi / 2), (1000, 4000), 330.0)
+    p = Problem("cross", LocalFrame.at(0.0, 0.0), box(0, 0, 6000, 4000), (), (a, b), d_safe_m=300.0,
+                planner=PlannerSettings(time_limit_s=3.0, workers=1, refine_rounds=1))
+    trajs = tuple(route_to_trajectory(v.name, guide_route(p, v, [])[0], speed_m_s=v.speed_m_s, t0_s=0.0, dt_s=2.0)
+                  for v in (a, b))
+    ev = evaluate(p, trajs)
+    assert [c.name for c in ev.checks if not c.ok] == ["separation"]  # the setup collides
+    tried = [{"seed": 0, "init": "lawnmower", "failed": ["separation"]}]
+    cand = (False, ev.coverage_fraction, 0, trajs, None, {}, ev.coverage_fraction)
+    got = _repair_separation(p, [cand], tried, None, time.time() + 30.0)
+    assert got is not None
+    fixed, info = got
+    assert info["replanned"] in {"a", "b"} and fixed[0] is True
+    ev2 = evaluate(p, fixed[3])
+    assert ev2.all_ok, [c.line() for c in ev2.checks if not c.ok]
+    # the vehicle not re-planned keeps its trajectory
+    other = "b" if info["replanned"] == "a" else "a"
+    kept = next(t for t in fixed[3] if t.vehicle == other)
+    orig = next(t for t in trajs if t.vehicle == other)
+    assert np.array_equal(kept.x_m, orig.x_m)
+    # nothing to repair when the failure is not separation alone
+    assert _repair_separation(p, [cand], [{"failed": ["separation", "exit"]}], None, time.time() + 30.0) is None

@@ -40,9 +40,9 @@ from tic3_mav.plan.layout import (
     raster_timeline,
     run_layout,
 )
-from tic3_mav.plan.rhc import CLOCK_CUT_FACTOR, PLANNED_PARALLELISM, plan_rhc, refine
+from tic3_mav.plan.rhc import CLOCK_CUT_FACTOR, PLANNED_PARALLELISM, _run_variant, plan_rhc, refine
 from tic3_mav.plan.types import Plan, PlanStatus, Trajectory
-from tic3_mav.problem import Problem
+from tic3_mav.problem import Problem, Vehicle
 
 METHOD = "tic3"
 #: the layout stage is sized for this share of its budget: what the cost model leaves out (process start-up,
@@ -132,6 +132,11 @@ def plan_tic3(problem: Problem, *, time_limit_s: float | None = None, covered: B
     layout_diag: dict[str, object] = {"runs": tried, "workers": workers, "budget_s": round(layout_s, 2),
                                       "wall_s": round(time.perf_counter() - t_start, 2)}
     if not ok:
+        repaired = _repair_separation(problem, candidates, tried, covered, deadline)
+        if repaired is not None:
+            ok = [repaired[0]]
+            layout_diag["separation_repair"] = repaired[1]
+    if not ok:
         # no layout keeps every constraint: the receding-horizon search alone, with what is left
         left = max(1.0, budget - (time.perf_counter() - t_start))
         pl = plan_rhc(problem, time_limit_s=left, covered=covered, progress=progress)
@@ -185,6 +190,36 @@ def plan_tic3(problem: Problem, *, time_limit_s: float | None = None, covered: B
     return Plan(METHOD, status, best.trajectories, s, time.perf_counter() - t_start,
                 best.coverage_t_s if best is not base else t_cov,
                 best.coverage_fraction if best is not base else f_cov, diag)
+
+
+def _repair_separation(problem: Problem, candidates: list, tried: list[dict[str, object]],
+                       covered: BaseGeometry | None, deadline: float) -> tuple[tuple, dict[str, object]] | None:
+    """The best layout that failed only same-altitude separation, with one vehicle re-planned by the
+    receding-horizon IP against the others' fixed trajectories (its conflict constraints keep d_safe from
+    them); the first re-plan that keeps every constraint is taken. None when there is no such layout or no
+    re-plan keeps every constraint."""
+    near = [c for c in candidates if not c[0] and tried[-c[2]].get("failed") == ["separation"]]
+    if not near:
+        return None
+    near.sort(key=lambda c: (c[1], c[2]), reverse=True)
+    cand = near[0]
+    trajs = {tr.vehicle: tr for tr in cand[3]}
+    shared = [v for v in problem.vehicles if any(
+        o is not v and abs(o.altitude_m - v.altitude_m) < 1e-6 for o in problem.vehicles)]
+    # the vehicle that sweeps least is re-planned first (least to lose)
+    def capacity(u: Vehicle) -> float:
+        return 2 * u.footprint_radius_m * u.speed_m_s * (u.exit.t_s - u.entry.t_s)
+
+    for v in sorted(shared, key=lambda u: (capacity(u), u.name)):
+        fixed = {n: t for n, t in trajs.items() if n != v.name}
+        got = _run_variant(problem, {}, max(deadline - time.time(), 1.0), covered, fixed)
+        if isinstance(got, Plan) and got.status == PlanStatus.EXACT:
+            cov = float(got.diagnostics["exact_coverage"])
+            score = cov if covered is None else float(
+                covered_geometry(problem, got.trajectories, already_covered=covered).area) / problem.area_m2
+            info: dict[str, object] = {"from_run": -cand[2], "replanned": v.name, "coverage": round(cov, 4)}
+            return (True, score, cand[2], got.trajectories, cand[4], cand[5], cov), info
+    return None
 
 
 def _run_all(problem: Problem, runs: list[LayoutRun], covered: BaseGeometry | None, deadline: float,
