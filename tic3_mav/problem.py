@@ -12,6 +12,7 @@ from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from typing import Any
 
+import shapely
 from shapely.geometry import Point, Polygon
 from shapely.ops import unary_union
 
@@ -277,6 +278,13 @@ class Problem:
         if not self.no_fly:
             return Polygon()
         return unary_union([z.polygon for z in self.no_fly])
+
+    def outside_area(self) -> Polygon:
+        """Everything outside Ω within a frame one Ω-size wide around it (local metres): the obstacle that
+        keeps paths inside Ω when ``planner.keep_inside_area`` asks for it."""
+        minx, miny, maxx, maxy = self.area.bounds
+        pad = max(maxx - minx, maxy - miny)
+        return shapely.box(minx - pad, miny - pad, maxx + pad, maxy + pad).difference(self.area)
 
     @property
     def area_m2(self) -> float:

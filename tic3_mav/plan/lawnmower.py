@@ -254,12 +254,7 @@ def planned_margins(problem: Problem) -> tuple[float, dict[str, float]]:
 
 def _make_ctx(problem: Problem) -> _Ctx:
     sep_margin, nofly_margin = planned_margins(problem)
-    outside: list[BaseGeometry] = []
-    if problem.planner.keep_inside_area:
-        minx, miny, maxx, maxy = problem.area.bounds
-        pad = max(maxx - minx, maxy - miny)
-        frame = shapely.box(minx - pad, miny - pad, maxx + pad, maxy + pad)
-        outside.append(frame.difference(problem.area))
+    outside: list[BaseGeometry] = [problem.outside_area()] if problem.planner.keep_inside_area else []
     obstacles: dict[str, BaseGeometry] = {}
     fly = {}
     for v in problem.vehicles:

@@ -49,7 +49,7 @@ import multiprocessing as mp
 import os
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 
@@ -845,6 +845,24 @@ def _final_approach(ctx: _Ctx, st: _VState) -> None:
     st.done = True
 
 
+def route_obstacles(problem: Problem, v: Vehicle, near: Sequence[tuple[float, float]], *,
+                    margin_m: float | None = None) -> list[BaseGeometry]:
+    """What a route of ``v`` must not enter (local metres): the no-fly zones grown by ``margin_m`` (default
+    :func:`no_fly_margin_m`; less where a point of ``near`` is closer than that: 0.9 x its distance), and
+    Ω's outside when ``planner.keep_inside_area`` asks for it."""
+    m = no_fly_margin_m(problem, v) if margin_m is None else float(margin_m)
+    obstacles: list[BaseGeometry] = []
+    if problem.no_fly and m > 0:
+        raw = problem.no_fly_union
+        m = min(m, 0.9 * min(float(raw.distance(shapely.Point(p))) for p in near))
+        obstacles.append(raw.buffer(m, join_style="mitre", mitre_limit=2.0) if m > 0 else raw)
+    else:
+        obstacles.extend(z.polygon for z in problem.no_fly)
+    if problem.planner.keep_inside_area:
+        obstacles.append(problem.outside_area())
+    return obstacles
+
+
 def timed_exit_route(problem: Problem, v: Vehicle, pose: tuple[float, float, float], t0_s: float, *,
                      margin_m: float | None = None,
                      score: Callable[[dubins.Route], float] | None = None) -> dubins.Route:
@@ -860,20 +878,7 @@ def timed_exit_route(problem: Problem, v: Vehicle, pose: tuple[float, float, flo
     Raises PlanningError when there is no route.
     """
     ex = v.exit
-    m = no_fly_margin_m(problem, v) if margin_m is None else float(margin_m)
-    obstacles: list[BaseGeometry] = []
-    if problem.no_fly and m > 0:
-        raw = problem.no_fly_union
-        near = min(float(raw.distance(shapely.Point(pose[0], pose[1]))),
-                   float(raw.distance(shapely.Point(ex.x_m, ex.y_m))))
-        m = min(m, 0.9 * near)
-        obstacles.append(raw.buffer(m, join_style="mitre", mitre_limit=2.0) if m > 0 else raw)
-    else:
-        obstacles.extend(z.polygon for z in problem.no_fly)
-    if problem.planner.keep_inside_area:
-        minx, miny, maxx, maxy = problem.area.bounds
-        pad = max(maxx - minx, maxy - miny)
-        obstacles.append(shapely.box(minx - pad, miny - pad, maxx + pad, maxy + pad).difference(problem.area))
+    obstacles = route_obstacles(problem, v, [(pose[0], pose[1]), (ex.x_m, ex.y_m)], margin_m=margin_m)
     tol = 0.5 * ex.time_tolerance_s
     goal = (ex.x_m, ex.y_m)
 
@@ -1498,6 +1503,29 @@ def refine(problem: Problem, plan: Plan, changes: dict[str, object], *, time_lim
             return False
         return True
 
+    def replan(entry: dict[str, object], name: str, cost: float, ch: dict[str, object],
+               fixed: dict[str, Trajectory], resume: dict[str, tuple[Trajectory, list]] | None) -> bool:
+        """One re-plan of ``name`` (logged in ``entry``); True when it was kept as the new best plan."""
+        nonlocal best, best_cov, n_done
+        t0 = time.perf_counter()
+        left_s = max((deadline - time.time()) if deadline is not None else 10.0 * cost, 0.5)
+        got = _run_variant(problem, ch, left_s, covered, fixed, resume)
+        n_done += 1
+        entry["wall_s"] = round(time.perf_counter() - t0, 2)
+        kept = False
+        if isinstance(got, PlanningError):
+            entry["error"] = str(got)
+        else:
+            cov = float(got.diagnostics["exact_coverage"])
+            entry["coverage"] = round(cov, 4)
+            if got.status == PlanStatus.EXACT and cov > best_cov + 1e-4:
+                best, best_cov, kept = accept(got, name), cov, True
+                entry["kept"] = True
+        log.append(entry)
+        if on_step is not None:
+            on_step(n_done, best_cov)
+        return kept
+
     for rnd in range(rounds):
         trajs = {tr.vehicle: tr for tr in best.trajectories}
         marginal = {name: best_cov - coverage_fraction(problem, [t for n, t in trajs.items() if n != name])
@@ -1513,50 +1541,21 @@ def refine(problem: Problem, plan: Plan, changes: dict[str, object], *, time_lim
                 spent += cost
                 cut = dec[: max(1, int(frac * len(dec)))]
                 fixed = {n: t for n, t in trajs.items() if n != name}
-                t0 = time.perf_counter()
-                left_s = max((deadline - time.time()) if deadline is not None else 10.0 * cost, 0.5)
-                got = _run_variant(problem, changes, left_s, covered, fixed, {name: (trajs[name], cut)})
-                n_done += 1
-                entry_t: dict[str, object] = {"round": rnd, "vehicle": name, "from_t_s": round(cut[-1][0], 1),
-                                              "wall_s": round(time.perf_counter() - t0, 2)}
-                if isinstance(got, PlanningError):
-                    entry_t["error"] = str(got)
-                else:
-                    cov = float(got.diagnostics["exact_coverage"])
-                    entry_t["coverage"] = round(cov, 4)
-                    if got.status == PlanStatus.EXACT and cov > best_cov + 1e-4:
-                        best, best_cov, improved = accept(got, name), cov, True
-                        trajs = {tr.vehicle: tr for tr in best.trajectories}
-                        dec = best.diagnostics.get("decision_states", {}).get(name, [])
-                        entry_t["kept"] = True
-                log.append(entry_t)
-                if on_step is not None:
-                    on_step(n_done, best_cov)
+                if replan({"round": rnd, "vehicle": name, "from_t_s": round(cut[-1][0], 1)}, name, cost, changes,
+                          fixed, {name: (trajs[name], cut)}):
+                    improved = True
+                    trajs = {tr.vehicle: tr for tr in best.trajectories}
+                    dec = best.diagnostics.get("decision_states", {}).get(name, [])
             fixed = {n: t for n, t in trajs.items() if n != name}
             for j, ch in enumerate(tries):
                 cost = estimate_run_s(sub.with_planner(**ch) if ch else sub, vehicles=frozenset([name]))
                 if not affordable(cost):
                     return best, log
                 spent += cost
-                t0 = time.perf_counter()
-                left_s = max((deadline - time.time()) if deadline is not None else 10.0 * cost, 0.5)
-                got = _run_variant(problem, {**changes, **ch}, left_s, covered, fixed)
-                n_done += 1
-                entry: dict[str, object] = {"round": rnd, "vehicle": name, "try": j,
-                                            "wall_s": round(time.perf_counter() - t0, 2)}
-                if isinstance(got, PlanningError):
-                    entry["error"] = str(got)
-                else:
-                    cov = float(got.diagnostics["exact_coverage"])
-                    entry["coverage"] = round(cov, 4)
-                    if got.status == PlanStatus.EXACT and cov > best_cov + 1e-4:
-                        best, best_cov, improved = accept(got, name), cov, True
-                        trajs = {tr.vehicle: tr for tr in best.trajectories}
-                        fixed = {n: t for n, t in trajs.items() if n != name}
-                        entry["kept"] = True
-                log.append(entry)
-                if on_step is not None:
-                    on_step(n_done, best_cov)
+                if replan({"round": rnd, "vehicle": name, "try": j}, name, cost, {**changes, **ch}, fixed, None):
+                    improved = True
+                    trajs = {tr.vehicle: tr for tr in best.trajectories}
+                    fixed = {n: t for n, t in trajs.items() if n != name}
         if not improved:
             break
     return best, log
