@@ -106,7 +106,7 @@ def test_layout_that_breaks_separation_is_repaired_by_the_receding_horizon():
     from tic3_mav.geo import LocalFrame
     from tic3_mav.plan.dubins import route_to_trajectory
     from tic3_mav.plan.layout import guide_route
-    from tic3_mav.plan.tic3 import _repair_separation
+    from tic3_mav.plan.tic3 import _Candidate, _repair_separation
     from tic3_mav.problem import PlannerSettings, Problem
 
     a = _vehicle("a", 1, (1000, 0, math.pi / 2), (5000, 4000), 330.0)
@@ -118,16 +118,16 @@ def test_layout_that_breaks_separation_is_repaired_by_the_receding_horizon():
     ev = evaluate(p, trajs)
     assert [c.name for c in ev.checks if not c.ok] == ["separation"]  # the setup collides
     tried = [{"seed": 0, "init": "lawnmower", "failed": ["separation"]}]
-    cand = (False, ev.coverage_fraction, 0, trajs, None, {}, ev.coverage_fraction)
+    cand = _Candidate(False, ev.coverage_fraction, 0, trajs, None, {}, ev.coverage_fraction)
     got = _repair_separation(p, [cand], tried, None, time.time() + 30.0)
     assert got is not None
     fixed, info = got
-    assert info["replanned"] in {"a", "b"} and fixed[0] is True
-    ev2 = evaluate(p, fixed[3])
+    assert info["replanned"] in {"a", "b"} and fixed.ok is True
+    ev2 = evaluate(p, fixed.trajectories)
     assert ev2.all_ok, [c.line() for c in ev2.checks if not c.ok]
     # the vehicle not re-planned keeps its trajectory
     other = "b" if info["replanned"] == "a" else "a"
-    kept = next(t for t in fixed[3] if t.vehicle == other)
+    kept = next(t for t in fixed.trajectories if t.vehicle == other)
     orig = next(t for t in trajs if t.vehicle == other)
     assert np.array_equal(kept.x_m, orig.x_m)
     # nothing to repair when the failure is not separation alone

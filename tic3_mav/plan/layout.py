@@ -130,11 +130,14 @@ class _Search:
         self.sep_t = np.linspace(t0, t1, n)
         self.sep_dt = (t1 - t0) / max(1, n - 1)
 
-    def positions(self, k: int, pts: Sequence[XY]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Model positions of vehicle ``k`` along ``pts`` at the common sample times (see above)."""
+    def positions(self, k: int, pts: Sequence[XY], legs_m: NDArray[np.float64] | None = None
+                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Model positions of vehicle ``k`` along ``pts`` at the common sample times (see above); ``legs_m``:
+        its :meth:`leg_lengths_m` when the caller has them already."""
         v = self.vehicles[k]
         p = np.asarray(pts)
-        tw = v.entry.t_s + np.concatenate([[0.0], np.cumsum(self.leg_lengths_m(k, pts))]) / v.speed_m_s
+        legs = self.leg_lengths_m(k, pts) if legs_m is None else legs_m
+        tw = v.entry.t_s + np.concatenate([[0.0], np.cumsum(legs)]) / v.speed_m_s
         return np.interp(self.sep_t, tw, p[:, 0]), np.interp(self.sep_t, tw, p[:, 1])
 
     def violation(self, k: int, pos: tuple[NDArray[np.float64], NDArray[np.float64]]) -> NDArray[np.float64]:
@@ -257,11 +260,7 @@ def _forbidden(problem: Problem) -> dict[str, BaseGeometry]:
     from tic3_mav.plan.rhc import no_fly_margin_m
 
     out: dict[str, BaseGeometry] = {}
-    outside: BaseGeometry = Polygon()
-    if problem.planner.keep_inside_area:
-        minx, miny, maxx, maxy = problem.area.bounds
-        pad = max(maxx - minx, maxy - miny)
-        outside = shapely.box(minx - pad, miny - pad, maxx + pad, maxy + pad).difference(problem.area)
+    outside: BaseGeometry = problem.outside_area() if problem.planner.keep_inside_area else Polygon()
     for v in problem.vehicles:
         grow = no_fly_margin_m(problem, v) + 1.5 * v.turn_radius_m
         parts: list[BaseGeometry] = []
@@ -387,14 +386,15 @@ def optimise_layout(problem: Problem, *, iterations: int, seed: int = 0, covered
         if any(not (minx - span <= p[0] <= maxx + span and miny - span <= p[1] <= maxy + span)
                for p in new[lo + 1:hi + dn]):
             continue
-        length = search.length_m(k, new)
+        legs = search.leg_lengths_m(k, new)
+        length = float(legs.sum())
         pen_old, pen_new = excess(k, lengths[k]), excess(k, length)
         if hard and pen_new > 0 and pen_new >= pen_old:
             continue
         if any(not search.clear(k, a, b) for a, b in new_legs):
             continue
         if search.partners[k]:
-            pos = search.positions(k, new)
+            pos = search.positions(k, new, legs)
             viol = search.violation(k, pos)
             sep_old, sep_new = float(search.viol[k].sum()), float(viol.sum())
             if hard and sep_new > 0 and sep_new >= sep_old:
@@ -428,21 +428,11 @@ def optimise_layout(problem: Problem, *, iterations: int, seed: int = 0, covered
 
 
 def _obstacles(problem: Problem, v: Vehicle) -> BaseGeometry:
-    """No-fly zones grown by the planned clearance (less where the entry or exit is closer), Ω's outside if kept in."""
-    from tic3_mav.plan.rhc import no_fly_margin_m
+    """No-fly zones grown by the planned clearance (less where the entry or exit is closer), Ω's outside if kept
+    in; one prepared geometry."""
+    from tic3_mav.plan.rhc import route_obstacles
 
-    parts: list[BaseGeometry] = []
-    m = no_fly_margin_m(problem, v)
-    if problem.no_fly:
-        raw = problem.no_fly_union
-        near = min(float(raw.distance(shapely.Point(v.entry.x_m, v.entry.y_m))),
-                   float(raw.distance(shapely.Point(v.exit.x_m, v.exit.y_m))))
-        m = min(m, 0.9 * near)
-        parts.append(raw.buffer(m, join_style="mitre", mitre_limit=2.0) if m > 0 else raw)
-    if problem.planner.keep_inside_area:
-        minx, miny, maxx, maxy = problem.area.bounds
-        pad = max(maxx - minx, maxy - miny)
-        parts.append(shapely.box(minx - pad, miny - pad, maxx + pad, maxy + pad).difference(problem.area))
+    parts = route_obstacles(problem, v, [(v.entry.x_m, v.entry.y_m), (v.exit.x_m, v.exit.y_m)])
     obs = unary_union(parts) if parts else Polygon()
     shapely.prepare(obs)
     return obs

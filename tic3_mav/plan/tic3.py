@@ -24,11 +24,12 @@ import multiprocessing as mp
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
 
 from shapely.geometry.base import BaseGeometry
 
 from tic3_mav.errors import PlanningError
-from tic3_mav.evaluate import covered_geometry, evaluate
+from tic3_mav.evaluate import Evaluation, covered_geometry, evaluate
 from tic3_mav.plan import ProgressFn
 from tic3_mav.plan.layout import (
     XY,
@@ -50,6 +51,38 @@ METHOD = "tic3"
 LAYOUT_MODEL_SHARE = 0.9
 
 
+@dataclass(frozen=True)
+class _Candidate:
+    """A plan the layout stage measured: ``run`` indexes the diagnostics' run list; ``score`` is what
+    candidates compete on (the exact coverage, or with ground already covered the union's)."""
+
+    ok: bool
+    score: float
+    run: int
+    trajectories: tuple[Trajectory, ...]
+    guides: GuideRoutes | None  # None: the lawnmower start plan
+    kept: dict[str, int]
+    coverage: float
+
+    def rank(self) -> tuple[bool, float, int]:
+        """Sort key: every constraint kept first, then the score, ties to the earlier run (deterministic)."""
+        return self.ok, self.score, -self.run
+
+
+def _score(problem: Problem, trajectories: tuple[Trajectory, ...], coverage: float,
+           covered: BaseGeometry | None) -> float:
+    """The plan's exact ``coverage``; with ground already covered by others, the union's."""
+    if covered is None:
+        return coverage
+    return float(covered_geometry(problem, trajectories, already_covered=covered).area) / problem.area_m2
+
+
+def _measured(problem: Problem, ev: Evaluation, run: int, trajectories: tuple[Trajectory, ...],
+              guides: GuideRoutes | None, kept: dict[str, int], covered: BaseGeometry | None) -> _Candidate:
+    return _Candidate(ev.all_ok, _score(problem, trajectories, ev.coverage_fraction, covered), run, trajectories,
+                      guides, kept, ev.coverage_fraction)
+
+
 def plan_tic3(problem: Problem, *, time_limit_s: float | None = None, covered: BaseGeometry | None = None,
               progress: ProgressFn | None = None) -> Plan:
     """Plan every vehicle of ``problem`` with TIC³ (see the module docstring) within ``time_limit_s``."""
@@ -69,7 +102,7 @@ def plan_tic3(problem: Problem, *, time_limit_s: float | None = None, covered: B
     n_total = len(first) + len(second) + 1
     if progress is not None:
         progress(0, n_total, 0.0, budget)
-    candidates: list[tuple[bool, float, int, tuple[Trajectory, ...], GuideRoutes | None, dict[str, int], float]] = []
+    candidates: list[_Candidate] = []
     tried: list[dict[str, object]] = []
     errors: list[str] = []
 
@@ -91,15 +124,12 @@ def plan_tic3(problem: Problem, *, time_limit_s: float | None = None, covered: B
                 info["error"] = str(e)
                 continue
             ev = evaluate(problem, trajs)
-            # with ground already covered by others, runs compete on what the union sees
-            score = ev.coverage_fraction if covered is None else float(
-                covered_geometry(problem, trajs, already_covered=covered).area) / problem.area_m2
-            candidates.append((ev.all_ok, score, -k, trajs, got, kept, ev.coverage_fraction))
+            candidates.append(_measured(problem, ev, k, trajs, got, kept, covered))
             info.update({"iterations": got.iterations, "planned_iterations": run.iterations * max(1, run.reheats),
                          "raster": round(got.raster_coverage, 4), "coverage": round(ev.coverage_fraction, 4),
                          "ok": ev.all_ok, "failed": [c.name for c in ev.checks if not c.ok]})
             if progress is not None:
-                good = [c[1] for c in candidates if c[0]]
+                good = [c.score for c in candidates if c.ok]
                 progress(len(tried), n_total, max(good, default=0.0), budget - (time.perf_counter() - t_start))
 
     try:
@@ -111,24 +141,21 @@ def plan_tic3(problem: Problem, *, time_limit_s: float | None = None, covered: B
     if lawn is not None and lawn.trajectories:
         # the start itself competes: annealing that cannot beat the lawnmower plan does not replace it
         ev = evaluate(problem, lawn.trajectories)
-        score = ev.coverage_fraction if covered is None else float(
-            covered_geometry(problem, lawn.trajectories, already_covered=covered).area) / problem.area_m2
         tried.append({"seed": s.seed, "init": "lawnmower plan (the start, unchanged)",
                       "coverage": round(ev.coverage_fraction, 4), "ok": ev.all_ok,
                       "failed": [c.name for c in ev.checks if not c.ok]})
-        candidates.append((ev.all_ok, score, -(len(tried) - 1), lawn.trajectories, None, {},
-                           ev.coverage_fraction))
+        candidates.append(_measured(problem, ev, len(tried) - 1, lawn.trajectories, None, {}, covered))
     measure(first, _run_all(problem, first, covered, deadline, workers, init=init))
     if second:
         # round two goes with the winners: the best layouts of round one (every constraint kept first)
-        ranked = sorted((c for c in candidates if c[4] is not None), key=lambda c: (c[0], c[1], c[2]), reverse=True)
-        starts = [ranked[r.parent][4] if r.parent < len(ranked) else None for r in second]
+        ranked = sorted((c for c in candidates if c.guides is not None), key=_Candidate.rank, reverse=True)
+        starts = [ranked[r.parent].guides if r.parent < len(ranked) else None for r in second]
         runs2 = [r for r, st in zip(second, starts, strict=True) if st is not None]
-        parents = [-ranked[r.parent][2] for r in runs2]
+        parents = [ranked[r.parent].run for r in runs2]
         runs2 = [LayoutRun(r.seed, r.init, r.iterations, r.reheats, p) for r, p in zip(runs2, parents, strict=True)]
         measure(runs2, _run_all(problem, runs2, covered, deadline, workers,
                                 starts=[st for st in starts if st is not None]))
-    ok = [c for c in candidates if c[0]]
+    ok = [c for c in candidates if c.ok]
     layout_diag: dict[str, object] = {"runs": tried, "workers": workers, "budget_s": round(layout_s, 2),
                                       "wall_s": round(time.perf_counter() - t_start, 2)}
     if not ok:
@@ -143,9 +170,9 @@ def plan_tic3(problem: Problem, *, time_limit_s: float | None = None, covered: B
         pl.diagnostics["layout"] = {**layout_diag, "used": False,
                                     "reason": "no layout run kept every hard constraint"}
         return pl
-    ok.sort(key=lambda c: (c[1], c[2]), reverse=True)
-    _, _score, negk, trajs, guides, kept, cov = ok[0]
-    layout_diag.update({"used": True, "best_run": -negk, "coverage": round(cov, 4)})
+    win = max(ok, key=_Candidate.rank)
+    trajs, guides, kept, cov = win.trajectories, win.guides, win.kept, win.coverage
+    layout_diag.update({"used": True, "best_run": win.run, "coverage": round(cov, 4)})
     if guides is not None:
         layout_diag.update({"raster_coverage": round(guides.raster_coverage, 4), "waypoints_kept": kept,
                             "guides_m": {n: [[round(x, 1), round(y, 1)] for x, y in pts]
@@ -192,18 +219,17 @@ def plan_tic3(problem: Problem, *, time_limit_s: float | None = None, covered: B
                 best.coverage_fraction if best is not base else f_cov, diag)
 
 
-def _repair_separation(problem: Problem, candidates: list, tried: list[dict[str, object]],
-                       covered: BaseGeometry | None, deadline: float) -> tuple[tuple, dict[str, object]] | None:
+def _repair_separation(problem: Problem, candidates: list[_Candidate], tried: list[dict[str, object]],
+                       covered: BaseGeometry | None, deadline: float) -> tuple[_Candidate, dict[str, object]] | None:
     """The best layout that failed only same-altitude separation, with one vehicle re-planned by the
     receding-horizon IP against the others' fixed trajectories (its conflict constraints keep d_safe from
     them); the first re-plan that keeps every constraint is taken. None when there is no such layout or no
     re-plan keeps every constraint."""
-    near = [c for c in candidates if not c[0] and tried[-c[2]].get("failed") == ["separation"]]
+    near = [c for c in candidates if not c.ok and tried[c.run].get("failed") == ["separation"]]
     if not near:
         return None
-    near.sort(key=lambda c: (c[1], c[2]), reverse=True)
-    cand = near[0]
-    trajs = {tr.vehicle: tr for tr in cand[3]}
+    cand = max(near, key=_Candidate.rank)
+    trajs = {tr.vehicle: tr for tr in cand.trajectories}
     shared = [v for v in problem.vehicles if any(
         o is not v and abs(o.altitude_m - v.altitude_m) < 1e-6 for o in problem.vehicles)]
     # the vehicle that sweeps least is re-planned first (least to lose)
@@ -215,10 +241,9 @@ def _repair_separation(problem: Problem, candidates: list, tried: list[dict[str,
         got = _run_variant(problem, {}, max(deadline - time.time(), 1.0), covered, fixed)
         if isinstance(got, Plan) and got.status == PlanStatus.EXACT:
             cov = float(got.diagnostics["exact_coverage"])
-            score = cov if covered is None else float(
-                covered_geometry(problem, got.trajectories, already_covered=covered).area) / problem.area_m2
-            info: dict[str, object] = {"from_run": -cand[2], "replanned": v.name, "coverage": round(cov, 4)}
-            return (True, score, cand[2], got.trajectories, cand[4], cand[5], cov), info
+            info: dict[str, object] = {"from_run": cand.run, "replanned": v.name, "coverage": round(cov, 4)}
+            return _Candidate(True, _score(problem, got.trajectories, cov, covered), cand.run, got.trajectories,
+                              cand.guides, cand.kept, cov), info
     return None
 
 
