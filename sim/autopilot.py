@@ -2,7 +2,8 @@
 
 It answers like ArduPilot (autopilot 3) or PX4 (autopilot 12), component id 1, its own system id:
 HEARTBEAT (type per vehicle kind, base_mode with CUSTOM_MODE_ENABLED, custom_mode = the firmware's real
-mode number), AUTOPILOT_VERSION and HOME_POSITION on request, COMMAND_ACK for every command (UNSUPPORTED
+mode number), AUTOPILOT_VERSION and HOME_POSITION on request, COMMAND_ACK for every command (a dispatch
+table keyed by MAV_CMD, :attr:`MockAutopilot.COMMAND_HANDLERS`; UNSUPPORTED
 for unknown ones), the full mission protocol for mission / fence / rally (:mod:`sim.mission_protocol`),
 arming, MISSION_START, DO_SET_MODE / SET_MODE (AUTO starts the mission), RTL / LAND / LOITER, and
 telemetry (GLOBAL_POSITION_INT, ATTITUDE, VFR_HUD, SYS_STATUS, GPS_RAW_INT, MISSION_CURRENT) at rates in
@@ -21,9 +22,10 @@ from __future__ import annotations
 import math
 import random
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
-from typing import Any
+from types import MappingProxyType
+from typing import Any, ClassVar
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
@@ -40,13 +42,6 @@ from tic3_mav.mission import (
     MissionItem,
     deg_to_e7,
 )
-
-# MAV_RESULT
-MAV_RESULT_ACCEPTED = 0
-MAV_RESULT_TEMPORARILY_REJECTED = 1
-MAV_RESULT_DENIED = 2
-MAV_RESULT_UNSUPPORTED = 3
-MAV_RESULT_FAILED = 4
 
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 MAV_MODE_FLAG_AUTO_ENABLED = 4
@@ -99,6 +94,28 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     42: 1.0,    # MISSION_CURRENT
     74: 2.0,    # VFR_HUD
 }
+
+#: COMPONENT_ARM_DISARM param2 that forces arming / disarming past the checks (both firmwares).
+FORCE_ARM_MAGIC = 21196
+
+
+@dataclass(frozen=True)
+class CommandRequest:
+    """One COMMAND_LONG / COMMAND_INT as a handler sees it: ``params`` are param1..param7 with NaN read as 0
+    (for COMMAND_INT, params[4:6] are x, y as 1e-7 degree integers and params[6] is z); ``reply`` sends a
+    message back on the link it came from; ``source`` is the sender's (sysid, compid)."""
+
+    command: int
+    params: tuple[float, ...]
+    is_int: bool
+    reply: Callable[[Any], None]
+    source: tuple[int, int]
+
+
+CommandOutcome = tuple[int, Callable[[], None] | None]
+"""A handler's answer: the MAV_RESULT for the COMMAND_ACK, and an action run after the ACK went out (or None)."""
+
+CommandHandler = Callable[["MockAutopilot", CommandRequest], CommandOutcome]
 
 Tap = Callable[[str, bytes, float, float, int], None]
 """Raw-traffic hook: (direction "rx" | "tx", one MAVLink packet, wall_s, sim_t_s, sysid)."""
@@ -259,7 +276,7 @@ class MockAutopilot:
 
     def _refuse_arming(self, reply: Callable[[Any], None], text: str) -> tuple[int, None]:
         reply(self.mav.statustext_encode(3, text.encode()[:50]))  # MAV_SEVERITY_ERROR
-        return MAV_RESULT_DENIED, None
+        return mavlink2.MAV_RESULT_DENIED, None
 
     def _on_plan_change(self, mission_type: int, items: tuple[MissionItem, ...]) -> None:
         if mission_type == MAV_MISSION_TYPE_FENCE:
@@ -351,7 +368,8 @@ class MockAutopilot:
                              is_int=True)
         elif kind == "SET_MODE":
             ok = self._set_mode_from_custom(int(msg.base_mode), int(msg.custom_mode), None)
-            reply(self.mav.command_ack_encode(11, MAV_RESULT_ACCEPTED if ok else MAV_RESULT_DENIED, 0, 0,
+            reply(self.mav.command_ack_encode(mavlink2.MAVLINK_MSG_ID_SET_MODE,
+                                              mavlink2.MAV_RESULT_ACCEPTED if ok else mavlink2.MAV_RESULT_DENIED, 0, 0,
                                               msg.get_srcSystem(), msg.get_srcComponent()))
         elif kind == "MISSION_SET_CURRENT":
             if self.model.set_current(int(msg.seq)):
@@ -383,112 +401,159 @@ class MockAutopilot:
             return
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         # Unused params arrive as NaN (MAVSDK sends them so): read them as 0 here.
-        p = [float(x) if isinstance(x, int | float) and math.isfinite(x) else 0.0 for x in p]
-        result, after = self._command(cmd, p, is_int=is_int, reply=reply, src=src)
+        params = tuple(float(x) if isinstance(x, int | float) and math.isfinite(x) else 0.0 for x in p)
+        result, after = self._command(CommandRequest(cmd, params, is_int, reply, src))
         reply(self.mav.command_ack_encode(cmd, result, 0, 0, src[0], src[1]))
         if after is not None:
             after()
 
-    def _command(self, cmd: int, p: list[float], *, is_int: bool, reply: Callable[[Any], None],
-                 src: tuple[int, int]) -> tuple[int, Callable[[], None] | None]:
-        """Execute a command: (MAV_RESULT, something to do after the ACK went out)."""
-        if cmd == 400:  # COMPONENT_ARM_DISARM
-            if p[0] >= 0.5:
-                why = None if self.armed or int(p[1]) == 21196 else self._fence_prearm_failure()
-                if why is not None:
-                    return self._refuse_arming(reply, why)
-                self.armed = True
-                if self.mode == "AUTO" and self.mission_state in (MISSION_STATE_NOT_STARTED, MISSION_STATE_PAUSED):
-                    self._begin_mission()
-            else:
-                if self.model.airborne and int(p[1]) != 21196 and self.spec.kind != "surface":
-                    return MAV_RESULT_DENIED, None  # no disarming in flight without force
-                self.armed = False
-                self.model.disarm()
-            return MAV_RESULT_ACCEPTED, None
-        if cmd == 300:  # MISSION_START
-            if len(self.model.items) <= self.model.first_seq:
-                return MAV_RESULT_FAILED, None
-            if self.options.require_arming and not self.armed:
-                return MAV_RESULT_DENIED, None
-            why = None if self.armed else self._fence_prearm_failure()
-            if why is not None:  # starting a mission arms the vehicle: the same pre-arm check
-                return self._refuse_arming(reply, why)
-            first = int(p[0])
-            self.mode = "AUTO"
-            self._begin_mission(first_seq=first if first > 0 else None)
-            return MAV_RESULT_ACCEPTED, None
-        if cmd == 176:  # DO_SET_MODE
-            ok = self._set_mode_from_custom(int(p[0]), int(p[1]), int(p[2]))
-            return (MAV_RESULT_ACCEPTED if ok else MAV_RESULT_DENIED), None
-        if cmd == 20:  # NAV_RETURN_TO_LAUNCH
-            return (MAV_RESULT_ACCEPTED if self._set_mode("RTL") else MAV_RESULT_FAILED), None
-        if cmd == 21:  # NAV_LAND
-            return (MAV_RESULT_ACCEPTED if self._set_mode("LAND" if "LAND" in self.modes else "RTL")
-                    else MAV_RESULT_FAILED), None
-        if cmd == 17:  # NAV_LOITER_UNLIM
-            return (MAV_RESULT_ACCEPTED if self._set_mode("LOITER" if "LOITER" in self.modes else "HOLD")
-                    else MAV_RESULT_FAILED), None
-        if cmd == 22:  # NAV_TAKEOFF (guided)
-            if self.spec.kind != "multirotor":
-                return MAV_RESULT_UNSUPPORTED, None
-            if not self.armed:
-                return MAV_RESULT_DENIED, None
-            self.mode = "GUIDED" if "GUIDED" in self.modes else "TAKEOFF"
-            self.model.hold()
-            self.model._hold_alt_m = float(p[6]) if p[6] and math.isfinite(p[6]) else 10.0
-            return MAV_RESULT_ACCEPTED, None
-        if cmd == 178:  # DO_CHANGE_SPEED
-            if p[1] > 0:
-                self.model.speed_setpoint_m_s = min(float(p[1]), MAX_SPEED_FACTOR * self.spec.cruise_speed_m_s)
-            return MAV_RESULT_ACCEPTED, None
-        if cmd == 193:  # DO_PAUSE_CONTINUE
-            if int(p[0]) == 0:
-                self.model.hold()
-            elif self.mode == "AUTO":
+    def _command(self, req: CommandRequest) -> CommandOutcome:
+        """Execute a command through :attr:`COMMAND_HANDLERS`: (MAV_RESULT, something to do after the ACK went
+        out). A command without a handler is UNSUPPORTED, as both firmwares answer."""
+        handler = self.COMMAND_HANDLERS.get(req.command)
+        if handler is None:
+            return mavlink2.MAV_RESULT_UNSUPPORTED, None
+        return handler(self, req)
+
+    def _cmd_arm_disarm(self, req: CommandRequest) -> CommandOutcome:
+        p = req.params
+        if p[0] >= 0.5:
+            why = None if self.armed or int(p[1]) == FORCE_ARM_MAGIC else self._fence_prearm_failure()
+            if why is not None:
+                return self._refuse_arming(req.reply, why)
+            self.armed = True
+            if self.mode == "AUTO" and self.mission_state in (MISSION_STATE_NOT_STARTED, MISSION_STATE_PAUSED):
                 self._begin_mission()
-            return MAV_RESULT_ACCEPTED, None
-        if cmd == 224:  # DO_SET_MISSION_CURRENT
-            ok = self.model.set_current(int(p[0]))
-            if ok:
-                self._send_mission_current()
-            return (MAV_RESULT_ACCEPTED if ok else MAV_RESULT_DENIED), None
-        if cmd == 512:  # REQUEST_MESSAGE
-            msg = self._message_by_id(int(p[0]))
-            if msg is None:
-                return MAV_RESULT_DENIED, None
-            return MAV_RESULT_ACCEPTED, (lambda: reply(msg))
-        if cmd == 520:  # REQUEST_AUTOPILOT_CAPABILITIES
-            return MAV_RESULT_ACCEPTED, (lambda: reply(self._autopilot_version()))
-        if cmd == 410:  # GET_HOME_POSITION (deprecated, still sent by older GCS)
-            return MAV_RESULT_ACCEPTED, (lambda: reply(self._home_position()))
-        if cmd == 511:  # SET_MESSAGE_INTERVAL: p1 id, p2 interval us (-1 off, 0 default)
-            mid, interval = int(p[0]), float(p[1])
-            if mid not in DEFAULT_RATES_HZ and mid not in self._streamable:
-                return MAV_RESULT_DENIED, None
-            if interval < 0:
-                self._rates.pop(mid, None)
-            elif interval == 0:
-                rate = self.options.rates_hz.get(mid, DEFAULT_RATES_HZ.get(mid, 1.0))
-                self._rates[mid] = rate
-            else:
-                self._rates[mid] = 1e6 / interval
-            self._next_due[mid] = self.sim_t_s
-            return MAV_RESULT_ACCEPTED, None
-        if cmd == 510:  # GET_MESSAGE_INTERVAL
-            mid = int(p[0])
-            if not 0 <= mid <= 0xFFFF:
-                return MAV_RESULT_DENIED, None
-            rate_hz = self._rates.get(mid)
-            interval = -1 if rate_hz is None else int(1e6 / rate_hz)
-            return MAV_RESULT_ACCEPTED, (lambda: reply(self.mav.message_interval_encode(mid, interval)))
-        if cmd == 246:  # PREFLIGHT_REBOOT_SHUTDOWN
-            if int(p[0]) == 1:
-                if self.model.airborne and self.spec.kind == "fixed_wing" and self.armed:
-                    return MAV_RESULT_DENIED, None
-                return MAV_RESULT_ACCEPTED, self.reboot
-            return MAV_RESULT_UNSUPPORTED, None
-        return MAV_RESULT_UNSUPPORTED, None
+        else:
+            if self.model.airborne and int(p[1]) != FORCE_ARM_MAGIC and self.spec.kind != "surface":
+                return mavlink2.MAV_RESULT_DENIED, None  # no disarming in flight without force
+            self.armed = False
+            self.model.disarm()
+        return mavlink2.MAV_RESULT_ACCEPTED, None
+
+    def _cmd_mission_start(self, req: CommandRequest) -> CommandOutcome:
+        if len(self.model.items) <= self.model.first_seq:
+            return mavlink2.MAV_RESULT_FAILED, None
+        if self.options.require_arming and not self.armed:
+            return mavlink2.MAV_RESULT_DENIED, None
+        why = None if self.armed else self._fence_prearm_failure()
+        if why is not None:  # starting a mission arms the vehicle: the same pre-arm check
+            return self._refuse_arming(req.reply, why)
+        first = int(req.params[0])
+        self.mode = "AUTO"
+        self._begin_mission(first_seq=first if first > 0 else None)
+        return mavlink2.MAV_RESULT_ACCEPTED, None
+
+    def _cmd_set_mode(self, req: CommandRequest) -> CommandOutcome:
+        p = req.params
+        ok = self._set_mode_from_custom(int(p[0]), int(p[1]), int(p[2]))
+        return (mavlink2.MAV_RESULT_ACCEPTED if ok else mavlink2.MAV_RESULT_DENIED), None
+
+    def _cmd_rtl(self, req: CommandRequest) -> CommandOutcome:
+        return (mavlink2.MAV_RESULT_ACCEPTED if self._set_mode("RTL") else mavlink2.MAV_RESULT_FAILED), None
+
+    def _cmd_land(self, req: CommandRequest) -> CommandOutcome:
+        ok = self._set_mode("LAND" if "LAND" in self.modes else "RTL")
+        return (mavlink2.MAV_RESULT_ACCEPTED if ok else mavlink2.MAV_RESULT_FAILED), None
+
+    def _cmd_loiter_unlim(self, req: CommandRequest) -> CommandOutcome:
+        ok = self._set_mode("LOITER" if "LOITER" in self.modes else "HOLD")
+        return (mavlink2.MAV_RESULT_ACCEPTED if ok else mavlink2.MAV_RESULT_FAILED), None
+
+    def _cmd_takeoff(self, req: CommandRequest) -> CommandOutcome:
+        """Guided takeoff (outside a mission): multirotors only, armed, to param7 metres (10 m if unset)."""
+        if self.spec.kind != "multirotor":
+            return mavlink2.MAV_RESULT_UNSUPPORTED, None
+        if not self.armed:
+            return mavlink2.MAV_RESULT_DENIED, None
+        self.mode = "GUIDED" if "GUIDED" in self.modes else "TAKEOFF"
+        self.model.hold()
+        alt = req.params[6]
+        self.model._hold_alt_m = float(alt) if alt and math.isfinite(alt) else 10.0
+        return mavlink2.MAV_RESULT_ACCEPTED, None
+
+    def _cmd_change_speed(self, req: CommandRequest) -> CommandOutcome:
+        if req.params[1] > 0:
+            self.model.speed_setpoint_m_s = min(float(req.params[1]), MAX_SPEED_FACTOR * self.spec.cruise_speed_m_s)
+        return mavlink2.MAV_RESULT_ACCEPTED, None
+
+    def _cmd_pause_continue(self, req: CommandRequest) -> CommandOutcome:
+        if int(req.params[0]) == 0:
+            self.model.hold()
+        elif self.mode == "AUTO":
+            self._begin_mission()
+        return mavlink2.MAV_RESULT_ACCEPTED, None
+
+    def _cmd_set_mission_current(self, req: CommandRequest) -> CommandOutcome:
+        ok = self.model.set_current(int(req.params[0]))
+        if ok:
+            self._send_mission_current()
+        return (mavlink2.MAV_RESULT_ACCEPTED if ok else mavlink2.MAV_RESULT_DENIED), None
+
+    def _cmd_request_message(self, req: CommandRequest) -> CommandOutcome:
+        msg = self._message_by_id(int(req.params[0]))
+        if msg is None:
+            return mavlink2.MAV_RESULT_DENIED, None
+        return mavlink2.MAV_RESULT_ACCEPTED, (lambda: req.reply(msg))
+
+    def _cmd_request_capabilities(self, req: CommandRequest) -> CommandOutcome:
+        return mavlink2.MAV_RESULT_ACCEPTED, (lambda: req.reply(self._autopilot_version()))
+
+    def _cmd_get_home_position(self, req: CommandRequest) -> CommandOutcome:
+        """GET_HOME_POSITION (deprecated, still sent by older ground stations)."""
+        return mavlink2.MAV_RESULT_ACCEPTED, (lambda: req.reply(self._home_position()))
+
+    def _cmd_set_message_interval(self, req: CommandRequest) -> CommandOutcome:
+        """p1 message id, p2 interval in microseconds (-1 off, 0 the default rate)."""
+        mid, interval = int(req.params[0]), float(req.params[1])
+        if mid not in DEFAULT_RATES_HZ and mid not in self._streamable:
+            return mavlink2.MAV_RESULT_DENIED, None
+        if interval < 0:
+            self._rates.pop(mid, None)
+        elif interval == 0:
+            rate = self.options.rates_hz.get(mid, DEFAULT_RATES_HZ.get(mid, 1.0))
+            self._rates[mid] = rate
+        else:
+            self._rates[mid] = 1e6 / interval
+        self._next_due[mid] = self.sim_t_s
+        return mavlink2.MAV_RESULT_ACCEPTED, None
+
+    def _cmd_get_message_interval(self, req: CommandRequest) -> CommandOutcome:
+        mid = int(req.params[0])
+        if not 0 <= mid <= 0xFFFF:
+            return mavlink2.MAV_RESULT_DENIED, None
+        rate_hz = self._rates.get(mid)
+        interval = -1 if rate_hz is None else int(1e6 / rate_hz)
+        return mavlink2.MAV_RESULT_ACCEPTED, (lambda: req.reply(self.mav.message_interval_encode(mid, interval)))
+
+    def _cmd_reboot(self, req: CommandRequest) -> CommandOutcome:
+        if int(req.params[0]) == 1:
+            if self.model.airborne and self.spec.kind == "fixed_wing" and self.armed:
+                return mavlink2.MAV_RESULT_DENIED, None
+            return mavlink2.MAV_RESULT_ACCEPTED, self.reboot
+        return mavlink2.MAV_RESULT_UNSUPPORTED, None
+
+    #: The commands this autopilot executes (COMMAND_LONG / COMMAND_INT), keyed by MAV_CMD: to support a
+    #: command, write a ``_cmd_*`` method taking a :class:`CommandRequest` and returning (MAV_RESULT, an
+    #: action run after the COMMAND_ACK went out, or None), and add it here.
+    COMMAND_HANDLERS: ClassVar[Mapping[int, CommandHandler]] = MappingProxyType({
+        mavlink2.MAV_CMD_COMPONENT_ARM_DISARM: _cmd_arm_disarm,
+        mavlink2.MAV_CMD_MISSION_START: _cmd_mission_start,
+        mavlink2.MAV_CMD_DO_SET_MODE: _cmd_set_mode,
+        mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH: _cmd_rtl,
+        mavlink2.MAV_CMD_NAV_LAND: _cmd_land,
+        mavlink2.MAV_CMD_NAV_LOITER_UNLIM: _cmd_loiter_unlim,
+        mavlink2.MAV_CMD_NAV_TAKEOFF: _cmd_takeoff,
+        mavlink2.MAV_CMD_DO_CHANGE_SPEED: _cmd_change_speed,
+        mavlink2.MAV_CMD_DO_PAUSE_CONTINUE: _cmd_pause_continue,
+        mavlink2.MAV_CMD_DO_SET_MISSION_CURRENT: _cmd_set_mission_current,
+        mavlink2.MAV_CMD_REQUEST_MESSAGE: _cmd_request_message,
+        mavlink2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: _cmd_request_capabilities,
+        mavlink2.MAV_CMD_GET_HOME_POSITION: _cmd_get_home_position,
+        mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL: _cmd_set_message_interval,
+        mavlink2.MAV_CMD_GET_MESSAGE_INTERVAL: _cmd_get_message_interval,
+        mavlink2.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: _cmd_reboot,
+    })
 
     _streamable = frozenset({0, 1, 24, 30, 33, 42, 74, 242, 148})
 

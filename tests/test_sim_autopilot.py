@@ -196,3 +196,26 @@ def test_home_position_and_autopilot_version_can_be_streamed() -> None:
             assert g.recv(["HOME_POSITION"], 2.0) is not None and g.recv(["AUTOPILOT_VERSION"], 2.0) is not None
         finally:
             g.close()
+
+
+def test_command_table_is_keyed_by_mavlink_constants_and_unknown_commands_are_unsupported() -> None:
+    """Every handler answers a MAV_CMD named in pymavlink's dialect; a command without a handler is answered
+    MAV_RESULT_UNSUPPORTED (ArduPilot 4.5 GCS_Common.cpp: the command switch ends in that return)."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+    from sim.autopilot import MockAutopilot
+
+    names = {v: k for k, v in vars(mavlink2).items() if k.startswith("MAV_CMD_") and isinstance(v, int)}
+    assert MockAutopilot.COMMAND_HANDLERS, "the table is empty"
+    for cmd, handler in MockAutopilot.COMMAND_HANDLERS.items():
+        assert cmd in names, f"{cmd} is not a MAV_CMD of the dialect"
+        assert callable(handler) and handler.__name__.startswith("_cmd_")
+    m = sample_mission()
+    with running_fleet([spec_for(m)], paused=True) as fleet:
+        g = Gcs(fleet.urls()["uav1"])
+        try:
+            assert mavlink2.MAV_CMD_DO_FLIGHTTERMINATION not in MockAutopilot.COMMAND_HANDLERS
+            assert g.command(mavlink2.MAV_CMD_DO_FLIGHTTERMINATION, 1).result == mavlink2.MAV_RESULT_UNSUPPORTED
+            assert g.command(mavlink2.MAV_CMD_REQUEST_MESSAGE, 148).result == mavlink2.MAV_RESULT_ACCEPTED
+        finally:
+            g.close()
