@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import selectors
+import socket
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -29,11 +30,45 @@ from typing import Any
 from sim.autopilot import AutopilotOptions, MockAutopilot, Tap
 from sim.transport import TcpChannel
 from sim.vehicle import VehicleSpec
+from tic3_mav.errors import Tic3Error
+
+SITL_BASE_PORT = 5760
+SITL_PORT_STEP = 10
 
 #: Unsent bytes towards one peer above which lock-step pauses (the peer reads slower than we simulate).
 BACKPRESSURE_BYTES = 16 * 1024
 #: Wall time one loop iteration may spend stepping before it services the sockets again.
 STEP_BUDGET_S = 0.01
+
+
+class SimulationError(Tic3Error):
+    """The simulation could not run (no free port, upload failed, vehicles never finished, ...)."""
+
+
+def sitl_port_free(port: int, host: str = "127.0.0.1") -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind((host, port))
+        except OSError:
+            return False
+    return True
+
+
+def endpoints_for(n: int, *, base_port: int = SITL_BASE_PORT, host: str = "127.0.0.1", udp_gcs: str | None = None
+                  ) -> list[tuple[str, ...]]:
+    """Endpoint strings per vehicle: TCP ``base_port`` + 10·i (ArduPilot SITL's 5760 + 10·i; an error if one
+    is taken), or free ports when ``base_port`` is 0; plus ``udpout:HOST:PORT`` to a ground station."""
+    out = []
+    for i in range(n):
+        port = base_port + SITL_PORT_STEP * i if base_port else 0
+        if port and not sitl_port_free(port, host):
+            raise SimulationError(f"TCP port {port} on {host} is in use (another SITL or tic3 simulate?); "
+                                  "stop it or choose other ports with --base-port (0 = any free port)")
+        eps = [f"tcp:{host}:{port}"]
+        if udp_gcs:
+            eps.append(f"udpout:{udp_gcs}")
+        out.append(tuple(eps))
+    return out
 
 
 class Fleet:

@@ -28,6 +28,7 @@ from tic3_mav.mission import (
     MAV_CMD_NAV_TAKEOFF,
     MAV_CMD_NAV_WAYPOINT,
     MAV_FRAME_GLOBAL,
+    Mission,
     MissionItem,
 )
 
@@ -114,6 +115,34 @@ class VehicleSpec:
     @property
     def loiter_radius_m(self) -> float:
         return max(self.turn_radius_m, 2.0 * self.cruise_speed_m_s if self.kind == "fixed_wing" else 0.0, 1.0)
+
+
+def spec_for_mission(mission: Mission, *, turn_radius_m: float | None = None,
+                     heading_rad: float | None = None,
+                     sysid: int | None = None) -> VehicleSpec:
+    """The vehicle that would fly ``mission``: home, kind, firmware, speed, altitude from the mission.
+
+    The initial heading (CCW from east) defaults to the bearing from home to the first positional item.
+    """
+    frame = LocalFrame.at(mission.home_lat_deg, mission.home_lon_deg)
+    if heading_rad is None:
+        heading_rad = math.pi / 2
+        start = 1 if mission.firmware == "ardupilot" else 0
+        pos = [it for it in mission.items[start:] if it.x or it.y]
+        for a, b in itertools.pairwise(pos):
+            ax, ay = frame.point_to_local(a.lat_deg, a.lon_deg)
+            bx, by = frame.point_to_local(b.lat_deg, b.lon_deg)
+            if math.hypot(bx - ax, by - ay) > 1.0:
+                heading_rad = math.atan2(by - ay, bx - ax)
+                break
+    rho = turn_radius_m if turn_radius_m is not None else (
+        max(mission.cruise_speed_m_s ** 2 / (9.80665 * math.tan(math.radians(30))), 10.0)
+        if mission.kind == "fixed_wing" else 1.0)
+    return VehicleSpec(name=mission.vehicle, sysid=mission.sysid if sysid is None else sysid, kind=mission.kind,
+                       home_lat_deg=mission.home_lat_deg, home_lon_deg=mission.home_lon_deg,
+                       home_alt_amsl_m=mission.home_alt_amsl_m, cruise_speed_m_s=mission.cruise_speed_m_s,
+                       turn_radius_m=rho, altitude_m=mission.altitude_m, initial_heading_rad=heading_rad,
+                       firmware=mission.firmware)
 
 
 @dataclass

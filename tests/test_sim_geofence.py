@@ -10,9 +10,10 @@ from pymavlink import mavutil
 
 from sim.autopilot import AutopilotOptions
 from sim.geofence import FenceMonitor
-from sim.replay import replay_document, run_replay
 from sim.testing import running_fleet, sample_mission, spec_for
 from tests.sim_gcs import Gcs
+from tic3_mav.fly.document import replay_document
+from tic3_mav.fly.replay import run_replay
 from tic3_mav.geo import LocalFrame
 from tic3_mav.mission import MAV_MISSION_TYPE_FENCE, FencePolygon
 

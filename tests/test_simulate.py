@@ -286,7 +286,7 @@ def test_quiet_run_without_mcap(mini_plan: Path, tmp_path: Path, capsys) -> None
 
 
 def test_the_stop_test_survives_every_vehicle_finishing_in_one_poll() -> None:
-    from sim.replay import unfinished_seen_t_s
+    from tic3_mav.fly.replay import unfinished_seen_t_s
 
     rec = type("R", (), {})
     done, busy = rec(), rec()

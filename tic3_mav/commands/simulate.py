@@ -98,8 +98,9 @@ def run(args: argparse.Namespace) -> int:
 
 def _serve(args: argparse.Namespace, scenario, missions) -> int:
     from sim.autopilot import AutopilotOptions, LinkFaults
-    from sim.fleet import Fleet
-    from sim.replay import _upload_all, choose_step_s, endpoints_for, spec_from
+    from sim.fleet import Fleet, endpoints_for
+    from tic3_mav.fly.specs import choose_step_s, spec_from
+    from tic3_mav.link.fleet import FleetTransferError, upload_fleet
 
     problem = scenario.problem
     # Planes wait in the air circling their entry point, as real ones would, until a ground station starts them.
@@ -111,7 +112,10 @@ def _serve(args: argparse.Namespace, scenario, missions) -> int:
     with Fleet(specs, options=opts, step_s=step, speedup=args.speedup or 1.0) as fleet:
         urls = fleet.urls()
         if args.preload:
-            _upload_all(missions, urls, via=args.via, timeout_s=15.0, tap_for=None)
+            try:
+                upload_fleet(missions, urls, via=args.via, timeout_s=15.0)
+            except FleetTransferError as e:
+                raise Tic3Error(f"--preload: upload to the simulated {e.vehicle} failed: {e.cause}") from None
         rows: list[dict[str, Any]] = [{"vehicle": ap.spec.name, "sysid": ap.spec.sysid, "endpoints": ap.urls,
                  "connect": connect_arg(ap.spec.name, ap.urls),
                  "mission_items": len(ap.mission_items)} for ap in fleet.autopilots]
@@ -182,7 +186,8 @@ class _Bar:
 
 def _replay(args: argparse.Namespace, plan_dir: Path, scenario, plan, missions) -> int:
     from sim.autopilot import LinkFaults
-    from sim.replay import planned_figures, replay_document, run_replay
+    from tic3_mav.fly.document import planned_figures, replay_document
+    from tic3_mav.fly.replay import run_replay
 
     bar = _Bar(sys.stderr.isatty() and not args.quiet and not args.json)
     planned = planned_figures(plan_dir)

@@ -1,11 +1,14 @@
-"""sim.replay without a plan folder: missions flown, recorded and measured; incomplete runs reported."""
+"""tic3_mav.fly.replay without a plan folder: missions flown, recorded and measured; incomplete runs reported."""
 
 from __future__ import annotations
 
 import pytest
 
-from sim.replay import choose_step_s, exit_arrival_t_s, replay_document, run_replay
 from sim.testing import sample_mission, spec_for
+from tic3_mav.fly.document import replay_document
+from tic3_mav.fly.measure import exit_arrival_t_s
+from tic3_mav.fly.replay import run_replay
+from tic3_mav.fly.specs import choose_step_s
 
 pytestmark = pytest.mark.sim
 
@@ -70,7 +73,7 @@ def test_flown_exit_time_is_the_arrival_within_alpha_d_not_the_end_of_the_track(
 
     import numpy as np
 
-    from sim.replay import exit_reached_t_s
+    from tic3_mav.fly.measure import exit_reached_t_s
     from tic3_mav.plan.types import Trajectory
 
     p = _problem(write_scenario)
@@ -98,7 +101,8 @@ def test_flown_exit_time_is_the_arrival_within_alpha_d_not_the_end_of_the_track(
 
 
 def test_flown_exit_check_fails_for_a_late_or_distant_vehicle(write_scenario) -> None:
-    from sim.replay import VehicleReplay, exit_check
+    from tic3_mav.fly.measure import exit_check
+    from tic3_mav.fly.result import VehicleReplay
 
     p = _problem(write_scenario)
 
@@ -149,7 +153,7 @@ def test_the_wall_limit_counts_the_upload(monkeypatch) -> None:
     whole 1.2 s after the upload)."""
     import time
 
-    import sim.replay as replay_mod
+    import tic3_mav.fly.replay as replay_mod
 
     real = replay_mod._upload_all
 

@@ -1,4 +1,5 @@
-"""The ground-station side of a replay: one TCP link per vehicle, telemetry recorded as it arrives.
+"""Live telemetry on the ground side: one TCP link per vehicle, telemetry recorded as it arrives (a replay, the
+in-flight controller).
 
 A plain MAVLink 2 client (pymavlink's codec, GCS system id 255, component 190) that asks each vehicle for
 the message rates it needs (MAV_CMD_SET_MESSAGE_INTERVAL), then records GLOBAL_POSITION_INT samples and
