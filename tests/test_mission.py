@@ -160,3 +160,34 @@ def test_fence_is_area_inclusion_plus_no_fly_exclusions(scen):
 
 def test_acceptance_never_swallows_the_next_waypoint():
     assert waypoint_acceptance_m(40.0, [100.0, 10.0, 100.0]) == [40.0, 4.5, 4.5, 40.0]
+
+
+@pytest.mark.parametrize("name", ["wing", "quad", "boat"])
+def test_camera_triggers_become_do_set_cam_trigg_dist_after_their_waypoint(scen, name):
+    """DO_SET_CAM_TRIGG_DIST (206): param1 the distance in metres, param3 = 1 one photo at once (ArduPilot
+    AP_Mission_Commands.cpp: set_trigger_distance(meters); take_picture() when trigger == 1); the item follows the
+    navigation item of the waypoint the triggering starts / stops at, so it applies from that waypoint on."""
+    from tic3_mav.mission import MAV_CMD_DO_SET_CAM_TRIGG_DIST
+    from tic3_mav.waypoints import CameraTrigger
+
+    p = scen.problem
+    v = p.vehicle(name)
+    wp = to_waypoints(_straight(v, duration_s=v.task_s), tolerance_m=1.0)
+    assert wp.count == 2
+    wp = wp.with_camera([CameraTrigger(0, 12.5), CameraTrigger(1, 0.0)])
+    m = to_mission(wp, v, p.frame)
+    _check_invariants(m)
+    cams = [(i, it) for i, it in enumerate(m.items) if it.command == MAV_CMD_DO_SET_CAM_TRIGG_DIST]
+    assert [(it.param1, it.param3, it.frame) for _, it in cams] == [(12.5, 1.0, MAV_FRAME_MISSION),
+                                                                    (0.0, 0.0, MAV_FRAME_MISSION)]
+    nav = [i for i, it in enumerate(m.items) if it.command in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_TAKEOFF)][1:]
+    # on: after the entry's navigation item (and the speed change), before the first leg's end
+    assert nav[0] < cams[0][0] < nav[1] and m.items[cams[0][0] - 1].command in (MAV_CMD_DO_CHANGE_SPEED,
+                                                                                 MAV_CMD_NAV_WAYPOINT)
+    # off: right after the exit waypoint
+    assert cams[1][0] == nav[1] + 1
+    assert m.extras["expected_photos"] == 1 + math.floor(wp.length_m / 12.5 + 1e-9)
+    from tic3_mav.mission import camera_plan_figures
+
+    # the same count read back from the items alone (what the report and upload see in a .plan file)
+    assert camera_plan_figures(m) == (m.extras["expected_photos"], 12.5)

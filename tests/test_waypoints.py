@@ -13,7 +13,7 @@ from shapely.geometry import LineString, Point, box
 
 from tic3_mav.plan.dubins import Route, Segment, dubins_to_point, route_to_trajectory, transit_route
 from tic3_mav.plan.types import Trajectory
-from tic3_mav.waypoints import refine_arcs, to_waypoints
+from tic3_mav.waypoints import Waypoints, refine_arcs, to_waypoints
 
 
 def leg_deviation(tr: Trajectory, wp) -> float:
@@ -192,3 +192,46 @@ def test_legs_made_by_the_turn_split_keep_the_tolerance():
     for a, b in zip(wp.index[:-1], wp.index[1:], strict=True):
         seg = LineString([(ref.x_m[a], ref.y_m[a]), (ref.x_m[b], ref.y_m[b])])
         assert max(seg.distance(Point(ref.x_m[i], ref.y_m[i])) for i in range(a, b + 1)) <= 300.0 + 1e-6
+
+
+# ------------------------------------------------------------------------------------------- camera plan
+
+
+def _zigzag() -> Waypoints:
+    """Five waypoints: a transit (0→1) outside the area, two legs over it (1→2→3), a transit out (3→4)."""
+    x = np.array([-500.0, 0.0, 300.0, 300.0, 900.0])
+    y = np.array([0.0, 0.0, 0.0, 100.0, 100.0])
+    d = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))])
+    tr = Trajectory("cam", d / 10.0, x, y, np.zeros(5), np.zeros(5))
+    return Waypoints("cam", tr.t_s, x, y, tr.heading_rad, np.arange(5), 0.5, 0.0, tr)
+
+
+def test_coverage_camera_plan_is_on_over_the_area_and_off_on_transits_and_at_the_exit() -> None:
+    from tic3_mav.waypoints import CameraTrigger, camera_triggers_for_coverage
+
+    wp = _zigzag()
+    assert wp.count == 5
+    trig = camera_triggers_for_coverage(wp, distance_m=20.0, area=box(0, -50, 300, 150), footprint_radius_m=10.0)
+    # legs 0→1 and 3→4 only touch the area's edge at one end (half a footprint disk): transits, camera off
+    assert trig == (CameraTrigger(1, 20.0), CameraTrigger(3, 0.0))
+    cam = wp.with_camera(trig)
+    # on over 1→2 (300 m) and 2→3 (100 m): one photo at once + 400/20
+    assert cam.camera_legs_m() == [(20.0, 400.0)] and cam.expected_photos() == 21
+    # leg 2→3 runs 10 m beyond the area's edge at x = 280 (its strip misses it): off after waypoint 2
+    near = camera_triggers_for_coverage(wp, distance_m=20.0, area=box(20, -50, 280, 150), footprint_radius_m=10.0)
+    assert near == (CameraTrigger(1, 20.0), CameraTrigger(2, 0.0))
+    assert camera_triggers_for_coverage(wp, distance_m=20.0, area=box(5000, 0, 5100, 10), footprint_radius_m=10.0) == ()
+
+
+def test_camera_plan_between_times_rounds_outwards_and_merges() -> None:
+    from tic3_mav.waypoints import CameraTrigger, camera_triggers_between
+
+    wp = _zigzag()  # waypoint times 0, 50, 80, 90, 150 s
+    assert list(np.round(wp.t_s)) == [0, 50, 80, 90, 150]
+    assert camera_triggers_between(wp, [(55.0, 79.0)], distance_m=5.0) == (CameraTrigger(1, 5.0), CameraTrigger(2, 0.0))
+    merged = camera_triggers_between(wp, [(50.0, 80.0), (80.0, 90.0)], distance_m=5.0)
+    assert merged == (CameraTrigger(1, 5.0), CameraTrigger(3, 0.0))
+    with pytest.raises(ValueError):
+        wp.with_camera([CameraTrigger(9, 5.0)])
+    with pytest.raises(ValueError):
+        CameraTrigger(0, float("nan"))

@@ -35,6 +35,7 @@ MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
 MAV_CMD_NAV_LAND = 21
 MAV_CMD_NAV_TAKEOFF = 22
 MAV_CMD_DO_CHANGE_SPEED = 178
+MAV_CMD_DO_SET_CAM_TRIGG_DIST = 206
 MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION = 5001
 MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION = 5002
 MAV_CMD_NAV_RALLY_POINT = 5100
@@ -433,12 +434,22 @@ def to_mission(waypoints: Waypoints, vehicle: Vehicle, frame: LocalFrame, *, fir
     early = wait_s > max(threshold, 1.0)
     speed = float(vehicle.speed_m_s)
     n = waypoints.count
+    triggers = {c.index: c for c in waypoints.camera}
+
+    def camera(i: int) -> None:
+        """DO_SET_CAM_TRIGG_DIST after waypoint i's navigation item (param3 = 1: one photo at once when on)."""
+        c = triggers.get(i)
+        if c is not None:
+            do(MAV_CMD_DO_SET_CAM_TRIGG_DIST, round(c.distance_m, 2), 0.0, 1.0 if c.on else 0.0, 0.0)
+
     loiter: tuple[float, float, float, float] | None = None
     if kind == "fixed_wing":
         nav(MAV_CMD_NAV_WAYPOINT, 0.0, acc[0], 0.0, nan, lat[0], lon[0], z)
         do(MAV_CMD_DO_CHANGE_SPEED, SPEED_TYPE[kind], speed, -1.0, 0.0)
+        camera(0)
         for i in range(1, n):
             nav(MAV_CMD_NAV_WAYPOINT, 0.0, acc[i], 0.0, nan, lat[i], lon[i], z)
+            camera(i)
         loiter = exit_loiter(waypoints, vehicle, wait_s) if early else None
         if loiter is not None:
             cx, cy, signed_radius, loiter_s = loiter
@@ -447,14 +458,17 @@ def to_mission(waypoints: Waypoints, vehicle: Vehicle, frame: LocalFrame, *, fir
     elif kind == "multirotor":
         nav(MAV_CMD_NAV_TAKEOFF, 0.0, 0.0, 0.0, nan, lat[0], lon[0], z)
         do(MAV_CMD_DO_CHANGE_SPEED, SPEED_TYPE[kind], speed, -1.0, 0.0)
+        camera(0)
         for i in range(1, n):
             hold = round(wait_s, 1) if (early and i == n - 1) else 0.0
             nav(MAV_CMD_NAV_WAYPOINT, hold, acc[i], 0.0, nan, lat[i], lon[i], z)
+            camera(i)
     else:
         do(MAV_CMD_DO_CHANGE_SPEED, SPEED_TYPE[kind], speed, -1.0, 0.0)
         for i in range(n):
             hold = round(wait_s, 1) if (early and i == n - 1) else 0.0
             nav(MAV_CMD_NAV_WAYPOINT, hold, acc[i], 0.0, nan, lat[i], lon[i], z)
+            camera(i)
 
     end = vehicle.end_action
     if end == "rtl":
@@ -485,5 +499,44 @@ def to_mission(waypoints: Waypoints, vehicle: Vehicle, frame: LocalFrame, *, fir
         hover_speed_m_s=speed if kind == "multirotor" else 5.0, altitude_m=alt_rel,
         extras={"acceptance_radius_m": base_acc, "waypoints": n, "arrival_t_s": float(t_arrive),
                 "wait_at_exit_s": wait_at_exit_s, "altitude_frame": altitude_frame,
-                "has_home_item": include_home},
+                "has_home_item": include_home, "expected_photos": waypoints.expected_photos() if triggers else 0,
+                "camera_triggers": len(triggers)},
     )
+
+
+def camera_plan_figures(mission: Mission) -> tuple[int, float | None]:
+    """(expected photos, first trigger distance m or None) of a mission's DO_SET_CAM_TRIGG_DIST items.
+
+    Walks the items as the firmware does: a trigger item sets the distance from the previous navigation
+    item on (param3 = 1 takes one photo at once); every leg between navigation items with coordinates, flown
+    while the distance is > 0, adds one photo per ``distance`` metres (geodesic)."""
+    from tic3_mav.geo import geodesic_distance_m
+
+    photos = 0
+    first: float | None = None
+    dist = 0.0
+    run = 0.0  # metres flown with the camera on since the last photo
+    last: tuple[float, float] | None = None
+    home = mission.firmware == "ardupilot" and bool(mission.extras.get("has_home_item", True))
+    for it in mission.items[1:] if home else mission.items:
+        if it.command == MAV_CMD_DO_SET_CAM_TRIGG_DIST:
+            d = float(it.param1) if math.isfinite(it.param1) else 0.0
+            if d > 0 and first is None:
+                first = d
+            if d > 0 and it.param3 == 1.0:
+                photos += 1
+            dist, run = max(d, 0.0), 0.0
+        elif it.command in _PATH_COMMANDS and (it.x or it.y):
+            here = (it.lat_deg, it.lon_deg)
+            if last is not None and dist > 0:
+                run += geodesic_distance_m(*last, *here)
+                n = math.floor(run / dist + 1e-9)
+                photos += n
+                run -= n * dist
+            last = here
+    return photos, first
+
+
+#: Navigation commands whose position is on the vehicle's path (legs are flown between them).
+_PATH_COMMANDS = frozenset({MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_LAND,
+                            MAV_CMD_NAV_LOITER_UNLIM, MAV_CMD_NAV_LOITER_TO_ALT})

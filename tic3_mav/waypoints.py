@@ -16,7 +16,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import shapely
@@ -30,6 +30,30 @@ from tic3_mav.plan.types import Trajectory
 DEFAULT_TOLERANCE_FRACTION = 0.02
 #: Default largest heading change one leg may span (radians): a turn keeps a point every 30°.
 DEFAULT_MAX_TURN_RAD = math.radians(30.0)
+
+
+@dataclass(frozen=True)
+class CameraTrigger:
+    """Camera distance triggering from waypoint ``index`` on: the camera fires every ``distance_m`` metres of
+    flight along the legs that leave waypoint ``index`` and the following ones (``distance_m = 0``: it stops
+    firing there), until the next trigger.
+
+    The mission (:func:`tic3_mav.mission.to_mission`) emits it as ``MAV_CMD_DO_SET_CAM_TRIGG_DIST``
+    (param1 = distance_m, param3 = 1: one photo at once when it starts) right after waypoint ``index``'s
+    navigation item, so the firmware applies it as the vehicle leaves that waypoint (a DO item runs when the
+    navigation item before it is reached)."""
+
+    index: int
+    distance_m: float
+
+    def __post_init__(self) -> None:
+        if not (self.index >= 0 and math.isfinite(self.distance_m) and self.distance_m >= 0):
+            raise ValueError(f"camera trigger at waypoint {self.index}: distance {self.distance_m} m "
+                             "(needs index >= 0 and a finite distance >= 0)")
+
+    @property
+    def on(self) -> bool:
+        return self.distance_m > 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -51,10 +75,38 @@ class Waypoints:
     max_deviation_m: float
     reference: Trajectory
     no_fly_splits: int = 0
+    camera: tuple[CameraTrigger, ...] = ()
+    """Where the camera starts / stops distance triggering (waypoint order, at most one per waypoint)."""
 
     @property
     def count(self) -> int:
         return len(self.t_s)
+
+    def with_camera(self, triggers: Sequence[CameraTrigger]) -> Waypoints:
+        """These waypoints with ``triggers`` as their camera plan (replacing any): sorted by waypoint, at most
+        one per waypoint, every index a waypoint of this path."""
+        out = tuple(sorted(triggers, key=lambda c: c.index))
+        idx = [c.index for c in out]
+        if len(set(idx)) != len(idx):
+            raise ValueError(f"{self.vehicle}: two camera triggers at one waypoint ({idx})")
+        if out and out[-1].index >= self.count:
+            raise ValueError(f"{self.vehicle}: camera trigger at waypoint {out[-1].index}, the path has {self.count}")
+        return replace(self, camera=out)
+
+    def camera_legs_m(self) -> list[tuple[float, float]]:
+        """(distance_m, length_m) of every stretch flown with the camera on, in path order."""
+        out: list[tuple[float, float]] = []
+        legs = self.leg_lengths_m
+        for k, c in enumerate(self.camera):
+            end = self.camera[k + 1].index if k + 1 < len(self.camera) else self.count - 1
+            if c.on and end > c.index:
+                out.append((c.distance_m, float(legs[c.index:end].sum())))
+        return out
+
+    def expected_photos(self) -> int:
+        """Photos the camera plan takes on the waypoint path: one when triggering starts (param3 = 1), then
+        one every ``distance_m`` along each stretch flown with the camera on."""
+        return sum(1 + math.floor(length / d + 1e-9) for d, length in self.camera_legs_m())
 
     @property
     def xy(self) -> NDArray[np.float64]:
@@ -293,3 +345,53 @@ def _repair_no_fly(ref: Trajectory, idx: list[int], zones: BaseGeometry) -> tupl
                 continue
         out.append(b)
     return out, splits
+
+
+def camera_triggers_for_coverage(waypoints: Waypoints, *, distance_m: float, area: BaseGeometry,
+                                 footprint_radius_m: float) -> tuple[CameraTrigger, ...]:
+    """The camera plan of a coverage mission: on (every ``distance_m``) from the first leg that sees ``area``
+    (local metres, Ω without its holes), off on legs that do not (transits), on again when one does, and off at
+    the last waypoint (the exit). A leg sees the area when its footprint strip (the leg grown by
+    ``footprint_radius_m``) overlaps it by more than one footprint disk (a leg that only starts or ends at the
+    area's edge overlaps it by about half a disk). No trigger when no leg sees the area."""
+    if not (distance_m > 0 and math.isfinite(distance_m)):
+        raise ValueError(f"trigger distance must be positive, got {distance_m}")
+    shapely.prepare(area)
+    xy = waypoints.xy
+    disk_m2 = math.pi * footprint_radius_m**2
+    out: list[CameraTrigger] = []
+    on = False
+    for i in range(waypoints.count - 1):
+        strip = LineString([xy[i], xy[i + 1]]).buffer(footprint_radius_m, quad_segs=8)
+        seen = bool(area.intersects(strip)) and float(area.intersection(strip).area) > disk_m2
+        if seen != on:
+            out.append(CameraTrigger(i, distance_m if seen else 0.0))
+            on = seen
+    if on:
+        out.append(CameraTrigger(waypoints.count - 1, 0.0))
+    return tuple(out)
+
+
+def camera_triggers_between(waypoints: Waypoints, intervals_t_s: Sequence[tuple[float, float]], *,
+                            distance_m: float) -> tuple[CameraTrigger, ...]:
+    """The camera plan for stretches given as planned times (``[(t_on_s, t_off_s), ...]``, e.g. mapping lanes):
+    on at the last waypoint at or before each ``t_on_s``, off at the first waypoint at or after its ``t_off_s``
+    (so the whole stretch is photographed); stretches that touch after this rounding are merged. The camera is
+    off at the last waypoint whatever the intervals."""
+    if not (distance_m > 0 and math.isfinite(distance_m)):
+        raise ValueError(f"trigger distance must be positive, got {distance_m}")
+    t = waypoints.t_s
+    spans: list[list[int]] = []
+    for t_on, t_off in sorted(intervals_t_s):
+        a = max(int(np.searchsorted(t, t_on + 1e-9, side="right")) - 1, 0)
+        b = min(int(np.searchsorted(t, t_off - 1e-9, side="left")), waypoints.count - 1)
+        if b <= a:
+            continue
+        if spans and a <= spans[-1][1]:
+            spans[-1][1] = max(spans[-1][1], b)
+        else:
+            spans.append([a, b])
+    out: list[CameraTrigger] = []
+    for a, b in spans:
+        out += [CameraTrigger(a, distance_m), CameraTrigger(b, 0.0)]
+    return tuple(out)

@@ -244,16 +244,23 @@ def report_text(scenario: Scenario, folder: PlanFolder, mcap_path: Path | None) 
             msg += (f"; {fs['holes'] - fs['holes_fenced']} of the area's {fs['holes']} holes not fenced "
                     "(a path crosses them)")
         lines.append(msg)
+    rows = ex.vehicle_rows()
+    cams = any(r["gsd_cm_px"] is not None for r in rows)
     lines.append(f"  {'vehicle':<10} {'type':<10} {'wpts':>5} {'items':>5} {'max dev':>9} {'tol':>8} "
-                 f"{'length':>10} {'flight':>10} {'cov traj':>8} {'cov wpts':>8} {'exit err':>14}")
-    for r in ex.vehicle_rows():
+                 f"{'length':>10} {'flight':>10} {'cov traj':>8} {'cov wpts':>8} {'exit err':>14}"
+                 + (f" {'photos':>7} {'GSD':>11}" if cams else ""))
+    for r in rows:
         e = r["exit_error"]
+        cam = ""
+        if cams:
+            cam = (f" {'-' if r['photos'] is None else format(r['photos'], ','):>7} "
+                   f"{'-' if r['gsd_cm_px'] is None else format(r['gsd_cm_px'], '.2f') + ' cm/px':>11}")
         lines.append(
             f"  {r['vehicle']:<10} {r['type']:<10} {r['waypoints']:>5} {r['mission_items']:>5} "
             f"{_m(r['max_deviation_m']):>9} {_m(r['tolerance_m']):>8} {_m(r['trajectory_length_m']):>10} "
             f"{r['flight_time_s'] / 60:>6.1f} min {100 * (r['coverage_trajectory'] or 0):>7.2f}% "
             f"{100 * (r['coverage_waypoints'] or 0):>7.2f}% {_m(e['trajectory_distance_m']):>7}/"
-            f"{signed_s(e['trajectory_time_s'])} s")
+            f"{signed_s(e['trajectory_time_s'])} s" + cam)
     rewritten = {f.name for f in folder.files} | ({mcap_path.name} if mcap_path else set())
     gone = sorted(f.name for f in folder.removed if f.name not in rewritten)
     if gone:

@@ -16,8 +16,17 @@ from shapely.geometry import LineString, Polygon
 from tic3_mav.evaluate import Evaluation, evaluate
 from tic3_mav.mission import Mission, fence_for_problem, flight_envelope, to_mission
 from tic3_mav.plan.types import Plan, Trajectory
-from tic3_mav.problem import Problem, Vehicle
-from tic3_mav.waypoints import Waypoints, default_tolerance_m, to_waypoints
+from tic3_mav.problem import CameraFootprint, Problem, Vehicle
+from tic3_mav.waypoints import (
+    Waypoints,
+    camera_triggers_between,
+    camera_triggers_for_coverage,
+    default_tolerance_m,
+    to_waypoints,
+)
+
+#: ``[mission] front_overlap`` when the scenario does not give it: QGroundControl's Survey default.
+DEFAULT_FRONT_OVERLAP = 0.75
 
 
 def _extra(mission: Mission, key: str, default: float = 0.0) -> float:
@@ -123,6 +132,9 @@ class PlanExport:
             rows.append({
                 "vehicle": v.name, "type": v.kind.value, "sysid": v.sysid,
                 "waypoints": wp.count, "mission_items": len(ve.mission.items),
+                "photos": wp.expected_photos() if wp.camera else None,
+                "trigger_distance_m": wp.camera[0].distance_m if wp.camera else None,
+                "gsd_cm_px": v.footprint.gsd_cm_px if isinstance(v.footprint, CameraFootprint) else None,
                 "tolerance_m": wp.tolerance_m, "max_deviation_m": wp.max_deviation_m,
                 "no_fly_splits": wp.no_fly_splits,
                 "acceptance_radius_m": ve.mission.extras.get("acceptance_radius_m"),
@@ -151,6 +163,34 @@ def vehicle_tolerance_m(problem: Problem, vehicle: Vehicle,
     return default_tolerance_m(vehicle.footprint_radius_m)
 
 
+def trigger_distance_m(problem: Problem, vehicle: Vehicle) -> float | None:
+    """Metres between photos of a camera vehicle: the along-track ground footprint (the image height: a
+    landscape camera, image width across the track, as QGroundControl's Survey) times 1 - front overlap
+    (``[mission] front_overlap``, default 0.75). None for a vehicle without a camera footprint."""
+    fp = vehicle.footprint
+    if not isinstance(fp, CameraFootprint):
+        return None
+    overlap = float(getattr(problem.mission, "front_overlap", DEFAULT_FRONT_OVERLAP))
+    return fp.ground_height_m * (1.0 - overlap)
+
+
+def with_camera_plan(problem: Problem, plan: Plan, vehicle: Vehicle, waypoints: Waypoints) -> Waypoints:
+    """The waypoints with the camera plan of a camera vehicle: the planner's photo stretches when it gives them
+    (``plan.diagnostics["mapping"]["vehicles"][name]["triggers"]``, ``[[t_on_s, t_off_s], ...]`` on the planned
+    trajectory), else on over Ω and off on transits and at the exit (:func:`camera_triggers_for_coverage`)."""
+    d = trigger_distance_m(problem, vehicle)
+    if d is None or not d > 0:
+        return waypoints
+    mapping = plan.diagnostics.get("mapping") if isinstance(plan.diagnostics, dict) else None
+    mine = ((mapping or {}).get("vehicles") or {}).get(vehicle.name) if isinstance(mapping, dict) else None
+    if isinstance(mine, dict) and mine.get("triggers"):
+        dist = float(mine.get("trigger_distance_m") or mapping.get("trigger_distance_m") or d)  # type: ignore[union-attr]
+        spans = [(float(a), float(b)) for a, b in mine["triggers"]]
+        return waypoints.with_camera(camera_triggers_between(waypoints, spans, distance_m=dist))
+    return waypoints.with_camera(camera_triggers_for_coverage(waypoints, distance_m=d, area=problem.area,
+                                                              footprint_radius_m=vehicle.footprint_radius_m))
+
+
 def prepare_export(problem: Problem, plan: Plan, evaluation: Evaluation | None = None, *,
                    firmware: str | None = None, tolerance_m: float | dict[str, float] | None = None,
                    include_home: bool | None = None) -> PlanExport:
@@ -168,7 +208,8 @@ def prepare_export(problem: Problem, plan: Plan, evaluation: Evaluation | None =
         v = problem.vehicle(tr.vehicle)
         tol = vehicle_tolerance_m(problem, v, tolerance_m)
         tols[v.name] = tol
-        legs.append((v, tr, to_waypoints(tr, tolerance_m=tol, no_fly=no_fly)))
+        wp = with_camera_plan(problem, plan, v, to_waypoints(tr, tolerance_m=tol, no_fly=no_fly))
+        legs.append((v, tr, wp))
     # One fence for the fleet, grown where the planned flight leaves Ω (else the autopilot aborts on a breach).
     fence = fence_for_problem(problem, envelopes=[flight_envelope(v, [tr.line(), wp.line()]) for v, tr, wp in legs])
     out: list[VehicleExport] = []

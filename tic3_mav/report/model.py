@@ -24,9 +24,10 @@ from tic3_mav.mission import (
     MAV_CMD_NAV_WAYPOINT,
     MAV_MISSION_TYPE_MISSION,
     Mission,
+    camera_plan_figures,
 )
 from tic3_mav.plan.types import Plan, Trajectory
-from tic3_mav.problem import Problem
+from tic3_mav.problem import CameraFootprint, Problem
 
 #: Mission commands that put a position on the vehicle's path (drawn as waypoints).
 NAV_COMMANDS = frozenset({MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_LAND,
@@ -133,6 +134,10 @@ class VehicleRow:
     flown_coverage_fraction: float | None = None
     flown_exit_error_m: float | None = None
     flown_exit_time_error_s: float | None = None
+    photos: int | None = None
+    """Photos the mission's DO_SET_CAM_TRIGG_DIST items take (None: no camera triggering)."""
+    gsd_cm_px: float | None = None
+    """Ground sampling distance of a camera footprint, cm per pixel (None: not a camera)."""
 
 
 @dataclass(frozen=True)
@@ -256,6 +261,7 @@ def summarise(inp: ReportInput, *, timeline_points: int = 48, progress: object =
         say("evaluating the flown tracks")
         flown_ev = evaluate(p, inp.flown, check_curvature=False, check_entry=False)
     unique = _unique_fractions(p, inp.plan.trajectories)
+    photos = {m.vehicle: camera_plan_figures(m) for m in inp.missions}
     rows = []
     for tr in inp.plan.trajectories:
         v = p.vehicle(tr.vehicle)
@@ -274,6 +280,8 @@ def summarise(inp: ReportInput, *, timeline_points: int = 48, progress: object =
             flown_length_m=f.length_m if f is not None else None,
             flown_coverage_fraction=flown_ev.per_vehicle_fraction.get(v.name) if flown_ev and f is not None else None,
             flown_exit_error_m=fd[0] if fd else None, flown_exit_time_error_s=fd[1] if fd else None,
+            photos=photos[v.name][0] if photos.get(v.name, (0, None))[1] is not None else None,
+            gsd_cm_px=v.footprint.gsd_cm_px if isinstance(v.footprint, CameraFootprint) else None,
         ))
     say("computing the coverage timeline")
     tl = _timeline(p, inp.plan.trajectories, timeline_points)

@@ -33,7 +33,13 @@ def headers(summary: Summary) -> list[str]:
         h.append("wp path %")
     if summary.flown_evaluation is not None:
         h += ["flown %", "flown exit error"]
+    if _cameras(summary):
+        h += ["photos", "GSD cm/px"]
     return h
+
+
+def _cameras(summary: Summary) -> bool:
+    return any(r.photos is not None or r.gsd_cm_px is not None for r in summary.rows)
 
 
 def row_cells(summary: Summary, r: VehicleRow) -> list[str]:
@@ -47,6 +53,9 @@ def row_cells(summary: Summary, r: VehicleRow) -> list[str]:
         cells.append(fmt_pct(r.flown_coverage_fraction))
         cells.append("-" if r.flown_exit_error_m is None else
                      f"{fmt_dist(r.flown_exit_error_m)} {r.flown_exit_time_error_s or 0.0:+.0f} s")
+    if _cameras(summary):
+        cells.append("-" if r.photos is None else f"{r.photos:,}")
+        cells.append("-" if r.gsd_cm_px is None else f"{r.gsd_cm_px:.2f}")
     return cells
 
 
