@@ -33,6 +33,7 @@ from sim.geofence import FENCE_ACTIONS, FenceBreach, FenceMonitor
 from sim.mission_protocol import MissionProtocolOptions, MissionServer
 from sim.transport import Channel, Endpoint, EndpointSpec
 from sim.vehicle import MAX_SPEED_FACTOR, NAV_COMMANDS, FlightPhase, MissionEvents, VehicleModel, VehicleSpec
+from sim.world import Wind
 from tic3_mav.mission import (
     MAV_AUTOPILOT_FOR_FIRMWARE,
     MAV_FRAME_GLOBAL,
@@ -155,6 +156,8 @@ class AutopilotOptions:
     (default: recorded in :attr:`MockAutopilot.fence_breaches` and announced by STATUSTEXT, the flight goes on,
     so a replay measures the plan) or ``"rtl"`` (switch to RTL, as ArduPilot FENCE_ACTION=1); with ``"rtl"``
     the fence is also a pre-arm check: arming or MISSION_START outside it is DENIED with a STATUSTEXT.
+    ``lost_at_s``: at this simulated time the vehicle is lost (a crash or a dead radio for good): it stops
+    answering and stops moving (:meth:`MockAutopilot.lose`).
     """
 
     endpoints: tuple[str, ...] = ("tcp:127.0.0.1:0",)
@@ -169,6 +172,7 @@ class AutopilotOptions:
     rates_hz: dict[int, float] = field(default_factory=lambda: dict(DEFAULT_RATES_HZ))
     heartbeat_wall_s: float = 1.0
     fence_action: str = "report"
+    lost_at_s: float | None = None
 
     def __post_init__(self) -> None:
         if self.fence_action not in FENCE_ACTIONS:
@@ -178,11 +182,13 @@ class AutopilotOptions:
 class MockAutopilot:
     """One vehicle: kinematic model + MAVLink endpoints + mission server. Driven by :class:`sim.fleet.Fleet`."""
 
-    def __init__(self, spec: VehicleSpec, options: AutopilotOptions | None = None, *, tap: Tap | None = None) -> None:
+    def __init__(self, spec: VehicleSpec, options: AutopilotOptions | None = None, *, tap: Tap | None = None,
+                 wind: Wind | None = None) -> None:
         self.spec = spec
         self.options = options or AutopilotOptions()
         self.tap = tap
-        self.model = VehicleModel(spec)
+        self.model = VehicleModel(spec, wind=wind)
+        self.lost = False
         self.mav = mavlink2.MAVLink(_Sink(), srcSystem=spec.sysid, srcComponent=MAV_COMP_ID_AUTOPILOT1)
         if self.options.signing_key is not None:
             self.mav.signing.secret_key = self.options.signing_key
@@ -247,7 +253,7 @@ class MockAutopilot:
     @property
     def active(self) -> bool:
         """True while the vehicle moves (the fleet runs lock-step as fast as possible only then)."""
-        if self._rebooting_until_wall is not None:
+        if self._rebooting_until_wall is not None or self.lost:
             return False
         if self.model.phase == FlightPhase.IDLE:
             return self.spec.kind == "fixed_wing" and self.spec.circle_before_start
@@ -629,6 +635,15 @@ class MockAutopilot:
         self._delayed.clear()
         self._rebooting_until_wall = _now() + self.options.reboot_s
 
+    def lose(self) -> None:
+        """The vehicle is lost for good: silent from now on, and it no longer moves (the fleet's clock no longer
+        waits for it)."""
+        self.lost = True
+        self.silent = True
+        self.model.phase = FlightPhase.LANDED
+        self.model.state.speed_m_s = 0.0
+        self.model.state.turn_rate_rad_s = 0.0
+
     def set_silent(self, silent: bool = True) -> None:
         """Go silent (send nothing, ignore everything) or come back, at runtime."""
         self.silent = silent
@@ -706,7 +721,7 @@ class MockAutopilot:
         hdg_deg = (90.0 - math.degrees(st.heading_rad)) % 360.0
         alt_amsl = s.home_alt_amsl_m + st.alt_m
         if mid == 33:
-            vn, ve = st.speed_m_s * math.sin(st.heading_rad), st.speed_m_s * math.cos(st.heading_rad)
+            vn, ve = st.vy_m_s, st.vx_m_s  # the ground velocity (wind and speed errors included)
             return self.mav.global_position_int_encode(
                 self._time_boot_ms(), deg_to_e7(lat), deg_to_e7(lon), round(alt_amsl * 1000),
                 round(st.alt_m * 1000), _i16(vn * 100), _i16(ve * 100), _i16(-st.climb_m_s * 100),
@@ -717,7 +732,8 @@ class MockAutopilot:
             return self.mav.attitude_encode(self._time_boot_ms(), roll, 0.0, yaw, 0.0, 0.0, -st.turn_rate_rad_s)
         if mid == 74:
             thr = 0 if not self.armed else (60 if st.speed_m_s > 0 or st.alt_m > 0 else 0)
-            return self.mav.vfr_hud_encode(st.speed_m_s, st.speed_m_s, round(hdg_deg) % 360, thr, alt_amsl,
+            # airspeed as the vehicle believes it (its commanded speed), ground speed as flown
+            return self.mav.vfr_hud_encode(st.speed_m_s, st.ground_speed_m_s, round(hdg_deg) % 360, thr, alt_amsl,
                                            st.climb_m_s)
         if mid == 1:
             sensors = 0x0020_002F | 0x0000_8000  # gyro/acc/mag/baro/gps/ahrs + battery
@@ -725,15 +741,20 @@ class MockAutopilot:
             return self.mav.sys_status_encode(sensors, sensors, sensors, 150, 12600 - 10 * (100 - remaining),
                                               1000 if self.armed else 0, remaining, 0, 0, 0, 0, 0, 0)
         if mid == 24:
-            cog = round(hdg_deg * 100) % 36000
+            cog = round((90.0 - math.degrees(st.course_rad)) % 360.0 * 100) % 36000
             return self.mav.gps_raw_int_encode(int(self._time_boot_s() * 1e6), 3, deg_to_e7(lat), deg_to_e7(lon),
-                                               round(alt_amsl * 1000), 80, 120, int(st.speed_m_s * 100), cog, 14)
+                                               round(alt_amsl * 1000), 80, 120, int(st.ground_speed_m_s * 100),
+                                               cog, 14)
         raise KeyError(mid)
 
     # ------------------------------------------------------------------------------------ fleet hooks
     def step(self, dt_s: float, sim_t_s: float) -> MissionEvents:
         """Advance the model one fixed step ending at ``sim_t_s``; emit events and due telemetry."""
         self.sim_t_s = sim_t_s
+        if self.options.lost_at_s is not None and not self.lost and sim_t_s + 1e-9 >= self.options.lost_at_s:
+            self.lose()
+        if self.lost:
+            return MissionEvents()
         ev = self.model.step(dt_s) if self._rebooting_until_wall is None else MissionEvents()
         for seq in ev.reached:
             if self.model.items and seq < len(self.model.items):

@@ -30,6 +30,7 @@ from typing import Any
 from sim.autopilot import AutopilotOptions, MockAutopilot, Tap
 from sim.transport import TcpChannel
 from sim.vehicle import VehicleSpec
+from sim.world import Wind
 from tic3_mav.errors import Tic3Error
 
 SITL_BASE_PORT = 5760
@@ -77,7 +78,7 @@ class Fleet:
     def __init__(self, specs: Sequence[VehicleSpec], *,
                  options: AutopilotOptions | Sequence[AutopilotOptions] | None = None,
                  step_s: float = 0.1, speedup: float | None = 1.0, paused: bool = False, tap: Tap | None = None,
-                 sim_time_limit_s: float | None = None) -> None:
+                 sim_time_limit_s: float | None = None, wind: Wind | None = None) -> None:
         if step_s <= 0:
             raise ValueError("step_s must be > 0")
         if speedup is not None and speedup <= 0:
@@ -111,7 +112,7 @@ class Fleet:
         self.handler_errors: list[str] = []
         try:
             for spec, o in zip(specs, opts, strict=True):
-                ap = MockAutopilot(spec, o, tap=tap)
+                ap = MockAutopilot(spec, o, tap=tap, wind=wind)
                 self.autopilots.append(ap)
                 for ep in ap.endpoints:
                     self._selector.register(ep.sock, selectors.EVENT_READ, (ap, ep))

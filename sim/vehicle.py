@@ -18,6 +18,7 @@ import math
 from dataclasses import dataclass, field
 from enum import StrEnum
 
+from sim.world import Wind, WindField
 from tic3_mav.geo import LocalFrame
 from tic3_mav.mission import (
     MAV_CMD_DO_CHANGE_SPEED,
@@ -94,6 +95,7 @@ class VehicleSpec:
     start_lat_deg: float | None = None
     start_lon_deg: float | None = None
     circle_before_start: bool = False
+    speed_factor: float = 1.0
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -102,6 +104,8 @@ class VehicleSpec:
             raise ValueError(f"vehicle {self.name!r}: firmware {self.firmware!r} is not ardupilot or px4")
         if not (self.cruise_speed_m_s > 0 and self.turn_radius_m >= 0):
             raise ValueError(f"vehicle {self.name!r}: speed must be > 0 and turn radius >= 0")
+        if not (math.isfinite(self.speed_factor) and self.speed_factor > 0):
+            raise ValueError(f"vehicle {self.name!r}: speed factor must be > 0, got {self.speed_factor}")
 
     @property
     def acceptance_radius_m(self) -> float:
@@ -158,6 +162,13 @@ class VehicleState:
     turn_rate_rad_s: float = 0.0
     t_s: float = 0.0
     distance_m: float = 0.0
+    course_rad: float = 0.0
+    vx_m_s: float = 0.0
+    vy_m_s: float = 0.0
+
+    @property
+    def ground_speed_m_s(self) -> float:
+        return math.hypot(self.vx_m_s, self.vy_m_s)
 
 
 @dataclass
@@ -184,10 +195,20 @@ class MissionEvents:
 
 
 class VehicleModel:
-    """One vehicle flying a mission list. Not thread-safe; the fleet thread owns it."""
+    """One vehicle flying a mission list. Not thread-safe; the fleet thread owns it.
 
-    def __init__(self, spec: VehicleSpec) -> None:
+    ``wind``: a fixed wing flies air-relative (its heading and airspeed are what it controls; the wind adds
+    to its ground velocity, so ground speed and turns over the ground change, and guidance steers the
+    ground course, as ArduPlane's L1 controller does); multirotors and surface vehicles hold their ground
+    velocity (ArduCopter's position controller, ArduRover) and are not drifted. ``spec.speed_factor``: the
+    vehicle flies that multiple of every commanded speed (an airspeed-sensor error; 1.036 is what ArduPlane
+    4.5.6 SITL flew for a commanded 30 m/s).
+    """
+
+    def __init__(self, spec: VehicleSpec, *, wind: Wind | None = None) -> None:
         self.spec = spec
+        self.wind_field = WindField(wind, stream=spec.sysid) if (
+            wind is not None and not wind.calm and spec.kind == "fixed_wing") else None
         self.frame = LocalFrame.at(spec.home_lat_deg, spec.home_lon_deg, alt_amsl_m=spec.home_alt_amsl_m)
         self.items: tuple[MissionItem, ...] = ()
         self._wgs84_cache: tuple[tuple[float, float], tuple[float, float]] | None = None
@@ -201,7 +222,8 @@ class VehicleModel:
         airborne = s.kind == "fixed_wing"
         x0, y0 = (0.0, 0.0) if s.start_lat_deg is None or s.start_lon_deg is None else \
             self.frame.point_to_local(s.start_lat_deg, s.start_lon_deg)
-        self.state = VehicleState(x0, y0, s.altitude_m if airborne else 0.0, s.initial_heading_rad, 0.0)
+        self.state = VehicleState(x0, y0, s.altitude_m if airborne else 0.0, s.initial_heading_rad, 0.0,
+                                  course_rad=s.initial_heading_rad)
         self.phase = FlightPhase.IDLE
         self.speed_setpoint_m_s = s.cruise_speed_m_s
         self.current_seq = self.first_seq
@@ -334,8 +356,9 @@ class VehicleModel:
 
     def _integrate(self, dt_s: float) -> None:
         st = self.state
-        v, w = st.speed_m_s, st.turn_rate_rad_s
+        v, w = st.speed_m_s * self.spec.speed_factor, st.turn_rate_rad_s
         th = st.heading_rad
+        x0, y0 = st.x_m, st.y_m
         if abs(w) > 1e-9 and v > 0:
             th2 = th + w * dt_s
             r = v / w
@@ -345,15 +368,24 @@ class VehicleModel:
             th2 = th + w * dt_s
             st.x_m += v * dt_s * math.cos(th)
             st.y_m += v * dt_s * math.sin(th)
+        st.vx_m_s, st.vy_m_s = v * math.cos(th2), v * math.sin(th2)
+        if self.wind_field is not None and v > 0:
+            wx, wy = self.wind_field.step(dt_s)
+            st.x_m += wx * dt_s
+            st.y_m += wy * dt_s
+            st.vx_m_s += wx
+            st.vy_m_s += wy
         st.heading_rad = math.remainder(th2, 2 * math.pi)
+        st.course_rad = math.atan2(st.vy_m_s, st.vx_m_s) if v > 0 and self.wind_field is not None else \
+            st.heading_rad
         st.alt_m = max(0.0, st.alt_m + st.climb_m_s * dt_s)
         st.t_s += dt_s
-        st.distance_m += v * dt_s
+        st.distance_m += v * dt_s if self.wind_field is None else math.hypot(st.x_m - x0, st.y_m - y0)
 
     # ---------------------------------------------------------------------------------- guidance laws
     @property
     def _max_turn_rate(self) -> float:
-        v = max(self.state.speed_m_s, 1e-6)
+        v = max(self.state.speed_m_s * self.spec.speed_factor, 1e-6)
         if self.spec.turn_radius_m <= 0:
             return math.radians(90.0)
         return v / self.spec.turn_radius_m
@@ -367,7 +399,7 @@ class VehicleModel:
 
     def _steer_to_heading(self, desired_rad: float, dt_s: float) -> None:
         st = self.state
-        err = math.remainder(desired_rad - st.heading_rad, 2 * math.pi)
+        err = math.remainder(desired_rad - st.course_rad, 2 * math.pi)  # the ground course (= heading in calm air)
         v = max(st.speed_m_s, 1e-6)
         # Pure pursuit: curvature 2 sin(η)/L; a turn rate that would overshoot the error in one step is cut.
         w = 2.0 * v * math.sin(err) / self._lookahead_m
@@ -433,7 +465,7 @@ class VehicleModel:
         correction = math.atan2(d - radius_m, max(0.5 * radius_m, 1.0))
         desired = tangent + direction * correction
         ff = direction * st.speed_m_s / max(radius_m, 1e-6) if abs(d - radius_m) < 0.5 * radius_m else 0.0
-        err = math.remainder(desired - st.heading_rad, 2 * math.pi)
+        err = math.remainder(desired - st.course_rad, 2 * math.pi)
         lim = self._max_turn_rate
         w = ff + 2.0 * max(st.speed_m_s, 1e-6) * math.sin(err) / max(radius_m, 1.0)
         if abs(err) > math.pi / 2:

@@ -88,3 +88,27 @@ def small_field_scenario():
     from tic3_mav.scenario import load_scenario
 
     return load_scenario(MISSIONS / "small_field.toml")
+
+
+def make_plan_folder(scenario_path: Path, out: Path, *, method: str = "lawnmower", time_limit_s: float = 3.0) -> Path:
+    """A plan folder as ``tic3 plan`` writes it (planner, evaluation, missions, summary.json)."""
+    from dataclasses import replace
+
+    from tic3_mav.evaluate import evaluate
+    from tic3_mav.export.folder import write_plan_folder
+    from tic3_mav.plan import plan
+    from tic3_mav.scenario import load_scenario
+
+    s = load_scenario(scenario_path)
+    p = s.problem.with_planner(method=method)
+    s = replace(s, problem=p)
+    pl = plan(p, time_limit_s=time_limit_s)
+    write_plan_folder(out, s, pl, evaluate(p, pl.trajectories), force=True)
+    return out
+
+
+@pytest.fixture(scope="module")
+def mini_plan(tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("mini")
+    (d / "mini.toml").write_text(MINIMAL_SCENARIO, encoding="utf-8")
+    return make_plan_folder(d / "mini.toml", d / "plan")

@@ -8,39 +8,16 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import pytest
 from pymavlink import mavutil
 
-from tests.conftest import MINIMAL_SCENARIO
+from tests.conftest import MINIMAL_SCENARIO, make_plan_folder
 from tic3_mav.cli import main
 
 pytestmark = pytest.mark.sim
 REPO = Path(__file__).resolve().parent.parent
-
-
-def make_plan_folder(scenario_path: Path, out: Path, *, method: str = "lawnmower", time_limit_s: float = 3.0) -> Path:
-    """A plan folder as ``tic3 plan`` writes it (planner, evaluation, missions, summary.json)."""
-    from tic3_mav.evaluate import evaluate
-    from tic3_mav.export.folder import write_plan_folder
-    from tic3_mav.plan import plan
-    from tic3_mav.scenario import load_scenario
-
-    s = load_scenario(scenario_path)
-    p = s.problem.with_planner(method=method)
-    s = replace(s, problem=p)
-    pl = plan(p, time_limit_s=time_limit_s)
-    write_plan_folder(out, s, pl, evaluate(p, pl.trajectories), force=True)
-    return out
-
-
-@pytest.fixture(scope="module")
-def mini_plan(tmp_path_factory) -> Path:
-    d = tmp_path_factory.mktemp("mini")
-    (d / "mini.toml").write_text(MINIMAL_SCENARIO, encoding="utf-8")
-    return make_plan_folder(d / "mini.toml", d / "plan")
 
 
 def test_simulate_writes_replay_json_that_matches_the_plan(mini_plan: Path, capsys) -> None:

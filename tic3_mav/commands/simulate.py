@@ -23,6 +23,15 @@ from typing import Any
 from tic3_mav.commands import add_output_flags
 from tic3_mav.errors import Tic3Error
 from tic3_mav.fileio import write_text_atomic
+from tic3_mav.fly.faults import (
+    FaultOptionError,
+    faults_from_options,
+    gust_arg,
+    lose_arg,
+    no_fly_at_arg,
+    speed_arg,
+    wind_arg,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -60,6 +69,22 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="stop the flight once S seconds of wall time have passed since the replay began "
                    "(fleet start and uploads count; a running upload is finished first; measuring and writing "
                    "the files afterwards are not limited) (default 600)")
+    fl = p.add_argument_group("faults (properties of the simulated world and vehicles; see docs/replanning.md)")
+    fl.add_argument("--wind", type=wind_arg, default=None, metavar="SPEED@FROM_DEG",
+                    help="constant wind, m/s and the direction it blows from (degrees from north): fixed wings "
+                    "fly air-relative at their airspeed, so ground speed and turns change (e.g. 20@270)")
+    fl.add_argument("--gust", type=gust_arg, default=0.0, metavar="SPEED",
+                    help="add a random gust of this standard deviation (m/s per axis, seeded by --seed)")
+    fl.add_argument("--lose", type=lose_arg, action="append", default=[], metavar="NAME@T",
+                    help="the vehicle stops answering (and flying) at mission time T seconds; repeatable")
+    fl.add_argument("--speed", type=speed_arg, action="append", default=[], metavar="NAME@FACTOR",
+                    help="the vehicle flies FACTOR x its commanded speed (0.8 slow; 1.036 what ArduPlane SITL "
+                    "flew); repeatable")
+    fl.add_argument("--no-fly-at", type=no_fly_at_arg, action="append", default=[], metavar="FILE.geojson@T",
+                    help="a no-fly zone (GeoJSON or QGC .plan polygons) that appears at mission time T; the "
+                    "flown check counts any flight inside it afterwards; repeatable")
+    fl.add_argument("--lost-after", type=float, default=10.0, metavar="S",
+                    help="a vehicle silent this many seconds of mission time is lost (default 10)")
     add_output_flags(p)
     p.set_defaults(func=run)
 
@@ -88,9 +113,17 @@ def run(args: argparse.Namespace) -> int:
             raise Tic3Error(f"--udp-gcs {args.udp_gcs!r}: expected HOST:PORT, e.g. 127.0.0.1:14550")
     if not 0.0 <= args.packet_loss < 1.0:
         raise Tic3Error(f"--packet-loss must be in [0, 1), got {args.packet_loss:g}")
+    if not (args.lost_after > 0 and math.isfinite(args.lost_after)):
+        raise FaultOptionError(f"--lost-after must be > 0 seconds, got {args.lost_after:g}")
+    if args.serve and (args.wind or args.gust or args.lose or args.speed or args.no_fly_at):
+        raise FaultOptionError("the fault options (--wind, --gust, --lose, --speed, --no-fly-at) apply to a replay, "
+                               "not to --serve")
     if args.preload and not args.serve:
         raise Tic3Error("--preload only makes sense with --serve (the default run always uploads)")
     scenario, plan, missions = _load(plan_dir)
+    args.flight_faults = faults_from_options(
+        scenario.problem if scenario is not None else None, wind=args.wind, gust_m_s=args.gust, lose=args.lose,
+        speed=args.speed, no_fly_at=args.no_fly_at, seed=args.seed, vehicles=[m.vehicle for m in missions])
     if args.serve:
         return _serve(args, scenario, missions)
     return _replay(args, plan_dir, scenario, plan, missions)
@@ -202,7 +235,8 @@ def _replay(args: argparse.Namespace, plan_dir: Path, scenario, plan, missions) 
                             faults=faults,
                             progress=bar, mcap_path=None if args.no_mcap else plan_dir / "replay.mcap",
                             log_telemetry=args.log_telemetry, wall_time_limit_s=args.wall_limit, planned=planned,
-                            mission_start_unix_ns=start_ns)
+                            mission_start_unix_ns=start_ns, flight_faults=args.flight_faults,
+                            lost_after_s=args.lost_after)
     finally:
         bar.end()
     doc = replay_document(result, plan_dir=str(plan_dir))
@@ -219,6 +253,19 @@ def _replay(args: argparse.Namespace, plan_dir: Path, scenario, plan, missions) 
     return 0 if result.all_complete and not result.failed_checks else 1
 
 
+def fault_text(faults: dict) -> str:
+    """replay.json's ``faults`` in one line."""
+    parts = []
+    w = faults.get("wind")
+    if w:
+        parts.append(f"wind {w['speed_m_s']:g} m/s from {w['from_deg']:g}°" +
+                     (f" gust {w['gust_m_s']:g} m/s" if w.get("gust_m_s") else ""))
+    parts += [f"{x['vehicle']} lost at {x['t_s']:g} s" for x in faults.get("lost") or []]
+    parts += [f"{x['vehicle']} flies {x['factor']:g}x its speed" for x in faults.get("speed_factor") or []]
+    parts += [f"no-fly {z['name']} ({z['area_km2']:,.0f} km²) at {z['t_s']:g} s" for z in faults.get("no_fly_at") or []]
+    return "; ".join(parts)
+
+
 def check_lines(doc: dict) -> list[str]:
     """replay.json's flown constraint checks, one line each as ``tic3 plan`` prints its own."""
     from tic3_mav.evaluate import Check
@@ -232,7 +279,13 @@ def _print_summary(doc: dict, plan_dir: Path) -> None:
     speed = "as fast as possible" if doc["speedup"] is None else f"{doc['speedup']:g}x"
     print(f"simulated {doc['sim_s'] / 60:.1f} min in {doc['wall_s']:.1f} s wall ({speed}, step {doc['step_s']:g} s, "
           f"upload via {doc['via']} {doc['upload_wall_s']:.1f} s)")
+    faults = doc.get("faults") or {}
+    if faults:
+        print("faults: " + fault_text(faults))
     for v in doc["vehicles"]:
+        if v.get("lost_t_s") is not None:
+            print(f"  LOST {v['vehicle']:<10} silent from {v['lost_t_s'] / 60:.1f} min (its flight ends there)")
+            continue
         if not v["completed"]:
             print(f"  {v['vehicle']:<10} INCOMPLETE: reached {v['reached_items']} of {v['mission_items']} items")
             continue

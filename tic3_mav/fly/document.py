@@ -46,7 +46,8 @@ def replay_document(r: ReplayResult, *, plan_dir: str = "") -> dict[str, Any]:
         tr = v.track
         vehicles.append({
             "vehicle": v.vehicle, "sysid": v.sysid, "endpoint": v.url, "completed": v.completed,
-            "completion_t_s": num(v.completion_t_s), "exit_arrival_t_s": num(v.exit_arrival_t_s),
+            "completion_t_s": num(v.completion_t_s), "lost_t_s": num(v.lost_t_s),
+            "exit_arrival_t_s": num(v.exit_arrival_t_s),
             "exit_error_m": num(v.exit_error_m),
             "exit_time_error_s": num(v.exit_time_error_s), "within_exit_tolerance": v.within_exit_tolerance,
             "no_fly_intrusion_m": num(v.no_fly_intrusion_m), "mission_items": v.mission_items,
@@ -78,5 +79,6 @@ def replay_document(r: ReplayResult, *, plan_dir: str = "") -> dict[str, Any]:
         "mcap_close_s": r.mcap_close_s,
         "checks": check_dicts(r.checks), "fleet": fleet, "planned": r.planned, "difference": diff,
         "sim_warnings": list(r.sim_warnings),
+        "faults": r.faults, "replans": list(r.replans), "controller": r.controller,
         "vehicles": vehicles,
     }

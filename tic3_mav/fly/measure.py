@@ -7,15 +7,17 @@ Coverage and no-fly intrusion come from :mod:`tic3_mav.evaluate` on the flown tr
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from typing import Any
 
 import numpy as np
+from shapely.geometry import LineString
 
 from sim.geofence import FenceBreach
 from sim.vehicle import VehicleSpec
 from tic3_mav.evaluate import Check, evaluate, no_fly_intrusion_m
+from tic3_mav.fly.faults import PopUpZone
 from tic3_mav.fly.result import ReplayResult, VehicleReplay
 from tic3_mav.link.telemetry import VehicleRecord
 from tic3_mav.mission import Mission
@@ -107,12 +109,16 @@ _APPROACH_ITEMS = frozenset({16, 22})
 
 def exit_check(vehicles: Sequence[VehicleReplay], problem: Problem) -> Check:
     """The flown exit check: every vehicle completed and reached its exit within α_d, within α_t of the exit
-    time (margin: the unused share of the tighter tolerance, as tic3_mav.evaluate's planned exit check)."""
+    time (margin: the unused share of the tighter tolerance, as tic3_mav.evaluate's planned exit check); a lost
+    vehicle is named as lost and not judged."""
     ok = True
     margin = math.inf
     parts = []
     for r in vehicles:
         x = problem.vehicle(r.vehicle).exit
+        if r.lost_t_s is not None:  # a lost vehicle is reported as lost, not as a missed exit
+            parts.append(f"{r.vehicle} lost at {r.lost_t_s:,.0f} s")
+            continue
         if r.exit_error_m is None or r.exit_time_error_s is None:
             ok = False
             margin = min(margin, -1.0)
@@ -126,6 +132,25 @@ def exit_check(vehicles: Sequence[VehicleReplay], problem: Problem) -> Check:
         dt_text = "+0" if abs(dt) < 0.5 else f"{dt:+.0f}"
         parts.append(f"{r.vehicle} {d:,.0f} m / {dt_text} s" + ("" if r.completed else " (incomplete)"))
     return Check("exit", ok, margin, "of α_d/α_t", "; ".join(parts))
+
+
+def popup_check(tracks: Sequence[Trajectory], zones: Sequence[PopUpZone]) -> Check:
+    """The pop-up no-fly check: no flown length inside a zone's interior after the zone appeared (margin: minus
+    the length inside, m)."""
+    parts = []
+    total = 0.0
+    for z in zones:
+        for tr in tracks:
+            keep = tr.t_s >= z.appears_t_s - 1e-9
+            if keep.sum() < 2:
+                continue
+            inside = float(LineString(np.column_stack([tr.x_m[keep], tr.y_m[keep]])).intersection(z.polygon).length)
+            if inside > 0.5:
+                total += inside
+                parts.append(f"{tr.vehicle} {inside:,.0f} m inside {z.name} after t = {z.appears_t_s:g} s")
+    detail = "; ".join(parts) if parts else (
+        f"no vehicle inside {', '.join(z.name for z in zones)} after it appeared")
+    return Check("no_fly_new", total <= 0.5, -total, "m", detail)
 
 
 def fence_check(vehicles: Sequence[VehicleReplay]) -> Check:
@@ -158,13 +183,18 @@ def measure_flight(scenario: Scenario | None, missions: Sequence[Mission], specs
              start_times: dict[str, float], fences: dict[str, tuple[tuple[FenceBreach, ...], int]] | None = None,
              *, dt: float,
              speedup: float | None, via: str, wall_s: float, sim_s: float, upload_wall_s: float,
-             planned: dict[str, Any]) -> ReplayResult:
+             planned: dict[str, Any], lost: Mapping[str, float] | None = None,
+             popups: Sequence[PopUpZone] = ()) -> ReplayResult:
+    """The flight measured from the records: per-vehicle exit errors, exact flown coverage and the flown checks
+    (``lost``: {vehicle: last mission time heard}; ``popups``: zones checked from their appearance on)."""
+    lost = lost or {}
     problem = scenario.problem if scenario is not None else None
     out = []
     tracks = []
     for m, s in zip(missions, specs, strict=True):
         rec = records[s.name]
         tr = flown_track(rec, problem, s, start_t_s=start_times.get(s.name, 0.0))
+        lost_t = lost.get(s.name)
         err_m = err_t = t_exit = None
         ok = False
         intrusion = 0.0
@@ -176,7 +206,8 @@ def measure_flight(scenario: Scenario | None, missions: Sequence[Mission], specs
                 t_exit = exit_reached_t_s(m, rec, tr, v, problem)
                 err_m = exit_distance_m(tr, v)
                 err_t = t_exit - v.exit.t_s
-                ok = rec.complete and err_m <= v.exit.distance_tolerance_m and abs(err_t) <= v.exit.time_tolerance_s
+                ok = (lost_t is None and rec.complete and err_m <= v.exit.distance_tolerance_m
+                      and abs(err_t) <= v.exit.time_tolerance_s)
                 intrusion = no_fly_intrusion_m(problem, tr)
         up = uploads.get(s.name)
         breaches, n_fence = (fences or {}).get(s.name, ((), 0))
@@ -186,7 +217,7 @@ def measure_flight(scenario: Scenario | None, missions: Sequence[Mission], specs
             within_exit_tolerance=ok,
             no_fly_intrusion_m=intrusion, mission_items=len(m.items), reached_items=len(set(rec.reached)),
             upload=up.to_dict() if up is not None and hasattr(up, "to_dict") else {},
-            fence_breaches=tuple(breaches), fence_polygons=n_fence))
+            fence_breaches=tuple(breaches), fence_polygons=n_fence, lost_t_s=lost_t))
     ev = None
     if problem is not None and tracks:
         ev = evaluate(problem.with_vehicles([tr.vehicle for tr in tracks]), tracks, check_curvature=False,
@@ -196,6 +227,8 @@ def measure_flight(scenario: Scenario | None, missions: Sequence[Mission], specs
         checks = (*(c for c in ev.checks if c.name != "exit"), exit_check(out, problem))
         ev = replace(ev, checks=checks)
     all_checks = (*(ev.checks if ev is not None else ()), fence_check(out))
+    if popups:
+        all_checks = (*all_checks, popup_check(tracks, popups))
     if ev is not None:
         ev = replace(ev, checks=all_checks)
     return ReplayResult(scenario=scenario.name if scenario is not None else "", vehicles=tuple(out), evaluation=ev,

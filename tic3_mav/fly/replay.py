@@ -10,13 +10,16 @@ reached only over MAVLink. :func:`run_replay` does the whole run and returns a :
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from sim.autopilot import AutopilotOptions, LinkFaults
 from sim.fleet import Fleet
+from tic3_mav.fly.controller import Controller
+from tic3_mav.fly.faults import FlightFaults
+from tic3_mav.fly.live import DEFAULT_LOST_AFTER_S, lost_vehicles
 from tic3_mav.fly.measure import measure_flight
 from tic3_mav.fly.result import ProgressFn, ReplayResult, SimulationError
 from tic3_mav.fly.specs import choose_step_s, mcap_position_period_s, position_period_s, spec_from
@@ -48,7 +51,8 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
                wall_time_limit_s: float = 600.0, upload_timeout_s: float = 15.0,
                progress: ProgressFn | None = None, mcap_path: str | Path | None = None,
                log_telemetry: bool = False, planned: dict[str, Any] | None = None,
-               mission_start_unix_ns: int | None = None) -> ReplayResult:
+               mission_start_unix_ns: int | None = None, flight_faults: FlightFaults | None = None,
+               lost_after_s: float = DEFAULT_LOST_AFTER_S, controller: Controller | None = None) -> ReplayResult:
     """Fly ``missions`` on a mock fleet and measure the flown tracks (see the module docstring).
 
     ``wall_time_limit_s``: the flight stops (vehicles left incomplete) once this much wall time has passed
@@ -60,17 +64,26 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
     :class:`tic3_mav.log.replay.ReplayLogger` (positions, mission-protocol and command traffic both ways;
     every telemetry message too with ``log_telemetry``; the plan's paths beside them, on the plan's clock
     ``mission_start_unix_ns`` when given).
+
+    ``flight_faults``: wind, lost vehicles, speed errors, pop-up no-fly zones (:mod:`tic3_mav.fly.faults`). A
+    vehicle silent for ``lost_after_s`` of mission time while the others report is counted lost (its flight
+    ends there). ``controller``: the closed loop (:class:`tic3_mav.fly.controller.Controller`): the clock is
+    held every ``controller.period_s`` of mission time (and at each pop-up zone's time), the telemetry read up
+    to that instant, and the controller looks and acts (speed commands, in-flight uploads) before it runs on.
     """
     if not missions:
         raise SimulationError("the plan folder has no missions to fly")
     problem = scenario.problem if scenario is not None else None
     vehicles = {v.name: v for v in problem.vehicles} if problem is not None else {}
+    ff = flight_faults or FlightFaults()
     specs = [spec_from(m, vehicles.get(m.vehicle), problem) for m in missions]
+    specs = [replace(s, speed_factor=ff.speed_factor.get(s.name, 1.0)) for s in specs]
     dt = step_s if step_s is not None else choose_step_s(specs, missions)
     if sim_time_limit_s is None:
         ends = [v.exit.t_s + v.exit.time_tolerance_s for v in vehicles.values()] or [3600.0]
         sim_time_limit_s = 1.25 * max(ends) + 600.0
-    opts = [AutopilotOptions(endpoints=("tcp:127.0.0.1:0",), faults=faults or LinkFaults())] * len(specs)
+    opts = [AutopilotOptions(endpoints=("tcp:127.0.0.1:0",), faults=faults or LinkFaults(),
+                             lost_at_s=ff.lost_at_s.get(s.name)) for s in specs]
     t_wall0 = time.monotonic()
     logger = None
     if mcap_path is not None and scenario is not None:
@@ -82,7 +95,7 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
     sim_clock = {"t": 0.0}
     try:
         with Fleet(specs, options=opts, step_s=dt, speedup=speedup, paused=True,
-                   sim_time_limit_s=sim_time_limit_s) as fleet:
+                   sim_time_limit_s=sim_time_limit_s, wind=ff.wind) as fleet:
             urls = fleet.urls()
 
             def tap_for(name: str) -> Any:
@@ -104,8 +117,9 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
             if groups[0] <= 0.0:
                 _start_all(pending.pop(0), urls, via=via, timeout_s=upload_timeout_s)
                 groups.pop(0)
-            if groups:
-                fleet.hold_at(groups[0])
+            ticks = _Ticks(controller.period_s if controller is not None else None,
+                           [z.appears_t_s for z in ff.popups] if controller is not None else [])
+            fleet.hold_at(_next_hold(groups, ticks))
             fast = speedup is None or speedup > 20
             quiet = {0: 0.0 if fast else 1.0, 1: 0.1, 24: 0.0, 30: 0.0, 74: 0.2, 42: 0.1 if fast else 1.0}
             noisy = {"GLOBAL_POSITION_INT", "ATTITUDE", "VFR_HUD", "SYS_STATUS", "GPS_RAW_INT", "HEARTBEAT"}
@@ -136,24 +150,43 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
                 last_report = 0.0
                 expected = max([v.exit.t_s for v in vehicles.values()] or [0.0])
                 last_data = time.monotonic()
-                while not recorder.all_complete:
+                lost: dict[str, float] = {}
+                t_fly_wall = time.monotonic()
+
+                def clock_rate() -> float:
+                    """Mission seconds per wall second so far (the fleet runs as fast as it can)."""
+                    return max(1.0, fleet.t_s / max(time.monotonic() - t_fly_wall, 1e-3))
+                if controller is not None:
+                    controller.begin(recorder, urls, start_times)
+                while not all(r.complete or r.name in lost for r in recorder.records.values()):
                     if recorder.poll(0.05):
                         last_data = time.monotonic()
-                    if groups and fleet.paused:
-                        groups.pop(0)
-                        group = pending.pop(0)
-                        _start_all(group, urls, via=via, timeout_s=upload_timeout_s)
-                        for m in group:
-                            start_times[m.vehicle] = fleet.t_s
-                        fleet.hold_at(groups[0] if groups else None)
+                    if fleet.paused and (groups or ticks.due(fleet.t_s)):
+                        t_hold = fleet.t_s
+                        if groups and groups[0] <= t_hold + 1e-9:
+                            groups.pop(0)
+                            group = pending.pop(0)
+                            _start_all(group, urls, via=via, timeout_s=upload_timeout_s)
+                            for m in group:
+                                start_times[m.vehicle] = t_hold
+                        if controller is not None and ticks.due(t_hold):
+                            ticks.passed(t_hold)
+                            _drain_to(recorder, t_hold, lost, dt)
+                            lost.update(lost_vehicles(recorder.records.values(), lost_after_s, lost,
+                                                      now_wall_s=time.monotonic(), sim_rate=clock_rate()))
+                            controller.look(t_hold, lost=dict(lost),
+                                            news=[z for z in ff.popups if z.appears_t_s <= t_hold + 1e-9])
+                        fleet.hold_at(_next_hold(groups, ticks))
                         fleet.resume()
+                    lost.update(lost_vehicles(recorder.records.values(), lost_after_s, lost,
+                                              now_wall_s=time.monotonic(), sim_rate=clock_rate()))
                     now = time.monotonic()
                     if fleet.error is not None:
                         raise SimulationError(f"the simulator failed: {fleet.error!r}")
                     # Stop on what the ground station has seen, not on the fleet's clock (which runs ahead
                     # by whatever is still in the sockets): every unfinished vehicle reported the time limit,
                     # or the fleet stopped at the limit and nothing more arrives.
-                    seen = unfinished_seen_t_s(recorder.records.values())
+                    seen = unfinished_seen_t_s([r for r in recorder.records.values() if r.name not in lost])
                     stalled = fleet.t_s >= sim_time_limit_s and now - last_data > 1.0
                     if now > end or seen >= sim_time_limit_s or stalled:
                         break
@@ -177,7 +210,10 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
         raise
     result = measure_flight(scenario, missions, specs, records, urls, uploads, start_times, fences, dt=dt,
                             speedup=speedup, via=via, wall_s=time.monotonic() - t_wall0, sim_s=sim_s,
-                            upload_wall_s=upload_wall_s, planned=planned or {})
+                            upload_wall_s=upload_wall_s, planned=planned or {}, lost=lost, popups=ff.popups)
+    result = replace(result, faults=ff.to_dict() if ff.any else {})
+    if controller is not None:
+        result = controller.finish(result)
     result = replace(result, sim_warnings=warnings)
     if logger is not None:
         summary = {"replay": "all missions complete" if result.all_complete else "some missions incomplete",
@@ -187,6 +223,47 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
         result = replace(result, mcap_close_s=time.monotonic() - t_close)
         result = replace(result, mcap_path=str(logger.path))
     return result
+
+
+class _Ticks:
+    """When the controller looks: every ``period_s`` of mission time, and at each extra instant."""
+
+    def __init__(self, period_s: float | None, extra_t_s: Sequence[float]) -> None:
+        self.period_s = period_s
+        self.next_t_s = period_s if period_s is not None else None
+        self.extra = sorted(extra_t_s)
+
+    def upcoming(self) -> float | None:
+        c = [t for t in (self.next_t_s, self.extra[0] if self.extra else None) if t is not None]
+        return min(c) if c else None
+
+    def due(self, t_s: float) -> bool:
+        u = self.upcoming()
+        return u is not None and u <= t_s + 1e-9
+
+    def passed(self, t_s: float) -> None:
+        while self.next_t_s is not None and self.period_s is not None and self.next_t_s <= t_s + 1e-9:
+            self.next_t_s += self.period_s
+        while self.extra and self.extra[0] <= t_s + 1e-9:
+            self.extra.pop(0)
+
+
+def _next_hold(groups: Sequence[float], ticks: _Ticks) -> float | None:
+    c = [t for t in (groups[0] if groups else None, ticks.upcoming()) if t is not None]
+    return min(c) if c else None
+
+
+def _drain_to(recorder: TelemetryRecorder, t_s: float, lost: Mapping[str, float], step_s: float,
+              *, wall_timeout_s: float = 2.0) -> None:
+    """Read telemetry until every vehicle still flying has reported the held instant ``t_s`` (the clock is held,
+    so nothing newer comes); a silent vehicle gives up after ``wall_timeout_s``."""
+    end = time.monotonic() + wall_timeout_s
+    while time.monotonic() < end:
+        behind = [r for r in recorder.records.values()
+                  if not r.complete and r.name not in lost and r.last_t_s < t_s - step_s - 1e-6]
+        if not behind:
+            return
+        recorder.poll(0.02)
 
 
 def unfinished_seen_t_s(records: Any) -> float:

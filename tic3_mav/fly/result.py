@@ -41,6 +41,8 @@ class VehicleReplay:
     upload: dict[str, Any] = field(default_factory=dict)
     fence_breaches: tuple[FenceBreach, ...] = ()
     fence_polygons: int = 0
+    lost_t_s: float | None = None
+    """The last mission time the vehicle was heard, when it was lost (silent for the lost-after time)."""
 
 
 @dataclass(frozen=True)
@@ -64,9 +66,16 @@ class ReplayResult:
     """The flown hard-constraint checks: no_fly, separation (evaluator), exit (arrival within α_d/α_t),
     geofence (the mock autopilots' own fence checks); without a scenario only geofence."""
 
+    faults: dict[str, Any] = field(default_factory=dict)
+    """What was injected (:meth:`tic3_mav.fly.faults.FlightFaults.to_dict`); empty for a fault-free flight."""
+    replans: tuple[dict[str, Any], ...] = ()
+    """The closed-loop controller's actions: re-plans and speed corrections (:mod:`tic3_mav.fly.controller`)."""
+    controller: dict[str, Any] = field(default_factory=dict)
+
     @property
     def all_complete(self) -> bool:
-        return all(v.completed for v in self.vehicles)
+        """Every vehicle not lost finished its mission."""
+        return all(v.completed for v in self.vehicles if v.lost_t_s is None)
 
     @property
     def failed_checks(self) -> tuple[Check, ...]:

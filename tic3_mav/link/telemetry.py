@@ -48,6 +48,14 @@ class VehicleRecord:
     completed_t_s: float | None = None
     last_t_s: float = 0.0
     heartbeats: int = 0
+    ve_m_s: float = 0.0
+    vn_m_s: float = 0.0
+    base_mode: int = 0
+    custom_mode: int = 0
+    system_status: int = 0
+    battery_remaining_pct: int = -1
+    last_heartbeat_wall_s: float = 0.0
+    last_rx_wall_s: float = 0.0
 
     @property
     def complete(self) -> bool:
@@ -166,6 +174,7 @@ class TelemetryRecorder:
 
     def _handle(self, link: _Link, m: Any) -> None:
         rec = self.records[link.name]
+        rec.last_rx_wall_s = time.monotonic()
         kind = m.get_type()
         if kind == "GLOBAL_POSITION_INT":
             t = m.time_boot_ms / 1000.0
@@ -177,6 +186,7 @@ class TelemetryRecorder:
                 rec.lon_deg.append(m.lon * 1e-7)
                 rec.alt_amsl_m.append(m.alt / 1000.0)
                 rec.heading_deg.append(m.hdg / 100.0 if m.hdg != 65535 else math.nan)
+                rec.vn_m_s, rec.ve_m_s = m.vx / 100.0, m.vy / 100.0  # MAVLink: vx north, vy east (cm/s)
             rec.last_t_s = max(rec.last_t_s, t)
         elif kind == "MISSION_CURRENT":
             rec.current_seq, rec.total = int(m.seq), int(m.total)
@@ -190,8 +200,31 @@ class TelemetryRecorder:
             self._acks[(link.name, int(m.command))] = int(m.result)
         elif kind == "HEARTBEAT":
             rec.heartbeats += 1
+            rec.base_mode, rec.custom_mode = int(m.base_mode), int(m.custom_mode)
+            rec.system_status = int(m.system_status)
+            rec.last_heartbeat_wall_s = time.monotonic()
+        elif kind == "SYS_STATUS":
+            rec.battery_remaining_pct = int(m.battery_remaining)
         if self.on_message is not None:
             self.on_message(link.name, m)
+
+    # ------------------------------------------------------------------------------------------ commands
+    def command(self, vehicle: str, command: int, params: tuple[float, ...], *, timeout_s: float = 3.0,
+                retries: int = 3) -> int | None:
+        """COMMAND_LONG to one vehicle over its telemetry link, resent until its COMMAND_ACK arrives; returns
+        the MAV_RESULT (None when no ACK came within ``retries`` x ``timeout_s`` / ``retries``)."""
+        link = next(lk for lk in self._links if lk.name == vehicle)
+        p = (list(params) + [0.0] * 7)[:7]
+        self._acks.pop((vehicle, command), None)
+        for attempt in range(retries):
+            link.mav.command_long_send(link.sysid, 1, command, attempt, *p)
+            t_end = time.monotonic() + timeout_s / retries
+            while time.monotonic() < t_end:
+                self.poll(0.02)
+                result = self._acks.pop((vehicle, command), None)
+                if result is not None:
+                    return result
+        return None
 
     @property
     def all_complete(self) -> bool:
