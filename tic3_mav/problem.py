@@ -75,6 +75,16 @@ class CameraFootprint:
     def effective_radius_m(self) -> float:
         return 0.5 * min(self.ground_width_m, self.ground_height_m)
 
+    def lane_spacing_m(self, side_overlap: float) -> float:
+        """Distance between neighbouring survey lanes (m) for a side overlap fraction: the ground width
+        (across track, landscape mounting) times (1 - overlap), as QGroundControl's CameraCalc computes it."""
+        return self.ground_width_m * (1.0 - side_overlap)
+
+    def trigger_distance_m(self, front_overlap: float) -> float:
+        """Distance between photos along a lane (m) for a front overlap fraction: the ground height (along
+        track) times (1 - overlap), QGroundControl's AdjustedFootprintFrontal (DO_SET_CAM_TRIGG_DIST param1)."""
+        return self.ground_height_m * (1.0 - front_overlap)
+
     def describe(self) -> str:
         return (
             f"camera {self.sensor_width_mm:g}x{self.sensor_height_mm:g} mm, f {self.focal_length_mm:g} mm, "
@@ -242,6 +252,15 @@ class PlannerSettings:
     # receding-horizon search alone
     layout: bool = True
     layout_share: float = 0.8
+    # what a plan is for: "coverage" (the paper's objective: ground seen by the footprint disk) or "mapping"
+    # (photogrammetry: straight parallel lanes, every point photographed with the [mission] side and front
+    # overlaps; tic3_mav.plan.mapping); for mapping: the lane heading (compass degrees, None = chosen per
+    # cell to minimise turns), a second pass at 90°, and the straight run-in/run-out beyond each lane's photo
+    # run (m, None = QGroundControl's default: 10 m multirotor, 30 m otherwise)
+    objective: str = "coverage"
+    lane_heading_deg: float | None = None
+    crosshatch: bool = False
+    turnaround_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -251,6 +270,10 @@ class MissionSettings:
     firmware: str = "ardupilot"
     altitude_frame: str = "relative"
     waypoint_tolerance_m: float | None = None
+    # photogrammetric overlaps (fractions) for camera vehicles: side (between lanes) and front (between
+    # photos along a lane; the camera trigger distance follows from it)
+    side_overlap: float = 0.7
+    front_overlap: float = 0.75
 
 
 @dataclass(frozen=True)

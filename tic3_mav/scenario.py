@@ -380,7 +380,10 @@ _ENTRY_KEYS = {"xy", "lat_deg", "lon_deg", "heading_deg"} | _quantity_keys("t", 
 _EXIT_KEYS = (_ENTRY_KEYS | _quantity_keys("distance_tolerance", "length") | _quantity_keys("time_tolerance", "time"))
 _FOOT_DISK = {"type"} | _quantity_keys("radius", "length")
 _FOOT_CAMERA = {"type", "sensor_width_mm", "sensor_height_mm", "focal_length_mm", "image_width_px", "image_height_px"}
-_MISSION_KEYS = {"firmware", "altitude_frame"} | _quantity_keys("waypoint_tolerance", "length")
+_MISSION_KEYS = ({"firmware", "altitude_frame", "side_overlap", "front_overlap"}
+                 | _quantity_keys("waypoint_tolerance", "length"))
+#: the largest overlap a scenario may ask for (at 0.95 a 100 m footprint needs a lane every 5 m)
+MAX_OVERLAP = 0.95
 
 
 def _planner_spec() -> dict[str, tuple[str, Any]]:
@@ -424,13 +427,17 @@ def _planner_spec() -> dict[str, tuple[str, Any]]:
         "no_fly_margin": ("length", "nonneg"),
         "layout": ("bool", None),
         "layout_share": ("float", (0.05, 1.0)),
+        "objective": ("str", ("coverage", "mapping")),
+        "lane_heading_deg": ("float", (-360.0, 360.0)),
+        "crosshatch": ("bool", None),
+        "turnaround": ("length", "nonneg"),
     }
 
 
 _PLANNER_FIELD = {"step": "step_s", "transition": "transition_s", "cell_radius": "cell_radius_m",
                   "t_safe": "t_safe_s", "epsilon": "epsilon_s", "time_limit": "time_limit_s",
                   "refine_each": "refine_each_s", "separation_margin": "separation_margin_m",
-                  "no_fly_margin": "no_fly_margin_m"}
+                  "no_fly_margin": "no_fly_margin_m", "turnaround": "turnaround_m"}
 
 
 def _read_planner(r: _Reader, d: dict[str, Any] | None) -> PlannerSettings:
@@ -470,6 +477,8 @@ def _read_mission(r: _Reader, d: dict[str, Any] | None) -> MissionSettings:
         altitude_frame=r.string(d, "mission", "altitude_frame", default="relative",
                                 choices=("relative", "amsl", "terrain")) or "relative",
         waypoint_tolerance_m=r.quantity(d, "mission", "waypoint_tolerance", "length", positive=True),
+        side_overlap=float(r.number(d, "mission", "side_overlap", default=0.7, lo=0.0, hi=MAX_OVERLAP)),
+        front_overlap=float(r.number(d, "mission", "front_overlap", default=0.75, lo=0.0, hi=MAX_OVERLAP)),
     )
 
 
@@ -678,11 +687,22 @@ def _build(r: _Reader, doc: dict[str, Any], text: str, path: Path) -> Scenario:
         _check_start_separation(c, vehicles, float(d_safe))
     planner = _read_planner(r, r.table(doc, "", "planner", required=False))
     mission = _read_mission(r, r.table(doc, "", "mission", required=False))
+    if planner.objective == "mapping":
+        _check_mapping_fleet(r, vehicles)
     if r.problems:
         raise ScenarioError(r.problems)
     assert area is not None and d_safe is not None
     problem = Problem(name, frame, area, tuple(no_fly), tuple(vehicles), d_safe, planner, mission)
     return Scenario(path, text, name, description, problem, unit)
+
+
+def _check_mapping_fleet(r: _Reader, vehicles: list[Vehicle]) -> None:
+    """``objective = "mapping"`` photographs the ground: every vehicle needs a camera footprint."""
+    for i, v in enumerate(vehicles):
+        if not isinstance(v.footprint, CameraFootprint):
+            r.err(f"vehicles[{i}] '{v.name}'", "[planner] objective = \"mapping\" needs a camera on every vehicle, "
+                  f"but its footprint is a {v.footprint.kind} (give it footprint = {{ type = \"camera\", ... }}, or "
+                  "plan without it: tic3 plan --vehicles)")
 
 
 def _check_start_separation(c: _Ctx, vehicles: list[Vehicle], d_safe_m: float) -> None:

@@ -1,7 +1,8 @@
 """Planners: TIC³ (:mod:`.tic3`: the global layout of :mod:`.layout`, then the receding-horizon IP of
 :mod:`.rhc`) and the lawnmower baseline (:mod:`.lawnmower`).
 
-:func:`plan` is the single entry point; it dispatches on ``problem.planner.method``.
+:func:`plan` is the single entry point; it dispatches on ``problem.planner.objective`` (``"mapping"``: the
+survey planner object of :mod:`.mapping`) and then on ``problem.planner.method``.
 """
 
 from __future__ import annotations
@@ -27,6 +28,10 @@ def plan(problem: Problem, *, time_limit_s: float | None = None, covered: BaseGe
     """
     method = problem.planner.method
     limit = time_limit_s if time_limit_s is not None else problem.planner.time_limit_s
+    if problem.planner.objective == "mapping":
+        from tic3_mav.plan.mapping import MappingPlanner
+
+        return MappingPlanner().plan(problem, time_limit_s=limit, covered=covered)
     if method == "tic3":
         from tic3_mav.plan.tic3 import plan_tic3
 
