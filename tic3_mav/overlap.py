@@ -31,6 +31,7 @@ from shapely.geometry.base import BaseGeometry
 
 from tic3_mav.plan.types import Trajectory
 from tic3_mav.problem import CameraFootprint, Problem, VehicleKind
+from tic3_mav.waypoints import Waypoints
 
 #: Consecutive photos farther apart than this many footprint heights, or turned more than STRIP_TURN_RAD, start
 #: a new strip.
@@ -67,18 +68,28 @@ class Photo:
 
 
 def photos_along(trajectory: Trajectory, windows_t_s: Sequence[tuple[float, float]], *, trigger_distance_m: float,
-                 camera: CameraFootprint, step_m: float = 0.5) -> tuple[Photo, ...]:
+                 camera: CameraFootprint, step_m: float = 0.5, leg_headings: bool = False) -> tuple[Photo, ...]:
     """The photos a distance-triggered camera takes flying ``trajectory``: inside each trigger window
     (t_on, t_off), one at t_on (DO_SET_CAM_TRIGG_DIST with param3 = 1) and then one each time the vehicle is
-    ``trigger_distance_m`` from the last photo (ArduPilot's AP_Camera rule), the path sampled every ``step_m``."""
+    ``trigger_distance_m`` from the last photo (ArduPilot's AP_Camera rule), the path sampled every ``step_m``.
+    The photo's heading is the trajectory's there (``leg_headings``: that of the sample's leg, for straight-leg
+    paths whose headings belong to the legs)."""
     out: list[Photo] = []
-    speed = trajectory.length_m / max(trajectory.duration_s, 1e-9)
     heading = np.unwrap(trajectory.heading_rad)
     for t_on, t_off in windows_t_s:
-        n = max(2, math.ceil((t_off - t_on) * max(speed, 1e-6) / step_m) + 1)
+        x_a, y_a = trajectory.position_at(np.array([t_on, t_off]))
+        k = (trajectory.t_s > t_on) & (trajectory.t_s < t_off)
+        px = np.concatenate([[x_a[0]], trajectory.x_m[k], [x_a[1]]])
+        py = np.concatenate([[y_a[0]], trajectory.y_m[k], [y_a[1]]])
+        length = float(np.hypot(np.diff(px), np.diff(py)).sum())
+        n = max(2, math.ceil(length / step_m) + 1)
         ts = np.linspace(t_on, t_off, n)
         xs, ys = trajectory.position_at(ts)
-        hs = np.interp(ts, trajectory.t_s, heading)
+        if leg_headings:
+            seg = np.clip(np.searchsorted(trajectory.t_s, ts, side="right") - 1, 0, len(trajectory.t_s) - 1)
+            hs = heading[seg]
+        else:
+            hs = np.interp(ts, trajectory.t_s, heading)
         last = None
         for t, x, y, h in zip(ts, xs, ys, hs, strict=True):
             if last is None or math.hypot(x - last[0], y - last[1]) >= trigger_distance_m:
@@ -86,6 +97,32 @@ def photos_along(trajectory: Trajectory, windows_t_s: Sequence[tuple[float, floa
                                  float(math.remainder(h, 2 * math.pi)), camera.ground_width_m, camera.ground_height_m))
                 last = (x, y)
     return tuple(out)
+
+
+def photos_for_waypoints(waypoints: Waypoints, camera: CameraFootprint, *, step_m: float = 0.5) -> tuple[Photo, ...]:
+    """The photos a mission's camera plan takes flying its waypoint legs at the planned times: each camera
+    stretch (``waypoints.camera``: on at a waypoint, off at a later one) is a trigger window for
+    :func:`photos_along` on the straight-leg path."""
+    windows: list[tuple[float, float]] = []
+    on: tuple[int, float] | None = None
+    for trig in waypoints.camera:
+        if trig.distance_m > 0 and on is None:
+            on = (trig.index, trig.distance_m)
+        elif trig.distance_m <= 0 and on is not None:
+            windows.append((float(waypoints.t_s[on[0]]), float(waypoints.t_s[trig.index])))
+            on = None
+    if on is not None:
+        windows.append((float(waypoints.t_s[on[0]]), float(waypoints.t_s[-1])))
+    if not windows:
+        return ()
+    dist = next(t.distance_m for t in waypoints.camera if t.distance_m > 0)
+    tr = waypoints.as_trajectory()
+    # headings along the legs (the waypoint headings are the planned ones at the vertices)
+    dx, dy = np.diff(tr.x_m), np.diff(tr.y_m)
+    leg_h = np.arctan2(dy, dx)
+    heading = np.append(leg_h, leg_h[-1]) if len(leg_h) else tr.heading_rad
+    tr = Trajectory(tr.vehicle, tr.t_s, tr.x_m, tr.y_m, heading, tr.curvature_1_m)
+    return photos_along(tr, windows, trigger_distance_m=dist, camera=camera, step_m=step_m, leg_headings=True)
 
 
 def mapping_band_m(problem: Problem) -> float:
@@ -311,3 +348,17 @@ def _under_pieces(xs: NDArray[np.float64], ys: NDArray[np.float64], res: float, 
         out.append({"area_m2": float(g.area), "x_m": float(g.centroid.x), "y_m": float(g.centroid.y),
                     "minx_m": b[0], "miny_m": b[1], "maxx_m": b[2], "maxy_m": b[3]})
     return tuple(out), total
+
+
+def measure_missions(problem: Problem, waypoints: Sequence[Waypoints], *, resolution_m: float = 2.0
+                     ) -> tuple[OverlapResult, tuple[Photo, ...]]:
+    """The overlap the fleet's missions achieve: photos from each camera vehicle's waypoint camera plan
+    (:func:`photos_for_waypoints`) measured over :func:`mapping_target` at the scenario's overlaps."""
+    photos: list[Photo] = []
+    for wp in waypoints:
+        cam = problem.vehicle(wp.vehicle).footprint
+        if isinstance(cam, CameraFootprint):
+            photos.extend(photos_for_waypoints(wp, cam))
+    result = measure_overlap(mapping_target(problem), photos, side_overlap=problem.mission.side_overlap,
+                             front_overlap=problem.mission.front_overlap, resolution_m=resolution_m)
+    return result, tuple(photos)

@@ -170,13 +170,20 @@ def run(args: argparse.Namespace) -> int:
         extra["covered_from"] = str(args.covered_from)
         extra["coverage_with_covered_from"] = float(
             covered_geometry(problem, plan.trajectories, already_covered=covered).area) / problem.area_m2
+    mapping_ok = True
+    if problem.planner.objective == "mapping":
+        from tic3_mav.export.mapping import mapping_figures
+
+        figures = mapping_figures(problem, plan, [ve.waypoints for ve in export.vehicles])
+        extra["mapping"] = figures.summary()
+        mapping_ok = figures.overlap.overlap_met and plan.status == PlanStatus.EXACT
     folder = write_plan_folder(out, scenario, plan, evaluation, export=export, force=True, extra=extra)
     mcap_path = None
     if not args.no_mcap:
         mcap_path = _write_mcap(out / "plan.mcap", scenario, export, evaluation, start_ns)
     layout_path = _write_layout(out / "foxglove_layout.json", scenario) if mcap_path else None
 
-    ok = evaluation.all_ok and export.waypoint_no_fly_ok()
+    ok = evaluation.all_ok and export.waypoint_no_fly_ok() and mapping_ok
     if args.json:
         doc = dict(folder.summary)
         doc["ok"] = ok
@@ -227,6 +234,8 @@ def report_text(scenario: Scenario, folder: PlanFolder, mcap_path: Path | None) 
     ]
     if "coverage_with_covered_from" in folder.summary:
         lines.append(f"coverage with --covered-from: {100 * folder.summary['coverage_with_covered_from']:.2f} %")
+    if "mapping" in folder.summary:
+        lines += mapping_lines(folder.summary["mapping"])
     lines.append("constraints (planned trajectories):")
     lines += ["  " + c.line() for c in ev.checks]
     wnf = wev.check("no_fly")
@@ -268,6 +277,36 @@ def report_text(scenario: Scenario, folder: PlanFolder, mcap_path: Path | None) 
     lines.append(f"wrote {folder.path}/: " + ", ".join(sorted({f.name for f in folder.files if f.parent == folder.path}
                                                              | ({mcap_path.name} if mcap_path else set()))))
     return "\n".join(lines)
+
+
+def mapping_lines(m: dict[str, Any]) -> list[str]:
+    """The mapping figures of summary.json for people: overlap achieved, photos, ground under, QGC baseline."""
+    o = m["overlap"]
+    met = "met" if o["overlap_met"] else "NOT met"
+    lines = [f"mapping: {100 * o['fraction_at_overlap']:.2f} % of {o['target_km2']:.3f} km² at side "
+             f"{o['side_overlap']:.2f} / front {o['front_overlap']:.2f} ({met}; >= {o['n_side']} strips x "
+             f"{o['n_front']} photos per point, median {o['median_photos_per_point']:.0f} photos), min measured "
+             f"front {_pct(o['min_front_overlap'])} side {_pct(o['min_side_overlap'])}; {m['photos']} photos, "
+             f"survey done at {m['survey_done_s'] / 60:,.1f} min"]
+    for u in o.get("under") or []:
+        lines.append(f"  under the requested overlap: {u['area_m2']:,.0f} m² around "
+                     f"({u['x_m']:,.0f}, {u['y_m']:,.0f}) m")
+    for name, v in m["vehicles"].items():
+        gsd = f"{v['gsd_cm_px']:.2f} cm/px" if v.get("gsd_cm_px") else "n/a"
+        lines.append(f"  {name}: {v['lanes']} lanes, {v['lane_km'] or 0:,.1f} km of photo runs, {v['photos']} photos, "
+                     f"GSD {gsd}" + ("" if v.get("can_finish", True) else "  CANNOT FINISH ITS LANES"))
+    for p in m.get("problems") or []:
+        lines.append(f"  {p}")
+    b = m.get("qgc_baseline")
+    if b:
+        lines.append(f"QGC Survey baseline ({b['vehicle']} alone, same camera and overlaps): {b['lanes']} lanes, "
+                     f"{b['photos']} photos, {b['time_to_finish_s'] / 60:,.1f} min, "
+                     f"{100 * b['fraction_at_overlap']:.2f} % at the requested overlap")
+    return lines
+
+
+def _pct(x: float | None) -> str:
+    return "n/a" if x is None else f"{x:.3f}"
 
 
 def signed_s(t_s: float) -> str:

@@ -212,7 +212,7 @@ def _diagnostics(problem: Problem, best: Candidate, regions: tuple[Region, ...],
             problems.append(f"{v.name} cannot finish its {len(lanes)} lanes in its task time: it would reach its exit "
                             f"{r.late_s / 60:,.1f} min after the exit window closes (flight "
                             f"{r.route.length_m / 1000:,.1f} km at {v.speed_m_s:g} m/s in {v.task_s / 60:,.1f} min)")
-    return {
+    mapping = {
         "objective": "mapping", "side_overlap": problem.mission.side_overlap,
         "front_overlap": problem.mission.front_overlap, "no_fly_band_m": band,
         "target_km2": float(target.area) / 1e6,
@@ -221,6 +221,6 @@ def _diagnostics(problem: Problem, best: Candidate, regions: tuple[Region, ...],
                      "cells": {str(k): gr[r.index].cells for k, gr in enumerate(grids.values())}} for r in regions],
         "order": list(best.allocation.order), "candidates_flown": tried,
         "vehicles": vehicles, "problems": problems,
-        "checks": {c.name: c.ok for c in best.evaluation.checks},
-        "reason": "; ".join(problems) if problems else "",
     }
+    return {"mapping": mapping, "checks": {c.name: c.ok for c in best.evaluation.checks},
+            "reason": "; ".join(problems) if problems else ""}
