@@ -112,3 +112,19 @@ def mini_plan(tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("mini")
     (d / "mini.toml").write_text(MINIMAL_SCENARIO, encoding="utf-8")
     return make_plan_folder(d / "mini.toml", d / "plan")
+
+
+@pytest.fixture(scope="session")
+def small_field_mapping():
+    """missions/small_field_mapping.toml, loaded once."""
+    from tic3_mav.scenario import load_scenario
+
+    return load_scenario(MISSIONS / "small_field_mapping.toml")
+
+
+@pytest.fixture(scope="session")
+def mixed_fleet_mapping():
+    """missions/mixed_fleet_mapping.toml, loaded once."""
+    from tic3_mav.scenario import load_scenario
+
+    return load_scenario(MISSIONS / "mixed_fleet_mapping.toml")

@@ -126,9 +126,14 @@ def _touch_along(lower: Polygon, upper: Polygon) -> bool:
     return float(inter.length) > 1e-6
 
 
+#: Cell vertices are snapped to this grid (m): neighbouring cells then share their vertices exactly, which keeps
+#: GEOS overlays of cells (their union, intersections) robust where a vertex lies on a neighbour's edge.
+CELL_GRID_M = 1e-3
+
+
 def _clean(poly: Polygon) -> Polygon:
-    """The merged cell without the collinear vertices the slicing left on its outline."""
-    out = poly.simplify(1e-6, preserve_topology=True)
+    """The merged cell on the ``CELL_GRID_M`` grid, without the collinear vertices the slicing left."""
+    out = shapely.set_precision(poly.simplify(1e-6, preserve_topology=True), CELL_GRID_M)
     return out if isinstance(out, Polygon) and out.is_valid and out.area > 0 else poly
 
 

@@ -1,0 +1,155 @@
+"""The mapping planner (tic3_mav/plan/mapping) end to end: constraints, overlap measured independently from the
+missions' photos (tic3_mav/overlap.py), lanes straight and parallel per cell, capacity shortfalls named."""
+
+from __future__ import annotations
+
+import math
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from tic3_mav.errors import ScenarioError
+from tic3_mav.evaluate import evaluate
+from tic3_mav.export.bundle import prepare_export
+from tic3_mav.export.mapping import mapping_figures
+from tic3_mav.plan import plan
+from tic3_mav.plan.mapping.baseline import qgc_photos, qgc_survey
+from tic3_mav.plan.types import PlanStatus
+from tic3_mav.scenario import load_scenario
+
+CAM = ('{ type = "camera", sensor_width_mm = 13.2, sensor_height_mm = 8.8, focal_length_mm = 6.6, '
+       'image_width_px = 5472, image_height_px = 3648 }')
+
+
+def tiny(tmp_path: Path, *, t_min: float = 15, extra: str = "") -> Path:
+    """A 500 x 300 m field with a 200 x 150 m hole, one camera quad at 60 m (120 x 80 m footprint)."""
+    text = textwrap.dedent(f"""\
+        name = "tiny"
+        [frame]
+        origin_lat_deg = 52.0
+        origin_lon_deg = 5.6
+        length_unit = "m"
+        [area]
+        polygon = [[0, 0], [500, 0], [500, 300], [0, 300]]
+        [fleet]
+        d_safe_m = 20
+        exit_distance_tolerance_m = 10
+        [planner]
+        objective = "mapping"
+        {extra}
+        [[vehicles]]
+        name = "q"
+        type = "multirotor"
+        speed_m_s = 10
+        turn_radius_m = 8
+        altitude_m = 60
+        footprint = {CAM}
+        entry = {{ xy = [20, 20], heading_deg = 0, t_s = 0 }}
+        exit = {{ xy = [20, 20], t_min = {t_min} }}
+        """)
+    p = tmp_path / "tiny.toml"
+    p.write_text(text)
+    return p
+
+
+@pytest.fixture(scope="module")
+def field_plan(small_field_mapping):
+    p = small_field_mapping.problem
+    pl = plan(p)
+    return p, pl, prepare_export(p, pl)
+
+
+def test_small_field_mapping_reaches_full_overlap_and_keeps_every_constraint(field_plan) -> None:
+    problem, pl, export = field_plan
+    assert pl.status == PlanStatus.EXACT
+    ev = evaluate(problem, pl.trajectories)
+    assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
+    assert export.waypoint_evaluation.check("no_fly").ok
+    fig = mapping_figures(problem, pl, [ve.waypoints for ve in export.vehicles])
+    o = fig.overlap
+    assert o.fraction_at_overlap == 1.0 and o.overlap_met
+    assert o.min_front_overlap >= 0.75 and o.min_side_overlap >= 0.70
+    # every vehicle flies lanes, and shares follow capacity (equal quads: similar lane km)
+    km = [v["lane_km"] for v in fig.vehicles.values()]
+    assert all(k > 5 for k in km) and max(km) / min(km) < 1.5
+    # the QGC single-vehicle baseline: about twice the time, and below the overlap at the edges
+    b = fig.summary()["qgc_baseline"]
+    assert b["time_to_finish_s"] > 1.5 * fig.survey_done_s and b["fraction_at_overlap"] < 0.95
+
+
+def test_lanes_are_straight_and_parallel_within_each_cell(field_plan) -> None:
+    _problem, pl, _ = field_plan
+    for name, v in pl.diagnostics["mapping"]["vehicles"].items():
+        tr = pl.trajectory(name)
+        headings = {round(h % 180.0, 6) for h in v["lane_headings_deg"]}
+        assert len(headings) <= 2  # one heading per region (at most a second region)
+        for (t_on, t_off), pts in zip(v["triggers"], v["trigger_points"], strict=True):
+            mask = (tr.t_s >= t_on) & (tr.t_s <= t_off)
+            assert mask.sum() >= 2
+            assert abs(tr.curvature_1_m[mask][:-1]).max() == 0.0  # straight while photographing
+            x0, y0, x1, y1 = pts
+            seg = math.hypot(x1 - x0, y1 - y0)
+            d = abs((x1 - x0) * (tr.y_m[mask] - y0) - (y1 - y0) * (tr.x_m[mask] - x0)) / seg
+            assert d.max() < 1e-6
+
+
+def test_mixed_fleet_with_hole_and_no_fly_zone(mixed_fleet_mapping) -> None:
+    problem = mixed_fleet_mapping.problem
+    pl = plan(problem)
+    assert pl.status == PlanStatus.EXACT
+    ev = evaluate(problem, pl.trajectories)
+    assert ev.all_ok
+    export = prepare_export(problem, pl)
+    fig = mapping_figures(problem, pl, [ve.waypoints for ve in export.vehicles])
+    assert fig.overlap.overlap_met and fig.overlap.fraction_at_overlap == 1.0
+    spacing = {n: v["spacing_m"] for n, v in pl.diagnostics["mapping"]["vehicles"].items()}
+    assert spacing["fast"] != pytest.approx(spacing["slow"])  # each camera its own lanes
+
+
+def test_mapping_is_deterministic(tmp_path: Path) -> None:
+    p = load_scenario(tiny(tmp_path)).problem
+    a, b = plan(p), plan(p)
+    assert all((ta.x_m == tb.x_m).all() and (ta.t_s == tb.t_s).all()
+               for ta, tb in zip(a.trajectories, b.trajectories, strict=True))
+
+
+def test_a_vehicle_that_cannot_finish_says_so_before_flight(tmp_path: Path) -> None:
+    p = load_scenario(tiny(tmp_path, t_min=3)).problem
+    pl = plan(p)
+    assert pl.status == PlanStatus.APPROXIMATE
+    assert "q cannot finish its" in pl.diagnostics["reason"]
+    assert pl.diagnostics["mapping"]["vehicles"]["q"]["can_finish"] is False
+
+
+def test_given_heading_and_crosshatch(tmp_path: Path) -> None:
+    p = load_scenario(tiny(tmp_path, t_min=30, extra="lane_heading_deg = 0\ncrosshatch = true")).problem
+    pl = plan(p)
+    heads = {round(h % 180) for h in pl.diagnostics["mapping"]["vehicles"]["q"]["lane_headings_deg"]}
+    assert heads == {0, 90}  # north-south lanes and the cross pass east-west
+
+
+def test_scenario_checks_for_mapping(tmp_path: Path) -> None:
+    path = tiny(tmp_path)
+    path.write_text(path.read_text().replace(CAM, '{ type = "disk", radius_m = 40 }'))
+    with pytest.raises(ScenarioError, match=r"vehicles\[0\] 'q'.*needs a camera"):
+        load_scenario(path)
+    path = tiny(tmp_path, extra="crosshatch = 1")
+    with pytest.raises(ScenarioError, match="crosshatch"):
+        load_scenario(path)
+    path.write_text(tiny(tmp_path).read_text() + "[mission]\nside_overlap = 0.99\n")
+    with pytest.raises(ScenarioError, match="side_overlap"):
+        load_scenario(path)
+
+
+def test_qgc_baseline_follows_qgc_rules(tmp_path: Path) -> None:
+    p = load_scenario(tiny(tmp_path)).problem
+    v = p.vehicles[0]
+    s = qgc_survey(p, v, math.pi / 2)  # north-south transects over a 500 m wide field
+    assert s.spacing_m == pytest.approx(120 * 0.3) and s.trigger_m == pytest.approx(80 * 0.25)
+    # lines every spacing from the centre of a square grown by 2 km: those crossing x in [0, 500]
+    half = 0.5 * (500 + 2000)
+    xs = [250 - half + k * s.spacing_m for k in range(int(2 * half / s.spacing_m) + 1)]
+    assert s.lanes == sum(1 for x in xs if 0 <= x <= 500)
+    assert s.photos == math.ceil(s.survey_m / s.trigger_m)
+    assert len(qgc_photos(s, v.footprint)) == pytest.approx(s.photos, abs=s.lanes + 1)  # type: ignore[arg-type]
