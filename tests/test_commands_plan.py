@@ -28,9 +28,10 @@ def scenario_file(tmp_path: Path) -> Path:
 def fake_planner(monkeypatch):
     calls: list[dict] = []
 
-    def fake(problem, *, time_limit_s=None, covered=None, progress=None):
+    def fake(problem, *, time_limit_s=None, covered=None, progress=None, work_s=None):
         calls.append({"vehicles": [v.name for v in problem.vehicles], "time_limit_s": time_limit_s,
-                      "covered": covered, "method": problem.planner.method, "seed": problem.planner.seed})
+                      "covered": covered, "method": problem.planner.method, "seed": problem.planner.seed,
+                      "work_s": work_s})
         return synthetic_plan(problem)
 
     monkeypatch.setattr(planner_pkg, "plan", fake)
@@ -265,3 +266,13 @@ def test_progress_line_never_shows_negative_budget(capsys):
     show(2, 2, 0.793, -0.4)  # the planner may report slightly past its budget
     err = capsys.readouterr().err
     assert "0 s of budget left" in err and "-0 s" not in err
+
+
+def test_plan_work_budget_reaches_the_planner(scenario_file, tmp_path, fake_planner, capsys):
+    out = tmp_path / "out"
+    rc, _, _ = _run(["plan", str(scenario_file), "--out", str(out), "--no-mcap", "--work", "7",
+                     "--method", "tic3-paper"], capsys)
+    assert rc == 0
+    assert fake_planner[-1]["work_s"] == 7.0 and fake_planner[-1]["method"] == "tic3-paper"
+    rc, _, err = _run(["plan", str(scenario_file), "--out", str(tmp_path / "o2"), "--work", "-1"], capsys)
+    assert rc == 2 and "--work" in err

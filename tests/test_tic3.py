@@ -20,7 +20,7 @@ def _layout_problem(**planner):
 
 def test_layout_plan_keeps_every_constraint_and_records_its_stages():
     p = _layout_problem()
-    pl = plan(p)
+    pl = plan(p, work_s=3.0)  # a work budget: the same plan under any load (a time budget may do less)
     assert pl.method == "tic3" and pl.status == PlanStatus.EXACT
     ev = evaluate(p, pl.trajectories)
     assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
@@ -51,7 +51,7 @@ def test_deterministic(layout):
     """The same problem and seed give the identical plan, with the layout stage and with the receding
     horizon alone."""
     p = _layout_problem(layout=layout, refine_rounds=1 if layout else 0)
-    a, b = plan(p), plan(p)
+    a, b = plan(p, work_s=3.0), plan(p, work_s=3.0)
     for ta, tb in zip(a.trajectories, b.trajectories, strict=True):
         assert np.array_equal(ta.x_m, tb.x_m) and np.array_equal(ta.t_s, tb.t_s)
 
@@ -89,7 +89,10 @@ def test_much_slower_machine_is_cut_and_says_so(monkeypatch):
     monkeypatch.setattr(layout, "time", Clock)
     p = _layout_problem()
     pl = plan(p)
-    assert pl.status == PlanStatus.TIMEOUT and pl.diagnostics["clock_cut"]
+    # the clock stopped the annealing: the plan is the best found within the budget, says so, and keeps
+    # every constraint (exact, not timeout)
+    assert pl.status == PlanStatus.EXACT and pl.diagnostics["clock_cut"]
+    assert pl.diagnostics["work"]["stopped_by_clock"] and pl.diagnostics["work"]["done_share"] < 1.0
     assert evaluate(p, pl.trajectories).all_ok
 
 

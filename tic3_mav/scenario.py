@@ -389,7 +389,7 @@ MAX_OVERLAP = 0.95
 def _planner_spec() -> dict[str, tuple[str, Any]]:
     """[planner] key -> (kind, PlannerSettings field); quantities are named without their unit suffix."""
     return {
-        "method": ("str", ("tic3", "lawnmower")),
+        "method": ("str", ("tic3", "tic3-paper", "lawnmower")),
         "horizon_steps": ("int", 1),
         "step": ("time", None),
         "transition": ("time", None),

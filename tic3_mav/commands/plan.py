@@ -51,8 +51,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--vehicles", metavar="A,B", help="plan only these vehicles (comma-separated names)")
     p.add_argument("--covered-from", metavar="DIR",
                    help="a previous plan folder whose coverage counts as already seen")
-    p.add_argument("--method", choices=("tic3", "lawnmower"), help="planner (default: the scenario's)")
+    p.add_argument("--method", choices=("tic3", "tic3-paper", "lawnmower"), help="planner (default: the scenario's)")
     p.add_argument("--time-limit", type=float, metavar="S", help="planner time budget in seconds")
+    p.add_argument("--work", type=float, metavar="N",
+                   help="instead of a time budget, a fixed amount of work: what the planner does in N seconds on "
+                        "its cost model's reference machine, never stopped by the clock (bit-identical plans on "
+                        "any machine)")
     p.add_argument("--solver", choices=("cbc", "highs"), help="IP solver for tic3 (default: the scenario's)")
     p.add_argument("--seed", type=int, metavar="N", help="random seed (default: the scenario's)")
     p.add_argument("--firmware", choices=("ardupilot", "px4"),
@@ -134,6 +138,8 @@ def run(args: argparse.Namespace) -> int:
         if not (args.time_limit > 0 and math.isfinite(args.time_limit)):
             raise ScenarioError([f"--time-limit must be a positive number of seconds, got {args.time_limit}"])
         changes["time_limit_s"] = args.time_limit
+    if args.work is not None and not (args.work > 0 and math.isfinite(args.work)):
+        raise ScenarioError([f"--work must be a positive number (model seconds), got {args.work}"])
     if args.tolerance is not None and not (args.tolerance > 0 and math.isfinite(args.tolerance)):
         raise ScenarioError([f"--tolerance must be a positive number of metres, got {args.tolerance}"])
     if changes:
@@ -150,11 +156,13 @@ def run(args: argparse.Namespace) -> int:
 
     show = not args.quiet and not args.json and sys.stderr.isatty()
     if show:
+        limit = (f"work {args.work:g} model s" if args.work is not None
+                 else f"budget {problem.planner.time_limit_s:g} s")
         print(f"tic3 plan: {scenario.name}, {len(problem.vehicles)} vehicles, method {problem.planner.method}, "
-              f"budget {problem.planner.time_limit_s:g} s", file=sys.stderr)
+              f"{limit}", file=sys.stderr)
     t0 = time.perf_counter()
     plan = run_planner(problem, time_limit_s=problem.planner.time_limit_s, covered=covered,
-                       progress=_progress_printer(show))
+                       progress=_progress_printer(show), work_s=args.work)
     wall_s = time.perf_counter() - t0
     if show:
         print(file=sys.stderr)

@@ -7,6 +7,7 @@ survey planner object of :mod:`.mapping`) and then on ``problem.planner.method``
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 from shapely.geometry.base import BaseGeometry
@@ -19,12 +20,16 @@ ProgressFn = Callable[[int, int, float, float], None]
 
 
 def plan(problem: Problem, *, time_limit_s: float | None = None, covered: BaseGeometry | None = None,
-         progress: ProgressFn | None = None) -> Plan:
+         progress: ProgressFn | None = None, work_s: float | None = None) -> Plan:
     """Plan trajectories for every vehicle of ``problem`` with the method its planner settings name.
 
     ``time_limit_s`` overrides ``planner.time_limit_s``; ``covered`` is ground (local metres) already seen
     by other vehicles, counted as seen; ``progress(stage, n_stages, coverage, time_left_s)`` is called after
     each stage (TIC³ only). Deterministic for a given problem (and seed).
+
+    ``work_s`` replaces the time limit by a fixed amount of work: what the planner's cost model sizes for
+    ``work_s`` seconds of its reference machine, never stopped by the clock, so the plan is bit-identical on
+    any machine under any load (:class:`tic3_mav.plan.termination.Budget`).
     """
     method = problem.planner.method
     limit = time_limit_s if time_limit_s is not None else problem.planner.time_limit_s
@@ -35,12 +40,21 @@ def plan(problem: Problem, *, time_limit_s: float | None = None, covered: BaseGe
     if method == "tic3":
         from tic3_mav.plan.tic3 import plan_tic3
 
-        return plan_tic3(problem, time_limit_s=limit, covered=covered, progress=progress)
+        return plan_tic3(problem, time_limit_s=limit, covered=covered, progress=progress, work_s=work_s)
+    if method == "tic3-paper":
+        from tic3_mav.plan.paper import plan_paper
+
+        return plan_paper(problem, time_limit_s=limit, covered=covered, progress=progress, work_s=work_s)
     if method == "lawnmower":
         from tic3_mav.plan.lawnmower import plan_lawnmower
 
+        if work_s is not None:  # a fixed number of layouts, sized like a time budget of work_s, no clock
+            from tic3_mav.plan.lawnmower import default_layouts
+
+            n = default_layouts(max(0.5, 0.85 * work_s - 1.0), len(problem.vehicles))
+            return plan_lawnmower(problem, time_limit_s=math.inf, covered=covered, max_layouts=n)
         return plan_lawnmower(problem, time_limit_s=limit, covered=covered)
-    raise PlanningError(f"unknown planner method {method!r} (expected 'tic3' or 'lawnmower')")
+    raise PlanningError(f"unknown planner method {method!r} (expected 'tic3', 'tic3-paper' or 'lawnmower')")
 
 
 __all__ = ["Plan", "PlanStatus", "Trajectory", "plan"]

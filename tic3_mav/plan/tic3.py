@@ -20,6 +20,7 @@ Frame: local metres (x east, y north); times in seconds from mission start.
 
 from __future__ import annotations
 
+import math
 import multiprocessing as mp
 import os
 import time
@@ -32,6 +33,8 @@ from tic3_mav.errors import PlanningError
 from tic3_mav.evaluate import Evaluation, covered_geometry, evaluate
 from tic3_mav.plan import ProgressFn
 from tic3_mav.plan.layout import (
+    EVALUATE_S,
+    LAWNMOWER_INIT_S,
     XY,
     GuideRoutes,
     LayoutRun,
@@ -41,7 +44,8 @@ from tic3_mav.plan.layout import (
     raster_timeline,
     run_layout,
 )
-from tic3_mav.plan.rhc import CLOCK_CUT_FACTOR, PLANNED_PARALLELISM, _run_variant, plan_rhc, refine
+from tic3_mav.plan.rhc import PLANNED_PARALLELISM, _run_variant, plan_rhc, refine
+from tic3_mav.plan.termination import Budget
 from tic3_mav.plan.types import Plan, PlanStatus, Trajectory
 from tic3_mav.problem import Problem, Vehicle
 
@@ -49,6 +53,9 @@ METHOD = "tic3"
 #: the layout stage is sized for this share of its budget: what the cost model leaves out (process start-up,
 #: the receding-horizon stage's own overheads, a loaded machine) comes out of the rest
 LAYOUT_MODEL_SHARE = 0.9
+#: with a time budget the clock stops the stages by this share of it (what follows: the winner's coverage
+#: timeline, the caller's exact evaluation and export)
+CLOCK_STOP_SHARE = 0.95
 
 
 @dataclass(frozen=True)
@@ -84,21 +91,35 @@ def _measured(problem: Problem, ev: Evaluation, run: int, trajectories: tuple[Tr
 
 
 def plan_tic3(problem: Problem, *, time_limit_s: float | None = None, covered: BaseGeometry | None = None,
-              progress: ProgressFn | None = None) -> Plan:
-    """Plan every vehicle of ``problem`` with TIC³ (see the module docstring) within ``time_limit_s``."""
+              progress: ProgressFn | None = None, work_s: float | None = None) -> Plan:
+    """Plan every vehicle of ``problem`` with TIC³ (see the module docstring) within ``time_limit_s``.
+
+    ``work_s``: instead of a time limit, exactly the work the cost model sizes for ``work_s`` seconds of the
+    reference machine, never stopped by the clock (:class:`~tic3_mav.plan.termination.Budget`): bit-identical
+    plans on any machine. With a time limit on a machine slower than the model (measured on the serial
+    lawnmower start) the search is sized down by that factor and each stage is stopped by the clock at its
+    share of the budget; ``diagnostics.work`` says how much of the planned work was done.
+    """
     t_start = time.perf_counter()
     s = problem.planner
-    budget = float(time_limit_s if time_limit_s is not None else s.time_limit_s)
+    budget_obj = Budget.from_limits(time_limit_s=float(time_limit_s if time_limit_s is not None
+                                                       else s.time_limit_s), work_s=work_s)
+    budget = budget_obj.sizing_s
     if not problem.vehicles:
         raise PlanningError("the problem has no vehicles to plan for")
     if not s.layout:
         return plan_rhc(problem, time_limit_s=budget, covered=covered, progress=progress)
-    deadline = time.time() + CLOCK_CUT_FACTOR * budget
+    n_veh = len(problem.vehicles)
     workers = s.workers if s.workers > 0 else min(2, os.cpu_count() or 1)
-    share = s.layout_share if s.refine_rounds > 0 and len(problem.vehicles) > 1 else 1.0
+    share = s.layout_share if s.refine_rounds > 0 and n_veh > 1 else 1.0
     layout_s = LAYOUT_MODEL_SHARE * share * budget
-    first, second = layout_rounds(layout_s, workers=PLANNED_PARALLELISM, seed=s.seed,
-                                  n_vehicles=len(problem.vehicles))
+    first, second = layout_rounds(layout_s, workers=PLANNED_PARALLELISM, seed=s.seed, n_vehicles=n_veh)
+    planned_its = sum(r.iterations * max(1, r.reheats) for r in first + second)
+    slow = 1.0  # how much slower than the cost model this machine is (time budgets only)
+    # the clock (time budgets only) stops the layout's annealing early enough to measure its runs after
+    measure_s = 2.0 * EVALUATE_S * n_veh * (PLANNED_PARALLELISM + 1)
+    layout_deadline = budget_obj.deadline(CLOCK_STOP_SHARE * share, reserve_s=measure_s)
+    deadline = budget_obj.deadline(CLOCK_STOP_SHARE)
     n_total = len(first) + len(second) + 1
     if progress is not None:
         progress(0, n_total, 0.0, budget)
@@ -132,12 +153,25 @@ def plan_tic3(problem: Problem, *, time_limit_s: float | None = None, covered: B
                 good = [c.score for c in candidates if c.ok]
                 progress(len(tried), n_total, max(good, default=0.0), budget - (time.perf_counter() - t_start))
 
+    t_lawn = time.time()
     try:
-        init, lawn = lawnmower_start(problem, covered=covered, seed=s.seed)
+        # sized by its number of layouts alone (its own clock would make the start depend on the load)
+        init, lawn = lawnmower_start(problem.with_planner(time_limit_s=1e9), covered=covered, seed=s.seed)
     except PlanningError as e:  # the layout search then starts from the direct routes
         errors.append(f"lawnmower start: {e}")
         init, lawn = None, None
         first = [LayoutRun(r.seed, "direct", r.iterations) for r in first]
+    lawn_s = time.time() - t_lawn
+    lawn_model_s = LAWNMOWER_INIT_S * math.sqrt(max(1, n_veh))
+    if budget_obj.clock and lawn_s > 1.1 * lawn_model_s:
+        # a machine (or a load) slower than the cost model: size what is left for it, so that every annealing
+        # run completes its schedule inside the budget instead of being cut at high temperature
+        slow = lawn_s / lawn_model_s
+        left_model = lawn_model_s + max(0.0, layout_s - lawn_s) / slow
+        first2, second2 = layout_rounds(left_model, workers=PLANNED_PARALLELISM, seed=s.seed, n_vehicles=n_veh)
+        first = [LayoutRun(r.seed, first[0].init if first else r.init, r.iterations) for r in first2]
+        second = second2
+        n_total = len(first) + len(second) + 1
     if lawn is not None and lawn.trajectories:
         # the start itself competes: annealing that cannot beat the lawnmower plan does not replace it
         ev = evaluate(problem, lawn.trajectories)
@@ -145,7 +179,7 @@ def plan_tic3(problem: Problem, *, time_limit_s: float | None = None, covered: B
                       "coverage": round(ev.coverage_fraction, 4), "ok": ev.all_ok,
                       "failed": [c.name for c in ev.checks if not c.ok]})
         candidates.append(_measured(problem, ev, len(tried) - 1, lawn.trajectories, None, {}, covered))
-    measure(first, _run_all(problem, first, covered, deadline, workers, init=init))
+    measure(first, _run_all(problem, first, covered, layout_deadline, workers, init=init))
     if second:
         # round two goes with the winners: the best layouts of round one (every constraint kept first)
         ranked = sorted((c for c in candidates if c.guides is not None), key=_Candidate.rank, reverse=True)
@@ -153,7 +187,7 @@ def plan_tic3(problem: Problem, *, time_limit_s: float | None = None, covered: B
         runs2 = [r for r, st in zip(second, starts, strict=True) if st is not None]
         parents = [ranked[r.parent].run for r in runs2]
         runs2 = [LayoutRun(r.seed, r.init, r.iterations, r.reheats, p) for r, p in zip(runs2, parents, strict=True)]
-        measure(runs2, _run_all(problem, runs2, covered, deadline, workers,
+        measure(runs2, _run_all(problem, runs2, covered, layout_deadline, workers,
                                 starts=[st for st in starts if st is not None]))
     ok = [c for c in candidates if c.ok]
     layout_diag: dict[str, object] = {"runs": tried, "workers": workers, "budget_s": round(layout_s, 2),
@@ -181,12 +215,14 @@ def plan_tic3(problem: Problem, *, time_limit_s: float | None = None, covered: B
         layout_diag["best_is_the_lawnmower_start"] = True
     t_cov, f_cov = raster_timeline(problem, trajs, covered)
     clock_cut = [f"layout run seed {r['seed']}: stopped at {r['iterations']} of {r['planned_iterations']} "
-                 "iterations (the clock passed the safety deadline)" for r in tried
+                 "iterations (the clock reached the stage's share of the budget)" for r in tried
                  if "iterations" in r and r["iterations"] != r["planned_iterations"]]
+    done_its = sum(int(r["iterations"]) for r in tried if isinstance(r.get("iterations"), int))
     base = Plan(METHOD, PlanStatus.EXACT, trajs, s, time.perf_counter() - t_start, t_cov, f_cov,
                 {"exact_coverage": cov, "layout": layout_diag, "stage": "layout"})
     best = base
-    refine_s = budget * (1.0 - s.layout_share)
+    refine_s = budget * (1.0 - s.layout_share) / slow
+    refine_log: list[dict[str, object]] = []
     if s.refine_rounds > 0 and len(problem.vehicles) > 1 and refine_s > 0:
         # stage 2: the receding-horizon IP re-plans one vehicle at a time against the others' layout paths
         def step(n_done: int, c: float) -> None:
@@ -195,6 +231,7 @@ def plan_tic3(problem: Problem, *, time_limit_s: float | None = None, covered: B
 
         got, log = refine(problem, base, {}, time_limit_s=refine_s, covered=covered, rounds=s.refine_rounds,
                           n_tries=s.refine_tries, tails=False, deadline=deadline, on_step=step)
+        refine_log = log
         clock_cut.extend(str(e["clock_cut"]) for e in log if "clock_cut" in e)
         kept_rhc = sorted({str(e["vehicle"]) for e in log if e.get("kept")})
         layout_diag["rhc_refinement"] = {"replans": sum(1 for e in log if "vehicle" in e),
@@ -210,10 +247,17 @@ def plan_tic3(problem: Problem, *, time_limit_s: float | None = None, covered: B
     if errors:
         diag["layout_errors"] = errors
     status = best.status
+    # how much of the work planned for this budget (on the reference machine) was done
+    diag["work"] = {**budget_obj.describe(), "slower_than_model": round(slow, 2),
+                    "layout_iterations_planned": planned_its, "layout_iterations_done": done_its,
+                    "done_share": round(done_its / max(1, planned_its), 3),
+                    "replans": sum(1 for e in refine_log if "vehicle" in e),
+                    "wall_s": round(time.perf_counter() - t_start, 2)}
     if clock_cut:
+        # the clock stopped some work at its share of the budget: the plan is the best found within it and
+        # keeps every constraint it reports (status from the checks, not "timeout")
         diag["clock_cut"] = clock_cut
-        if status == PlanStatus.EXACT:
-            status = PlanStatus.TIMEOUT
+        diag["work"]["stopped_by_clock"] = True
     return Plan(METHOD, status, best.trajectories, s, time.perf_counter() - t_start,
                 best.coverage_t_s if best is not base else t_cov,
                 best.coverage_fraction if best is not base else f_cov, diag)
@@ -238,7 +282,7 @@ def _repair_separation(problem: Problem, candidates: list[_Candidate], tried: li
 
     for v in sorted(shared, key=lambda u: (capacity(u), u.name)):
         fixed = {n: t for n, t in trajs.items() if n != v.name}
-        got = _run_variant(problem, {}, max(deadline - time.time(), 1.0), covered, fixed)
+        got = _run_variant(problem, {}, min(max(deadline - time.time(), 1.0), 3600.0), covered, fixed)
         if isinstance(got, Plan) and got.status == PlanStatus.EXACT:
             cov = float(got.diagnostics["exact_coverage"])
             info: dict[str, object] = {"from_run": cand.run, "replanned": v.name, "coverage": round(cov, 4)}

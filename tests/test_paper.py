@@ -1,0 +1,133 @@
+"""The paper's method as written (``method = "tic3-paper"``, :mod:`tic3_mav.plan.paper`)."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from shapely.geometry import box
+
+from tic3_mav.evaluate import evaluate
+from tic3_mav.geo import LocalFrame
+from tic3_mav.plan import plan
+from tic3_mav.plan.grid import hex_grid
+from tic3_mav.plan.paper import _Run, _solve_stage, _State, _Tree, paper_levels, paper_step_s, paper_vehicle
+from tic3_mav.plan.types import PlanStatus
+from tic3_mav.problem import DiskFootprint, ExitState, NoFlyZone, PlannerSettings, Pose, Problem, Vehicle, VehicleKind
+
+
+def _vehicle(name, sysid, entry, exit_xy, t_exit_s, *, speed=20.0, rho=100.0, r=400.0, alt=100.0):
+    return Vehicle(name=name, kind=VehicleKind.FIXED_WING, sysid=sysid, speed_m_s=speed, turn_radius_m=rho,
+                   altitude_m=alt, footprint=DiskFootprint(r),
+                   entry=Pose(entry[0], entry[1], entry[2], 0.0),
+                   exit=ExitState(exit_xy[0], exit_xy[1], t_exit_s, None, 100.0, 30.0))
+
+
+def paper_problem(*, meet: bool = False, **planner) -> Problem:
+    """6 x 4 km field with a no-fly box; two same-altitude aircraft (``meet``: flying at each other)."""
+    area = box(0, 0, 6000, 4000)
+    nf = (NoFlyZone("box", box(2600, 1500, 3400, 2500)),)
+    if meet:
+        v1 = _vehicle("a", 1, (500, 3000, 0.0), (5500, 3000), 400.0)
+        v2 = _vehicle("b", 2, (5500, 3200, math.pi), (500, 3200), 400.0)
+    else:
+        v1 = _vehicle("a", 1, (1000, 0, math.pi / 2), (1000, 4000), 700.0)
+        v2 = _vehicle("b", 2, (5000, 0, math.pi / 2), (5000, 4000), 700.0)
+    planner.setdefault("horizon_steps", 3)
+    settings = PlannerSettings(method="tic3-paper", time_limit_s=60.0, **planner)
+    return Problem("paper-small", LocalFrame.at(0.0, 0.0), area, nf, (v1, v2), d_safe_m=300.0, planner=settings)
+
+
+def test_paper_method_keeps_every_constraint_and_is_deterministic():
+    p = paper_problem()
+    a = plan(p)
+    b = plan(p)
+    assert a.method == "tic3-paper"
+    ev = evaluate(p, a.trajectories)
+    assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
+    assert a.status == PlanStatus.EXACT
+    assert ev.coverage_fraction > 0.5
+    for ta, tb in zip(a.trajectories, b.trajectories, strict=True):
+        np.testing.assert_array_equal(ta.x_m, tb.x_m)
+    # common stage times: every vehicle's decisions fall on the same grid t0 + k·δ
+    step = a.diagnostics["stage_s"]
+    assert step == pytest.approx(paper_step_s(p))
+    assert a.diagnostics["stages"] >= math.floor(600.0 / step)
+
+
+def test_coupled_vehicles_go_to_the_solver_and_keep_d_safe():
+    """Two same-altitude aircraft on a collision course: the stage IPs couple them (solved by PuLP) and
+    their separation constraints keep them d_safe apart."""
+    for solver in ("cbc", "highs"):
+        p = paper_problem(meet=True, solver=solver)
+        pl = plan(p)
+        ev = evaluate(p, pl.trajectories)
+        assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
+        assert pl.diagnostics["ip_solves"] > 0
+        assert ev.min_separation_m >= p.d_safe_m
+
+
+def test_levels_turn_at_most_90_degrees_per_first_level_step():
+    v = _vehicle("a", 1, (0, 0, 0), (0, 0), 100.0, speed=111.0, rho=2500.0)
+    for hold in (20.0, 60.0, 101.0, 400.0):
+        m = paper_levels(v, hold, 1)
+        assert v.speed_m_s * hold / (m * v.turn_radius_m) <= math.pi / 2 + 1e-9
+        if m > 1:  # the smallest such m
+            assert v.speed_m_s * hold / ((m - 1) * v.turn_radius_m) > math.pi / 2
+    assert paper_levels(v, 1.0, 4) == 4  # planner.curvature_levels is a lower bound
+
+
+def _brute_force(run, trees, states):
+    """Eq. 24 for one stage by enumerating every combination (the reference for the IP)."""
+    w = run.grid.weight_m2
+    best, arg = -math.inf, None
+    for combo in itertools.product(*[range(len(t.cost)) for t in trees]):
+        seen = np.zeros(run.grid.n, dtype=bool)
+        val = 0.0
+        for t, i in zip(trees, combo, strict=True):
+            seen |= t.sees[i]
+            val -= t.cost[i]
+        val += float(w[seen].sum())
+        ok = True
+        for (a, ta), (b, tb) in itertools.combinations(enumerate(trees), 2):
+            d = np.hypot(ta.x[combo[a]] - tb.x[combo[b]], ta.y[combo[a]] - tb.y[combo[b]])
+            if d.min() < run.sep_need_m:
+                ok = False
+        if ok and val > best + 1e-9:
+            best, arg = val, combo
+    return best, arg
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_stage_ip_matches_enumeration(seed):
+    """The stage's IP (exact parts and PuLP parts) finds the best combination that enumeration finds."""
+    rng = np.random.default_rng(seed)
+    p = paper_problem()
+    grid = hex_grid(p.area, 300.0)
+    run = _Run(p, grid)
+    step = paper_step_s(p)
+    trees, states = [], []
+    for k, v in enumerate(p.vehicles):
+        n_leaf, q = 6, 4
+        t = np.tile(np.linspace(10.0, 40.0, q), (n_leaf, 1))
+        # sequences near each other so that cells and separation couple the vehicles
+        x = 2500.0 + 150.0 * k + rng.uniform(-200, 200, (n_leaf, 1)) + np.zeros((1, q))
+        y = rng.uniform(1000, 3000, (n_leaf, 1)) + np.linspace(0, 300, q)[None, :]
+        sees = rng.random((n_leaf, grid.n)) < 0.05
+        trees.append(_Tree(np.zeros((n_leaf, 1), dtype=np.int64), t, x, y, sees, rng.uniform(0, 5e4, n_leaf), q, 1))
+        states.append(_State(paper_vehicle(p, v, grid, step), 0.0, 0.0, 0.0, 0.0, 1))
+    diag = {"ip_solves": 0, "ip_solve_s": 0.0, "ip_max_binaries": 0, "ip_max_conflicts": 0, "ip_fallbacks": 0,
+            "separate_parts": 0}
+    pick = _solve_stage(run, states, trees, diag, time_limit_s=10.0)
+    best, _ = _brute_force(run, trees, states)
+    w = grid.weight_m2
+    seen = np.zeros(grid.n, dtype=bool)
+    val = 0.0
+    for t, i in zip(trees, pick, strict=True):
+        seen |= t.sees[i]
+        val -= t.cost[i]
+    val += float(w[seen].sum())
+    assert val == pytest.approx(best, rel=1e-6)
+    assert diag["ip_solves"] == 1

@@ -1,0 +1,568 @@
+"""TIC³ as the paper writes it (Sec. III, eqs. 17-26): ``method = "tic3-paper"``.
+
+Common stage times for the whole fleet: stage k starts at t_k = t_0 + k·δ (δ = δ1 + δ2 for every vehicle),
+and at every stage ONE integer program over all vehicles picks each vehicle's curvature sequence for the
+horizon [t_k, t_k + H·δ] (eq. 24):
+
+- decisions: per vehicle, one sequence of H curvature levels out of K(ρ_i) = {j/(m_i·ρ_i)} (eq. 22), each
+  level held δ1 seconds after a linear δ2-second change from the level before, adjacent levels only
+  (|l - j| ≤ 1): binary x_{i,s}, Σ_s x_{i,s} = 1;
+- objective: the area of Ω(k-1) (cells not seen yet) the chosen sequences see (cell variables y_c ≤ Σ x over
+  the sequences that see cell c), minus the terminal costs C (eqs. 25-26: 0 when the slack
+  t_exit - (t + T_i) exceeds t_safe, 1/(slack + ε) below, ∞ when negative) with T_i the visibility-graph
+  shortest time to the exit around the no-fly zones;
+- constraints: same-altitude vehicles keep d_safe (x_{i,s} + x_{j,s'} ≤ 1 for sequence pairs closer than
+  d_safe at a common sample time); sequences that enter a no-fly zone are not in the program (A_k γ > B_k);
+- cells (eqs. 17-20): a hexagonal covering of Ω by disks of radius r (the least capable sensor x
+  ``planner.resolution``); a footprint of radius R at p sees cell B_r(c) when the disk is inside it,
+  ‖c - p‖ ≤ R - r (:meth:`HexGrid.seen_by_disk` with its default inset, applied once).
+
+Only the first step of every vehicle's sequence is flown; Ω(k) is updated and stage k + 1 begins. When the
+program separates (no cell or conflict couples two vehicles) every vehicle's part is solved exactly by
+enumeration; every coupled part goes to CBC or HiGHS (``planner.solver``) through PuLP.
+
+Deviations the method cannot do without (listed with reasons in docs/planner.md):
+
+- the final approach: RHC cannot enforce ‖γ(t_o) - exit‖ ≤ α_d (the paper says so); when no sequence keeps
+  the exit reachable in time the vehicle flies a clear Dubins route to its exit timed to arrive within α_t
+  (:func:`~tic3_mav.plan.rhc.timed_exit_route`);
+- safety margins: the planned separation is d_safe + the separation margin and paths keep the no-fly
+  margin (flown paths deviate from planned ones, :func:`~tic3_mav.plan.rhc.separation_margin_m`); every
+  step end keeps a clear turning circle, so the final approach always has a way out;
+- a tie-break: a sequence whose end is nearer to ground not seen yet is preferred by a small amount
+  (:data:`TIE_BREAK`); without it a vehicle over seen ground has only equal (zero) choices and circles;
+- the terminal cost is weighted by the area one step sweeps x ε (the paper adds C, in 1/s, to an area);
+- the paper leaves δ1, δ2, m, H, r, t_safe open: δ = min_i R_i/v_i (a step moves the vehicle whose footprint
+  is smallest for its speed one footprint radius), δ2 = δ/4, m_i the smallest with a first-level step
+  turning at most 90° (never below ``planner.curvature_levels``), H = ``planner.horizon_steps``.
+
+Frame: local metres (x east, y north), seconds from mission start.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import pulp
+import shapely
+from numpy.typing import NDArray
+from shapely.geometry.base import BaseGeometry
+
+from tic3_mav.errors import PlanningError
+from tic3_mav.plan import dubins
+from tic3_mav.plan.grid import HexGrid, default_cell_radius_m, hex_grid
+from tic3_mav.plan.primitives import PrimitiveSet, Segment, concatenate, primitive_set, sample_segments
+from tic3_mav.plan.terminal import ExitTimer, exit_timer, terminal_cost
+from tic3_mav.plan.types import Plan, PlanStatus, Trajectory
+from tic3_mav.problem import Pose, Problem, Vehicle
+
+METHOD = "tic3-paper"
+
+#: weight of the tie-break, per metre nearer to unseen ground, x the vehicle's swath width 2R (m²/m): a
+#: sequence that sees 5 % less of one step's fresh sweep but ends one step nearer unseen ground ties
+TIE_BREAK = 0.05
+
+#: the transition δ2 as a share of the step δ = δ1 + δ2
+TRANSITION_SHARE = 0.25
+
+
+@dataclass(frozen=True, eq=False)
+class PaperVehicle:
+    """One vehicle's discretisation in the paper's method: K(ρ) with m levels each side, δ1/δ2 timing."""
+
+    vehicle: Vehicle
+    prims: PrimitiveSet
+    m: int
+    sample_tau_s: NDArray[np.float64]  # (q,) sample times within a step, (0, δ]
+    timer: ExitTimer
+    terminal_weight_m2_s: float
+    clearance_m: float  # no-fly margin + chord sagitta: how far the sampled chords keep from a no-fly zone
+    no_fly_margin_m: float
+
+
+def paper_step_s(problem: Problem) -> float:
+    """δ = δ1 + δ2 (s), common to the fleet: ``planner.step_s``, else min_i R_i / v_i, at most T/8 of the
+    shortest task."""
+    s = problem.planner
+    if s.step_s:
+        return float(s.step_s)
+    step = min(v.footprint_radius_m / v.speed_m_s for v in problem.vehicles)
+    return min(step, min(v.task_s for v in problem.vehicles) / 8.0)
+
+
+def paper_levels(v: Vehicle, hold_s: float, at_least: int) -> int:
+    """m for vehicle ``v``: the smallest with a first-level (1/(mρ)) hold of ``hold_s`` turning ≤ 90°."""
+    m = math.ceil(2.0 * v.speed_m_s * hold_s / (math.pi * v.turn_radius_m) - 1e-9)
+    return max(1, at_least, m)
+
+
+def paper_vehicle(problem: Problem, v: Vehicle, grid: HexGrid, step_s: float) -> PaperVehicle:
+    """Vehicle ``v``'s primitives (K(ρ_v), δ1, δ2), sample times and exit timer."""
+    from tic3_mav.plan.rhc import no_fly_margin_m
+
+    s = problem.planner
+    trans = float(s.transition_s) if s.transition_s else TRANSITION_SHARE * step_s
+    trans = min(trans, 0.5 * step_s)
+    hold = step_s - trans
+    m = paper_levels(v, hold, s.curvature_levels)
+    prims = primitive_set(turn_radius_m=v.turn_radius_m, speed_m_s=v.speed_m_s, m=m, hold_s=hold,
+                          transition_s=trans)
+    spacing = min(grid.radius_m, 0.5 * v.footprint_radius_m)
+    q = max(3, math.ceil(v.speed_m_s * step_s / spacing))
+    tau = step_s * np.arange(1, q + 1) / q
+    chord = v.speed_m_s * step_s / q
+    nf = no_fly_margin_m(problem, v)
+    clearance = chord * chord / (8.0 * v.turn_radius_m) + 1.0 + nf
+    timer = exit_timer((v.exit.x_m, v.exit.y_m), [z.polygon for z in problem.no_fly], speed_m_s=v.speed_m_s,
+                       turn_radius_m=v.turn_radius_m, margin_m=3.0 * v.turn_radius_m + nf)
+    weight = 2.0 * v.footprint_radius_m * v.speed_m_s * step_s * s.epsilon_s
+    return PaperVehicle(v, prims, m, tau, timer, weight, clearance, nf)
+
+
+@dataclass
+class _State:
+    """One vehicle inside a run (mutable, never escapes :func:`plan_paper`)."""
+
+    pv: PaperVehicle
+    x: float
+    y: float
+    th: float
+    t: float
+    level: int
+    segments: list[Segment] = field(default_factory=list)
+    final: Trajectory | None = None
+    done: bool = False
+    # committed samples (t, x, y) for the separation of later decisions
+    ct: list[NDArray[np.float64]] = field(default_factory=list)
+    cx: list[NDArray[np.float64]] = field(default_factory=list)
+    cy: list[NDArray[np.float64]] = field(default_factory=list)
+
+    @property
+    def v(self) -> Vehicle:
+        return self.pv.vehicle
+
+    def committed(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        if not self.ct:
+            return np.array([self.t]), np.array([self.x]), np.array([self.y])
+        return np.concatenate(self.ct), np.concatenate(self.cx), np.concatenate(self.cy)
+
+
+@dataclass(frozen=True, eq=False)
+class _Tree:
+    """A vehicle's feasible sequences at one stage: levels, samples, cells seen (mask) and costs."""
+
+    levels: NDArray[np.int64]  # (L, d)
+    t: NDArray[np.float64]  # (L, d·q)
+    x: NDArray[np.float64]
+    y: NDArray[np.float64]
+    sees: NDArray[np.bool_]  # (L, n_cells): unseen cells the sequence sees
+    cost: NDArray[np.float64]  # (L,) terminal cost + tie-break (m²)
+    q: int
+    depth: int
+
+
+class _Run:
+    """Read-only context of one run: grid, blockers, same-altitude pairs."""
+
+    def __init__(self, problem: Problem, grid: HexGrid) -> None:
+        from tic3_mav.plan.rhc import separation_margin_m
+
+        self.problem = problem
+        self.grid = grid
+        nf = [z.polygon for z in problem.no_fly]
+        self.no_fly = shapely.unary_union(nf) if nf else None
+        self.sep_need_m = problem.d_safe_m + separation_margin_m(problem)
+        self._blockers: dict[float, BaseGeometry | None] = {}
+        self._grown: dict[float, BaseGeometry | None] = {}
+        self.inside = None
+        if problem.planner.keep_inside_area:
+            self.inside = problem.area.buffer(1e-6)
+            shapely.prepare(self.inside)
+
+    def blocker(self, clearance_m: float) -> BaseGeometry | None:
+        if clearance_m not in self._blockers:
+            g = self.no_fly.buffer(clearance_m) if self.no_fly is not None else None
+            if g is not None:
+                shapely.prepare(g)
+            self._blockers[clearance_m] = g
+        return self._blockers[clearance_m]
+
+    def grown(self, margin_m: float) -> BaseGeometry | None:
+        if margin_m not in self._grown:
+            g = self.no_fly.buffer(margin_m, join_style="mitre", mitre_limit=2.0) if self.no_fly is not None else None
+            if g is not None:
+                shapely.prepare(g)
+            self._grown[margin_m] = g
+        return self._grown[margin_m]
+
+
+def _escape_clear(grown: BaseGeometry, x: NDArray[np.float64], y: NDArray[np.float64], th: NDArray[np.float64],
+                  radius_m: float) -> NDArray[np.bool_]:
+    """Per pose: whether its left or right turning circle of ``radius_m`` keeps out of ``grown``."""
+    sn, cs = np.sin(th), np.cos(th)
+    ok = np.zeros(len(x), dtype=bool)
+    for side in (1.0, -1.0):
+        c = shapely.points(np.stack([x - side * radius_m * sn, y + side * radius_m * cs], axis=-1))
+        ok |= shapely.distance(grown, c) >= radius_m * (1.0 + 1e-6)
+    return ok
+
+
+def _expand(run: _Run, st: _State, seen: NDArray[np.bool_], fixed: list[_State], horizon: int) -> _Tree | None:
+    """Every feasible curvature sequence of ``st`` over the horizon (shorter when none reaches it)."""
+    pv = st.pv
+    prims = pv.prims
+    v = pv.vehicle
+    grid = run.grid
+    nlev = len(prims.levels_1_m)
+    q = len(pv.sample_tau_s)
+    px, py, pth, plev = np.array([st.x]), np.array([st.y]), np.array([st.th]), np.array([st.level])
+    h_lev = np.zeros((1, 0), dtype=np.int64)
+    h_t, h_x, h_y = np.zeros((1, 0)), np.zeros((1, 0)), np.zeros((1, 0))
+    sees = np.zeros((1, grid.n), dtype=bool)
+    best: tuple | None = None
+    nf_block = run.blocker(pv.clearance_m)
+    grown = run.grown(pv.no_fly_margin_m)
+    open_w = ~seen
+    for d in range(1, horizon + 1):
+        par = np.repeat(np.arange(len(px)), 3)
+        clev = np.repeat(plev, 3) + np.tile(np.array([-1, 0, 1]), len(px))
+        ok = (clev >= 0) & (clev < nlev)
+        par, clev = par[ok], clev[ok]
+        tau = np.broadcast_to(pv.sample_tau_s, (len(par), q))
+        xs, ys, ths = prims.advance_step(px[par], py[par], pth[par], plev[par], clev, tau)
+        ts = st.t + (d - 1) * prims.step_s + tau
+        valid = np.ones(len(par), dtype=bool)
+        if nf_block is not None or run.inside is not None:
+            coords = np.concatenate([np.stack([px[par], py[par]], -1)[:, None, :], np.stack([xs, ys], -1)], axis=1)
+            lines = shapely.linestrings(coords)
+            if nf_block is not None:
+                valid &= ~shapely.intersects(nf_block, lines)
+            if run.inside is not None:
+                valid &= shapely.covers(run.inside, lines)
+        ex, ey, eth = xs[:, -1], ys[:, -1], ths[:, -1]
+        slack = v.exit.t_s - (st.t + d * prims.step_s) - pv.timer.min_time_s(ex, ey, eth)
+        valid &= slack >= 0
+        if grown is not None:
+            valid &= _escape_clear(grown, ex, ey, eth, v.turn_radius_m)
+        for o in fixed:
+            ot, ox, oy = o.committed()
+            if ot[-1] < ts[0, 0]:
+                continue
+            oxi = np.interp(ts, ot, ox, left=np.nan, right=np.nan)
+            oyi = np.interp(ts, ot, oy, left=np.nan, right=np.nan)
+            dist = np.where(np.isnan(oxi), np.inf, np.hypot(xs - oxi, ys - oyi))
+            valid &= dist.min(axis=1) >= run.sep_need_m
+        if not np.any(valid):
+            break
+        keep = np.nonzero(valid)[0]
+        par, clev = par[keep], clev[keep]
+        xs, ys, ths, ts, slack = xs[keep], ys[keep], ths[keep], ts[keep], slack[keep]
+        # eq. 19: the cells whose disk lies inside the footprint at some sample of the step
+        pi, ci = grid.seen_by_disk(xs.ravel(), ys.ravel(), v.footprint_radius_m)
+        new = np.zeros((len(keep), grid.n), dtype=bool)
+        new[pi // q, ci] = True
+        sees = (sees[par] | new) & open_w[None, :]
+        h_lev = np.concatenate([h_lev[par], clev[:, None]], axis=1)
+        h_t = np.concatenate([h_t[par], ts], axis=1)
+        h_x = np.concatenate([h_x[par], xs], axis=1)
+        h_y = np.concatenate([h_y[par], ys], axis=1)
+        px, py, pth, plev = xs[:, -1], ys[:, -1], ths[:, -1], clev
+        best = (h_lev, h_t, h_x, h_y, sees, slack, px, py, d)
+    if best is None:
+        return None
+    h_lev, h_t, h_x, h_y, sees, slack, px, py, d = best
+    s = run.problem.planner
+    cost = pv.terminal_weight_m2_s * terminal_cost(slack, t_safe_s=s.t_safe_s, epsilon_s=s.epsilon_s)
+    if np.any(open_w):
+        c = grid.xy_m[open_w]
+        near = np.min(np.hypot(px[:, None] - c[None, :, 0], py[:, None] - c[None, :, 1]), axis=1)
+        cost = cost + TIE_BREAK * 2.0 * v.footprint_radius_m * near
+    return _Tree(h_lev, h_t, h_x, h_y, sees, cost, q, d)
+
+
+def _conflicts(run: _Run, ta: _Tree, tb: _Tree) -> list[tuple[int, int]]:
+    """Sequence pairs (i of a, j of b) closer than the planned separation at a common sample time."""
+    lo, hi = max(ta.t[0, 0], tb.t[0, 0]), min(ta.t[0, -1], tb.t[0, -1])
+    if hi < lo:
+        return []
+    sel = (ta.t[0] >= lo) & (ta.t[0] <= hi)
+    tt = ta.t[0][sel]
+    ax, ay = ta.x[:, sel], ta.y[:, sel]
+    bx = np.array([np.interp(tt, tb.t[j], tb.x[j]) for j in range(len(tb.t))])
+    by = np.array([np.interp(tt, tb.t[j], tb.y[j]) for j in range(len(tb.t))])
+    need = run.sep_need_m
+    # quick reject: every pair's sample points far apart
+    spread = np.ptp(ax) + np.ptp(bx) + np.ptp(ay) + np.ptp(by)
+    if np.hypot(ax.mean() - bx.mean(), ay.mean() - by.mean()) > need + spread:
+        return []
+    dmin = np.min(np.hypot(ax[:, None, :] - bx[None, :, :], ay[:, None, :] - by[None, :, :]), axis=2)
+    return [(int(i), int(j)) for i, j in zip(*np.nonzero(dmin < need), strict=True)]
+
+
+def _solve_stage(run: _Run, states: list[_State], trees: list[_Tree], diag: dict, *, time_limit_s: float
+                 ) -> list[int]:
+    """Eq. 24 for the stage: one IP over every deciding vehicle (exactly by parts when it separates)."""
+    n = len(trees)
+    w = run.grid.weight_m2
+    any_cells = np.array([t.sees.any(axis=0) for t in trees])  # (n, cells)
+    count = any_cells.sum(axis=0)
+    contested = count >= 2
+    # couplings: shared unseen cells, same-altitude conflicts
+    conflicts: dict[tuple[int, int], list[tuple[int, int]]] = {}
+    parent = list(range(n))
+
+    def find(a: int) -> int:
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    for a in range(n):
+        for b in range(a + 1, n):
+            linked = bool(np.any(any_cells[a] & any_cells[b]))
+            if math.isclose(states[a].v.altitude_m, states[b].v.altitude_m, abs_tol=1e-6):
+                c = _conflicts(run, trees[a], trees[b])
+                if c:
+                    conflicts[(a, b)] = c
+                    linked = True
+            if linked:
+                parent[find(a)] = find(b)
+    own = [t.sees[:, ~contested].astype(float) @ w[~contested] - t.cost for t in trees]
+    pick = [int(np.argmax(o)) for o in own]
+    groups: dict[int, list[int]] = {}
+    for a in range(n):
+        groups.setdefault(find(a), []).append(a)
+    for members in groups.values():
+        if len(members) == 1:
+            diag["separate_parts"] += 1
+            continue
+        got = _solve_ip(run, members, trees, own, contested, conflicts, diag, time_limit_s=time_limit_s)
+        for a, k in zip(members, got, strict=True):
+            pick[a] = k
+    return pick
+
+
+def _solve_ip(run: _Run, members: list[int], trees: list[_Tree], own: list[NDArray[np.float64]],
+              contested: NDArray[np.bool_], conflicts: dict[tuple[int, int], list[tuple[int, int]]], diag: dict,
+              *, time_limit_s: float) -> list[int]:
+    """The coupled part of the stage IP through PuLP (binary x per sequence, y per contested cell)."""
+    w = run.grid.weight_m2
+    cells = np.nonzero(contested & np.any([trees[a].sees.any(axis=0) for a in members], axis=0))[0]
+    scale = 1.0 / max(float(w.max()), 1.0)
+    lp = pulp.LpProblem("tic3_paper_stage", pulp.LpMaximize)
+    x = {a: [lp.add_variable(f"x_{a}_{i}", cat="Binary") for i in range(len(own[a]))] for a in members}
+    y = {int(c): lp.add_variable(f"y_{int(c)}", lowBound=0, upBound=1) for c in cells}
+    lp += (pulp.lpSum(float(own[a][i]) * scale * x[a][i] for a in members for i in range(len(own[a])))
+           + pulp.lpSum(float(w[c]) * scale * yv for c, yv in y.items()))
+    for a in members:
+        lp += pulp.lpSum(x[a]) == 1
+    sub = {a: trees[a].sees[:, cells] for a in members}
+    for k, c in enumerate(cells.tolist()):
+        seers = [x[a][i] for a in members for i in np.nonzero(sub[a][:, k])[0].tolist()]
+        lp += y[c] <= pulp.lpSum(seers)
+    n_conf = 0
+    for (a, b), pairs in conflicts.items():
+        if a in x and b in x:
+            for i, j in pairs:
+                lp += x[a][i] + x[b][j] <= 1
+                n_conf += 1
+    t0 = time.perf_counter()
+    if run.problem.planner.solver == "highs":
+        from tic3_mav.plan.rhc import _quiet_stdout
+
+        with _quiet_stdout():
+            lp.solve(pulp.HiGHS(msg=False, timeLimit=max(0.5, time_limit_s)))
+    else:
+        lp.solve(pulp.PULP_CBC_CMD(msg=False, timeLimit=max(1, math.ceil(time_limit_s))))
+    diag["ip_solves"] += 1
+    diag["ip_solve_s"] += time.perf_counter() - t0
+    diag["ip_max_binaries"] = max(diag["ip_max_binaries"], sum(len(v) for v in x.values()))
+    diag["ip_max_conflicts"] = max(diag["ip_max_conflicts"], n_conf)
+    out = []
+    for a in members:
+        vals = [pulp.value(xv) or 0.0 for xv in x[a]]
+        k = int(np.argmax(vals))
+        if vals[k] < 0.5:  # no integer solution reported (time limit): the best own value
+            k = int(np.argmax(own[a]))
+            diag["ip_fallbacks"] += 1
+        out.append(k)
+    return out
+
+
+def _commit(run: _Run, st: _State, tree: _Tree, leaf: int, seen: NDArray[np.bool_]) -> None:
+    """Fly the first step of the chosen sequence: segments, exact end pose, cells seen on the way."""
+    prims = st.pv.prims
+    nl = int(tree.levels[leaf, 0])
+    st.segments.extend(prims.step_segments(st.level, nl))
+    xa, ya, tha = prims.advance_step(np.array([st.x]), np.array([st.y]), np.array([st.th]), np.array([st.level]),
+                                     np.array([nl]), np.array([[prims.step_s]]))
+    q = tree.q
+    xs, ys, ts = tree.x[leaf, :q], tree.y[leaf, :q], tree.t[leaf, :q]
+    st.ct.append(np.concatenate([[st.t], ts]))
+    st.cx.append(np.concatenate([[st.x], xs]))
+    st.cy.append(np.concatenate([[st.y], ys]))
+    st.x, st.y, st.th = float(xa[0, 0]), float(ya[0, 0]), float(tha[0, 0])
+    st.t += prims.step_s
+    st.level = nl
+    _, ci = run.grid.seen_by_disk(xs, ys, st.v.footprint_radius_m)
+    seen[ci] = True
+
+
+def _final_approach(run: _Run, st: _State, states: list[_State], seen: NDArray[np.bool_]) -> None:
+    """The timed Dubins route to the exit (see the module docstring), clear of the same-altitude vehicles'
+    committed paths where some timing of it can be."""
+    from tic3_mav.plan.rhc import timed_exit_route
+
+    v = st.v
+    dt = max(0.5, min(5.0, 0.2 * v.turn_radius_m / v.speed_m_s))
+    others = [o.committed() for o in states if o is not st
+              and math.isclose(o.v.altitude_m, v.altitude_m, abs_tol=1e-6)]
+    others = [c for c in others if c[0][-1] >= st.t]
+
+    def separation(route: dubins.Route) -> float:
+        tr = dubins.route_to_trajectory(v.name, route, speed_m_s=v.speed_m_s, t0_s=st.t, dt_s=dt)
+        worst = math.inf
+        for ot, ox, oy in others:
+            oxi = np.interp(tr.t_s, ot, ox, left=np.nan, right=np.nan)
+            oyi = np.interp(tr.t_s, ot, oy, left=np.nan, right=np.nan)
+            d = np.hypot(tr.x_m - oxi, tr.y_m - oyi)
+            d = d[~np.isnan(d)]
+            if d.size:
+                worst = min(worst, float(d.min()))
+        return worst - run.sep_need_m
+
+    route = timed_exit_route(run.problem, v, (st.x, st.y, st.th), st.t, margin_m=st.pv.no_fly_margin_m,
+                             score=separation if others else None)
+    st.final = dubins.route_to_trajectory(v.name, route, speed_m_s=v.speed_m_s, t0_s=st.t, dt_s=dt)
+    st.done = True
+    tr = st.final
+    st.ct.append(tr.t_s)
+    st.cx.append(tr.x_m)
+    st.cy.append(tr.y_m)
+    _, ci = run.grid.seen_by_disk(tr.x_m, tr.y_m, v.footprint_radius_m)
+    seen[ci] = True
+
+
+def _trajectory(st: _State, start: Pose) -> Trajectory:
+    v = st.v
+    parts = []
+    if st.segments:
+        parts.append(sample_segments(v.name, start, v.speed_m_s, st.segments, max_spacing_m=2000.0))
+    if st.final is not None:
+        parts.append(st.final)
+    if not parts:
+        raise PlanningError(f"vehicle {v.name!r}: no trajectory")
+    tr = concatenate(parts) if len(parts) > 1 else parts[0]
+    return Trajectory(tr.vehicle, tr.t_s, tr.x_m, tr.y_m, np.unwrap(tr.heading_rad), tr.curvature_1_m)
+
+
+def plan_paper(problem: Problem, *, time_limit_s: float | None = None, covered: BaseGeometry | None = None,
+               progress: object = None, work_s: float | None = None) -> Plan:
+    """Plan every vehicle with the paper's receding-horizon IP (see the module docstring).
+
+    The work is fixed by the settings (horizon, δ, cells), not by the clock: the same problem gives the same
+    plan on any machine. Only when the elapsed time passes ``time_limit_s`` do the remaining stages look one
+    step ahead (``diagnostics.degraded_at_stage``), so that the run ends soon after the budget.
+    ``covered``: ground (local metres) seen already, counted as seen. ``work_s``: the clock is never
+    looked at (the plan is the settings' plan on any machine; the amount does not change the work).
+    """
+    t_start = time.perf_counter()
+    s = problem.planner
+    budget = float(time_limit_s if time_limit_s is not None else s.time_limit_s)
+    if not problem.vehicles:
+        raise PlanningError("the problem has no vehicles to plan for")
+    if s.horizon_steps < 1:
+        raise PlanningError(f"planner.horizon_steps must be at least 1, got {s.horizon_steps}")
+    r = default_cell_radius_m(problem)
+    grid = hex_grid(problem.area, r)
+    seen = np.zeros(grid.n, dtype=bool)
+    if covered is not None and not covered.is_empty:
+        seen |= grid.cells_in_geometry(covered)
+    run = _Run(problem, grid)
+    step = paper_step_s(problem)
+    t0 = min(v.entry.t_s for v in problem.vehicles)
+    states: list[_State] = []
+    starts: dict[str, Pose] = {}
+    for v in problem.vehicles:
+        if run.no_fly is not None and run.no_fly.buffer(-1e-6).contains(shapely.Point(v.entry.x_m, v.entry.y_m)):
+            raise PlanningError(f"vehicle {v.name!r}: its entry point lies inside a no-fly zone")
+        if v.exit.t_s <= v.entry.t_s:
+            raise PlanningError(f"vehicle {v.name!r}: exit time {v.exit.t_s:.0f} s is not after entry "
+                                f"{v.entry.t_s:.0f} s")
+        pv = paper_vehicle(problem, v, grid, step)
+        st = _State(pv, v.entry.x_m, v.entry.y_m, v.entry.heading_rad, v.entry.t_s, pv.m)
+        starts[v.name] = v.entry
+        # a vehicle entering between two stage times flies straight to the next one (common stage times)
+        k = math.ceil((v.entry.t_s - t0) / step - 1e-9)
+        lead = t0 + k * step - v.entry.t_s
+        if lead > 1e-9:
+            seg = Segment(lead, 0.0)
+            st.segments.append(seg)
+            xa, ya, tha = pv.prims.advance_step(np.array([st.x]), np.array([st.y]), np.array([st.th]),
+                                                np.array([pv.m]), np.array([pv.m]), np.array([[lead]]))
+            st.x, st.y, st.th, st.t = float(xa[0, 0]), float(ya[0, 0]), float(tha[0, 0]), t0 + k * step
+        states.append(st)
+    diag: dict = {"stage_s": round(step, 3), "cell_radius_m": round(r, 1), "cells": grid.n,
+                  "horizon_steps": s.horizon_steps, "stages": 0, "ip_solves": 0, "ip_solve_s": 0.0,
+                  "ip_max_binaries": 0, "ip_max_conflicts": 0, "ip_fallbacks": 0, "separate_parts": 0,
+                  "coupled_stages": 0, "degraded_at_stage": None,
+                  "vehicles": {st.v.name: {"m": st.pv.m, "hold_s": round(st.pv.prims.hold_s, 3),
+                                           "transition_s": round(st.pv.prims.transition_s, 3),
+                                           "max_curvature_1_m": float(st.pv.prims.levels_1_m[-1])}
+                               for st in states}}
+    total_w = float(grid.weight_m2.sum())
+    cov_t, cov_f = [t0], [float(grid.weight_m2[seen].sum()) / total_w]
+    k_stage = 0
+    n_est = max(1, math.ceil(max(v.exit.t_s for v in problem.vehicles) - t0) // max(step, 1e-9))
+    while any(not st.done for st in states):
+        t_now = t0 + k_stage * step
+        horizon = s.horizon_steps
+        if work_s is None and time.perf_counter() - t_start > budget:
+            horizon = 1
+            if diag["degraded_at_stage"] is None:
+                diag["degraded_at_stage"] = k_stage
+        deciders = [st for st in states if not st.done and st.t <= t_now + 1e-6]
+        fixed = [st for st in states if st.done]
+        trees: list[_Tree] = []
+        tstates: list[_State] = []
+        for st in deciders:
+            tree = _expand(run, st, seen, fixed, horizon)
+            if tree is None:
+                _final_approach(run, st, states, seen)
+                fixed.append(st)
+                continue
+            trees.append(tree)
+            tstates.append(st)
+        if trees:
+            before = diag["ip_solves"]
+            left = max(1.0, budget - (time.perf_counter() - t_start))
+            picks = _solve_stage(run, tstates, trees, diag, time_limit_s=min(left, max(1.0, 0.05 * budget)))
+            diag["coupled_stages"] += int(diag["ip_solves"] > before)
+            for st, tree, k in zip(tstates, trees, picks, strict=True):
+                _commit(run, st, tree, k, seen)
+        k_stage += 1
+        cov_t.append(t_now + step)
+        cov_f.append(float(grid.weight_m2[seen].sum()) / total_w)
+        if callable(progress):
+            progress(k_stage, max(n_est, k_stage), cov_f[-1], budget - (time.perf_counter() - t_start))
+    diag["stages"] = k_stage
+    diag["ip_solve_s"] = round(diag["ip_solve_s"], 3)
+    trajs = tuple(_trajectory(st, starts[st.v.name]) for st in states)
+    from tic3_mav.evaluate import evaluate
+
+    ev = evaluate(problem, trajs)
+    diag["exact_coverage"] = round(ev.coverage_fraction, 5)
+    diag["planner_cell_coverage"] = round(cov_f[-1], 5)
+    diag["failed"] = [c.name for c in ev.checks if not c.ok]
+    runtime = time.perf_counter() - t_start
+    status = PlanStatus.EXACT if ev.all_ok else PlanStatus.APPROXIMATE
+    if diag["degraded_at_stage"] is not None:
+        diag["degraded"] = "the time budget ran out: later stages looked one step ahead"
+    diag["runtime_s"] = round(runtime, 2)
+    return Plan(METHOD, status, trajs, s, runtime, np.asarray(cov_t), np.asarray(cov_f), diag)
+
+
+__all__ = ["METHOD", "PaperVehicle", "paper_levels", "paper_step_s", "paper_vehicle", "plan_paper"]
