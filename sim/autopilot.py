@@ -289,10 +289,37 @@ class MockAutopilot:
             self._fence_breaches.extend(self.fence.breaches)
             self.fence = FenceMonitor.from_items(items, self.model.frame)
         if mission_type == MAV_MISSION_TYPE_MISSION:
-            self.model.set_mission(self.missions.items(MAV_MISSION_TYPE_MISSION))
+            new = self.missions.items(MAV_MISSION_TYPE_MISSION)
+            if self.model.phase == FlightPhase.MISSION and self.mode == "AUTO" and len(new) > self.model.first_seq:
+                self._replace_in_flight(new)
+            else:
+                self.model.set_mission(new)
             self.mission_started = self.mission_started and bool(items)
             self.completed_at_s = None
             self._send_mission_current()
+
+    def _replace_in_flight(self, new: tuple[MissionItem, ...]) -> None:
+        """A mission upload completed while the mission runs in AUTO: no stop, no mode change.
+
+        ArduPilot (AP_Mission: the upload rewrites storage, the running command stays loaded in RAM) keeps the
+        current index; ArduPlane keeps flying the loaded navigation target until it is reached and then goes
+        on with the next index of the new mission, while ArduCopter and ArduRover (AP_Mission_ChangeDetector)
+        restart the current index with its new content when the upcoming navigation items changed. PX4 jumps
+        to the uploaded item marked ``current`` (mavlink_mission.cpp's transfer current seq), or else keeps
+        the index (navigator mission_base). A GCS moves an ArduPilot vehicle onto the new route with
+        MISSION_SET_CURRENT / DO_SET_MISSION_CURRENT afterwards.
+        """
+        old_seq = self.model.current_seq
+        old = self.model.items
+        marked = [it.seq for it in new if it.current] if self.spec.firmware == "px4" else []
+        if marked:
+            self.model.replace_mission(new, current_seq=marked[0], keep_target=False)
+            return
+        if self.spec.firmware == "ardupilot" and self.spec.kind == "fixed_wing":
+            self.model.replace_mission(new, current_seq=old_seq, keep_target=True)
+            return
+        upcoming_changed = _upcoming_nav(old, old_seq) != _upcoming_nav(new, old_seq)
+        self.model.replace_mission(new, current_seq=old_seq, keep_target=not upcoming_changed)
 
     # ------------------------------------------------------------------------------------------ output
     def _encode(self, msg: Any) -> bytes:
@@ -479,8 +506,25 @@ class MockAutopilot:
         return mavlink2.MAV_RESULT_ACCEPTED, None
 
     def _cmd_change_speed(self, req: CommandRequest) -> CommandOutcome:
-        if req.params[1] > 0:
-            self.model.speed_setpoint_m_s = min(float(req.params[1]), MAX_SPEED_FACTOR * self.spec.cruise_speed_m_s)
+        """DO_CHANGE_SPEED from a ground station: p1 speed type, p2 m/s (-1 no change, -2 back to cruise).
+
+        As ArduPlane's handle_command_DO_CHANGE_SPEED: only in AUTO or GUIDED (FAILED otherwise: RTL, LOITER,
+        manual modes ignore a GCS speed); an airspeed (type 0) outside [AIRSPEED_MIN, AIRSPEED_MAX] is FAILED.
+        ArduCopter / ArduRover / PX4 accept any positive speed in AUTO or GUIDED (capped at the vehicle's
+        maximum)."""
+        if self.mode not in ("AUTO", "GUIDED"):
+            return mavlink2.MAV_RESULT_FAILED, None
+        speed = float(req.params[1])
+        if speed == -2.0:
+            self.model.speed_setpoint_m_s = self.spec.cruise_speed_m_s
+            return mavlink2.MAV_RESULT_ACCEPTED, None
+        if speed <= 0:
+            return mavlink2.MAV_RESULT_ACCEPTED, None  # -1 / 0: no change
+        if self.spec.firmware == "ardupilot" and self.spec.kind == "fixed_wing" and int(req.params[0]) == 0:
+            lo, hi = self.params.get("AIRSPEED_MIN", 0.0), self.params.get("AIRSPEED_MAX", math.inf)
+            if not lo <= speed <= hi:
+                return mavlink2.MAV_RESULT_FAILED, None
+        self.model.speed_setpoint_m_s = min(speed, MAX_SPEED_FACTOR * self.spec.cruise_speed_m_s)
         return mavlink2.MAV_RESULT_ACCEPTED, None
 
     def _cmd_pause_continue(self, req: CommandRequest) -> CommandOutcome:
@@ -835,6 +879,7 @@ def _default_params(spec: VehicleSpec) -> dict[str, float]:
         return {"MAV_SYS_ID": float(spec.sysid), "NAV_ACC_RAD": acc, speed[spec.kind]: v}
     if spec.kind == "fixed_wing":
         return {"SYSID_THISMAV": float(spec.sysid), "WP_RADIUS": acc, "AIRSPEED_CRUISE": v,
+                "AIRSPEED_MIN": round(0.6 * v, 1), "AIRSPEED_MAX": round(1.5 * v, 1),
                 "WP_LOITER_RAD": spec.loiter_radius_m}
     if spec.kind == "multirotor":
         return {"SYSID_THISMAV": float(spec.sysid), "WP_RADIUS": acc, "WPNAV_SPEED": 100.0 * v}
@@ -854,6 +899,18 @@ class _Sink:
 
     def write(self, b: bytes) -> None:
         self.data = bytes(b)
+
+
+def _upcoming_nav(items: tuple[MissionItem, ...], seq: int, n: int = 3) -> list[tuple[int, int, int, float]]:
+    """The next ``n`` navigation items from ``seq`` (command, lat, lon, alt): what ArduPilot's change detector
+    compares."""
+    out = []
+    for it in items[seq:]:
+        if it.command in NAV_COMMANDS:
+            out.append((it.command, it.x, it.y, float(it.z)))
+            if len(out) == n:
+                break
+    return out
 
 
 def _i16(v: float) -> int:

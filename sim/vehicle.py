@@ -255,6 +255,19 @@ class VehicleModel:
         if self.phase == FlightPhase.MISSION:
             self._target = None
 
+    def replace_mission(self, items: tuple[MissionItem, ...], *, current_seq: int, keep_target: bool) -> None:
+        """A new mission list while flying: continue at ``current_seq`` (beyond the new list's end the mission is
+        complete); ``keep_target`` keeps flying the navigation target already loaded until it is reached."""
+        self.items = tuple(items)
+        self._local_cache.clear()
+        self.mission_complete = False
+        self._jump_counts.clear()
+        self.current_seq = max(current_seq, self.first_seq)
+        if not keep_target or self._target is None or self._target.seq != self.current_seq:
+            self._target = None
+            self._loiter_started_s = None
+            self._loiter_turned_rad = 0.0
+
     def start_mission(self, *, first_seq: int | None = None) -> bool:
         """Begin (or resume) executing the mission; False when there is nothing to fly."""
         if len(self.items) <= self.first_seq:
