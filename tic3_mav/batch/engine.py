@@ -16,7 +16,9 @@ import json
 import logging
 import math
 import os
+import signal
 import sys
+import threading
 import time
 import uuid
 from collections.abc import Callable, Iterator
@@ -117,7 +119,7 @@ def _scenario_files(path: Path) -> tuple[tuple[str, bytes], ...]:
     return tuple(files)
 
 
-def _study_doc(study: Study, cases: tuple[Case, ...]) -> dict[str, Any]:
+def study_document(study: Study, cases: tuple[Case, ...]) -> dict[str, Any]:
     return {"format": STUDY_FORMAT, "version": 1, "name": study.name, "description": study.description,
             "study_file": str(study.path), "run": list(study.run), "sweep": study.sweep,
             "axes": [a.name for a in study.axes],
@@ -228,7 +230,7 @@ def run_study(study: Study, out_dir: Path, *, scheduler: str = "local", workers:
     out_dir.mkdir(parents=True, exist_ok=True)
     remove_partial(out_dir)
     write_text_atomic(out_dir / "study.toml", study.text)
-    write_text_atomic(out_dir / STUDY_FILE, json.dumps(_study_doc(study, cases), indent=1) + "\n")
+    write_text_atomic(out_dir / STUDY_FILE, json.dumps(study_document(study, cases), indent=1) + "\n")
     axis_names = [a.name for a in study.axes]
     finished = {k: r for k, r in read_finished(out_dir).items() if k in {c.key for c in cases}}
     todo = [c for c in cases if c.key not in finished]
@@ -253,7 +255,7 @@ def run_study(study: Study, out_dir: Path, *, scheduler: str = "local", workers:
                            stop_event=stop_name) for c in todo}
     by_key = {c.key: c for c in todo}
     progress = Progress(len(todo), tty=tty, quiet=quiet)
-    with client_factory(scheduler, workers=workers) as client:
+    with _stop_on_signals() as stopping, client_factory(scheduler, workers=workers) as client:
         from distributed import Event, as_completed
 
         stop = Event(stop_name, client=client)
@@ -263,20 +265,28 @@ def run_study(study: Study, out_dir: Path, *, scheduler: str = "local", workers:
         futures = {client.submit(run_case, jobs[c.key], key=f"tic3-case-{c.key}-{token}", pure=False): c.key
                    for c in todo}
         try:
-            for fut in as_completed(list(futures)):
-                key = futures[fut]
-                try:
-                    outcome = fut.result()
-                except Exception as e:  # the task itself failed (e.g. its worker died again and again)
-                    outcome = _failed_outcome(key, f"the case could not run on the cluster: {type(e).__name__}: {e}")
-                if outcome.status == "interrupted":
+            ready = as_completed(list(futures))
+            while not ready.is_empty():
+                if stopping.is_set():
+                    raise KeyboardInterrupt
+                if not ready.has_ready():
+                    time.sleep(0.1)
                     continue
-                case = by_key[key]
-                row = case_row(case, outcome)
-                write_case(out_dir, case, outcome, row)
-                rows[key] = row
-                write_results(out_dir, ordered(), axis_names)
-                progress.update(case, row)
+                for fut in ready.next_batch(block=False):
+                    key = futures[fut]
+                    try:
+                        outcome = fut.result()
+                    except Exception as e:  # the task itself failed (e.g. its worker died again and again)
+                        outcome = _failed_outcome(key, f"the case could not run on the cluster: "
+                                                       f"{type(e).__name__}: {e}")
+                    if outcome.status == "interrupted":
+                        continue
+                    case = by_key[key]
+                    row = case_row(case, outcome)
+                    write_case(out_dir, case, outcome, row)
+                    rows[key] = row
+                    write_results(out_dir, ordered(), axis_names)
+                    progress.update(case, row)
         except KeyboardInterrupt:
             run.interrupted = True
             with contextlib.suppress(Exception):
@@ -295,6 +305,29 @@ def run_study(study: Study, out_dir: Path, *, scheduler: str = "local", workers:
     run.counts = _counts(run.rows)
     run.wall_s = time.perf_counter() - t0
     return run
+
+
+@contextlib.contextmanager
+def _stop_on_signals() -> Iterator[threading.Event]:
+    """While the study runs, Ctrl-C (SIGINT) and SIGTERM ask it to stop between two results instead of raising
+    wherever the main thread happens to be (inside Dask's machinery the KeyboardInterrupt can be swallowed);
+    a second Ctrl-C interrupts at once. Outside the main thread nothing is installed."""
+    stopping = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield stopping
+        return
+
+    def on_signal(signum: int, frame: object) -> None:
+        if stopping.is_set():
+            raise KeyboardInterrupt
+        stopping.set()
+
+    old = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stopping
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
 
 def _counts(rows: list[dict[str, Any]]) -> dict[str, int]:

@@ -248,11 +248,11 @@ def write_results(out_dir: Path, rows: Sequence[dict[str, Any]], axis_names: Seq
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    _ARROW = {"string": pa.string, "int64": pa.int64, "float64": pa.float64, "bool": pa.bool_}  # noqa: N806
+    arrow_types = {"string": pa.string, "int64": pa.int64, "float64": pa.float64, "bool": pa.bool_}
     cols = columns(rows, [str(a) for a in axis_names])
     kinds = {c: _arrow_type(c, [r.get(c) for r in rows]) for c in cols}
     data = {c: [_cell(r.get(c), kinds[c]) for r in rows] for c in cols}
-    table = pa.table({c: pa.array(data[c], type=_ARROW[kinds[c]]()) for c in cols})
+    table = pa.table({c: pa.array(data[c], type=arrow_types[kinds[c]]()) for c in cols})
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(cols)

@@ -29,7 +29,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Render DIR/coverage_map.png, DIR/coverage_time.png and a self-contained DIR/report.html "
         "for a plan folder written by 'tic3 plan' (flown tracks are added when DIR/replay.json from "
         "'tic3 simulate' exists), and print the summary table. Coverage is measured exactly from the paths.")
-    p.add_argument("dir", metavar="DIR", help="plan folder (from 'tic3 plan SCENARIO --out DIR')")
+    p.add_argument("dir", metavar="DIR", help="plan folder (from 'tic3 plan SCENARIO --out DIR'), or a study folder "
+                   "(from 'tic3 batch STUDY --out DIR': coverage-vs-axis plots and the worst cases)")
     p.add_argument("--mcap", action="store_true",
                    help="also summarise DIR/*.mcap (channels, message counts, time range)")
     p.add_argument("--no-replay", action="store_true", help="ignore DIR/replay.json even when it exists")
@@ -155,6 +156,10 @@ def _format_mcap(s: dict[str, Any]) -> str:
 
 def run(args: argparse.Namespace) -> int:
     folder = Path(args.dir)
+    from tic3_mav.batch.engine import is_study_dir
+
+    if is_study_dir(folder):  # a folder `tic3 batch` wrote: the study's plots and worst cases
+        return _study_report(folder, args)
     prog = _Progress(sys.stderr.isatty() and not args.quiet and not args.json)
     prog(f"reading {folder}")
     inp, notes = load_report_input(folder, use_replay=not args.no_replay)
@@ -185,6 +190,23 @@ def run(args: argparse.Namespace) -> int:
         if args.mcap and not mcaps:
             print(f"\nno .mcap files in {folder}")
         print("\nwrote " + ", ".join(written))
+    return 0
+
+
+def _study_report(folder: Path, args: argparse.Namespace) -> int:
+    from tic3_mav.batch.report import format_study_report, load_study_rows, write_study_report
+
+    rep = write_study_report(folder)
+    doc, _ = load_study_rows(folder)
+    if args.json:
+        print(json.dumps({"study": doc.get("name"), "files": [str(f) for f in rep.files],
+                          "worst": list(rep.worst),
+                          "spreads": {a: [{"value": k, "n": n, "min": lo, "mean": m, "max": hi}
+                                          for k, n, lo, m, hi in g] for a, g in rep.spreads.items()}},
+                         indent=2, default=_json_default))
+    elif not args.quiet:
+        print(format_study_report(rep, list(doc.get("axes") or [])))
+        print("\nwrote " + ", ".join(str(f) for f in rep.files))
     return 0
 
 
