@@ -180,3 +180,19 @@ def test_ctrl_c_stops_cleanly_and_resume_runs_only_the_rest(tmp_path):
     doc = json.loads(resumed.stdout)
     assert doc["skipped"] == len(done) and doc["counts"] == {"ok": 3}
     assert [r["status"] for r in _rows(out)] == ["ok"] * 3
+
+
+def test_a_simulator_fault_is_an_axis_like_any_option(tmp_path):
+    """plan + simulate per case; `simulate.lose` (a fault option of tic3 simulate) swept: none vs lost at 60 s."""
+    shutil.copy(FIXTURES / "tiny.toml", tmp_path / "tiny.toml")
+    study = tmp_path / "study.toml"
+    study.write_text('scenarios = ["tiny.toml"]\nrun = ["plan", "simulate"]\n[plan]\nno-mcap = true\n'
+                     '[simulate]\nno-mcap = true\n[axes]\nsimulate.lose = [[], "quad@60"]\n')
+    out = tmp_path / "study"
+    assert main(["batch", str(study), "--out", str(out), "--quiet"]) == 0
+    healthy, lost = _rows(out)
+    assert healthy["simulate.lose"] == "none" and lost["simulate.lose"] == "quad@60"
+    assert healthy["coverage_planned"] == lost["coverage_planned"]  # the same plan, flown twice
+    assert healthy["flown_lost"] == "0" and lost["flown_lost"] == "1"
+    assert float(lost["coverage_flown"]) < 0.5 * float(healthy["coverage_flown"])
+    assert healthy["simulate_exit"] == "0" and (out / healthy["folder"] / "replay.json").is_file()

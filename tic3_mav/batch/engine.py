@@ -36,7 +36,7 @@ from tic3_mav.batch.results import (
     write_results,
 )
 from tic3_mav.batch.run import CaseJob, CaseOutcome, CommandRun, run_case
-from tic3_mav.batch.study import Study
+from tic3_mav.batch.study import Study, show_value
 from tic3_mav.errors import ScenarioError, Tic3Error
 from tic3_mav.fileio import write_text_atomic
 
@@ -205,7 +205,7 @@ class Progress:
         if self.tty:
             sys.stderr.write("\r\x1b[2K" + self.line())
         else:
-            axes = " ".join(f"{k}={v}" for k, v in case.axes)
+            axes = " ".join(f"{k}={show_value(v)}" for k, v in case.axes)
             cov = row.get("coverage_flown") if row.get("coverage_flown") is not None else row.get("coverage_planned")
             what = f"coverage {100 * cov:.2f} %" if isinstance(cov, float) else (row.get("error") or "")[:160]
             sys.stderr.write(f"[{self.done}/{self.total}] case {case.number} {row['status']}: {case.scenario_label}"

@@ -21,6 +21,7 @@ from typing import Any
 
 from tic3_mav.batch.engine import STUDY_FILE
 from tic3_mav.batch.results import read_finished
+from tic3_mav.batch.study import show_value
 from tic3_mav.errors import ExportError
 from tic3_mav.fileio import write_bytes_atomic, write_text_atomic
 
@@ -73,6 +74,10 @@ def _axis_groups(rows: Sequence[dict[str, Any]], axis: str) -> list[tuple[Any, l
     return [(k, groups[k]) for k in keys]
 
 
+def _label(v: Any) -> str:
+    return show_value(v) if isinstance(v, tuple | bool) else str(v)
+
+
 def _numeric(keys: Sequence[Any]) -> bool:
     return bool(keys) and all(isinstance(k, int | float) and not isinstance(k, bool) for k in keys)
 
@@ -116,7 +121,7 @@ def plot_axis(rows: Sequence[dict[str, Any]], axis: str, *, metric_label: str) -
         ax.fill_between(pos, mins, maxs, color="tab:red", alpha=0.15, label="min–max")
         if all(isinstance(k, int) and not isinstance(k, bool) for k in keys) or not _numeric(keys):
             ax.set_xticks(pos)
-            ax.set_xticklabels([str(k) for k in keys], rotation=20 if len(keys) > 4 else 0)
+            ax.set_xticklabels([_label(k) for k in keys], rotation=20 if len(keys) > 4 else 0)
     ax.set_xlabel(axis)
     ax.set_ylabel(f"{metric_label} coverage (%)")
     ax.set_title(f"coverage vs {axis} ({sum(len(v) for _, v in groups)} cases)")
@@ -136,6 +141,10 @@ def worst_cases(rows: Sequence[dict[str, Any]], n: int = WORST_ROWS) -> list[dic
     return (bad + rest)[:max(n, len(bad))]
 
 
+def _tup(v: Any) -> Any:
+    return tuple(v) if isinstance(v, list) else v
+
+
 def _pct(v: float | None) -> str:
     return "" if v is None else f"{100 * v:.2f} %"
 
@@ -147,7 +156,7 @@ def _table_html(worst: Sequence[dict[str, Any]], axes: Sequence[str], folder: Pa
     for r in worst:
         link = r.get("folder", "")
         page = f"{link}/report.html" if (folder / link / "report.html").is_file() else f"{link}/"
-        cells = [str(r.get("case", "")), r.get("scenario", ""), *(str(r.get(a, "")) for a in axes),
+        cells = [str(r.get("case", "")), r.get("scenario", ""), *(_label(_tup(r.get(a, ""))) for a in axes),
                  r.get("status", ""), _pct(coverage_of(r)), r.get("error") or r.get("failed_checks") or ""]
         tds = "".join(f"<td>{html.escape(str(c))}</td>" for c in cells)
         body.append(f"<tr>{tds}<td><a href=\"{html.escape(page)}\">{html.escape(link)}</a></td></tr>")
@@ -202,11 +211,11 @@ def format_study_report(rep: StudyReport, axes: Sequence[str]) -> str:
     for a, groups in rep.spreads.items():
         lines.append(f"coverage vs {a}:")
         for k, n, lo, mean, hi in groups:
-            lines.append(f"  {k!s:>12}  n {n:3d}  min {100 * lo:6.2f} %  mean {100 * mean:6.2f} %  "
+            lines.append(f"  {_label(k):>12}  n {n:3d}  min {100 * lo:6.2f} %  mean {100 * mean:6.2f} %  "
                          f"max {100 * hi:6.2f} %")
     lines.append("worst cases:")
     for r in rep.worst:
-        what = " ".join(f"{a}={r.get(a)}" for a in axes)
+        what = " ".join(f"{a}={_label(_tup(r.get(a)))}" for a in axes)
         err = r.get("error") or r.get("failed_checks") or ""
         lines.append(f"  case {r.get('case')} {r.get('status')} {_pct(coverage_of(r)) or '-':>9}  "
                      f"{r.get('scenario')} {what}  {r.get('folder')}" + (f"  ({err[:100]})" if err else ""))

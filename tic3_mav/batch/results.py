@@ -23,6 +23,7 @@ from typing import Any
 
 from tic3_mav.batch.cases import Case
 from tic3_mav.batch.run import CaseOutcome
+from tic3_mav.batch.study import show_value
 from tic3_mav.fileio import write_bytes_atomic, write_text_atomic
 
 CASES_DIR = "cases"
@@ -40,7 +41,8 @@ _TAIL: tuple[tuple[str, str], ...] = (
     ("coverage_planned", "float64"), ("coverage_waypoints", "float64"), ("coverage_flown", "float64"),
     ("checks_ok", "bool"), ("failed_checks", "string"),
     ("exit_error_max_m", "float64"), ("exit_time_error_max_s", "float64"),
-    ("flown_complete", "bool"), ("flown_exit_error_max_m", "float64"), ("flown_exit_time_error_max_s", "float64"),
+    ("flown_complete", "bool"), ("flown_lost", "int64"), ("flown_exit_error_max_m", "float64"),
+    ("flown_exit_time_error_max_s", "float64"),
     ("planner_runtime_s", "float64"), ("plan_wall_s", "float64"), ("simulate_wall_s", "float64"),
     ("case_wall_s", "float64"), ("worker", "string"), ("host", "string"),
 )
@@ -101,6 +103,7 @@ def case_row(case: Case, outcome: CaseOutcome) -> dict[str, Any]:
         "exit_error_max_m": _max_abs((v.get("exit_error") or {}).get("trajectory_distance_m") for v in vehicles),
         "exit_time_error_max_s": _max_abs((v.get("exit_error") or {}).get("trajectory_time_s") for v in vehicles),
         "flown_complete": replay.get("all_complete") if replay else None,
+        "flown_lost": sum(1 for v in flown if v.get("lost_t_s") is not None) if replay else None,
         "flown_exit_error_max_m": _max_abs(v.get("exit_error_m") for v in flown),
         "flown_exit_time_error_max_s": _max_abs(v.get("exit_time_error_s") for v in flown),
         "planner_runtime_s": summary.get("runtime_s"),
@@ -225,7 +228,7 @@ def _cell(v: Any, kind: str) -> Any:
     if v is None:
         return None
     if isinstance(v, list | tuple):
-        v = " ".join(map(str, v))
+        v = show_value(tuple(v))
     if kind == "string":
         return v if isinstance(v, str) else (("true" if v else "false") if isinstance(v, bool) else str(v))
     if kind == "float64":

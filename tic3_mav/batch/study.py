@@ -29,7 +29,7 @@ COMMANDS = ("plan", "simulate")
 #: Options the batch runner sets itself (or that make no sense in a study): refused in study files.
 MANAGED_OPTIONS = {
     "plan": {"out", "o", "json", "quiet", "q", "force", "covered-from", "help", "h"},
-    "simulate": {"serve", "preload", "base-port", "udp-gcs", "json", "quiet", "q", "help", "h"},
+    "simulate": {"serve", "preload", "base-port", "udp-gcs", "no-fly-at", "json", "quiet", "q", "help", "h"},
 }
 
 _TOP_KEYS = {"name", "description", "scenarios", "run", "sweep", "draws", "draw_seed", "case_timeout_s",
@@ -196,6 +196,13 @@ def format_value(v: Value) -> str:
     if isinstance(v, float):
         return repr(v)
     return str(v)
+
+
+def show_value(v: Value) -> str:
+    """An axis value for people: a list as its items, an empty list (option not given) as "none"."""
+    if isinstance(v, tuple):
+        return ",".join(map(format_value, v)) if v else "none"
+    return format_value(v)
 
 
 def option_argv(command: str, option: str, value: Value) -> list[str]:
