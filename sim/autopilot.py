@@ -42,6 +42,7 @@ from tic3_mav.mission import (
     MAV_TYPE_FOR_KIND,
     MissionItem,
     deg_to_e7,
+    mission_capacity,
 )
 
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
@@ -198,7 +199,10 @@ class MockAutopilot:
             self.mav.signing.timestamp = int((time.time() - 1420070400) * 100_000)
         self.endpoints = [Endpoint(EndpointSpec.parse(e), spec.sysid, signing_key=self.options.signing_key)
                           for e in self.options.endpoints]
-        self.missions = MissionServer(self.mav, options=self.options.mission, home_item=self._home_item
+        proto = self.options.mission
+        if proto.max_items is None:  # the firmware's own capacity, as the real one refuses a larger MISSION_COUNT
+            proto = replace(proto, max_items=mission_capacity(spec.firmware, spec.kind))
+        self.missions = MissionServer(self.mav, options=proto, home_item=self._home_item
                                       if spec.firmware == "ardupilot" else None, on_change=self._on_plan_change)
         self.rng = random.Random(self.options.faults.seed * 1_000_003 + spec.sysid)
         self.silent = self.options.silent

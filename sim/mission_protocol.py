@@ -60,6 +60,9 @@ _RALLY_COMMANDS = frozenset({MAV_CMD_NAV_RALLY_POINT})
 
 Reply = Callable[[Any], None]
 
+#: The most fence or rally items one upload may carry (far above what any autopilot stores; a guard).
+MAX_FENCE_RALLY_ITEMS = 5000
+
 
 @dataclass(frozen=True)
 class MissionProtocolOptions:
@@ -67,12 +70,14 @@ class MissionProtocolOptions:
 
     ``reject_item`` maps a sequence number to the MAV_MISSION_RESULT the vehicle answers when it receives
     that item (e.g. ``{3: MAV_MISSION_INVALID_PARAM1}``); ``reject_mission_types`` lists plan types the
-    vehicle refuses outright (MAV_MISSION_UNSUPPORTED), as vehicles without fence support do.
+    vehicle refuses outright (MAV_MISSION_UNSUPPORTED), as vehicles without fence support do. ``max_items``: the
+    mission capacity (items, home included); a MISSION_COUNT above it is answered MISSION_ACK NO_SPACE (None: no
+    limit; the mock autopilot sets its firmware's, :func:`tic3_mav.mission.mission_capacity`).
     """
 
     item_timeout_s: float = 0.25
     max_retries: int = 5
-    max_items: int = 5000
+    max_items: int | None = None
     idle_timeout_s: float = 5.0
     legacy_item_replies: bool = False
     reject_item: dict[int, int] = field(default_factory=dict)
@@ -214,10 +219,14 @@ class MissionServer:
             self._store(mtype, ())
             self._ack(reply, peer, MAV_MISSION_ACCEPTED, mtype)
             return
-        if count > self.options.max_items:
+        limit = self.options.max_items if mtype == MAV_MISSION_TYPE_MISSION else MAX_FENCE_RALLY_ITEMS
+        if limit is not None and count > limit:
+            # ArduPilot MissionItemProtocol::handle_mission_count: MISSION_ACK NO_SPACE before any request, and
+            # "Only %u items are supported" as a STATUSTEXT warning.
             self.upload = None
             self.stats["errors"] += 1
             self._ack(reply, peer, MAV_MISSION_NO_SPACE, mtype)
+            reply(self.mav.statustext_encode(4, f"Only {limit} items are supported".encode()))  # MAV_SEVERITY_WARNING
             return
         self.upload = _Upload(peer, mtype, count, reply)
         self._finished_upload = None

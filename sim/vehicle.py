@@ -21,6 +21,7 @@ from enum import StrEnum
 from sim.world import Wind, WindField
 from tic3_mav.geo import LocalFrame
 from tic3_mav.mission import (
+    ARDUPLANE_MAX_ACCEPTANCE_M,
     MAV_CMD_DO_CHANGE_SPEED,
     MAV_CMD_NAV_LAND,
     MAV_CMD_NAV_LOITER_TIME,
@@ -413,6 +414,12 @@ class VehicleModel:
     def _steer_to_heading(self, desired_rad: float, dt_s: float) -> None:
         st = self.state
         err = math.remainder(desired_rad - st.course_rad, 2 * math.pi)  # the ground course (= heading in calm air)
+        if self.spec.kind == "multirotor":
+            # A multirotor moves in any direction: it turns on the spot (no turn-radius limit), as ArduCopter and
+            # PX4 fly straight lines between waypoints (in wind it crabs so that its ground course is the leg's).
+            st.heading_rad = math.remainder(st.heading_rad + err, 2 * math.pi)
+            st.turn_rate_rad_s = 0.0
+            return
         v = max(st.speed_m_s, 1e-6)
         # Pure pursuit: curvature 2 sin(η)/L; a turn rate that would overshoot the error in one step is cut.
         w = 2.0 * v * math.sin(err) / self._lookahead_m
@@ -431,7 +438,9 @@ class VehicleModel:
     def _pursue_leg(self, tgt: _Target, dt_s: float) -> None:
         """Pure pursuit on the polyline from the leg start through the target and the next waypoints."""
         st = self.state
-        pts = [(tgt.from_x_m, tgt.from_y_m), (tgt.x_m, tgt.y_m), *self._upcoming_points(tgt.seq, 3)]
+        pts = [(tgt.from_x_m, tgt.from_y_m), (tgt.x_m, tgt.y_m)]
+        if self.spec.kind != "multirotor":  # an aircraft that must turn looks past the waypoint into the next leg
+            pts += self._upcoming_points(tgt.seq, 3)
         L = self._lookahead_m
         # Project onto the first leg, then walk L metres forward along the polyline.
         ax, ay = pts[0]
@@ -640,8 +649,7 @@ class VehicleModel:
         st = self.state
         if self._target is None or self._target.seq != self.current_seq:
             prev = self._previous_point()
-            accept = float(it.param2) if it.param2 > 0 else self.spec.acceptance_radius_m
-            self._target = self._make_target(it, accept)
+            self._target = self._make_target(it, self._acceptance_m(it))
             if prev is not None:
                 self._target.from_x_m, self._target.from_y_m = prev
         tgt = self._target
@@ -672,7 +680,7 @@ class VehicleModel:
         """Steer towards the next target in the same step (no step wasted on a switch)."""
         if self.current_seq < len(self.items) and self.items[self.current_seq].command == MAV_CMD_NAV_WAYPOINT:
             nxt = self.items[self.current_seq]
-            accept = float(nxt.param2) if nxt.param2 > 0 else self.spec.acceptance_radius_m
+            accept = self._acceptance_m(nxt)
             prev = self._previous_point()
             self._target = self._make_target(nxt, accept)
             if prev is not None:
@@ -680,6 +688,15 @@ class VehicleModel:
             st = self.state
             if math.hypot(self._target.x_m - st.x_m, self._target.y_m - st.y_m) > accept:
                 self._pursue_leg(self._target, dt_s)
+
+    def _acceptance_m(self, it: MissionItem) -> float:
+        """A NAV_WAYPOINT's acceptance radius: param2 when > 0, else WP_RADIUS. ArduPlane stores param2 in one
+        byte (AP_Mission.cpp: ``acp = MIN(0xFF, param2)``), so it accepts at most 255 m."""
+        if not (math.isfinite(it.param2) and it.param2 > 0):
+            return self.spec.acceptance_radius_m
+        if self.spec.firmware == "ardupilot" and self.spec.kind == "fixed_wing":
+            return float(min(int(it.param2), ARDUPLANE_MAX_ACCEPTANCE_M))
+        return float(it.param2)
 
     def _previous_point(self) -> tuple[float, float] | None:
         """The position of the previous navigation item with coordinates (the start of the current leg)."""

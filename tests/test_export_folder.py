@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -34,7 +35,7 @@ def test_all_files_are_there_and_no_temporaries(written):
 
 
 def test_summary_content(written):
-    _, plan, ev, pf = written
+    _s, plan, ev, pf = written
     doc = json.loads((pf.path / "summary.json").read_text(encoding="utf-8"))
     assert doc["format"] == "tic3-plan-summary" and doc["scenario"] == "mixed"
     assert doc["coverage"]["trajectory"] == pytest.approx(ev.coverage_fraction)
@@ -42,7 +43,14 @@ def test_summary_content(written):
     assert {c["name"] for c in doc["checks"]} >= {"no_fly", "separation", "curvature", "entry", "exit"}
     assert doc["planner_settings"]["method"] == plan.settings.method
     for row in doc["vehicles"]:
-        assert row["waypoints"] >= 2 and row["max_deviation_m"] <= row["tolerance_m"] + 1e-9
+        assert row["waypoints"] >= 2
+        if row["waypoint_style"] == "samples":  # points of the path: every leg within the tolerance
+            assert row["max_deviation_m"] <= row["tolerance_m"] + 1e-9
+        else:  # the legs at a turn vertex (≤ 90° each) pass at most ρ(1 - cos 45°) from the planned turn
+            tr = next(t for t in plan.trajectories if t.vehicle == row["vehicle"])
+            k = np.abs(tr.curvature_1_m)
+            rho = float(1.0 / k[k > 1e-9].min()) if np.any(k > 1e-9) else 0.0
+            assert row["max_deviation_m"] <= row["tolerance_m"] + (1 - math.cos(math.pi / 4)) * rho + 1e-6
         assert row["trajectory_length_m"] > 0 and row["flight_time_s"] > 0
         assert set(row["exit_error"]) >= {"trajectory_distance_m", "trajectory_time_s"}
 

@@ -284,3 +284,25 @@ def test_mavsdk_upload_to_a_closed_tcp_port_says_connection_refused(paper_dir, m
     assert code == 1
     assert f"connection refused (is the vehicle or simulator listening on 127.0.0.1:{port}?)" in err
     assert "heard nothing" not in err
+
+
+@pytest.mark.parametrize("via", ["pymavlink", "mavsdk"])
+def test_a_mission_over_the_autopilots_capacity_is_refused_with_no_space_in_one_line(tmp_path, monkeypatch, via):
+    """ArduCopter on 16 KiB storage holds 650 items (StorageManager.cpp areas, AP_Mission 15-byte commands);
+    MissionItemProtocol::handle_mission_count answers a larger MISSION_COUNT with MISSION_ACK NO_SPACE before
+    requesting any item. The mock does the same, and tic3 upload says so in one line naming the count."""
+    from sim.testing import sample_mission
+    from tic3_mav.export.qgc_plan import write_plan
+    from tic3_mav.mission import ARDUPILOT_MAX_ITEMS
+
+    m = sample_mission(kind="multirotor", legs=1000, leg_m=50.0, spacing_m=5.0)
+    assert len(m.items) >= 2000 > ARDUPILOT_MAX_ITEMS["multirotor"] == 650
+    write_plan(tmp_path / "uav1.plan", m)
+    with fleet_of([spec(m)]) as f:
+        code, _out, err = run_cli(["upload", str(tmp_path / "uav1.plan"), *connects(f), "--via", via, "-q",
+                                   "--timeout", "5"], monkeypatch)
+        assert code == 1
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert len(lines) == 1, err
+        assert "NO_SPACE" in lines[0] and f"{len(m.items)} items" in lines[0] and "max_items" in lines[0], lines[0]
+        assert f.call(lambda: f.autopilot("uav1").mission_items) == ()  # nothing stored

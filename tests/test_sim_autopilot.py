@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import pytest
 from pymavlink import mavutil
@@ -217,5 +218,31 @@ def test_command_table_is_keyed_by_mavlink_constants_and_unknown_commands_are_un
             assert mavlink2.MAV_CMD_DO_FLIGHTTERMINATION not in MockAutopilot.COMMAND_HANDLERS
             assert g.command(mavlink2.MAV_CMD_DO_FLIGHTTERMINATION, 1).result == mavlink2.MAV_RESULT_UNSUPPORTED
             assert g.command(mavlink2.MAV_CMD_REQUEST_MESSAGE, 148).result == mavlink2.MAV_RESULT_ACCEPTED
+        finally:
+            g.close()
+
+
+@pytest.mark.parametrize(("firmware", "kind", "capacity"), [
+    ("ardupilot", "multirotor", 650), ("ardupilot", "fixed_wing", 655), ("px4", "multirotor", 500)])
+def test_mission_count_over_the_firmwares_capacity_is_answered_no_space_before_any_request(firmware, kind, capacity):
+    """ArduPilot 4.5 MissionItemProtocol::handle_mission_count: `if (packet.count > max_items())` ->
+    MISSION_ACK MAV_MISSION_NO_SPACE and STATUSTEXT "Only %u items are supported"; max_items() is
+    AP_Mission::num_commands_max(), (storage bytes - 4) / 15 = 650 on Copter, 655 on Plane/Rover with 16 KiB
+    (StorageManager.cpp). PX4 (navigation.h, v1.14): NUM_MISSIONS_SUPPORTED 500. A mission at capacity fits."""
+    from sim.testing import sample_mission, spec_for
+
+    m = sample_mission(kind=kind, firmware=firmware)
+    with running_fleet([spec_for(m)], paused=True) as fleet:
+        g = Gcs(fleet.urls()["uav1"])
+        try:
+            g.c.mav.mission_count_send(g.target, 1, capacity + 1, 0)
+            first = g.recv(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"])
+            assert first is not None and first.get_type() == "MISSION_ACK"
+            assert first.type == mavutil.mavlink.MAV_MISSION_NO_SPACE
+            text = g.recv(["STATUSTEXT"])
+            assert text is not None and f"Only {capacity} items are supported" in text.text
+            assert fleet.call(lambda: fleet.autopilot("uav1").mission_items) == ()
+            full = tuple(replace(m.items[-1], seq=k, current=0) for k in range(capacity))
+            assert g.upload(full) == mavutil.mavlink.MAV_MISSION_ACCEPTED
         finally:
             g.close()

@@ -29,5 +29,10 @@ class ExportError(Tic3Error):
     exit_code = 2
 
 
+class CapacityError(Tic3Error):
+    """A vehicle's mission does not fit its autopilot's mission storage even with the loosest waypoint tolerance
+    (exit 1: the plan is valid, the vehicle cannot hold it)."""
+
+
 class LinkError(Tic3Error):
     """A MAVLink transfer failed (no heartbeat, rejected item, link lost, ...)."""

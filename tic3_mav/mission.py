@@ -62,6 +62,28 @@ MAV_TYPE_FOR_KIND = {
 MAV_AUTOPILOT_FOR_FIRMWARE = {"ardupilot": MAV_AUTOPILOT_ARDUPILOTMEGA, "px4": MAV_AUTOPILOT_PX4}
 
 
+#: ArduPilot's mission capacity (items, home included) on a board with 16 KiB of storage (HAL_STORAGE_SIZE 16384:
+#: SITL, Pixhawk 1 / fmuv3 and most F7/H7 boards): StorageManager.cpp gives the mission 2422 + 2132 + 5204 bytes on
+#: Copter and 2506 + 2132 + 5204 on Plane and Rover, AP_Mission.cpp holds (bytes - 4) / 15 commands
+#: (AP_MISSION_EEPROM_COMMAND_SIZE 15), and MissionItemProtocol.cpp answers a larger MISSION_COUNT with
+#: MAV_MISSION_NO_SPACE. (15 KiB F4 boards hold 303 / 308; 32 KiB boards 1306 / 1311: set [mission] max_items.)
+ARDUPILOT_MAX_ITEMS = {"multirotor": 650, "fixed_wing": 655, "surface": 655}
+#: PX4's mission capacity on flight-controller boards: src/modules/navigator/navigation.h (v1.14) sets
+#: NUM_MISSIONS_SUPPORTED to 500 (50 on MEMORY_CONSTRAINED_SYSTEM boards; 65534 in SITL), and mavlink_mission.cpp
+#: answers a larger MISSION_COUNT with MAV_MISSION_NO_SPACE.
+PX4_MAX_ITEMS = 500
+
+
+def mission_capacity(firmware: str, kind: str, *, max_items: int | None = None) -> int:
+    """How many mission items (home included) the vehicle's autopilot stores: ``max_items`` when given
+    (``[mission] max_items``), else the firmware's own capacity (:data:`ARDUPILOT_MAX_ITEMS`, :data:`PX4_MAX_ITEMS`)."""
+    if max_items is not None:
+        return int(max_items)
+    if firmware == "px4":
+        return PX4_MAX_ITEMS
+    return ARDUPILOT_MAX_ITEMS[kind]
+
+
 def deg_to_e7(deg: float) -> int:
     """Degrees -> the int32 1e-7 degree units of MISSION_ITEM_INT (rounded to nearest)."""
     return round(deg * 1e7)
@@ -355,6 +377,31 @@ def waypoint_acceptance_m(base_m: float, leg_lengths_m: Sequence[float]) -> list
     return out
 
 
+#: ArduPlane keeps a NAV_WAYPOINT's acceptance radius in one byte: AP_Mission.cpp (mavlink_int_to_mission_cmd,
+#: MAV_CMD_NAV_WAYPOINT) stores ``acp = MIN(0xFF, param2)``, so it holds at most 255 m.
+ARDUPLANE_MAX_ACCEPTANCE_M = 255.0
+#: A multirotor reaches a turn vertex within this radius (ArduCopter WPNAV_RADIUS and PX4 NAV_MC_ALT_RAD-like
+#: defaults are about 2 m), then turns on the spot towards the next one.
+MULTIROTOR_CORNER_ACCEPTANCE_M = 2.0
+
+
+def corner_acceptance_m(turn_m: Sequence[float] | np.ndarray, base_m: float, leg_lengths_m: Sequence[float], *,
+                        firmware: str) -> list[float]:
+    """Acceptance radii of a fixed wing's turn vertices: the distance ρ·tan(θ/2) at which the planned turn begins
+    (``turn_m``; ``base_m`` where it is 0: the path's ends), at most half the shorter adjacent leg (so two turns
+    sharing a leg never overlap) and, for ArduPilot, at most 255 m (what ArduPlane can store)."""
+    legs = [float(x) for x in leg_lengths_m]
+    out = []
+    for i, t in enumerate(turn_m):
+        r = float(t) if float(t) > 0 else base_m
+        adj = [legs[j] for j in (i - 1, i) if 0 <= j < len(legs) and legs[j] > 1e-6]
+        r = min([r] + [0.5 * a for a in adj])
+        if firmware == "ardupilot":
+            r = min(r, ARDUPLANE_MAX_ACCEPTANCE_M)
+        out.append(float(max(round(r, 1), 0.5)))
+    return out
+
+
 def exit_loiter(waypoints: Waypoints, vehicle: Vehicle, wait_s: float) -> tuple[float, float, float, float] | None:
     """The loiter an early fixed wing flies at its exit: (centre x_m, y_m local, signed radius m (MAVLink:
     positive clockwise), duration s), or None when no whole lap fits the wait.
@@ -416,7 +463,13 @@ def to_mission(waypoints: Waypoints, vehicle: Vehicle, frame: LocalFrame, *, fir
     fr = MAV_FRAME_FOR_ALTITUDE[altitude_frame]
     z = alt_rel + (ground_amsl_m if fr == MAV_FRAME_GLOBAL else 0.0)
     base_acc = acceptance_m if acceptance_m is not None else acceptance_radius_m(vehicle)
-    acc = waypoint_acceptance_m(base_acc, list(waypoints.leg_lengths_m))
+    if waypoints.acceptance_m is not None and kind == "fixed_wing":
+        acc = corner_acceptance_m(waypoints.acceptance_m, base_acc, list(waypoints.leg_lengths_m),
+                                  firmware=firmware)
+    elif waypoints.style == "corners" and kind == "multirotor":
+        acc = waypoint_acceptance_m(min(base_acc, MULTIROTOR_CORNER_ACCEPTANCE_M), list(waypoints.leg_lengths_m))
+    else:
+        acc = waypoint_acceptance_m(base_acc, list(waypoints.leg_lengths_m))
     nan = math.nan
 
     rows: list[tuple[int, int, float, float, float, float, int, int, float]] = []

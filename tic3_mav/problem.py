@@ -122,6 +122,11 @@ class ExitState:
     time_tolerance_s: float
 
 
+#: The launch a vehicle kind has when the scenario does not say: multirotors take off from the ground at their
+#: entry (as tic3 always did), fixed wings and vessels are already under way there (the paper's assumption).
+DEFAULT_LAUNCH = {"fixed_wing": "airborne", "multirotor": "ground", "surface": "airborne"}
+
+
 @dataclass(frozen=True)
 class Vehicle:
     """One constant-speed Dubins vehicle of the fleet, in the local frame."""
@@ -136,6 +141,15 @@ class Vehicle:
     entry: Pose
     exit: ExitState
     end_action: str = "none"
+    launch: str | None = None
+    """``"airborne"`` (already flying / under way at the entry at the entry time: the paper's assumption) or
+    ``"ground"`` (standing at the launch point: the mission takes off and reaches the entry at the entry time);
+    None: the kind's default (:data:`DEFAULT_LAUNCH`)."""
+
+    @property
+    def launch_mode(self) -> str:
+        """The launch, resolved: ``"airborne"`` or ``"ground"``."""
+        return self.launch or DEFAULT_LAUNCH[self.kind.value]
 
     @property
     def footprint_radius_m(self) -> float:
@@ -274,6 +288,9 @@ class MissionSettings:
     # photos along a lane; the camera trigger distance follows from it)
     side_overlap: float = 0.7
     front_overlap: float = 0.75
+    max_items: int | None = None
+    """Mission items one vehicle's autopilot stores (home included); None: the firmware's own capacity
+    (:func:`tic3_mav.mission.mission_capacity`)."""
 
 
 @dataclass(frozen=True)

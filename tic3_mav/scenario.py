@@ -373,14 +373,16 @@ _FRAME_KEYS = {"origin_lat_deg", "origin_lon_deg", "length_unit"} | _quantity_ke
 _POLY_KEYS = {"polygon", "polygon_latlon", "holes", "holes_latlon", "geojson", "qgc_plan", "layer"}
 _FLEET_KEYS = (_quantity_keys("d_safe", "length") | _quantity_keys("exit_distance_tolerance", "length")
                | _quantity_keys("exit_time_tolerance", "time"))
-_VEHICLE_KEYS = ({"name", "type", "sysid", "footprint", "entry", "exit", "end_action"}
+_VEHICLE_KEYS = ({"name", "type", "sysid", "footprint", "entry", "exit", "end_action", "launch"}
                  | _quantity_keys("speed", "speed") | _quantity_keys("turn_radius", "length")
                  | _quantity_keys("altitude", "length"))
 _ENTRY_KEYS = {"xy", "lat_deg", "lon_deg", "heading_deg"} | _quantity_keys("t", "time")
 _EXIT_KEYS = (_ENTRY_KEYS | _quantity_keys("distance_tolerance", "length") | _quantity_keys("time_tolerance", "time"))
 _FOOT_DISK = {"type"} | _quantity_keys("radius", "length")
 _FOOT_CAMERA = {"type", "sensor_width_mm", "sensor_height_mm", "focal_length_mm", "image_width_px", "image_height_px"}
-_MISSION_KEYS = ({"firmware", "altitude_frame", "side_overlap", "front_overlap"}
+#: The fewest items ``[mission] max_items`` may allow: home, the entry, one leg's end and the end action.
+MIN_MISSION_ITEMS = 4
+_MISSION_KEYS = ({"firmware", "altitude_frame", "side_overlap", "front_overlap", "max_items"}
                  | _quantity_keys("waypoint_tolerance", "length"))
 #: the largest overlap a scenario may ask for (at 0.95 a 100 m footprint needs a lane every 5 m)
 MAX_OVERLAP = 0.95
@@ -479,6 +481,8 @@ def _read_mission(r: _Reader, d: dict[str, Any] | None) -> MissionSettings:
         waypoint_tolerance_m=r.quantity(d, "mission", "waypoint_tolerance", "length", positive=True),
         side_overlap=float(r.number(d, "mission", "side_overlap", default=0.7, lo=0.0, hi=MAX_OVERLAP)),
         front_overlap=float(r.number(d, "mission", "front_overlap", default=0.75, lo=0.0, hi=MAX_OVERLAP)),
+        # at least home, one item at the entry, one leg and the end: fewer cannot hold a mission
+        max_items=r.number(d, "mission", "max_items", integer=True, lo=MIN_MISSION_ITEMS, hi=65535),
     )
 
 
@@ -533,6 +537,7 @@ def _read_vehicle(c: _Ctx, i: int, d: Any, fleet_tol: tuple[float, float]) -> Ve
     end_action = None
     if kind is not None:
         end_action = r.string(d, where, "end_action", default=_DEFAULT_END[kind], choices=_END_ACTIONS[kind])
+    launch = r.string(d, where, "launch", choices=("airborne", "ground"))
 
     entry = exit_ = None
     ent = r.table(d, where, "entry")
@@ -559,7 +564,7 @@ def _read_vehicle(c: _Ctx, i: int, d: Any, fleet_tol: tuple[float, float]) -> Ve
     if len(r.problems) > n_before:
         return None
     assert name and kind and speed and radius and alt is not None and foot and entry and exit_ and end_action
-    return Vehicle(name, kind, int(sysid), speed, radius, alt, foot, entry, exit_, end_action)
+    return Vehicle(name, kind, int(sysid), speed, radius, alt, foot, entry, exit_, end_action, launch)
 
 
 def _check_vehicle_geometry(c: _Ctx, i: int, v: Vehicle, area: Polygon, no_fly: list[NoFlyZone]) -> None:

@@ -77,6 +77,12 @@ class Waypoints:
     no_fly_splits: int = 0
     camera: tuple[CameraTrigger, ...] = ()
     """Where the camera starts / stops distance triggering (waypoint order, at most one per waypoint)."""
+    acceptance_m: NDArray[np.float64] | None = None
+    """Per-waypoint acceptance radius (m) the path needs (turn vertices of a fixed wing: where its own turn
+    must begin to follow the planned one), or None to let the mission choose (:mod:`tic3_mav.mission`)."""
+    style: str = "samples"
+    """How the points were chosen: ``"samples"`` (points of the planned path, :func:`to_waypoints`) or
+    ``"corners"`` (turn vertices, :func:`to_corner_waypoints`)."""
 
     @property
     def count(self) -> int:
@@ -395,3 +401,157 @@ def camera_triggers_between(waypoints: Waypoints, intervals_t_s: Sequence[tuple[
     for a, b in spans:
         out += [CameraTrigger(a, distance_m), CameraTrigger(b, 0.0)]
     return tuple(out)
+
+
+#: The largest heading change one turn vertex replaces: a longer turn gets a vertex per quarter turn or less,
+#: so a vertex's tangent points lie at most ρ·tan(45°) = ρ from it.
+MAX_VERTEX_TURN_RAD = math.pi / 2
+
+
+@dataclass(frozen=True)
+class _Vertex:
+    x_m: float
+    y_m: float
+    t_s: float
+    heading_rad: float
+    ref: int  # index in the reference path (the sample nearest the middle of the turn it replaces)
+    turn_rad: float  # signed heading change of the turn it replaces (0: an end of the path)
+    radius_m: float  # that turn's radius (0: an end)
+
+
+def _turn_vertices(ref: Trajectory, max_vertex_turn_rad: float) -> list[_Vertex]:
+    """The path's ends and, for every turn (a run of samples turning one way), one vertex per sub-turn of at most
+    ``max_vertex_turn_rad``: the intersection of the tangent lines at the sub-turn's two ends."""
+    x, y, t = ref.x_m, ref.y_m, ref.t_s
+    h = np.unwrap(ref.heading_rad)
+    dh = np.diff(h)
+    n = len(x)
+    turning = np.abs(dh) > 1e-7
+    out = [_Vertex(float(x[0]), float(y[0]), float(t[0]), float(h[0]), 0, 0.0, 0.0)]
+    i = 0
+    while i < n - 1:
+        if not turning[i]:
+            i += 1
+            continue
+        j = i
+        while j < n - 1 and turning[j] and np.sign(dh[j]) == np.sign(dh[i]):
+            j += 1
+        total = float(h[j] - h[i])
+        k = max(1, math.ceil(abs(total) / max_vertex_turn_rad - 1e-9))
+        cum = h[i : j + 1] - h[i]
+        bounds = [i] + [i + int(np.argmin(np.abs(cum - total * q / k))) for q in range(1, k)] + [j]
+        for a, b in itertools.pairwise(bounds):
+            if b <= a:
+                continue
+            ha, hb = float(h[a]), float(h[b])
+            turn = hb - ha
+            if abs(turn) < 1e-9:
+                continue
+            ca, sa, cb, sb = math.cos(ha), math.sin(ha), math.cos(hb), math.sin(hb)
+            det = -ca * sb + sa * cb
+            if abs(det) < 1e-12:
+                continue
+            rx, ry = float(x[b] - x[a]), float(y[b] - y[a])
+            u = (-rx * sb + ry * cb) / det  # along the tangent at a
+            vx, vy = float(x[a]) + u * ca, float(y[a]) + u * sa
+            arc_m = float(np.hypot(np.diff(x[a : b + 1]), np.diff(y[a : b + 1])).sum())
+            mid = a + int(np.argmin(np.abs(h[a : b + 1] - 0.5 * (ha + hb))))
+            out.append(_Vertex(vx, vy, float(t[mid]), 0.5 * (ha + hb), mid, turn, arc_m / abs(turn)))
+        i = j
+    out.append(_Vertex(float(x[-1]), float(y[-1]), float(t[-1]), float(h[-1]), n - 1, 0.0, 0.0))
+    return out
+
+
+def _deviation_m(ref: Trajectory, vx: NDArray[np.float64], vy: NDArray[np.float64]) -> float:
+    """The largest distance from a sample of the reference path to the vertex polyline."""
+    if len(vx) < 2:
+        return 0.0
+    line = LineString(np.column_stack([vx, vy]))
+    return float(shapely.distance(line, shapely.points(ref.x_m, ref.y_m)).max())
+
+
+def to_corner_waypoints(trajectory: Trajectory, *, tolerance_m: float,
+                        max_vertex_turn_rad: float = MAX_VERTEX_TURN_RAD,
+                        no_fly: Sequence[Polygon] | BaseGeometry | None = None) -> Waypoints:
+    """Waypoints at the turn vertices of a planned path of straight runs and constant-radius turns (Dubins), for
+    autopilots that fly straight legs between waypoints and make the turn themselves.
+
+    Every turn becomes the intersection of the straight lines entering and leaving it (one vertex per sub-turn
+    of at most ``max_vertex_turn_rad``; a U-turn gets two), the path's ends are kept, and the vertex polyline is
+    simplified (Douglas-Peucker) by ``tolerance_m``. A vertex's acceptance radius is ρ·tan(θ/2), the distance
+    from the vertex to the points where the planned turn of radius ρ and angle θ begins and ends: an autopilot
+    that starts its turn there (ArduPlane takes param2 as the distance at which the waypoint counts as reached,
+    PX4 likewise) flies the planned turn. A leg that enters a no-fly zone the planned path between its ends
+    avoided is replaced by points of the planned path (as :func:`to_waypoints` keeps them).
+
+    ``max_deviation_m`` is the largest distance from the planned path to the vertex polyline (at a turn, the
+    turn's sagitta-like gap ρ·(1/cos(θ/2) - 1) and more where simplification dropped a vertex).
+    """
+    if not (tolerance_m > 0 and math.isfinite(tolerance_m)):
+        raise ValueError(f"tolerance_m must be positive, got {tolerance_m}")
+    ref = _dedupe(trajectory)
+    verts = _turn_vertices(ref, max_vertex_turn_rad)
+    vx = np.array([v.x_m for v in verts])
+    vy = np.array([v.y_m for v in verts])
+    if len(verts) > 2:
+        simple = shapely.simplify(LineString(np.column_stack([vx, vy])), tolerance_m * 0.999, preserve_topology=False)
+        keep = _match_indices(np.column_stack([vx, vy]), np.asarray(simple.coords))
+        verts = [verts[int(k)] for k in keep]
+    zones = _zones(no_fly)
+    splits = 0
+    if zones is not None:
+        verts, splits = _corner_no_fly(ref, verts, zones, tolerance_m)
+    vx = np.array([v.x_m for v in verts])
+    vy = np.array([v.y_m for v in verts])
+    idx = np.array([v.ref for v in verts], dtype=np.int64)
+    # The turn each kept vertex stands for, from the polyline itself (simplification may merge turns).
+    acc = np.zeros(len(verts))
+    for k in range(1, len(verts) - 1):
+        h_in = math.atan2(vy[k] - vy[k - 1], vx[k] - vx[k - 1])
+        h_out = math.atan2(vy[k + 1] - vy[k], vx[k + 1] - vx[k])
+        theta = abs(math.remainder(h_out - h_in, 2 * math.pi))
+        rho = verts[k].radius_m if verts[k].radius_m > 0 else 0.0
+        acc[k] = rho * math.tan(min(theta, 0.999 * math.pi) / 2.0)
+    return Waypoints(ref.vehicle, np.array([v.t_s for v in verts]), vx, vy, np.array([v.heading_rad for v in verts]),
+                     idx, float(tolerance_m), _deviation_m(ref, vx, vy), ref, splits, acceptance_m=acc,
+                     style="corners")
+
+
+def _corner_no_fly(ref: Trajectory, verts: list[_Vertex], zones: BaseGeometry, tolerance_m: float
+                   ) -> tuple[list[_Vertex], int]:
+    """Legs between vertices entering ``zones`` more than the planned path between them: the stretch from the
+    vertex before to the vertex after is replaced by points of the planned path, split until no leg enters."""
+    shapely.prepare(zones)
+    x, y = ref.x_m, ref.y_m
+    h = ref.heading_rad
+    out: list[_Vertex] = [verts[0]]
+    splits = 0
+    for a, b in itertools.pairwise(verts):
+        leg = LineString([(a.x_m, a.y_m), (b.x_m, b.y_m)])
+        lo, hi = min(a.ref, b.ref), max(a.ref, b.ref)
+        if not zones.intersects(leg) or hi - lo < 1:
+            out.append(b)
+            continue
+        planned_in = _inside_length(LineString(ref.xy[lo : hi + 1]), zones) if hi > lo else 0.0
+        if _inside_length(leg, zones) <= planned_in + 1e-6:
+            out.append(b)
+            continue
+        # The planned path between the two vertices' turns, as path samples (both ends on the path).
+        sub = [lo]
+        for p, q in itertools.pairwise([lo, hi]):
+            sub.extend(_split_far(x, y, p, q, tolerance_m))
+        sub_list, n_split = _repair_no_fly(ref, sub, zones)
+        splits += 1 + n_split
+        out.pop()
+        out.extend(_Vertex(float(x[i]), float(y[i]), float(ref.t_s[i]), float(h[i]), int(i), 0.0, 0.0)
+                   for i in sub_list)
+        if b.ref != hi:
+            out.append(b)
+    # Adjacent duplicates (a vertex replaced by a sample at the same place) would make zero-length legs.
+    clean = [out[0]]
+    for v in out[1:]:
+        if math.hypot(v.x_m - clean[-1].x_m, v.y_m - clean[-1].y_m) > 1e-6:
+            clean.append(v)
+    if len(clean) < 2:
+        clean = [out[0], out[-1]]
+    return clean, splits

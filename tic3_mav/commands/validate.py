@@ -6,7 +6,7 @@ import argparse
 import json
 
 from tic3_mav.commands import add_output_flags
-from tic3_mav.scenario import describe, load_scenario
+from tic3_mav.scenario import Scenario, describe, load_scenario
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -18,8 +18,32 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def mission_rows(s: Scenario) -> list[dict[str, object]]:
+    """Per vehicle: its launch, its autopilot's mission capacity and the estimated mission size."""
+    from tic3_mav.export.bundle import estimate_mission_items
+    from tic3_mav.mission import mission_capacity
+
+    p = s.problem
+    fw = p.mission.firmware
+    return [{"vehicle": v.name, "launch": v.launch_mode, "firmware": fw,
+             "capacity_items": mission_capacity(fw, v.kind.value, max_items=p.mission.max_items),
+             "expected_items": estimate_mission_items(p, v)} for v in p.vehicles]
+
+
+def mission_lines(rows: list[dict[str, object]]) -> list[str]:
+    out = ["  missions (expected items: an estimate from lanes along the area's long side; tic3 plan prints the "
+           "real count):"]
+    for r in rows:
+        over = int(str(r["expected_items"])) > int(str(r["capacity_items"]))
+        out.append(f"    {r['vehicle']:<10} launch {r['launch']:<8} expected ~{r['expected_items']} items, "
+                   f"{r['firmware']} holds {r['capacity_items']}" + ("  (over: tic3 plan will loosen the "
+                                                                   "waypoint tolerance to fit)" if over else ""))
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     s = load_scenario(args.scenario)  # a ScenarioError is printed by tic3_mav.cli (also as JSON with --json)
+    rows = mission_rows(s)
     if args.json:
         p = s.problem
         print(json.dumps({
@@ -29,8 +53,10 @@ def run(args: argparse.Namespace) -> int:
                           "turn_radius_m": v.turn_radius_m, "altitude_m": v.altitude_m,
                           "footprint_radius_m": v.footprint_radius_m, "task_s": v.task_s,
                           "sweep_capacity_km2": v.sweep_capacity_m2 / 1e6} for v in p.vehicles],
+            "missions": rows,
         }, indent=2))
     elif not args.quiet:
         print(describe(s))
+        print("\n".join(mission_lines(rows)))
         print("ok: no problems found")
     return 0

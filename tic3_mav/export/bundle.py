@@ -13,8 +13,9 @@ from typing import Any
 import shapely
 from shapely.geometry import LineString, Polygon
 
+from tic3_mav.errors import CapacityError
 from tic3_mav.evaluate import Evaluation, evaluate
-from tic3_mav.mission import Mission, fence_for_problem, flight_envelope, to_mission
+from tic3_mav.mission import Mission, fence_for_problem, flight_envelope, mission_capacity, to_mission
 from tic3_mav.plan.types import Plan, Trajectory
 from tic3_mav.problem import CameraFootprint, Problem, Vehicle
 from tic3_mav.waypoints import (
@@ -22,11 +23,9 @@ from tic3_mav.waypoints import (
     camera_triggers_between,
     camera_triggers_for_coverage,
     default_tolerance_m,
+    to_corner_waypoints,
     to_waypoints,
 )
-
-#: ``[mission] front_overlap`` when the scenario does not give it: QGroundControl's Survey default.
-DEFAULT_FRONT_OVERLAP = 0.75
 
 
 def _extra(mission: Mission, key: str, default: float = 0.0) -> float:
@@ -132,10 +131,12 @@ class PlanExport:
             rows.append({
                 "vehicle": v.name, "type": v.kind.value, "sysid": v.sysid,
                 "waypoints": wp.count, "mission_items": len(ve.mission.items),
+                "mission_capacity": mission_capacity(self.firmware, v.kind.value,
+                                                     max_items=self.problem.mission.max_items),
                 "photos": wp.expected_photos() if wp.camera else None,
                 "trigger_distance_m": wp.camera[0].distance_m if wp.camera else None,
                 "gsd_cm_px": v.footprint.gsd_cm_px if isinstance(v.footprint, CameraFootprint) else None,
-                "tolerance_m": wp.tolerance_m, "max_deviation_m": wp.max_deviation_m,
+                "tolerance_m": wp.tolerance_m, "max_deviation_m": wp.max_deviation_m, "waypoint_style": wp.style,
                 "no_fly_splits": wp.no_fly_splits,
                 "acceptance_radius_m": ve.mission.extras.get("acceptance_radius_m"),
                 "trajectory_length_m": tr.length_m, "waypoint_path_length_m": wp.length_m,
@@ -163,6 +164,17 @@ def vehicle_tolerance_m(problem: Problem, vehicle: Vehicle,
     return default_tolerance_m(vehicle.footprint_radius_m)
 
 
+def waypoints_for(vehicle: Vehicle, trajectory: Trajectory, *, tolerance_m: float,
+                  no_fly: list[Polygon]) -> Waypoints:
+    """The waypoints an autopilot of this kind flies the planned path from: aircraft get the turn vertices
+    (:func:`to_corner_waypoints`: ArduCopter/PX4 multirotors fly straight legs and turn at the vertex,
+    ArduPlane/PX4 fixed wings start their turn at the vertex's acceptance radius), surface vessels points of
+    the path within the tolerance (:func:`to_waypoints`)."""
+    if vehicle.kind.value in ("multirotor", "fixed_wing"):
+        return to_corner_waypoints(trajectory, tolerance_m=tolerance_m, no_fly=no_fly)
+    return to_waypoints(trajectory, tolerance_m=tolerance_m, no_fly=no_fly)
+
+
 def trigger_distance_m(problem: Problem, vehicle: Vehicle) -> float | None:
     """Metres between photos of a camera vehicle: the along-track ground footprint (the image height: a
     landscape camera, image width across the track, as QGroundControl's Survey) times 1 - front overlap
@@ -170,8 +182,7 @@ def trigger_distance_m(problem: Problem, vehicle: Vehicle) -> float | None:
     fp = vehicle.footprint
     if not isinstance(fp, CameraFootprint):
         return None
-    overlap = float(getattr(problem.mission, "front_overlap", DEFAULT_FRONT_OVERLAP))
-    return fp.ground_height_m * (1.0 - overlap)
+    return fp.trigger_distance_m(problem.mission.front_overlap)
 
 
 def with_camera_plan(problem: Problem, plan: Plan, vehicle: Vehicle, waypoints: Waypoints) -> Waypoints:
@@ -191,6 +202,59 @@ def with_camera_plan(problem: Problem, plan: Plan, vehicle: Vehicle, waypoints: 
                                                               footprint_radius_m=vehicle.footprint_radius_m))
 
 
+def estimate_mission_items(problem: Problem, vehicle: Vehicle, *, firmware: str | None = None) -> int:
+    """A planning-free estimate of a vehicle's mission size (for ``tic3 validate``): the vehicle sweeps its task's
+    path length v·T in lanes along the long side of Ω's minimum rotated rectangle, 2r apart, each U-turn two
+    turn vertices; plus home (ArduPilot), the entry / take-off, the speed change, the camera's on / off and
+    the end action. The planner's own paths differ: ``tic3 plan`` prints the real count."""
+    fw = firmware or problem.mission.firmware
+    rect = problem.area.minimum_rotated_rectangle
+    xs, ys = rect.exterior.coords.xy
+    sides = [math.hypot(xs[i + 1] - xs[i], ys[i + 1] - ys[i]) for i in range(2)]
+    lane_m = max(max(sides), 1.0)
+    path_m = vehicle.speed_m_s * vehicle.task_s
+    lanes = max(1, math.ceil(path_m / (lane_m + 2.0 * vehicle.footprint_radius_m)))
+    overhead = (1 if fw == "ardupilot" else 0) + 2 + (1 if vehicle.end_action != "none" else 0)
+    if isinstance(vehicle.footprint, CameraFootprint):
+        overhead += 2
+    return overhead + 2 + 2 * (lanes - 1)
+
+
+#: Each fitting step loosens the waypoint tolerance by this factor; the loosest tried is the footprint radius.
+TOLERANCE_STEP = 1.5
+
+
+def fit_waypoints(problem: Problem, plan: Plan, vehicle: Vehicle, trajectory: Trajectory, *, tolerance_m: float,
+                  firmware: str, include_home: bool | None = None) -> Waypoints:
+    """The vehicle's waypoints (with their camera plan) at ``tolerance_m``, loosened until its mission fits the
+    autopilot's capacity (:func:`tic3_mav.mission.mission_capacity`, ``[mission] max_items``).
+
+    Loosening drops first the vertices that stray least from the legs around them (Douglas-Peucker), i.e.
+    where the simplification costs the least coverage; each step multiplies the tolerance by
+    :data:`TOLERANCE_STEP`, up to the footprint radius. Raises :class:`CapacityError` (exit 1) naming the
+    vehicle, the count and what to change when even that does not fit."""
+    no_fly = [z.polygon for z in problem.no_fly]
+    cap = mission_capacity(firmware, vehicle.kind.value, max_items=problem.mission.max_items)
+    loosest = max(vehicle.footprint_radius_m, tolerance_m)
+    tol = tolerance_m
+    while True:
+        wp = with_camera_plan(problem, plan, vehicle, waypoints_for(vehicle, trajectory, tolerance_m=tol,
+                                                                    no_fly=no_fly))
+        n = len(to_mission(wp, vehicle, problem.frame, firmware=firmware,
+                           altitude_frame=problem.mission.altitude_frame, include_home=include_home).items)
+        if n <= cap:
+            return wp
+        if tol >= loosest:
+            break
+        tol = min(tol * TOLERANCE_STEP, loosest)
+    where = "[mission] max_items" if problem.mission.max_items is not None else f"the {firmware} capacity"
+    raise CapacityError(
+        f"{vehicle.name}: its mission needs {n} items even with the waypoint tolerance loosened to {tol:,.1f} m "
+        f"(the footprint radius), more than {where} of {cap} items; shorten its task (an earlier exit), plan it "
+        "with fewer turns (--method lawnmower), or, if its autopilot stores more (ArduPilot on 32 KiB boards: "
+        "1306), raise [mission] max_items")
+
+
 def prepare_export(problem: Problem, plan: Plan, evaluation: Evaluation | None = None, *,
                    firmware: str | None = None, tolerance_m: float | dict[str, float] | None = None,
                    include_home: bool | None = None) -> PlanExport:
@@ -199,16 +263,15 @@ def prepare_export(problem: Problem, plan: Plan, evaluation: Evaluation | None =
     waypoint paths. ``firmware`` defaults to the scenario's ``[mission]``."""
     fw = firmware or problem.mission.firmware
     alt_frame = problem.mission.altitude_frame
-    no_fly = [z.polygon for z in problem.no_fly]
     if evaluation is None:
         evaluation = evaluate(problem, plan.trajectories)
     tols: dict[str, float] = {}
     legs: list[tuple[Vehicle, Trajectory, Waypoints]] = []
     for tr in plan.trajectories:
         v = problem.vehicle(tr.vehicle)
-        tol = vehicle_tolerance_m(problem, v, tolerance_m)
-        tols[v.name] = tol
-        wp = with_camera_plan(problem, plan, v, to_waypoints(tr, tolerance_m=tol, no_fly=no_fly))
+        wp = fit_waypoints(problem, plan, v, tr, tolerance_m=vehicle_tolerance_m(problem, v, tolerance_m),
+                           firmware=fw, include_home=include_home)
+        tols[v.name] = wp.tolerance_m
         legs.append((v, tr, wp))
     # One fence for the fleet, grown where the planned flight leaves Ω (else the autopilot aborts on a breach).
     fence = fence_for_problem(problem, envelopes=[flight_envelope(v, [tr.line(), wp.line()]) for v, tr, wp in legs])

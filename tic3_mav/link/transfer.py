@@ -139,6 +139,14 @@ def _transfer(session: Session, items: tuple[MissionItem, ...], mission_type: in
                 f"{ep}: the vehicle does not support geofence upload ({e.result} for the fence); "
                 "no mission was uploaded. Use --no-fence to upload without it (and set a fence up on the "
                 "vehicle another way), or update the firmware.") from None
+        if mission_type == MAV_MISSION_TYPE_MISSION and e.seq is None and e.result.endswith("NO_SPACE"):
+            # The autopilot refused the MISSION_COUNT itself (ArduPilot MissionItemProtocol::handle_mission_count,
+            # PX4 MavlinkMissionManager): nothing was sent, nothing is stored.
+            raise ItemRejectedError(
+                f"{ep}: the vehicle has no room for this mission's {len(items)} items (MISSION_ACK "
+                f"{e.result}); nothing was stored. Re-plan or re-export with [mission] max_items set to its "
+                "capacity (ArduCopter on 16 KiB boards: 650, ArduPlane/Rover 655, PX4 500)", result=e.result,
+                seq=None, command=None) from None
         raise ItemRejectedError(f"{e}. {_cleanup(session, mission_type)}", result=e.result, seq=e.seq,
                                 command=e.command) from None
     except LinkError as e:
