@@ -153,3 +153,17 @@ def test_qgc_baseline_follows_qgc_rules(tmp_path: Path) -> None:
     assert s.lanes == sum(1 for x in xs if 0 <= x <= 500)
     assert s.photos == math.ceil(s.survey_m / s.trigger_m)
     assert len(qgc_photos(s, v.footprint)) == pytest.approx(s.photos, abs=s.lanes + 1)  # type: ignore[arg-type]
+
+
+def test_validate_says_when_the_fleet_lacks_the_capacity(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from tic3_mav.cli import main
+
+    text = (Path(__file__).parent.parent / "missions" / "small_field.toml").read_text()
+    path = tmp_path / "small_field_mapping60.toml"
+    path.write_text(text.replace('method = "tic3"', 'objective = "mapping"'))
+    assert main(["validate", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "NOT ENOUGH" in out and "28.8 km flyable" in out and "quad3      has no camera" in out
+    assert "area / lane spacing: 39.9 km" in out  # 1.4375 km² / 36 m
+    assert main(["validate", str(Path(__file__).parent.parent / "missions" / "small_field_mapping.toml")]) == 0
+    assert ": enough" in capsys.readouterr().out

@@ -702,12 +702,11 @@ def _build(r: _Reader, doc: dict[str, Any], text: str, path: Path) -> Scenario:
 
 
 def _check_mapping_fleet(r: _Reader, vehicles: list[Vehicle]) -> None:
-    """``objective = "mapping"`` photographs the ground: every vehicle needs a camera footprint."""
-    for i, v in enumerate(vehicles):
-        if not isinstance(v.footprint, CameraFootprint):
-            r.err(f"vehicles[{i}] '{v.name}'", "[planner] objective = \"mapping\" needs a camera on every vehicle, "
-                  f"but its footprint is a {v.footprint.kind} (give it footprint = {{ type = \"camera\", ... }}, or "
-                  "plan without it: tic3 plan --vehicles)")
+    """``objective = "mapping"`` photographs the ground: at least one vehicle needs a camera footprint (the
+    others take no lanes)."""
+    if vehicles and not any(isinstance(v.footprint, CameraFootprint) for v in vehicles):
+        r.err("planner", "objective = \"mapping\" needs at least one vehicle with a camera footprint "
+              "(footprint = { type = \"camera\", ... }); every vehicle here has a disk")
 
 
 def _check_start_separation(c: _Ctx, vehicles: list[Vehicle], d_safe_m: float) -> None:

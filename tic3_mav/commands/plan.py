@@ -296,6 +296,9 @@ def mapping_lines(m: dict[str, Any]) -> list[str]:
              f"{o['n_front']} photos per point, median {o['median_photos_per_point']:.0f} photos), min measured "
              f"front {_pct(o['min_front_overlap'])} side {_pct(o['min_side_overlap'])}; {m['photos']} photos, "
              f"survey done at {m['survey_done_s'] / 60:,.1f} min"]
+    if m.get("problems"):
+        lines[-1] += (f"\n  (if flown to the end; with the photos taken by each vehicle's exit time: "
+                      f"{100 * m['fraction_at_overlap_in_time']:.2f} %)")
     for u in o.get("under") or []:
         lines.append(f"  under the requested overlap: {u['area_m2']:,.0f} m² around "
                      f"({u['x_m']:,.0f}, {u['y_m']:,.0f}) m")

@@ -44,6 +44,11 @@ def mission_lines(rows: list[dict[str, object]]) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     s = load_scenario(args.scenario)  # a ScenarioError is printed by tic3_mav.cli (also as JSON with --json)
     rows = mission_rows(s)
+    cap = None
+    if s.problem.planner.objective == "mapping":
+        from tic3_mav.plan.mapping.capacity import mapping_capacity
+
+        cap = mapping_capacity(s.problem)
     if args.json:
         p = s.problem
         print(json.dumps({
@@ -54,9 +59,19 @@ def run(args: argparse.Namespace) -> int:
                           "footprint_radius_m": v.footprint_radius_m, "task_s": v.task_s,
                           "sweep_capacity_km2": v.sweep_capacity_m2 / 1e6} for v in p.vehicles],
             "missions": rows,
+            **({"mapping": {"target_km2": cap.target_km2, "enough": cap.enough, "fleet_share": cap.fleet_share,
+                            "flyable_km": cap.flyable_km, "no_camera": list(cap.no_camera),
+                            "vehicles": [{"vehicle": c.vehicle, "lanes": c.lanes, "photo_run_km": c.photo_run_km,
+                                          "needed_km": c.needed_km, "flyable_km": c.flyable_km}
+                                         for c in cap.vehicles]}} if cap else {}),
         }, indent=2))
     elif not args.quiet:
         print(describe(s))
         print("\n".join(mission_lines(rows)))
-        print("ok: no problems found")
+        if cap is not None:
+            from tic3_mav.plan.mapping.capacity import describe_capacity
+
+            print("\n".join(describe_capacity(s.problem, cap)))
+        print("ok: no problems found" if cap is None or cap.enough else
+              "warning: the scenario is valid, but its fleet lacks the capacity to map it at these overlaps")
     return 0

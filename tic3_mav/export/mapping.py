@@ -32,9 +32,13 @@ class MappingFigures:
     baseline: QgcSurvey | None
     baseline_overlap: OverlapResult | None
     planner_problems: tuple[str, ...]
+    #: the overlap of the photos taken by each vehicle's exit time (+ α_t): what a vehicle that cannot finish maps
+    in_time: OverlapResult | None = None
 
     def summary(self) -> dict[str, Any]:
         doc: dict[str, Any] = {"overlap": self.overlap.summary(), "vehicles": self.vehicles,
+                               "fraction_at_overlap_in_time": (self.in_time.fraction_at_overlap if self.in_time
+                                                               else self.overlap.fraction_at_overlap),
                                "photos": len(self.photos), "survey_done_s": self.survey_done_s,
                                "mission_end_s": self.mission_end_s, "problems": list(self.planner_problems)}
         if self.baseline is not None and self.baseline_overlap is not None:
@@ -83,8 +87,14 @@ def mapping_figures(problem: Problem, plan: Plan, waypoints: Sequence[Waypoints]
         baseline_overlap = measure_overlap(mapping_target(problem), qgc_photos(baseline, v0.footprint),
                                            side_overlap=problem.mission.side_overlap,
                                            front_overlap=problem.mission.front_overlap, resolution_m=resolution_m)
+    in_time = None
+    due = {v.name: v.exit.t_s + v.exit.time_tolerance_s for v in problem.vehicles}
+    kept = [p for p in photos if p.t_s <= due[p.vehicle]]
+    if len(kept) < len(photos):
+        in_time = measure_overlap(mapping_target(problem), kept, side_overlap=problem.mission.side_overlap,
+                                  front_overlap=problem.mission.front_overlap, resolution_m=resolution_m)
     return MappingFigures(result, photos, per, done, end, baseline, baseline_overlap,
-                          tuple(diag.get("problems") or ()))
+                          tuple(diag.get("problems") or ()), in_time)
 
 
 def format_minutes(t_s: float) -> str:

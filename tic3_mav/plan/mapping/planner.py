@@ -33,7 +33,7 @@ from tic3_mav.plan.mapping.regions import choose_regions
 from tic3_mav.plan.mapping.routing import LaneRoute, RoutingError, route_lanes
 from tic3_mav.plan.mapping.survey import SurveyGeometry, survey_geometry
 from tic3_mav.plan.types import Plan, PlanStatus, Trajectory
-from tic3_mav.problem import Problem, Vehicle, VehicleKind
+from tic3_mav.problem import CameraFootprint, Problem, Vehicle, VehicleKind
 
 METHOD = "mapping"
 #: Allocations (vehicle orders) built into trajectories and checked, at most.
@@ -112,9 +112,9 @@ def _trajectory(v: Vehicle, r: LaneRoute) -> Trajectory:
 
 def _fly(problem: Problem, alloc: Allocation, obstacles: dict[str, BaseGeometry]) -> Candidate | None:
     routes: dict[str, LaneRoute] = {}
-    for share in alloc.shares:
-        v = problem.vehicle(share.vehicle)
-        flown = order_lanes(v, share.lanes, exact_turns=True)
+    lanes = {share.vehicle: share.lanes for share in alloc.shares}
+    for v in problem.vehicles:  # a vehicle without a camera has no lanes: it flies to its exit
+        flown = order_lanes(v, lanes.get(v.name, ()), exact_turns=True)
         try:
             routes[v.name] = route_lanes(v, flown, obstacles[v.name], loiter=True)
         except (RoutingError, ValueError):
@@ -133,12 +133,15 @@ def plan_mapping(problem: Problem, *, time_limit_s: float, covered: BaseGeometry
     if problem.planner.keep_inside_area:
         raise PlanningError("objective = \"mapping\" turns outside the area (run-in, run-out, turns beyond its edge); "
                             "it cannot keep inside it: set [planner] keep_inside_area = false")
-    geoms = {v.name: survey_geometry(problem, v) for v in problem.vehicles}
+    cams = tuple(v for v in problem.vehicles if isinstance(v.footprint, CameraFootprint))
+    if not cams:
+        raise PlanningError("objective = \"mapping\" needs at least one vehicle with a camera footprint")
+    geoms = {v.name: survey_geometry(problem, v) for v in cams}
     band = mapping_band_m(problem)
     target = mapping_target(problem, band_m=band)
     if target.is_empty:
         raise PlanningError("nothing to map: the no-fly zones and their unmappable band cover the whole area")
-    ref = max(problem.vehicles, key=lambda v: v.speed_m_s * v.task_s * geoms[v.name].spacing_m)
+    ref = max(cams, key=lambda v: v.speed_m_s * v.task_s * geoms[v.name].spacing_m)
     heading = (None if problem.planner.lane_heading_deg is None
                else compass_deg_to_math_rad(problem.planner.lane_heading_deg))
     regions = _region_order(choose_regions(target, geoms[ref.name], heading_rad=heading,
@@ -147,16 +150,16 @@ def plan_mapping(problem: Problem, *, time_limit_s: float, covered: BaseGeometry
     obstacles = _obstacles(problem)
     lane_obstacles = unary_union(list(obstacles.values())) if obstacles else None
     grids: dict[tuple[float, float, float, float], dict[int, LaneGrid]] = {}
-    for v in problem.vehicles:
+    for v in cams:
         key = geometry_key(geoms[v.name])
         if key not in grids:
             grids[key] = {r.index: lane_grid(r, geoms[v.name], obstacles=lane_obstacles) for r in regions}
 
-    budget = {v.name: v.task_s for v in problem.vehicles}
+    budget = {v.name: v.task_s for v in cams}
     best: Candidate | None = None
     tried = 0
     for _ in range(REBALANCE_ROUNDS + 1):
-        allocs = allocate(problem.vehicles, geoms, regions, grids, budget_s=budget)
+        allocs = allocate(cams, geoms, regions, grids, budget_s=budget)
         round_best: Candidate | None = None
         for alloc in allocs[:MAX_CANDIDATES]:
             if tried and time.perf_counter() - t0 > time_limit_s:
@@ -173,6 +176,8 @@ def plan_mapping(problem: Problem, *, time_limit_s: float, covered: BaseGeometry
             best = round_best
         if best is None or not best.late:
             break
+        if all(best.allocation.time_share.get(v.name, 0.0) > 0.97 or v.name in best.late for v in cams):
+            break  # nobody has time to spare: the fleet lacks the capacity, say so
         for n, late in best.late.items():  # take lanes back from the late vehicles, and try again
             budget[n] = max(0.2 * problem.vehicle(n).task_s, budget[n] - 1.2 * late)
     if best is None:
@@ -190,7 +195,12 @@ def _diagnostics(problem: Problem, best: Candidate, regions: tuple[Region, ...],
     vehicles: dict[str, Any] = {}
     problems = []
     for v in problem.vehicles:
-        r, g = best.routes[v.name], geoms[v.name]
+        r, g = best.routes[v.name], geoms.get(v.name)
+        if g is None:
+            vehicles[v.name] = {"lanes": 0, "photos_expected": 0, "lane_km": 0.0, "no_camera": True,
+                                "flight_km": r.route.length_m / 1000.0, "late_s": r.late_s,
+                                "can_finish": r.late_s <= 0, "triggers": []}
+            continue
         lanes = [fl.lane for fl in r.lanes]
         windows = r.trigger_times_s(t0_s=v.entry.t_s, speed_m_s=v.speed_m_s)
         stations = [fl.lane.stations(forward=fl.forward) for fl in r.lanes]

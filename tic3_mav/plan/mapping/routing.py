@@ -105,12 +105,12 @@ def route_lanes(v: Vehicle, lanes: Sequence[FlownLane], obstacles: BaseGeometry,
     arrive = v.entry.t_s + route.length_m / v.speed_m_s
     late = arrive - (v.exit.t_s + v.exit.time_tolerance_s)
     loiter_m = 0.0
-    if late <= 0 and loiter and lanes:
+    if late <= 0 and loiter:
         before = route.length_m
         with contextlib.suppress(ValueError):  # no clear loiter: stays early, the exit check says so
             route = loiter_until(route, speed_m_s=v.speed_m_s, t0_s=v.entry.t_s, due_t_s=v.exit.t_s,
                                  tolerance_s=0.5 * v.exit.time_tolerance_s, radius_m=v.turn_radius_m,
-                                 obstacles=obstacles, at_m=last_lane_end)
+                                 obstacles=obstacles, at_m=last_lane_end if lanes else None)
         loiter_m = route.length_m - before
     return LaneRoute(v.name, route, tuple(lanes), tuple(triggers), arrive, loiter_m, max(0.0, late))
 
