@@ -132,7 +132,7 @@ def test_given_heading_and_crosshatch(tmp_path: Path) -> None:
 def test_scenario_checks_for_mapping(tmp_path: Path) -> None:
     path = tiny(tmp_path)
     path.write_text(path.read_text().replace(CAM, '{ type = "disk", radius_m = 40 }'))
-    with pytest.raises(ScenarioError, match=r"vehicles\[0\] 'q'.*needs a camera"):
+    with pytest.raises(ScenarioError, match=r"planner.*needs at least one vehicle with a camera"):
         load_scenario(path)
     path = tiny(tmp_path, extra="crosshatch = 1")
     with pytest.raises(ScenarioError, match="crosshatch"):
