@@ -167,3 +167,25 @@ def test_validate_says_when_the_fleet_lacks_the_capacity(tmp_path: Path, capsys:
     assert "area / lane spacing: 39.9 km" in out  # 1.4375 km² / 36 m
     assert main(["validate", str(Path(__file__).parent.parent / "missions" / "small_field_mapping.toml")]) == 0
     assert ": enough" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_plan_and_report_a_mapping_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    from tic3_mav.cli import main
+
+    out = tmp_path / "plan"
+    assert main(["plan", str(tiny(tmp_path, t_min=20)), "--out", str(out), "--no-mcap"]) == 0
+    text = capsys.readouterr().out
+    assert "mapping: 100.00 %" in text and "QGC Survey baseline" in text
+    summary = json.loads((out / "summary.json").read_text())
+    m = summary["mapping"]
+    assert m["overlap"]["overlap_met"] and m["photos"] == sum(v["photos"] for v in m["vehicles"].values())
+    assert main(["report", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "mapping: 100.00 %" in text
+    png = (out / "overlap_map.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    page = (out / "report.html").read_text()
+    assert "Mapping: photogrammetric overlap" in page and "QGC Survey" in page

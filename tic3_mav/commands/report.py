@@ -17,10 +17,10 @@ from typing import Any
 from tic3_mav.commands import add_output_flags
 from tic3_mav.errors import ExportError
 from tic3_mav.fileio import write_bytes_atomic
-from tic3_mav.report import ReportInput, format_table, render_report
+from tic3_mav.report import MappingReport, ReportInput, format_table, render_report
 from tic3_mav.report.replay import flown_exit_errors, flown_tracks
 
-REPORT_FILES = ("coverage_map.png", "coverage_time.png", "report.html")
+REPORT_FILES = ("coverage_map.png", "coverage_time.png", "report.html", "overlap_map.png", "overlap_map_flown.png")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -164,7 +164,11 @@ def run(args: argparse.Namespace) -> int:
     prog(f"reading {folder}")
     inp, notes = load_report_input(folder, use_replay=not args.no_replay)
     mcaps = mcap_summaries(folder) if args.mcap else []
-    result = render_report(inp, progress=prog)
+    mapping = None
+    if inp.problem.planner.objective == "mapping":
+        prog("measuring the photo overlap")
+        mapping = mapping_report(folder, inp, use_replay=not args.no_replay)
+    result = render_report(inp, progress=prog, mapping=mapping)
     written = []
     for name, data in result.files.items():
         written.append(str(write_bytes_atomic(folder / name, data)))
@@ -182,6 +186,8 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(doc, indent=2, default=_json_default))
     elif not args.quiet:
         print(format_table(result.summary))
+        if mapping is not None:
+            print(mapping_text(mapping))
         if inp.has_replay:
             print(f"\nflown tracks from {inp.replay_source}")
         for _, text in mcaps:
@@ -208,6 +214,39 @@ def _study_report(folder: Path, args: argparse.Namespace) -> int:
         print(format_study_report(rep, list(doc.get("axes") or [])))
         print("\nwrote " + ", ".join(str(f) for f in rep.files))
     return 0
+
+
+def mapping_report(folder: Path, inp: ReportInput, *, use_replay: bool = True) -> MappingReport:
+    """The mapping figures of a plan folder: the planned missions' overlap (their camera plans re-derived from
+    plan.json as ``tic3 plan`` did) and, after ``tic3 simulate``, the flown one from replay.mcap's photos."""
+    from tic3_mav.export.bundle import prepare_export
+    from tic3_mav.export.mapping import flown_overlap, mapping_figures
+
+    export = prepare_export(inp.problem, inp.plan)
+    fig = mapping_figures(inp.problem, inp.plan, [ve.waypoints for ve in export.vehicles])
+    doc = fig.summary()
+    flown = flown_doc = None
+    mcap = folder / "replay.mcap"
+    if use_replay and mcap.is_file() and (folder / "replay.json").is_file():
+        flown, flown_doc = flown_overlap(inp.problem, mcap, planned=doc)
+        if flown.photos == 0:
+            flown = flown_doc = None
+    return MappingReport(doc, fig.overlap, flown, flown_doc)
+
+
+def mapping_text(m: MappingReport) -> str:
+    """The mapping lines ``tic3 report`` prints: overlap, ground under it, flown against planned."""
+    from tic3_mav.commands.plan import mapping_lines
+
+    lines = ["", *mapping_lines(m.doc)]
+    if m.flown_doc is not None:
+        fo = m.flown_doc["overlap"]
+        lines.append(f"flown (CAMERA_FEEDBACK): {100 * fo['fraction_at_overlap']:.2f} % at the requested overlap, "
+                     f"{fo['photos']} photos ({m.flown_doc['difference_points']:+.2f} points against planned)")
+        for u in fo.get("under") or []:
+            lines.append(f"  flown under the requested overlap: {u['area_m2']:,.0f} m² around "
+                         f"({u['x_m']:,.0f}, {u['y_m']:,.0f}) m")
+    return "\n".join(lines)
 
 
 def _json_default(o: Any) -> Any:

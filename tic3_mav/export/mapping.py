@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from tic3_mav.geo import compass_deg_to_math_rad
@@ -99,3 +100,25 @@ def mapping_figures(problem: Problem, plan: Plan, waypoints: Sequence[Waypoints]
 
 def format_minutes(t_s: float) -> str:
     return f"{t_s / 60:,.1f} min" if math.isfinite(t_s) else "n/a"
+
+
+def flown_overlap(problem: Problem, mcap_path: str | Path, *, planned: dict[str, Any] | None = None,
+                  resolution_m: float = 2.0) -> tuple[OverlapResult, dict[str, Any]]:
+    """The overlap a flight achieved, from the photos its vehicles reported (CAMERA_FEEDBACK in its MCAP log), and
+    the figures replay.json keeps under ``"mapping"`` (``planned``: summary.json's, for the difference)."""
+    from tic3_mav.log.photos import read_camera_feedback
+    from tic3_mav.overlap import photos_from_feedback
+
+    feedback = read_camera_feedback(mcap_path)
+    photos = [p for name, msgs in feedback.items() if name in {v.name for v in problem.vehicles}
+              for p in photos_from_feedback(problem, name, msgs)]
+    res = measure_overlap(mapping_target(problem), photos, side_overlap=problem.mission.side_overlap,
+                          front_overlap=problem.mission.front_overlap, resolution_m=resolution_m)
+    doc: dict[str, Any] = {"overlap": res.summary(), "photos_per_vehicle": {n: len(m) for n, m in feedback.items()},
+                           "source": str(mcap_path)}
+    if planned:
+        p = planned["overlap"]["fraction_at_overlap"]
+        doc["planned_fraction_at_overlap"] = p
+        doc["difference_points"] = 100.0 * (res.fraction_at_overlap - p)
+        doc["planned_photos"] = planned.get("photos")
+    return res, doc

@@ -187,7 +187,7 @@ def _img(png: bytes, alt: str) -> str:
 
 
 def render_html(inp: ReportInput, summary: Summary, *, map_png: bytes | None = None,
-                time_png: bytes | None = None) -> str:
+                time_png: bytes | None = None, extra_html: str = "") -> str:
     """The whole report page as one HTML string (UTF-8, no external references)."""
     p = inp.problem
     colours = colours_for(p)
@@ -243,6 +243,7 @@ distance and time difference (positive = late) from the exit at the end of the p
 {fleet}
 <h2>Constraint checks</h2>
 {checks}
+{extra_html}
 <h2>Interactive map</h2>
 <p class="muted">Wheel to zoom, drag to pan, double-click to reset; hover a waypoint for its sequence number and
 WGS84 position. Plain background: no map tiles are available offline, so there is no basemap. Coordinates are km
