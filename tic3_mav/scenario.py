@@ -9,7 +9,6 @@ held by the Scenario. The format is documented in docs/scenario.md.
 
 from __future__ import annotations
 
-import difflib
 import math
 import re
 import tomllib
@@ -20,6 +19,10 @@ from typing import Any
 from shapely.geometry import Point, Polygon
 from shapely.validation import explain_validity
 
+from tic3_mav.checks import UNITS, is_finite_number
+from tic3_mav.checks import Reader as _Reader
+from tic3_mav.checks import join_key as _join
+from tic3_mav.checks import quantity_keys as _quantity_keys
 from tic3_mav.errors import ScenarioError
 from tic3_mav.geo import LocalFrame, compass_deg_to_math_rad
 from tic3_mav.problem import (
@@ -35,13 +38,6 @@ from tic3_mav.problem import (
     Vehicle,
     VehicleKind,
 )
-
-#: Units accepted as key suffixes, with the factor to SI (m, m/s, s).
-UNITS: dict[str, dict[str, float]] = {
-    "length": {"m": 1.0, "km": 1000.0},
-    "speed": {"m_s": 1.0, "km_h": 1000.0 / 3600.0, "kn": 1852.0 / 3600.0},
-    "time": {"s": 1.0, "min": 60.0, "h": 3600.0},
-}
 
 DEFAULT_EXIT_DISTANCE_TOLERANCE_M = 100.0
 DEFAULT_EXIT_TIME_TOLERANCE_S = 60.0
@@ -78,124 +74,6 @@ class Scenario:
 # ---------------------------------------------------------------------------------------------- reading
 
 
-class _Reader:
-    """Collects problems while reading one file; every message names the file, key path and vehicle."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self.problems: list[str] = []
-
-    def err(self, where: str, msg: str) -> None:
-        self.problems.append(f"{self.path}: {where}: {msg}" if where else f"{self.path}: {msg}")
-
-    def table(self, d: Any, where: str, key: str, *, required: bool = True) -> dict[str, Any] | None:
-        v = d.get(key) if isinstance(d, dict) else None
-        if v is None:
-            if required:
-                self.err(where, f"missing required table '{key}'")
-            return None
-        if not isinstance(v, dict):
-            self.err(where, f"'{key}' must be a table, got {_tname(v)}")
-            return None
-        return v
-
-    def unknown(self, d: dict[str, Any], where: str, allowed: set[str]) -> None:
-        for k in d:
-            if k not in allowed:
-                close = difflib.get_close_matches(k, sorted(allowed), n=1, cutoff=0.6)
-                hint = f" (did you mean '{close[0]}'?)" if close else f" (allowed: {', '.join(sorted(allowed))})"
-                self.err(where, f"unknown key '{_join(where, k)}'{hint}")
-
-    def quantity(self, d: dict[str, Any], where: str, base: str, dim: str, *, required: bool = False,
-                 default: float | None = None, positive: bool = False, nonneg: bool = False) -> float | None:
-        found = [(base + "_" + u, f) for u, f in UNITS[dim].items() if base + "_" + u in d]
-        if not found:
-            if required:
-                variants = ", ".join(base + "_" + u for u in UNITS[dim])
-                self.err(where, f"missing required key '{base}' (give it as one of {variants})")
-            return default
-        if len(found) > 1:
-            self.err(where, f"'{base}' is given twice ({' and '.join(k for k, _ in found)}); keep one")
-        key, factor = found[0]
-        val = d[key]
-        if isinstance(val, bool) or not isinstance(val, int | float):
-            self.err(where, f"'{key}' must be a number, got {_tname(val)} {val!r}")
-            return default
-        if not math.isfinite(val):
-            self.err(where, f"'{key}' must be finite, got {val}")
-            return default
-        if positive and val <= 0:
-            self.err(where, f"'{key}' must be positive, got {val:g}")
-            return default
-        if nonneg and val < 0:
-            self.err(where, f"'{key}' must not be negative, got {val:g}")
-            return default
-        return float(val) * factor
-
-    def number(self, d: dict[str, Any], where: str, key: str, *, required: bool = False,
-               default: float | None = None, integer: bool = False, lo: float | None = None,
-               hi: float | None = None) -> Any:
-        if key not in d:
-            if required:
-                self.err(where, f"missing required key '{key}'")
-            return default
-        val = d[key]
-        ok = (isinstance(val, int) and not isinstance(val, bool)) if integer else (
-            isinstance(val, int | float) and not isinstance(val, bool))
-        if not ok:
-            self.err(where, f"'{key}' must be {'an integer' if integer else 'a number'}, got {_tname(val)} {val!r}")
-            return default
-        if (lo is not None and val < lo) or (hi is not None and val > hi):
-            rng = f"between {lo:g} and {hi:g}" if lo is not None and hi is not None else (
-                f">= {lo:g}" if lo is not None else f"<= {hi:g}")
-            self.err(where, f"'{key}' must be {rng}, got {val:g}")
-            return default
-        return val
-
-    def string(self, d: dict[str, Any], where: str, key: str, *, required: bool = False,
-               default: str | None = None, choices: tuple[str, ...] | None = None) -> str | None:
-        if key not in d:
-            if required:
-                extra = f" (one of {', '.join(choices)})" if choices else ""
-                self.err(where, f"missing required key '{key}'{extra}")
-            return default
-        val = d[key]
-        if not isinstance(val, str):
-            self.err(where, f"'{key}' must be a string, got {_tname(val)} {val!r}")
-            return default
-        if choices and val not in choices:
-            close = difflib.get_close_matches(val, choices, n=1)
-            hint = f" (did you mean '{close[0]}'?)" if close else ""
-            self.err(where, f"'{key}' must be one of {', '.join(choices)}, got '{val}'{hint}")
-            return default
-        return val
-
-    def boolean(self, d: dict[str, Any], where: str, key: str, *, default: bool) -> bool:
-        if key not in d:
-            return default
-        if not isinstance(d[key], bool):
-            self.err(where, f"'{key}' must be true or false, got {_tname(d[key])} {d[key]!r}")
-            return default
-        return bool(d[key])
-
-
-def _tname(v: Any) -> str:
-    return {str: "string", int: "integer", float: "number", bool: "boolean", list: "array", dict: "table"}.get(
-        type(v), type(v).__name__)
-
-
-def _join(where: str, key: str) -> str:
-    """Key path for messages: the table part of ``where`` (after a vehicle label) joined with ``key``."""
-    if "'" in where:  # "vehicles[2] 'usv'" or "vehicles[2] 'usv': exit"
-        rest = where.split(": ", 1)[1] if ": " in where else ""
-        return f"{rest}.{key}" if rest else key
-    return f"{where}.{key}" if where else key
-
-
-def _quantity_keys(base: str, dim: str) -> set[str]:
-    return {base + "_" + u for u in UNITS[dim]}
-
-
 # --------------------------------------------------------------------------------------------- geometry
 
 
@@ -214,6 +92,8 @@ class _Ctx:
 
 def _fmt_distance(v: float) -> str:
     """A distance for a message: whole units from 100 up ("3,000"), else 3 significant digits ("0.25")."""
+    if abs(v) >= 1e9:
+        return f"{v:.3g}"
     return f"{v:,.0f}" if abs(v) >= 100 else f"{v:.3g}"
 
 
@@ -225,13 +105,32 @@ def _read_xy_list(c: _Ctx, val: Any, where: str, key: str, *, latlon: bool) -> l
         form = "[[lat_deg, lon_deg], ...]" if latlon else f"[[x, y], ...] in {c.unit}"
         c.r.err(where, f"'{key}' must be a list of points {form}")
         return None
-    if latlon:
-        bad = [p for p in val if not (-90 <= p[0] <= 90 and -180 <= p[1] <= 180)]
-        if bad:
-            c.r.err(where, f"'{key}' has a point {bad[0]} that is not a valid [lat_deg, lon_deg]")
+    for k, p in enumerate(val):
+        bad = next((q for q in p if not is_finite_number(q)), None)
+        if bad is not None:
+            point = "point" if key == "xy" else f"point {k}"
+            c.r.err(where, f"'{key}' {point} {_fmt_pair(p)} has a coordinate that is not a finite number ({bad})")
             return None
-        return [c.frame.point_to_local(float(p[0]), float(p[1])) for p in val]
-    return [(float(p[0]) * c.unit_m, float(p[1]) * c.unit_m) for p in val]
+    if latlon:
+        bad_ll = [p for p in val if not (-90 <= p[0] <= 90 and -180 <= p[1] <= 180)]
+        if bad_ll:
+            c.r.err(where, f"'{key}' has a point {bad_ll[0]} that is not a valid [lat_deg, lon_deg]")
+            return None
+        pts = [c.frame.point_to_local(float(p[0]), float(p[1])) for p in val]
+    else:
+        pts = [(float(p[0]) * c.unit_m, float(p[1]) * c.unit_m) for p in val]
+    for k, (x, y) in enumerate(pts):
+        if not math.hypot(x, y) <= FAR_FROM_ORIGIN_M:
+            point = "point" if key == "xy" else f"point {k}"
+            c.r.err(where, f"'{key}' {point} {_fmt_pair(val[k])} lies {_fmt_distance(math.hypot(x, y) / 1000)} km "
+                    f"from the frame origin; the local frame reaches {FAR_FROM_ORIGIN_M / 1000:,.0f} km "
+                    "(check the coordinates, their unit and the [frame] origin)")
+            return None
+    return pts
+
+
+def _fmt_pair(p: list[Any]) -> str:
+    return "[" + ", ".join(f"{q:g}" if isinstance(q, float) else str(q) for q in p) + "]"
 
 
 def _check_polygon(c: _Ctx, poly: Polygon, where: str, what: str) -> Polygon | None:
@@ -347,6 +246,11 @@ def _read_polygon(c: _Ctx, d: dict[str, Any], where: str, what: str, *, allow_fi
     return _check_polygon(c, Polygon(shell, holes), where, what)
 
 
+def _given_key(d: dict[str, Any], base: str) -> str:
+    """The unit-suffixed key a quantity was given as (for messages), or the base name."""
+    return next((k for k in d if k.startswith(base + "_")), base)
+
+
 def _read_point(c: _Ctx, d: dict[str, Any], where: str, what: str) -> tuple[float, float] | None:
     has_xy = "xy" in d
     has_ll = "lat_deg" in d or "lon_deg" in d
@@ -380,6 +284,11 @@ _ENTRY_KEYS = {"xy", "lat_deg", "lon_deg", "heading_deg"} | _quantity_keys("t", 
 _EXIT_KEYS = (_ENTRY_KEYS | _quantity_keys("distance_tolerance", "length") | _quantity_keys("time_tolerance", "time"))
 _FOOT_DISK = {"type"} | _quantity_keys("radius", "length")
 _FOOT_CAMERA = {"type", "sensor_width_mm", "sensor_height_mm", "focal_length_mm", "image_width_px", "image_height_px"}
+#: Upper bounds of a camera footprint's numbers (mm and px).
+_CAMERA_MAX = {"sensor_width_mm": 1_000.0, "sensor_height_mm": 1_000.0, "focal_length_mm": 10_000.0,
+               "image_width_px": 1_000_000, "image_height_px": 1_000_000}
+#: Highest vehicle altitude accepted (m above home).
+MAX_ALTITUDE_M = 100_000.0
 #: The fewest items ``[mission] max_items`` may allow: home, the entry, one leg's end and the end action.
 MIN_MISSION_ITEMS = 4
 _MISSION_KEYS = ({"firmware", "altitude_frame", "side_overlap", "front_overlap", "max_items"}
@@ -436,6 +345,9 @@ def _planner_spec() -> dict[str, tuple[str, Any]]:
     }
 
 
+#: Upper bounds of integer [planner] keys (others: checks.MAX_INTEGER): past them the search explodes.
+_PLANNER_INT_MAX = {"horizon_steps": 30, "curvature_levels": 20, "execute_steps": 30, "seed": 2**63 - 1}
+
 _PLANNER_FIELD = {"step": "step_s", "transition": "transition_s", "cell_radius": "cell_radius_m",
                   "t_safe": "t_safe_s", "epsilon": "epsilon_s", "time_limit": "time_limit_s",
                   "refine_each": "refine_each_s", "separation_margin": "separation_margin_m",
@@ -457,7 +369,7 @@ def _read_planner(r: _Reader, d: dict[str, Any] | None) -> PlannerSettings:
         if kind in UNITS:
             v = r.quantity(d, "planner", k, kind, positive=extra != "nonneg", nonneg=extra == "nonneg")
         elif kind == "int":
-            v = r.number(d, "planner", k, integer=True, lo=extra)
+            v = r.number(d, "planner", k, integer=True, lo=extra, hi=_PLANNER_INT_MAX.get(k))
         elif kind == "float":
             lo, hi = extra if extra else (1e-3, 10.0)
             v = r.number(d, "planner", k, lo=lo, hi=hi)
@@ -494,12 +406,12 @@ def _read_footprint(c: _Ctx, d: Any, where: str, altitude_m: float | None) -> Fo
     kind = c.r.string(d, fw, "type", required=True, choices=("disk", "camera"))
     if kind == "disk":
         c.r.unknown(d, fw, _FOOT_DISK)
-        rad = c.r.quantity(d, fw, "radius", "length", required=True, positive=True)
+        rad = c.r.quantity(d, fw, "radius", "length", required=True, positive=True, hi=FAR_FROM_ORIGIN_M)
         return DiskFootprint(rad) if rad is not None else None
     if kind == "camera":
         c.r.unknown(d, fw, _FOOT_CAMERA)
-        vals = {k: c.r.number(d, fw, k, required=True, integer=k.endswith("_px"), lo=1e-9)
-                for k in sorted(_FOOT_CAMERA - {"type"})}
+        vals = {k: c.r.number(d, fw, k, required=True, integer=k.endswith("_px"), lo=0, lo_open=True,
+                              hi=_CAMERA_MAX[k]) for k in sorted(_FOOT_CAMERA - {"type"})}
         if any(v is None for v in vals.values()) or altitude_m is None:
             return None
         if altitude_m <= 0:
@@ -526,11 +438,14 @@ def _read_vehicle(c: _Ctx, i: int, d: Any, fleet_tol: tuple[float, float]) -> Ve
     kind = VehicleKind(kind_s) if kind_s else None
     sysid = r.number(d, where, "sysid", integer=True, default=i + 1, lo=1, hi=255)
     speed = r.quantity(d, where, "speed", "speed", required=True, positive=True)
-    radius = r.quantity(d, where, "turn_radius", "length", required=True, positive=True)
+    radius = r.quantity(d, where, "turn_radius", "length", required=True, positive=True, hi=FAR_FROM_ORIGIN_M)
     alt = r.quantity(d, where, "altitude", "length", required=kind != VehicleKind.SURFACE,
-                     default=0.0 if kind == VehicleKind.SURFACE else None, nonneg=True)
+                     default=0.0 if kind == VehicleKind.SURFACE else None, nonneg=True, hi=MAX_ALTITUDE_M)
     if kind == VehicleKind.SURFACE and alt not in (None, 0.0):
         r.err(where, f"a surface vehicle sails at altitude 0, got {alt:g} m")
+    elif kind in (VehicleKind.FIXED_WING, VehicleKind.MULTIROTOR) and alt == 0.0:
+        r.err(where, f"'{_given_key(d, 'altitude')}' must be positive for a {kind.value} (it flies above home)")
+        alt = None
     foot = _read_footprint(c, d["footprint"], where, alt) if "footprint" in d else None
     if "footprint" not in d:
         r.err(where, "missing required table 'footprint' (e.g. { type = \"disk\", radius_km = 15 })")
@@ -556,7 +471,8 @@ def _read_vehicle(c: _Ctx, i: int, d: Any, fleet_tol: tuple[float, float]) -> Ve
         p = _read_point(c, ex, xw, "exit")
         hdg = r.number(ex, xw, "heading_deg", lo=-360, hi=360)
         t1 = r.quantity(ex, xw, "t", "time", required=True, positive=True)
-        tol_d = r.quantity(ex, xw, "distance_tolerance", "length", default=fleet_tol[0], positive=True)
+        tol_d = r.quantity(ex, xw, "distance_tolerance", "length", default=fleet_tol[0], positive=True,
+                           hi=FAR_FROM_ORIGIN_M)
         tol_t = r.quantity(ex, xw, "time_tolerance", "time", default=fleet_tol[1], nonneg=True)
         if p is not None and t1 is not None and tol_d is not None and tol_t is not None:
             heading = None if hdg is None else compass_deg_to_math_rad(float(hdg))
@@ -620,7 +536,7 @@ def _build(r: _Reader, doc: dict[str, Any], text: str, path: Path) -> Scenario:
         lat = r.number(fr, "frame", "origin_lat_deg", required=True, lo=-89.9, hi=89.9)
         lon = r.number(fr, "frame", "origin_lon_deg", required=True, lo=-180, hi=180)
         unit = r.string(fr, "frame", "length_unit", required=True, choices=("m", "km")) or "m"
-        alt = r.quantity(fr, "frame", "origin_alt_amsl", "length", default=0.0)
+        alt = r.quantity(fr, "frame", "origin_alt_amsl", "length", default=0.0, lo=-1_000.0, hi=10_000.0)
         if lat is not None and lon is not None:
             frame = LocalFrame.at(float(lat), float(lon), alt_amsl_m=alt or 0.0)
     if frame is None:
@@ -656,8 +572,9 @@ def _build(r: _Reader, doc: dict[str, Any], text: str, path: Path) -> Scenario:
     tol = (DEFAULT_EXIT_DISTANCE_TOLERANCE_M, DEFAULT_EXIT_TIME_TOLERANCE_S)
     if fl is not None:
         r.unknown(fl, "fleet", _FLEET_KEYS)
-        d_safe = r.quantity(fl, "fleet", "d_safe", "length", required=True, nonneg=True)
-        tol = (r.quantity(fl, "fleet", "exit_distance_tolerance", "length", default=tol[0], positive=True) or tol[0],
+        d_safe = r.quantity(fl, "fleet", "d_safe", "length", required=True, nonneg=True, hi=FAR_FROM_ORIGIN_M)
+        tol = (r.quantity(fl, "fleet", "exit_distance_tolerance", "length", default=tol[0], positive=True,
+                          hi=FAR_FROM_ORIGIN_M) or tol[0],
                r.quantity(fl, "fleet", "exit_time_tolerance", "time", default=tol[1], nonneg=True) or tol[1])
 
     vehicles: list[Vehicle] = []

@@ -1,19 +1,23 @@
-"""``tic3 validate FILE``: load a scenario, print every problem (exit 2) or a one-screen summary (exit 0)."""
+"""``tic3 validate FILE|DIR``: check a scenario file, or a plan folder the way every command that reads one
+does; print every problem (exit 2) or a one-screen summary (exit 0)."""
 
 from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 from tic3_mav.commands import add_output_flags
 from tic3_mav.scenario import Scenario, describe, load_scenario
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("validate", help="check a scenario file and summarise it",
+    p = sub.add_parser("validate", help="check a scenario file (or a plan folder) and summarise it",
                        description="Check a scenario file. Prints every problem found (file, key, vehicle) and "
-                       "exits 2, or prints a summary of the scenario and exits 0.")
-    p.add_argument("scenario", help="scenario file (TOML, see docs/scenario.md)")
+                       "exits 2, or prints a summary of the scenario and exits 0. Given a plan folder (written by "
+                       "'tic3 plan'), checks it as export/simulate/upload/report read it: scenario.toml, "
+                       "plan.json, summary.json and every <vehicle>.plan.")
+    p.add_argument("scenario", help="scenario file (TOML, see docs/scenario.md), or a plan folder")
     add_output_flags(p)
     p.set_defaults(func=run)
 
@@ -42,6 +46,8 @@ def mission_lines(rows: list[dict[str, object]]) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
+    if Path(args.scenario).is_dir():
+        return _run_plan_folder(args)
     s = load_scenario(args.scenario)  # a ScenarioError is printed by tic3_mav.cli (also as JSON with --json)
     rows = mission_rows(s)
     cap = None
@@ -74,4 +80,24 @@ def run(args: argparse.Namespace) -> int:
             print("\n".join(describe_capacity(s.problem, cap)))
         print("ok: no problems found" if cap is None or cap.enough else
               "warning: the scenario is valid, but its fleet lacks the capacity to map it at these overlaps")
+    return 0
+
+
+def _run_plan_folder(args: argparse.Namespace) -> int:
+    from tic3_mav.export.folder import check_plan_folder
+
+    folder = Path(args.scenario)
+    chk = check_plan_folder(folder)  # raises ExportError (exit 2) naming the file and key
+    if args.json:
+        print(json.dumps({"plan_folder": str(folder), "ok": True, "scenario": chk.scenario.name,
+                          "method": chk.plan.method, "status": chk.plan.status.value,
+                          "vehicles": [{"name": m.vehicle, "mission_items": len(m.items),
+                                        "fence_polygons": len(m.fence), "rally_points": len(m.rally)}
+                                       for m in chk.missions]}, indent=2))
+    elif not args.quiet:
+        print(f"{folder}: plan folder of '{chk.scenario.name}' ({chk.plan.method}, {chk.plan.status.value})")
+        for m in chk.missions:
+            print(f"  {m.vehicle:<10} {len(m.items):>5} mission items, {len(m.fence)} fence polygons, "
+                  f"{len(m.rally)} rally points")
+        print("ok: no problems found")
     return 0

@@ -14,13 +14,14 @@ import math
 import os
 import tempfile
 import tomllib
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from tic3_mav import __version__
+from tic3_mav.checks import Reader, loads_strict_json, number_problem, type_name
 from tic3_mav.errors import ExportError, ScenarioError
 from tic3_mav.evaluate import Evaluation
 from tic3_mav.export.bundle import PlanExport, prepare_export
@@ -269,7 +270,7 @@ def write_plan_folder(out_dir: str | Path, scenario: Scenario, plan: Plan, evalu
 
 def _read_json(path: Path, fmt: str) -> dict[str, Any]:
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
+        doc = loads_strict_json(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ExportError(f"{path}: missing (is {path.parent} a folder written by tic3 plan?)") from None
     except (OSError, ValueError) as e:
@@ -296,6 +297,9 @@ def read_plan_folder(path: str | Path) -> tuple[Scenario, Plan]:
             where = str(d / "scenario.toml")
             text = "; ".join(first.problems)
             raise ExportError(text if text.startswith(where) else f"{where}: {text}") from None
+    problems = check_plan_document(d / "plan.json", doc, [v.name for v in scenario.problem.vehicles])
+    if problems:
+        raise ExportError("\n".join(problems))
     try:
         trajectories = tuple(Trajectory.from_dict(t) for t in doc["trajectories"])
         settings_d = {k: v for k, v in (doc.get("settings") or {}).items()
@@ -312,6 +316,118 @@ def read_plan_folder(path: str | Path) -> tuple[Scenario, Plan]:
     except (TypeError, ValueError) as e:
         raise ExportError(f"{d / 'plan.json'}: {e}") from None
     return replace(scenario, problem=problem), plan
+
+
+#: Coordinates of a planned trajectory farther than this from the frame origin are not a plan (m).
+_TRAJECTORY_MAX_M = 2_000_000.0
+_TRAJECTORY_ARRAYS = ("t_s", "x_m", "y_m", "heading_rad", "curvature_1_m")
+
+
+def check_plan_document(path: Path, doc: dict[str, Any], vehicles: list[str]) -> list[str]:
+    """Every problem of a plan.json document (keys, types, finite numbers, array lengths, known vehicles),
+    each naming the file and the key path; ``vehicles`` are the scenario's vehicle names."""
+    r = Reader(path)
+    r.string(doc, "", "method", required=True)
+    r.string(doc, "", "status", required=True, choices=tuple(s.value for s in PlanStatus))
+    _optional(r, doc, "", "runtime_s", lo=0)
+    _optional(r, doc, "", "planning_wall_s", lo=0)
+    r.number(doc, "", "mission_start_unix_ns", integer=True, lo=0, hi=2**63 - 1)
+    if doc.get("firmware") is not None:
+        r.string(doc, "", "firmware", choices=("ardupilot", "px4"))
+    tol = doc.get("tolerance_m")
+    if isinstance(tol, dict):
+        for k in tol:
+            if k not in vehicles:
+                r.err("tolerance_m", f"'{k}' is not a vehicle of the scenario ({', '.join(vehicles)})")
+            else:
+                r.number(tol, "tolerance_m", k, lo=0, lo_open=True, hi=_TRAJECTORY_MAX_M)
+    elif tol is not None:
+        r.err("", f"'tolerance_m' must be a table of vehicle = metres, got {type_name(tol)}")
+    n_cov = [_number_array(r, doc, "", k, required=False) for k in ("coverage_t_s", "coverage_fraction")]
+    if None not in n_cov and n_cov[0] != n_cov[1]:
+        r.err("", f"'coverage_t_s' has {n_cov[0]} values, 'coverage_fraction' {n_cov[1]}")
+    for k in ("settings", "diagnostics"):
+        if k in doc and doc[k] is not None and not isinstance(doc[k], dict):
+            r.err("", f"'{k}' must be a table, got {type_name(doc[k])}")
+    if isinstance(doc.get("settings"), dict):
+        _check_settings(r, doc["settings"])
+    trs = doc.get("trajectories")
+    if not isinstance(trs, list) or not trs:
+        r.err("", "'trajectories' must be a non-empty array of tables" if "trajectories" in doc
+              else "missing required key 'trajectories'")
+        return r.problems
+    seen: set[str] = set()
+    for i, t in enumerate(trs):
+        where = f"trajectories[{i}]"
+        if not isinstance(t, dict):
+            r.err(where, f"must be a table, got {type_name(t)}")
+            continue
+        name = r.string(t, where, "vehicle", required=True)
+        if name is not None:
+            where = f"trajectories[{i}] '{name}'"
+            if name not in vehicles:
+                r.err(where, f"vehicle '{name}' is not in scenario.toml ({', '.join(vehicles)})")
+            elif name in seen:
+                r.err(where, f"vehicle '{name}' has two trajectories")
+            seen.add(name)
+        lengths = {k: _number_array(r, t, where, k, required=True,
+                                    hi=None if k in ("t_s", "curvature_1_m") else _TRAJECTORY_MAX_M)
+                   for k in _TRAJECTORY_ARRAYS}
+        if None in lengths.values():
+            continue
+        if len(set(lengths.values())) > 1:
+            r.err(where, "the arrays differ in length (" + ", ".join(f"{k} {n}" for k, n in lengths.items()) + ")")
+        elif lengths["t_s"] < 2:
+            r.err(where, f"'t_s' needs at least 2 samples, got {lengths['t_s']}")
+        elif not bool(np.all(np.diff(np.asarray(t["t_s"], dtype=float)) >= 0)):
+            r.err(where, "'t_s' must not decrease from sample to sample")
+    return r.problems
+
+
+def _optional(r: Reader, d: dict[str, Any], where: str, key: str, **kw: Any) -> None:
+    """A number that may also be null (tic3 writes NaN/inf as null)."""
+    if d.get(key) is not None:
+        r.number(d, where, key, **kw)
+
+
+def _number_array(r: Reader, d: dict[str, Any], where: str, key: str, *, required: bool,
+                  hi: float | None = None) -> int | None:
+    """Length of ``d[key]`` if it is an array of finite numbers (``|v| <= hi``), else None (problem noted)."""
+    if key not in d:
+        if required:
+            r.err(where, f"missing required key '{key}'")
+        return None
+    v = d[key]
+    if not isinstance(v, list):
+        r.err(where, f"'{key}' must be an array of numbers, got {type_name(v)}")
+        return None
+    for k, x in enumerate(v):
+        why = number_problem(x, lo=None if hi is None else -hi, hi=hi)
+        if why is not None:
+            r.err(where, f"'{key}'[{k}] {why}")
+            return None
+    return len(v)
+
+
+def _check_settings(r: Reader, s: dict[str, Any]) -> None:
+    """plan.json's planner settings: each known field of the type PlannerSettings gives it (unknown ignored)."""
+    defaults = PlannerSettings()
+    for f in fields(PlannerSettings):
+        if f.name not in s:
+            continue
+        v, typ, where = s[f.name], str(f.type), "settings"
+        if v is None and "None" in typ:
+            continue
+        if typ.startswith("bool"):
+            r.boolean(s, where, f.name, default=False)
+        elif typ.startswith("int"):
+            r.number(s, where, f.name, integer=True, hi=2**63 - 1)
+        elif typ.startswith("float"):
+            r.number(s, where, f.name)
+        elif typ.startswith("str"):
+            r.string(s, where, f.name)
+        elif isinstance(getattr(defaults, f.name), bool | int | float | str):  # pragma: no cover - new field types
+            r.err(where, f"'{f.name}' has an unexpected value {v!r}")
 
 
 def plan_folder_settings(path: str | Path) -> dict[str, Any]:
@@ -335,3 +451,24 @@ def load_missions(path: str | Path) -> list[Mission]:
         out.append(replace(m, altitude_m=0.0 if v.kind.value == "surface" else v.altitude_m))
     return out
 
+
+
+@dataclass(frozen=True, eq=False)
+class PlanFolderCheck:
+    """What :func:`check_plan_folder` read: the scenario and plan, each vehicle's mission, summary.json."""
+
+    scenario: Scenario
+    plan: Plan
+    missions: tuple[Mission, ...]
+    summary: dict[str, Any]
+
+
+def check_plan_folder(path: str | Path) -> PlanFolderCheck:
+    """Read a plan folder the way export/simulate/upload/report do (scenario.toml, plan.json,
+    summary.json, every <vehicle>.plan); raises ExportError (exit 2) naming the file and the key."""
+    d = Path(path)
+    scenario, plan = read_plan_folder(d)
+    plan_folder_settings(d)
+    missions = tuple(load_missions(d))
+    summary = _read_json(d / "summary.json", SUMMARY_FORMAT)
+    return PlanFolderCheck(scenario, plan, missions, summary)

@@ -13,6 +13,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+from tic3_mav.checks import is_finite_number, loads_strict_json
 from tic3_mav.errors import ExportError
 from tic3_mav.fileio import write_text_atomic
 from tic3_mav.mission import (
@@ -125,7 +126,23 @@ def write_plan(path: str | Path, mission: Mission) -> Path:
 
 
 def _param(v: Any) -> float:
-    return math.nan if v is None else float(v)
+    """A param as a float: null -> NaN (unset); anything but a finite JSON number is refused (ValueError)."""
+    if v is None:
+        return math.nan
+    if not is_finite_number(v):
+        raise ValueError(f"not a finite number: {v!r}")
+    return float(v)
+
+
+def _lat_lon(lat: float, lon: float) -> bool:
+    return -90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0
+
+
+def _int_field(v: Any, lo: int, hi: int) -> int:
+    """An integer JSON field (a float with no fraction accepted) in lo..hi, else ValueError."""
+    if not is_finite_number(v) or v != int(v) or not lo <= int(v) <= hi:
+        raise ValueError(v)
+    return int(v)
 
 
 #: Commands whose latitude/longitude must be given (0 would be a real place): waypoint and loiters.
@@ -137,26 +154,35 @@ def read_plan_text(text: str, *, vehicle: str, sysid: int = 1, kind: str | None 
     """A Mission from ``.plan`` text (SimpleItems only). For ArduPilot the planned home becomes item 0,
     as ArduPilot and MAVSDK do; the first item after home gets current = 1. Raises ExportError."""
     try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise ExportError(f"{source}: not valid JSON (line {e.lineno}: {e.msg})") from None
+        doc = loads_strict_json(text)
+    except ValueError as e:
+        raise ExportError(f"{source}: not valid JSON ({e})") from None
     if not isinstance(doc, dict) or doc.get("fileType") != "Plan":
         raise ExportError(f"{source}: not a QGroundControl plan (fileType is not 'Plan')")
     m = doc.get("mission")
     if not isinstance(m, dict) or not isinstance(m.get("items"), list):
         raise ExportError(f"{source}: no 'mission.items' list")
     try:
-        fw = firmware or _FIRMWARE_FOR_AUTOPILOT.get(int(m.get("firmwareType", 3)), "ardupilot")
-        kd = kind or _KIND_FOR_TYPE.get(int(m.get("vehicleType", 2)), "multirotor")
+        fw = firmware or _FIRMWARE_FOR_AUTOPILOT.get(_int_field(m.get("firmwareType", 3), 0, 255), "ardupilot")
+        kd = kind or _KIND_FOR_TYPE.get(_int_field(m.get("vehicleType", 2), 0, 255), "multirotor")
     except (TypeError, ValueError):
         raise ExportError(f"{source}: mission.firmwareType and mission.vehicleType must be integers") from None
     home = m.get("plannedHomePosition") or [0.0, 0.0, 0.0]
     try:
         if not (isinstance(home, list) and len(home) == 3):
             raise TypeError
-        home_lat, home_lon, home_alt = (float(home[0]), float(home[1]), _param(home[2]))
+        home_lat, home_lon, home_alt = (_param(home[0]), _param(home[1]), _param(home[2]))
+        if not _lat_lon(home_lat, home_lon):
+            raise ValueError
     except (TypeError, ValueError):
-        raise ExportError(f"{source}: mission.plannedHomePosition must be [lat, lon, alt] numbers") from None
+        raise ExportError(f"{source}: mission.plannedHomePosition must be [lat, lon, alt] numbers "
+                          f"(latitude -90..90, longitude -180..180), got {home!r}"[:300]) from None
+    speeds = {}
+    for key, default in (("cruiseSpeed", 0.0), ("hoverSpeed", 5.0)):
+        v = m.get(key)
+        if v is not None and not (is_finite_number(v) and 0 <= v <= 1000):
+            raise ExportError(f"{source}: mission.{key} must be a number of m/s between 0 and 1000, got {v!r}"[:300])
+        speeds[key] = float(v or default)
     items: list[MissionItem] = []
     if fw == "ardupilot":
         items.append(MissionItem(0, MAV_FRAME_GLOBAL, MAV_CMD_NAV_WAYPOINT, 0, 1, 0.0, 0.0, 0.0, 0.0,
@@ -177,11 +203,17 @@ def read_plan_text(text: str, *, vehicle: str, sysid: int = 1, kind: str | None 
             raise ExportError(f"{where}.autoContinue must be true or false (a JSON boolean), got "
                               f"{it['autoContinue']!r}: MAVSDK and QGroundControl read 1 as false and stop there")
         try:
-            frame, command = int(it["frame"]), int(it["command"])
+            frame, command = _int_field(it["frame"], 0, 255), _int_field(it["command"], 0, 65535)
             params = [_param(x) for x in p]
         except (TypeError, ValueError):
-            raise ExportError(f"{where}: frame and command must be integers, params numbers or null") from None
+            raise ExportError(f"{where}: frame (0..255) and command (0..65535) must be integers, params finite "
+                              "numbers or null") from None
         lat, lon = params[4], params[5]
+        if command in _NEEDS_POSITION and not (math.isnan(lat) or math.isnan(lon)) and not _lat_lon(lat, lon):
+            raise ExportError(f"{where} (command {command}) has latitude {lat:g}, longitude {lon:g}: outside "
+                              "-90..90 / -180..180")
+        if not math.isnan(lat) and not math.isnan(lon) and not (abs(lat) <= 1e3 and abs(lon) <= 1e3):
+            raise ExportError(f"{where}: params[4:6] {lat:g}, {lon:g} are too large for MISSION_ITEM_INT")
         if command in _NEEDS_POSITION and (math.isnan(lat) or math.isnan(lon)):
             raise ExportError(f"{where} (command {command}) has no latitude/longitude (params[4:6] are null); "
                               "a vehicle would fly to 0°, 0°")
@@ -192,7 +224,9 @@ def read_plan_text(text: str, *, vehicle: str, sysid: int = 1, kind: str | None 
     fence = []
     for k, poly in enumerate((doc.get("geoFence") or {}).get("polygons") or []):
         try:
-            verts = tuple((float(a), float(b)) for a, b in poly["polygon"])
+            verts = tuple((_param(a), _param(b)) for a, b in poly["polygon"])
+            if not all(_lat_lon(a, b) for a, b in verts):
+                raise ValueError
             inclusion = poly.get("inclusion", True)
         except (KeyError, TypeError, ValueError, AttributeError):
             raise ExportError(f"{source}: geoFence.polygons[{k}] is not a list of [lat, lon]") from None
@@ -200,15 +234,17 @@ def read_plan_text(text: str, *, vehicle: str, sysid: int = 1, kind: str | None 
             raise ExportError(f"{source}: geoFence.polygons[{k}].inclusion must be true or false")
         fence.append(FencePolygon(inclusion, verts))
     try:
-        rally = [RallyPoint(float(a), float(b), float(c))
+        rally = [RallyPoint(_param(a), _param(b), _param(c))
                  for a, b, c in (doc.get("rallyPoints") or {}).get("points") or []]
+        if not all(_lat_lon(p.lat_deg, p.lon_deg) and math.isfinite(p.alt_m) for p in rally):
+            raise ValueError
     except (TypeError, ValueError, AttributeError):
         raise ExportError(f"{source}: rallyPoints.points must be a list of [lat, lon, alt]") from None
     alt = next((x.z for x in items[first:] if x.frame != MAV_FRAME_MISSION and x.z), 0.0)
     return Mission(vehicle=vehicle, sysid=sysid, kind=kd, firmware=fw, home_lat_deg=home_lat, home_lon_deg=home_lon,
                    home_alt_amsl_m=0.0 if math.isnan(home_alt) else home_alt,
-                   cruise_speed_m_s=float(m.get("cruiseSpeed") or 0.0), items=tuple(items), fence=tuple(fence),
-                   rally=tuple(rally), hover_speed_m_s=float(m.get("hoverSpeed") or 5.0), altitude_m=float(alt),
+                   cruise_speed_m_s=speeds["cruiseSpeed"], items=tuple(items), fence=tuple(fence),
+                   rally=tuple(rally), hover_speed_m_s=speeds["hoverSpeed"], altitude_m=float(alt),
                    extras={"has_home_item": fw == "ardupilot"})
 
 

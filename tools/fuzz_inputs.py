@@ -1,0 +1,349 @@
+"""Mutation fuzzer for the inputs a user hands tic3: scenarios and plan folders.
+
+Every single mutation of a valid input (a key deleted, a value of the wrong type, NaN/inf, zero, negative,
+huge, unicode, a very long string, an unknown key added) is fed to tic3 and the outcome classified:
+
+* ``ok`` (exit 0) or ``rejected`` (exit 2 with a message) are the two acceptable answers;
+* ``traceback``: an exception escaped the command (the user would see a Python traceback);
+* ``accepted_nonfinite``: NaN or inf was put in and the command still said ok (a silently wrong input);
+* ``other_exit``: any other exit code, or exit 2 without a message.
+
+Scenarios go through ``tic3 validate FILE``; plan folders (one planned once with the lawnmower, then
+``plan.json``, ``summary.json`` and each ``<vehicle>.plan`` mutated in turn) through ``tic3 validate DIR``,
+which loads a plan folder the way ``tic3 export/simulate/upload/report`` do. Commands run in-process
+(``tic3_mav.cli.main``), so an escaping exception is caught and counted; ``--subprocess`` runs the real
+``tic3`` executable instead and counts "Traceback" on stderr.
+
+    python tools/fuzz_inputs.py                      # both shipped scenarios + a plan folder of small_field
+    python tools/fuzz_inputs.py missions/tic3_paper.toml --no-plan-folder -v
+    python tools/fuzz_inputs.py --json                # counts as JSON
+
+Exit 0 when no traceback, no accepted non-finite number and no other exit was found, else 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import copy
+import io
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import tomllib
+import traceback
+from collections import Counter
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+Path_ = tuple[str | int, ...]
+
+NONFINITE = ("nan", "inf", "-inf")
+
+#: (label, value) replacing a leaf. The special floats are kept as labels so results can say what went in.
+LEAF_MUTATIONS: tuple[tuple[str, Any], ...] = (
+    ("nan", math.nan), ("inf", math.inf), ("-inf", -math.inf), ("zero", 0), ("negative", -1.5),
+    ("huge", 1e300), ("string", "abc"), ("bool", True), ("array", []), ("table", {}),
+    ("unicode", "ünï✈ 𝔘"), ("long_string", "x" * 5000),
+)
+TABLE_MUTATIONS: tuple[tuple[str, Any], ...] = (("string", "abc"), ("number", 1), ("array", []))
+
+
+# ------------------------------------------------------------------------------------------------ TOML
+
+
+def _toml_key(k: str) -> str:
+    return k if k and all(ch.isalnum() or ch in "_-" for ch in k) else json.dumps(k)
+
+
+def toml_value(v: Any) -> str:
+    """One TOML value on one line (tables inline); NaN and inf as TOML spells them."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)
+    if isinstance(v, list):
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{_toml_key(k)} = {toml_value(x)}" for k, x in v.items()) + " }"
+    raise TypeError(f"no TOML for {type(v).__name__}")
+
+
+def dumps_toml(doc: dict[str, Any]) -> str:
+    """A TOML document: every top-level key on its own line, nested values inline."""
+    return "".join(f"{_toml_key(k)} = {toml_value(v)}\n" for k, v in doc.items())
+
+
+# ------------------------------------------------------------------------------------------- mutations
+
+
+@dataclass(frozen=True)
+class Mutation:
+    """One single change of a document: ``op`` at key ``path`` (``label`` names the value put in)."""
+
+    path: Path_
+    op: str  # "delete", "set", "add_key"
+    label: str
+    value: Any = None
+
+    def describe(self) -> str:
+        where = ".".join(str(p) if isinstance(p, str) else f"[{p}]" for p in self.path).replace(".[", "[")
+        return f"{where or '<root>'}: {self.op} {self.label}"
+
+    @property
+    def nonfinite(self) -> bool:
+        return self.label in NONFINITE
+
+
+def _walk(node: Any, path: Path_ = ()) -> Iterator[tuple[Path_, Any]]:
+    yield path, node
+    if isinstance(node, dict):
+        for k, v in node.items():
+            yield from _walk(v, (*path, k))
+    elif isinstance(node, list):
+        for i, v in enumerate(node):
+            yield from _walk(v, (*path, i))
+
+
+def mutations_of(doc: Any) -> list[Mutation]:
+    """Every single mutation of a parsed document (deterministic order)."""
+    out: list[Mutation] = []
+    for path, node in _walk(doc):
+        if isinstance(node, dict):
+            out.append(Mutation(path, "add_key", "unknown_key", "zzz_unknown"))
+            if path:
+                out.append(Mutation(path, "delete", "delete"))
+                out.extend(Mutation(path, "set", lab, val) for lab, val in TABLE_MUTATIONS)
+            continue
+        if not path:
+            continue
+        out.append(Mutation(path, "delete", "delete"))
+        if isinstance(node, list):
+            out.extend(Mutation(path, "set", lab, val) for lab, val in (("empty", []), ("string", "abc"),
+                                                                         ("number", 1)))
+            continue
+        out.extend(Mutation(path, "set", lab, val) for lab, val in LEAF_MUTATIONS)
+    return out
+
+
+def apply_mutation(doc: Any, m: Mutation) -> Any:
+    """A deep copy of ``doc`` with ``m`` applied."""
+    new = copy.deepcopy(doc)
+    if m.op == "add_key":
+        node = new
+        for p in m.path:
+            node = node[p]
+        node[m.value] = 1
+        return new
+    parent = new
+    for p in m.path[:-1]:
+        parent = parent[p]
+    last = m.path[-1]
+    if m.op == "delete":
+        del parent[last]
+    else:
+        parent[last] = copy.deepcopy(m.value)
+    return new
+
+
+# ---------------------------------------------------------------------------------------------- running
+
+
+@dataclass
+class Outcome:
+    exit_code: int | None
+    stderr: str
+    traceback: str | None = None
+
+
+def run_tic3(argv: list[str], *, subprocess_mode: bool = False) -> Outcome:
+    """Run ``tic3 ARGV``; in-process by default (an escaping exception is recorded as a traceback)."""
+    if subprocess_mode:
+        exe = shutil.which("tic3") or str(Path(sys.executable).with_name("tic3"))
+        cp = subprocess.run([exe, *argv], capture_output=True, text=True, timeout=120, check=False,
+                            stdin=subprocess.DEVNULL)
+        tb = cp.stderr if "Traceback (most recent call last)" in cp.stderr else None
+        return Outcome(cp.returncode, cp.stderr, tb)
+    from tic3_mav.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            code = main(argv)
+    except SystemExit as e:  # argparse
+        return Outcome(e.code if isinstance(e.code, int) else 2, err.getvalue())
+    except Exception:
+        return Outcome(None, err.getvalue(), traceback.format_exc())
+    return Outcome(code, err.getvalue())
+
+
+def classify(m: Mutation, o: Outcome) -> str:
+    if o.traceback is not None:
+        return "traceback"
+    if o.exit_code == 0:
+        return "accepted_nonfinite" if m.nonfinite else "ok"
+    if o.exit_code == 2 and o.stderr.strip():
+        return "rejected"
+    return "other_exit"
+
+
+BAD = ("traceback", "accepted_nonfinite", "other_exit")
+
+
+@dataclass
+class Report:
+    target: str
+    counts: Counter[str] = field(default_factory=Counter)
+    bad: list[tuple[str, str, str]] = field(default_factory=list)  # (class, mutation, detail)
+
+    def add(self, m: Mutation, o: Outcome, where: str = "") -> str:
+        cls = classify(m, o)
+        self.counts[cls] += 1
+        if cls in BAD:
+            detail = (o.traceback or "").strip().splitlines()[-1:] if o.traceback else [f"exit {o.exit_code}"]
+            self.bad.append((cls, (where + " " if where else "") + m.describe(), detail[0] if detail else ""))
+        return cls
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"target": self.target, "mutations": self.total, **{k: self.counts.get(k, 0) for k in
+                ("ok", "rejected", *BAD)}, "bad": [list(b) for b in self.bad]}
+
+
+def referenced_files(doc: dict[str, Any]) -> list[str]:
+    out = []
+    for t in [doc.get("area"), *(doc.get("no_fly") or [])]:
+        if isinstance(t, dict):
+            out += [t[k] for k in ("geojson", "qgc_plan") if isinstance(t.get(k), str)]
+    return out
+
+
+def fuzz_scenario(path: Path, *, subprocess_mode: bool = False, limit: int | None = None,
+                  progress: Callable[[str], None] | None = None) -> Report:
+    """Every single mutation of the scenario at ``path`` through ``tic3 validate``."""
+    doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    rep = Report(str(path))
+    muts = mutations_of(doc)[:limit]
+    with tempfile.TemporaryDirectory(prefix="tic3-fuzz-") as tmp:
+        for rel in referenced_files(doc):
+            src = path.parent / rel
+            if src.is_file():
+                (Path(tmp) / rel).parent.mkdir(parents=True, exist_ok=True)
+                shutil.copy(src, Path(tmp) / rel)
+        target = Path(tmp) / path.name
+        for m in muts:
+            target.write_text(dumps_toml(apply_mutation(doc, m)), encoding="utf-8")
+            cls = rep.add(m, run_tic3(["validate", str(target), "--quiet"], subprocess_mode=subprocess_mode))
+            if progress and cls in BAD:
+                progress(f"{cls}: {m.describe()}")
+    return rep
+
+
+def make_plan_folder(scenario: Path, out: Path) -> Path:
+    """Plan ``scenario`` once with the lawnmower (fast) into ``out``."""
+    o = run_tic3(["plan", str(scenario), "--out", str(out), "--method", "lawnmower", "--quiet", "--force"])
+    if o.exit_code not in (0, 1) or o.traceback:
+        raise SystemExit(f"could not plan {scenario} for the plan-folder fuzz: {o.traceback or o.stderr}")
+    return out
+
+
+def plan_folder_files(folder: Path) -> list[str]:
+    return ["plan.json", "summary.json", *sorted(p.name for p in folder.glob("*.plan"))]
+
+
+def fuzz_plan_folder(folder: Path, *, subprocess_mode: bool = False, limit: int | None = None,
+                     progress: Callable[[str], None] | None = None, max_array: int = 3) -> Report:
+    """Single mutations of plan.json, summary.json and each .plan (arrays beyond ``max_array`` elements
+    are not walked: the trajectories' thousands of samples all behave alike) through ``tic3 validate DIR``."""
+    rep = Report(str(folder))
+    with tempfile.TemporaryDirectory(prefix="tic3-fuzz-") as tmp:
+        work = Path(tmp) / folder.name
+        shutil.copytree(folder, work)
+        for name in plan_folder_files(folder):
+            original = (folder / name).read_text(encoding="utf-8")
+            doc = json.loads(original)
+            muts = [m for m in mutations_of(_trimmed_view(doc, max_array))][:limit]
+            for m in muts:
+                (work / name).write_text(json.dumps(apply_mutation(doc, m)), encoding="utf-8")
+                cls = rep.add(m, run_tic3(["validate", str(work), "--quiet"], subprocess_mode=subprocess_mode),
+                              where=name)
+                if progress and cls in BAD:
+                    progress(f"{cls}: {name} {m.describe()}")
+            (work / name).write_text(original, encoding="utf-8")
+            for lab, text in (("truncated", original[: len(original) // 2]), ("empty", ""), ("json_list", "[]"),
+                              ("nan_literal", original.replace("0.", "NaN", 1) if "0." in original else "NaN")):
+                (work / name).write_text(text, encoding="utf-8")
+                m = Mutation((), "set", lab)
+                rep.add(m, run_tic3(["validate", str(work), "--quiet"], subprocess_mode=subprocess_mode),
+                        where=name)
+            (work / name).write_text(original, encoding="utf-8")
+    return rep
+
+
+def _trimmed_view(doc: Any, max_array: int) -> Any:
+    """The document with long arrays cut to their first elements (only for choosing mutation paths)."""
+    if isinstance(doc, dict):
+        return {k: _trimmed_view(v, max_array) for k, v in doc.items()}
+    if isinstance(doc, list):
+        return [_trimmed_view(v, max_array) for v in doc[:max_array]]
+    return doc
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("scenarios", nargs="*", type=Path,
+                    default=[ROOT / "missions" / "tic3_paper.toml", ROOT / "missions" / "small_field.toml"])
+    ap.add_argument("--no-plan-folder", action="store_true", help="fuzz scenarios only")
+    ap.add_argument("--plan-folder-of", type=Path, default=ROOT / "missions" / "small_field.toml",
+                    help="scenario planned (lawnmower) for the plan-folder fuzz (default small_field)")
+    ap.add_argument("--subprocess", action="store_true", help="run the tic3 executable for every case (slow)")
+    ap.add_argument("--limit", type=int, default=None, help="at most N mutations per file")
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("-v", "--verbose", action="store_true", help="print each bad case as it is found")
+    args = ap.parse_args(argv)
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    progress = (lambda s: print("  " + s, file=sys.stderr)) if args.verbose else None
+    reports = [fuzz_scenario(p, subprocess_mode=args.subprocess, limit=args.limit, progress=progress)
+               for p in args.scenarios]
+    if not args.no_plan_folder:
+        with tempfile.TemporaryDirectory(prefix="tic3-fuzz-plan-") as tmp:
+            folder = make_plan_folder(args.plan_folder_of, Path(tmp) / "plan")
+            reports.append(fuzz_plan_folder(folder, subprocess_mode=args.subprocess, limit=args.limit,
+                                            progress=progress))
+            reports[-1].target = f"plan folder of {args.plan_folder_of}"
+    if args.json:
+        print(json.dumps([r.as_dict() for r in reports], indent=2))
+    else:
+        for r in reports:
+            c = r.counts
+            print(f"{r.target}: {r.total} mutations: {c['ok']} ok, {c['rejected']} rejected (exit 2), "
+                  f"{c['traceback']} tracebacks, {c['accepted_nonfinite']} accepted NaN/inf, "
+                  f"{c['other_exit']} other exits")
+            for cls, what, detail in r.bad:
+                print(f"  {cls:<18} {what}  -> {detail[:160]}")
+    return 1 if any(r.counts[k] for r in reports for k in BAD) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
