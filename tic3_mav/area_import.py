@@ -11,6 +11,7 @@ which some hand-edited plans carry (PX4's test plans do), are ignored.
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -20,16 +21,27 @@ PolygonLatLon = tuple[LatLonRing, list[LatLonRing]]
 
 def _loads(text: str) -> Any:
     try:
-        return json.loads(text)
+        return json.loads(text, parse_constant=_no_constant)
     except json.JSONDecodeError as first:
         # Hand-edited plans sometimes carry whole-line // comments; strict JSON has none.
         stripped = "\n".join("" if ln.lstrip().startswith("//") else ln for ln in text.split("\n"))
         if stripped != text:
             try:
-                return json.loads(stripped)
+                return json.loads(stripped, parse_constant=_no_constant)
             except json.JSONDecodeError:
                 pass
         raise ValueError(f"not valid JSON (line {first.lineno}: {first.msg})") from None
+
+
+def _no_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not a JSON number (strict JSON has no NaN or Infinity)")
+
+
+def _coordinate(v: Any) -> float:
+    """A coordinate: a finite JSON number (not a string, not a boolean), else ValueError."""
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        raise ValueError(v)
+    return float(v)
 
 
 def read_polygons(path: Path, *, kind: str, layer: Any = None) -> list[PolygonLatLon]:
@@ -37,18 +49,24 @@ def read_polygons(path: Path, *, kind: str, layer: Any = None) -> list[PolygonLa
     property, or ``"inclusion"``/``"exclusion"`` fence polygons of a plan. Raises ValueError/OSError."""
     text = Path(path).read_text(encoding="utf-8-sig")
     doc = _loads(text)
-    if kind == "geojson":
-        return _geojson_polygons(doc, layer)
-    if kind == "qgc_plan":
-        return _plan_polygons(doc, layer)
+    try:
+        if kind == "geojson":
+            return _geojson_polygons(doc, layer)
+        if kind == "qgc_plan":
+            return _plan_polygons(doc, layer)
+    except (TypeError, AttributeError, KeyError, IndexError) as e:
+        # a member of the wrong JSON type where an object or an array belongs (e.g. "geometry": 5)
+        what = "GeoJSON" if kind == "geojson" else "QGroundControl plan"
+        raise ValueError(f"not a {what} tic3 can read: a member has the wrong JSON type "
+                         f"({type(e).__name__}: {e})") from None
     raise ValueError(f"unknown polygon source kind {kind!r}")
 
 
 def _ring(coords: Any, where: str) -> LatLonRing:
     try:
-        pts = [(float(c[1]), float(c[0])) for c in coords]
-    except (TypeError, ValueError, IndexError):
-        raise ValueError(f"{where}: coordinates must be [lon, lat] pairs") from None
+        pts = [(_coordinate(c[1]), _coordinate(c[0])) for c in coords]
+    except (TypeError, ValueError, IndexError, KeyError):
+        raise ValueError(f"{where}: coordinates must be [lon, lat] pairs of finite numbers") from None
     if len(pts) > 1 and pts[0] == pts[-1]:
         pts = pts[:-1]
     for lat, lon in pts:
@@ -105,11 +123,14 @@ def _geojson_polygons(doc: Any, layer: Any) -> list[PolygonLatLon]:
 
 def _latlon_list(pts: Any, where: str) -> LatLonRing:
     try:
-        ring = [(float(p[0]), float(p[1])) for p in pts]
-    except (TypeError, ValueError, IndexError):
-        raise ValueError(f"{where}: must be a list of [lat, lon]") from None
+        ring = [(_coordinate(p[0]), _coordinate(p[1])) for p in pts]
+    except (TypeError, ValueError, IndexError, KeyError):
+        raise ValueError(f"{where}: must be a list of [lat, lon] finite numbers") from None
     if len(ring) > 1 and ring[0] == ring[-1]:
         ring = ring[:-1]
+    for lat, lon in ring:
+        if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+            raise ValueError(f"{where}: [{lat}, {lon}] is not a valid [lat, lon] (a .plan puts latitude first)")
     return ring
 
 

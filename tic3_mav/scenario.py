@@ -223,8 +223,11 @@ def _read_polygon(c: _Ctx, d: dict[str, Any], where: str, what: str, *, allow_fi
         if far is not None:
             c.r.err(where, f"{_join(where, src)} '{fname}': {far}")
             return None
-        file_shell = [c.frame.point_to_local(lat, lon) for lat, lon in ext]
-        hole_rings = [[c.frame.point_to_local(lat, lon) for lat, lon in h] for h in file_holes]
+        file_shell = _ring(c, [c.frame.point_to_local(lat, lon) for lat, lon in ext], where, what)
+        hole_rings = [_ring(c, [c.frame.point_to_local(lat, lon) for lat, lon in h], where, f"{what} hole {k}")
+                      for k, h in enumerate(file_holes)]
+        if file_shell is None or None in hole_rings:  # fewer than 3 points (GEOS crashes on an empty ring)
+            return None
         return _check_polygon(c, Polygon(file_shell, hole_rings), where, what)
     latlon = src == "polygon_latlon"
     shell = _ring(c, _read_xy_list(c, d[src], where, src, latlon=latlon), where, what)

@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import copy
+import faulthandler
 import io
 import json
 import math
@@ -42,7 +43,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(os.environ.get("TIC3_FUZZ_ROOT") or Path(__file__).resolve().parents[1])
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
@@ -176,6 +177,8 @@ class Outcome:
 
 def run_tic3(argv: list[str], *, subprocess_mode: bool = False) -> Outcome:
     """Run ``tic3 ARGV``; in-process by default (an escaping exception is recorded as a traceback)."""
+    if _TRACE:
+        print("  case:", " ".join(argv), file=sys.stderr, flush=True)
     if subprocess_mode:
         exe = shutil.which("tic3") or str(Path(sys.executable).with_name("tic3"))
         cp = subprocess.run([exe, *argv], capture_output=True, text=True, timeout=120, check=False,
@@ -193,6 +196,9 @@ def run_tic3(argv: list[str], *, subprocess_mode: bool = False) -> Outcome:
     except Exception:
         return Outcome(None, err.getvalue(), traceback.format_exc())
     return Outcome(code, err.getvalue())
+
+
+_TRACE = False
 
 
 def classify(m: Mutation, o: Outcome) -> str:
@@ -260,6 +266,68 @@ def fuzz_scenario(path: Path, *, subprocess_mode: bool = False, limit: int | Non
     return rep
 
 
+def make_area_files_scenario(base: Path, out_dir: Path) -> Path:
+    """A copy of scenario ``base`` whose area is read from a GeoJSON file and whose first no-fly zone from a
+    QGroundControl .plan geofence (both written here from the scenario's own polygons), in ``out_dir``."""
+    from tic3_mav.scenario import load_scenario
+
+    sc = load_scenario(base)
+    fr, p = sc.frame, sc.problem
+    ll = [list(fr.point_to_wgs84(x, y)) for x, y in p.area.exterior.coords]
+    holes = [[list(fr.point_to_wgs84(x, y)) for x, y in h.coords] for h in p.area.interiors]
+    gj = {"type": "FeatureCollection", "features": [
+        {"type": "Feature", "properties": {"name": "field"},
+         "geometry": {"type": "Polygon", "coordinates": [[[b, a] for a, b in r] for r in [ll, *holes]]}}]}
+    (out_dir / "area.geojson").write_text(json.dumps(gj, indent=1), encoding="utf-8")
+    doc = tomllib.loads(sc.text)
+    doc["area"] = {"geojson": "area.geojson", "layer": "field"}
+    if p.no_fly:
+        z = p.no_fly[0]
+        ring = [[*fr.point_to_wgs84(x, y)] for x, y in z.polygon.exterior.coords]
+        plan = {"fileType": "Plan", "version": 1, "groundStation": "QGroundControl",
+                "mission": {"items": [], "version": 2, "firmwareType": 3, "vehicleType": 2,
+                            "plannedHomePosition": [*ring[0], 0], "cruiseSpeed": 15, "hoverSpeed": 5},
+                "geoFence": {"circles": [], "version": 2,
+                             "polygons": [{"inclusion": False, "polygon": ring[:-1], "version": 1}]},
+                "rallyPoints": {"points": [], "version": 2}}
+        (out_dir / "nofly.plan").write_text(json.dumps(plan, indent=1), encoding="utf-8")
+        doc["no_fly"][0] = {"name": z.name, "qgc_plan": "nofly.plan", "layer": "exclusion"}
+    target = out_dir / "area_files.toml"
+    target.write_text(dumps_toml(doc), encoding="utf-8")
+    return target
+
+
+def fuzz_area_files(base: Path, *, subprocess_mode: bool = False, limit: int | None = None,
+                    progress: Callable[[str], None] | None = None) -> Report:
+    """Single mutations of the GeoJSON area and the .plan no-fly file a scenario imports, through
+    ``tic3 validate``."""
+    rep = Report(f"area files of {base}")
+    with tempfile.TemporaryDirectory(prefix="tic3-fuzz-") as tmp:
+        target = make_area_files_scenario(base, Path(tmp))
+        o = run_tic3(["validate", str(target), "--quiet"])
+        if o.exit_code != 0:
+            raise SystemExit(f"the area-files scenario does not validate: {o.stderr or o.traceback}")
+        for name in ("area.geojson", "nofly.plan"):
+            f = Path(tmp) / name
+            if not f.is_file():
+                continue
+            original = f.read_text(encoding="utf-8")
+            doc = json.loads(original)
+            for m in mutations_of(doc)[:limit]:
+                f.write_text(json.dumps(apply_mutation(doc, m)), encoding="utf-8")
+                cls = rep.add(m, run_tic3(["validate", str(target), "--quiet"], subprocess_mode=subprocess_mode),
+                              where=name)
+                if progress and cls in BAD:
+                    progress(f"{cls}: {name} {m.describe()}")
+            for lab, text in (("truncated", original[: len(original) // 2]), ("empty", ""), ("json_list", "[]"),
+                              ("nan_literal", original.replace("5", "NaN", 1))):
+                f.write_text(text, encoding="utf-8")
+                rep.add(Mutation((), "set", lab), run_tic3(["validate", str(target), "--quiet"],
+                                                           subprocess_mode=subprocess_mode), where=name)
+            f.write_text(original, encoding="utf-8")
+    return rep
+
+
 def make_plan_folder(scenario: Path, out: Path) -> Path:
     """Plan ``scenario`` once with the lawnmower (fast) into ``out``."""
     o = run_tic3(["plan", str(scenario), "--out", str(out), "--method", "lawnmower", "--quiet", "--force"])
@@ -269,34 +337,80 @@ def make_plan_folder(scenario: Path, out: Path) -> Path:
 
 
 def plan_folder_files(folder: Path) -> list[str]:
-    return ["plan.json", "summary.json", *sorted(p.name for p in folder.glob("*.plan"))]
+    """plan.json, summary.json and the first vehicle's .plan (the others are alike)."""
+    return ["plan.json", "summary.json", *sorted(p.name for p in folder.glob("*.plan"))[:1]]
+
+
+#: Subtrees whose keys are not walked (only the key itself is mutated): free-form diagnostics, and the
+#: parts of summary.json no command reads back.
+_OPAQUE = {"plan.json": ("diagnostics",),
+           "summary.json": ("vehicles", "waypoint_checks", "warnings", "geofence", "planner_settings",
+                            "mission_settings", "description")}
+
+
+def _opaque_view(doc: Any, name: str) -> Any:
+    """The paths worth mutating: opaque subtrees cut, one trajectory of plan.json (the others are alike)."""
+    if not isinstance(doc, dict):
+        return doc
+    out = {k: (None if k in _OPAQUE.get(name, ()) else v) for k, v in doc.items()}
+    if isinstance(out.get("trajectories"), list):
+        out["trajectories"] = out["trajectories"][:1]
+    return out
+
+
+def load_plan_folder_directly(folder: Path) -> Outcome:
+    """Without ``tic3 validate DIR`` (older trees): what export/simulate/upload/report call to read a folder."""
+    import io as _io
+
+    from tic3_mav.errors import Tic3Error
+    from tic3_mav.export import folder as fmod
+
+    err = _io.StringIO()
+    try:
+        fmod.read_plan_folder(folder)
+        fmod.plan_folder_settings(folder)
+        fmod.load_missions(folder)
+        fmod._read_json(folder / "summary.json", fmod.SUMMARY_FORMAT)
+        from sim.replay import planned_figures
+
+        planned_figures(folder)
+    except Tic3Error as e:
+        err.write(str(e))
+        return Outcome(2 if e.exit_code == 2 else e.exit_code, err.getvalue())
+    except Exception:
+        return Outcome(None, "", traceback.format_exc())
+    return Outcome(0, "")
 
 
 def fuzz_plan_folder(folder: Path, *, subprocess_mode: bool = False, limit: int | None = None,
-                     progress: Callable[[str], None] | None = None, max_array: int = 3) -> Report:
+                     progress: Callable[[str], None] | None = None, max_array: int = 2,
+                     direct: bool = False) -> Report:
     """Single mutations of plan.json, summary.json and each .plan (arrays beyond ``max_array`` elements
     are not walked: the trajectories' thousands of samples all behave alike) through ``tic3 validate DIR``."""
     rep = Report(str(folder))
+
+    def check(work: Path) -> Outcome:
+        if direct:
+            return load_plan_folder_directly(work)
+        return run_tic3(["validate", str(work), "--quiet"], subprocess_mode=subprocess_mode)
+
     with tempfile.TemporaryDirectory(prefix="tic3-fuzz-") as tmp:
         work = Path(tmp) / folder.name
         shutil.copytree(folder, work)
         for name in plan_folder_files(folder):
             original = (folder / name).read_text(encoding="utf-8")
             doc = json.loads(original)
-            muts = [m for m in mutations_of(_trimmed_view(doc, max_array))][:limit]
+            muts = mutations_of(_opaque_view(_trimmed_view(doc, max_array), name))[:limit]
             for m in muts:
                 (work / name).write_text(json.dumps(apply_mutation(doc, m)), encoding="utf-8")
-                cls = rep.add(m, run_tic3(["validate", str(work), "--quiet"], subprocess_mode=subprocess_mode),
-                              where=name)
+                cls = rep.add(m, check(work), where=name)
                 if progress and cls in BAD:
                     progress(f"{cls}: {name} {m.describe()}")
             (work / name).write_text(original, encoding="utf-8")
             for lab, text in (("truncated", original[: len(original) // 2]), ("empty", ""), ("json_list", "[]"),
                               ("nan_literal", original.replace("0.", "NaN", 1) if "0." in original else "NaN")):
                 (work / name).write_text(text, encoding="utf-8")
-                m = Mutation((), "set", lab)
-                rep.add(m, run_tic3(["validate", str(work), "--quiet"], subprocess_mode=subprocess_mode),
-                        where=name)
+                rep.add(Mutation((), "set", lab), check(work), where=name)
             (work / name).write_text(original, encoding="utf-8")
     return rep
 
@@ -314,24 +428,43 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("scenarios", nargs="*", type=Path,
                     default=[ROOT / "missions" / "tic3_paper.toml", ROOT / "missions" / "small_field.toml"])
-    ap.add_argument("--no-plan-folder", action="store_true", help="fuzz scenarios only")
+    ap.add_argument("--no-scenarios", action="store_true", help="do not fuzz the scenario files themselves")
+    ap.add_argument("--no-plan-folder", action="store_true", help="do not fuzz a plan folder")
+    ap.add_argument("--no-area-files", action="store_true",
+                    help="do not fuzz the GeoJSON / .plan area imports (of --plan-folder-of's scenario)")
     ap.add_argument("--plan-folder-of", type=Path, default=ROOT / "missions" / "small_field.toml",
                     help="scenario planned (lawnmower) for the plan-folder fuzz (default small_field)")
+    ap.add_argument("--plan-folder", type=Path, default=None,
+                    help="fuzz this existing plan folder instead of planning one")
     ap.add_argument("--subprocess", action="store_true", help="run the tic3 executable for every case (slow)")
     ap.add_argument("--limit", type=int, default=None, help="at most N mutations per file")
+    ap.add_argument("--direct", action="store_true",
+                    help="plan folders: call the loaders export/simulate/upload/report use instead of "
+                    "'tic3 validate DIR' (for trees that do not have it)")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("-v", "--verbose", action="store_true", help="print each bad case as it is found")
+    ap.add_argument("--trace", action="store_true",
+                    help="print every case before it runs (to find a case that crashes the interpreter: "
+                    "a segfault in a C extension cannot be caught in-process)")
     args = ap.parse_args(argv)
     os.environ.setdefault("MPLBACKEND", "Agg")
+    faulthandler.enable()
+    global _TRACE
+    _TRACE = args.trace
     progress = (lambda s: print("  " + s, file=sys.stderr)) if args.verbose else None
-    reports = [fuzz_scenario(p, subprocess_mode=args.subprocess, limit=args.limit, progress=progress)
-               for p in args.scenarios]
+    reports = [] if args.no_scenarios else [
+        fuzz_scenario(p, subprocess_mode=args.subprocess, limit=args.limit, progress=progress)
+        for p in args.scenarios]
+    if not args.no_area_files:
+        reports.append(fuzz_area_files(args.plan_folder_of, subprocess_mode=args.subprocess, limit=args.limit,
+                                       progress=progress))
     if not args.no_plan_folder:
         with tempfile.TemporaryDirectory(prefix="tic3-fuzz-plan-") as tmp:
-            folder = make_plan_folder(args.plan_folder_of, Path(tmp) / "plan")
+            folder = args.plan_folder or make_plan_folder(args.plan_folder_of, Path(tmp) / "plan")
             reports.append(fuzz_plan_folder(folder, subprocess_mode=args.subprocess, limit=args.limit,
-                                            progress=progress))
-            reports[-1].target = f"plan folder of {args.plan_folder_of}"
+                                            progress=progress, direct=args.direct))
+            reports[-1].target = f"plan folder {args.plan_folder}" if args.plan_folder else \
+                f"plan folder of {args.plan_folder_of}"
     if args.json:
         print(json.dumps([r.as_dict() for r in reports], indent=2))
     else:
