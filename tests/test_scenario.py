@@ -80,7 +80,15 @@ def test_camera_footprint_from_qgc_style_settings(small_field_scenario):
     assert q1.footprint_radius_m == pytest.approx(40.0)
 
 
-@pytest.mark.parametrize("path", sorted(MISSIONS.glob("*.toml")), ids=lambda p: p.name)
+def _is_study(path) -> bool:
+    """A tic3 batch study file (top-level ``scenarios``), not a scenario: tests/test_batch_* check those."""
+    import tomllib
+
+    return "scenarios" in tomllib.loads(path.read_text(encoding="utf-8"))
+
+
+@pytest.mark.parametrize("path", [p for p in sorted(MISSIONS.glob("*.toml")) if not _is_study(p)],
+                         ids=lambda p: p.name)
 def test_every_shipped_mission_validates(path):
     from tic3_mav.cli import main
 

@@ -222,7 +222,11 @@ def read_plan_text(text: str, *, vehicle: str, sysid: int = 1, kind: str | None 
                                  0 if math.isnan(lat) else deg_to_e7(lat), 0 if math.isnan(lon) else deg_to_e7(lon),
                                  0.0 if math.isnan(params[6]) else params[6]))
     fence = []
-    for k, poly in enumerate((doc.get("geoFence") or {}).get("polygons") or []):
+    gf = doc.get("geoFence") or {}
+    fence_polys = (gf.get("polygons") if isinstance(gf, dict) else None) or []
+    if not isinstance(gf, dict) or not isinstance(fence_polys, list):
+        raise ExportError(f"{source}: geoFence must be an object whose 'polygons' is a list")
+    for k, poly in enumerate(fence_polys):
         try:
             verts = tuple((_param(a), _param(b)) for a, b in poly["polygon"])
             if not all(_lat_lon(a, b) for a, b in verts):
