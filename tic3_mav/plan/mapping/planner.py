@@ -13,6 +13,7 @@ Deterministic (no randomness, no clock in the decisions). Frame: local metres; t
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -40,6 +41,11 @@ METHOD = "mapping"
 MAX_CANDIDATES = 8
 #: Re-allocation rounds that take lanes back from a vehicle that came out late.
 REBALANCE_ROUNDS = 3
+#: Share of a multirotor's task time kept in reserve when the lanes are shared out: autopilots slow down at the
+#: corners of a lawnmower (ArduCopter's waypoint navigation; the mock multirotors stop and turn on the spot,
+#: about 1.4 s per corner), which a constant-speed Dubins plan does not see; an early multirotor waits at its
+#: exit, which the autopilot times exactly.
+MULTIROTOR_TIME_RESERVE = 0.05
 #: Trajectory sample spacing (s) on straights (turns are sampled finer, by heading).
 SAMPLE_DT_S = 2.0
 
@@ -53,12 +59,22 @@ class Candidate:
     trajectories: tuple[Trajectory, ...]
     evaluation: Evaluation
 
+    reserve_s: dict[str, float]
+    parked_ok: bool = True  # separation also holds with finished vehicles parked at their last position
+
     @property
     def late(self) -> dict[str, float]:
         return {n: r.late_s for n, r in self.routes.items() if r.late_s > 0}
 
-    def rank(self) -> tuple[int, int, float]:
-        return (0 if self.evaluation.all_ok else 1, len(self.late), sum(self.late.values()))
+    def spare_s(self, problem: Problem) -> dict[str, float]:
+        """Per vehicle: how long (s) before its exit time, less its reserve, it arrives (negative: short)."""
+        return {n: problem.vehicle(n).exit.t_s - self.reserve_s.get(n, 0.0) - r.arrival_t_s
+                for n, r in self.routes.items()}
+
+    def rank(self, problem: Problem) -> tuple[int, int, float, float]:
+        short = sum(max(0.0, -x) for x in self.spare_s(problem).values())
+        ok = self.evaluation.all_ok and self.parked_ok
+        return (0 if ok else 1, len(self.late), round(sum(self.late.values()), 3), round(short, 3))
 
 
 class MappingPlanner:
@@ -110,17 +126,62 @@ def _trajectory(v: Vehicle, r: LaneRoute) -> Trajectory:
     return tr
 
 
-def _fly(problem: Problem, alloc: Allocation, obstacles: dict[str, BaseGeometry]) -> Candidate | None:
-    routes: dict[str, LaneRoute] = {}
-    lanes = {share.vehicle: share.lanes for share in alloc.shares}
-    for v in problem.vehicles:  # a vehicle without a camera has no lanes: it flies to its exit
-        flown = order_lanes(v, lanes.get(v.name, ()), exact_turns=True)
-        try:
-            routes[v.name] = route_lanes(v, flown, obstacles[v.name], loiter=True)
-        except (RoutingError, ValueError):
-            return None
-    trajs = tuple(_trajectory(problem.vehicle(n), routes[n]) for n in (v.name for v in problem.vehicles))
-    return Candidate(alloc, routes, trajs, evaluate(problem, trajs))
+def _other_exits(problem: Problem) -> dict[str, BaseGeometry]:
+    """Per vehicle: discs of radius d_safe + the separation margin around the exits of the other vehicles at its
+    altitude (they wait there, or have landed, while it may still be flying), leaving out a disc that holds its
+    own exit or entry."""
+    from tic3_mav.plan.lawnmower import planned_margins
+
+    sep, _ = planned_margins(problem)
+    out: dict[str, BaseGeometry] = {}
+    for v in problem.vehicles:
+        mine = [shapely.Point(v.exit.x_m, v.exit.y_m), shapely.Point(v.entry.x_m, v.entry.y_m)]
+        discs = [shapely.Point(o.exit.x_m, o.exit.y_m).buffer(problem.d_safe_m + sep, quad_segs=8)
+                 for o in problem.vehicles if o.name != v.name and math.isclose(o.altitude_m, v.altitude_m)]
+        discs = [d for d in discs if not any(d.covers(p) for p in mine)]
+        out[v.name] = unary_union(discs) if discs else shapely.Polygon()
+    return out
+
+
+def parked_separation_ok(problem: Problem, trajectories: tuple[Trajectory, ...]) -> bool:
+    """Same-altitude separation with every vehicle kept at its last position until the last one ends (a
+    multirotor that has landed at its exit, a vessel at its mooring)."""
+    from tic3_mav.evaluate import min_separation
+
+    end = max(tr.end_t_s for tr in trajectories)
+    longer = tuple(tr if tr.end_t_s >= end - 1e-9 else Trajectory(
+        tr.vehicle, np.append(tr.t_s, end), np.append(tr.x_m, tr.x_m[-1]), np.append(tr.y_m, tr.y_m[-1]),
+        np.append(tr.heading_rad, tr.heading_rad[-1]), np.append(tr.curvature_1_m, 0.0)) for tr in trajectories)
+    sep, _ = min_separation(problem, longer)
+    return sep is None or sep >= problem.d_safe_m - 1e-6
+
+
+def _fly(problem: Problem, alloc: Allocation, obstacles: dict[str, BaseGeometry],
+         reserve_s: dict[str, float], exits: dict[str, BaseGeometry]) -> Candidate | None:
+    """The allocation flown: multirotors that would be early wait at their exit (the mission holds there, which
+    the autopilot times exactly), others circle after their last lane; when waiting at the exits breaks the
+    same-altitude separation, every vehicle circles after its last lane instead (in its own part of the survey)."""
+    best: Candidate | None = None
+    for hover in (True, False):
+        routes: dict[str, LaneRoute] = {}
+        lanes = {share.vehicle: share.lanes for share in alloc.shares}
+        for v in problem.vehicles:  # a vehicle without a camera has no lanes: it flies to its exit
+            flown = order_lanes(v, lanes.get(v.name, ()), exact_turns=True)
+            try:
+                routes[v.name] = route_lanes(v, flown, obstacles[v.name],
+                                             loiter=not (hover and v.kind == VehicleKind.MULTIROTOR),
+                                             exit_obstacles=exits[v.name])
+            except (RoutingError, ValueError):
+                return best
+        trajs = tuple(_trajectory(problem.vehicle(n), routes[n]) for n in (v.name for v in problem.vehicles))
+        cand = Candidate(alloc, routes, trajs, evaluate(problem, trajs), reserve_s,
+                         parked_separation_ok(problem, trajs))
+        if best is None or cand.rank(problem) < best.rank(problem):
+            best = cand
+        if (cand.evaluation.check("separation").ok and cand.parked_ok) or not any(
+                v.kind == VehicleKind.MULTIROTOR for v in problem.vehicles):
+            break
+    return best
 
 
 def plan_mapping(problem: Problem, *, time_limit_s: float, covered: BaseGeometry | None = None) -> Plan:
@@ -148,6 +209,7 @@ def plan_mapping(problem: Problem, *, time_limit_s: float, covered: BaseGeometry
                                            crosshatch=problem.planner.crosshatch), problem)
     regions = tuple(make_region(i, r.ground, r.heading_rad) for i, r in enumerate(regions))
     obstacles = _obstacles(problem)
+    exits = _other_exits(problem)
     lane_obstacles = unary_union(list(obstacles.values())) if obstacles else None
     grids: dict[tuple[float, float, float, float], dict[int, LaneGrid]] = {}
     for v in cams:
@@ -155,7 +217,8 @@ def plan_mapping(problem: Problem, *, time_limit_s: float, covered: BaseGeometry
         if key not in grids:
             grids[key] = {r.index: lane_grid(r, geoms[v.name], obstacles=lane_obstacles) for r in regions}
 
-    budget = {v.name: v.task_s for v in cams}
+    reserve = {v.name: MULTIROTOR_TIME_RESERVE * v.task_s if v.kind == VehicleKind.MULTIROTOR else 0.0 for v in cams}
+    budget = {v.name: v.task_s - reserve[v.name] for v in cams}
     best: Candidate | None = None
     tried = 0
     for _ in range(REBALANCE_ROUNDS + 1):
@@ -164,22 +227,25 @@ def plan_mapping(problem: Problem, *, time_limit_s: float, covered: BaseGeometry
         for alloc in allocs[:MAX_CANDIDATES]:
             if tried and time.perf_counter() - t0 > time_limit_s:
                 break
-            cand = _fly(problem, alloc, obstacles)
+            cand = _fly(problem, alloc, obstacles, reserve, exits)
             tried += 1
             if cand is None:
                 continue
-            if round_best is None or cand.rank() < round_best.rank():
+            if round_best is None or cand.rank(problem) < round_best.rank(problem):
                 round_best = cand
-            if cand.rank() == (0, 0, 0.0):
+            if cand.rank(problem) == (0, 0, 0.0, 0.0):
                 break
-        if round_best is not None and (best is None or round_best.rank() < best.rank()):
+        improved = round_best is not None and (best is None or round_best.rank(problem) < best.rank(problem))
+        if improved:
             best = round_best
-        if best is None or not best.late:
-            break
-        if all(best.allocation.time_share.get(v.name, 0.0) > 0.97 or v.name in best.late for v in cams):
-            break  # nobody has time to spare: the fleet lacks the capacity, say so
-        for n, late in best.late.items():  # take lanes back from the late vehicles, and try again
-            budget[n] = max(0.2 * problem.vehicle(n).task_s, budget[n] - 1.2 * late)
+        if best is None or not improved:
+            break  # (a re-allocation that does not help ends the rounds)
+        spare = {n: x for n, x in best.spare_s(problem).items() if n in budget}
+        short = {n: -x for n, x in spare.items() if x < 0}
+        if not short or not any(x > 30.0 for x in spare.values()):
+            break  # on time with the reserves, or nobody has time to spare (then a late vehicle says so)
+        for n, need in short.items():  # take lanes back from the vehicles short of time, and try again
+            budget[n] = max(0.2 * problem.vehicle(n).task_s, budget[n] - 1.2 * need)
     if best is None:
         return Plan(METHOD, PlanStatus.INFEASIBLE, (), problem.planner, time.perf_counter() - t0,
                     diagnostics={"reason": "no clear route through the lanes for some vehicle (no-fly zones)"})

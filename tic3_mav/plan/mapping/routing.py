@@ -81,10 +81,12 @@ def _to_exit(pose: Pose2, v: Vehicle, obstacles: BaseGeometry) -> Route:
     return r2
 
 
-def route_lanes(v: Vehicle, lanes: Sequence[FlownLane], obstacles: BaseGeometry, *, loiter: bool = True) -> LaneRoute:
+def route_lanes(v: Vehicle, lanes: Sequence[FlownLane], obstacles: BaseGeometry, *, loiter: bool = True,
+                exit_obstacles: BaseGeometry | None = None) -> LaneRoute:
     """Fly ``lanes`` in order from the vehicle's entry pose to its exit. A vehicle that would be early circles
     after its last lane (in its own part of the survey, away from the others) when ``loiter``; otherwise (a
-    multirotor) it waits at the exit, which the trajectory adds as a hover."""
+    multirotor) it waits at the exit, which the trajectory adds as a hover. ``exit_obstacles`` are kept clear
+    from the last lane to the exit too (the other vehicles' exits, where they wait or have landed)."""
     pose: Pose2 = (v.entry.x_m, v.entry.y_m, v.entry.heading_rad)
     route = Route(pose, (), "entry")
     triggers: list[tuple[float, float]] = []
@@ -101,7 +103,11 @@ def route_lanes(v: Vehicle, lanes: Sequence[FlownLane], obstacles: BaseGeometry,
         route = _join(route, straight)
         triggers.append((s0 + run_in, s0 + run_in + photo))
     last_lane_end = route.length_m
-    route = _join(route, _to_exit(route.end_pose(), v, obstacles))
+    final = obstacles if exit_obstacles is None or exit_obstacles.is_empty else obstacles.union(exit_obstacles)
+    try:
+        route = _join(route, _to_exit(route.end_pose(), v, final))
+    except RoutingError:
+        route = _join(route, _to_exit(route.end_pose(), v, obstacles))
     arrive = v.entry.t_s + route.length_m / v.speed_m_s
     late = arrive - (v.exit.t_s + v.exit.time_tolerance_s)
     loiter_m = 0.0
