@@ -240,6 +240,9 @@ def _replay(args: argparse.Namespace, plan_dir: Path, scenario, plan, missions) 
     finally:
         bar.end()
     doc = replay_document(result, plan_dir=str(plan_dir))
+    mcap = plan_dir / "replay.mcap"
+    if scenario is not None and scenario.problem.planner.objective == "mapping" and not args.no_mcap and mcap.is_file():
+        doc["mapping"] = flown_mapping(scenario.problem, plan_dir, mcap)
     write_text_atomic(plan_dir / "replay.json", json.dumps(doc, allow_nan=False) + "\n")
     if args.json:
         brief = {k: v for k, v in doc.items() if k != "vehicles"}
@@ -251,6 +254,36 @@ def _replay(args: argparse.Namespace, plan_dir: Path, scenario, plan, missions) 
         for c in result.failed_checks:
             print(f"tic3 simulate: flown check failed: {c.name}: {c.detail}", file=sys.stderr)
     return 0 if result.all_complete and not result.failed_checks else 1
+
+
+def flown_mapping(problem: Any, plan_dir: Path, mcap: Path) -> dict[str, Any]:
+    """replay.json's ``"mapping"``: the overlap the photos the vehicles reported (CAMERA_FEEDBACK in replay.mcap)
+    achieve, against the plan's (summary.json)."""
+    from tic3_mav.export.mapping import flown_overlap
+
+    planned = None
+    try:
+        planned = (json.loads((plan_dir / "summary.json").read_text(encoding="utf-8")) or {}).get("mapping")
+    except (OSError, ValueError):
+        planned = None
+    _, mdoc = flown_overlap(problem, mcap, planned=planned)
+    return mdoc
+
+
+def mapping_line(doc: dict) -> str | None:
+    """The flown overlap in one line (None when the replay has no mapping figures)."""
+    m = doc.get("mapping")
+    if not m:
+        return None
+    o = m["overlap"]
+    if not o["photos"]:
+        return "flown photos: none reported (no CAMERA_FEEDBACK in replay.mcap): the flown overlap is not measured"
+    line = (f"flown overlap (photos from CAMERA_FEEDBACK): {100 * o['fraction_at_overlap']:.2f} % at side "
+            f"{o['side_overlap']:.2f} / front {o['front_overlap']:.2f}, {o['photos']} photos")
+    if m.get("planned_fraction_at_overlap") is not None:
+        line += (f" (plan: {100 * m['planned_fraction_at_overlap']:.2f} %, {m.get('planned_photos')} photos; "
+                 f"{m['difference_points']:+.2f} points)")
+    return line
 
 
 def fault_text(faults: dict) -> str:
@@ -304,6 +337,9 @@ def _print_summary(doc: dict, plan_dir: Path) -> None:
         print(line)
         sep = f.get("min_same_altitude_separation_m")
         print("min same-altitude separation " + ("n/a" if sep is None else f"{sep:,.0f} m"))
+    mline = mapping_line(doc)
+    if mline:
+        print(mline)
     if check_lines(doc):
         print("constraints (flown tracks):")
         for line in check_lines(doc):
