@@ -70,6 +70,12 @@ def test_small_field_mapping_reaches_full_overlap_and_keeps_every_constraint(fie
     o = fig.overlap
     assert o.fraction_at_overlap == 1.0 and o.overlap_met
     assert o.min_front_overlap >= 0.75 and o.min_side_overlap >= 0.70
+    from tic3_mav.mission import MAV_CMD_DO_SET_CAM_TRIGG_DIST, mission_capacity
+
+    for ve in export.vehicles:  # within the firmware's item capacity, the camera switched on and off per stretch
+        assert len(ve.mission.items) <= mission_capacity(problem.mission.firmware, ve.vehicle.kind.value)
+        trig = [it for it in ve.mission.items if it.command == MAV_CMD_DO_SET_CAM_TRIGG_DIST]
+        assert trig and len(trig) % 2 == 0 and trig[-1].param1 == 0 and trig[0].param1 > 0
     # every vehicle flies lanes, and shares follow capacity (equal quads: similar lane km)
     km = [v["lane_km"] for v in fig.vehicles.values()]
     assert all(k > 5 for k in km) and max(km) / min(km) < 1.5
