@@ -40,13 +40,13 @@ def test_the_example_study_is_the_paper_scenario_times_4_seeds_times_2_budgets()
     study = load_study(MISSIONS / "study_paper_seeds.toml")
     cases = expand_cases(study)
     assert len(cases) == 8
-    assert [a.name for a in study.axes] == ["plan.seed", "plan.time-limit"]
+    assert [a.name for a in study.axes] == ["plan.seed", "plan.work"]
     assert {c.scenario.name for c in cases} == {"tic3_paper.toml"}
     assert all(c.simulate_argv is None for c in cases)
-    assert {(dict(c.axes)["plan.seed"], dict(c.axes)["plan.time-limit"]) for c in cases} == {
+    assert {(dict(c.axes)["plan.seed"], dict(c.axes)["plan.work"]) for c in cases} == {
         (s, b) for s in range(4) for b in (5, 10)}
     first = cases[0]
-    assert first.plan_argv == ("--no-mcap", "--seed", "0", "--time-limit", "5")
+    assert first.plan_argv == ("--no-mcap", "--seed", "0", "--work", "5")
     assert len({c.key for c in cases}) == 8 and len({c.folder_name for c in cases}) == 8
 
 
