@@ -128,3 +128,16 @@ def mixed_fleet_mapping():
     from tic3_mav.scenario import load_scenario
 
     return load_scenario(MISSIONS / "mixed_fleet_mapping.toml")
+
+
+@pytest.fixture
+def write_study(tmp_path: Path):
+    """Write a study (beside a copy of the tiny scenario) and return its path."""
+    (tmp_path / "tiny.toml").write_text((REPO / "tests" / "fixtures" / "batch" / "tiny.toml").read_text())
+
+    def _write(body: str, name: str = "study.toml") -> Path:
+        p = tmp_path / name
+        p.write_text(textwrap.dedent(body))
+        return p
+
+    return _write

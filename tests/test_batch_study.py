@@ -2,32 +2,16 @@
 
 from __future__ import annotations
 
-import textwrap
 from pathlib import Path
 
 import pytest
 
 from tic3_mav.batch import StudyError, expand_cases, load_study
-from tic3_mav.batch.cases import axis_points
-from tic3_mav.batch.study import option_argv
 from tic3_mav.cli import main
 
 from .conftest import MISSIONS
 
 FIXTURES = Path(__file__).parent / "fixtures" / "batch"
-
-
-@pytest.fixture
-def write_study(tmp_path: Path):
-    """Write a study (beside a copy of the tiny scenario) and return its path."""
-    (tmp_path / "tiny.toml").write_text((FIXTURES / "tiny.toml").read_text())
-
-    def _write(body: str, name: str = "study.toml") -> Path:
-        p = tmp_path / name
-        p.write_text(textwrap.dedent(body))
-        return p
-
-    return _write
 
 
 def _problems(path: Path) -> list[str]:
@@ -48,19 +32,6 @@ def test_the_example_study_is_the_paper_scenario_times_4_seeds_times_2_budgets()
     first = cases[0]
     assert first.plan_argv == ("--no-mcap", "--seed", "0", "--work", "5")
     assert len({c.key for c in cases}) == 8 and len({c.folder_name for c in cases}) == 8
-
-
-def test_case_keys_are_stable_and_follow_the_scenario_bytes(write_study, tmp_path):
-    p = write_study("""\
-        scenarios = ["tiny.toml"]
-        [axes]
-        plan.seed = [0, 1]
-        """)
-    keys = [c.key for c in expand_cases(load_study(p))]
-    assert keys == [c.key for c in expand_cases(load_study(p))]
-    scen = tmp_path / "tiny.toml"
-    scen.write_text(scen.read_text().replace("time_limit_s = 3", "time_limit_s = 4"))
-    assert not set(keys) & {c.key for c in expand_cases(load_study(p))}
 
 
 def test_unknown_option_names_file_key_and_the_close_match(write_study):
@@ -113,47 +84,3 @@ def test_bad_study_exits_2_without_a_traceback(write_study, capsys, tmp_path):
     err = capsys.readouterr().err
     assert "axes.plan.speed" in err and "Traceback" not in err
     assert not (tmp_path / "out").exists()
-
-
-def test_flags_and_fault_options_are_just_command_options(write_study):
-    p = write_study("""\
-        scenarios = ["tiny.toml"]
-        run = ["plan", "simulate"]
-        [simulate]
-        no-mcap = true
-        [axes]
-        plan.no-mcap = [true, false]
-        simulate.packet-loss = [0.0, 0.05]
-        """)
-    cases = expand_cases(load_study(p))
-    assert len(cases) == 4
-    assert {c.plan_argv for c in cases} == {("--no-mcap",), ()}
-    assert {c.simulate_argv for c in cases} == {("--no-mcap", "--packet-loss", "0.0"),
-                                                ("--no-mcap", "--packet-loss", "0.05")}
-    assert option_argv("plan", "no-mcap", False) == []
-
-
-def test_random_draws_are_seeded_in_range_and_shared_by_the_scenarios(write_study, tmp_path):
-    (tmp_path / "tiny2.toml").write_text((FIXTURES / "tiny.toml").read_text().replace("400, 300", "410, 300"))
-    body = """\
-        scenarios = ["tiny.toml", "tiny2.toml"]
-        sweep = "random"
-        draws = 25
-        draw_seed = {seed}
-        run = ["plan", "simulate"]
-        [axes]
-        plan.seed = {{integers = [0, 3]}}
-        plan.method = ["tic3", "lawnmower"]
-        simulate.packet-loss = {{uniform = [0.0, 0.2]}}
-        """
-    a = load_study(write_study(body.format(seed=7)))
-    pts = axis_points(a)
-    assert pts == axis_points(load_study(write_study(body.format(seed=7), "again.toml")))
-    assert pts != axis_points(load_study(write_study(body.format(seed=8), "other.toml")))
-    assert len(pts) == 25
-    assert all(s in range(4) and m in ("tic3", "lawnmower") and 0.0 <= f <= 0.2 for s, m, f in pts)
-    assert {s for s, _, _ in pts} == set(range(4))  # both ends of integers included
-    cases = expand_cases(a)
-    assert len(cases) == 50
-    assert [c.axes for c in cases[:25]] == [c.axes for c in cases[25:]]
-    assert len({c.key for c in cases}) == 50

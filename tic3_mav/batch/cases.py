@@ -87,7 +87,7 @@ def expand_cases(study: Study) -> tuple[Case, ...]:
                     plan_argv += words
                 elif sim_argv is not None:
                     sim_argv += words
-            ident = {"scenario": scenario.name, "scenario_sha256": digest, "plan": plan_argv,
+            ident: dict[str, object] = {"scenario": scenario.name, "scenario_sha256": digest, "plan": plan_argv,
                      "simulate": sim_argv}
             if study.sweep == "random":
                 ident["draw"] = i

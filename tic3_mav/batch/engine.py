@@ -65,6 +65,18 @@ def local_worker_count() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def check_scheduler(scheduler: str, *, workers: int | None) -> None:
+    """Refuse a scheduler that is neither "local" nor an address, and --workers with a running cluster (exit 2)."""
+    if workers is not None and workers < 1:
+        raise ScenarioError([f"--workers must be at least 1, got {workers}"])
+    if scheduler == "local":
+        return
+    if workers is not None:
+        raise ScenarioError([f"--workers {workers}: only with --scheduler local (a running cluster has its own)"])
+    if not scheduler.startswith(("tcp://", "tls://", "ws://", "wss://")) or scheduler.endswith("//"):
+        raise ScenarioError([f"--scheduler {scheduler!r}: expected 'local' or an address like tcp://HOST:8786"])
+
+
 def _tic3_version() -> str:
     import tic3_mav
 
@@ -82,10 +94,7 @@ def open_client(scheduler: str, *, workers: int | None = None, connect_timeout_s
                           silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
             yield client
         return
-    if workers is not None:
-        raise ScenarioError([f"--workers {workers}: only with --scheduler local (a running cluster has its own)"])
-    if not scheduler.startswith(("tcp://", "tls://", "inproc://", "ws://", "wss://")):
-        raise ScenarioError([f"--scheduler {scheduler!r}: expected 'local' or an address like tcp://HOST:8786"])
+    check_scheduler(scheduler, workers=workers)
     try:
         client = Client(scheduler, timeout=f"{connect_timeout_s}s")
     except (OSError, TimeoutError) as e:
@@ -225,6 +234,7 @@ def run_study(study: Study, out_dir: Path, *, scheduler: str = "local", workers:
 
     Raises KeyboardInterrupt after stopping the running cases (finished ones stay written)."""
     t0 = time.perf_counter()
+    check_scheduler(scheduler, workers=workers)
     cases = expand_cases(study)
     check_out_dir(out_dir, resume=resume)
     out_dir.mkdir(parents=True, exist_ok=True)

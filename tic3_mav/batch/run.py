@@ -184,8 +184,12 @@ def run_case(job: CaseJob) -> CaseOutcome:
         scenario = src / job.files[0][0]
         folder = tmp / job.folder_name
 
+        user_dir = str(Path(job.scenario_path).parent)
+
         def fix(text: str) -> str:
-            return text.replace(str(scenario), job.scenario_path).replace(str(folder), job.folder_path)
+            """Messages name the user's files and folders, not the worker's temporary copies."""
+            text = text.replace(str(scenario), job.scenario_path).replace(str(folder), job.folder_path)
+            return text.replace(str(src), user_dir)
 
         steps: list[tuple[str, list[str]]] = [
             ("plan", ["plan", str(scenario), "--out", job.folder_name, "--quiet", *job.plan_argv])]

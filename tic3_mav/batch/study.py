@@ -172,7 +172,7 @@ def _check_value(r: _Reader, where: str, command: str, option: str, v: Any) -> V
         return tuple(v)
     if not _check_scalar(r, where, command, option, a, v):
         return None
-    return v  # type: ignore[no-any-return]
+    return v
 
 
 def _check_option(r: _Reader, where: str, command: str, option: str) -> bool:

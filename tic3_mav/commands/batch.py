@@ -14,7 +14,6 @@ import sys
 from pathlib import Path
 
 from tic3_mav.commands import add_output_flags
-from tic3_mav.errors import ScenarioError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -40,8 +39,6 @@ def run(args: argparse.Namespace) -> int:
     from tic3_mav.batch import expand_cases, load_study, run_study
 
     study = load_study(args.study)
-    if args.workers is not None and args.workers < 1:
-        raise ScenarioError([f"--workers must be at least 1, got {args.workers}"])
     out = Path(args.out)
     if args.dry_run:
         for c in expand_cases(study):
