@@ -289,6 +289,7 @@ def run_study(study: Study, out_dir: Path, *, scheduler: str = "local", workers:
                     except Exception as e:  # the task itself failed (e.g. its worker died again and again)
                         outcome = _failed_outcome(key, f"the case could not run on the cluster: "
                                                        f"{type(e).__name__}: {e}")
+                    fut.release()  # the case's files are here now: free the cluster's copy
                     if outcome.status == "interrupted":
                         continue
                     case = by_key[key]
