@@ -96,6 +96,10 @@ class VehicleSpec:
     start_lat_deg: float | None = None
     start_lon_deg: float | None = None
     circle_before_start: bool = False
+    airborne_start: bool | None = None
+    """True: boots in the air at ``altitude_m`` over its start point (a fixed wing arriving in flight, a multirotor
+    hovering); False: on the ground / water at rest (a ground launch: a fixed wing then needs a NAV_TAKEOFF to
+    move, as ArduPlane does); None: fixed wings in the air, the others on the ground."""
     speed_factor: float = 1.0
 
     def __post_init__(self) -> None:
@@ -220,7 +224,7 @@ class VehicleModel:
     def reset(self) -> None:
         """Back to the pre-flight state at home (used at boot and on reboot); keeps the mission list."""
         s = self.spec
-        airborne = s.kind == "fixed_wing"
+        airborne = s.kind == "fixed_wing" if s.airborne_start is None else (s.airborne_start and s.kind != "surface")
         x0, y0 = (0.0, 0.0) if s.start_lat_deg is None or s.start_lon_deg is None else \
             self.frame.point_to_local(s.start_lat_deg, s.start_lon_deg)
         self.state = VehicleState(x0, y0, s.altitude_m if airborne else 0.0, s.initial_heading_rad, 0.0,
@@ -243,6 +247,11 @@ class VehicleModel:
     def first_seq(self) -> int:
         """First item flown: ArduPilot keeps home at seq 0 and starts at 1; PX4 starts at 0."""
         return 1 if self.spec.firmware == "ardupilot" else 0
+
+    @property
+    def on_ground(self) -> bool:
+        """Standing on the ground (or the water) at rest."""
+        return self.state.alt_m <= 0.05 and self.state.speed_m_s <= 0.0
 
     @property
     def airborne(self) -> bool:
@@ -615,6 +624,13 @@ class VehicleModel:
                 return
         it = self.items[self.current_seq]
         cmd = it.command
+        if self.spec.kind == "fixed_wing" and self.on_ground and cmd != MAV_CMD_NAV_TAKEOFF:
+            # ArduPlane 4.5 servos.cpp Plane::suppress_throttle: in AUTO outside a take-off the throttle stays
+            # suppressed until the plane is 10 m above home or moves at 5 m/s (GPS): standing still, it never moves.
+            st.speed_m_s = 0.0
+            st.turn_rate_rad_s = 0.0
+            st.climb_m_s = 0.0
+            return
         if cmd == MAV_CMD_NAV_TAKEOFF:
             self._takeoff_step(it, dt_s, ev)
         elif cmd == MAV_CMD_NAV_LAND:

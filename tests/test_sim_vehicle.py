@@ -177,3 +177,45 @@ def test_missions_ending_in_land_or_rtl_complete_on_the_ground_or_at_home(kind: 
         assert math.hypot(model.state.x_m, model.state.y_m) < 2.0 and model.state.speed_m_s == 0.0
     else:
         assert model.phase == FlightPhase.LANDED and model.state.alt_m == pytest.approx(0.0, abs=0.05)
+
+
+def test_a_fixed_wing_on_the_ground_does_not_start_a_mission_without_a_takeoff_item() -> None:
+    """ArduPlane 4.5 (servos.cpp Plane::suppress_throttle): in AUTO, outside a take-off, the throttle stays
+    suppressed until the plane is 10 m above home or moves at 5 m/s, so a plane standing on the runway with a
+    mission that begins with NAV_WAYPOINT never moves (measured on SITL, issue 14). With NAV_TAKEOFF first it
+    runs straight ahead, climbs to the take-off altitude and goes on with the mission."""
+    from dataclasses import replace
+
+    from tic3_mav.mission import MAV_CMD_NAV_TAKEOFF, MAV_FRAME_GLOBAL_RELATIVE_ALT
+
+    m = sample_mission(kind="fixed_wing")
+    spec = replace(spec_for(m), airborne_start=False, climb_rate_m_s=5.0)
+    model = VehicleModel(spec)
+    assert model.on_ground
+    model.set_mission(m.items)
+    assert model.start_mission()  # AUTO is accepted ...
+    x0, y0 = model.state.x_m, model.state.y_m
+    for _ in range(600):
+        model.step(0.1)
+    # ... but the plane stays where it stands, on the ground
+    assert (model.state.x_m, model.state.y_m) == (x0, y0) and model.state.alt_m == 0.0
+    assert model.current_seq == 1 and not model.mission_complete
+
+    home = m.items[0]
+    takeoff = MissionItem(1, MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_CMD_NAV_TAKEOFF, 1, 1, 15.0, 0.0, 0.0, math.nan,
+                          home.x, home.y, 50.0)
+    rest = tuple(replace(it, seq=it.seq + 1, current=0) for it in m.items[1:])
+    model = VehicleModel(spec)
+    model.set_mission((home, takeoff, *rest))
+    assert model.start_mission()
+    h0 = model.state.heading_rad
+    t = 0.0
+    while model.current_seq == 1 and t < 60:
+        model.step(0.1)
+        t += 0.1
+        if model.state.alt_m < 49:
+            assert model.state.heading_rad == pytest.approx(h0)  # straight ahead during the climb
+    assert model.current_seq > 1 and model.state.alt_m >= 49.5
+    assert t == pytest.approx(50.0 / 5.0, abs=0.3)  # 50 m at 5 m/s
+    fly(model)
+    assert model.mission_complete

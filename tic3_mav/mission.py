@@ -253,8 +253,8 @@ def fence_margin_m(vehicle: Vehicle) -> float:
 
 def flight_envelope(vehicle: Vehicle, paths: Sequence[BaseGeometry]) -> BaseGeometry:
     """The ground (local metres) a vehicle flying ``paths`` (its trajectory and waypoint legs) may cover:
-    the paths, its exit loiter circle (aircraft) and its return-to-launch leg (``end_action = "rtl"``),
-    grown by :func:`fence_margin_m`."""
+    the paths, its exit loiter circle (aircraft), its return-to-launch leg (``end_action = "rtl"``) and the
+    climb-out of a ground launch (:func:`launch_point_m`), grown by :func:`fence_margin_m`."""
     import shapely
     from shapely.geometry import LineString, Point
 
@@ -266,6 +266,9 @@ def flight_envelope(vehicle: Vehicle, paths: Sequence[BaseGeometry]) -> BaseGeom
         parts.append(Point(ex.x_m, ex.y_m).buffer(2 * vehicle.turn_radius_m, quad_segs=8))
     if vehicle.end_action == "rtl":
         parts.append(LineString([(ex.x_m, ex.y_m), (en.x_m, en.y_m)]))
+    launch = launch_point_m(vehicle)
+    if math.hypot(launch[0] - en.x_m, launch[1] - en.y_m) > 1e-6:  # a fixed wing's take-off run and climb-out
+        parts.append(LineString([launch, (en.x_m, en.y_m)]))
     return shapely.union_all([g.buffer(margin, quad_segs=4) for g in parts])
 
 
@@ -402,6 +405,44 @@ def corner_acceptance_m(turn_m: Sequence[float] | np.ndarray, base_m: float, leg
     return out
 
 
+#: The climb rate a ground-launched fixed wing is timed with: ArduPlane's TECS_CLMB_MAX default (AP_TECS.cpp:
+#: ``AP_GROUPINFO("CLMB_MAX", ..., 5.0f)``); PX4's FW_T_CLMB_MAX defaults to 5 m/s as well.
+FIXED_WING_CLIMB_RATE_M_S = 5.0
+#: NAV_TAKEOFF param1 of a fixed wing: the minimum pitch (deg) it climbs out at.
+TAKEOFF_PITCH_DEG = 15.0
+#: The climb rate a multirotor's NAV_TAKEOFF is timed with (ArduCopter WPNAV_SPEED_UP default 2.5 m/s).
+MULTIROTOR_CLIMB_RATE_M_S = 2.5
+
+
+def climb_out_s(vehicle: Vehicle) -> float:
+    """Seconds a ground-launched vehicle needs from the start of its take-off to its entry (0 when airborne):
+    a fixed wing climbs to its altitude at :data:`FIXED_WING_CLIMB_RATE_M_S` while flying at cruise speed
+    straight to its entry; a multirotor climbs on the spot at its entry."""
+    if vehicle.launch_mode != "ground" or vehicle.kind.value == "surface":
+        return 0.0
+    rate = FIXED_WING_CLIMB_RATE_M_S if vehicle.kind.value == "fixed_wing" else MULTIROTOR_CLIMB_RATE_M_S
+    return float(vehicle.altitude_m) / rate
+
+
+def launch_t_s(vehicle: Vehicle) -> float:
+    """When the vehicle starts its mission (s from the scenario start): its entry time, less the climb-out of a
+    ground launch (:func:`climb_out_s`) for a fixed wing (a multirotor's entry time is its take-off time)."""
+    if vehicle.kind.value != "fixed_wing":
+        return float(vehicle.entry.t_s)
+    return float(vehicle.entry.t_s) - climb_out_s(vehicle)
+
+
+def launch_point_m(vehicle: Vehicle) -> tuple[float, float]:
+    """Where the vehicle stands before its mission (local metres): a ground-launched fixed wing on the line behind
+    its entry, as far as it flies while climbing to its altitude (it reaches altitude over the entry, heading
+    as the entry pose says); every other vehicle at its entry."""
+    e = vehicle.entry
+    if vehicle.kind.value != "fixed_wing" or vehicle.launch_mode != "ground":
+        return float(e.x_m), float(e.y_m)
+    d = vehicle.speed_m_s * climb_out_s(vehicle)
+    return float(e.x_m - d * math.cos(e.heading_rad)), float(e.y_m - d * math.sin(e.heading_rad))
+
+
 def exit_loiter(waypoints: Waypoints, vehicle: Vehicle, wait_s: float) -> tuple[float, float, float, float] | None:
     """The loiter an early fixed wing flies at its exit: (centre x_m, y_m local, signed radius m (MAVLink:
     positive clockwise), duration s), or None when no whole lap fits the wait.
@@ -458,6 +499,10 @@ def to_mission(waypoints: Waypoints, vehicle: Vehicle, frame: LocalFrame, *, fir
     kind = vehicle.kind.value
     lat, lon = frame.to_wgs84(waypoints.x_m, waypoints.y_m)
     ground_amsl_m = frame.origin_alt_amsl_m
+    ground_fw = kind == "fixed_wing" and vehicle.launch_mode == "ground"
+    launch_x, launch_y = launch_point_m(vehicle)
+    if home_latlon is None and ground_fw:  # home is where the plane stands before its take-off run
+        home_latlon = frame.point_to_wgs84(launch_x, launch_y)
     home_lat, home_lon = (float(lat[0]), float(lon[0])) if home_latlon is None else home_latlon
     alt_rel = 0.0 if kind == "surface" else float(vehicle.altitude_m)
     fr = MAV_FRAME_FOR_ALTITUDE[altitude_frame]
@@ -497,6 +542,11 @@ def to_mission(waypoints: Waypoints, vehicle: Vehicle, frame: LocalFrame, *, fir
 
     loiter: tuple[float, float, float, float] | None = None
     if kind == "fixed_wing":
+        if ground_fw:
+            # ArduPlane / PX4 fixed-wing NAV_TAKEOFF: param1 the minimum pitch (deg), z the altitude to climb to;
+            # it runs straight ahead on the heading it stands on and is done at that altitude, here at the entry.
+            la, lo = frame.point_to_wgs84(launch_x, launch_y)
+            nav(MAV_CMD_NAV_TAKEOFF, TAKEOFF_PITCH_DEG, 0.0, 0.0, nan, la, lo, z)
         nav(MAV_CMD_NAV_WAYPOINT, 0.0, acc[0], 0.0, nan, lat[0], lon[0], z)
         do(MAV_CMD_DO_CHANGE_SPEED, SPEED_TYPE[kind], speed, -1.0, 0.0)
         camera(0)
@@ -509,7 +559,10 @@ def to_mission(waypoints: Waypoints, vehicle: Vehicle, frame: LocalFrame, *, fir
             clat, clon = frame.point_to_wgs84(cx, cy)
             nav(MAV_CMD_NAV_LOITER_TIME, loiter_s, 0.0, signed_radius, 0.0, clat, clon, z)
     elif kind == "multirotor":
-        nav(MAV_CMD_NAV_TAKEOFF, 0.0, 0.0, 0.0, nan, lat[0], lon[0], z)
+        if vehicle.launch_mode == "ground":
+            nav(MAV_CMD_NAV_TAKEOFF, 0.0, 0.0, 0.0, nan, lat[0], lon[0], z)
+        else:  # already hovering at the entry
+            nav(MAV_CMD_NAV_WAYPOINT, 0.0, acc[0], 0.0, nan, lat[0], lon[0], z)
         do(MAV_CMD_DO_CHANGE_SPEED, SPEED_TYPE[kind], speed, -1.0, 0.0)
         camera(0)
         for i in range(1, n):
@@ -551,6 +604,7 @@ def to_mission(waypoints: Waypoints, vehicle: Vehicle, frame: LocalFrame, *, fir
         cruise_speed_m_s=speed, items=tuple(items), fence=tuple(fence), rally=tuple(rally),
         hover_speed_m_s=speed if kind == "multirotor" else 5.0, altitude_m=alt_rel,
         extras={"acceptance_radius_m": base_acc, "waypoints": n, "arrival_t_s": float(t_arrive),
+                "launch": vehicle.launch_mode, "launch_t_s": launch_t_s(vehicle),
                 "wait_at_exit_s": wait_at_exit_s, "altitude_frame": altitude_frame,
                 "has_home_item": include_home, "expected_photos": waypoints.expected_photos() if triggers else 0,
                 "camera_triggers": len(triggers)},

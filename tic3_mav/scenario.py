@@ -500,6 +500,14 @@ def _check_vehicle_geometry(c: _Ctx, i: int, v: Vehicle, area: Polygon, no_fly: 
     if v.exit.t_s <= v.entry.t_s:
         c.r.err(where, f"exit time {v.exit.t_s / 60:g} min is not after the entry time {v.entry.t_s / 60:g} min")
         return
+    from tic3_mav.mission import FIXED_WING_CLIMB_RATE_M_S, launch_t_s
+
+    if v.kind == VehicleKind.FIXED_WING and v.launch_mode == "ground" and launch_t_s(v) < -1e-9:
+        need_s = v.entry.t_s - launch_t_s(v)
+        c.r.err(where, f"launch = \"ground\": it needs {need_s:,.0f} s to take off and climb to {v.altitude_m:g} m "
+                f"(at {FIXED_WING_CLIMB_RATE_M_S:g} m/s) before its entry, but the entry is at t = "
+                f"{v.entry.t_s:g} s; set the entry time to at least {math.ceil(need_s):d} s (entry t_s), or "
+                "launch = \"airborne\"")
     need_s = max(0.0, v.straight_line_to_exit_m - v.exit.distance_tolerance_m) / v.speed_m_s
     have_s = v.task_s + v.exit.time_tolerance_s
     if need_s > have_s:

@@ -472,7 +472,8 @@ def _deviation_m(ref: Trajectory, vx: NDArray[np.float64], vy: NDArray[np.float6
 
 def to_corner_waypoints(trajectory: Trajectory, *, tolerance_m: float,
                         max_vertex_turn_rad: float = MAX_VERTEX_TURN_RAD,
-                        no_fly: Sequence[Polygon] | BaseGeometry | None = None) -> Waypoints:
+                        no_fly: Sequence[Polygon] | BaseGeometry | None = None,
+                        max_acceptance_m: float | None = None) -> Waypoints:
     """Waypoints at the turn vertices of a planned path of straight runs and constant-radius turns (Dubins), for
     autopilots that fly straight legs between waypoints and make the turn themselves.
 
@@ -486,6 +487,10 @@ def to_corner_waypoints(trajectory: Trajectory, *, tolerance_m: float,
 
     ``max_deviation_m`` is the largest distance from the planned path to the vertex polyline (at a turn, the
     turn's sagitta-like gap ρ·(1/cos(θ/2) - 1) and more where simplification dropped a vertex).
+
+    ``max_acceptance_m``: the largest acceptance radius the autopilot can hold (ArduPlane: 255 m). A vertex that
+    needs more is replaced by the vertices of its turn cut into equal sub-turns of at most 2·atan(max/ρ), each
+    within reach: the turn the plane flies is then still the planned one.
     """
     if not (tolerance_m > 0 and math.isfinite(tolerance_m)):
         raise ValueError(f"tolerance_m must be positive, got {tolerance_m}")
@@ -512,9 +517,48 @@ def to_corner_waypoints(trajectory: Trajectory, *, tolerance_m: float,
         theta = abs(math.remainder(h_out - h_in, 2 * math.pi))
         rho = verts[k].radius_m if verts[k].radius_m > 0 else 0.0
         acc[k] = rho * math.tan(min(theta, 0.999 * math.pi) / 2.0)
-    return Waypoints(ref.vehicle, np.array([v.t_s for v in verts]), vx, vy, np.array([v.heading_rad for v in verts]),
-                     idx, float(tolerance_m), _deviation_m(ref, vx, vy), ref, splits, acceptance_m=acc,
-                     style="corners")
+    ts = np.array([v.t_s for v in verts])
+    hs = np.array([v.heading_rad for v in verts])
+    if max_acceptance_m is not None and np.any(acc > max_acceptance_m):
+        vx, vy, ts, hs, idx, acc = _split_wide_turns(vx, vy, ts, hs, idx, acc, [v.radius_m for v in verts],
+                                                     max_acceptance_m)
+    return Waypoints(ref.vehicle, ts, vx, vy, hs, idx, float(tolerance_m), _deviation_m(ref, vx, vy), ref, splits,
+                     acceptance_m=acc, style="corners")
+
+
+def _split_wide_turns(vx: NDArray[np.float64], vy: NDArray[np.float64], ts: NDArray[np.float64],
+                      hs: NDArray[np.float64], idx: NDArray[np.int64], acc: NDArray[np.float64],
+                      radius_m: list[float], max_acceptance_m: float) -> tuple[NDArray[np.float64], ...]:
+    """Vertices whose acceptance (ρ·tan(θ/2)) exceeds ``max_acceptance_m`` replaced by the outer vertices of their
+    turn (the fillet of radius ρ tangent to both legs) cut into k equal sub-turns with ρ·tan(θ/2k) within reach."""
+    out: list[tuple[float, float, float, float, int, float]] = [(vx[0], vy[0], ts[0], hs[0], int(idx[0]), acc[0])]
+    n = len(vx)
+    for k in range(1, n - 1):
+        rho = radius_m[k]
+        if not (acc[k] > max_acceptance_m and rho > 0):
+            out.append((vx[k], vy[k], ts[k], hs[k], int(idx[k]), acc[k]))
+            continue
+        h_in = math.atan2(vy[k] - vy[k - 1], vx[k] - vx[k - 1])
+        h_out = math.atan2(vy[k + 1] - vy[k], vx[k + 1] - vx[k])
+        turn = math.remainder(h_out - h_in, 2 * math.pi)
+        parts = math.ceil(abs(turn) / (2 * math.atan(max_acceptance_m / rho)) - 1e-9)
+        d = rho * math.tan(abs(turn) / 2)  # vertex -> tangent points
+        tx, ty = vx[k] - d * math.cos(h_in), vy[k] - d * math.sin(h_in)  # where the turn begins
+        side = 1.0 if turn > 0 else -1.0  # left turn: centre on the left
+        cx, cy = tx - side * rho * math.sin(h_in), ty + side * rho * math.cos(h_in)
+        phi0 = math.atan2(ty - cy, tx - cx)
+        step = turn / parts
+        reach = rho / math.cos(step / 2)
+        dt = 0.25 * min(ts[k] - ts[k - 1], ts[k + 1] - ts[k])
+        for j in range(parts):
+            a = phi0 + (j + 0.5) * step
+            u = (j + 0.5) / parts
+            out.append((cx + reach * math.cos(a), cy + reach * math.sin(a), ts[k] + (2 * u - 1) * dt,
+                        h_in + (j + 0.5) * step, int(idx[k]), rho * math.tan(abs(step) / 2)))
+    out.append((vx[-1], vy[-1], ts[-1], hs[-1], int(idx[-1]), acc[-1]))
+    cols = list(zip(*out, strict=True))
+    return (np.array(cols[0]), np.array(cols[1]), np.array(cols[2]), np.array(cols[3]),
+            np.array(cols[4], dtype=np.int64), np.array(cols[5]))
 
 
 def _corner_no_fly(ref: Trajectory, verts: list[_Vertex], zones: BaseGeometry, tolerance_m: float

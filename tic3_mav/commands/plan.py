@@ -249,6 +249,16 @@ def report_text(scenario: Scenario, folder: PlanFolder, mcap_path: Path | None) 
     wnf = wev.check("no_fly")
     mark = "ok  " if wnf.ok else "FAIL"
     lines.append(f"  {mark} {'no_fly (waypoint legs)':<22} margin {wnf.margin:,.2f} {wnf.unit}  {wnf.detail}")
+    airborne = [ve.name for ve in ex.vehicles
+                if ve.vehicle.kind.value == "fixed_wing" and ve.vehicle.launch_mode == "airborne"]
+    if airborne:
+        lines.append(f"note: {', '.join(airborne)} start in the air over their entry at the entry time (launch = "
+                     "\"airborne\", the paper's assumption); for a runway start set launch = \"ground\" on the "
+                     "vehicle: its mission then takes off and climbs out to reach the entry at that time")
+    ground = [(ve.name, ve.mission.extras.get("launch_t_s")) for ve in ex.vehicles if ve.vehicle.launch_mode == "ground"
+              and ve.vehicle.kind.value == "fixed_wing"]
+    for name, t in ground:
+        lines.append(f"launch: {name} takes off at t = {float(t or 0):,.0f} s to be over its entry on time")
     fs = folder.summary.get("geofence") or {}
     lines += [f"WARNING {w}" for w in folder.summary.get("warnings") or []]
     grown = fs.get("inclusion_beyond_area_m", 0) >= 0.5  # (not the 1e-7° rounding of an unchanged outline)

@@ -15,7 +15,14 @@ from shapely.geometry import LineString, Polygon
 
 from tic3_mav.errors import CapacityError
 from tic3_mav.evaluate import Evaluation, evaluate
-from tic3_mav.mission import Mission, fence_for_problem, flight_envelope, mission_capacity, to_mission
+from tic3_mav.mission import (
+    ARDUPLANE_MAX_ACCEPTANCE_M,
+    Mission,
+    fence_for_problem,
+    flight_envelope,
+    mission_capacity,
+    to_mission,
+)
 from tic3_mav.plan.types import Plan, Trajectory
 from tic3_mav.problem import CameraFootprint, Problem, Vehicle
 from tic3_mav.waypoints import (
@@ -133,6 +140,7 @@ class PlanExport:
                 "waypoints": wp.count, "mission_items": len(ve.mission.items),
                 "mission_capacity": mission_capacity(self.firmware, v.kind.value,
                                                      max_items=self.problem.mission.max_items),
+                "launch": v.launch_mode, "launch_t_s": ve.mission.extras.get("launch_t_s"),
                 "photos": wp.expected_photos() if wp.camera else None,
                 "trigger_distance_m": wp.camera[0].distance_m if wp.camera else None,
                 "gsd_cm_px": v.footprint.gsd_cm_px if isinstance(v.footprint, CameraFootprint) else None,
@@ -165,12 +173,15 @@ def vehicle_tolerance_m(problem: Problem, vehicle: Vehicle,
 
 
 def waypoints_for(vehicle: Vehicle, trajectory: Trajectory, *, tolerance_m: float,
-                  no_fly: list[Polygon]) -> Waypoints:
+                  no_fly: list[Polygon], firmware: str = "ardupilot") -> Waypoints:
     """The waypoints an autopilot of this kind flies the planned path from: aircraft get the turn vertices
     (:func:`to_corner_waypoints`: ArduCopter/PX4 multirotors fly straight legs and turn at the vertex,
     ArduPlane/PX4 fixed wings start their turn at the vertex's acceptance radius), surface vessels points of
     the path within the tolerance (:func:`to_waypoints`)."""
-    if vehicle.kind.value in ("multirotor", "fixed_wing"):
+    if vehicle.kind.value == "fixed_wing":
+        reach = ARDUPLANE_MAX_ACCEPTANCE_M if firmware == "ardupilot" else None
+        return to_corner_waypoints(trajectory, tolerance_m=tolerance_m, no_fly=no_fly, max_acceptance_m=reach)
+    if vehicle.kind.value == "multirotor":
         return to_corner_waypoints(trajectory, tolerance_m=tolerance_m, no_fly=no_fly)
     return to_waypoints(trajectory, tolerance_m=tolerance_m, no_fly=no_fly)
 
@@ -239,7 +250,7 @@ def fit_waypoints(problem: Problem, plan: Plan, vehicle: Vehicle, trajectory: Tr
     tol = tolerance_m
     while True:
         wp = with_camera_plan(problem, plan, vehicle, waypoints_for(vehicle, trajectory, tolerance_m=tol,
-                                                                    no_fly=no_fly))
+                                                                    no_fly=no_fly, firmware=firmware))
         n = len(to_mission(wp, vehicle, problem.frame, firmware=firmware,
                            altitude_frame=problem.mission.altitude_frame, include_home=include_home).items)
         if n <= cap:

@@ -25,7 +25,7 @@ from tic3_mav.fly.result import ProgressFn, ReplayResult, SimulationError
 from tic3_mav.fly.specs import choose_step_s, mcap_position_period_s, position_period_s, spec_from
 from tic3_mav.link.fleet import FleetTransferError, start_fleet, upload_fleet
 from tic3_mav.link.telemetry import MSG_GLOBAL_POSITION_INT, TelemetryRecorder
-from tic3_mav.mission import Mission
+from tic3_mav.mission import Mission, launch_t_s
 from tic3_mav.plan.types import Plan
 from tic3_mav.scenario import Scenario
 
@@ -110,7 +110,9 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
                                   tap_for=tap_for if logger is not None else None)
             upload_wall_s = time.monotonic() - t_up
             # Vehicles start at their entry times: those at t = 0 now, the others when the held clock gets there.
-            entry_t = {m.vehicle: (vehicles[m.vehicle].entry.t_s if m.vehicle in vehicles else 0.0) for m in missions}
+            # ground-launched fixed wings start their take-off earlier, to be over the entry at the entry time
+            entry_t = {m.vehicle: (launch_t_s(vehicles[m.vehicle]) if m.vehicle in vehicles else 0.0)
+                       for m in missions}
             groups = sorted({round(t / dt) * dt for t in entry_t.values()})
             pending = [[m for m in missions if abs(round(entry_t[m.vehicle] / dt) * dt - g) < 1e-9] for g in groups]
             start_times = dict.fromkeys(entry_t, 0.0)

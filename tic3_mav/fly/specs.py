@@ -8,7 +8,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from sim.vehicle import VehicleSpec, spec_for_mission
-from tic3_mav.mission import Mission
+from tic3_mav.mission import FIXED_WING_CLIMB_RATE_M_S, Mission, launch_point_m
 from tic3_mav.problem import Problem, Vehicle
 
 
@@ -20,8 +20,12 @@ def spec_from(mission: Mission, vehicle: Vehicle | None, problem: Problem | None
     """
     if vehicle is None or problem is None:
         return spec_for_mission(mission)
-    lat, lon = problem.frame.point_to_wgs84(vehicle.entry.x_m, vehicle.entry.y_m)
+    # An airborne vehicle boots in the air at its entry; a ground-launched one on the ground where it takes off.
+    lat, lon = problem.frame.point_to_wgs84(*launch_point_m(vehicle))
+    ground = vehicle.launch_mode == "ground"
     return VehicleSpec(name=mission.vehicle, sysid=mission.sysid, kind=mission.kind,
+                       airborne_start=not ground,
+                       **({"climb_rate_m_s": FIXED_WING_CLIMB_RATE_M_S} if mission.kind == "fixed_wing" else {}),
                        home_lat_deg=mission.home_lat_deg, home_lon_deg=mission.home_lon_deg,
                        home_alt_amsl_m=mission.home_alt_amsl_m, cruise_speed_m_s=vehicle.speed_m_s,
                        turn_radius_m=vehicle.turn_radius_m, altitude_m=mission.altitude_m,
