@@ -52,7 +52,7 @@ def test_life_cycle_round_trip(tmp_path) -> None:
     log = McapLog(path, clock=START).start()
     assert not path.exists(), "nothing under the final name before finish()"
     parts = [p for p in os.listdir(tmp_path) if p.endswith(".part")]
-    assert len(parts) == 1 and parts[0].startswith(".x.mcap.")
+    assert len(parts) == 1 and parts[0].startswith("x.mcap.")  # visible: a killed run's log is not hidden
     for k in range(50):
         log.add("/vehicles/a/position", LOCATION_FIX, k * 10.0, _fix(START.ns(k * 10.0)))
     log.add("/area", GEOJSON, 0.0, fx.geojson_message([]))

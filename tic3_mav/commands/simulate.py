@@ -226,7 +226,12 @@ def _replay(args: argparse.Namespace, plan_dir: Path, scenario, plan, missions) 
     planned = planned_figures(plan_dir)
     start_ns = None
     if not args.no_mcap:
+        from tic3_mav.log.recover import recover_folder
         from tic3_mav.log.summary import mission_start_for_folder
+
+        for r in recover_folder(plan_dir):  # the partial log of a run that was killed
+            if not args.quiet:
+                print(f"tic3 simulate: {r.describe()}", file=sys.stderr)
 
         start_ns = mission_start_for_folder(plan_dir)  # replay.mcap on plan.mcap's clock
     try:

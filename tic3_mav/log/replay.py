@@ -44,6 +44,10 @@ from tic3_mav.scenario import Scenario
 
 DIRECTIONS = ("in", "out")
 
+#: A live log writes its chunk in progress out at least this often (wall seconds): a run killed outright
+#: loses at most this much of its log (tic3_mav.log.recover recovers the rest).
+LIVE_FLUSH_PERIOD_S = 2.0
+
 
 class ReplayLogger:
     """Logs one run of the fleet into an MCAP file. Build it with :meth:`open`.
@@ -66,7 +70,7 @@ class ReplayLogger:
         self.scenario = scenario
         self.problem = scenario.problem
         self.clock = MissionClock(mission_start_unix_ns) if mission_start_unix_ns is not None else MissionClock.now()
-        self._log = McapLog(path, clock=self.clock, on_backwards="clamp")
+        self._log = McapLog(path, clock=self.clock, on_backwards="clamp", flush_period_s=LIVE_FLUSH_PERIOD_S)
         self._lock = threading.Lock()
         self._position_period_s = position_period_s
         self._track_period_s = track_period_s

@@ -5,10 +5,15 @@ Life cycle: ``McapLog(path, clock=...)`` -> :meth:`~McapLog.start` -> :meth:`~Mc
 (or Ctrl-C) the file is still finished properly, with a ``tic3.status`` metadata record saying
 ``complete = "false"`` and why, and the exception propagates.
 
-Files are written to a hidden temporary name beside ``path`` (``.plan.mcap.XXXX.part``) and renamed onto
-``path`` only once finished (summary, indexes and footer written, fsync'd), so ``path`` never holds a
-half-written file. (:func:`tic3_mav.fileio.atomic_open` would delete the temporary file on an exception;
-here the interrupted log is exactly what the user wants to inspect, so it is finished and kept.)
+Files are written to a visible partial name beside ``path`` (``replay.mcap.XXXXXXXX.part``, locked with
+``flock`` while being written) and renamed onto ``path`` only once finished (summary, indexes and footer
+written, fsync'd), so ``path`` never holds a half-written file. (:func:`tic3_mav.fileio.atomic_open` would
+delete the temporary file on an exception; here the interrupted log is exactly what the user wants to
+inspect, so it is finished and kept.) A run killed outright leaves the partial file:
+:mod:`tic3_mav.log.recover` turns it into a finished MCAP file (``python -m tic3_mav.log recover FILE``),
+and the next log started in that folder does so itself (:attr:`McapLog.recovered`). With
+``flush_period_s`` (live runs) the chunk in progress is written out at least that often (wall time), so a
+kill loses at most the last ``flush_period_s`` seconds.
 
 Chunks are zstd-compressed (``mcap`` 1.6 depends on ``zstandard`` and ``lz4`` itself, no extra
 dependency), with chunk, message and metadata indexes, statistics, summary offsets and CRCs (the data
@@ -37,6 +42,11 @@ from typing import Any
 import numpy as np
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, IndexType, Writer
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - Windows: no advisory lock, recovery trusts the caller
+    fcntl = None  # type: ignore[assignment]
 
 from tic3_mav import __version__
 from tic3_mav.fileio import _target_mode as target_mode
@@ -133,9 +143,17 @@ class McapLog:
     """
 
     def __init__(self, path: str | Path, *, clock: MissionClock, chunk_size: int = 1024 * 1024,
-                 on_backwards: str = "raise") -> None:
+                 on_backwards: str = "raise", flush_period_s: float | None = None,
+                 recover_interrupted: bool = True) -> None:
         if on_backwards not in ("raise", "clamp"):
             raise ValueError(f"on_backwards must be 'raise' or 'clamp', got {on_backwards!r}")
+        if flush_period_s is not None and not (math.isfinite(flush_period_s) and flush_period_s > 0):
+            raise ValueError(f"flush_period_s must be > 0, got {flush_period_s!r}")
+        self._flush_period_s = flush_period_s
+        self._last_flush = 0.0
+        self._recover = recover_interrupted
+        #: partial logs of killed runs in this folder recovered by :meth:`start` (tic3_mav.log.recover)
+        self.recovered: list[Any] = []
         self.path = Path(path)
         self.clock = clock
         self._chunk_size = chunk_size
@@ -158,7 +176,13 @@ class McapLog:
         if self._writer is not None:
             raise RuntimeError(f"{self.path}: log already started")
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, self._tmp = tempfile.mkstemp(prefix="." + self.path.name + ".", suffix=".part", dir=self.path.parent)
+        if self._recover:
+            from tic3_mav.log.recover import recover_folder
+
+            self.recovered = recover_folder(self.path.parent)
+        fd, self._tmp = tempfile.mkstemp(prefix=self.path.name + ".", suffix=".part", dir=self.path.parent)
+        if fcntl is not None:  # held until the file is closed (or the process dies): "a writer is alive"
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         # mkstemp creates 0600; give the log the mode every other output file gets (umask, or the replaced
         # file's), as tic3_mav.fileio.atomic_open does.
         os.fchmod(fd, target_mode(self.path))
@@ -166,6 +190,7 @@ class McapLog:
         self._writer = Writer(self._file, chunk_size=self._chunk_size, compression=CompressionType.ZSTD,
                               index_types=IndexType.ALL, enable_crcs=True, enable_data_crcs=True)
         self._writer.start(profile=PROFILE, library=LIBRARY)
+        self._last_flush = time.monotonic()
         self.add_metadata(TIME_METADATA, {
             "mission_start_unix_ns": str(self.clock.start_unix_ns),
             "mission_start_utc": self.clock.start_utc,
@@ -259,7 +284,14 @@ class McapLog:
         self._sequence[topic] = seq + 1
         self._last_ns[topic] = log_ns
         self.message_count += 1
+        if self._flush_period_s is not None and time.monotonic() - self._last_flush >= self._flush_period_s:
+            self.flush()
         return log_ns
+
+    def flush(self) -> None:
+        """Write out the chunk in progress and flush the file (a kill after this loses nothing before it)."""
+        self._require().flush()
+        self._last_flush = time.monotonic()
 
     def add_metadata(self, name: str, data: Mapping[str, Any]) -> None:
         """A metadata record; non-string values are stored as JSON text."""
