@@ -124,3 +124,32 @@ def test_the_target_leaves_out_holes_and_a_band_around_no_fly_zones(small_field_
     zone = p.no_fly[0].polygon
     assert target.distance(zone) == pytest.approx(band, abs=1.0)
     assert not target.intersects(shapely.Polygon(p.area.interiors[0]).buffer(-1))
+
+
+def test_photos_round_trip_through_a_replay_log(tmp_path, small_field_mapping) -> None:
+    """CAMERA_FEEDBACK logged by the replay logger, read back with the mcap reader, become photos in the frame."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+    from tic3_mav.log.photos import read_camera_feedback
+    from tic3_mav.log.replay import ReplayLogger
+    from tic3_mav.overlap import photos_from_feedback
+
+    s = small_field_mapping
+    frame = s.problem.frame
+    pts = [(100.0, 200.0, 90.0), (130.0, 200.0, 90.0), (400.0, 800.0, 270.0)]
+    path = tmp_path / "replay.mcap"
+    with ReplayLogger.open(path, scenario=s) as log:
+        for k, (x, y, yaw) in enumerate(pts):
+            lat, lon = frame.point_to_wgs84(x, y)
+            msg = mavlink2.MAVLink_camera_feedback_message(
+                int(10e6 * (k + 1)), 1, 0, k, round(lat * 1e7), round(lon * 1e7), 99.0, 90.0, 0.0, 0.0, yaw,
+                6.6, 0, k + 1)
+            log.log_mavlink("quad1", "in", msg, 10.0 * (k + 1))
+    fb = read_camera_feedback(path)
+    assert list(fb) == ["quad1"] and len(fb["quad1"]) == 3
+    photos = photos_from_feedback(s.problem, "quad1", fb["quad1"])
+    for p, (x, y, yaw) in zip(photos, pts, strict=True):
+        assert p.x_m == pytest.approx(x, abs=0.02) and p.y_m == pytest.approx(y, abs=0.02)
+        assert math.degrees(p.heading_rad) % 360 == pytest.approx((90 - yaw) % 360)
+        assert p.width_m == pytest.approx(180.0) and p.height_m == pytest.approx(120.0)
+    assert [p.t_s for p in photos] == [10.0, 20.0, 30.0]
