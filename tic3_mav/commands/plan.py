@@ -322,7 +322,8 @@ def mapping_lines(m: dict[str, Any]) -> list[str]:
     if b:
         lines.append(f"QGC Survey baseline ({b['vehicle']} alone, same camera and overlaps): {b['lanes']} lanes, "
                      f"{b['photos']} photos, {b['time_to_finish_s'] / 60:,.1f} min, "
-                     f"{100 * b['fraction_at_overlap']:.2f} % at the requested overlap")
+                     f"{100 * b['fraction_at_overlap']:.2f} % at the requested overlap"
+                     + (f", {b['no_fly_m']:,.0f} m inside no-fly zones" if b.get("no_fly_m") else ""))
     return lines
 
 

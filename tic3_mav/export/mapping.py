@@ -47,7 +47,7 @@ class MappingFigures:
             doc["qgc_baseline"] = {
                 "vehicle": b.vehicle, "lanes": b.lanes, "photos": b.photos, "spacing_m": b.spacing_m,
                 "trigger_distance_m": b.trigger_m, "turnaround_m": b.turnaround_m, "survey_km": b.survey_m / 1000,
-                "flight_km": b.flight_m / 1000, "time_to_finish_s": b.flight_s,
+                "flight_km": b.flight_m / 1000, "time_to_finish_s": b.flight_s, "no_fly_m": b.no_fly_m,
                 "fraction_at_overlap": self.baseline_overlap.fraction_at_overlap,
                 "overlap_met": self.baseline_overlap.overlap_met,
                 "min_front_overlap": self.baseline_overlap.min_front_overlap,

@@ -41,6 +41,7 @@ class QgcSurvey:
     photos: int
     flight_m: float
     flight_s: float
+    no_fly_m: float = 0.0  # length of the survey path inside no-fly zones (QGC's Survey does not know them)
 
     @property
     def lanes(self) -> int:
@@ -89,8 +90,11 @@ def qgc_survey(problem: Problem, vehicle: Vehicle, heading_rad: float) -> QgcSur
     photos = math.ceil(survey / trigger) if trigger > 0 else 0
     flight = survey + math.dist((vehicle.entry.x_m, vehicle.entry.y_m), path[0]) + math.dist(
         path[-1], (vehicle.exit.x_m, vehicle.exit.y_m))
+    inside = 0.0
+    if problem.no_fly and len(path) > 1:
+        inside = float(LineString(path).intersection(problem.no_fly_union).length)
     return QgcSurvey(vehicle.name, heading_rad, spacing, trigger, float(turn), tuple(out), survey, photos, flight,
-                     flight / vehicle.speed_m_s)
+                     flight / vehicle.speed_m_s, inside)
 
 
 def _points(geom: object) -> list[tuple[float, float]]:
