@@ -8,6 +8,8 @@ import textwrap
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from tic3_mav.errors import ScenarioError
 from tic3_mav.evaluate import evaluate
@@ -195,3 +197,24 @@ def test_plan_and_report_a_mapping_folder(tmp_path: Path, capsys: pytest.Capture
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
     page = (out / "report.html").read_text()
     assert "Mapping: photogrammetric overlap" in page and "QGC Survey" in page
+
+
+@settings(max_examples=6, deadline=None)
+@given(st.floats(100, 350), st.floats(80, 200), st.floats(0, 180))
+def test_no_path_enters_a_no_fly_zone_and_the_rest_is_mapped(zx: float, zy: float, heading: float) -> None:
+    """Random no-fly zones and lane headings on a 500 x 300 m field: the paths keep out, the ground to map is mapped."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        zone = (f"[[no_fly]]\nname = \"z\"\npolygon = [[{zx}, {zy}], [{zx + 40}, {zy}], [{zx + 40}, {zy + 30}], "
+                f"[{zx}, {zy + 30}]]\n")
+        path = tiny(Path(d), t_min=30, extra=f"lane_heading_deg = {heading}")
+        path.write_text(path.read_text().replace("[fleet]", zone + "[fleet]"))
+        p = load_scenario(path).problem
+    pl = plan(p)
+    ev = evaluate(p, pl.trajectories)
+    assert ev.check("no_fly").ok and ev.check("exit").ok, [c.line() for c in ev.checks]
+    export = prepare_export(p, pl)
+    assert export.waypoint_evaluation.check("no_fly").ok
+    fig = mapping_figures(p, pl, [ve.waypoints for ve in export.vehicles], resolution_m=4.0)
+    assert fig.overlap.fraction_at_overlap == 1.0
