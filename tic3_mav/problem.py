@@ -151,6 +151,17 @@ class Vehicle:
         """The launch, resolved: ``"airborne"`` or ``"ground"``."""
         return self.launch or DEFAULT_LAUNCH[self.kind.value]
 
+    speed_range_m_s: tuple[float, float] | None = None
+    """The speeds the in-flight controller may command (scenario ``speed_range_m_s = [lo, hi]``); None: the
+    default band :attr:`speed_band_m_s`."""
+
+    @property
+    def speed_band_m_s(self) -> tuple[float, float]:
+        """The band schedule keeping commands within: the scenario's, or ±15 % of the planned speed."""
+        if self.speed_range_m_s is not None:
+            return self.speed_range_m_s
+        return 0.85 * self.speed_m_s, 1.15 * self.speed_m_s
+
     @property
     def footprint_radius_m(self) -> float:
         return self.footprint.effective_radius_m

@@ -280,7 +280,8 @@ _FRAME_KEYS = {"origin_lat_deg", "origin_lon_deg", "length_unit"} | _quantity_ke
 _POLY_KEYS = {"polygon", "polygon_latlon", "holes", "holes_latlon", "geojson", "qgc_plan", "layer"}
 _FLEET_KEYS = (_quantity_keys("d_safe", "length") | _quantity_keys("exit_distance_tolerance", "length")
                | _quantity_keys("exit_time_tolerance", "time"))
-_VEHICLE_KEYS = ({"name", "type", "sysid", "footprint", "entry", "exit", "end_action", "launch"}
+_VEHICLE_KEYS = ({"name", "type", "sysid", "footprint", "entry", "exit", "end_action", "launch",
+                 "speed_range_m_s"}
                  | _quantity_keys("speed", "speed") | _quantity_keys("turn_radius", "length")
                  | _quantity_keys("altitude", "length"))
 _ENTRY_KEYS = {"xy", "lat_deg", "lon_deg", "heading_deg"} | _quantity_keys("t", "time")
@@ -480,10 +481,31 @@ def _read_vehicle(c: _Ctx, i: int, d: Any, fleet_tol: tuple[float, float]) -> Ve
         if p is not None and t1 is not None and tol_d is not None and tol_t is not None:
             heading = None if hdg is None else compass_deg_to_math_rad(float(hdg))
             exit_ = ExitState(p[0], p[1], t1, heading, tol_d, tol_t)
+    band = _read_speed_range(r, d, where, speed)
     if len(r.problems) > n_before:
         return None
     assert name and kind and speed and radius and alt is not None and foot and entry and exit_ and end_action
-    return Vehicle(name, kind, int(sysid), speed, radius, alt, foot, entry, exit_, end_action, launch)
+    return Vehicle(name, kind, int(sysid), speed, radius, alt, foot, entry, exit_, end_action, launch, band)
+
+
+def _read_speed_range(r: Any, d: dict[str, Any], where: str, speed: float | None) -> tuple[float, float] | None:
+    """``speed_range_m_s = [lo, hi]``: what the in-flight controller may command; must hold the planned speed."""
+    if "speed_range_m_s" not in d:
+        return None
+    v = d["speed_range_m_s"]
+    ok = (isinstance(v, list) and len(v) == 2 and all(isinstance(x, int | float) and not isinstance(x, bool)
+                                                         and math.isfinite(x) for x in v))
+    if not ok:
+        r.err(where, f"'speed_range_m_s' must be two numbers [lo, hi] in m/s, got {v!r}")
+        return None
+    lo, hi = float(v[0]), float(v[1])
+    if not 0 < lo <= hi:
+        r.err(where, f"'speed_range_m_s' must satisfy 0 < lo <= hi, got [{lo:g}, {hi:g}]")
+        return None
+    if speed is not None and not lo <= speed <= hi:
+        r.err(where, f"'speed_range_m_s' [{lo:g}, {hi:g}] must contain the vehicle's speed {speed:g} m/s")
+        return None
+    return lo, hi
 
 
 def _check_vehicle_geometry(c: _Ctx, i: int, v: Vehicle, area: Polygon, no_fly: list[NoFlyZone]) -> None:

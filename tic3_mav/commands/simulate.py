@@ -85,6 +85,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "flown check counts any flight inside it afterwards; repeatable")
     fl.add_argument("--lost-after", type=float, default=10.0, metavar="S",
                     help="a vehicle silent this many seconds of mission time is lost (default 10)")
+    cl = p.add_argument_group("closed loop (the in-flight controller of tic3 fly against the mock fleet; "
+                              "docs/replanning.md)")
+    cl.add_argument("--keep-schedule", action="store_true",
+                    help="follow every vehicle's live state and command its speed (MAV_CMD_DO_CHANGE_SPEED, within "
+                    "its speed_range_m_s) so it reaches its exit on time; routes are not changed")
+    cl.add_argument("--control-period", type=float, default=30.0, metavar="S",
+                    help="the controller looks every S seconds of mission time (default 30)")
     add_output_flags(p)
     p.set_defaults(func=run)
 
@@ -118,6 +125,10 @@ def run(args: argparse.Namespace) -> int:
     if args.serve and (args.wind or args.gust or args.lose or args.speed or args.no_fly_at):
         raise FaultOptionError("the fault options (--wind, --gust, --lose, --speed, --no-fly-at) apply to a replay, "
                                "not to --serve")
+    if not (args.control_period > 0 and math.isfinite(args.control_period)):
+        raise FaultOptionError(f"--control-period must be > 0 seconds, got {args.control_period:g}")
+    if args.serve and args.keep_schedule:
+        raise FaultOptionError("--keep-schedule drives a replay; with --serve run 'tic3 fly' against the fleet")
     if args.preload and not args.serve:
         raise Tic3Error("--preload only makes sense with --serve (the default run always uploads)")
     scenario, plan, missions = _load(plan_dir)
@@ -234,6 +245,14 @@ def _replay(args: argparse.Namespace, plan_dir: Path, scenario, plan, missions) 
                 print(f"tic3 simulate: {r.describe()}", file=sys.stderr)
 
         start_ns = mission_start_for_folder(plan_dir)  # replay.mcap on plan.mcap's clock
+    controller = None
+    if args.keep_schedule:
+        from tic3_mav.fly.closed_loop import ClosedLoop, ControlSettings
+
+        if scenario is None:
+            raise FaultOptionError("the closed loop needs the plan folder's scenario (scenario.toml)")
+        controller = ClosedLoop(scenario.problem, plan, missions,
+                                settings=ControlSettings(period_s=args.control_period, lost_after_s=args.lost_after))
     try:
         faults = LinkFaults(args.packet_loss, args.packet_loss, seed=args.seed) if args.packet_loss else None
         result = run_replay(scenario, plan, missions, speedup=args.speedup, via=args.via, step_s=args.step,
@@ -241,7 +260,7 @@ def _replay(args: argparse.Namespace, plan_dir: Path, scenario, plan, missions) 
                             progress=bar, mcap_path=None if args.no_mcap else plan_dir / "replay.mcap",
                             log_telemetry=args.log_telemetry, wall_time_limit_s=args.wall_limit, planned=planned,
                             mission_start_unix_ns=start_ns, flight_faults=args.flight_faults,
-                            lost_after_s=args.lost_after)
+                            lost_after_s=args.lost_after, controller=controller)
     finally:
         bar.end()
     doc = replay_document(result, plan_dir=str(plan_dir))
@@ -320,6 +339,10 @@ def _print_summary(doc: dict, plan_dir: Path) -> None:
     faults = doc.get("faults") or {}
     if faults:
         print("faults: " + fault_text(faults))
+    ctl = doc.get("controller") or {}
+    if ctl:
+        print(f"closed loop: looked {ctl['looks']} times every {ctl['period_s']:g} s, {ctl['speed_commands']} speed "
+              f"commands, {len(doc.get('replans') or [])} re-plans ({ctl['wall_s']:.1f} s wall)")
     for v in doc["vehicles"]:
         if v.get("lost_t_s") is not None:
             print(f"  LOST {v['vehicle']:<10} silent from {v['lost_t_s'] / 60:.1f} min (its flight ends there)")

@@ -146,7 +146,8 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
             recorder = TelemetryRecorder([(s.name, s.sysid, urls[s.name]) for s in specs], on_message=on_message,
                                          on_send=on_send)
             with recorder:
-                recorder.set_rates({MSG_GLOBAL_POSITION_INT: 1.0 / position_period_s(problem, specs, dt), **quiet})
+                pos_period_s = position_period_s(problem, specs, dt)
+                recorder.set_rates({MSG_GLOBAL_POSITION_INT: 1.0 / pos_period_s, **quiet})
                 fleet.resume()
                 end = t_wall0 + wall_time_limit_s  # the limit counts the fleet start and the uploads too
                 last_report = 0.0
@@ -163,17 +164,17 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
                 while not all(r.complete or r.name in lost for r in recorder.records.values()):
                     if recorder.poll(0.05):
                         last_data = time.monotonic()
-                    if fleet.paused and (groups or ticks.due(fleet.t_s)):
-                        t_hold = fleet.t_s
-                        if groups and groups[0] <= t_hold + 1e-9:
+                    if fleet.paused and (groups or ticks.due(fleet.t_s + dt)):
+                        t_hold = fleet.t_s  # the hold instant, to the step
+                        if groups and groups[0] <= t_hold + dt + 1e-9:
                             groups.pop(0)
                             group = pending.pop(0)
                             _start_all(group, urls, via=via, timeout_s=upload_timeout_s)
                             for m in group:
                                 start_times[m.vehicle] = t_hold
-                        if controller is not None and ticks.due(t_hold):
-                            ticks.passed(t_hold)
-                            _drain_to(recorder, t_hold, lost, dt)
+                        if controller is not None and ticks.due(t_hold + dt):
+                            ticks.passed(t_hold + dt)
+                            _drain_to(recorder, t_hold, lost, pos_period_s + dt)
                             lost.update(lost_vehicles(recorder.records.values(), lost_after_s, lost,
                                                       now_wall_s=time.monotonic(), sim_rate=clock_rate()))
                             controller.look(t_hold, lost=dict(lost),

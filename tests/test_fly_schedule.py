@@ -1,0 +1,98 @@
+"""Schedule keeping (tic3_mav.fly.schedule): the flight model fitted to flown tracks, predicted flight times, the
+speed chosen within the band; and the closed loop keeping a fast vehicle's exit time on the mock fleet."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from tic3_mav.cli import main
+from tic3_mav.fly.schedule import FlightModel, choose_speed, fit_flight_model, flight_time_s
+
+
+def _track(factor: float, wind: tuple[float, float], v_cmd: float = 20.0, n: int = 400):
+    """A square-ish flown track: heading changes every 100 s, ground velocity = f v h + w."""
+    t = np.arange(n, dtype=float)
+    h = np.where((t // 100) % 4 == 0, 0.0, np.where((t // 100) % 4 == 1, math.pi / 2,
+                                                    np.where((t // 100) % 4 == 2, math.pi, -math.pi / 2)))
+    vx = factor * v_cmd * np.cos(h) + wind[0]
+    vy = factor * v_cmd * np.sin(h) + wind[1]
+    x = np.concatenate([[0.0], np.cumsum(vx[:-1])])
+    y = np.concatenate([[0.0], np.cumsum(vy[:-1])])
+    return t, x, y, h, np.full(n, v_cmd)
+
+
+@given(st.floats(0.8, 1.2), st.floats(-8, 8), st.floats(-8, 8))
+@settings(max_examples=40, deadline=None)
+def test_the_fit_recovers_speed_error_and_wind_from_a_track_with_turns(f: float, we: float, wn: float) -> None:
+    m = fit_flight_model(*_track(f, (we, wn)), prior_weight=0.5)
+    assert m.factor == pytest.approx(f, abs=0.01)
+    assert m.wind_e_m_s == pytest.approx(we, abs=0.3) and m.wind_n_m_s == pytest.approx(wn, abs=0.3)
+
+
+def test_without_wind_fitting_the_factor_is_the_ground_to_commanded_ratio() -> None:
+    t, x, y, h, vc = _track(1.036, (0.0, 0.0))
+    m = fit_flight_model(t, x, y, h, vc, fit_wind=False)
+    assert m.factor == pytest.approx(1.036, abs=0.002) and m.wind_e_m_s == 0.0
+
+
+def test_flight_time_with_a_head_and_a_tail_wind() -> None:
+    m = FlightModel(1.0, 10.0, 0.0)  # 10 m/s blowing east
+    assert flight_time_s([(0, 0), (3000, 0)], 30.0, m) == pytest.approx(3000 / 40)
+    assert flight_time_s([(0, 0), (-3000, 0)], 30.0, m) == pytest.approx(3000 / 20)
+    assert flight_time_s([(0, 0), (0, 4000)], 50.0, m) == pytest.approx(4000 / math.sqrt(50**2 - 10**2))
+
+
+def test_the_chosen_speed_arrives_on_time_or_saturates_at_the_band() -> None:
+    route = [(0.0, 0.0), (6000.0, 0.0)]
+    m = FlightModel(1.036)
+    c = choose_speed(route, now_t_s=100.0, exit_t_s=400.0, model=m, band_m_s=(15.0, 25.0))
+    assert not c.saturated and c.speed_m_s == pytest.approx(6000 / 300 / 1.036, rel=1e-4)
+    assert c.predicted_arrival_t_s == pytest.approx(400.0, abs=0.01)
+    late = choose_speed(route, now_t_s=100.0, exit_t_s=250.0, model=m, band_m_s=(15.0, 25.0))
+    assert late.saturated and late.speed_m_s == 25.0 and late.predicted_error_s > 0
+    early = choose_speed(route, now_t_s=100.0, exit_t_s=1000.0, model=m, band_m_s=(15.0, 25.0))
+    assert early.saturated and early.speed_m_s == 15.0 and early.predicted_error_s < 0
+
+
+@pytest.mark.sim
+def test_keep_schedule_brings_a_fast_vehicle_to_its_exit_on_time(mini_plan: Path, tmp_path: Path, capsys) -> None:
+    """Open loop, a 10 % fast fixed wing reaches its exit over α_t early; with the controller commanding its
+    speed (DO_CHANGE_SPEED over MAVLink) it arrives within α_t, and replay.json records the commands."""
+    folder = tmp_path / "p"
+    shutil.copytree(mini_plan, folder)
+    rc_open = main(["simulate", str(folder), "--no-mcap", "--json", "--speed", "a@1.1"])
+    capsys.readouterr()
+    open_a = next(v for v in json.loads((folder / "replay.json").read_text())["vehicles"] if v["vehicle"] == "a")
+    rc = main(["simulate", str(folder), "--no-mcap", "--json", "--speed", "a@1.1", "--keep-schedule"])
+    capsys.readouterr()
+    doc = json.loads((folder / "replay.json").read_text())
+    a = next(v for v in doc["vehicles"] if v["vehicle"] == "a")
+    assert rc_open == 1 and not open_a["within_exit_tolerance"] and open_a["exit_time_error_s"] < -60
+    assert rc == 0 and a["within_exit_tolerance"] and abs(a["exit_time_error_s"]) < 30, a["exit_time_error_s"]
+    cmds = [e for e in doc["controller"]["events"] if e["kind"] == "speed" and e["vehicle"] == "a"]
+    assert cmds and all(e["accepted"] for e in cmds)
+    lo, hi = doc["controller"]["speed_bands_m_s"]["a"]
+    assert all(lo <= e["to_m_s"] <= hi for e in cmds)
+    assert cmds[-1]["model"]["factor"] == pytest.approx(1.1, abs=0.05)
+
+
+def test_the_scenario_gives_a_speed_band_per_vehicle(write_scenario) -> None:
+    from tic3_mav.errors import ScenarioError
+    from tic3_mav.scenario import load_scenario
+
+    line = 'speed_m_s = 20\n'
+    s = load_scenario(write_scenario(replace=[(line, line + "speed_range_m_s = [16, 26]\n")]))
+    assert s.problem.vehicle("a").speed_band_m_s == (16.0, 26.0)
+    assert s.problem.vehicle("b").speed_band_m_s == pytest.approx((0.85 * 3, 1.15 * 3))  # the default band
+    for bad, msg in (("[26, 16]", "0 < lo <= hi"), ("[21, 26]", "must contain the vehicle's speed 20"),
+                     ("[10]", "two numbers")):
+        with pytest.raises(ScenarioError, match=msg.replace("[", r"\[")):
+            load_scenario(write_scenario(replace=[(line, line + f"speed_range_m_s = {bad}\n")]))

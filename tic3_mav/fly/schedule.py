@@ -1,0 +1,134 @@
+"""Schedule keeping: from what a vehicle has flown, learn how it flies (speed error, wind), predict its exit arrival
+along the rest of its mission, and choose the commanded speed inside its band that brings it there on time.
+
+Pure functions (no I/O). Frame: the scenario's local metres, angles radians CCW from east; times mission seconds.
+A vehicle's ground velocity is modelled as ``f · v_cmd · (cos h, sin h) + w``: ``f`` the ratio of the speed it
+really flies to the speed commanded (1.036 for the ArduPlane SITL run of issue 17), ``w`` the wind it drifts in
+(zero for multirotors and boats, whose position controllers hold ground velocity), ``h`` its heading. Both are
+fitted by least squares to the flown track with a weak prior (f = 1, w = 0), so a straight flight that cannot
+separate the two still predicts its own direction right.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+@dataclass(frozen=True)
+class FlightModel:
+    """How a vehicle actually flies: ground speed = ``factor`` x commanded, plus the wind (east, north) m/s."""
+
+    factor: float = 1.0
+    wind_e_m_s: float = 0.0
+    wind_n_m_s: float = 0.0
+    samples: int = 0
+
+    def ground_speed_along_m_s(self, direction_rad: float, commanded_m_s: float) -> float:
+        """Ground speed flying a leg of direction ``direction_rad`` at ``commanded_m_s`` (the heading is whatever
+        crabs along it); a wind stronger than the airspeed across the leg gives a small positive floor."""
+        air = self.factor * commanded_m_s
+        dx, dy = math.cos(direction_rad), math.sin(direction_rad)
+        along = self.wind_e_m_s * dx + self.wind_n_m_s * dy
+        cross = -self.wind_e_m_s * dy + self.wind_n_m_s * dx
+        if air <= abs(cross):
+            return max(0.1 * air, 0.1)
+        return max(along + math.sqrt(air * air - cross * cross), 0.1 * air, 0.1)
+
+
+def fit_flight_model(t_s: NDArray[np.float64], x_m: NDArray[np.float64], y_m: NDArray[np.float64],
+                     heading_rad: NDArray[np.float64], commanded_m_s: NDArray[np.float64], *,
+                     prior_weight: float = 2.0, fit_wind: bool = True, min_dt_s: float = 0.5) -> FlightModel:
+    """Least-squares (factor, wind) from flown samples; ``commanded_m_s`` is the commanded speed at each sample.
+
+    Ground velocities come from position differences over at least ``min_dt_s``; ``prior_weight`` is how many
+    samples' worth of belief the prior (factor 1, no wind) carries.
+    """
+    t = np.asarray(t_s, float)
+    if len(t) < 3:
+        return FlightModel()
+    keep = [0]
+    for i in range(1, len(t)):
+        if t[i] - t[keep[-1]] >= min_dt_s:
+            keep.append(i)
+    k = np.asarray(keep)
+    if len(k) < 3:
+        return FlightModel()
+    dt = np.diff(t[k])
+    vx = np.diff(np.asarray(x_m, float)[k]) / dt
+    vy = np.diff(np.asarray(y_m, float)[k]) / dt
+    h = np.asarray(heading_rad, float)[k]
+    hm = np.arctan2(np.sin(h[:-1]) + np.sin(h[1:]), np.cos(h[:-1]) + np.cos(h[1:]))  # mid-interval heading
+    vc = np.asarray(commanded_m_s, float)[k][:-1]
+    dh = np.abs(np.remainder(h[1:] - h[:-1] + np.pi, 2 * np.pi) - np.pi)
+    moving = (vc > 0.1) & (dh < 0.35)  # sharp turns inside an interval blur its heading: left out
+    if moving.sum() < 2:
+        return FlightModel()
+    vx, vy, hm, vc = vx[moving], vy[moving], hm[moving], vc[moving]
+    n = len(vx)
+    cols = 3 if fit_wind else 1
+    a = np.zeros((2 * n + cols, cols))
+    b = np.zeros(2 * n + cols)
+    a[0:n, 0] = vc * np.cos(hm)
+    a[n:2 * n, 0] = vc * np.sin(hm)
+    b[0:n], b[n:2 * n] = vx, vy
+    if fit_wind:
+        a[0:n, 1] = 1.0
+        a[n:2 * n, 2] = 1.0
+    w = math.sqrt(prior_weight)
+    scale = float(np.mean(vc))
+    for j in range(cols):  # prior rows: factor 1, wind 0, each worth prior_weight samples
+        a[2 * n + j, j] = w * (scale if j == 0 else 1.0)
+    b[2 * n] = w * scale
+    sol, *_ = np.linalg.lstsq(a, b, rcond=None)
+    f = float(sol[0]) if math.isfinite(sol[0]) and sol[0] > 0.2 else 1.0
+    we, wn = (float(sol[1]), float(sol[2])) if fit_wind else (0.0, 0.0)
+    return FlightModel(f, we, wn, n)
+
+
+def flight_time_s(route_xy: Sequence[tuple[float, float]], commanded_m_s: float, model: FlightModel) -> float:
+    """Time to fly the polyline ``route_xy`` at ``commanded_m_s`` under ``model``."""
+    total = 0.0
+    for (ax, ay), (bx, by) in itertools.pairwise(route_xy):
+        d = math.hypot(bx - ax, by - ay)
+        if d > 1e-6:
+            total += d / model.ground_speed_along_m_s(math.atan2(by - ay, bx - ax), commanded_m_s)
+    return total
+
+
+@dataclass(frozen=True)
+class SpeedChoice:
+    """The speed that brings a vehicle to its exit on time, within its band, and what remains of the error."""
+
+    speed_m_s: float
+    predicted_arrival_t_s: float
+    predicted_error_s: float
+    """Predicted arrival − exit time at ``speed_m_s`` (0 when the band allows an on-time arrival)."""
+    saturated: bool
+
+
+def choose_speed(route_xy: Sequence[tuple[float, float]], *, now_t_s: float, exit_t_s: float, model: FlightModel,
+                 band_m_s: tuple[float, float], iterations: int = 40) -> SpeedChoice:
+    """Bisection on the commanded speed (flight time falls as the speed rises) for arrival at ``exit_t_s``."""
+    lo, hi = band_m_s
+    t_left = exit_t_s - now_t_s
+    slow, fast = flight_time_s(route_xy, lo, model), flight_time_s(route_xy, hi, model)
+    if t_left <= fast:  # late even at the top of the band
+        return SpeedChoice(hi, now_t_s + fast, now_t_s + fast - exit_t_s, True)
+    if t_left >= slow:  # early even at the bottom
+        return SpeedChoice(lo, now_t_s + slow, now_t_s + slow - exit_t_s, True)
+    a, b = lo, hi
+    for _ in range(iterations):
+        mid = 0.5 * (a + b)
+        if flight_time_s(route_xy, mid, model) > t_left:
+            a = mid
+        else:
+            b = mid
+    v = 0.5 * (a + b)
+    arrival = now_t_s + flight_time_s(route_xy, v, model)
+    return SpeedChoice(v, arrival, 0.0, False)
