@@ -149,20 +149,29 @@ def test_an_early_plane_loiters_through_its_exit_and_ends_within_alpha_d(write_s
 
 
 def test_the_wall_limit_counts_the_upload(monkeypatch) -> None:
-    """An upload that takes 1 s and a 1.2 s wall limit: the flight stops ~0.2 s later (it used to get the
-    whole 1.2 s after the upload)."""
+    """An upload that takes 1 s of the replay's clock and a 1.2 s wall limit: the flight gets what is left
+    (it used to get the whole 1.2 s after the upload). The second is added to the clock the replay reads
+    (no sleep), and the flight is measured in simulated time against the budget the code reports, so a
+    loaded machine cannot fail this (it only flies less)."""
     import time
+    import types
 
     import tic3_mav.fly.replay as replay_mod
 
+    shift = [0.0]
+    monkeypatch.setattr(replay_mod, "time", types.SimpleNamespace(monotonic=lambda: time.monotonic() + shift[0]))
     real = replay_mod._upload_all
 
     def slow_upload(*a, **kw):
-        time.sleep(1.0)
+        shift[0] += 1.0
         return real(*a, **kw)
 
     monkeypatch.setattr(replay_mod, "_upload_all", slow_upload)
     m = sample_mission(legs=8)
-    r = run_replay(None, None, [m], speedup=10.0, sim_time_limit_s=3000.0, wall_time_limit_s=1.2)
+    speedup, limit_s = 10.0, 1.2
+    r = run_replay(None, None, [m], speedup=speedup, sim_time_limit_s=3000.0, wall_time_limit_s=limit_s)
     assert not r.all_complete
-    assert r.wall_s < 1.9, r.wall_s
+    assert r.upload_wall_s >= 1.0  # the code's own account of the upload
+    # at most the 0.2 s left after the upload was flown (counting it after the upload would fly 1.2 s, 12 s of
+    # simulated time); half the whole budget is the bound, a margin for a slow last poll
+    assert r.sim_s <= 0.5 * speedup * limit_s, (r.sim_s, r.wall_s, r.upload_wall_s)

@@ -21,6 +21,15 @@ from tic3_mav.mission import MissionItem
 
 FAST = ProtocolTiming(default_timeout_s=0.3, item_timeout_s=0.1, retries=2, command_timeout_s=0.4,
                       command_retries=1)
+#: How many times its own budget a failing transfer may take before a test calls it hung: a ratio, so a
+#: loaded 2-core machine (sockets and threads starved for seconds) cannot fail a test of the protocol.
+SLACK = 10.0
+
+
+def transfer_budget_s(t: ProtocolTiming, *, attempts: int) -> float:
+    """What the protocol may spend on a transfer that fails: each attempt's silence before giving up (the
+    spec's resends x item timeout, and the first answer's timeout), then the clear it tries."""
+    return attempts * (t.item_budget_s + t.default_timeout_s) + (t.retries + 1) * t.default_timeout_s
 
 
 @pytest.fixture
@@ -125,7 +134,8 @@ def test_no_heartbeat_names_endpoint_and_what_was_heard(double):
     t = time.monotonic()
     with pytest.raises(link.NoHeartbeatError) as e:
         _up(make_mission(), d, timeout_s=0.6)
-    assert time.monotonic() - t < 3
+    # gave up on its own timeout, not a longer one of its own: a ratio to that budget (not seconds)
+    assert time.monotonic() - t < SLACK * 0.6
     assert f"udpout://127.0.0.1:{d.port}: no autopilot heartbeat within 0.6 s; heard nothing" in str(e.value)
 
 
@@ -167,7 +177,7 @@ def test_link_drop_mid_transfer_retries_then_says_partial_mission(double):
     assert "link lost during mission upload: no answer after item 11/40" in msg
     assert "Gave up after 2 attempts" in msg
     assert "may hold a partial mission" in msg and "clearing it failed" in msg
-    assert time.monotonic() - t < 8
+    assert time.monotonic() - t < SLACK * transfer_budget_s(FAST, attempts=2)
 
 
 def test_fence_not_supported_by_capabilities_uploads_nothing(double):

@@ -95,7 +95,11 @@ def test_fleet_upload_of_the_paper_plan_to_four_mock_vehicles(paper_dir, paper_m
             for want, got in zip(m.items[1:], held[1:], strict=True):  # ArduPilot: seq 0 is the vehicle's home
                 assert want.first_difference(got, ignore_current=True) is None
         assert "note: seq 0 (home) not compared" in out
-        assert wall < 30
+        # the four uploads run side by side: the whole takes less than the vehicles' own times (the "time"
+        # column the command reports) added up; a ratio of the command's figures, not a number of seconds
+        per_vehicle = [float(ln.split()[-2]) for ln in lines[1:] if ln.split()[:1] and
+                       ln.split()[0] in {m.vehicle for m in paper_missions}]
+        assert len(per_vehicle) == 4 and wall < 0.9 * sum(per_vehicle), (wall, per_vehicle)
         assert "mission" in err and "items sent" in err  # progress lines per vehicle (stderr)
 
 
