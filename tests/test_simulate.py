@@ -101,6 +101,7 @@ def test_simulate_serve_preloads_and_stops_on_ctrl_c(mini_plan: Path) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1500)  # planning + a 600 s flight budget on a loaded machine; idle: about 1 min
 def test_simulate_the_paper_plan_within_its_wall_budget(tmp_path: Path, capsys) -> None:
     """The issue's acceptance run: ``tic3 plan`` on the paper scenario, then ``tic3 simulate`` on its folder
     within the wall budget it is given (MCAP included; the budget is the code's own ``--wall-limit``, which
