@@ -151,7 +151,7 @@ def test_geojson_polygon_with_an_empty_hole_is_a_message_not_a_crash(tmp_path, c
     gj["features"][0]["geometry"]["coordinates"][1] = []
     (tmp_path / "area.geojson").write_text(json.dumps(gj), encoding="utf-8")
     code, err = _validate(target, capsys)
-    assert code == 2 and "the area hole 0 needs at least 3 distinct points, got 0" in err
+    assert code == 2 and "features[0]: a polygon ring needs at least 3 distinct points, got 0" in err
 
 
 # ------------------------------------------------------------------------------- mutation properties
@@ -330,3 +330,69 @@ def test_the_commands_that_read_a_folder_refuse_the_same_files(tmp_path, plan_fo
         read_plan_folder(work)
     with pytest.raises(ExportError):
         load_missions(work)
+
+
+# ------------------------------------------------------------------------------------ command-line numbers
+
+
+@pytest.mark.parametrize("argv", [
+    ["simulate", "{missing}", "--speedup", "inf"], ["simulate", "{missing}", "--wall-limit", "nan"],
+    ["simulate", "{missing}", "--packet-loss", "nan"], ["simulate", "{missing}", "--base-port", "99999"],
+    ["upload", "{missing}", "--connect", "tcpout://127.0.0.1:1", "--timeout", "nan"],
+    ["upload", "{missing}", "--connect", "tcpout://127.0.0.1:1", "--sysid", "300"],
+    ["plan", "{scenario}", "--out", "{out}", "--seed", "-1"],
+    ["plan", "{scenario}", "--out", "{out}", "--time-limit", "nan"],
+    ["plan", "{scenario}", "--out", "{out}", "--work", "inf"],
+])
+def test_number_flags_refuse_nan_inf_and_out_of_range_with_exit_2(tmp_path, capsys, write_scenario, argv):
+    fill = {"missing": str(tmp_path / "none"), "scenario": str(write_scenario()), "out": str(tmp_path / "out")}
+    argv = [a.format(**fill) for a in argv]
+    try:
+        code = main(argv)
+    except SystemExit as e:  # argparse's own refusal
+        code = e.code
+    err = capsys.readouterr().err
+    assert code == 2 and argv[-2] in err and "Traceback" not in err, err
+    assert not (tmp_path / "out").exists()  # refused before any work
+
+
+# ------------------------------------------------------------------------------- URLs and signing keys
+
+
+@given(st.one_of(st.text(max_size=40), st.from_regex(r"(udpin|udpout|tcp|tcpout|tcpin|serial|udp)(://|:)[^\s]{0,25}",
+                                                       fullmatch=True)))
+def test_any_connect_url_parses_or_is_a_link_error(text):
+    from tic3_mav.errors import LinkError
+    from tic3_mav.link import parse_url
+
+    try:
+        ep = parse_url(text)
+    except LinkError as e:
+        assert e.exit_code in (1, 2) and str(e)
+        return
+    assert ep.scheme in ("udpin", "udpout", "tcpout", "tcpin", "serial")
+    assert (0 < ep.port < 65536 and ep.port == int(str(ep.port))) if ep.scheme != "serial" else ep.baud > 0
+
+
+@pytest.mark.parametrize("url", ["tcp://host:٣٣", "udpin://127.0.0.1:５７６０", "serial:///dev/ttyUSB0:５７６００"])
+def test_non_ascii_digits_are_not_a_port(url):
+    from tic3_mav.errors import LinkError
+    from tic3_mav.link import parse_url
+
+    with pytest.raises(LinkError):
+        parse_url(url)
+
+
+@given(st.binary(max_size=80))
+def test_any_signing_key_file_loads_or_is_a_link_error(tmp_path_factory, data):
+    from tic3_mav.errors import LinkError
+    from tic3_mav.link import load_signing_key
+
+    f = tmp_path_factory.mktemp("key") / "k"
+    f.write_bytes(data)
+    try:
+        key = load_signing_key(f)
+    except LinkError as e:
+        assert str(f) in str(e)
+        return
+    assert isinstance(key, bytes) and len(key) == 32

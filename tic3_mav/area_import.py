@@ -44,6 +44,13 @@ def _coordinate(v: Any) -> float:
     return float(v)
 
 
+def _enough_points(ring: LatLonRing, where: str) -> None:
+    """A ring needs 3 distinct points (GEOS has crashed the interpreter on an empty hole ring)."""
+    n = len(set(ring))
+    if n < 3:
+        raise ValueError(f"{where}: a polygon ring needs at least 3 distinct points, got {n}")
+
+
 def read_polygons(path: Path, *, kind: str, layer: Any = None) -> list[PolygonLatLon]:
     """Polygons from a ``geojson`` or ``qgc_plan`` file; ``layer`` selects GeoJSON features by ``name``
     property, or ``"inclusion"``/``"exclusion"`` fence polygons of a plan. Raises ValueError/OSError."""
@@ -69,6 +76,7 @@ def _ring(coords: Any, where: str) -> LatLonRing:
         raise ValueError(f"{where}: coordinates must be [lon, lat] pairs of finite numbers") from None
     if len(pts) > 1 and pts[0] == pts[-1]:
         pts = pts[:-1]
+    _enough_points(pts, where)
     for lat, lon in pts:
         if not (-90 <= lat <= 90 and -180 <= lon <= 180):
             raise ValueError(f"{where}: [{lon}, {lat}] is not a valid [lon, lat] (GeoJSON puts longitude first)")
@@ -128,6 +136,7 @@ def _latlon_list(pts: Any, where: str) -> LatLonRing:
         raise ValueError(f"{where}: must be a list of [lat, lon] finite numbers") from None
     if len(ring) > 1 and ring[0] == ring[-1]:
         ring = ring[:-1]
+    _enough_points(ring, where)
     for lat, lon in ring:
         if not (-90 <= lat <= 90 and -180 <= lon <= 180):
             raise ValueError(f"{where}: [{lat}, {lon}] is not a valid [lat, lon] (a .plan puts latitude first)")

@@ -19,6 +19,12 @@ class ScenarioError(Tic3Error):
         super().__init__("\n".join(self.problems))
 
 
+class OptionError(Tic3Error):
+    """A command-line option's value is bad input (out of range, not finite, malformed): exit 2."""
+
+    exit_code = 2
+
+
 class PlanningError(Tic3Error):
     """The planner could not produce a plan (e.g. an exit is unreachable)."""
 

@@ -23,6 +23,7 @@ import numpy as np
 import shapely
 from shapely.geometry.base import BaseGeometry
 
+from tic3_mav.checks import number_arg
 from tic3_mav.commands import add_output_flags
 from tic3_mav.errors import ExportError, PlanningError, ScenarioError
 from tic3_mav.evaluate import Evaluation, covered_geometry, evaluate
@@ -58,7 +59,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "its cost model's reference machine, never stopped by the clock (bit-identical plans on "
                         "any machine)")
     p.add_argument("--solver", choices=("cbc", "highs"), help="IP solver for tic3 (default: the scenario's)")
-    p.add_argument("--seed", type=int, metavar="N", help="random seed (default: the scenario's)")
+    p.add_argument("--seed", type=number_arg(integer=True, lo=0, hi=2**63 - 1), metavar="N",
+                   help="random seed (default: the scenario's)")
     p.add_argument("--firmware", choices=("ardupilot", "px4"),
                    help="mission style: ArduPilot (home at seq 0) or PX4 (no home item); default: the scenario's")
     p.add_argument("--tolerance", type=float, metavar="M",

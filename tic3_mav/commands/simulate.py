@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from tic3_mav.commands import add_output_flags
-from tic3_mav.errors import Tic3Error
+from tic3_mav.errors import OptionError, Tic3Error
 from tic3_mav.fileio import write_text_atomic
 from tic3_mav.fly.faults import (
     FaultOptionError,
@@ -108,18 +108,20 @@ def _load(plan_dir: Path):
 
 def run(args: argparse.Namespace) -> int:
     plan_dir = Path(args.plan_dir)
-    if args.speedup is not None and not args.speedup > 0:
-        raise Tic3Error(f"--speedup must be > 0, got {args.speedup:g}")
+    if args.speedup is not None and not (args.speedup > 0 and math.isfinite(args.speedup)):
+        raise OptionError(f"--speedup must be a finite number > 0, got {args.speedup:g}")
     if args.step is not None and not 0 < args.step <= 10:
-        raise Tic3Error(f"--step must be in (0, 10] seconds, got {args.step:g}")
-    if not args.wall_limit > 0:
-        raise Tic3Error(f"--wall-limit must be > 0, got {args.wall_limit:g}")
+        raise OptionError(f"--step must be in (0, 10] seconds, got {args.step:g}")
+    if not (args.wall_limit > 0 and math.isfinite(args.wall_limit)):
+        raise OptionError(f"--wall-limit must be a finite number > 0, got {args.wall_limit:g}")
+    if not 0 <= args.base_port <= 65535 - 10 * 64:
+        raise OptionError(f"--base-port must be a TCP port (0 picks free ports), got {args.base_port}")
     if args.udp_gcs is not None:
         host, _, port = args.udp_gcs.rpartition(":")
         if not host or not port.isdigit() or not 0 < int(port) < 65536:
-            raise Tic3Error(f"--udp-gcs {args.udp_gcs!r}: expected HOST:PORT, e.g. 127.0.0.1:14550")
+            raise OptionError(f"--udp-gcs {args.udp_gcs!r}: expected HOST:PORT, e.g. 127.0.0.1:14550")
     if not 0.0 <= args.packet_loss < 1.0:
-        raise Tic3Error(f"--packet-loss must be in [0, 1), got {args.packet_loss:g}")
+        raise OptionError(f"--packet-loss must be in [0, 1), got {args.packet_loss:g}")
     if not (args.lost_after > 0 and math.isfinite(args.lost_after)):
         raise FaultOptionError(f"--lost-after must be > 0 seconds, got {args.lost_after:g}")
     if args.serve and (args.wind or args.gust or args.lose or args.speed or args.no_fly_at):
@@ -130,7 +132,7 @@ def run(args: argparse.Namespace) -> int:
     if args.serve and args.keep_schedule:
         raise FaultOptionError("--keep-schedule drives a replay; with --serve run 'tic3 fly' against the fleet")
     if args.preload and not args.serve:
-        raise Tic3Error("--preload only makes sense with --serve (the default run always uploads)")
+        raise OptionError("--preload only makes sense with --serve (the default run always uploads)")
     scenario, plan, missions = _load(plan_dir)
     args.flight_faults = faults_from_options(
         scenario.problem if scenario is not None else None, wind=args.wind, gust_m_s=args.gust, lose=args.lose,

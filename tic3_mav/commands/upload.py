@@ -20,6 +20,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from tic3_mav.checks import number_arg
 from tic3_mav.commands import add_output_flags
 from tic3_mav.errors import ExportError, LinkError, Tic3Error
 from tic3_mav.link import TransferProgress, TransferResult, load_signing_key, parse_url
@@ -53,11 +54,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("target", help="a plan folder (DIR, uploads DIR/<vehicle>.plan) or one .plan file")
     p.add_argument("--connect", "-c", action="append", default=[], metavar="[VEHICLE=]URL",
                    help="vehicle endpoint; repeat per vehicle as VEHICLE=URL for a folder")
-    p.add_argument("--sysid", type=int, default=None,
+    p.add_argument("--sysid", type=number_arg(integer=True, lo=1, hi=255), default=None,
                    help="the system id the vehicle must have (single-file upload only; default: the "
                    "scenario's sysid for that vehicle, or 1 for a lone .plan file)")
     p.add_argument("--via", choices=VIAS, default="mavsdk", help="transport (default: mavsdk)")
-    p.add_argument("--timeout", type=float, default=10.0, metavar="S",
+    p.add_argument("--timeout", type=number_arg(lo=0, lo_open=True, hi=3600), default=10.0, metavar="S",
                    help="seconds to wait for each vehicle's heartbeat (default 10)")
     p.add_argument("--signing-key", metavar="FILE", help="sign MAVLink 2 traffic with this key (pymavlink)")
     p.add_argument("--no-fence", action="store_true", help="do not upload the geofence")

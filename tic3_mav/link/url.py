@@ -65,9 +65,9 @@ class Endpoint:
         return self.mavsdk_url
 
 
-_NET_RE = re.compile(r"^(?P<host>\[[^\]]*\]|[^:/\[\]]*):(?P<port>\d+)$")
+_NET_RE = re.compile(r"^(?P<host>\[[^\]]*\]|[^:/\[\]]*):(?P<port>[0-9]+)$")
 _PYMAVLINK_RE = re.compile(r"^(?P<scheme>udpin|udpout|udp|tcp|tcpin):(?P<rest>[^/].*)$")
-_SERIAL_RE = re.compile(r"^(?P<device>.+):(?P<baud>\d+)$")
+_SERIAL_RE = re.compile(r"^(?P<device>.+):(?P<baud>[0-9]+)$")
 
 
 def parse_url(url: str) -> Endpoint:
@@ -91,8 +91,8 @@ def parse_url(url: str) -> Endpoint:
             raise LinkError(f"connection URL {url!r}: serial URLs are serial://DEVICE:BAUD, "
                             "e.g. serial:///dev/ttyUSB0:57600")
         baud = int(m.group("baud"))
-        if baud <= 0:
-            raise LinkError(f"connection URL {url!r}: baud rate must be positive")
+        if not 0 < baud <= 20_000_000:
+            raise LinkError(f"connection URL {url!r}: baud rate must be between 1 and 20,000,000")
         return Endpoint(url=text, scheme="serial", device=m.group("device"), baud=baud)
     m = _NET_RE.match(rest)
     if not m:
