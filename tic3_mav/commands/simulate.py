@@ -90,6 +90,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     cl.add_argument("--keep-schedule", action="store_true",
                     help="follow every vehicle's live state and command its speed (MAV_CMD_DO_CHANGE_SPEED, within "
                     "its speed_range_m_s) so it reaches its exit on time; routes are not changed")
+    cl.add_argument("--replan", action="store_true",
+                    help="keep the schedule and re-plan the remaining missions in flight from the live state when "
+                    "reality departs from the plan (lost vehicle, exit miss, off track, a pop-up no-fly zone)")
+    cl.add_argument("--replan-every", type=float, default=600.0, metavar="S",
+                    help="with --replan: re-plan at most every S seconds of mission time while drifted (events "
+                    "re-plan at once) (default 600)")
+    cl.add_argument("--replan-budget", type=float, default=5.0, metavar="S",
+                    help="with --replan: wall-time budget of each re-plan (default 5)")
     cl.add_argument("--control-period", type=float, default=30.0, metavar="S",
                     help="the controller looks every S seconds of mission time (default 30)")
     add_output_flags(p)
@@ -129,8 +137,12 @@ def run(args: argparse.Namespace) -> int:
                                "not to --serve")
     if not (args.control_period > 0 and math.isfinite(args.control_period)):
         raise FaultOptionError(f"--control-period must be > 0 seconds, got {args.control_period:g}")
-    if args.serve and args.keep_schedule:
-        raise FaultOptionError("--keep-schedule drives a replay; with --serve run 'tic3 fly' against the fleet")
+    for opt, v in (("--replan-every", args.replan_every), ("--replan-budget", args.replan_budget)):
+        if not (v > 0 and math.isfinite(v)):
+            raise FaultOptionError(f"{opt} must be > 0 seconds, got {v:g}")
+    if args.serve and (args.keep_schedule or args.replan):
+        raise FaultOptionError("--keep-schedule / --replan drive a replay; with --serve run 'tic3 fly' against the "
+                               "fleet")
     if args.preload and not args.serve:
         raise OptionError("--preload only makes sense with --serve (the default run always uploads)")
     scenario, plan, missions = _load(plan_dir)
@@ -248,13 +260,15 @@ def _replay(args: argparse.Namespace, plan_dir: Path, scenario, plan, missions) 
 
         start_ns = mission_start_for_folder(plan_dir)  # replay.mcap on plan.mcap's clock
     controller = None
-    if args.keep_schedule:
+    if args.keep_schedule or args.replan:
         from tic3_mav.fly.closed_loop import ClosedLoop, ControlSettings
 
         if scenario is None:
             raise FaultOptionError("the closed loop needs the plan folder's scenario (scenario.toml)")
         controller = ClosedLoop(scenario.problem, plan, missions,
-                                settings=ControlSettings(period_s=args.control_period, lost_after_s=args.lost_after))
+                                settings=ControlSettings(period_s=args.control_period, lost_after_s=args.lost_after,
+                                                         replan=args.replan, replan_every_s=args.replan_every,
+                                                         replan_budget_s=args.replan_budget, via=args.via))
     try:
         faults = LinkFaults(args.packet_loss, args.packet_loss, seed=args.seed) if args.packet_loss else None
         result = run_replay(scenario, plan, missions, speedup=args.speedup, via=args.via, step_s=args.step,

@@ -22,14 +22,18 @@ from typing import Any
 
 import numpy as np
 
+from tic3_mav.evaluate import covered_geometry
 from tic3_mav.fly.faults import PopUpZone
 from tic3_mav.fly.live import live_vehicle
+from tic3_mav.fly.replan import StartState, off_track_m, remaining, replan_fleet, takeover_seq
 from tic3_mav.fly.result import ReplayResult
 from tic3_mav.fly.schedule import choose_speed, fit_flight_model
 from tic3_mav.link.telemetry import TelemetryRecorder, VehicleRecord
 from tic3_mav.mission import MAV_CMD_DO_CHANGE_SPEED, Mission
-from tic3_mav.plan.types import Plan
-from tic3_mav.problem import Problem, Vehicle, VehicleKind
+from tic3_mav.plan.types import Plan, Trajectory
+from tic3_mav.problem import NoFlyZone, Problem, Vehicle, VehicleKind
+
+MAV_CMD_DO_SET_MISSION_CURRENT = 224
 
 #: Navigation commands whose position the route to the exit passes through.
 _ROUTE_COMMANDS = frozenset({16, 17, 18, 19, 21, 22, 31, 82})
@@ -55,6 +59,12 @@ class ControlSettings:
     replan_every_s: float = 600.0
     replan_budget_s: float = 5.0
     lost_after_s: float = 10.0
+    lead_s: float = 0.0
+    """How far ahead of the look the new missions take over (s): 0 on the mock fleet (its clock is held while
+    the controller plans and uploads); ``tic3 fly`` uses the budget plus the upload time."""
+    min_task_left_s: float = 120.0
+    via: str = "pymavlink"
+    upload_timeout_s: float = 10.0
 
 
 @dataclass
@@ -69,6 +79,8 @@ class _Tracked:
     start_t_s: float = 0.0
     saturated: bool = False
     predicted_error_s: float = 0.0
+    trajectory: Trajectory | None = None
+    dropped: str | None = None
 
 
 class ClosedLoop:
@@ -82,9 +94,15 @@ class ClosedLoop:
         self.period_s = self.settings.period_s
         self.missions = {m.vehicle: m for m in missions}
         self.tracked: dict[str, _Tracked] = {}
+        planned = {tr.vehicle: tr for tr in plan.trajectories} if plan is not None else {}
         for m in missions:
             v = problem.vehicle(m.vehicle)
-            self.tracked[m.vehicle] = _Tracked(v, m, self._route_points(m), m.cruise_speed_m_s)
+            self.tracked[m.vehicle] = _Tracked(v, m, self._route_points(m), m.cruise_speed_m_s,
+                                               trajectory=planned.get(m.vehicle))
+        self.zones_known: dict[str, PopUpZone] = {}
+        self.lost_known: set[str] = set()
+        self.last_replan_t_s = 0.0
+        self.retry_after_t_s = 0.0
         self.recorder: TelemetryRecorder | None = None
         self.urls: Mapping[str, str] = {}
         self.events: list[dict[str, Any]] = []
@@ -106,11 +124,180 @@ class ClosedLoop:
         self.looks += 1
         for name, tr in self.tracked.items():
             rec = self.recorder.records[name]
-            if name in lost or rec.complete or rec.mission_state != MISSION_STATE_ACTIVE:
+            if name in lost or tr.dropped or rec.complete or rec.mission_state != MISSION_STATE_ACTIVE:
                 continue
             if self.settings.keep_schedule:
                 self._keep_schedule(t_s, name, tr, rec)
+        triggers, must_change = self._triggers(t_s, lost, news)
+        if triggers and self.settings.replan:
+            self._replan(t_s, triggers, must_change=must_change)
         self.wall_s += time.monotonic() - t0
+
+    def missions_now(self) -> list[Mission]:
+        """The mission each vehicle holds now (the last one sent and verified)."""
+        return [tr.mission for tr in self.tracked.values()]
+
+    # -------------------------------------------------------------------------------------- triggers
+    def _triggers(self, t_s: float, lost: Mapping[str, float], news: Sequence[PopUpZone]
+                  ) -> tuple[list[str], bool]:
+        """Why a re-plan is due now (empty: not due) and whether the current missions break a hard constraint."""
+        assert self.recorder is not None
+        events: list[str] = []
+        drift: list[str] = []
+        must_change = False
+        for name in sorted(set(lost) - self.lost_known):
+            self.lost_known.add(name)
+            events.append(f"lost: {name} silent since {lost[name]:.0f} s")
+        for name, tr in self.tracked.items():
+            rec = self.recorder.records[name]
+            if name in lost or tr.dropped or rec.complete or not rec.heartbeats:
+                continue
+            if rec.mission_state == MISSION_STATE_ACTIVE and not rec.base_mode & 4:  # MAV_MODE_FLAG_AUTO_ENABLED
+                tr.dropped = "left AUTO"
+                events.append(f"lost: {name} left AUTO (custom mode {rec.custom_mode})")
+                continue
+            v = tr.vehicle
+            if tr.saturated and abs(tr.predicted_error_s) > 0.5 * v.exit.time_tolerance_s:
+                drift.append(f"exit: {name} predicted {tr.predicted_error_s:+.0f} s at its exit even at the edge of "
+                             f"its speed band (α_t {v.exit.time_tolerance_s:g} s)")
+            live = live_vehicle(rec, self.problem.frame)
+            if live is not None and tr.trajectory is not None:
+                tol = 2.0 * _tolerance_m(v)
+                off = off_track_m(tr.trajectory, live.x_m, live.y_m, t_s)
+                if off > tol:
+                    drift.append(f"off_track: {name} {off:,.0f} m from its planned path (2 x tolerance {tol:,.0f} m)")
+        for z in news:
+            if z.name in self.zones_known:
+                continue
+            self.zones_known[z.name] = z
+            crossing = [n for n, tr in self.tracked.items() if tr.trajectory is not None and n not in lost
+                        and (r := remaining(tr.trajectory, t_s)) is not None and r.line().intersects(z.polygon)]
+            must_change |= bool(crossing)
+            events.append(f"no_fly: {z.name} appeared" + (f" across {', '.join(crossing)}'s path" if crossing else ""))
+        periodic = (t_s - self.last_replan_t_s >= self.settings.replan_every_s and bool(drift))
+        if events:
+            return events, must_change
+        if drift and (t_s >= self.retry_after_t_s or periodic):
+            return drift, False
+        return [], False
+
+    # ------------------------------------------------------------------------------------------ re-plan
+    def _replan(self, t_s: float, triggers: list[str], *, must_change: bool) -> None:
+        assert self.recorder is not None
+        recs = self.recorder.records
+        starts: dict[str, StartState] = {}
+        fixed = []
+        for name, tr in self.tracked.items():
+            rec = recs[name]
+            gone = name in self.lost_known or tr.dropped is not None
+            if gone or rec.complete:
+                continue
+            live = live_vehicle(rec, self.problem.frame)
+            t_left = tr.vehicle.exit.t_s - t_s
+            if live is None or t_left < self.settings.min_task_left_s or rec.mission_state != MISSION_STATE_ACTIVE:
+                if tr.trajectory is not None and (r := remaining(tr.trajectory, t_s)) is not None:
+                    fixed.append(r)
+                continue
+            lead = self.settings.lead_s
+            starts[name] = StartState(live.x_m + lead * live.ground_speed_m_s * math.cos(live.heading_rad),
+                                      live.y_m + lead * live.ground_speed_m_s * math.sin(live.heading_rad),
+                                      live.heading_rad, t_s + lead)
+        seen = covered_geometry(self.problem, self.flown_tracks(t_s)) if self.tracked else None
+        current = {n: self.tracked[n].trajectory for n in starts if self.tracked[n].trajectory is not None}
+        zones = [NoFlyZone(z.name, z.polygon) for z in self.zones_known.values()]
+        outcome = replan_fleet(self.problem, starts, seen=seen, current=current, fixed=fixed, new_zones=zones,
+                               budget_s=self.settings.replan_budget_s, planner_share=0.6,
+                               missions={n: self.tracked[n].mission for n in starts}, must_change=must_change)
+        entry: dict[str, Any] = {
+            "t_s": t_s, "triggers": triggers, "vehicles": list(outcome.vehicles),
+            "coverage_before": outcome.coverage_before, "coverage_after": outcome.coverage_after,
+            "wall_s": outcome.wall_s, "budget_s": outcome.budget_s,
+            "within_budget": outcome.wall_s <= 1.5 * outcome.budget_s + 1.0, "sent": False,
+            "kept": None, "uploads": {}}
+        self.last_replan_t_s = t_s
+        if not outcome.accepted:
+            entry["kept"] = f"current missions kept: {outcome.reason}"
+            self.retry_after_t_s = t_s + self.settings.replan_every_s
+            self.replans.append(entry)
+            return
+        sent_any = False
+        for name, new in outcome.missions.items():
+            res = self.send_in_flight(name, new)
+            entry["uploads"][name] = res
+            if res["ok"]:
+                sent_any = True
+                tr = self.tracked[name]
+                tr.mission = new
+                tr.route_xy = self._route_points(new)
+                tr.trajectory = outcome.trajectories.get(name, tr.trajectory)
+                recs[name].reached.clear()
+                recs[name].reached_t_s.clear()
+                for it in new.items[res["current_seq"]:]:  # a speed item before the next leg resets the speed
+                    if it.command == MAV_CMD_DO_CHANGE_SPEED and it.param2 > 0:
+                        tr.commanded_m_s = float(it.param2)
+                        tr.speed_log.append((t_s, tr.commanded_m_s))
+                    if it.x or it.y:
+                        break
+        entry["sent"] = sent_any
+        if not all(u["ok"] for u in entry["uploads"].values()):
+            failed = [n for n, u in entry["uploads"].items() if not u["ok"]]
+            entry["kept"] = f"upload failed for {', '.join(failed)}: their previous missions keep flying"
+        self.replans.append(entry)
+
+    def send_in_flight(self, name: str, new: Mission) -> dict[str, Any]:
+        """Upload ``new`` to the flying vehicle (verified by download, nothing cleared on failure), then move it
+        onto the new route with DO_SET_MISSION_CURRENT; on failure upload the previous mission again."""
+        from tic3_mav.link import upload as link_upload
+        from tic3_mav.link.types import LinkError
+
+        assert self.recorder is not None
+        tr = self.tracked[name]
+        seq = takeover_seq(new)
+        url = self.urls[name]
+        t0 = time.monotonic()
+        try:
+            res = link_upload(new, url, via=self.settings.via, timeout_s=self.settings.upload_timeout_s, fence=False,
+                              rally=False, transfer_retries=0, clear_on_failure=False)
+        except LinkError as e:
+            restored = self._restore(name, tr.mission, url)
+            return {"ok": False, "error": str(e), "restored": restored, "wall_s": time.monotonic() - t0,
+                    "current_seq": None}
+        ack = self.recorder.command(name, MAV_CMD_DO_SET_MISSION_CURRENT, (float(seq), 0.0))
+        return {"ok": bool(res.verified) and ack == 0, "verified": res.verified, "items": len(new.items),
+                "current_seq": seq, "set_current_result": ack, "wall_s": time.monotonic() - t0}
+
+    def _restore(self, name: str, old: Mission, url: str) -> str:
+        """After a failed in-flight upload: the previous mission again, at the item the vehicle was flying."""
+        from tic3_mav.link import upload as link_upload
+        from tic3_mav.link.types import LinkError
+
+        assert self.recorder is not None
+        rec = self.recorder.records[name]
+        seq = rec.current_seq
+        try:
+            link_upload(old, url, via=self.settings.via, timeout_s=self.settings.upload_timeout_s, fence=False,
+                        rally=False, clear_on_failure=False)
+        except LinkError as e:
+            return f"restoring the previous mission failed too: {e}"
+        self.recorder.command(name, MAV_CMD_DO_SET_MISSION_CURRENT, (float(seq), 0.0))
+        return f"previous mission uploaded again, continuing at item {seq}"
+
+    def flown_tracks(self, t_s: float) -> list[Trajectory]:
+        """Every vehicle's flown track up to ``t_s`` (scenario frame), lost ones included."""
+        assert self.recorder is not None
+        out = []
+        for name, tr in self.tracked.items():
+            rec = self.recorder.records[name]
+            t = np.frombuffer(rec.t_s, dtype=float)
+            keep = (t >= tr.start_t_s - 1e-6) & (t <= t_s + 1e-6)
+            if keep.sum() < 2:
+                continue
+            x, y = self.problem.frame.to_local(np.frombuffer(rec.lat_deg, dtype=float)[keep],
+                                               np.frombuffer(rec.lon_deg, dtype=float)[keep])
+            tt = t[keep]
+            h = np.arctan2(np.gradient(y), np.gradient(x))
+            out.append(Trajectory(name, tt.copy(), np.asarray(x, float), np.asarray(y, float), h, np.zeros(len(tt))))
+        return out
 
     def finish(self, result: ReplayResult) -> ReplayResult:
         speed_cmds = [e for e in self.events if e["kind"] == "speed"]
@@ -199,3 +386,12 @@ class ClosedLoop:
                 route.append(p)
         route.append((ex.x_m, ex.y_m))
         return route
+
+
+def _tolerance_m(v: Vehicle) -> float:
+    """The waypoint tolerance of the off-track trigger: the acceptance radius the vehicle's missions give their
+    waypoints (:func:`tic3_mav.mission.acceptance_radius_m`), the distance the autopilot itself counts as "at"
+    a waypoint."""
+    from tic3_mav.mission import acceptance_radius_m
+
+    return float(acceptance_radius_m(v))

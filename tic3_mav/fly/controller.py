@@ -14,6 +14,7 @@ from typing import Protocol
 from tic3_mav.fly.faults import PopUpZone
 from tic3_mav.fly.result import ReplayResult
 from tic3_mav.link.telemetry import TelemetryRecorder
+from tic3_mav.mission import Mission
 
 
 class Controller(Protocol):
@@ -30,3 +31,6 @@ class Controller(Protocol):
 
     def finish(self, result: ReplayResult) -> ReplayResult:
         """The flight is over: add the controller's record to the measured result."""
+
+    def missions_now(self) -> list[Mission]:
+        """The mission each vehicle holds now (what the flight is measured against)."""

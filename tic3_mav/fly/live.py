@@ -24,17 +24,18 @@ MIN_SILENCE_WALL_S = 2.5
 
 
 def lost_vehicles(records: Iterable[VehicleRecord], lost_after_s: float, known: Mapping[str, float], *,
-                  now_wall_s: float, sim_rate: float = 1.0) -> dict[str, float]:
+                  now_wall_s: float, sim_rate: float = 1.0, listening_since_wall_s: float = 0.0) -> dict[str, float]:
     """Vehicles newly lost: not complete and nothing heard from them (no HEARTBEAT, no telemetry) for
     ``lost_after_s`` of mission time, i.e. ``lost_after_s / sim_rate`` wall seconds (``sim_rate``: mission
     seconds per wall second, 1 in real flight), and at least :data:`MIN_SILENCE_WALL_S`.
-    Returns {vehicle: the last mission time it reported}."""
+    Silence is counted from ``listening_since_wall_s`` at the earliest: while the ground station was busy (planning)
+    and not reading, what was not read yet is not silence. Returns {vehicle: the last mission time it reported}."""
     limit_wall_s = max(MIN_SILENCE_WALL_S, lost_after_s / max(sim_rate, 1e-9))
     out = {}
     for r in records:
         if r.name in known or r.complete or r.last_rx_wall_s <= 0:
             continue
-        if now_wall_s - r.last_rx_wall_s > limit_wall_s:
+        if now_wall_s - max(r.last_rx_wall_s, listening_since_wall_s) > limit_wall_s:
             out[r.name] = r.last_t_s
     return out
 

@@ -155,6 +155,7 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
                 last_data = time.monotonic()
                 lost: dict[str, float] = {}
                 t_fly_wall = time.monotonic()
+                listening_since = t_fly_wall
 
                 def clock_rate() -> float:
                     """Mission seconds per wall second so far (the fleet runs as fast as it can)."""
@@ -175,14 +176,22 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
                         if controller is not None and ticks.due(t_hold + dt):
                             ticks.passed(t_hold + dt)
                             _drain_to(recorder, t_hold, lost, pos_period_s + dt)
+                            # Drained at a held instant, every vehicle still answering has reported it: one that
+                            # has been silent for lost_after_s of mission time is lost (exact, as the clock).
+                            lost.update({r.name: r.last_t_s for r in recorder.records.values()
+                                         if not r.complete and r.name not in lost and len(r.t_s)
+                                         and t_hold - r.last_t_s > lost_after_s})
                             lost.update(lost_vehicles(recorder.records.values(), lost_after_s, lost,
-                                                      now_wall_s=time.monotonic(), sim_rate=clock_rate()))
+                                                      now_wall_s=time.monotonic(), sim_rate=clock_rate(),
+                                                      listening_since_wall_s=listening_since))
                             controller.look(t_hold, lost=dict(lost),
                                             news=[z for z in ff.popups if z.appears_t_s <= t_hold + 1e-9])
+                            listening_since = time.monotonic()
                         fleet.hold_at(_next_hold(groups, ticks))
                         fleet.resume()
                     lost.update(lost_vehicles(recorder.records.values(), lost_after_s, lost,
-                                              now_wall_s=time.monotonic(), sim_rate=clock_rate()))
+                                              now_wall_s=time.monotonic(), sim_rate=clock_rate(),
+                                              listening_since_wall_s=listening_since))
                     now = time.monotonic()
                     if fleet.error is not None:
                         raise SimulationError(f"the simulator failed: {fleet.error!r}")
@@ -211,7 +220,8 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
         if logger is not None:
             logger.close(complete=False, reason="simulation failed")
         raise
-    result = measure_flight(scenario, missions, specs, records, urls, uploads, start_times, fences, dt=dt,
+    flown_missions = controller.missions_now() if controller is not None else list(missions)
+    result = measure_flight(scenario, flown_missions, specs, records, urls, uploads, start_times, fences, dt=dt,
                             speedup=speedup, via=via, wall_s=time.monotonic() - t_wall0, sim_s=sim_s,
                             upload_wall_s=upload_wall_s, planned=planned or {}, lost=lost, popups=ff.popups)
     result = replace(result, faults=ff.to_dict() if ff.any else {})

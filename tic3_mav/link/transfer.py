@@ -109,7 +109,7 @@ def _confirm_by_download(session: Session, items: tuple[MissionItem, ...], missi
 
 def _transfer(session: Session, items: tuple[MissionItem, ...], mission_type: int, *, vehicle: str,
               progress: ProgressFn | None, transfer_retries: int, firmware: str = "px4",
-              kind_: str = "fixed_wing") -> None:
+              kind_: str = "fixed_wing", clear_on_failure: bool = True) -> None:
     """Upload one item type, restarting the whole transfer after a lost link ``transfer_retries`` times;
     on failure clear that type and re-raise with what the vehicle now holds."""
     kind = MISSION_TYPE_NAMES[mission_type]
@@ -147,10 +147,18 @@ def _transfer(session: Session, items: tuple[MissionItem, ...], mission_type: in
                 f"{e.result}); nothing was stored. Re-plan or re-export with [mission] max_items set to its "
                 "capacity (ArduCopter on 16 KiB boards: 650, ArduPlane/Rover 655, PX4 500)", result=e.result,
                 seq=None, command=None) from None
-        raise ItemRejectedError(f"{e}. {_cleanup(session, mission_type)}", result=e.result, seq=e.seq,
-                                command=e.command) from None
+        raise ItemRejectedError(f"{e}. {_after_failure(session, mission_type, clear_on_failure)}", result=e.result,
+                                seq=e.seq, command=e.command) from None
     except LinkError as e:
-        raise type(e)(f"{e} {_cleanup(session, mission_type)}") from None
+        raise type(e)(f"{e} {_after_failure(session, mission_type, clear_on_failure)}") from None
+
+
+def _after_failure(session: Session, mission_type: int, clear: bool) -> str:
+    if clear:
+        return _cleanup(session, mission_type)
+    kind = MISSION_TYPE_NAMES[mission_type]
+    return f"Nothing was cleared: the vehicle may hold a partial {kind} (in flight: upload the previous one again)."
+
 
 
 def _recover(session: Session, cause: LinkLostError) -> None:
@@ -201,7 +209,7 @@ def upload(mission: Mission, url: str | Endpoint, *, via: str = "mavsdk", timeou
            verify: bool = True, sysid: int | None = None, signing_key: bytes | str | Path | None = None,
            progress: ProgressFn | None = None, tap: TapFn | None = None, fence: bool = True,
            rally: bool = True, start: bool = False, timing: Any = None,
-           transfer_retries: int = 2, force_firmware: bool = False) -> TransferResult:
+           transfer_retries: int = 2, force_firmware: bool = False, clear_on_failure: bool = True) -> TransferResult:
     """Upload ``mission`` (and its geofence and rally points) to the vehicle at ``url``.
 
     ``sysid`` overrides ``mission.sysid`` as the system id the vehicle must have. ``verify`` downloads
@@ -210,6 +218,8 @@ def upload(mission: Mission, url: str | Endpoint, *, via: str = "mavsdk", timeou
     successful verification. ``signing_key`` is 32 raw bytes or a key file path (pymavlink only).
     A vehicle whose HEARTBEAT names another firmware than ``mission.firmware`` (ArduPilot 3, PX4 12) is
     refused before anything is sent (:class:`FirmwareMismatchError`) unless ``force_firmware``.
+    ``clear_on_failure=False`` (a vehicle flying its mission: clearing would stop it) leaves whatever a failed
+    transfer left on the vehicle and says so; the caller uploads the previous mission again.
     Raises a :class:`LinkError` subclass with a message naming the endpoint on every failure.
     """
     t0 = time.monotonic()
@@ -240,7 +250,8 @@ def upload(mission: Mission, url: str | Endpoint, *, via: str = "mavsdk", timeou
         for items, mtype in stages:
             if items:
                 _transfer(session, items, mtype, vehicle=name, progress=progress,
-                          transfer_retries=transfer_retries, firmware=mission.firmware, kind_=mission.kind)
+                          transfer_retries=transfer_retries, firmware=mission.firmware, kind_=mission.kind,
+                          clear_on_failure=clear_on_failure)
         upload_s = time.monotonic() - t_up
         verified: bool | None = None
         note = ""
@@ -253,7 +264,7 @@ def upload(mission: Mission, url: str | Endpoint, *, via: str = "mavsdk", timeou
                                                    kind=mission.kind)
                 _progress(progress, name, str(ep), "verify", k, total)
                 if diff is not None:
-                    cleaned = _cleanup(session, MAV_MISSION_TYPE_MISSION)
+                    cleaned = _after_failure(session, MAV_MISSION_TYPE_MISSION, clear_on_failure)
                     res = _result(mission, ep, session, fence_items, rally_items, False, t0, upload_s, note, diff)
                     raise VerificationError(f"{ep}: verification failed: {diff}. {cleaned}", result=res)
             verified = True
