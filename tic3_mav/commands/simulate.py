@@ -98,6 +98,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "re-plan at once) (default 600)")
     cl.add_argument("--replan-budget", type=float, default=5.0, metavar="S",
                     help="with --replan: wall-time budget of each re-plan (default 5)")
+    cl.add_argument("--replan-work", type=float, default=None, metavar="S",
+                    help="with --replan: plan each re-plan with a fixed amount of work (tic3 plan --work) instead "
+                    "of the clock, so runs repeat exactly under any load; its wall time is still reported")
     cl.add_argument("--control-period", type=float, default=30.0, metavar="S",
                     help="the controller looks every S seconds of mission time (default 30)")
     add_output_flags(p)
@@ -137,7 +140,8 @@ def run(args: argparse.Namespace) -> int:
                                "not to --serve")
     if not (args.control_period > 0 and math.isfinite(args.control_period)):
         raise FaultOptionError(f"--control-period must be > 0 seconds, got {args.control_period:g}")
-    for opt, v in (("--replan-every", args.replan_every), ("--replan-budget", args.replan_budget)):
+    for opt, v in (("--replan-every", args.replan_every), ("--replan-budget", args.replan_budget),
+                   ("--replan-work", args.replan_work if args.replan_work is not None else 1.0)):
         if not (v > 0 and math.isfinite(v)):
             raise FaultOptionError(f"{opt} must be > 0 seconds, got {v:g}")
     if args.serve and (args.keep_schedule or args.replan):
@@ -268,7 +272,8 @@ def _replay(args: argparse.Namespace, plan_dir: Path, scenario, plan, missions) 
         controller = ClosedLoop(scenario.problem, plan, missions,
                                 settings=ControlSettings(period_s=args.control_period, lost_after_s=args.lost_after,
                                                          replan=args.replan, replan_every_s=args.replan_every,
-                                                         replan_budget_s=args.replan_budget, via=args.via))
+                                                         replan_budget_s=args.replan_budget, via=args.via,
+                                                         replan_work_s=args.replan_work))
     try:
         faults = LinkFaults(args.packet_loss, args.packet_loss, seed=args.seed) if args.packet_loss else None
         result = run_replay(scenario, plan, missions, speedup=args.speedup, via=args.via, step_s=args.step,

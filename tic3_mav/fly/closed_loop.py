@@ -58,6 +58,8 @@ class ControlSettings:
     settle_s: float = 60.0
     replan_every_s: float = 600.0
     replan_budget_s: float = 5.0
+    replan_work_s: float | None = None
+    """Plan each re-plan with this fixed amount of work (reproducible under any load) instead of the clock."""
     lost_after_s: float = 10.0
     lead_s: float = 0.0
     """How far ahead of the look the new missions take over (s): 0 on the mock fleet (its clock is held while
@@ -128,7 +130,7 @@ class ClosedLoop:
                 continue
             if self.settings.keep_schedule:
                 self._keep_schedule(t_s, name, tr, rec)
-        triggers, must_change = self._triggers(t_s, lost, news)
+        triggers, must_change = self.replan_triggers(t_s, lost, news)
         if triggers and self.settings.replan:
             self._replan(t_s, triggers, must_change=must_change)
         self.wall_s += time.monotonic() - t0
@@ -138,7 +140,7 @@ class ClosedLoop:
         return [tr.mission for tr in self.tracked.values()]
 
     # -------------------------------------------------------------------------------------- triggers
-    def _triggers(self, t_s: float, lost: Mapping[str, float], news: Sequence[PopUpZone]
+    def replan_triggers(self, t_s: float, lost: Mapping[str, float], news: Sequence[PopUpZone]
                   ) -> tuple[list[str], bool]:
         """Why a re-plan is due now (empty: not due) and whether the current missions break a hard constraint."""
         assert self.recorder is not None
@@ -207,6 +209,7 @@ class ClosedLoop:
         zones = [NoFlyZone(z.name, z.polygon) for z in self.zones_known.values()]
         outcome = replan_fleet(self.problem, starts, seen=seen, current=current, fixed=fixed, new_zones=zones,
                                budget_s=self.settings.replan_budget_s, planner_share=0.6,
+                               work_s=self.settings.replan_work_s,
                                missions={n: self.tracked[n].mission for n in starts}, must_change=must_change)
         entry: dict[str, Any] = {
             "t_s": t_s, "triggers": triggers, "vehicles": list(outcome.vehicles),

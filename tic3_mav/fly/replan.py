@@ -78,7 +78,8 @@ def replan_problem(problem: Problem, starts: Mapping[str, StartState], *, new_zo
 def replan_fleet(problem: Problem, starts: Mapping[str, StartState], *, seen: BaseGeometry,
                  current: Mapping[str, Trajectory], fixed: Sequence[Trajectory] = (),
                  new_zones: Sequence[NoFlyZone] = (), budget_s: float, missions: Mapping[str, Mission],
-                 must_change: bool = False, min_gain: float = 1e-4, planner_share: float = 0.6) -> ReplanOutcome:
+                 must_change: bool = False, min_gain: float = 1e-4, planner_share: float = 0.6,
+                 work_s: float | None = None) -> ReplanOutcome:
     """Re-plan the vehicles of ``starts`` (see the module docstring).
 
     ``seen``: ground already seen (local metres); ``current``: each re-planned vehicle's current planned
@@ -87,6 +88,8 @@ def replan_fleet(problem: Problem, starts: Mapping[str, StartState], *, seen: Ba
     sysid, home). ``must_change``: the current missions break a hard constraint (a new no-fly zone across a
     path), so any feasible plan is better; otherwise the new plan must add at least ``min_gain`` of Ω's
     predicted coverage. The planner gets ``planner_share`` of the budget; the checks and missions the rest.
+    ``work_s``: plan with a fixed amount of work instead (:func:`tic3_mav.plan.plan`'s ``work_s``: the same plan
+    on any machine under any load; the wall time is still measured against ``budget_s``).
     """
     from tic3_mav.export.bundle import prepare_export
     from tic3_mav.plan import plan
@@ -104,7 +107,10 @@ def replan_fleet(problem: Problem, starts: Mapping[str, StartState], *, seen: Ba
     if not p2.vehicles:
         return kept("no vehicle left to re-plan")
     try:
-        new_plan: Plan = plan(p2, time_limit_s=max(0.5, planner_share * budget_s), covered=ahead)
+        if work_s is not None:
+            new_plan: Plan = plan(p2, work_s=work_s, covered=ahead)
+        else:
+            new_plan = plan(p2, time_limit_s=max(0.5, planner_share * budget_s), covered=ahead)
     except (Tic3Error, ValueError) as e:
         return kept(f"the planner found no plan: {e}")
     ev = evaluate(p2, new_plan.trajectories)

@@ -1,0 +1,205 @@
+"""Re-planning in flight (tic3_mav.fly.replan, tic3_mav.fly.closed_loop): each trigger, the no-feasible-plan
+fallback, a failed in-flight upload (the previous mission keeps flying), and a lost vehicle's ground won back
+on the mock fleet."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from shapely.geometry import Polygon
+
+from tic3_mav.cli import main
+from tic3_mav.fly.closed_loop import ClosedLoop, ControlSettings
+from tic3_mav.fly.faults import PopUpZone
+from tic3_mav.fly.replan import StartState, replan_fleet
+from tic3_mav.link.telemetry import VehicleRecord
+from tic3_mav.plan.types import Trajectory
+
+
+@pytest.fixture(scope="module")
+def mini(mini_plan: Path):
+    from tic3_mav.export.folder import load_missions, read_plan_folder
+
+    scenario, plan = read_plan_folder(mini_plan)
+    return scenario, plan, load_missions(mini_plan)
+
+
+class _Recorder:
+    """The records a TelemetryRecorder keeps, filled by hand (what the ground station would have seen)."""
+
+    def __init__(self, names: list[str]) -> None:
+        self.records = {n: VehicleRecord(n, i + 1) for i, n in enumerate(names)}
+
+
+def _see(rec: VehicleRecord, frame, t_s: float, x_m: float, y_m: float, *, auto: bool = True) -> None:
+    lat, lon = frame.point_to_wgs84(x_m, y_m)
+    for arr, v in ((rec.t_s, t_s), (rec.lat_deg, lat), (rec.lon_deg, lon), (rec.alt_amsl_m, 100.0),
+                   (rec.heading_deg, 0.0)):
+        arr.append(v)
+    rec.last_t_s, rec.current_seq, rec.mission_state, rec.heartbeats = t_s, 3, 3, 5
+    rec.base_mode = 128 | 1 | (4 if auto else 0)
+
+
+def _loop(mini, **settings) -> tuple[ClosedLoop, _Recorder]:
+    scenario, plan, missions = mini
+    loop = ClosedLoop(scenario.problem, plan, missions, settings=ControlSettings(keep_schedule=False, **settings))
+    rec = _Recorder([m.vehicle for m in missions])
+    loop.begin(rec, {}, {})  # type: ignore[arg-type]
+    for name, tr in loop.tracked.items():  # every vehicle exactly where its plan has it at t = 100 s
+        traj = tr.trajectory
+        assert traj is not None
+        _see(rec.records[name], scenario.frame, 100.0, float(np.interp(100.0, traj.t_s, traj.x_m)),
+             float(np.interp(100.0, traj.t_s, traj.y_m)))
+    return loop, rec
+
+
+def test_no_trigger_while_the_fleet_flies_its_plan(mini) -> None:
+    loop, _ = _loop(mini)
+    assert loop.replan_triggers(100.0, {}, []) == ([], False)
+
+
+def test_a_lost_vehicle_triggers_once(mini) -> None:
+    loop, _ = _loop(mini)
+    trig, _ = loop.replan_triggers(100.0, {"b": 90.0}, [])
+    assert trig == ["lost: b silent since 90 s"]
+    assert loop.replan_triggers(130.0, {"b": 90.0}, []) == ([], False)
+
+
+def test_leaving_auto_counts_as_lost(mini) -> None:
+    loop, rec = _loop(mini)
+    rec.records["a"].base_mode &= ~4
+    trig, _ = loop.replan_triggers(100.0, {}, [])
+    assert len(trig) == 1 and trig[0].startswith("lost: a left AUTO") and loop.tracked["a"].dropped
+
+
+def test_a_projected_exit_miss_beyond_half_alpha_t_triggers(mini) -> None:
+    loop, _ = _loop(mini)
+    tr = loop.tracked["a"]
+    tr.saturated, tr.predicted_error_s = True, 0.4 * tr.vehicle.exit.time_tolerance_s
+    assert loop.replan_triggers(100.0, {}, []) == ([], False)
+    tr.predicted_error_s = 0.6 * tr.vehicle.exit.time_tolerance_s
+    trig, must = loop.replan_triggers(100.0, {}, [])
+    assert len(trig) == 1 and trig[0].startswith("exit: a predicted +") and not must
+
+
+def test_off_track_beyond_twice_the_acceptance_radius_triggers(mini) -> None:
+    scenario, _, _ = mini
+    loop, rec = _loop(mini)
+    r = rec.records["b"]
+    x, y = scenario.frame.to_local(np.array([r.lat_deg[-1]]), np.array([r.lon_deg[-1]]))
+    _see(r, scenario.frame, 101.0, float(x[0]) + 500.0, float(y[0]))
+    trig, _ = loop.replan_triggers(101.0, {}, [])
+    assert len(trig) == 1 and trig[0].startswith("off_track: b")
+
+
+def test_a_new_no_fly_zone_across_a_path_triggers_and_forces_a_change(mini) -> None:
+    loop, _ = _loop(mini)
+    across = PopUpZone("storm", Polygon([(0, 300), (2000, 300), (2000, 700), (0, 700)]), 100.0)
+    aside = PopUpZone("far", Polygon([(5000, 5000), (5100, 5000), (5100, 5100)]), 100.0)
+    trig, must = loop.replan_triggers(100.0, {}, [aside])
+    assert trig == ["no_fly: far appeared"] and not must
+    trig, must = loop.replan_triggers(100.0, {}, [aside, across])
+    assert len(trig) == 1 and trig[0].startswith("no_fly: storm appeared across") and must
+
+
+def test_drift_re_plans_again_only_every_replan_every_s(mini) -> None:
+    loop, _ = _loop(mini, replan_every_s=300.0)
+    tr = loop.tracked["a"]
+    tr.saturated, tr.predicted_error_s = True, tr.vehicle.exit.time_tolerance_s
+    loop.retry_after_t_s, loop.last_replan_t_s = 400.0, 100.0  # a re-plan at 100 s was kept
+    assert loop.replan_triggers(200.0, {}, [])[0] == []
+    assert loop.replan_triggers(400.0, {}, [])[0]
+
+
+def test_no_feasible_plan_keeps_the_current_missions(mini) -> None:
+    """A vehicle 1.5 km from its exit with 5 s left: no plan reaches the exit in time; nothing is sent."""
+    scenario, plan, missions = mini
+    p = scenario.problem
+    v = p.vehicle("a")
+    cur = {tr.vehicle: tr for tr in plan.trajectories}
+    start = StartState(v.exit.x_m - 1500.0, v.exit.y_m - 900.0, 0.0, v.exit.t_s - 5.0)
+    out = replan_fleet(p, {"a": start}, seen=Polygon(), current={"a": cur["a"]}, budget_s=1.0,
+                       missions={m.vehicle: m for m in missions})
+    assert not out.accepted and not out.missions
+    assert "no feasible plan" in out.reason or "no plan" in out.reason, out.reason
+
+
+def test_a_replan_uses_the_live_state_and_the_ground_already_seen(mini) -> None:
+    scenario, plan, missions = mini
+    p = scenario.problem
+    cur = {tr.vehicle: tr for tr in plan.trajectories}
+    a = cur["a"]
+    t = 200.0
+    i = int(np.searchsorted(a.t_s, t))
+    start = StartState(float(a.x_m[i]), float(a.y_m[i]), float(a.heading_rad[i]), float(a.t_s[i]))
+    seen_tr = Trajectory("a", a.t_s[: i + 1], a.x_m[: i + 1], a.y_m[: i + 1], a.heading_rad[: i + 1],
+                         a.curvature_1_m[: i + 1])
+    from tic3_mav.evaluate import covered_geometry
+
+    seen = covered_geometry(p, [seen_tr])
+    out = replan_fleet(p, {"a": start}, seen=seen, current={"a": a}, budget_s=2.0,
+                       missions={m.vehicle: m for m in missions}, must_change=True)
+    assert out.accepted, out.reason
+    new = out.trajectories["a"]
+    assert new.t_s[0] == pytest.approx(start.t_s) and math.hypot(new.x_m[0] - start.x_m, new.y_m[0] - start.y_m) < 1
+    m = out.missions["a"]
+    assert m.items[0].x == missions[0].items[0].x or m.firmware != "ardupilot"  # home unchanged
+    assert sum(it.current for it in m.items) == 1
+
+
+@pytest.mark.sim
+def test_a_failed_in_flight_upload_keeps_the_previous_mission_flying(mini) -> None:
+    from sim.autopilot import AutopilotOptions
+    from sim.mission_protocol import MissionProtocolOptions
+    from sim.testing import running_fleet, sample_mission, spec_for
+    from tests.sim_gcs import Gcs
+    from tic3_mav.link.telemetry import TelemetryRecorder
+
+    scenario = mini[0]
+    old = sample_mission(vehicle="a", home_lat_deg=47.0, home_lon_deg=8.0, legs=1, leg_m=3000.0)
+    new = sample_mission(vehicle="a", home_lat_deg=47.0, home_lon_deg=8.0, legs=4, leg_m=500.0)
+    assert len(old.items) <= 5 < len(new.items)
+    opts = AutopilotOptions(mission=MissionProtocolOptions(reject_item={5: 1}))  # item 5 -> MAV_MISSION_ERROR
+    with running_fleet([spec_for(old)], options=opts, speedup=20.0, paused=True) as fleet:
+        url = fleet.urls()["a"]
+        g = Gcs(url)
+        try:
+            assert g.upload(old.items) == 0 and g.command(300, 0, 0).result == 0
+            fleet.resume()
+            with TelemetryRecorder([("a", 1, url)]) as rec:
+                loop = ClosedLoop(scenario.problem, None, [old], settings=ControlSettings(upload_timeout_s=5.0))
+                loop.begin(rec, {"a": url}, {"a": 0.0})
+                end = time.monotonic() + 5
+                while rec.records["a"].mission_state != 3 and time.monotonic() < end:
+                    rec.poll(0.05)
+                res = loop.send_in_flight("a", new)
+                assert not res["ok"] and "item seq 5" in res["error"], res["error"]
+                assert res["restored"].startswith("previous mission uploaded again"), res["restored"]
+            held = g.download()
+            assert [(it.command, it.x, it.y) for it in held[1:]] == [(it.command, it.x, it.y) for it in old.items[1:]]
+            ap = fleet.autopilot("a")
+            assert ap.mode == "AUTO" and ap.mission_state == 3
+        finally:
+            g.close()
+
+
+@pytest.mark.sim
+def test_closed_loop_wins_back_a_lost_vehicles_ground(mini_plan: Path, tmp_path: Path, capsys) -> None:
+    folder = tmp_path / "p"
+    shutil.copytree(mini_plan, folder)
+    main(["simulate", str(folder), "--no-mcap", "--json", "--lose", "b@300"])
+    open_doc = json.loads((folder / "replay.json").read_text())
+    rc = main(["simulate", str(folder), "--no-mcap", "--json", "--lose", "b@300", "--replan", "--replan-work", "2"])
+    capsys.readouterr()
+    doc = json.loads((folder / "replay.json").read_text())
+    assert rc == 0, [c for c in doc["checks"] if not c["ok"]]
+    lost = [r for r in doc["replans"] if any(t.startswith("lost: b") for t in r["triggers"])]
+    assert lost and lost[0]["vehicles"] == ["a"] and lost[0]["sent"] and lost[0]["uploads"]["a"]["verified"]
+    assert doc["fleet"]["coverage_fraction"] > open_doc["fleet"]["coverage_fraction"]
+    assert all(c["ok"] for c in doc["checks"])
