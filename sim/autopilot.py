@@ -32,7 +32,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from sim.geofence import FENCE_ACTIONS, FenceBreach, FenceMonitor
 from sim.mission_protocol import MissionProtocolOptions, MissionServer
 from sim.transport import Channel, Endpoint, EndpointSpec
-from sim.vehicle import MAX_SPEED_FACTOR, NAV_COMMANDS, FlightPhase, MissionEvents, VehicleModel, VehicleSpec
+from sim.vehicle import MAX_SPEED_FACTOR, NAV_COMMANDS, FlightPhase, MissionEvents, Photo, VehicleModel, VehicleSpec
 from sim.world import Wind
 from tic3_mav.mission import (
     MAV_AUTOPILOT_FOR_FIRMWARE,
@@ -225,6 +225,7 @@ class MockAutopilot:
         self._delayed: list[tuple[float, str, Channel, Any, bytes]] = []
         self._items_received = 0
         self.params: dict[str, float] = _default_params(spec)
+        self.photos: list[Photo] = []
         self.counters = {"rx": 0, "tx": 0, "rx_dropped": 0, "tx_dropped": 0, "rx_delayed": 0, "tx_delayed": 0}
 
     # ------------------------------------------------------------------------------------- properties
@@ -509,6 +510,12 @@ class MockAutopilot:
         self.model._hold_alt_m = float(alt) if alt and math.isfinite(alt) else 10.0
         return mavlink2.MAV_RESULT_ACCEPTED, None
 
+    def _cmd_set_cam_trigg_dist(self, req: CommandRequest) -> CommandOutcome:
+        """DO_SET_CAM_TRIGG_DIST outside a mission: param1 metres between photos (0 stops), param3 = 1 one photo
+        at once (ArduPilot AP_Camera::handle_command: set_trigger_distance(param1); take_picture() if param3 == 1)."""
+        self.model.set_camera_trigger(req.params[0], shoot_now=req.params[2] == 1.0)
+        return mavlink2.MAV_RESULT_ACCEPTED, None
+
     def _cmd_change_speed(self, req: CommandRequest) -> CommandOutcome:
         """DO_CHANGE_SPEED from a ground station: p1 speed type, p2 m/s (-1 no change, -2 back to cruise).
 
@@ -599,6 +606,7 @@ class MockAutopilot:
         mavlink2.MAV_CMD_NAV_LOITER_UNLIM: _cmd_loiter_unlim,
         mavlink2.MAV_CMD_NAV_TAKEOFF: _cmd_takeoff,
         mavlink2.MAV_CMD_DO_CHANGE_SPEED: _cmd_change_speed,
+        mavlink2.MAV_CMD_DO_SET_CAM_TRIGG_DIST: _cmd_set_cam_trigg_dist,
         mavlink2.MAV_CMD_DO_PAUSE_CONTINUE: _cmd_pause_continue,
         mavlink2.MAV_CMD_DO_SET_MISSION_CURRENT: _cmd_set_mission_current,
         mavlink2.MAV_CMD_REQUEST_MESSAGE: _cmd_request_message,
@@ -809,6 +817,8 @@ class MockAutopilot:
                 it = self.model.items[seq]
                 if it.command in NAV_COMMANDS or seq == len(self.model.items) - 1:
                     self.broadcast(self.mav.mission_item_reached_encode(seq))
+        for photo in ev.photos:
+            self._camera_feedback(photo)
         if ev.current_changed or ev.completed:
             self._send_mission_current()
         if ev.completed and self.completed_at_s is None:
@@ -827,6 +837,19 @@ class MockAutopilot:
                     self._set_mode("RTL")
         self.emit_due(sim_t_s)
         return ev
+
+    def _camera_feedback(self, photo: Photo) -> None:
+        """Record a shot and send CAMERA_FEEDBACK as ArduPilot's AP_Camera_Backend::send_camera_feedback does:
+        image index from 0, lat/lon 1e-7 deg, alt MSL and above home (m), attitude (deg), flags PHOTO (0), the
+        count of completed captures."""
+        self.photos.append(photo)
+        s = self.spec
+        lat, lon = self.model.frame.point_to_wgs84(photo.x_m, photo.y_m)
+        yaw_deg = (90.0 - math.degrees(photo.heading_rad)) % 360.0
+        self.broadcast(self.mav.camera_feedback_encode(
+            int(max(photo.t_s - self.boot_sim_t_s, 0.0) * 1e6), 0, 0, len(self.photos) - 1, deg_to_e7(lat),
+            deg_to_e7(lon), s.home_alt_amsl_m + photo.alt_m, photo.alt_m, 0.0, 0.0, yaw_deg, 0.0,
+            mavlink2.CAMERA_FEEDBACK_PHOTO, len(self.photos)))
 
     def emit_due(self, sim_t_s: float) -> None:
         """Telemetry whose simulated-time interval has elapsed."""

@@ -197,6 +197,19 @@ class MissionEvents:
     current_changed: bool = False
     completed: bool = False
     landed: bool = False
+    photos: list[Photo] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class Photo:
+    """One camera shot: where the vehicle was (local metres around home, altitude above home, heading radians CCW
+    from east) at simulated time ``t_s``."""
+
+    t_s: float
+    x_m: float
+    y_m: float
+    alt_m: float
+    heading_rad: float
 
 
 class VehicleModel:
@@ -230,6 +243,9 @@ class VehicleModel:
         self.state = VehicleState(x0, y0, s.altitude_m if airborne else 0.0, s.initial_heading_rad, 0.0,
                                   course_rad=s.initial_heading_rad)
         self.phase = FlightPhase.IDLE
+        self.camera_trigger_m = 0.0
+        self._last_photo_xy: tuple[float, float] | None = None
+        self._photos_pending: list[Photo] = []
         self.speed_setpoint_m_s = s.cruise_speed_m_s
         self.current_seq = self.first_seq
         self.mission_complete = False
@@ -375,7 +391,35 @@ class VehicleModel:
             st.turn_rate_rad_s = 0.0
             st.climb_m_s = 0.0
         self._integrate(dt_s)
+        self._camera_step(ev)
         return ev
+
+    # ---------------------------------------------------------------------------------------------- camera
+    def set_camera_trigger(self, distance_m: float, *, shoot_now: bool = False) -> None:
+        """DO_SET_CAM_TRIGG_DIST: fire every ``distance_m`` metres from here (0 stops); ``shoot_now`` (param3 = 1)
+        takes one photo at once (ArduPilot AP_Mission_Commands.cpp: set_trigger_distance, take_picture)."""
+        self.camera_trigger_m = max(float(distance_m), 0.0) if math.isfinite(distance_m) else 0.0
+        self._last_photo_xy = (self.state.x_m, self.state.y_m) if self.camera_trigger_m > 0 else None
+        if shoot_now:
+            self._photos_pending.append(self._photo())
+
+    def _photo(self) -> Photo:
+        st = self.state
+        return Photo(st.t_s, st.x_m, st.y_m, st.alt_m, st.heading_rad)
+
+    def _camera_step(self, ev: MissionEvents) -> None:
+        """Distance triggering as AP_Camera_Backend::update does it: a photo once the vehicle is ``trigger`` metres
+        (straight line) from where the last one was taken."""
+        if self.camera_trigger_m > 0:
+            st = self.state
+            if self._last_photo_xy is None:
+                self._last_photo_xy = (st.x_m, st.y_m)
+            elif math.hypot(st.x_m - self._last_photo_xy[0], st.y_m - self._last_photo_xy[1]) >= self.camera_trigger_m:
+                self._photos_pending.append(self._photo())
+                self._last_photo_xy = (st.x_m, st.y_m)
+        if self._photos_pending:
+            ev.photos.extend(self._photos_pending)
+            self._photos_pending.clear()
 
     def _integrate(self, dt_s: float) -> None:
         st = self.state
@@ -606,6 +650,8 @@ class VehicleModel:
             it = self.items[self.current_seq]
             if it.command in NAV_COMMANDS:
                 break
+            if it.command == MAV_CMD_DO_SET_CAM_TRIGG_DIST:
+                self.set_camera_trigger(float(it.param1), shoot_now=it.param3 == 1.0)
             if it.command == MAV_CMD_DO_CHANGE_SPEED and math.isfinite(it.param2) and it.param2 > 0:
                 self.speed_setpoint_m_s = min(float(it.param2), MAX_SPEED_FACTOR * self.spec.cruise_speed_m_s)
             if it.command == MAV_CMD_DO_JUMP and it.autocontinue:

@@ -249,3 +249,27 @@ def test_mission_count_over_the_firmwares_capacity_is_answered_no_space_before_a
             assert g.upload(full) == mavutil.mavlink.MAV_MISSION_ACCEPTED
         finally:
             g.close()
+
+
+def test_ardupilot_reports_its_own_home_at_seq_0_in_the_global_frame() -> None:
+    """ArduPilot 4.5 AP_Mission::read_cmd_from_storage(0) returns NAV_WAYPOINT at AP::ahrs().get_home() whatever
+    was uploaded there, and mission_cmd_to_mavlink_int writes a location without relative_alt as MAV_FRAME_GLOBAL
+    (AMSL metres): a download gives home at seq 0 in frame 0 with the vehicle's home altitude."""
+    from sim.testing import sample_mission, spec_for
+
+    m = sample_mission(kind="multirotor")
+    s = spec_for(m)
+    bogus = replace(m.items[0], frame=mavutil.mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, x=m.items[0].x + 1000, z=5.0)
+    with running_fleet([s], paused=True) as fleet:
+        g = Gcs(fleet.urls()["uav1"])
+        try:
+            assert g.upload((bogus, *m.items[1:])) == 0
+            got = g.download()
+            home = got[0]
+            assert home.seq == 0 and home.command == mavutil.mavlink.MAV_CMD_NAV_WAYPOINT
+            assert home.frame == mavutil.mavlink.MAV_FRAME_GLOBAL
+            assert (home.x, home.y) == (round(s.home_lat_deg * 1e7), round(s.home_lon_deg * 1e7))
+            assert home.z == pytest.approx(s.home_alt_amsl_m)
+            assert [it.command for it in got[1:]] == [it.command for it in m.items[1:]]
+        finally:
+            g.close()
