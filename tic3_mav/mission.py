@@ -391,12 +391,14 @@ MULTIROTOR_CORNER_ACCEPTANCE_M = 2.0
 def corner_acceptance_m(turn_m: Sequence[float] | np.ndarray, base_m: float, leg_lengths_m: Sequence[float], *,
                         firmware: str) -> list[float]:
     """Acceptance radii of a fixed wing's turn vertices: the distance ρ·tan(θ/2) at which the planned turn begins
-    (``turn_m``; ``base_m`` where it is 0: the path's ends), at most half the shorter adjacent leg (so two turns
-    sharing a leg never overlap) and, for ArduPilot, at most 255 m (what ArduPlane can store)."""
+    (``turn_m``), at least ``base_m``, at most half the shorter adjacent leg (so two turns sharing a leg never
+    overlap) and, for ArduPilot, at most 255 m (what ArduPlane can store)."""
     legs = [float(x) for x in leg_lengths_m]
     out = []
     for i, t in enumerate(turn_m):
-        r = float(t) if float(t) > 0 else base_m
+        # at least the kind's usual radius (2 s of flight): a slight bend needs no precise turn start, and a
+        # radius of a few metres would make a vehicle at cruise speed overfly it
+        r = max(float(t), base_m)
         adj = [legs[j] for j in (i - 1, i) if 0 <= j < len(legs) and legs[j] > 1e-6]
         r = min([r] + [0.5 * a for a in adj])
         if firmware == "ardupilot":
@@ -526,7 +528,8 @@ def to_mission(waypoints: Waypoints, vehicle: Vehicle, frame: LocalFrame, *, fir
         rows.append((MAV_FRAME_MISSION, cmd, p1, p2, p3, p4, 0, 0, 0.0))
 
     # Arrival estimate along the straight legs at cruise speed; wait at the exit when early.
-    t_arrive = vehicle.entry.t_s + waypoints.length_m / vehicle.speed_m_s
+    holds_s = float(np.sum(waypoints.hold_s)) if waypoints.hold_s is not None and kind == "multirotor" else 0.0
+    t_arrive = vehicle.entry.t_s + waypoints.length_m / vehicle.speed_m_s + holds_s
     wait_s = vehicle.exit.t_s - t_arrive
     threshold = vehicle.exit.time_tolerance_s if early_threshold_s is None else early_threshold_s
     early = wait_s > max(threshold, 1.0)
@@ -567,6 +570,8 @@ def to_mission(waypoints: Waypoints, vehicle: Vehicle, frame: LocalFrame, *, fir
         camera(0)
         for i in range(1, n):
             hold = round(wait_s, 1) if (early and i == n - 1) else 0.0
+            if waypoints.hold_s is not None:  # a loiter of the plan, hovered
+                hold += round(float(waypoints.hold_s[i]), 1)
             nav(MAV_CMD_NAV_WAYPOINT, hold, acc[i], 0.0, nan, lat[i], lon[i], z)
             camera(i)
     else:

@@ -80,6 +80,8 @@ class Waypoints:
     acceptance_m: NDArray[np.float64] | None = None
     """Per-waypoint acceptance radius (m) the path needs (turn vertices of a fixed wing: where its own turn
     must begin to follow the planned one), or None to let the mission choose (:mod:`tic3_mav.mission`)."""
+    hold_s: NDArray[np.float64] | None = None
+    """Seconds to wait at each waypoint (a multirotor's hover for a loiter the plan flies), or None."""
     style: str = "samples"
     """How the points were chosen: ``"samples"`` (points of the planned path, :func:`to_waypoints`) or
     ``"corners"`` (turn vertices, :func:`to_corner_waypoints`)."""
@@ -417,11 +419,14 @@ class _Vertex:
     ref: int  # index in the reference path (the sample nearest the middle of the turn it replaces)
     turn_rad: float  # signed heading change of the turn it replaces (0: an end of the path)
     radius_m: float  # that turn's radius (0: an end)
+    hold_s: float = 0.0  # a loiter of whole laps replaced by a hold here (hold_laps)
 
 
-def _turn_vertices(ref: Trajectory, max_vertex_turn_rad: float) -> list[_Vertex]:
+def _turn_vertices(ref: Trajectory, max_vertex_turn_rad: float, *, hold_laps: bool = False) -> list[_Vertex]:
     """The path's ends and, for every turn (a run of samples turning one way), one vertex per sub-turn of at most
-    ``max_vertex_turn_rad``: the intersection of the tangent lines at the sub-turn's two ends."""
+    ``max_vertex_turn_rad``: the intersection of the tangent lines at the sub-turn's two ends. ``hold_laps``: the
+    whole laps of a turn of a full circle or more (a loiter: the plan waits) become a hold of their duration at
+    the point where they begin and end (a multirotor hovers instead of circling)."""
     x, y, t = ref.x_m, ref.y_m, ref.t_s
     h = np.unwrap(ref.heading_rad)
     dh = np.diff(h)
@@ -437,6 +442,18 @@ def _turn_vertices(ref: Trajectory, max_vertex_turn_rad: float) -> list[_Vertex]
         while j < n - 1 and turning[j] and np.sign(dh[j]) == np.sign(dh[i]):
             j += 1
         total = float(h[j] - h[i])
+        laps = int(abs(total) // (2 * math.pi)) if hold_laps else 0
+        if laps:
+            cum_abs = np.abs(h[i : j + 1] - h[i])
+            e = i + int(np.searchsorted(cum_abs, laps * 2 * math.pi - 1e-6))
+            e = min(max(e, i + 1), j)
+            out.append(_Vertex(float(x[i]), float(y[i]), float(t[i]), float(h[i]), i, 0.0, 0.0,
+                               hold_s=float(t[e] - t[i])))
+            i = e
+            total = float(h[j] - h[i])
+            if abs(total) < 1e-6 or j <= i:
+                i = j
+                continue
         k = max(1, math.ceil(abs(total) / max_vertex_turn_rad - 1e-9))
         cum = h[i : j + 1] - h[i]
         bounds = [i] + [i + int(np.argmin(np.abs(cum - total * q / k))) for q in range(1, k)] + [j]
@@ -473,7 +490,7 @@ def _deviation_m(ref: Trajectory, vx: NDArray[np.float64], vy: NDArray[np.float6
 def to_corner_waypoints(trajectory: Trajectory, *, tolerance_m: float,
                         max_vertex_turn_rad: float = MAX_VERTEX_TURN_RAD,
                         no_fly: Sequence[Polygon] | BaseGeometry | None = None,
-                        max_acceptance_m: float | None = None) -> Waypoints:
+                        max_acceptance_m: float | None = None, hold_laps: bool = False) -> Waypoints:
     """Waypoints at the turn vertices of a planned path of straight runs and constant-radius turns (Dubins), for
     autopilots that fly straight legs between waypoints and make the turn themselves.
 
@@ -495,13 +512,14 @@ def to_corner_waypoints(trajectory: Trajectory, *, tolerance_m: float,
     if not (tolerance_m > 0 and math.isfinite(tolerance_m)):
         raise ValueError(f"tolerance_m must be positive, got {tolerance_m}")
     ref = _dedupe(trajectory)
-    verts = _turn_vertices(ref, max_vertex_turn_rad)
+    verts = _turn_vertices(ref, max_vertex_turn_rad, hold_laps=hold_laps)
     vx = np.array([v.x_m for v in verts])
     vy = np.array([v.y_m for v in verts])
     if len(verts) > 2:
         simple = shapely.simplify(LineString(np.column_stack([vx, vy])), tolerance_m * 0.999, preserve_topology=False)
-        keep = _match_indices(np.column_stack([vx, vy]), np.asarray(simple.coords))
-        verts = [verts[int(k)] for k in keep]
+        keep = set(int(k) for k in _match_indices(np.column_stack([vx, vy]), np.asarray(simple.coords)))
+        keep |= {k for k, v in enumerate(verts) if v.hold_s > 0}  # a hold is never simplified away
+        verts = [verts[k] for k in sorted(keep)]
     zones = _zones(no_fly)
     splits = 0
     if zones is not None:
@@ -519,11 +537,13 @@ def to_corner_waypoints(trajectory: Trajectory, *, tolerance_m: float,
         acc[k] = rho * math.tan(min(theta, 0.999 * math.pi) / 2.0)
     ts = np.array([v.t_s for v in verts])
     hs = np.array([v.heading_rad for v in verts])
+    holds = np.array([v.hold_s for v in verts])
     if max_acceptance_m is not None and np.any(acc > max_acceptance_m):
         vx, vy, ts, hs, idx, acc = _split_wide_turns(vx, vy, ts, hs, idx, acc, [v.radius_m for v in verts],
                                                      max_acceptance_m)
+        holds = np.zeros(len(vx))
     return Waypoints(ref.vehicle, ts, vx, vy, hs, idx, float(tolerance_m), _deviation_m(ref, vx, vy), ref, splits,
-                     acceptance_m=acc, style="corners")
+                     acceptance_m=acc, style="corners", hold_s=holds if np.any(holds > 0) else None)
 
 
 def _split_wide_turns(vx: NDArray[np.float64], vy: NDArray[np.float64], ts: NDArray[np.float64],

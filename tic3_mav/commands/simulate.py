@@ -288,6 +288,10 @@ def _replay(args: argparse.Namespace, plan_dir: Path, scenario, plan, missions) 
     mcap = plan_dir / "replay.mcap"
     if scenario is not None and scenario.problem.planner.objective == "mapping" and not args.no_mcap and mcap.is_file():
         doc["mapping"] = flown_mapping(scenario.problem, plan_dir, mcap)
+    if scenario is not None and not args.no_mcap and mcap.is_file():
+        photos = flown_photos(scenario.problem, missions, mcap, doc)
+        if photos:
+            doc["photos"] = photos
     write_text_atomic(plan_dir / "replay.json", json.dumps(doc, allow_nan=False) + "\n")
     if args.json:
         brief = {k: v for k, v in doc.items() if k != "vehicles"}
@@ -313,6 +317,49 @@ def flown_mapping(problem: Any, plan_dir: Path, mcap: Path) -> dict[str, Any]:
         planned = None
     _, mdoc = flown_overlap(problem, mcap, planned=planned)
     return mdoc
+
+
+def flown_photos(problem: Any, missions: Any, mcap: Path, doc: dict[str, Any]) -> dict[str, Any] | None:
+    """replay.json's ``"photos"`` for a plan with camera vehicles: per vehicle the photos it reported
+    (CAMERA_FEEDBACK in replay.mcap) against the mission's expected count, and the exact share of Ω the photos'
+    own rectangles cover (camera footprint at the reported position and heading), beside the disk-footprint
+    coverage of the flown tracks. None when no vehicle has a camera footprint."""
+    import shapely
+
+    from tic3_mav.log.photos import read_camera_feedback
+    from tic3_mav.mission import camera_plan_figures
+    from tic3_mav.overlap import photos_from_feedback
+    from tic3_mav.problem import CameraFootprint
+
+    cams = [v.name for v in problem.vehicles if isinstance(v.footprint, CameraFootprint)]
+    if not cams:
+        return None
+    feedback = read_camera_feedback(mcap)
+    expected = {m.vehicle: camera_plan_figures(m)[0] for m in missions}
+    rects = []
+    per: dict[str, Any] = {}
+    for name in cams:
+        msgs = list({int(m.get("img_idx", k)): m for k, m in enumerate(feedback.get(name, []))}.values())
+        ph = photos_from_feedback(problem, name, msgs)
+        rects += [p.rectangle() for p in ph]
+        per[name] = {"photos": len(ph), "expected": expected.get(name)}
+    seen = shapely.union_all(rects).intersection(problem.area) if rects else None
+    frac = float(seen.area) / problem.area_m2 if seen is not None else 0.0
+    disk = (doc.get("fleet") or {}).get("coverage_fraction")
+    return {"vehicles": per, "photo_coverage_fraction": frac, "disk_coverage_fraction": disk}
+
+
+def photos_line(doc: dict) -> str | None:
+    """The flown photos in one line (None without camera vehicles)."""
+    p = doc.get("photos")
+    if not p:
+        return None
+    counts = ", ".join(f"{k} {v['photos']:,}" + (f"/{v['expected']:,}" if v.get("expected") is not None else "")
+                       for k, v in p["vehicles"].items())
+    disk = p.get("disk_coverage_fraction")
+    return (f"flown photos (CAMERA_FEEDBACK, taken/expected): {counts}; the photos' rectangles cover "
+            f"{100 * p['photo_coverage_fraction']:.2f} % of Ω" +
+            (f" (disk footprints along the flown tracks: {100 * disk:.2f} %)" if disk is not None else ""))
 
 
 def mapping_line(doc: dict) -> str | None:
@@ -389,6 +436,9 @@ def _print_summary(doc: dict, plan_dir: Path) -> None:
     mline = mapping_line(doc)
     if mline:
         print(mline)
+    pline = photos_line(doc)
+    if pline:
+        print(pline)
     if check_lines(doc):
         print("constraints (flown tracks):")
         for line in check_lines(doc):

@@ -182,7 +182,7 @@ def waypoints_for(vehicle: Vehicle, trajectory: Trajectory, *, tolerance_m: floa
         reach = ARDUPLANE_MAX_ACCEPTANCE_M if firmware == "ardupilot" else None
         return to_corner_waypoints(trajectory, tolerance_m=tolerance_m, no_fly=no_fly, max_acceptance_m=reach)
     if vehicle.kind.value == "multirotor":
-        return to_corner_waypoints(trajectory, tolerance_m=tolerance_m, no_fly=no_fly)
+        return to_corner_waypoints(trajectory, tolerance_m=tolerance_m, no_fly=no_fly, hold_laps=True)
     return to_waypoints(trajectory, tolerance_m=tolerance_m, no_fly=no_fly)
 
 
