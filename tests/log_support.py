@@ -23,9 +23,9 @@ from tic3_mav.mission import (
     MissionItem,
     deg_to_e7,
 )
-from tic3_mav.plan.types import Plan, PlanStatus, Trajectory
 from tic3_mav.problem import Problem, Vehicle
 from tic3_mav.scenario import Scenario
+from tic3_mav.trajectory import Plan, PlanStatus, Trajectory
 
 REPO = Path(__file__).resolve().parent.parent
 FIXTURE_SCHEMAS = REPO / "tests" / "fixtures" / "foxglove_schemas"

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 
 from tic3_mav.plan.dubins import loiter_until, route_to_trajectory, transit_route
-from tic3_mav.plan.types import Plan, PlanStatus, Trajectory
 from tic3_mav.problem import Problem
+from tic3_mav.trajectory import Plan, PlanStatus, Trajectory
 
 
 def synthetic_plan(problem: Problem, *, dt_s: float | None = None) -> Plan:

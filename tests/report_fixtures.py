@@ -21,8 +21,8 @@ from tic3_mav.mission import (
     MissionItem,
     deg_to_e7,
 )
-from tic3_mav.plan.types import Plan, PlanStatus, Trajectory
 from tic3_mav.problem import Problem
+from tic3_mav.trajectory import Plan, PlanStatus, Trajectory
 
 
 def polyline_trajectory(name: str, pts: list[tuple[float, float]], speed_m_s: float, *, t0_s: float = 0.0,

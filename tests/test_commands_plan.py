@@ -14,7 +14,7 @@ from tests.conftest import MISSIONS
 from tests.mission_fixtures import MIXED_SCENARIO, synthetic_plan
 from tic3_mav.cli import main
 from tic3_mav.export.folder import load_missions
-from tic3_mav.plan.types import Plan, Trajectory
+from tic3_mav.trajectory import Plan, Trajectory
 
 
 @pytest.fixture

@@ -10,8 +10,8 @@ from shapely.geometry import box
 
 from tic3_mav.evaluate import coverage_fraction, coverage_timeline, evaluate, min_separation, swath
 from tic3_mav.geo import LocalFrame
-from tic3_mav.plan.types import Trajectory
 from tic3_mav.problem import DiskFootprint, ExitState, NoFlyZone, Pose, Problem, Vehicle, VehicleKind
+from tic3_mav.trajectory import Trajectory
 
 
 def straight(name: str, x0: float, y0: float, heading: float, speed: float, t1: float, dt: float = 1.0) -> Trajectory:

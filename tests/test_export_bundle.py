@@ -18,8 +18,8 @@ from shapely.geometry import Polygon
 from tests.mission_fixtures import MIXED_SCENARIO
 from tic3_mav.export.bundle import prepare_export
 from tic3_mav.mission import MAX_GROWN_FENCE_VERTICES, fence_from_items, fence_margin_m
-from tic3_mav.plan.types import Plan, PlanStatus, Trajectory
 from tic3_mav.scenario import load_scenario
+from tic3_mav.trajectory import Plan, PlanStatus, Trajectory
 
 HOLE = "holes = [[[2000, 300], [2200, 300], [2200, 500], [2000, 500]]]"
 

@@ -19,7 +19,7 @@ from tic3_mav.fly.closed_loop import ClosedLoop, ControlSettings
 from tic3_mav.fly.faults import PopUpZone
 from tic3_mav.fly.replan import StartState, replan_fleet
 from tic3_mav.link.telemetry import VehicleRecord
-from tic3_mav.plan.types import Trajectory
+from tic3_mav.trajectory import Trajectory
 
 
 @pytest.fixture(scope="module")

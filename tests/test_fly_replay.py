@@ -74,7 +74,7 @@ def test_flown_exit_time_is_the_arrival_within_alpha_d_not_the_end_of_the_track(
     import numpy as np
 
     from tic3_mav.fly.measure import exit_reached_t_s
-    from tic3_mav.plan.types import Trajectory
+    from tic3_mav.trajectory import Trajectory
 
     p = _problem(write_scenario)
     v = p.vehicle("b")
@@ -123,8 +123,8 @@ def test_an_early_plane_loiters_through_its_exit_and_ends_within_alpha_d(write_s
     import numpy as np
 
     from tic3_mav.mission import to_mission
-    from tic3_mav.plan.types import Trajectory
     from tic3_mav.scenario import load_scenario
+    from tic3_mav.trajectory import Trajectory
     from tic3_mav.waypoints import to_waypoints
 
     s = load_scenario(write_scenario(replace=[

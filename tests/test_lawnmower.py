@@ -26,8 +26,8 @@ from tic3_mav.plan.lawnmower import (
     split_by_area,
     sweep_route,
 )
-from tic3_mav.plan.types import PlanStatus
 from tic3_mav.problem import DiskFootprint, ExitState, NoFlyZone, PlannerSettings, Pose, Problem, Vehicle, VehicleKind
+from tic3_mav.trajectory import PlanStatus
 
 ROOT = Path(__file__).resolve().parents[1]
 

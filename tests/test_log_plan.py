@@ -205,7 +205,8 @@ def test_paper_lawnmower_plan_with_real_missions(tmp_path) -> None:
     """The real baseline planner and the real mission builder on the paper scenario: under 50 MB, valid."""
     from tic3_mav.mission import fence_for_problem, to_mission
     from tic3_mav.plan.lawnmower import plan_lawnmower
-    from tic3_mav.waypoints import default_tolerance_m, to_waypoints
+    from tic3_mav.problem import default_tolerance_m
+    from tic3_mav.waypoints import to_waypoints
 
     sc = load_scenario("missions/tic3_paper.toml")
     p = sc.problem
@@ -229,7 +230,7 @@ def test_paper_lawnmower_plan_with_real_missions(tmp_path) -> None:
 
 def test_plan_without_trajectories(tmp_path) -> None:
     """An infeasible plan still gets a reviewable file: area, no-fly zones, scene and metadata."""
-    from tic3_mav.plan.types import Plan, PlanStatus
+    from tic3_mav.trajectory import Plan, PlanStatus
 
     sc = load_scenario("missions/small_field.toml")
     plan = Plan("tic3", PlanStatus.INFEASIBLE, (), sc.problem.planner, runtime_s=0.1)

@@ -26,7 +26,7 @@ from tic3_mav.mission import (
     to_mission,
     waypoint_acceptance_m,
 )
-from tic3_mav.plan.types import Trajectory
+from tic3_mav.trajectory import Trajectory
 from tic3_mav.waypoints import to_waypoints
 
 

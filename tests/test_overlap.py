@@ -21,8 +21,8 @@ from tic3_mav.overlap import (
     strips_of,
     whole_count,
 )
-from tic3_mav.plan.types import Trajectory
 from tic3_mav.problem import CameraFootprint
+from tic3_mav.trajectory import Trajectory
 
 W, H = 100.0, 60.0  # footprint across, along
 

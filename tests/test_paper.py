@@ -14,8 +14,8 @@ from tic3_mav.geo import LocalFrame
 from tic3_mav.plan import plan
 from tic3_mav.plan.grid import hex_grid
 from tic3_mav.plan.paper import _Run, _solve_stage, _State, _Tree, paper_levels, paper_step_s, paper_vehicle
-from tic3_mav.plan.types import PlanStatus
 from tic3_mav.problem import DiskFootprint, ExitState, NoFlyZone, PlannerSettings, Pose, Problem, Vehicle, VehicleKind
+from tic3_mav.trajectory import PlanStatus
 
 
 def _vehicle(name, sysid, entry, exit_xy, t_exit_s, *, speed=20.0, rho=100.0, r=400.0, alt=100.0):

@@ -17,8 +17,8 @@ from tic3_mav.export.bundle import prepare_export
 from tic3_mav.export.mapping import mapping_figures
 from tic3_mav.plan import plan
 from tic3_mav.plan.mapping.baseline import qgc_photos, qgc_survey
-from tic3_mav.plan.types import PlanStatus
 from tic3_mav.scenario import load_scenario
+from tic3_mav.trajectory import PlanStatus
 
 CAM = ('{ type = "camera", sensor_width_mm = 13.2, sensor_height_mm = 8.8, focal_length_mm = 6.6, '
        'image_width_px = 5472, image_height_px = 3648 }')

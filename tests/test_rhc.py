@@ -14,7 +14,6 @@ from tic3_mav.geo import LocalFrame
 from tic3_mav.plan import plan
 from tic3_mav.plan.grid import hex_grid
 from tic3_mav.plan.rhc import allocate_regions, detour_m, timed_exit_route
-from tic3_mav.plan.types import PlanStatus
 from tic3_mav.problem import (
     DiskFootprint,
     ExitState,
@@ -25,6 +24,7 @@ from tic3_mav.problem import (
     Vehicle,
     VehicleKind,
 )
+from tic3_mav.trajectory import PlanStatus
 
 
 def _vehicle(name, sysid, entry, exit_xy, t_exit_s, *, speed=20.0, rho=100.0, r=400.0, alt=100.0):

@@ -12,7 +12,7 @@ from tests.test_rhc import small_problem
 from tic3_mav.evaluate import evaluate
 from tic3_mav.plan import plan
 from tic3_mav.plan.termination import Budget
-from tic3_mav.plan.types import PlanStatus
+from tic3_mav.trajectory import PlanStatus
 
 
 def test_budget_modes():

@@ -8,7 +8,7 @@ import pytest
 from tests.test_rhc import small_problem
 from tic3_mav.evaluate import evaluate
 from tic3_mav.plan import plan
-from tic3_mav.plan.types import PlanStatus
+from tic3_mav.trajectory import PlanStatus
 
 
 def _layout_problem(**planner):

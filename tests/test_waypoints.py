@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from shapely.geometry import LineString, Point, box
 
 from tic3_mav.plan.dubins import Route, Segment, dubins_to_point, route_to_trajectory, transit_route
-from tic3_mav.plan.types import Trajectory
+from tic3_mav.trajectory import Trajectory
 from tic3_mav.waypoints import Waypoints, refine_arcs, to_waypoints
 
 

@@ -1,6 +1,6 @@
 """Independent evaluation of trajectories: exact coverage (shapely) and the hard-constraint checks.
 
-Works on paths alone (any sequence of :class:`~tic3_mav.plan.types.Trajectory`: planned, waypoint
+Works on paths alone (any sequence of :class:`~tic3_mav.trajectory.Trajectory`: planned, waypoint
 paths or flown tracks); it never reads a planner's cell bookkeeping, so it can catch planner mistakes.
 Frame: local metres; times in seconds from mission start.
 """
@@ -18,8 +18,8 @@ from shapely.geometry import LineString, Point
 from shapely.geometry.base import BaseGeometry
 from shapely.ops import unary_union
 
-from tic3_mav.plan.types import Trajectory
 from tic3_mav.problem import Problem
+from tic3_mav.trajectory import Trajectory
 
 #: Segments per quarter circle when buffering paths by footprint disks: the polygon approximation
 #: under-estimates a disk's area by < 0.05 % at 32.

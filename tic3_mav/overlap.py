@@ -29,8 +29,8 @@ from numpy.typing import NDArray
 from shapely.geometry import Polygon
 from shapely.geometry.base import BaseGeometry
 
-from tic3_mav.plan.types import Trajectory
 from tic3_mav.problem import CameraFootprint, Problem, VehicleKind
+from tic3_mav.trajectory import Trajectory
 from tic3_mav.waypoints import Waypoints
 
 #: Consecutive photos farther apart than this many footprint heights, or turned more than STRIP_TURN_RAD, start

@@ -288,6 +288,15 @@ class PlannerSettings:
     turnaround_m: float | None = None
 
 
+#: Default cross-track tolerance of the waypoint legs as a fraction of the footprint radius.
+DEFAULT_TOLERANCE_FRACTION = 0.02
+
+
+def default_tolerance_m(footprint_radius_m: float) -> float:
+    """The default cross-track tolerance (m): 2 % of the footprint radius."""
+    return DEFAULT_TOLERANCE_FRACTION * footprint_radius_m
+
+
 @dataclass(frozen=True)
 class MissionSettings:
     """How plans become MAVLink missions: the ``[mission]`` table."""
@@ -302,6 +311,13 @@ class MissionSettings:
     max_items: int | None = None
     """Mission items one vehicle's autopilot stores (home included); None: the firmware's own capacity
     (:func:`tic3_mav.mission.mission_capacity`)."""
+
+    def tolerance_m(self, vehicle: Vehicle) -> float:
+        """The cross-track tolerance (m) of ``vehicle``'s waypoint legs: ``waypoint_tolerance_m``, else
+        :func:`default_tolerance_m` of its footprint radius. The planner sizes its margins with it."""
+        if self.waypoint_tolerance_m is not None:
+            return float(self.waypoint_tolerance_m)
+        return default_tolerance_m(vehicle.footprint_radius_m)
 
 
 @dataclass(frozen=True)

@@ -24,10 +24,8 @@ from numpy.typing import NDArray
 from shapely.geometry import LineString, Polygon
 from shapely.geometry.base import BaseGeometry
 
-from tic3_mav.plan.types import Trajectory
+from tic3_mav.trajectory import Trajectory
 
-#: Default cross-track tolerance as a fraction of the footprint radius.
-DEFAULT_TOLERANCE_FRACTION = 0.02
 #: Default largest heading change one leg may span (radians): a turn keeps a point every 30°.
 DEFAULT_MAX_TURN_RAD = math.radians(30.0)
 
@@ -139,11 +137,6 @@ class Waypoints:
         array is zero, so evaluate it with ``check_curvature=False``."""
         return Trajectory(self.vehicle, self.t_s.copy(), self.x_m.copy(), self.y_m.copy(),
                           self.heading_rad.copy(), np.zeros(self.count))
-
-
-def default_tolerance_m(footprint_radius_m: float) -> float:
-    """The default cross-track tolerance: 2 % of the footprint radius."""
-    return DEFAULT_TOLERANCE_FRACTION * footprint_radius_m
 
 
 def refine_arcs(trajectory: Trajectory, *, tolerance_m: float) -> Trajectory:

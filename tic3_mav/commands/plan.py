@@ -36,8 +36,8 @@ from tic3_mav.export.folder import (
     write_plan_folder,
 )
 from tic3_mav.geo import LocalFrame
-from tic3_mav.plan.types import PlanStatus
 from tic3_mav.scenario import Scenario, load_scenario
+from tic3_mav.trajectory import PlanStatus
 
 
 def register(sub: argparse._SubParsersAction) -> None:

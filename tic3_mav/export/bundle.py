@@ -23,13 +23,12 @@ from tic3_mav.mission import (
     mission_capacity,
     to_mission,
 )
-from tic3_mav.plan.types import Plan, Trajectory
 from tic3_mav.problem import CameraFootprint, Problem, Vehicle
+from tic3_mav.trajectory import Plan, Trajectory
 from tic3_mav.waypoints import (
     Waypoints,
     camera_triggers_between,
     camera_triggers_for_coverage,
-    default_tolerance_m,
     to_corner_waypoints,
     to_waypoints,
 )
@@ -167,9 +166,7 @@ def vehicle_tolerance_m(problem: Problem, vehicle: Vehicle,
         tolerance_m = tolerance_m.get(vehicle.name)
     if tolerance_m is not None:
         return float(tolerance_m)
-    if problem.mission.waypoint_tolerance_m is not None:
-        return float(problem.mission.waypoint_tolerance_m)
-    return default_tolerance_m(vehicle.footprint_radius_m)
+    return problem.mission.tolerance_m(vehicle)
 
 
 def waypoints_for(vehicle: Vehicle, trajectory: Trajectory, *, tolerance_m: float,

@@ -30,9 +30,9 @@ from tic3_mav.export.qgc_plan import read_plan, write_plan
 from tic3_mav.export.waypoints_file import write_waypoints
 from tic3_mav.fileio import write_bytes_atomic, write_text_atomic
 from tic3_mav.mission import Mission
-from tic3_mav.plan.types import Plan, PlanStatus, Trajectory
 from tic3_mav.problem import PlannerSettings
 from tic3_mav.scenario import Scenario, load_scenario, settings_dict
+from tic3_mav.trajectory import Plan, PlanStatus, Trajectory
 
 #: ``format`` marker in summary.json and plan.json: what makes a folder "a tic3 plan folder".
 SUMMARY_FORMAT = "tic3-plan-summary"

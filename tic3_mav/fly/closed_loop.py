@@ -30,8 +30,8 @@ from tic3_mav.fly.result import ReplayResult
 from tic3_mav.fly.schedule import choose_speed, fit_flight_model
 from tic3_mav.link.telemetry import TelemetryRecorder, VehicleRecord
 from tic3_mav.mission import MAV_CMD_DO_CHANGE_SPEED, Mission
-from tic3_mav.plan.types import Plan, Trajectory
 from tic3_mav.problem import NoFlyZone, Problem, Vehicle, VehicleKind
+from tic3_mav.trajectory import Plan, Trajectory
 
 MAV_CMD_DO_SET_MISSION_CURRENT = 224
 

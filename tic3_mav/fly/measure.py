@@ -21,9 +21,9 @@ from tic3_mav.fly.faults import PopUpZone
 from tic3_mav.fly.result import ReplayResult, VehicleReplay
 from tic3_mav.link.telemetry import VehicleRecord
 from tic3_mav.mission import Mission
-from tic3_mav.plan.types import Trajectory
 from tic3_mav.problem import Problem, Vehicle
 from tic3_mav.scenario import Scenario
+from tic3_mav.trajectory import Trajectory
 
 
 def flown_track(rec: VehicleRecord, problem: Problem | None, spec: VehicleSpec, *, start_t_s: float = 0.0

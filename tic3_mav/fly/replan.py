@@ -21,8 +21,8 @@ from shapely.geometry.base import BaseGeometry
 from tic3_mav.errors import Tic3Error
 from tic3_mav.evaluate import covered_geometry, evaluate
 from tic3_mav.mission import Mission
-from tic3_mav.plan.types import Plan, Trajectory
 from tic3_mav.problem import NoFlyZone, Pose, Problem
+from tic3_mav.trajectory import Plan, Trajectory
 
 
 @dataclass(frozen=True)

@@ -26,8 +26,8 @@ from tic3_mav.fly.specs import choose_step_s, mcap_position_period_s, position_p
 from tic3_mav.link.fleet import FleetTransferError, start_fleet, upload_fleet
 from tic3_mav.link.telemetry import MSG_GLOBAL_POSITION_INT, TelemetryRecorder
 from tic3_mav.mission import Mission, launch_t_s
-from tic3_mav.plan.types import Plan
 from tic3_mav.scenario import Scenario
+from tic3_mav.trajectory import Plan
 
 
 def _upload_all(missions: Sequence[Mission], urls: dict[str, str], *, via: str, timeout_s: float,

@@ -13,7 +13,7 @@ from typing import Any
 from sim.fleet import SimulationError
 from sim.geofence import FenceBreach
 from tic3_mav.evaluate import Check, Evaluation
-from tic3_mav.plan.types import Trajectory
+from tic3_mav.trajectory import Trajectory
 
 __all__ = ["ProgressFn", "ReplayResult", "SimulationError", "VehicleReplay"]
 

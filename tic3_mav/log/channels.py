@@ -29,8 +29,8 @@ from tic3_mav.log import foxglove as fx
 from tic3_mav.log.coverage import coverage_snapshots, simplified
 from tic3_mav.log.schemas import COVERAGE, FRAME_TRANSFORMS, GEOJSON, LOCATION_FIX, MISSION_ITEMS, SCENE_UPDATE
 from tic3_mav.mission import Mission, MissionItem
-from tic3_mav.plan.types import Trajectory
 from tic3_mav.problem import Problem
+from tic3_mav.trajectory import Trajectory
 
 AREA = "/area"
 NO_FLY = "/no_fly"

@@ -18,8 +18,8 @@ from shapely.geometry.base import BaseGeometry
 from shapely.ops import unary_union
 
 from tic3_mav.evaluate import swath
-from tic3_mav.plan.types import Trajectory
 from tic3_mav.problem import Problem
+from tic3_mav.trajectory import Trajectory
 
 
 @dataclass(frozen=True)

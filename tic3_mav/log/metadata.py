@@ -17,8 +17,8 @@ from tic3_mav.evaluate import Evaluation
 from tic3_mav.log.schemas import FOXGLOVE_SCHEMAS_PACKAGE, FOXGLOVE_SCHEMAS_VERSION
 from tic3_mav.log.writer import McapLog, json_safe
 from tic3_mav.mission import Mission
-from tic3_mav.plan.types import Plan
 from tic3_mav.scenario import Scenario, settings_dict
+from tic3_mav.trajectory import Plan
 
 
 def write_metadata(log: McapLog, *, scenario: Scenario, plan: Plan | None = None, missions: Sequence[Mission] = (),

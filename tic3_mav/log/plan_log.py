@@ -19,8 +19,8 @@ from tic3_mav.log import channels as ch
 from tic3_mav.log.metadata import write_metadata
 from tic3_mav.log.writer import McapLog, MissionClock
 from tic3_mav.mission import Mission
-from tic3_mav.plan.types import Plan
 from tic3_mav.scenario import Scenario
+from tic3_mav.trajectory import Plan
 
 #: Default number of exact coverage samples on /coverage (and every 4th also as geometry).
 COVERAGE_POINTS = 121

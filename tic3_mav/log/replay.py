@@ -39,8 +39,8 @@ from tic3_mav.log.plan_log import COVERAGE_POINTS, FOOTPRINT_EVERY, LogResult, a
 from tic3_mav.log.schemas import COVERAGE, FRAME_TRANSFORMS, LOCATION_FIX, mavlink_schema
 from tic3_mav.log.writer import McapLog, MissionClock, interruption_reason, json_safe
 from tic3_mav.mission import Mission
-from tic3_mav.plan.types import Plan, Trajectory
 from tic3_mav.scenario import Scenario
+from tic3_mav.trajectory import Plan, Trajectory
 
 DIRECTIONS = ("in", "out")
 

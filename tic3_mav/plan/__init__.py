@@ -13,8 +13,8 @@ from collections.abc import Callable
 from shapely.geometry.base import BaseGeometry
 
 from tic3_mav.errors import PlanningError
-from tic3_mav.plan.types import Plan, PlanStatus, Trajectory
 from tic3_mav.problem import Problem
+from tic3_mav.trajectory import Plan
 
 ProgressFn = Callable[[int, int, float, float], None]
 
@@ -57,4 +57,4 @@ def plan(problem: Problem, *, time_limit_s: float | None = None, covered: BaseGe
     raise PlanningError(f"unknown planner method {method!r} (expected 'tic3', 'tic3-paper' or 'lawnmower')")
 
 
-__all__ = ["Plan", "PlanStatus", "Trajectory", "plan"]
+__all__ = ["ProgressFn", "plan"]

@@ -3,7 +3,7 @@
 Frame: local metres (x east, y north); headings in radians CCW from east; curvature in 1/m, signed
 (positive = turning left). A path is a :class:`Route`: a start pose and a sequence of constant-curvature
 :class:`Segment` s (arcs of radius ≥ ρ and straights), so poses along it are exact (closed form) and it can
-be sampled into :class:`~tic3_mav.plan.types.Trajectory` arrays at any resolution.
+be sampled into :class:`~tic3_mav.trajectory.Trajectory` arrays at any resolution.
 
 Provided:
 
@@ -31,7 +31,7 @@ from shapely.geometry import LineString, Point, Polygon
 from shapely.geometry.base import BaseGeometry
 from shapely.ops import unary_union
 
-from tic3_mav.plan.types import Trajectory
+from tic3_mav.trajectory import Trajectory
 
 TWO_PI = 2.0 * math.pi
 

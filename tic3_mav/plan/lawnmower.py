@@ -47,8 +47,8 @@ from tic3_mav.plan.dubins import (
     route_to_trajectory,
     transit_route,
 )
-from tic3_mav.plan.types import Plan, PlanStatus, Trajectory
 from tic3_mav.problem import Problem, Vehicle
+from tic3_mav.trajectory import Plan, PlanStatus, Trajectory
 
 METHOD = "lawnmower"
 

@@ -34,8 +34,8 @@ from shapely.ops import unary_union
 
 from tic3_mav.errors import PlanningError
 from tic3_mav.plan.dubins import Route
-from tic3_mav.plan.types import Plan, Trajectory
 from tic3_mav.problem import Problem, Vehicle
+from tic3_mav.trajectory import Plan, Trajectory
 
 MAX_PIXELS = 40_000
 XY = tuple[float, float]

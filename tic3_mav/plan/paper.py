@@ -56,8 +56,8 @@ from tic3_mav.plan import dubins
 from tic3_mav.plan.grid import HexGrid, default_cell_radius_m, hex_grid
 from tic3_mav.plan.primitives import PrimitiveSet, Segment, concatenate, primitive_set, sample_segments
 from tic3_mav.plan.terminal import ExitTimer, exit_timer, terminal_cost
-from tic3_mav.plan.types import Plan, PlanStatus, Trajectory
 from tic3_mav.problem import Pose, Problem, Vehicle
+from tic3_mav.trajectory import Plan, PlanStatus, Trajectory
 
 METHOD = "tic3-paper"
 

@@ -21,8 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from tic3_mav.plan.types import Trajectory
 from tic3_mav.problem import Pose
+from tic3_mav.trajectory import Trajectory
 
 #: Gauss-Legendre order used for the linear-curvature segments.
 GL_ORDER = 8

@@ -60,12 +60,13 @@ from numpy.typing import NDArray
 from shapely.geometry.base import BaseGeometry
 
 from tic3_mav.errors import PlanningError
+from tic3_mav.evaluate import coverage_fraction, evaluate
 from tic3_mav.plan import dubins
 from tic3_mav.plan.grid import HexGrid, default_cell_radius_m, hex_grid
 from tic3_mav.plan.primitives import PrimitiveSet, Segment, concatenate, primitive_set, sample_segments
 from tic3_mav.plan.terminal import ExitTimer, exit_timer, terminal_cost
-from tic3_mav.plan.types import Plan, PlanStatus, Trajectory
 from tic3_mav.problem import PlannerSettings, Pose, Problem, Vehicle
+from tic3_mav.trajectory import Plan, PlanStatus, Trajectory
 
 ProgressFn = Callable[[int, int, float, float], None]
 
@@ -93,14 +94,6 @@ ALONG_TRACK_ERROR_S = 0.5
 FENCE_MARGIN_M = 2.0
 
 
-def _tolerance_m(problem: Problem, v: Vehicle) -> float:
-    from tic3_mav.waypoints import default_tolerance_m
-
-    if problem.mission.waypoint_tolerance_m is not None:
-        return float(problem.mission.waypoint_tolerance_m)
-    return default_tolerance_m(v.footprint_radius_m)
-
-
 def separation_margin_m(problem: Problem) -> float:
     """Metres beyond d_safe the planner keeps same-altitude vehicles apart (``planner.separation_margin_m``).
 
@@ -114,7 +107,7 @@ def separation_margin_m(problem: Problem) -> float:
     worst = 0.0
     for v in problem.vehicles:
         if any(o is not v and math.isclose(o.altitude_m, v.altitude_m, abs_tol=1e-6) for o in problem.vehicles):
-            worst = max(worst, _tolerance_m(problem, v) + ALONG_TRACK_ERROR_S * v.speed_m_s)
+            worst = max(worst, problem.mission.tolerance_m(v) + ALONG_TRACK_ERROR_S * v.speed_m_s)
     return max(0.1 * problem.d_safe_m, 2.0 * worst)
 
 
@@ -128,7 +121,7 @@ def no_fly_margin_m(problem: Problem, v: Vehicle) -> float:
     s = problem.planner
     if s.no_fly_margin_m is not None:
         return float(s.no_fly_margin_m)
-    return max(0.1 * v.turn_radius_m, 2.0 * _tolerance_m(problem, v)) + FENCE_MARGIN_M
+    return max(0.1 * v.turn_radius_m, 2.0 * problem.mission.tolerance_m(v)) + FENCE_MARGIN_M
 
 
 def _step_s(s: PlannerSettings, v: Vehicle) -> float:
@@ -1473,8 +1466,6 @@ def refine(problem: Problem, plan: Plan, changes: dict[str, object], *, time_lim
     ``deadline`` (time.time()) cuts the work short on a much slower machine (logged as ``clock_cut``);
     ``on_step(n_replans, coverage)`` is called after each re-plan.
     """
-    from tic3_mav.evaluate import coverage_fraction
-
     def accept(got: Plan, name: str) -> Plan:
         """``got`` with the decision states of the vehicles it kept fixed carried over from ``best``."""
         dec = dict(best.diagnostics.get("decision_states", {}))
@@ -1697,8 +1688,6 @@ def _plan_once(problem: Problem, *, time_limit_s: float, covered: BaseGeometry |
         if st.name in resume:
             diag["decision_states"][st.name] = [list(d) for d in resume[st.name][1]] + diag["decision_states"][st.name]
     # constraint margins from the independent evaluator (positive = satisfied)
-    from tic3_mav.evaluate import evaluate
-
     ev = evaluate(problem, trajs)
     diag["margins"] = {c.name: {"ok": c.ok, "margin": (None if not math.isfinite(c.margin) else round(c.margin, 3)),
                                 "unit": c.unit} for c in ev.checks}

@@ -46,8 +46,8 @@ from tic3_mav.plan.layout import (
 )
 from tic3_mav.plan.rhc import PLANNED_PARALLELISM, _run_variant, plan_rhc, refine
 from tic3_mav.plan.termination import Budget
-from tic3_mav.plan.types import Plan, PlanStatus, Trajectory
 from tic3_mav.problem import Problem, Vehicle
+from tic3_mav.trajectory import Plan, PlanStatus, Trajectory
 
 METHOD = "tic3"
 #: the layout stage is sized for this share of its budget: what the cost model leaves out (process start-up,

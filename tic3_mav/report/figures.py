@@ -24,9 +24,9 @@ from shapely.geometry import GeometryCollection, MultiPolygon, Polygon
 from shapely.geometry.base import BaseGeometry
 
 from tic3_mav.evaluate import covered_geometry, swath
-from tic3_mav.plan.types import Trajectory
 from tic3_mav.problem import Problem
 from tic3_mav.report.model import ReportInput, Summary, waypoint_path
+from tic3_mav.trajectory import Trajectory
 
 #: Vehicle colours: distinct, colour-blind-friendly (Okabe-Ito / tab10 picks), none of them the red of
 #: no-fly zones or the amber of uncovered ground.

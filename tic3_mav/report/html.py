@@ -17,10 +17,10 @@ from shapely.geometry.base import BaseGeometry
 
 from tic3_mav import __version__
 from tic3_mav.evaluate import Evaluation, swath
-from tic3_mav.plan.types import Trajectory
 from tic3_mav.report.figures import NO_FLY_COLOUR, _polygons, colours_for
 from tic3_mav.report.model import ReportInput, Summary, waypoint_path
 from tic3_mav.report.table import fleet_lines, headers, row_cells
+from tic3_mav.trajectory import Trajectory
 
 _CMD_NAMES = {16: "WAYPOINT", 17: "LOITER_UNLIM", 19: "LOITER_TIME", 21: "LAND", 22: "TAKEOFF"}
 

@@ -26,8 +26,8 @@ from tic3_mav.mission import (
     Mission,
     camera_plan_figures,
 )
-from tic3_mav.plan.types import Plan, Trajectory
 from tic3_mav.problem import CameraFootprint, Problem
+from tic3_mav.trajectory import Plan, Trajectory
 
 #: Mission commands that put a position on the vehicle's path (drawn as waypoints).
 NAV_COMMANDS = frozenset({MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_LAND,

@@ -12,8 +12,8 @@ from typing import Any
 import numpy as np
 
 from tic3_mav.errors import ExportError
-from tic3_mav.plan.types import Trajectory
 from tic3_mav.problem import Problem
+from tic3_mav.trajectory import Trajectory
 
 
 def _columns(track: Any) -> dict[str, np.ndarray]:

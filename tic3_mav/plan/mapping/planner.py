@@ -33,8 +33,8 @@ from tic3_mav.plan.mapping.lanes import LaneGrid, Region, lane_grid, make_region
 from tic3_mav.plan.mapping.regions import choose_regions
 from tic3_mav.plan.mapping.routing import LaneRoute, RoutingError, route_lanes
 from tic3_mav.plan.mapping.survey import SurveyGeometry, survey_geometry
-from tic3_mav.plan.types import Plan, PlanStatus, Trajectory
 from tic3_mav.problem import CameraFootprint, Problem, Vehicle, VehicleKind
+from tic3_mav.trajectory import Plan, PlanStatus, Trajectory
 
 METHOD = "mapping"
 #: Allocations (vehicle orders) built into trajectories and checked, at most.
