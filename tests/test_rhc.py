@@ -13,7 +13,8 @@ from tic3_mav.evaluate import evaluate
 from tic3_mav.geo import LocalFrame
 from tic3_mav.plan import plan
 from tic3_mav.plan.grid import hex_grid
-from tic3_mav.plan.rhc import allocate_regions, detour_m, timed_exit_route
+from tic3_mav.plan.rhc.allocate import allocate_regions, detour_m
+from tic3_mav.plan.safety import timed_exit_route
 from tic3_mav.problem import (
     DiskFootprint,
     ExitState,
@@ -194,10 +195,10 @@ def test_solver_and_enumeration_agree(monkeypatch, solver):
     """Every coupled stage IP is solved both by the MILP solver and by enumeration: same optimum value."""
     from dataclasses import replace
 
-    from tic3_mav.plan import rhc
+    from tic3_mav.plan.rhc import run, setup
 
     gaps = []
-    real = rhc._solve_stage
+    real = run.solve_stage
 
     def objective(trees, values, pick):
         # the stage model: own cells at the vehicle's values, contested cells once at the best value
@@ -215,14 +216,14 @@ def test_solver_and_enumeration_agree(monkeypatch, solver):
 
     def both(ctx, trees, states, values, *, time_limit_s, diag):
         pick_enum = real(ctx, trees, states, values, time_limit_s=time_limit_s, diag=diag)
-        ctx_ip = rhc._Ctx(replace(ctx.problem, planner=replace(ctx.problem.planner, ip_enumerate_max=0)),
+        ctx_ip = setup.RunState(replace(ctx.problem, planner=replace(ctx.problem.planner, ip_enumerate_max=0)),
                           ctx.grid, ctx.region)
         pick_ip = real(ctx_ip, trees, states, values, time_limit_s=time_limit_s, diag=diag)
         a, b = objective(trees, values, pick_enum), objective(trees, values, pick_ip)
         gaps.append(abs(a - b) / max(abs(a), abs(b), 1.0))
         return pick_enum
 
-    monkeypatch.setattr(rhc, "_solve_stage", both)
+    monkeypatch.setattr(run, "solve_stage", both)
     pl = plan(small_problem(solver=solver))
     assert pl.diagnostics["ip_solves"] > 0
     assert gaps and max(gaps) < 1e-4
@@ -254,7 +255,7 @@ def _small_field(**planner):
 def test_planned_safety_margins_small_field():
     """Flown paths deviate from planned ones: the plan keeps d_safe + a margin and a no-fly clearance."""
     from tic3_mav.evaluate import min_separation
-    from tic3_mav.plan.rhc import no_fly_margin_m, separation_margin_m
+    from tic3_mav.plan.safety import no_fly_margin_m, separation_margin_m
 
     p = _small_field(time_limit_s=20.0)
     sep_m = separation_margin_m(p)
@@ -296,8 +297,16 @@ def test_small_field_never_traps_a_vehicle(seed):
     assert ev.coverage_fraction > 0.7
 
 
+def _patch_clock(monkeypatch, clock) -> None:
+    """Every clock read of the receding-horizon planner goes to ``clock`` (a stand-in for ``time``)."""
+    from tic3_mav.plan.rhc import refine, run, search, stage_ip
+
+    for mod in (refine, run, search, stage_ip):
+        monkeypatch.setattr(mod, "time", clock)
+
+
 class _Clock:
-    """A stand-in for the ``time`` module inside rhc: the clocks run ``rate`` / ``wall_rate`` times fast."""
+    """A stand-in for the ``time`` module inside the planner: the clocks run ``rate`` / ``wall_rate`` times fast."""
 
     def __init__(self, rate: float, wall_rate: float = 1.0) -> None:
         import time as real
@@ -323,12 +332,12 @@ def _search_problem():
 def test_same_seed_same_plan_on_a_slower_machine(monkeypatch):
     """The amount of search and refinement work is decided from the budget, not the clock: a run whose
     clock runs three times as fast (a slower machine) gives the identical plan."""
-    from tic3_mav.plan import rhc
+    from tic3_mav.plan.rhc import search
 
-    monkeypatch.setattr(rhc, "SEARCH_MIN_BUDGET_S", 2.0)  # a search on a small problem in test time
+    monkeypatch.setattr(search, "SEARCH_MIN_BUDGET_S", 2.0)  # a search on a small problem in test time
     p = _search_problem()
     a = plan(p)
-    monkeypatch.setattr(rhc, "time", _Clock(3.0))
+    _patch_clock(monkeypatch, _Clock(3.0))
     b = plan(p)
     for pl in (a, b):
         assert pl.status == PlanStatus.EXACT and "clock_cut" not in pl.diagnostics
@@ -341,10 +350,10 @@ def test_same_seed_same_plan_on_a_slower_machine(monkeypatch):
 
 
 def test_much_slower_machine_is_cut_and_says_so(monkeypatch):
-    from tic3_mav.plan import rhc
+    from tic3_mav.plan.rhc import search
 
-    monkeypatch.setattr(rhc, "SEARCH_MIN_BUDGET_S", 2.0)
-    monkeypatch.setattr(rhc, "time", _Clock(40.0, 40.0))  # the work takes 40 x as long as estimated
+    monkeypatch.setattr(search, "SEARCH_MIN_BUDGET_S", 2.0)
+    _patch_clock(monkeypatch, _Clock(40.0, 40.0))  # the work takes 40 x as long as estimated
     pl = plan(_search_problem())
     assert pl.status == PlanStatus.TIMEOUT
     assert pl.diagnostics["clock_cut"]
@@ -397,9 +406,7 @@ def test_small_field_budget_spent_mid_run_keeps_every_constraint(monkeypatch, bu
     """Once a run's budget is spent its horizon shrinks; the quads must still keep d_safe (final approaches
     converging on pads 50 m apart used to take the first timed route whatever its separation) and the
     no-fly zone (a one-step horizon could not undo a turn toward it)."""
-    from tic3_mav.plan import rhc
-
-    monkeypatch.setattr(rhc, "time", _TickClock(0.005))
+    _patch_clock(monkeypatch, _TickClock(0.005))
     p = _small_field(time_limit_s=budget_s)
     pl = plan(p)
     assert pl.diagnostics["degraded"] and pl.diagnostics["degraded_at_stage"] > 0

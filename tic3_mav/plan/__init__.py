@@ -8,15 +8,13 @@ survey planner object of :mod:`.mapping`) and then on ``problem.planner.method``
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 
 from shapely.geometry.base import BaseGeometry
 
 from tic3_mav.errors import PlanningError
+from tic3_mav.plan.termination import ProgressFn
 from tic3_mav.problem import Problem
 from tic3_mav.trajectory import Plan
-
-ProgressFn = Callable[[int, int, float, float], None]
 
 
 def plan(problem: Problem, *, time_limit_s: float | None = None, covered: BaseGeometry | None = None,

@@ -177,3 +177,19 @@ def hex_grid(area: Polygon, radius_m: float) -> HexGrid:
     return HexGrid(radius_m=float(radius_m), x0_m=float(x0), y0_m=float(y0),
                    xy_m=np.column_stack([xs[ids], ys[ids]]), weight_m2=w[ids],
                    row=rr[ids].astype(np.int64), col=cc[ids].astype(np.int64), index=index)
+
+
+def open_mass_fraction(grid: HexGrid, open_: NDArray[np.bool_], radius_m: float, *,
+                        at: NDArray[np.int64] | None = None) -> NDArray[np.float64]:
+    """Per cell (the open ones, or those in ``at``): weight of open cells with centres within ``radius_m``
+    over that of a full disk of cells (0 elsewhere)."""
+    idx = np.nonzero(open_)[0] if at is None else at
+    out = np.zeros(grid.n)
+    if idx.size == 0 or radius_m <= 0:
+        return out
+    pi, ci = grid.cells_within(grid.xy_m[idx, 0], grid.xy_m[idx, 1], radius_m)
+    keep = open_[ci]
+    mass = np.bincount(pi[keep], weights=grid.weight_m2[ci[keep]], minlength=idx.size)
+    full = math.pi * radius_m**2 / (1.5 * math.sqrt(3.0) * grid.radius_m**2) * math.pi * grid.radius_m**2
+    out[idx] = mass / full
+    return out

@@ -47,6 +47,7 @@ from tic3_mav.plan.dubins import (
     route_to_trajectory,
     transit_route,
 )
+from tic3_mav.plan.safety import no_fly_margin_m, separation_margin_m
 from tic3_mav.problem import Problem, Vehicle
 from tic3_mav.trajectory import Plan, PlanStatus, Trajectory
 
@@ -238,7 +239,6 @@ def planned_margins(problem: Problem) -> tuple[float, dict[str, float]]:
     """Safety margins the baseline plans with, the same as the TIC³ planner's (so both are compared on
     equal terms): metres beyond d_safe between same-altitude vehicles, and per vehicle the clearance kept
     from the no-fly zones (reduced for a vehicle whose entry or exit lies closer than that)."""
-    from tic3_mav.plan.rhc import no_fly_margin_m, separation_margin_m
 
     nofly = problem.no_fly_union
     margins = {}

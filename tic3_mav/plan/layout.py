@@ -33,7 +33,10 @@ from shapely.geometry.base import BaseGeometry
 from shapely.ops import unary_union
 
 from tic3_mav.errors import PlanningError
-from tic3_mav.plan.dubins import Route
+from tic3_mav.plan import dubins
+from tic3_mav.plan.dubins import Route, route_to_trajectory, sample_route
+from tic3_mav.plan.lawnmower import plan_lawnmower
+from tic3_mav.plan.safety import no_fly_margin_m, route_obstacles, separation_margin_m, timed_exit_route
 from tic3_mav.problem import Problem, Vehicle
 from tic3_mav.trajectory import Plan, Trajectory
 
@@ -110,7 +113,6 @@ class _Search:
         fixed-wing loiters there). The planned distance is d_safe + the planner's separation margin + two
         seconds of flight of the faster vehicle (flown Dubins timing differs from this model a little).
         """
-        from tic3_mav.plan.rhc import separation_margin_m
 
         vs = self.vehicles
         self.partners: list[list[int]] = [[j for j, o in enumerate(vs) if j != k and math.isclose(
@@ -257,7 +259,6 @@ class _Search:
 
 
 def _forbidden(problem: Problem) -> dict[str, BaseGeometry]:
-    from tic3_mav.plan.rhc import no_fly_margin_m
 
     out: dict[str, BaseGeometry] = {}
     outside: BaseGeometry = problem.outside_area() if problem.planner.keep_inside_area else Polygon()
@@ -430,7 +431,6 @@ def optimise_layout(problem: Problem, *, iterations: int, seed: int = 0, covered
 def _obstacles(problem: Problem, v: Vehicle) -> BaseGeometry:
     """No-fly zones grown by the planned clearance (less where the entry or exit is closer), Ω's outside if kept
     in; one prepared geometry."""
-    from tic3_mav.plan.rhc import route_obstacles
 
     parts = route_obstacles(problem, v, [(v.entry.x_m, v.entry.y_m), (v.exit.x_m, v.exit.y_m)])
     obs = unary_union(parts) if parts else Polygon()
@@ -449,9 +449,6 @@ def guide_route(problem: Problem, v: Vehicle, waypoints: Sequence[XY], *, avoid:
     fails (the same as every planner would). The final approach keeps d_safe + the separation margin from
     the ``avoid`` trajectories (same-altitude vehicles flown already) when some timed approach can.
     """
-    from tic3_mav.plan import dubins
-    from tic3_mav.plan.rhc import timed_exit_route
-
     obs = _obstacles(problem, v)
     start: dubins.Pose2 = (v.entry.x_m, v.entry.y_m, v.entry.heading_rad)
     pts = [(float(p[0]), float(p[1])) for p in waypoints]
@@ -516,8 +513,6 @@ def guide_route(problem: Problem, v: Vehicle, waypoints: Sequence[XY], *, avoid:
 def _separation_score(problem: Problem, v: Vehicle, avoid: Sequence[Trajectory]
                       ) -> Callable[[Route, float], float] | None:
     """score(route, t0_s): the least distance (m) beyond d_safe + margin from ``avoid`` along the route."""
-    from tic3_mav.plan.dubins import sample_route
-    from tic3_mav.plan.rhc import separation_margin_m
 
     if not avoid:
         return None
@@ -538,7 +533,6 @@ def fly_guides(problem: Problem, guides: GuideRoutes, *, dt_s: float = 10.0) -> 
                                                                                      dict[str, int]]:
     """The guide routes as flyable trajectories (:func:`guide_route`), sampled every ``dt_s`` (finer on turns),
     and per vehicle the number of guide waypoints kept."""
-    from tic3_mav.plan.dubins import route_to_trajectory
 
     trajs: list[Trajectory] = []
     kept = {}
@@ -635,7 +629,6 @@ def lawnmower_start(problem: Problem, *, covered: BaseGeometry | None, seed: int
                     ) -> tuple[dict[str, list[XY]], Plan]:
     """A quick lawnmower plan (:func:`lawnmower_layouts`) and its interior waypoints, simplified to its turn
     points."""
-    from tic3_mav.plan.lawnmower import plan_lawnmower
 
     lp = plan_lawnmower(problem, covered=covered, max_layouts=lawnmower_layouts(len(problem.vehicles)), seed=seed)
     out: dict[str, list[XY]] = {}

@@ -55,6 +55,8 @@ from tic3_mav.errors import PlanningError
 from tic3_mav.plan import dubins
 from tic3_mav.plan.grid import HexGrid, default_cell_radius_m, hex_grid
 from tic3_mav.plan.primitives import PrimitiveSet, Segment, concatenate, primitive_set, sample_segments
+from tic3_mav.plan.rhc.stage_ip import quiet_stdout
+from tic3_mav.plan.safety import no_fly_margin_m, separation_margin_m, timed_exit_route
 from tic3_mav.plan.terminal import ExitTimer, exit_timer, terminal_cost
 from tic3_mav.problem import Pose, Problem, Vehicle
 from tic3_mav.trajectory import Plan, PlanStatus, Trajectory
@@ -101,8 +103,6 @@ def paper_levels(v: Vehicle, hold_s: float, at_least: int) -> int:
 
 def paper_vehicle(problem: Problem, v: Vehicle, grid: HexGrid, step_s: float) -> PaperVehicle:
     """Vehicle ``v``'s primitives (K(ρ_v), δ1, δ2), sample times and exit timer."""
-    from tic3_mav.plan.rhc import no_fly_margin_m
-
     s = problem.planner
     trans = float(s.transition_s) if s.transition_s else TRANSITION_SHARE * step_s
     trans = min(trans, 0.5 * step_s)
@@ -168,8 +168,6 @@ class _Run:
     """Read-only context of one run: grid, blockers, same-altitude pairs."""
 
     def __init__(self, problem: Problem, grid: HexGrid) -> None:
-        from tic3_mav.plan.rhc import separation_margin_m
-
         self.problem = problem
         self.grid = grid
         nf = [z.polygon for z in problem.no_fly]
@@ -371,9 +369,7 @@ def _solve_ip(run: _Run, members: list[int], trees: list[_Tree], own: list[NDArr
                 n_conf += 1
     t0 = time.perf_counter()
     if run.problem.planner.solver == "highs":
-        from tic3_mav.plan.rhc import _quiet_stdout
-
-        with _quiet_stdout():
+        with quiet_stdout():
             lp.solve(pulp.HiGHS(msg=False, timeLimit=max(0.5, time_limit_s)))
     else:
         lp.solve(pulp.PULP_CBC_CMD(msg=False, timeLimit=max(1, math.ceil(time_limit_s))))
@@ -414,8 +410,6 @@ def _commit(run: _Run, st: _State, tree: _Tree, leaf: int, seen: NDArray[np.bool
 def _final_approach(run: _Run, st: _State, states: list[_State], seen: NDArray[np.bool_]) -> None:
     """The timed Dubins route to the exit (see the module docstring), clear of the same-altitude vehicles'
     committed paths where some timing of it can be."""
-    from tic3_mav.plan.rhc import timed_exit_route
-
     v = st.v
     dt = max(0.5, min(5.0, 0.2 * v.turn_radius_m / v.speed_m_s))
     others = [o.committed() for o in states if o is not st

@@ -6,11 +6,11 @@ runs in worker processes, each flown as Dubins legs plus the timed final approac
 (:func:`tic3_mav.evaluate.evaluate`); the best run that keeps every hard constraint is the layout plan.
 
 Stage 2 (:mod:`.rhc`, the rest of the budget): the receding-horizon IP of the paper re-plans one vehicle at a
-time with every other trajectory fixed (best-response refinement, :func:`.rhc.refine`); a re-plan is kept
+time with every other trajectory fixed (best-response refinement, :func:`.rhc.refine.refine`); a re-plan is kept
 only when the fleet's exact coverage grows and every constraint still holds.
 
 With ``planner.layout = false`` (or when no layout run gives a plan keeping every constraint) the planner is
-the receding-horizon search alone (:func:`.rhc.plan_rhc`).
+the receding-horizon search alone (:func:`.rhc.search.plan_rhc`).
 
 Deterministic: the runs and their iteration counts are decided from the budget by a cost model, never by
 the clock; the clock only cuts a machine much slower than the model (then the plan is TIMEOUT).
@@ -31,7 +31,6 @@ from shapely.geometry.base import BaseGeometry
 
 from tic3_mav.errors import PlanningError
 from tic3_mav.evaluate import Evaluation, covered_geometry, evaluate
-from tic3_mav.plan import ProgressFn
 from tic3_mav.plan.layout import (
     EVALUATE_S,
     LAWNMOWER_INIT_S,
@@ -44,8 +43,10 @@ from tic3_mav.plan.layout import (
     raster_timeline,
     run_layout,
 )
-from tic3_mav.plan.rhc import PLANNED_PARALLELISM, _run_variant, plan_rhc, refine
-from tic3_mav.plan.termination import Budget
+from tic3_mav.plan.rhc.cost import PLANNED_PARALLELISM
+from tic3_mav.plan.rhc.refine import refine, run_variant
+from tic3_mav.plan.rhc.search import plan_rhc
+from tic3_mav.plan.termination import Budget, ProgressFn
 from tic3_mav.problem import Problem, Vehicle
 from tic3_mav.trajectory import Plan, PlanStatus, Trajectory
 
@@ -282,7 +283,7 @@ def _repair_separation(problem: Problem, candidates: list[_Candidate], tried: li
 
     for v in sorted(shared, key=lambda u: (capacity(u), u.name)):
         fixed = {n: t for n, t in trajs.items() if n != v.name}
-        got = _run_variant(problem, {}, min(max(deadline - time.time(), 1.0), 3600.0), covered, fixed)
+        got = run_variant(problem, {}, min(max(deadline - time.time(), 1.0), 3600.0), covered, fixed)
         if isinstance(got, Plan) and got.status == PlanStatus.EXACT:
             cov = float(got.diagnostics["exact_coverage"])
             info: dict[str, object] = {"from_run": cand.run, "replanned": v.name, "coverage": round(cov, 4)}
