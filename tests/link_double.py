@@ -293,7 +293,7 @@ def write_paper_folder(out, *, planner: str = "synthetic"):
     from tic3_mav.scenario import load_scenario
     s = load_scenario(MISSIONS / "tic3_paper.toml")
     if planner == "lawnmower":
-        from tic3_mav.plan.lawnmower import plan_lawnmower
+        from tic3_mav.plan.lawnmower.search import plan_lawnmower
         plan = plan_lawnmower(s.problem, time_limit_s=10)  # a real plan; its quality is not under test
     else:
         from tests.mission_fixtures import synthetic_plan

@@ -15,17 +15,10 @@ from shapely.geometry import LineString, Polygon, box
 from tic3_mav.evaluate import evaluate
 from tic3_mav.geo import LocalFrame
 from tic3_mav.plan.dubins import route_clear
-from tic3_mav.plan.lawnmower import (
-    Cut,
-    Sweep,
-    _make_ctx,
-    allocate_regions,
-    guillotine_regions,
-    lanes,
-    plan_lawnmower,
-    split_by_area,
-    sweep_route,
-)
+from tic3_mav.plan.lawnmower.lanes import Sweep, lanes
+from tic3_mav.plan.lawnmower.partition import Cut, guillotine_regions, split_by_area
+from tic3_mav.plan.lawnmower.routes import planned_margins, route_context, sweep_route
+from tic3_mav.plan.lawnmower.search import allocate_regions, plan_lawnmower
 from tic3_mav.problem import DiskFootprint, ExitState, NoFlyZone, PlannerSettings, Pose, Problem, Vehicle, VehicleKind
 from tic3_mav.trajectory import PlanStatus
 
@@ -113,7 +106,7 @@ def test_split_by_area_and_capacity_shares():
 
 def test_lanes_are_at_most_2r_apart_and_avoid_the_no_fly_zone():
     p = small_problem()
-    ctx = _make_ctx(p)
+    ctx = route_context(p)
     region = Polygon([(0, 0), (30_000, 0), (30_000, 20_000), (0, 20_000)])
     ls = lanes(region, ctx.fly["a"], 1_500.0, Sweep(0.0, False, False, 0.0))
     ys = sorted({round(a[1], 6) for a, _ in ls})
@@ -129,7 +122,7 @@ def test_lanes_are_at_most_2r_apart_and_avoid_the_no_fly_zone():
 
 def test_sweep_route_is_cut_to_reach_the_exit_on_time():
     p = small_problem()
-    ctx = _make_ctx(p)
+    ctx = route_context(p)
     v = p.vehicle("a")
     vr = sweep_route(v, p.area, Sweep(math.pi / 2, False, False, 0.2), ctx)
     assert vr is not None and vr.on_time
@@ -141,7 +134,7 @@ def test_sweep_route_is_cut_to_reach_the_exit_on_time():
 
 def test_early_vehicle_loiters_until_due():
     p = small_problem()
-    ctx = _make_ctx(p)
+    ctx = route_context(p)
     v = p.vehicle("a")
     tiny = box(0, 0, 4_000, 4_000)
     vr = sweep_route(v, tiny, Sweep(0.0, False, False, 0.2), ctx)
@@ -217,7 +210,6 @@ def test_prescribed_exit_heading_is_flown():
 
 
 def test_plans_keep_the_planners_safety_margins(small_plan):
-    from tic3_mav.plan.lawnmower import planned_margins
 
     p, plan = small_plan
     sep_margin, nofly = planned_margins(p)

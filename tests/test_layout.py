@@ -14,17 +14,11 @@ from shapely.ops import unary_union
 
 from tests.test_rhc import small_problem
 from tic3_mav.evaluate import evaluate
-from tic3_mav.plan import layout
-from tic3_mav.plan.layout import (
-    GuideRoutes,
-    LayoutRun,
-    fly_guides,
-    guide_route,
-    layout_rounds,
-    optimise_layout,
-    raster_timeline,
-    run_layout,
-)
+from tic3_mav.plan.layout import rounds
+from tic3_mav.plan.layout.anneal import AnnealingState, GuideRoutes, forbidden_zones, optimise_layout
+from tic3_mav.plan.layout.fly import fly_guides, guide_route
+from tic3_mav.plan.layout.rounds import LayoutRun, layout_rounds, run_layout
+from tic3_mav.plan.raster import pixel_raster, raster_timeline
 
 
 def _legs(pts):
@@ -34,12 +28,12 @@ def _legs(pts):
 def test_guides_start_at_entry_end_at_exit_fit_the_budget_and_avoid_no_fly():
     p = small_problem()
     g = optimise_layout(p, iterations=6000, seed=3)
-    forbidden = layout._forbidden(p)
+    forbidden = forbidden_zones(p)
     for v in p.vehicles:
         pts = g.points_m[v.name]
         assert pts[0] == (v.entry.x_m, v.entry.y_m) and pts[-1] == (v.exit.x_m, v.exit.y_m)
         assert len(pts) > 2, "the annealing should bend a route that has travel to spare"
-        search = layout._Search(p, layout._raster(p, None), forbidden, 0.005, list(p.vehicles))
+        search = AnnealingState(p, pixel_raster(p, None), forbidden, 0.005, list(p.vehicles))
         k = [u.name for u in p.vehicles].index(v.name)
         assert search.length_m(k, list(pts)) <= search.budget[k] + 1e-6
         for a, b in _legs(pts):
@@ -51,8 +45,8 @@ def test_incremental_score_equals_a_recount_from_scratch():
     the same raster coverage (every accepted move's delta was right)."""
     p = small_problem()
     g = optimise_layout(p, iterations=5000, seed=1)
-    ras = layout._raster(p, None)
-    fresh = layout._Search(p, ras, layout._forbidden(p), 0.005, list(p.vehicles))
+    ras = pixel_raster(p, None)
+    fresh = AnnealingState(p, ras, forbidden_zones(p), 0.005, list(p.vehicles))
     for k, v in enumerate(p.vehicles):
         fresh.set_route(k, list(g.points_m[v.name]))
     assert fresh.score / ras.weight.sum() == pytest.approx(g.raster_coverage, abs=1e-9)
@@ -65,8 +59,8 @@ def test_raster_delta_matches_the_shapely_union(pts_a, pts_b):
     """For any two polylines the raster score is the pixel-sampled area of the union of their buffers, and
     the delta of replacing one route is the difference of the two scores."""
     p = small_problem()
-    ras = layout._raster(p, None)
-    s = layout._Search(p, ras, layout._forbidden(p), 0.005, list(p.vehicles))
+    ras = pixel_raster(p, None)
+    s = AnnealingState(p, ras, forbidden_zones(p), 0.005, list(p.vehicles))
     a, b = p.vehicles
     ra = [(a.entry.x_m, a.entry.y_m), *pts_a, (a.exit.x_m, a.exit.y_m)]
     rb = [(b.entry.x_m, b.entry.y_m), *pts_b, (b.exit.x_m, b.exit.y_m)]
@@ -82,7 +76,7 @@ def test_raster_delta_matches_the_shapely_union(pts_a, pts_b):
     before = s.score
     d, box_, sub = s.delta(1, _legs(rb), _legs([rb[0], rb[-1]]))
     s.apply(1, box_, sub, d)
-    again = layout._Search(p, ras, layout._forbidden(p), 0.005, list(p.vehicles))
+    again = AnnealingState(p, ras, forbidden_zones(p), 0.005, list(p.vehicles))
     again.set_route(0, ra)
     again.set_route(1, [rb[0], rb[-1]])
     assert s.score == pytest.approx(again.score, abs=1e-6) and s.score == pytest.approx(before + d, abs=1e-6)
@@ -133,9 +127,9 @@ def test_layout_rounds_are_sized_from_the_budget():
     assert len(first) == 4 and len(second) == 2 and second[0].reheats >= 1
     assert {r.seed for r in first} | {r.seed for r in second} == set(range(7, 13))
     per_worker = (sum(r.model_s for r in first) + sum(r.model_s for r in second)) / 2
-    serial = 2 * layout.LAWNMOWER_INIT_S + 7 * 4 * layout.EVALUATE_S
+    serial = 2 * rounds.LAWNMOWER_INIT_S + 7 * 4 * rounds.EVALUATE_S
     assert per_worker <= 48.0 - serial and per_worker >= 0.8 * (48.0 - serial)
-    assert layout.lawnmower_layouts(4) == 12 and layout.lawnmower_layouts(16) == 3
+    assert rounds.lawnmower_layouts(4) == 12 and rounds.lawnmower_layouts(16) == 3
 
 
 def test_continue_run_needs_its_start_and_improves_on_it():

@@ -204,7 +204,7 @@ def test_plan_write_interrupted_mid_stream(paper, tmp_path, monkeypatch) -> None
 def test_paper_lawnmower_plan_with_real_missions(tmp_path) -> None:
     """The real baseline planner and the real mission builder on the paper scenario: under 50 MB, valid."""
     from tic3_mav.mission import fence_for_problem, to_mission
-    from tic3_mav.plan.lawnmower import plan_lawnmower
+    from tic3_mav.plan.lawnmower.search import plan_lawnmower
     from tic3_mav.problem import default_tolerance_m
     from tic3_mav.waypoints import to_waypoints
 

@@ -77,7 +77,7 @@ def test_progress_is_reported_and_ends_complete():
 def test_much_slower_machine_is_cut_and_says_so(monkeypatch):
     import time as real_time
 
-    from tic3_mav.plan import layout
+    from tic3_mav.plan.layout import anneal
 
     class Clock:
         @staticmethod
@@ -86,7 +86,7 @@ def test_much_slower_machine_is_cut_and_says_so(monkeypatch):
 
         perf_counter = staticmethod(real_time.perf_counter)
 
-    monkeypatch.setattr(layout, "time", Clock)
+    monkeypatch.setattr(anneal, "time", Clock)
     p = _layout_problem()
     pl = plan(p)
     # the clock stopped the annealing: the plan is the best found within the budget, says so, and keeps
@@ -108,7 +108,7 @@ def test_layout_that_breaks_separation_is_repaired_by_the_receding_horizon():
     from tests.test_rhc import _vehicle
     from tic3_mav.geo import LocalFrame
     from tic3_mav.plan.dubins import route_to_trajectory
-    from tic3_mav.plan.layout import guide_route
+    from tic3_mav.plan.layout.fly import guide_route
     from tic3_mav.plan.tic3 import _Candidate, _repair_separation
     from tic3_mav.problem import PlannerSettings, Problem
 

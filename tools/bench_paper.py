@@ -157,7 +157,7 @@ def worker(spec: dict[str, Any]) -> dict[str, Any]:
             return {"missing": "the TIC³ planner (tic3_mav/plan/rhc.py) is not committed yet"}
     t0 = time.perf_counter()
     if spec.get("max_layouts") is not None:
-        from tic3_mav.plan.lawnmower import plan_lawnmower
+        from tic3_mav.plan.lawnmower.search import plan_lawnmower
 
         result = plan_lawnmower(problem, time_limit_s=spec["time_limit_s"], max_layouts=spec["max_layouts"])
     else:

@@ -12,7 +12,11 @@ import math
 from shapely.geometry.base import BaseGeometry
 
 from tic3_mav.errors import PlanningError
+from tic3_mav.plan.lawnmower.search import default_layouts, plan_lawnmower
+from tic3_mav.plan.mapping import MappingPlanner
+from tic3_mav.plan.paper import plan_paper
 from tic3_mav.plan.termination import ProgressFn
+from tic3_mav.plan.tic3 import plan_tic3
 from tic3_mav.problem import Problem
 from tic3_mav.trajectory import Plan
 
@@ -32,23 +36,13 @@ def plan(problem: Problem, *, time_limit_s: float | None = None, covered: BaseGe
     method = problem.planner.method
     limit = time_limit_s if time_limit_s is not None else problem.planner.time_limit_s
     if problem.planner.objective == "mapping":
-        from tic3_mav.plan.mapping import MappingPlanner
-
         return MappingPlanner().plan(problem, time_limit_s=limit, covered=covered)
     if method == "tic3":
-        from tic3_mav.plan.tic3 import plan_tic3
-
         return plan_tic3(problem, time_limit_s=limit, covered=covered, progress=progress, work_s=work_s)
     if method == "tic3-paper":
-        from tic3_mav.plan.paper import plan_paper
-
         return plan_paper(problem, time_limit_s=limit, covered=covered, progress=progress, work_s=work_s)
     if method == "lawnmower":
-        from tic3_mav.plan.lawnmower import plan_lawnmower
-
         if work_s is not None:  # a fixed number of layouts, sized like a time budget of work_s, no clock
-            from tic3_mav.plan.lawnmower import default_layouts
-
             n = default_layouts(max(0.5, 0.85 * work_s - 1.0), len(problem.vehicles))
             return plan_lawnmower(problem, time_limit_s=math.inf, covered=covered, max_layouts=n)
         return plan_lawnmower(problem, time_limit_s=limit, covered=covered)

@@ -157,7 +157,7 @@ class Route:
     def polyline(self, *, max_step_m: float, max_turn_rad: float = 0.05) -> NDArray[np.float64]:
         """(n, 2) positions along the route, spaced ≤ ``max_step_m`` and ≤ ``max_turn_rad`` of heading."""
         s, _ = _sample_s(self, max_step_m=max_step_m, max_turn_rad=max_turn_rad)
-        x, y, _h, _k = _poses_along(self, s)
+        x, y, _h, _k = poses_along(self, s)
         return np.column_stack([x, y])
 
     def line(self, *, max_step_m: float | None = None, max_turn_rad: float = 0.05) -> LineString:
@@ -363,7 +363,7 @@ def _sample_s(route: Route, *, max_step_m: float, max_turn_rad: float) -> tuple[
     return np.asarray(stations), seg_of
 
 
-def _poses_along(route: Route, s: NDArray[np.float64]
+def poses_along(route: Route, s: NDArray[np.float64]
                  ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Exact poses and curvature at arc-length stations ``s`` (a station on a boundary takes the next segment)."""
     segs = [sg for sg in route.segments if sg.length_m > 0]
@@ -400,7 +400,7 @@ def sample_route(route: Route, *, speed_m_s: float, t0_s: float, dt_s: float, ma
     if speed_m_s <= 0 or dt_s <= 0:
         raise ValueError("speed and dt must be positive")
     s, _ = _sample_s(route, max_step_m=speed_m_s * dt_s, max_turn_rad=max_turn_rad)
-    x, y, h, k = _poses_along(route, s)
+    x, y, h, k = poses_along(route, s)
     h = (h + math.pi) % TWO_PI - math.pi
     return t0_s + s / speed_m_s, x, y, h, k
 

@@ -52,6 +52,7 @@ from numpy.typing import NDArray
 from shapely.geometry.base import BaseGeometry
 
 from tic3_mav.errors import PlanningError
+from tic3_mav.evaluate import evaluate
 from tic3_mav.plan import dubins
 from tic3_mav.plan.grid import HexGrid, default_cell_radius_m, hex_grid
 from tic3_mav.plan.primitives import PrimitiveSet, Segment, concatenate, primitive_set, sample_segments
@@ -545,8 +546,6 @@ def plan_paper(problem: Problem, *, time_limit_s: float | None = None, covered: 
     diag["stages"] = k_stage
     diag["ip_solve_s"] = round(diag["ip_solve_s"], 3)
     trajs = tuple(_trajectory(st, starts[st.v.name]) for st in states)
-    from tic3_mav.evaluate import evaluate
-
     ev = evaluate(problem, trajs)
     diag["exact_coverage"] = round(ev.coverage_fraction, 5)
     diag["planner_cell_coverage"] = round(cov_f[-1], 5)

@@ -31,18 +31,17 @@ from shapely.geometry.base import BaseGeometry
 
 from tic3_mav.errors import PlanningError
 from tic3_mav.evaluate import Evaluation, covered_geometry, evaluate
-from tic3_mav.plan.layout import (
+from tic3_mav.plan.layout.anneal import XY, GuideRoutes
+from tic3_mav.plan.layout.fly import fly_guides
+from tic3_mav.plan.layout.rounds import (
     EVALUATE_S,
     LAWNMOWER_INIT_S,
-    XY,
-    GuideRoutes,
     LayoutRun,
-    fly_guides,
     lawnmower_start,
     layout_rounds,
-    raster_timeline,
     run_layout,
 )
+from tic3_mav.plan.raster import raster_timeline
 from tic3_mav.plan.rhc.cost import PLANNED_PARALLELISM
 from tic3_mav.plan.rhc.refine import refine, run_variant
 from tic3_mav.plan.rhc.search import plan_rhc

@@ -28,6 +28,7 @@ from tic3_mav.evaluate import Evaluation, evaluate
 from tic3_mav.geo import compass_deg_to_math_rad, math_rad_to_compass_deg
 from tic3_mav.overlap import mapping_band_m, mapping_target
 from tic3_mav.plan.dubins import route_to_trajectory
+from tic3_mav.plan.lawnmower.routes import planned_margins
 from tic3_mav.plan.mapping.allocation import Allocation, allocate, geometry_key, order_lanes
 from tic3_mav.plan.mapping.lanes import LaneGrid, Region, lane_grid, make_region
 from tic3_mav.plan.mapping.regions import choose_regions
@@ -87,8 +88,6 @@ class MappingPlanner:
 
 
 def _obstacles(problem: Problem) -> dict[str, BaseGeometry]:
-    from tic3_mav.plan.lawnmower import planned_margins
-
     _, margins = planned_margins(problem)
     out = {}
     for v in problem.vehicles:

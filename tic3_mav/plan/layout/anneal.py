@@ -1,19 +1,7 @@
-"""The global layout: which vehicle sweeps which ground, in an order that ends at its exit.
+"""The layout stage's search: simulated annealing over the fleet's guide routes, scored incrementally on a
+pixel raster of Ω (:class:`AnnealingState`), seeded and sized by an iteration count (never by the clock).
 
-TIC³'s receding-horizon IP sees a few steps ahead; on a large area that is myopic (vehicles meander over
-ground another vehicle will see, then dash to the exit). This stage gives it the global view: every
-vehicle gets a *guide route*, a polyline from its entry through free waypoints to its exit, and the
-routes of the whole fleet are chosen together to maximise the area of Ω their footprints sweep (the union,
-so overlap between vehicles costs what it should), subject to each vehicle's travel budget v·T (with an
-allowance for its turns) and to no leg crossing a no-fly zone grown by the planned clearance plus the turn
-radius.
-
-The search is simulated annealing over the waypoints (move one, move a run of them, insert, delete), scored
-incrementally on a square raster of Ω (pixel = a fifth of the smallest footprint radius, at most
-:data:`MAX_PIXELS` pixels). Seeded and sized by an iteration count (not by the clock): the same problem and
-seed give the same layout on any machine.
-
-Frame: local metres (x east, y north); times in seconds.
+Frame: local metres (x east, y north).
 """
 
 from __future__ import annotations
@@ -22,7 +10,7 @@ import itertools
 import math
 import random
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,15 +20,10 @@ from shapely.geometry import LineString, Polygon
 from shapely.geometry.base import BaseGeometry
 from shapely.ops import unary_union
 
-from tic3_mav.errors import PlanningError
-from tic3_mav.plan import dubins
-from tic3_mav.plan.dubins import Route, route_to_trajectory, sample_route
-from tic3_mav.plan.lawnmower import plan_lawnmower
-from tic3_mav.plan.safety import no_fly_margin_m, route_obstacles, separation_margin_m, timed_exit_route
+from tic3_mav.plan.raster import PixelRaster, pixel_raster
+from tic3_mav.plan.safety import no_fly_margin_m, separation_margin_m
 from tic3_mav.problem import Problem, Vehicle
-from tic3_mav.trajectory import Plan, Trajectory
 
-MAX_PIXELS = 40_000
 XY = tuple[float, float]
 
 
@@ -57,39 +40,14 @@ class GuideRoutes:
         return self.points_m[name][1:-1]
 
 
-@dataclass
-class _Raster:
-    x0: float
-    y0: float
-    px_m: float
-    weight: NDArray[np.float64]  # (ny, nx): area (m²) of the pixel counted in the objective (inside Ω, unseen)
-    cx: NDArray[np.float64]  # pixel centre x per column
-    cy: NDArray[np.float64]  # pixel centre y per row
-
-
-def _raster(problem: Problem, covered: BaseGeometry | None, *, pixels_per_radius: float = 5.0) -> _Raster:
-    rmin = min(v.footprint_radius_m for v in problem.vehicles)
-    minx, miny, maxx, maxy = problem.area.bounds
-    px = max(rmin / pixels_per_radius, math.sqrt((maxx - minx) * (maxy - miny) / MAX_PIXELS))
-    nx = max(1, math.ceil((maxx - minx) / px))
-    ny = max(1, math.ceil((maxy - miny) / px))
-    cx = minx + (np.arange(nx) + 0.5) * px
-    cy = miny + (np.arange(ny) + 0.5) * px
-    gx, gy = np.meshgrid(cx, cy)
-    inside = shapely.contains_xy(problem.area, gx, gy)
-    if covered is not None and not covered.is_empty:
-        inside &= ~shapely.contains_xy(covered, gx, gy)
-    return _Raster(minx, miny, px, inside.astype(float) * px * px, cx, cy)
-
-
 def _budget_m(v: Vehicle, reserve: float) -> float:
     return v.speed_m_s * (v.exit.t_s - v.entry.t_s) * (1.0 - reserve)
 
 
-class _Search:
+class AnnealingState:
     """Incremental state of the annealing: per-vehicle segment counts and the fleet's pixel counts."""
 
-    def __init__(self, problem: Problem, ras: _Raster, forbidden: dict[str, BaseGeometry], reserve: float,
+    def __init__(self, problem: Problem, ras: PixelRaster, forbidden: dict[str, BaseGeometry], reserve: float,
                  vehicles: Sequence[Vehicle]) -> None:
         self.problem = problem
         self.ras = ras
@@ -258,7 +216,7 @@ class _Search:
             self.pts.append(pts)
 
 
-def _forbidden(problem: Problem) -> dict[str, BaseGeometry]:
+def forbidden_zones(problem: Problem) -> dict[str, BaseGeometry]:
 
     out: dict[str, BaseGeometry] = {}
     outside: BaseGeometry = problem.outside_area() if problem.planner.keep_inside_area else Polygon()
@@ -281,7 +239,7 @@ def _forbidden(problem: Problem) -> dict[str, BaseGeometry]:
     return out
 
 
-def _initial(problem: Problem, v: Vehicle, search: _Search, k: int, *, lead_m: float) -> list[XY]:
+def _initial(problem: Problem, v: Vehicle, search: AnnealingState, k: int, *, lead_m: float) -> list[XY]:
     """Entry, a point ``lead_m`` ahead along the entry heading (leaving the entry as the vehicle must), exit."""
     e = (v.entry.x_m, v.entry.y_m)
     x = (v.exit.x_m, v.exit.y_m)
@@ -306,9 +264,9 @@ def optimise_layout(problem: Problem, *, iterations: int, seed: int = 0, covered
     slower than the cost model: the annealing then stops early and ``GuideRoutes.iterations`` says where.
     """
     rng = random.Random(seed)
-    ras = _raster(problem, covered, pixels_per_radius=pixels_per_radius)
+    ras = pixel_raster(problem, covered, pixels_per_radius=pixels_per_radius)
     vs = [problem.vehicle(n) for n in vehicles] if vehicles else list(problem.vehicles)
-    search = _Search(problem, ras, _forbidden(problem), reserve, vs)
+    search = AnnealingState(problem, ras, forbidden_zones(problem), reserve, vs)
     for k, v in enumerate(vs):
         start_pts: list[XY]
         if init and v.name in init:
@@ -423,297 +381,3 @@ def optimise_layout(problem: Problem, *, iterations: int, seed: int = 0, covered
             lengths[k] = search.length_m(k, search.pts[k])
     return GuideRoutes({v.name: tuple(search.pts[k]) for k, v in enumerate(vs)},
                        search.score / max(total, 1.0), done)
-
-
-# --- From guide polylines to flyable routes ------------------------------------------------------------
-
-
-def _obstacles(problem: Problem, v: Vehicle) -> BaseGeometry:
-    """No-fly zones grown by the planned clearance (less where the entry or exit is closer), Ω's outside if kept
-    in; one prepared geometry."""
-
-    parts = route_obstacles(problem, v, [(v.entry.x_m, v.entry.y_m), (v.exit.x_m, v.exit.y_m)])
-    obs = unary_union(parts) if parts else Polygon()
-    shapely.prepare(obs)
-    return obs
-
-
-def guide_route(problem: Problem, v: Vehicle, waypoints: Sequence[XY], *, avoid: Sequence[Trajectory] = ()
-                ) -> tuple[Route, int]:
-    """A flyable route for ``v``: Dubins legs through the guide's waypoints, then the timed exit approach.
-
-    Each leg is the shortest clear Dubins path to the next waypoint (heading free), or the clear transit
-    around the no-fly zones; while the exit cannot be reached on time from the last waypoint, waypoints are
-    dropped from the end (the first one dropped is tried at 3/4, 1/2 and 1/4 of its leg first). Returns the
-    route and the number of waypoints kept. Raises PlanningError when even the direct route to the exit
-    fails (the same as every planner would). The final approach keeps d_safe + the separation margin from
-    the ``avoid`` trajectories (same-altitude vehicles flown already) when some timed approach can.
-    """
-    obs = _obstacles(problem, v)
-    start: dubins.Pose2 = (v.entry.x_m, v.entry.y_m, v.entry.heading_rad)
-    pts = [(float(p[0]), float(p[1])) for p in waypoints]
-    score = _separation_score(problem, v, avoid)
-
-    def exit_route(pose: dubins.Pose2, t_s: float) -> dubins.Route:
-        return timed_exit_route(problem, v, pose, t_s, score=None if score is None else lambda r: score(r, t_s))
-
-    legs: list[dubins.Route] = []
-
-    def fly_to(p: XY) -> bool:
-        leg = dubins.transit_route(legs[-1].end_pose() if legs else start, p, v.turn_radius_m, obs)
-        if leg is not None:
-            legs.append(leg)
-        return leg is not None
-
-    for p in pts:
-        if not fly_to(p):
-            break
-    n_full = len(legs)
-    shortened = False
-    while True:
-        pose = legs[-1].end_pose() if legs else start
-        t0 = v.entry.t_s + sum(leg.length_m for leg in legs) / v.speed_m_s
-        try:
-            tail: dubins.Route | None = exit_route(pose, t0)
-        except PlanningError:
-            if not legs:
-                raise
-            tail = None
-        if tail is not None and (t0 + tail.length_m / v.speed_m_s <= v.exit.t_s + v.exit.time_tolerance_s
-                                 or not legs):
-            route = tail
-            for leg in reversed(legs):
-                route = leg.then(route)
-            return route, len(legs)
-        # late from here: drop the last waypoint; the first time, try stopping part way along its leg instead
-        legs.pop()
-        if not shortened and len(legs) < n_full and len(legs) < len(pts):
-            shortened = True
-            a = legs[-1].end_pose()[:2] if legs else start[:2]
-            b = pts[len(legs)]
-            for f in (0.75, 0.5, 0.25):
-                q = (a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]))
-                n0 = len(legs)
-                if fly_to(q):
-                    pose = legs[-1].end_pose()
-                    t1 = v.entry.t_s + sum(leg.length_m for leg in legs) / v.speed_m_s
-                    try:
-                        tl = exit_route(pose, t1)
-                    except PlanningError:
-                        tl = None
-                    if tl is not None and t1 + tl.length_m / v.speed_m_s <= v.exit.t_s + v.exit.time_tolerance_s:
-                        route = tl
-                        for leg in reversed(legs):
-                            route = leg.then(route)
-                        return route, n0
-                    del legs[n0:]
-
-
-
-def _separation_score(problem: Problem, v: Vehicle, avoid: Sequence[Trajectory]
-                      ) -> Callable[[Route, float], float] | None:
-    """score(route, t0_s): the least distance (m) beyond d_safe + margin from ``avoid`` along the route."""
-
-    if not avoid:
-        return None
-    need = problem.d_safe_m + separation_margin_m(problem)
-
-    def score(route: Route, t0_s: float) -> float:
-        t, x, y, _h, _k = sample_route(route, speed_m_s=v.speed_m_s, t0_s=t0_s, dt_s=0.5)
-        worst = math.inf
-        for o in avoid:
-            ox, oy = o.position_at(t)
-            worst = min(worst, float(np.min(np.hypot(x - ox, y - oy))))
-        return worst - need
-
-    return score
-
-
-def fly_guides(problem: Problem, guides: GuideRoutes, *, dt_s: float = 10.0) -> tuple[tuple[Trajectory, ...],
-                                                                                     dict[str, int]]:
-    """The guide routes as flyable trajectories (:func:`guide_route`), sampled every ``dt_s`` (finer on turns),
-    and per vehicle the number of guide waypoints kept."""
-
-    trajs: list[Trajectory] = []
-    kept = {}
-    for name in guides.points_m:
-        v = problem.vehicle(name)
-        partners = [tr for tr in trajs if math.isclose(problem.vehicle(tr.vehicle).altitude_m, v.altitude_m,
-                                                       abs_tol=1e-6)]
-        route, k = guide_route(problem, v, guides.interior(name), avoid=partners)
-        kept[name] = k
-        trajs.append(route_to_trajectory(name, route, speed_m_s=v.speed_m_s, t0_s=v.entry.t_s, dt_s=dt_s))
-    return tuple(trajs), kept
-
-
-# --- The layout search: several seeded annealing runs, in worker processes --------------------------------
-
-#: annealing proposals per second of one core the search is sized with (measured about 4,000/s on the paper
-#: scenario on a 2-core AMD EPYC; sizing is by this model, never by the clock, so plans are deterministic)
-ITERATIONS_PER_S = 4000.0
-#: model cost (s) of the lawnmower plan the fresh runs start from, x sqrt(vehicles) (its layouts are fewer
-#: for a larger fleet, :func:`lawnmower_layouts`: measured 2.4 s for 4 vehicles, 2.6 s for 8)
-LAWNMOWER_INIT_S = 1.2
-#: model cost (s) per vehicle of flying one run's layout and measuring it exactly
-EVALUATE_S = 0.06
-#: iterations of a fresh run (from the lawnmower plan or from the direct route) and of one reheat of a
-#: continued run (lower temperature, smaller moves: annealing again from a good layout keeps improving it)
-FRESH_ITERATIONS = 24_000
-REHEAT_ITERATIONS = 25_000
-REHEAT_TEMP_START = 2e-4
-REHEAT_SIGMA_START = 0.04
-#: at most this many waypoints per vehicle taken from the lawnmower plan (the simplification coarsens until so)
-MAX_INIT_WAYPOINTS = 200
-
-
-@dataclass(frozen=True)
-class LayoutRun:
-    """One annealing run of the search.
-
-    ``init``: "lawnmower" (start from a quick lawnmower plan), "direct" (straight to the exit) or "continue"
-    (``reheats`` low-temperature runs from the ``parent``-th best layout of the first round).
-    """
-
-    seed: int
-    init: str
-    iterations: int
-    reheats: int = 0
-    parent: int = -1
-
-    @property
-    def model_s(self) -> float:
-        return self.iterations * max(1, self.reheats) / ITERATIONS_PER_S
-
-
-def lawnmower_layouts(n_vehicles: int) -> int:
-    """Layouts the lawnmower start tries: 12 for four vehicles, fewer for more (its cost grows with the fleet)."""
-    return max(2, min(12, 48 // max(1, n_vehicles)))
-
-
-def layout_rounds(budget_s: float, *, workers: int, seed: int, n_vehicles: int = 4
-                  ) -> tuple[list[LayoutRun], list[LayoutRun]]:
-    """The runs of a layout search of ``budget_s`` wall time on ``workers`` parallel workers (model time),
-    decided up front (callers pass the planned parallelism, not the CPU count, so the plan does not depend
-    on the machine).
-
-    Every fresh run starts from the same quick lawnmower plan (computed once before the runs,
-    :data:`LAWNMOWER_INIT_S` x √vehicles) with its own seed, and every run's layout is flown and measured
-    exactly after it (:data:`EVALUATE_S` per vehicle); both are serial and come off the budget first. Round
-    one: two fresh runs per worker when the budget holds them and the reheats after, else one per worker using
-    the whole budget. Round two: the best ``workers`` layouts of round one continued with reheats for the
-    rest of the budget.
-    """
-    w = max(1, workers)
-    serial_s = LAWNMOWER_INIT_S * math.sqrt(max(1, n_vehicles))
-    fresh_s = FRESH_ITERATIONS / ITERATIONS_PER_S
-    reheat_s = REHEAT_ITERATIONS / ITERATIONS_PER_S
-    two_rounds = budget_s - serial_s - EVALUATE_S * n_vehicles * (3 * w + 1)
-    if two_rounds < 2 * fresh_s + reheat_s:
-        left = budget_s - serial_s - EVALUATE_S * n_vehicles * (w + 1)
-        its = max(2000, int(left * ITERATIONS_PER_S))
-        return [LayoutRun(seed + k, "lawnmower", its) for k in range(w)], []
-    budget_s = two_rounds
-    first = [LayoutRun(seed + k, "lawnmower", FRESH_ITERATIONS) for k in range(2 * w)]
-    spent = sum(r.model_s for r in first) / w
-    n_reheats = max(1, int((budget_s - spent) / reheat_s))
-    second = [LayoutRun(seed + 2 * w + k, "continue", REHEAT_ITERATIONS, n_reheats, k) for k in range(w)]
-    return first, second
-
-
-def lawnmower_init(problem: Problem, *, covered: BaseGeometry | None, seed: int) -> dict[str, list[XY]]:
-    """Interior waypoints of a quick lawnmower plan, simplified to its turn points (:func:`lawnmower_start`)."""
-    return lawnmower_start(problem, covered=covered, seed=seed)[0]
-
-
-def lawnmower_start(problem: Problem, *, covered: BaseGeometry | None, seed: int
-                    ) -> tuple[dict[str, list[XY]], Plan]:
-    """A quick lawnmower plan (:func:`lawnmower_layouts`) and its interior waypoints, simplified to its turn
-    points."""
-
-    lp = plan_lawnmower(problem, covered=covered, max_layouts=lawnmower_layouts(len(problem.vehicles)), seed=seed)
-    out: dict[str, list[XY]] = {}
-    info = lp.diagnostics.get("vehicles", {})
-    for tr in lp.trajectories:
-        v = problem.vehicle(tr.vehicle)
-        # the sweep only: a vehicle done early loiters at its exit, and circles are no guide
-        loiter_s = float(info.get(tr.vehicle, {}).get("loiter_s", 0.0) or 0.0)
-        sweep = tr.until(tr.end_t_s - loiter_s) if 0 < loiter_s < tr.duration_s else tr
-        # turn points only (a multirotor's tiny turn radius would keep every sample of its turns)
-        tol = max(2.0 * v.turn_radius_m, 0.25 * v.footprint_radius_m)
-        c = list(LineString(sweep.xy).simplify(tol).coords)
-        while len(c) > MAX_INIT_WAYPOINTS:
-            tol *= 2.0
-            c = list(LineString(sweep.xy).simplify(tol).coords)
-        out[tr.vehicle] = [(float(p[0]), float(p[1])) for p in c[1:-1]]
-    return out, lp
-
-
-def run_layout(problem: Problem, run: LayoutRun, covered: BaseGeometry | None, deadline: float | None,
-               start: GuideRoutes | None = None, init: dict[str, list[XY]] | None = None
-               ) -> GuideRoutes | PlanningError:
-    """One run of the search (top level, for worker processes); planning errors are returned, not raised.
-
-    A "continue" run anneals ``run.reheats`` times from ``start`` (each from the previous one's result); a
-    "lawnmower" run from ``init`` (:func:`lawnmower_init`, computed here when not given); "direct" from the
-    entry straight to the exit.
-    """
-    try:
-        if run.init == "continue":
-            if start is None:
-                raise PlanningError("a continued layout run needs the layout it continues")
-            g = start
-            done = 0
-            for r in range(run.reheats):
-                g = optimise_layout(problem, iterations=run.iterations, seed=run.seed * 1000 + r, covered=covered,
-                                    init={n: g.interior(n) for n in g.points_m}, deadline=deadline,
-                                    temp_start=REHEAT_TEMP_START, sigma_start=REHEAT_SIGMA_START)
-                done += g.iterations
-                if g.iterations < run.iterations:
-                    break
-            return GuideRoutes(g.points_m, g.raster_coverage, done)
-        if run.init == "lawnmower" and init is None:
-            init = lawnmower_init(problem, covered=covered, seed=run.seed)
-        return optimise_layout(problem, iterations=run.iterations, seed=run.seed, covered=covered,
-                               init=init if run.init == "lawnmower" else None, deadline=deadline)
-    except PlanningError as e:
-        return e
-
-
-def raster_timeline(problem: Problem, trajectories: Sequence[Trajectory], covered: BaseGeometry | None, *,
-                    n_points: int = 40) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """The planner's own (raster) coverage fraction of Ω over time: when each pixel is first seen (ground
-    already ``covered`` counts as seen from the start)."""
-    ras = _raster(problem, None)
-    ny, nx = ras.weight.shape
-    first = np.full((ny, nx), np.inf)
-    if covered is not None and not covered.is_empty:
-        gx, gy = np.meshgrid(ras.cx, ras.cy)
-        first[shapely.contains_xy(covered, gx, gy)] = -np.inf
-    t_end = max(tr.end_t_s for tr in trajectories)
-    t0 = min(tr.start_t_s for tr in trajectories)
-    for tr in trajectories:
-        r = problem.vehicle(tr.vehicle).footprint_radius_m
-        k = math.ceil(r / ras.px_m) + 1
-        gi, gj = np.meshgrid(np.arange(-k, k + 1), np.arange(-k, k + 1))
-        di, dj = gi.ravel(), gj.ravel()
-        # samples about a pixel apart along the path; a pixel is seen when its centre is within r of one
-        s = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(tr.x_m), np.diff(tr.y_m)))])
-        ss = np.linspace(0.0, s[-1], max(2, math.ceil(s[-1] / ras.px_m) + 1))
-        x, y, t = np.interp(ss, s, tr.x_m), np.interp(ss, s, tr.y_m), np.interp(ss, s, tr.t_s)
-        i = np.floor((x - ras.x0) / ras.px_m).astype(np.int64)
-        j = np.floor((y - ras.y0) / ras.px_m).astype(np.int64)
-        ii = (i[:, None] + di[None, :]).ravel()
-        jj = (j[:, None] + dj[None, :]).ravel()
-        tt = np.repeat(t, len(di))
-        ok = (ii >= 0) & (ii < nx) & (jj >= 0) & (jj < ny)
-        ii, jj, tt = ii[ok], jj[ok], tt[ok]
-        px_x = ras.x0 + (ii + 0.5) * ras.px_m
-        px_y = ras.y0 + (jj + 0.5) * ras.px_m
-        near = (px_x - np.repeat(x, len(di))[ok]) ** 2 + (px_y - np.repeat(y, len(di))[ok]) ** 2 <= r * r
-        ii, jj, tt = ii[near], jj[near], tt[near]
-        ok = slice(None)
-        np.minimum.at(first, (jj[ok], ii[ok]), tt[ok])
-    total = float(ras.weight.sum()) or 1.0
-    times = np.linspace(t0, t_end, n_points)
-    frac = np.array([float(ras.weight[first <= tk].sum()) / total for tk in times])
-    return times, frac

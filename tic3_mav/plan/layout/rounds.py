@@ -1,0 +1,161 @@
+"""The layout stage's runs, sized from its budget by a cost model (model seconds, not the clock): the
+lawnmower start, round one of fresh runs, round two continuing the best with reheats.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from shapely.geometry import LineString
+from shapely.geometry.base import BaseGeometry
+
+from tic3_mav.errors import PlanningError
+from tic3_mav.plan.lawnmower.search import plan_lawnmower
+from tic3_mav.plan.layout.anneal import XY, GuideRoutes, optimise_layout
+from tic3_mav.problem import Problem
+from tic3_mav.trajectory import Plan
+
+#: annealing proposals per second of one core the search is sized with (measured about 4,000/s on the paper
+#: scenario on a 2-core AMD EPYC; sizing is by this model, never by the clock, so plans are deterministic)
+ITERATIONS_PER_S = 4000.0
+
+
+#: model cost (s) of the lawnmower plan the fresh runs start from, x sqrt(vehicles) (its layouts are fewer
+#: for a larger fleet, :func:`lawnmower_layouts`: measured 2.4 s for 4 vehicles, 2.6 s for 8)
+LAWNMOWER_INIT_S = 1.2
+
+
+#: model cost (s) per vehicle of flying one run's layout and measuring it exactly
+EVALUATE_S = 0.06
+
+
+#: iterations of a fresh run (from the lawnmower plan or from the direct route) and of one reheat of a
+#: continued run (lower temperature, smaller moves: annealing again from a good layout keeps improving it)
+FRESH_ITERATIONS = 24_000
+
+
+REHEAT_ITERATIONS = 25_000
+
+
+REHEAT_TEMP_START = 2e-4
+
+
+REHEAT_SIGMA_START = 0.04
+
+
+#: at most this many waypoints per vehicle taken from the lawnmower plan (the simplification coarsens until so)
+MAX_INIT_WAYPOINTS = 200
+
+
+@dataclass(frozen=True)
+class LayoutRun:
+    """One annealing run of the search.
+
+    ``init``: "lawnmower" (start from a quick lawnmower plan), "direct" (straight to the exit) or "continue"
+    (``reheats`` low-temperature runs from the ``parent``-th best layout of the first round).
+    """
+
+    seed: int
+    init: str
+    iterations: int
+    reheats: int = 0
+    parent: int = -1
+
+    @property
+    def model_s(self) -> float:
+        return self.iterations * max(1, self.reheats) / ITERATIONS_PER_S
+
+
+def lawnmower_layouts(n_vehicles: int) -> int:
+    """Layouts the lawnmower start tries: 12 for four vehicles, fewer for more (its cost grows with the fleet)."""
+    return max(2, min(12, 48 // max(1, n_vehicles)))
+
+
+def layout_rounds(budget_s: float, *, workers: int, seed: int, n_vehicles: int = 4
+                  ) -> tuple[list[LayoutRun], list[LayoutRun]]:
+    """The runs of a layout search of ``budget_s`` wall time on ``workers`` parallel workers (model time),
+    decided up front (callers pass the planned parallelism, not the CPU count, so the plan does not depend
+    on the machine).
+
+    Every fresh run starts from the same quick lawnmower plan (computed once before the runs,
+    :data:`LAWNMOWER_INIT_S` x √vehicles) with its own seed, and every run's layout is flown and measured
+    exactly after it (:data:`EVALUATE_S` per vehicle); both are serial and come off the budget first. Round
+    one: two fresh runs per worker when the budget holds them and the reheats after, else one per worker using
+    the whole budget. Round two: the best ``workers`` layouts of round one continued with reheats for the
+    rest of the budget.
+    """
+    w = max(1, workers)
+    serial_s = LAWNMOWER_INIT_S * math.sqrt(max(1, n_vehicles))
+    fresh_s = FRESH_ITERATIONS / ITERATIONS_PER_S
+    reheat_s = REHEAT_ITERATIONS / ITERATIONS_PER_S
+    two_rounds = budget_s - serial_s - EVALUATE_S * n_vehicles * (3 * w + 1)
+    if two_rounds < 2 * fresh_s + reheat_s:
+        left = budget_s - serial_s - EVALUATE_S * n_vehicles * (w + 1)
+        its = max(2000, int(left * ITERATIONS_PER_S))
+        return [LayoutRun(seed + k, "lawnmower", its) for k in range(w)], []
+    budget_s = two_rounds
+    first = [LayoutRun(seed + k, "lawnmower", FRESH_ITERATIONS) for k in range(2 * w)]
+    spent = sum(r.model_s for r in first) / w
+    n_reheats = max(1, int((budget_s - spent) / reheat_s))
+    second = [LayoutRun(seed + 2 * w + k, "continue", REHEAT_ITERATIONS, n_reheats, k) for k in range(w)]
+    return first, second
+
+
+def lawnmower_init(problem: Problem, *, covered: BaseGeometry | None, seed: int) -> dict[str, list[XY]]:
+    """Interior waypoints of a quick lawnmower plan, simplified to its turn points (:func:`lawnmower_start`)."""
+    return lawnmower_start(problem, covered=covered, seed=seed)[0]
+
+
+def lawnmower_start(problem: Problem, *, covered: BaseGeometry | None, seed: int
+                    ) -> tuple[dict[str, list[XY]], Plan]:
+    """A quick lawnmower plan (:func:`lawnmower_layouts`) and its interior waypoints, simplified to its turn
+    points."""
+
+    lp = plan_lawnmower(problem, covered=covered, max_layouts=lawnmower_layouts(len(problem.vehicles)), seed=seed)
+    out: dict[str, list[XY]] = {}
+    info = lp.diagnostics.get("vehicles", {})
+    for tr in lp.trajectories:
+        v = problem.vehicle(tr.vehicle)
+        # the sweep only: a vehicle done early loiters at its exit, and circles are no guide
+        loiter_s = float(info.get(tr.vehicle, {}).get("loiter_s", 0.0) or 0.0)
+        sweep = tr.until(tr.end_t_s - loiter_s) if 0 < loiter_s < tr.duration_s else tr
+        # turn points only (a multirotor's tiny turn radius would keep every sample of its turns)
+        tol = max(2.0 * v.turn_radius_m, 0.25 * v.footprint_radius_m)
+        c = list(LineString(sweep.xy).simplify(tol).coords)
+        while len(c) > MAX_INIT_WAYPOINTS:
+            tol *= 2.0
+            c = list(LineString(sweep.xy).simplify(tol).coords)
+        out[tr.vehicle] = [(float(p[0]), float(p[1])) for p in c[1:-1]]
+    return out, lp
+
+
+def run_layout(problem: Problem, run: LayoutRun, covered: BaseGeometry | None, deadline: float | None,
+               start: GuideRoutes | None = None, init: dict[str, list[XY]] | None = None
+               ) -> GuideRoutes | PlanningError:
+    """One run of the search (top level, for worker processes); planning errors are returned, not raised.
+
+    A "continue" run anneals ``run.reheats`` times from ``start`` (each from the previous one's result); a
+    "lawnmower" run from ``init`` (:func:`lawnmower_init`, computed here when not given); "direct" from the
+    entry straight to the exit.
+    """
+    try:
+        if run.init == "continue":
+            if start is None:
+                raise PlanningError("a continued layout run needs the layout it continues")
+            g = start
+            done = 0
+            for r in range(run.reheats):
+                g = optimise_layout(problem, iterations=run.iterations, seed=run.seed * 1000 + r, covered=covered,
+                                    init={n: g.interior(n) for n in g.points_m}, deadline=deadline,
+                                    temp_start=REHEAT_TEMP_START, sigma_start=REHEAT_SIGMA_START)
+                done += g.iterations
+                if g.iterations < run.iterations:
+                    break
+            return GuideRoutes(g.points_m, g.raster_coverage, done)
+        if run.init == "lawnmower" and init is None:
+            init = lawnmower_init(problem, covered=covered, seed=run.seed)
+        return optimise_layout(problem, iterations=run.iterations, seed=run.seed, covered=covered,
+                               init=init if run.init == "lawnmower" else None, deadline=deadline)
+    except PlanningError as e:
+        return e
