@@ -505,9 +505,8 @@ class MockAutopilot:
         if not self.armed:
             return mavlink2.MAV_RESULT_DENIED, None
         self.mode = "GUIDED" if "GUIDED" in self.modes else "TAKEOFF"
-        self.model.hold()
         alt = req.params[6]
-        self.model._hold_alt_m = float(alt) if alt and math.isfinite(alt) else 10.0
+        self.model.hold(alt_m=float(alt) if alt and math.isfinite(alt) else 10.0)
         return mavlink2.MAV_RESULT_ACCEPTED, None
 
     def _cmd_set_cam_trigg_dist(self, req: CommandRequest) -> CommandOutcome:

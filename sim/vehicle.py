@@ -319,14 +319,15 @@ class VehicleModel:
         return True
 
     def hold(self, *, center_xy_m: tuple[float, float] | None = None, radius_m: float | None = None,
-             direction: int = -1) -> None:
+             direction: int = -1, alt_m: float | None = None) -> None:
         """Loiter (fixed wing), hover (multirotor) or stop (surface): at the current position, or circling
-        ``center_xy_m`` at ``radius_m`` (direction +1 counter-clockwise, -1 clockwise, the default) when given."""
+        ``center_xy_m`` at ``radius_m`` (direction +1 counter-clockwise, -1 clockwise, the default) when given;
+        at the current altitude, or climbing/descending to ``alt_m`` (m above home) when given."""
         self.phase = FlightPhase.HOLD
         self._hold_center = center_xy_m
         self._hold_radius_m = radius_m
         self._hold_direction = direction
-        self._hold_alt_m = self.state.alt_m
+        self._hold_alt_m = self.state.alt_m if alt_m is None else float(alt_m)
 
     def rtl(self) -> None:
         self.phase = FlightPhase.RTL

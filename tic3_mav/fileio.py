@@ -22,7 +22,7 @@ def atomic_open(path: str | Path, *, suffix: str = ".part") -> Iterator[BinaryIO
     fd, tmp = tempfile.mkstemp(prefix="." + path.name + ".", suffix=suffix, dir=path.parent)
     try:
         # mkstemp creates 0600; give the file the mode a plain open() would (or keep the replaced file's).
-        os.fchmod(fd, _target_mode(path))
+        os.fchmod(fd, target_mode(path))
         with os.fdopen(fd, "wb") as f:
             yield f
             f.flush()
@@ -34,7 +34,7 @@ def atomic_open(path: str | Path, *, suffix: str = ".part") -> Iterator[BinaryIO
         raise
 
 
-def _target_mode(path: Path) -> int:
+def target_mode(path: Path) -> int:
     try:
         return os.stat(path).st_mode & 0o7777
     except OSError:

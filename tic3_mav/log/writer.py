@@ -49,7 +49,7 @@ except ImportError:  # pragma: no cover - Windows: no advisory lock, recovery tr
     fcntl = None  # type: ignore[assignment]
 
 from tic3_mav import __version__
-from tic3_mav.fileio import _target_mode as target_mode
+from tic3_mav.fileio import target_mode
 from tic3_mav.log.schemas import schema_for
 
 #: MCAP profile: none of the registered profiles (ros1, ros2) applies to JSON + JSON Schema.

@@ -47,7 +47,7 @@ def colours_for(problem: Problem) -> dict[str, str]:
     return {v.name: vehicle_colour(i) for i, v in enumerate(problem.vehicles)}
 
 
-def _polygons(geom: BaseGeometry) -> list[Polygon]:
+def polygon_parts(geom: BaseGeometry) -> list[Polygon]:
     if geom.is_empty:
         return []
     if isinstance(geom, Polygon):
@@ -55,7 +55,7 @@ def _polygons(geom: BaseGeometry) -> list[Polygon]:
     if isinstance(geom, MultiPolygon | GeometryCollection):
         out: list[Polygon] = []
         for g in geom.geoms:
-            out.extend(_polygons(g))
+            out.extend(polygon_parts(g))
         return out
     return []
 
@@ -64,7 +64,7 @@ def geometry_path(geom: BaseGeometry, *, scale: float = 1e-3) -> MplPath | None:
     """A matplotlib Path (with holes) for the polygons of ``geom``, coordinates multiplied by ``scale``."""
     verts: list[np.ndarray] = []
     codes: list[np.ndarray] = []
-    for poly in _polygons(geom):
+    for poly in polygon_parts(geom):
         for ring in (poly.exterior, *poly.interiors):
             xy = np.asarray(ring.coords, dtype=float) * scale
             if len(xy) < 3:

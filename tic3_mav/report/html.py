@@ -17,7 +17,7 @@ from shapely.geometry.base import BaseGeometry
 
 from tic3_mav import __version__
 from tic3_mav.evaluate import Evaluation, swath
-from tic3_mav.report.figures import NO_FLY_COLOUR, _polygons, colours_for
+from tic3_mav.report.figures import NO_FLY_COLOUR, colours_for, polygon_parts
 from tic3_mav.report.model import ReportInput, Summary, waypoint_path
 from tic3_mav.report.table import fleet_lines, headers, row_cells
 from tic3_mav.trajectory import Trajectory
@@ -27,7 +27,7 @@ _CMD_NAMES = {16: "WAYPOINT", 17: "LOITER_UNLIM", 19: "LOITER_TIME", 21: "LAND",
 
 def _svg_path_d(geom: BaseGeometry, tol_km: float) -> str:
     parts = []
-    for poly in _polygons(geom.simplify(tol_km * 1e3, preserve_topology=True)):
+    for poly in polygon_parts(geom.simplify(tol_km * 1e3, preserve_topology=True)):
         for ring in (poly.exterior, *poly.interiors):
             xy = np.asarray(ring.coords) / 1e3
             parts.append("M" + " L".join(f"{x:.3f},{-y:.3f}" for x, y in xy) + " Z")
