@@ -294,7 +294,9 @@ def write_paper_folder(out, *, planner: str = "synthetic"):
     s = load_scenario(MISSIONS / "tic3_paper.toml")
     if planner == "lawnmower":
         from tic3_mav.plan.lawnmower.search import plan_lawnmower
-        plan = plan_lawnmower(s.problem, time_limit_s=10)  # a real plan; its quality is not under test
+        from tic3_mav.plan.termination import Budget
+        # a real plan; its quality is not under test
+        plan = plan_lawnmower(s.problem, Budget.from_limits(time_limit_s=10))
     else:
         from tests.mission_fixtures import synthetic_plan
         plan = synthetic_plan(s.problem)

@@ -19,6 +19,7 @@ from tic3_mav.plan.lawnmower.lanes import Sweep, lanes
 from tic3_mav.plan.lawnmower.partition import Cut, guillotine_regions, split_by_area
 from tic3_mav.plan.lawnmower.routes import planned_margins, route_context, sweep_route
 from tic3_mav.plan.lawnmower.search import allocate_regions, plan_lawnmower
+from tic3_mav.plan.termination import Budget
 from tic3_mav.problem import DiskFootprint, ExitState, NoFlyZone, PlannerSettings, Pose, Problem, Vehicle, VehicleKind
 from tic3_mav.trajectory import PlanStatus
 
@@ -50,7 +51,7 @@ def small_problem(**planner) -> Problem:
 @pytest.fixture(scope="module")
 def small_plan():
     p = small_problem()
-    return p, plan_lawnmower(p, time_limit_s=4.0, max_layouts=12)
+    return p, plan_lawnmower(p, Budget.from_limits(time_limit_s=4.0), max_layouts=12)
 
 
 def test_every_constraint_holds(small_plan):
@@ -82,8 +83,8 @@ def test_coverage_is_decent(small_plan):
 
 def test_deterministic_for_a_seed():
     p = small_problem()
-    a = plan_lawnmower(p, time_limit_s=30.0, max_layouts=5, seed=3)
-    b = plan_lawnmower(p, time_limit_s=30.0, max_layouts=5, seed=3)
+    a = plan_lawnmower(p, Budget.from_limits(time_limit_s=30.0), max_layouts=5, seed=3)
+    b = plan_lawnmower(p, Budget.from_limits(time_limit_s=30.0), max_layouts=5, seed=3)
     for ta, tb in zip(a.trajectories, b.trajectories, strict=True):
         assert ta.vehicle == tb.vehicle
         assert np.array_equal(ta.x_m, tb.x_m) and np.array_equal(ta.t_s, tb.t_s)
@@ -148,7 +149,7 @@ def test_covered_area_is_left_out_and_counted():
     regs = allocate_regions(p, covered=covered, time_limit_s=2.0, max_layouts=1)
     for r in regs.values():
         assert r.intersection(covered).area < 1e-3 * r.area + 1.0
-    plan = plan_lawnmower(p, covered=covered, time_limit_s=5.0, max_layouts=4)
+    plan = plan_lawnmower(p, Budget.from_limits(time_limit_s=5.0), covered=covered, max_layouts=4)
     assert plan.diagnostics["raster_score"] > 0.5  # the covered half counts as seen
 
 
@@ -157,7 +158,7 @@ def test_paper_scenario_baseline():
     from tic3_mav.scenario import load_scenario
 
     p = load_scenario(ROOT / "missions" / "tic3_paper.toml").problem
-    plan = plan_lawnmower(p, time_limit_s=20.0, max_layouts=30)
+    plan = plan_lawnmower(p, Budget.from_limits(time_limit_s=20.0), max_layouts=30)
     ev = evaluate(p, plan.trajectories)
     assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
     assert ev.coverage_fraction >= 0.72
@@ -180,7 +181,7 @@ def test_random_fields_keep_every_constraint(w, h, nfx, nfy, ex, xx, slack, seed
                   exit_xy=(0.0, 0.5 * h), t_exit=slack * w / 15.0 + 600.0)
     p = Problem("rnd", LocalFrame.at(45.0, 7.0), area, (nofly,), (v1, v2), d_safe_m=50.0,
                 planner=PlannerSettings(method="lawnmower"))
-    plan = plan_lawnmower(p, time_limit_s=20.0, max_layouts=3, seed=seed)
+    plan = plan_lawnmower(p, Budget.from_limits(time_limit_s=20.0), max_layouts=3, seed=seed)
     ev = evaluate(p, plan.trajectories)
     assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
     for tr in plan.trajectories:
@@ -192,7 +193,7 @@ def test_no_vehicles_is_a_planning_error():
 
     p = small_problem()
     with pytest.raises(PlanningError, match="no vehicles"):
-        plan_lawnmower(p.with_vehicles([]), time_limit_s=1.0)
+        plan_lawnmower(p.with_vehicles([]), Budget.from_limits(time_limit_s=1.0))
 
 
 def test_prescribed_exit_heading_is_flown():
@@ -202,7 +203,7 @@ def test_prescribed_exit_heading_is_flown():
     a = p.vehicle("a")
     a2 = replace(a, exit=replace(a.exit, heading_rad=0.0))  # leave heading east
     p2 = replace(p, vehicles=(a2, p.vehicle("boat")))
-    plan = plan_lawnmower(p2, time_limit_s=5.0, max_layouts=4)
+    plan = plan_lawnmower(p2, Budget.from_limits(time_limit_s=5.0), max_layouts=4)
     ev = evaluate(p2, plan.trajectories)
     assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
     tr = plan.trajectory("a")

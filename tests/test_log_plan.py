@@ -205,12 +205,13 @@ def test_paper_lawnmower_plan_with_real_missions(tmp_path) -> None:
     """The real baseline planner and the real mission builder on the paper scenario: under 50 MB, valid."""
     from tic3_mav.mission import fence_for_problem, to_mission
     from tic3_mav.plan.lawnmower.search import plan_lawnmower
+    from tic3_mav.plan.termination import Budget
     from tic3_mav.problem import default_tolerance_m
     from tic3_mav.waypoints import to_waypoints
 
     sc = load_scenario("missions/tic3_paper.toml")
     p = sc.problem
-    plan = plan_lawnmower(p, time_limit_s=5)
+    plan = plan_lawnmower(p, Budget.from_limits(time_limit_s=5))
     missions = [to_mission(to_waypoints(tr, tolerance_m=default_tolerance_m(p.vehicle(tr.vehicle).footprint_radius_m),
                                         no_fly=[z.polygon for z in p.no_fly]),
                            p.vehicle(tr.vehicle), p.frame, fence=fence_for_problem(p))

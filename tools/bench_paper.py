@@ -158,8 +158,10 @@ def worker(spec: dict[str, Any]) -> dict[str, Any]:
     t0 = time.perf_counter()
     if spec.get("max_layouts") is not None:
         from tic3_mav.plan.lawnmower.search import plan_lawnmower
+        from tic3_mav.plan.termination import Budget
 
-        result = plan_lawnmower(problem, time_limit_s=spec["time_limit_s"], max_layouts=spec["max_layouts"])
+        result = plan_lawnmower(problem, Budget.from_limits(time_limit_s=spec["time_limit_s"]),
+                                max_layouts=spec["max_layouts"])
     else:
         result = plan(problem, time_limit_s=spec["time_limit_s"])
     plan_s = time.perf_counter() - t0

@@ -163,8 +163,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"tic3 plan: {scenario.name}, {len(problem.vehicles)} vehicles, method {problem.planner.method}, "
               f"{limit}", file=sys.stderr)
     t0 = time.perf_counter()
-    plan = run_planner(problem, time_limit_s=problem.planner.time_limit_s, covered=covered,
-                       progress=_progress_printer(show), work_s=args.work)
+    # the budget: problem.planner.time_limit_s (set from --time-limit above), or --work
+    plan = run_planner(problem, covered=covered, progress=_progress_printer(show), work_s=args.work)
     wall_s = time.perf_counter() - t0
     if show:
         print(file=sys.stderr)

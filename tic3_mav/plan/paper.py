@@ -59,6 +59,7 @@ from tic3_mav.plan.primitives import PrimitiveSet, Segment, concatenate, primiti
 from tic3_mav.plan.rhc.stage_ip import quiet_stdout
 from tic3_mav.plan.safety import no_fly_margin_m, separation_margin_m, timed_exit_route
 from tic3_mav.plan.terminal import ExitTimer, exit_timer, terminal_cost
+from tic3_mav.plan.termination import Budget
 from tic3_mav.problem import Pose, Problem, Vehicle
 from tic3_mav.trajectory import Plan, PlanStatus, Trajectory
 
@@ -454,19 +455,19 @@ def _trajectory(st: _State, start: Pose) -> Trajectory:
     return Trajectory(tr.vehicle, tr.t_s, tr.x_m, tr.y_m, np.unwrap(tr.heading_rad), tr.curvature_1_m)
 
 
-def plan_paper(problem: Problem, *, time_limit_s: float | None = None, covered: BaseGeometry | None = None,
-               progress: object = None, work_s: float | None = None) -> Plan:
+def plan_paper(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | None = None,
+               progress: object = None) -> Plan:
     """Plan every vehicle with the paper's receding-horizon IP (see the module docstring).
 
     The work is fixed by the settings (horizon, δ, cells), not by the clock: the same problem gives the same
-    plan on any machine. Only when the elapsed time passes ``time_limit_s`` do the remaining stages look one
+    plan on any machine. Only when the elapsed time passes a time budget do the remaining stages look one
     step ahead (``diagnostics.degraded_at_stage``), so that the run ends soon after the budget.
-    ``covered``: ground (local metres) seen already, counted as seen. ``work_s``: the clock is never
+    ``covered``: ground (local metres) seen already, counted as seen. With a work budget the clock is never
     looked at (the plan is the settings' plan on any machine; the amount does not change the work).
     """
     t_start = time.perf_counter()
     s = problem.planner
-    budget = float(time_limit_s if time_limit_s is not None else s.time_limit_s)
+    budget = budget_obj.sizing_s
     if not problem.vehicles:
         raise PlanningError("the problem has no vehicles to plan for")
     if s.horizon_steps < 1:
@@ -515,7 +516,7 @@ def plan_paper(problem: Problem, *, time_limit_s: float | None = None, covered: 
     while any(not st.done for st in states):
         t_now = t0 + k_stage * step
         horizon = s.horizon_steps
-        if work_s is None and time.perf_counter() - t_start > budget:
+        if budget_obj.clock and time.perf_counter() - t_start > budget:
             horizon = 1
             if diag["degraded_at_stage"] is None:
                 diag["degraded_at_stage"] = k_stage

@@ -67,6 +67,14 @@ class Budget:
         """Seconds left of a time budget (+inf for a work budget)."""
         return self.sizing_s - self.elapsed_s() if self.clock else math.inf
 
+    def remaining(self, *, spent_s: float, floor_s: float) -> Budget:
+        """The budget for the rest of the call, at least ``floor_s``: a time budget keeps what the clock has
+        left (and restarts its clock now); a work budget keeps ``sizing_s - spent_s`` (the model seconds the
+        stages before were sized for), so it stays clock-free."""
+        if self.clock:
+            return Budget(max(floor_s, self.left_s()), True, time.time())
+        return Budget(max(floor_s, self.sizing_s - spent_s), False, time.time())
+
     def describe(self) -> dict[str, object]:
         return {"mode": self.mode, "sizing_s": round(self.sizing_s, 3)}
 

@@ -90,25 +90,23 @@ def _measured(problem: Problem, ev: Evaluation, run: int, trajectories: tuple[Tr
                       guides, kept, ev.coverage_fraction)
 
 
-def plan_tic3(problem: Problem, *, time_limit_s: float | None = None, covered: BaseGeometry | None = None,
-              progress: ProgressFn | None = None, work_s: float | None = None) -> Plan:
-    """Plan every vehicle of ``problem`` with TIC³ (see the module docstring) within ``time_limit_s``.
+def plan_tic3(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | None = None,
+              progress: ProgressFn | None = None) -> Plan:
+    """Plan every vehicle of ``problem`` with TIC³ (see the module docstring) within ``budget_obj``.
 
-    ``work_s``: instead of a time limit, exactly the work the cost model sizes for ``work_s`` seconds of the
-    reference machine, never stopped by the clock (:class:`~tic3_mav.plan.termination.Budget`): bit-identical
-    plans on any machine. With a time limit on a machine slower than the model (measured on the serial
+    A work budget is exactly the work the cost model sizes for ``sizing_s`` seconds of the reference machine,
+    never stopped by the clock (:class:`~tic3_mav.plan.termination.Budget`): bit-identical plans on any
+    machine. With a time budget on a machine slower than the model (measured on the serial
     lawnmower start) the search is sized down by that factor and each stage is stopped by the clock at its
     share of the budget; ``diagnostics.work`` says how much of the planned work was done.
     """
     t_start = time.perf_counter()
     s = problem.planner
-    budget_obj = Budget.from_limits(time_limit_s=float(time_limit_s if time_limit_s is not None
-                                                       else s.time_limit_s), work_s=work_s)
     budget = budget_obj.sizing_s
     if not problem.vehicles:
         raise PlanningError("the problem has no vehicles to plan for")
     if not s.layout:
-        return plan_rhc(problem, time_limit_s=budget, covered=covered, progress=progress)
+        return plan_rhc(problem, budget_obj, covered=covered, progress=progress)
     n_veh = len(problem.vehicles)
     workers = s.workers if s.workers > 0 else min(2, os.cpu_count() or 1)
     share = s.layout_share if s.refine_rounds > 0 and n_veh > 1 else 1.0
@@ -156,7 +154,7 @@ def plan_tic3(problem: Problem, *, time_limit_s: float | None = None, covered: B
     t_lawn = time.time()
     try:
         # sized by its number of layouts alone (its own clock would make the start depend on the load)
-        init, lawn = lawnmower_start(problem.with_planner(time_limit_s=1e9), covered=covered, seed=s.seed)
+        init, lawn = lawnmower_start(problem, covered=covered, seed=s.seed)
     except PlanningError as e:  # the layout search then starts from the direct routes
         errors.append(f"lawnmower start: {e}")
         init, lawn = None, None
@@ -199,8 +197,8 @@ def plan_tic3(problem: Problem, *, time_limit_s: float | None = None, covered: B
             layout_diag["separation_repair"] = repaired[1]
     if not ok:
         # no layout keeps every constraint: the receding-horizon search alone, with what is left
-        left = max(1.0, budget - (time.perf_counter() - t_start))
-        pl = plan_rhc(problem, time_limit_s=left, covered=covered, progress=progress)
+        rest = budget_obj.remaining(spent_s=layout_s, floor_s=1.0)
+        pl = plan_rhc(problem, rest, covered=covered, progress=progress)
         pl.diagnostics["layout"] = {**layout_diag, "used": False,
                                     "reason": "no layout run kept every hard constraint"}
         return pl
@@ -229,7 +227,7 @@ def plan_tic3(problem: Problem, *, time_limit_s: float | None = None, covered: B
             if progress is not None:
                 progress(len(tried), n_total, c, budget - (time.perf_counter() - t_start))
 
-        got, log = refine(problem, base, {}, time_limit_s=refine_s, covered=covered, rounds=s.refine_rounds,
+        got, log = refine(problem, base, {}, work_s=refine_s, covered=covered, rounds=s.refine_rounds,
                           n_tries=s.refine_tries, tails=False, deadline=deadline, on_step=step)
         refine_log = log
         clock_cut.extend(str(e["clock_cut"]) for e in log if "clock_cut" in e)

@@ -30,6 +30,7 @@ from tic3_mav.plan.lawnmower.routes import (
     sweep_route,
 )
 from tic3_mav.plan.raster import CellRaster, cell_raster, cell_raster_coverage, cell_raster_timeline, route_cells
+from tic3_mav.plan.termination import Budget
 from tic3_mav.problem import Problem
 from tic3_mav.trajectory import Plan, PlanStatus
 
@@ -357,26 +358,27 @@ def default_layouts(search_s: float, n_vehicles: int) -> int:
     return max(4, round(LAYOUTS_PER_S_4_VEHICLES * search_s * 4 / max(n_vehicles, 1)))
 
 
-def plan_lawnmower(problem: Problem, *, time_limit_s: float | None = None, covered: BaseGeometry | None = None,
+def plan_lawnmower(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | None = None,
                    seed: int | None = None, max_layouts: int | None = None, dt_s: float = 10.0) -> Plan:
     """The lawnmower baseline plan for every vehicle of ``problem`` (see the module docstring).
 
-    ``time_limit_s`` (default: the scenario's planner time limit) sizes the layout search (``max_layouts``,
-    default :func:`default_layouts` of the budget, so the same scenario and seed give the same plan on any
-    machine fast enough; the time limit still stops a slower one, diagnostics say which); ``covered`` is
+    ``budget_obj.sizing_s`` sizes the layout search (``max_layouts``, default :func:`default_layouts` of the
+    budget, so the same scenario and seed give the same plan on any machine fast enough; a time budget still
+    stops a slower one, diagnostics say which; a work budget never looks at the clock); ``covered`` is
     ground already seen (local metres), left out of the split and counted as seen; trajectories are sampled
     every ``dt_s`` seconds (finer on turns).
     """
     t_start = time.perf_counter()
     if not problem.vehicles:
         raise PlanningError("the problem has no vehicles to plan for")
-    limit = problem.planner.time_limit_s if time_limit_s is None else time_limit_s
+    limit = budget_obj.sizing_s
     seed = problem.planner.seed if seed is None else seed
     # Leave room for the exact evaluation of the finalists (about a second each on the paper scenario).
     search_limit = max(0.5, 0.85 * limit - 1.0)
     if max_layouts is None:
         max_layouts = default_layouts(search_limit, len(problem.vehicles))
-    best, stats = _search(problem, covered=covered, time_limit_s=search_limit, seed=seed,
+    best, stats = _search(problem, covered=covered, time_limit_s=search_limit if budget_obj.clock else math.inf,
+                          seed=seed,
                           max_layouts=max_layouts)
     if not best:
         return Plan(METHOD, PlanStatus.INFEASIBLE, (), problem.planner, time.perf_counter() - t_start,
@@ -388,7 +390,7 @@ def plan_lawnmower(problem: Problem, *, time_limit_s: float | None = None, cover
         ev = evaluate(problem, trajs)
         finalists.append((ev.all_ok, ev.coverage_fraction, cand, trajs, ev))
         one_more = time.perf_counter() - t_eval
-        if any(f[0] for f in finalists) and time.perf_counter() - t_start + one_more > limit:
+        if budget_obj.clock and any(f[0] for f in finalists) and time.perf_counter() - t_start + one_more > limit:
             break
     finalists.sort(key=lambda f: (not f[0], -f[1]))
     ok, frac, cand, trajs, ev = finalists[0]

@@ -13,6 +13,7 @@ from shapely.geometry.base import BaseGeometry
 from tic3_mav.errors import PlanningError
 from tic3_mav.plan.lawnmower.search import plan_lawnmower
 from tic3_mav.plan.layout.anneal import XY, GuideRoutes, optimise_layout
+from tic3_mav.plan.termination import Budget
 from tic3_mav.problem import Problem
 from tic3_mav.trajectory import Plan
 
@@ -112,7 +113,9 @@ def lawnmower_start(problem: Problem, *, covered: BaseGeometry | None, seed: int
     """A quick lawnmower plan (:func:`lawnmower_layouts`) and its interior waypoints, simplified to its turn
     points."""
 
-    lp = plan_lawnmower(problem, covered=covered, max_layouts=lawnmower_layouts(len(problem.vehicles)), seed=seed)
+    # sized by its number of layouts alone, on a work budget (its own clock would make the start load-dependent)
+    lp = plan_lawnmower(problem, Budget.from_limits(time_limit_s=LAWNMOWER_INIT_S, work_s=LAWNMOWER_INIT_S),
+                        covered=covered, max_layouts=lawnmower_layouts(len(problem.vehicles)), seed=seed)
     out: dict[str, list[XY]] = {}
     info = lp.diagnostics.get("vehicles", {})
     for tr in lp.trajectories:

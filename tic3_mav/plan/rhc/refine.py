@@ -20,25 +20,26 @@ from tic3_mav.problem import Problem
 from tic3_mav.trajectory import Plan, PlanStatus, Trajectory
 
 
-def run_variant(problem: Problem, changes: dict[str, object], time_limit_s: float,
+def run_variant(problem: Problem, changes: dict[str, object], wall_s: float,
                  covered: BaseGeometry | None, fixed: dict[str, Trajectory] | None = None,
-                 resume: dict[str, tuple[Trajectory, list]] | None = None, *, quick_refine_s: float = 0.0,
+                 resume: dict[str, tuple[Trajectory, list]] | None = None, *, quick_work_s: float = 0.0,
                  rounds: int = 0, deadline: float | None = None,
                  progress: ProgressFn | None = None) -> Plan | PlanningError:
     """One search variant (top level so that worker processes can run it); planning errors are returned.
 
-    ``time_limit_s`` only degrades the run when the clock passes it (a safety cut); with ``quick_refine_s``
-    > 0 the variant's plan is refined (:func:`refine`) with that much estimated work.
+    ``wall_s``: wall seconds after which the run shortens its horizon (the time left before the clock cut,
+    a safety cut only; inf: never); with ``quick_work_s`` > 0 the variant's plan is refined (:func:`refine`)
+    with that many seconds of estimated work; ``deadline`` (time.time(), inf/None: never) cuts the refinement.
     """
     sub = problem.with_planner(**changes) if changes else problem
     try:
-        pl = plan_once(sub, time_limit_s=time_limit_s, covered=covered, progress=progress, fixed=fixed,
+        pl = plan_once(sub, wall_s=wall_s, covered=covered, progress=progress, fixed=fixed,
                         resume=resume)
     except PlanningError as e:
         return e
-    if quick_refine_s > 0 and rounds > 0 and len(problem.vehicles) > 1:
+    if quick_work_s > 0 and rounds > 0 and len(problem.vehicles) > 1:
         before = float(pl.diagnostics["exact_coverage"])
-        pl, log = refine(problem, pl, changes, time_limit_s=quick_refine_s, covered=covered, rounds=rounds,
+        pl, log = refine(problem, pl, changes, work_s=quick_work_s, covered=covered, rounds=rounds,
                          tails=False, deadline=deadline)
         pl.diagnostics["unrefined_coverage"] = before
         cut = [e["clock_cut"] for e in log if "clock_cut" in e]
@@ -47,7 +48,7 @@ def run_variant(problem: Problem, changes: dict[str, object], time_limit_s: floa
     return pl
 
 
-def refine(problem: Problem, plan: Plan, changes: dict[str, object], *, time_limit_s: float,
+def refine(problem: Problem, plan: Plan, changes: dict[str, object], *, work_s: float,
            covered: BaseGeometry | None, rounds: int, n_tries: int = 1, tails: bool = True,
            deadline: float | None = None, on_step: Callable[[int, float], None] | None = None
            ) -> tuple[Plan, list[dict[str, object]]]:
@@ -56,7 +57,7 @@ def refine(problem: Problem, plan: Plan, changes: dict[str, object], *, time_lim
     The re-planned vehicle knows the others' whole coverage (not only what they have seen so far), so it
     stops sweeping ground another vehicle sweeps later and goes for the real holes; a re-plan is kept when
     the fleet's exact coverage grows and every hard constraint still holds. Vehicles are taken in order of
-    their marginal contribution (smallest first), ``rounds`` times over or until ``time_limit_s`` of
+    their marginal contribution (smallest first), ``rounds`` times over or until ``work_s`` of
     *estimated* work (:func:`estimate_run_s` of each re-plan, not the clock: deterministic) is spent; each
     re-plan is tried with the plan's settings and ``n_tries`` - 1 local perturbations of them; with ``tails``
     a vehicle's tail is re-planned first (its beginning kept) from three of its decision states.
@@ -83,10 +84,10 @@ def refine(problem: Problem, plan: Plan, changes: dict[str, object], *, time_lim
 
     def affordable(cost_s: float) -> bool:
         """Whether a re-plan of this estimated cost fits what is left (clock: safety cut only)."""
-        if spent + cost_s > time_limit_s:
+        if spent + cost_s > work_s:
             return False
         if deadline is not None and time.time() > deadline:
-            log.append({"clock_cut": f"stopped after {n_done} re-plans ({spent:.1f} of {time_limit_s:.1f} s "
+            log.append({"clock_cut": f"stopped after {n_done} re-plans ({spent:.1f} of {work_s:.1f} s "
                                      "estimated): the clock passed the safety deadline"})
             return False
         return True

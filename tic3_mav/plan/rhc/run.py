@@ -131,7 +131,7 @@ def trajectory_of(st: VehicleState) -> Trajectory:
     return Trajectory(tr.vehicle, tr.t_s, tr.x_m, tr.y_m, np.unwrap(tr.heading_rad), tr.curvature_1_m)
 
 
-def plan_once(problem: Problem, *, time_limit_s: float, covered: BaseGeometry | None,
+def plan_once(problem: Problem, *, wall_s: float, covered: BaseGeometry | None,
                progress: ProgressFn | None, fixed: dict[str, Trajectory] | None = None,
                resume: dict[str, tuple[Trajectory, list]] | None = None) -> Plan:
     """One receding-horizon run with the problem's settings.
@@ -145,7 +145,7 @@ def plan_once(problem: Problem, *, time_limit_s: float, covered: BaseGeometry | 
     resume = resume or {}
     t_start = time.perf_counter()
     s: PlannerSettings = problem.planner
-    budget = float(time_limit_s if time_limit_s is not None else s.time_limit_s)
+    budget = float(wall_s)  # wall seconds: past them the horizon shrinks (inf: never)
     if not problem.vehicles:
         raise PlanningError("the problem has no vehicles to plan for")
     r = default_cell_radius_m(problem)
@@ -238,8 +238,9 @@ def plan_once(problem: Problem, *, time_limit_s: float, covered: BaseGeometry | 
         if trees:
             left = max(0.05, budget - (time.perf_counter() - t_start))
             values = [ctx.value_for(st, states) for st in tstates]
-            picks = solve_stage(ctx, trees, tstates, values, time_limit_s=min(left, max(1.0, 0.1 * budget)),
-                                 diag=diag)
+            ip_s = min(left, max(1.0, 0.1 * budget))
+            picks = solve_stage(ctx, trees, tstates, values, time_limit_s=ip_s if math.isfinite(ip_s) else None,
+                                diag=diag)
             for st, tree, k in zip(tstates, trees, picks, strict=True):
                 commit_steps(st, tree, k, s.execute_steps, seen, grid)
         stage += 1

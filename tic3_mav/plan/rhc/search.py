@@ -4,6 +4,7 @@ up front from the budget by the cost model, then the best-response refinement of
 
 from __future__ import annotations
 
+import math
 import multiprocessing as mp
 import os
 import time
@@ -17,7 +18,7 @@ from tic3_mav.plan.rhc.refine import refine, run_variant
 from tic3_mav.plan.rhc.run import plan_once
 from tic3_mav.plan.rhc.setup import check_settings
 from tic3_mav.plan.rhc.variants import variants
-from tic3_mav.plan.termination import ProgressFn
+from tic3_mav.plan.termination import Budget, ProgressFn
 from tic3_mav.problem import Problem
 from tic3_mav.trajectory import Plan, PlanStatus
 
@@ -25,7 +26,7 @@ from tic3_mav.trajectory import Plan, PlanStatus
 SEARCH_MIN_BUDGET_S = 20.0
 
 
-def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: BaseGeometry | None = None,
+def plan_rhc(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | None = None,
              progress: ProgressFn | None = None) -> Plan:
     """Run the TIC³ receding-horizon planner on ``problem`` (see the module docstring).
 
@@ -38,19 +39,21 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
     the search is skipped and the time goes to the refinement of the given settings' plan.
 
     Deterministic: how many variants are run and how many re-plans the refinements try is decided from
-    the time budget and :func:`estimate_run_s` (a conservative cost model), never from the clock, so the
-    same scenario and seed give the same plan on any machine. The clock only cuts the work short on a
-    machine much slower than the model (past :data:`CLOCK_CUT_FACTOR` x the budget): the plan is then
-    TIMEOUT and ``diagnostics["clock_cut"]`` records it.
+    ``budget_obj.sizing_s`` and :func:`estimate_run_s` (a conservative cost model), never from the clock, so
+    the same scenario and seed give the same plan on any machine. With a time budget the clock only cuts the
+    work short on a machine much slower than the model (past :data:`CLOCK_CUT_FACTOR` x the budget): the plan
+    is then TIMEOUT and ``diagnostics["clock_cut"]`` records it; a work budget is never cut.
     """
     t_start = time.perf_counter()
     s = problem.planner
     check_settings(s)
-    budget = float(time_limit_s if time_limit_s is not None else s.time_limit_s)
+    budget = budget_obj.sizing_s
     do_refine = s.refine_rounds > 0 and len(problem.vehicles) > 1
     if s.variants == 1 and not do_refine:
-        return plan_once(problem, time_limit_s=budget, covered=covered, progress=progress)
-    deadline = time.time() + CLOCK_CUT_FACTOR * budget  # safety only (cross-process clock)
+        # one run: it shortens its horizon once the (time) budget is spent
+        return plan_once(problem, wall_s=budget if budget_obj.clock else math.inf, covered=covered,
+                         progress=progress)
+    deadline = budget_obj.deadline(CLOCK_CUT_FACTOR)  # safety only (cross-process clock); inf for work
     search_budget = budget * (1.0 - s.refine_share) if do_refine else budget
     # each variant's plan gets a short refinement of its own inside the search (local optima differ a lot)
     quick = s.refine_each_s if do_refine else 0.0
@@ -118,7 +121,7 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
                 clock_cut.append(f"search: {k} of {len(todo)} variants run")
                 break
             t0 = time.perf_counter()
-            record(k, run_variant(problem, ch, max(deadline - time.time(), 0.5), covered, quick_refine_s=quick,
+            record(k, run_variant(problem, ch, max(deadline - time.time(), 0.5), covered, quick_work_s=quick,
                                    rounds=1, deadline=deadline, progress=inner(k)), time.perf_counter() - t0)
             if first_error is not None:
                 raise first_error
@@ -134,7 +137,7 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
                         nxt = len(todo)
                         break
                     fut = pool.submit(run_variant, problem, todo[nxt], max(deadline - time.time(), 0.5), covered,
-                                      None, None, quick_refine_s=quick, rounds=1, deadline=deadline)
+                                      None, None, quick_work_s=quick, rounds=1, deadline=deadline)
                     running[fut] = (nxt, time.perf_counter())
                     nxt += 1
                 if not running:
@@ -186,7 +189,7 @@ def plan_rhc(problem: Problem, *, time_limit_s: float | None = None, covered: Ba
                              n_total(), max(cov, _best),
                              budget - (time.perf_counter() - t_start))
 
-            got, log = refine(problem, results[k], todo[k], time_limit_s=refine_budget / len(top), covered=covered,
+            got, log = refine(problem, results[k], todo[k], work_s=refine_budget / len(top), covered=covered,
                               rounds=s.refine_rounds, n_tries=s.refine_tries, deadline=deadline, on_step=step)
             refined_log.append({"variant": k, "coverage": float(got.diagnostics["exact_coverage"]), "steps": log})
             clock_cut.extend(f"refinement of variant {k}: {e['clock_cut']}" for e in log if "clock_cut" in e)

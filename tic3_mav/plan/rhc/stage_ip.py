@@ -20,8 +20,10 @@ from tic3_mav.plan.rhc.setup import RunState, SequenceTree, VehicleState
 
 
 def solve_stage(ctx: RunState, trees: list[SequenceTree], states: list[VehicleState],
-                values: list[NDArray[np.float64]], *, time_limit_s: float, diag: dict) -> list[int]:
-    """Pick one leaf per deciding vehicle: the stage IP (exact; separates when nothing couples them)."""
+                values: list[NDArray[np.float64]], *, time_limit_s: float | None, diag: dict) -> list[int]:
+    """Pick one leaf per deciding vehicle: the stage IP (exact; separates when nothing couples them).
+
+    ``time_limit_s``: the solver's wall limit (None: none); past it the best own value is taken."""
     n = len(trees)
     # contested cells: seen by leaves of two or more vehicles
     owner_sets = [np.unique(np.concatenate(t.leaf_cells)) if t.leaf_cells else np.zeros(0, np.int64) for t in trees]
@@ -95,7 +97,8 @@ def solve_stage(ctx: RunState, trees: list[SequenceTree], states: list[VehicleSt
         with quiet_stdout():  # highspy prints its banner on every model, whatever msg says
             prob.solve(solver)
     else:
-        solver = pulp.PULP_CBC_CMD(msg=False, timeLimit=max(1, math.ceil(time_limit_s)))
+        cbc_s = None if time_limit_s is None else max(1, math.ceil(time_limit_s))
+        solver = pulp.PULP_CBC_CMD(msg=False, timeLimit=cbc_s)
         prob.solve(solver)
     dt = time.perf_counter() - t0
     diag["ip_solves"] += 1
