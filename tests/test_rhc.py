@@ -74,9 +74,11 @@ def test_variant_search_keeps_the_best():
 
 
 def test_refinement_only_improves():
-    base = plan(small_problem())
+    # work budgets (the same sizing as the time limit, no clock): a loaded machine must not cut the refinement
+    b = small_problem()
+    base = plan(b, work_s=b.planner.time_limit_s)
     p = small_problem(refine_rounds=2, refine_top=1, refine_tries=2)
-    pl = plan(p)
+    pl = plan(p, work_s=p.planner.time_limit_s)
     ev = evaluate(p, pl.trajectories)
     assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
     assert ev.coverage_fraction >= evaluate(p, base.trajectories).coverage_fraction - 1e-9
