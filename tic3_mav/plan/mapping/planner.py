@@ -129,8 +129,6 @@ def _other_exits(problem: Problem) -> dict[str, BaseGeometry]:
     """Per vehicle: discs of radius d_safe + the separation margin around the exits of the other vehicles at its
     altitude (they wait there, or have landed, while it may still be flying), leaving out a disc that holds its
     own exit or entry."""
-    from tic3_mav.plan.lawnmower import planned_margins
-
     sep, _ = planned_margins(problem)
     out: dict[str, BaseGeometry] = {}
     for v in problem.vehicles:
