@@ -110,6 +110,9 @@ def flown_overlap(problem: Problem, mcap_path: str | Path, *, planned: dict[str,
     from tic3_mav.overlap import photos_from_feedback
 
     feedback = read_camera_feedback(mcap_path)
+    # one photo per image index (a message seen twice, e.g. on two links, is one photo)
+    feedback = {n: list({int(m.get("img_idx", k)): m for k, m in enumerate(msgs)}.values())
+                for n, msgs in feedback.items()}
     photos = [p for name, msgs in feedback.items() if name in {v.name for v in problem.vehicles}
               for p in photos_from_feedback(problem, name, msgs)]
     res = measure_overlap(mapping_target(problem), photos, side_overlap=problem.mission.side_overlap,
