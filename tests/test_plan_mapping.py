@@ -218,3 +218,40 @@ def test_no_path_enters_a_no_fly_zone_and_the_rest_is_mapped(zx: float, zy: floa
     assert export.waypoint_evaluation.check("no_fly").ok
     fig = mapping_figures(p, pl, [ve.waypoints for ve in export.vehicles], resolution_m=4.0)
     assert fig.overlap.fraction_at_overlap == 1.0
+
+
+def test_the_camera_switches_on_and_off_at_the_planned_photo_stretches(field_plan) -> None:
+    """The missions' DO_SET_CAM_TRIGG_DIST sit right after waypoints at the lanes' first photo and trigger-off
+    points (added on the straight, with_points_at), so the first photo is taken on the lane's heading."""
+    problem, pl, export = field_plan
+    for ve in export.vehicles:
+        d = pl.diagnostics["mapping"]["vehicles"][ve.name]
+        wp = ve.waypoints
+        ons = [c.index for c in wp.camera if c.on]
+        offs = [c.index for c in wp.camera if not c.on]
+        assert len(ons) == len(d["trigger_points"]) == len(offs)
+        for i_on, i_off, (x0, y0, x1, y1) in zip(ons, offs, d["trigger_points"], strict=True):
+            assert math.hypot(wp.x_m[i_on] - x0, wp.y_m[i_on] - y0) < 1e-6
+            assert math.hypot(wp.x_m[i_off] - x1, wp.y_m[i_off] - y1) < 1e-6
+        assert ve.waypoints.expected_photos() == d["photos_expected"]
+
+
+@pytest.mark.slow
+@pytest.mark.sim
+def test_the_flown_replay_confirms_the_planned_overlap(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Mixed fleet: planned, flown on the mock autopilots (photos from their CAMERA_FEEDBACK), measured: within
+    0.5 points of the plan, every flown check kept."""
+    import json
+
+    from tic3_mav.cli import main
+
+    out = tmp_path / "plan"
+    scenario = Path(__file__).parent.parent / "missions" / "mixed_fleet_mapping.toml"
+    assert main(["plan", str(scenario), "--out", str(out), "--no-mcap"]) == 0
+    assert main(["simulate", str(out)]) == 0
+    capsys.readouterr()
+    doc = json.loads((out / "replay.json").read_text())
+    m = doc["mapping"]
+    assert m["overlap"]["photos"] > 500
+    assert abs(m["difference_points"]) <= 0.5 and m["overlap"]["fraction_at_overlap"] >= 0.995
+    assert all(c["ok"] for c in doc["checks"])

@@ -373,6 +373,35 @@ def camera_triggers_for_coverage(waypoints: Waypoints, *, distance_m: float, are
     return tuple(out)
 
 
+def with_points_at(waypoints: Waypoints, t_s: Sequence[float], *, min_gap_s: float = 0.5) -> Waypoints:
+    """The waypoints with a point added at each planned time of ``t_s`` (on the reference path, interpolated),
+    unless a waypoint is already within ``min_gap_s`` of it: where a mapping lane's camera switches on or off,
+    so the trigger item runs there, on the straight, with the vehicle already on the lane's heading (a turn
+    vertex is reached still on the incoming course). An added point's acceptance (corners) is 0 (no turn) and
+    its hold 0; the camera plan must be set after this (indices shift)."""
+    if waypoints.camera:
+        raise ValueError(f"{waypoints.vehicle}: add points before setting the camera plan")
+    ref = waypoints.reference
+    new_t = sorted(float(t) for t in t_s if waypoints.t_s[0] < t < waypoints.t_s[-1])
+    keep = [t for t in new_t if np.min(np.abs(waypoints.t_s - t)) > min_gap_s]
+    if not keep:
+        return waypoints
+    tt = np.asarray(keep)
+    x, y = ref.position_at(tt)
+    h = np.interp(tt, ref.t_s, np.unwrap(ref.heading_rad))
+    idx = np.clip(np.searchsorted(ref.t_s, tt), 0, len(ref.t_s) - 1).astype(np.int64)
+    order = np.argsort(np.concatenate([waypoints.t_s, tt]), kind="stable")
+
+    def merged(a: NDArray[np.float64] | NDArray[np.int64], b: NDArray[np.float64] | NDArray[np.int64]):
+        return np.concatenate([a, b])[order]
+
+    acc = None if waypoints.acceptance_m is None else merged(waypoints.acceptance_m, np.zeros(len(tt)))
+    hold = None if waypoints.hold_s is None else merged(waypoints.hold_s, np.zeros(len(tt)))
+    return replace(waypoints, t_s=merged(waypoints.t_s, tt), x_m=merged(waypoints.x_m, x),
+                   y_m=merged(waypoints.y_m, y), heading_rad=merged(waypoints.heading_rad, h),
+                   index=merged(waypoints.index, idx), acceptance_m=acc, hold_s=hold)
+
+
 def camera_triggers_between(waypoints: Waypoints, intervals_t_s: Sequence[tuple[float, float]], *,
                             distance_m: float) -> tuple[CameraTrigger, ...]:
     """The camera plan for stretches given as planned times (``[(t_on_s, t_off_s), ...]``, e.g. mapping lanes):

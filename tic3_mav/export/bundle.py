@@ -31,6 +31,7 @@ from tic3_mav.waypoints import (
     camera_triggers_for_coverage,
     to_corner_waypoints,
     to_waypoints,
+    with_points_at,
 )
 
 
@@ -205,6 +206,7 @@ def with_camera_plan(problem: Problem, plan: Plan, vehicle: Vehicle, waypoints: 
     if isinstance(mine, dict) and mine.get("triggers"):
         dist = float(mine.get("trigger_distance_m") or mapping.get("trigger_distance_m") or d)  # type: ignore[union-attr]
         spans = [(float(a), float(b)) for a, b in mine["triggers"]]
+        waypoints = with_points_at(waypoints, [t for span in spans for t in span])  # on and off on the lane
         return waypoints.with_camera(camera_triggers_between(waypoints, spans, distance_m=dist))
     return waypoints.with_camera(camera_triggers_for_coverage(waypoints, distance_m=d, area=problem.area,
                                                               footprint_radius_m=vehicle.footprint_radius_m))
