@@ -223,7 +223,7 @@ def test_no_path_enters_a_no_fly_zone_and_the_rest_is_mapped(zx: float, zy: floa
 def test_the_camera_switches_on_and_off_at_the_planned_photo_stretches(field_plan) -> None:
     """The missions' DO_SET_CAM_TRIGG_DIST sit right after waypoints at the lanes' first photo and trigger-off
     points (added on the straight, with_points_at), so the first photo is taken on the lane's heading."""
-    problem, pl, export = field_plan
+    _, pl, export = field_plan
     for ve in export.vehicles:
         d = pl.diagnostics["mapping"]["vehicles"][ve.name]
         wp = ve.waypoints
