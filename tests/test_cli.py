@@ -11,7 +11,7 @@ import pytest
 from tests.conftest import MISSIONS
 from tic3_mav.cli import COMMANDS, main
 
-SUBCOMMANDS = ["validate", "plan", "export", "simulate", "upload", "report", "batch"]
+SUBCOMMANDS = ["validate", "plan", "export", "simulate", "upload", "fly", "report", "batch"]
 
 
 def test_help_lists_every_subcommand(capsys):

@@ -15,10 +15,10 @@ import sys
 from collections.abc import Sequence
 
 from tic3_mav import __version__
-from tic3_mav.commands import batch, export, plan, report, simulate, upload, validate
+from tic3_mav.commands import batch, export, fly, plan, report, simulate, upload, validate
 from tic3_mav.errors import ScenarioError, Tic3Error
 
-COMMANDS = (validate, plan, export, simulate, upload, report, batch)
+COMMANDS = (validate, plan, export, simulate, upload, fly, report, batch)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -259,15 +259,30 @@ class ClosedLoop:
         url = self.urls[name]
         t0 = time.monotonic()
         try:
-            res = link_upload(new, url, via=self.settings.via, timeout_s=self.settings.upload_timeout_s, fence=False,
-                              rally=False, transfer_retries=0, clear_on_failure=False)
+            res = link_upload(new, url, via=self.settings.via, timeout_s=self.settings.upload_timeout_s,
+                              fence=bool(new.fence), rally=False, transfer_retries=0, clear_on_failure=False)
         except LinkError as e:
             restored = self._restore(name, tr.mission, url)
             return {"ok": False, "error": str(e), "restored": restored, "wall_s": time.monotonic() - t0,
                     "current_seq": None}
-        ack = self.recorder.command(name, MAV_CMD_DO_SET_MISSION_CURRENT, (float(seq), 0.0))
+        ack = self._set_current(name, seq)
         return {"ok": bool(res.verified) and ack == 0, "verified": res.verified, "items": len(new.items),
+                "mission": [[it.seq, it.command, it.x, it.y] for it in new.items],
                 "current_seq": seq, "set_current_result": ack, "wall_s": time.monotonic() - t0}
+
+    def _set_current(self, name: str, seq: int) -> int | None:
+        """DO_SET_MISSION_CURRENT (ArduPilot and PX4 jump to the item at once, no mode change); when its ACK is
+        missing, MISSION_CURRENT reporting the item confirms it."""
+        assert self.recorder is not None
+        ack = self.recorder.command(name, MAV_CMD_DO_SET_MISSION_CURRENT, (float(seq), 0.0), timeout_s=6.0)
+        if ack is None:
+            rec = self.recorder.records[name]
+            end = time.monotonic() + 2.0
+            while time.monotonic() < end and rec.current_seq != seq:
+                self.recorder.poll(0.05)
+            if rec.current_seq == seq:
+                return 0
+        return ack
 
     def _restore(self, name: str, old: Mission, url: str) -> str:
         """After a failed in-flight upload: the previous mission again, at the item the vehicle was flying."""
@@ -282,7 +297,7 @@ class ClosedLoop:
                         rally=False, clear_on_failure=False)
         except LinkError as e:
             return f"restoring the previous mission failed too: {e}"
-        self.recorder.command(name, MAV_CMD_DO_SET_MISSION_CURRENT, (float(seq), 0.0))
+        self._set_current(name, seq)
         return f"previous mission uploaded again, continuing at item {seq}"
 
     def flown_tracks(self, t_s: float) -> list[Trajectory]:

@@ -141,7 +141,8 @@ def replan_fleet(problem: Problem, starts: Mapping[str, StartState], *, seen: Ba
 
 def in_flight_mission(new: Mission, old: Mission) -> Mission:
     """``new`` as a replacement for the flying ``old``: same vehicle identity and home (ArduPilot's seq 0 is the
-    vehicle's home, which an in-flight upload must not move), no item marked current but the first new leg."""
+    vehicle's home, which an in-flight upload must not move), no item marked current but the first new leg, and
+    the new plan's geofence (its envelope grown around the new paths, pop-up zones as exclusions)."""
     items = list(new.items)
     if old.firmware == "ardupilot" and items and old.items:
         h = old.items[0]
@@ -149,8 +150,7 @@ def in_flight_mission(new: Mission, old: Mission) -> Mission:
     first = takeover_seq(replace(new, items=tuple(items)))
     items = [replace(it, current=int(it.seq == first)) for it in items]
     return replace(new, items=tuple(items), sysid=old.sysid, home_lat_deg=old.home_lat_deg,
-                   home_lon_deg=old.home_lon_deg, home_alt_amsl_m=old.home_alt_amsl_m, fence=old.fence,
-                   rally=old.rally)
+                   home_lon_deg=old.home_lon_deg, home_alt_amsl_m=old.home_alt_amsl_m, rally=old.rally)
 
 
 def takeover_seq(m: Mission) -> int:

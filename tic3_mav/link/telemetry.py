@@ -101,6 +101,10 @@ class TelemetryRecorder:
     def __init__(self, vehicles: list[tuple[str, int, str]], *, on_message: MessageHook | None = None,
                  on_send: MessageHook | None = None, connect_timeout_s: float = 5.0) -> None:
         self.records = {name: VehicleRecord(name, sysid) for name, sysid, _ in vehicles}
+        #: Per vehicle, the ``time_boot_ms`` second at which mission time starts (0: boot = mission start, as
+        #: on the test range); recorded times are ``time_boot - origin``.
+        self.time_origin_s: dict[str, float] = {}
+        self.raw_time_s: dict[str, float] = {}
         self.on_message = on_message
         self._sel = selectors.DefaultSelector()
         self._links: list[_Link] = []
@@ -177,7 +181,8 @@ class TelemetryRecorder:
         rec.last_rx_wall_s = time.monotonic()
         kind = m.get_type()
         if kind == "GLOBAL_POSITION_INT":
-            t = m.time_boot_ms / 1000.0
+            self.raw_time_s[link.name] = m.time_boot_ms / 1000.0
+            t = m.time_boot_ms / 1000.0 - self.time_origin_s.get(link.name, 0.0)
             if rec.t_s and t <= rec.t_s[-1]:
                 pass  # a duplicate stamp (e.g. a requested copy) adds nothing
             else:
@@ -207,6 +212,16 @@ class TelemetryRecorder:
             rec.battery_remaining_pct = int(m.battery_remaining)
         if self.on_message is not None:
             self.on_message(link.name, m)
+
+    def start_mission_clock(self, vehicle: str) -> None:
+        """Mission time starts now for ``vehicle``: its track so far is dropped and later times count from its
+        latest ``time_boot`` (for vehicles that booted long before their mission, as real ones do)."""
+        self.time_origin_s[vehicle] = self.raw_time_s.get(vehicle, 0.0)
+        old = self.records[vehicle]
+        self.records[vehicle] = VehicleRecord(old.name, old.sysid, current_seq=old.current_seq, total=old.total,
+                                              mission_state=old.mission_state, heartbeats=old.heartbeats,
+                                              base_mode=old.base_mode, custom_mode=old.custom_mode,
+                                              last_rx_wall_s=old.last_rx_wall_s)
 
     # ------------------------------------------------------------------------------------------ commands
     def command(self, vehicle: str, command: int, params: tuple[float, ...], *, timeout_s: float = 3.0,
