@@ -839,16 +839,18 @@ class MockAutopilot:
 
     def _camera_feedback(self, photo: Photo) -> None:
         """Record a shot and send CAMERA_FEEDBACK as ArduPilot's AP_Camera_Backend::send_camera_feedback does:
-        image index from 0, lat/lon 1e-7 deg, alt MSL and above home (m), attitude (deg), flags PHOTO (0), the
-        count of completed captures."""
+        image index counting from 1 per boot, lat/lon 1e-7 deg, alt MSL and above home (m), attitude (deg), flags
+        PHOTO (0), completed captures 0 (the count of feedback-pin captures: none without a pin). Measured on
+        ArduCopter 4.5.6 SITL (/work/notes/sitl-findings.md 7a). time_usec: mission time since boot here (SITL
+        sends GPS time)."""
         self.photos.append(photo)
         s = self.spec
         lat, lon = self.model.frame.point_to_wgs84(photo.x_m, photo.y_m)
         yaw_deg = (90.0 - math.degrees(photo.heading_rad)) % 360.0
         self.broadcast(self.mav.camera_feedback_encode(
-            int(max(photo.t_s - self.boot_sim_t_s, 0.0) * 1e6), 0, 0, len(self.photos) - 1, deg_to_e7(lat),
+            int(max(photo.t_s - self.boot_sim_t_s, 0.0) * 1e6), 0, 0, len(self.photos), deg_to_e7(lat),
             deg_to_e7(lon), s.home_alt_amsl_m + photo.alt_m, photo.alt_m, 0.0, 0.0, yaw_deg, 0.0,
-            mavlink2.CAMERA_FEEDBACK_PHOTO, len(self.photos)))
+            mavlink2.CAMERA_FEEDBACK_PHOTO, 0))
 
     def emit_due(self, sim_t_s: float) -> None:
         """Telemetry whose simulated-time interval has elapsed."""

@@ -36,8 +36,9 @@ def _with_camera(distance_m: float):
 def test_distance_triggering_sends_camera_feedback_per_photo_and_the_mcap_logs_them(tmp_path) -> None:
     """ArduPilot: DO_SET_CAM_TRIGG_DIST param1 metres, param3 = 1 one photo at once (AP_Mission_Commands.cpp);
     AP_Camera_Backend::update takes a photo once the vehicle is trigg_dist (straight line) from the last one;
-    each photo is reported by CAMERA_FEEDBACK (send_camera_feedback: img_idx from 0, lat/lng 1e-7 deg, alt MSL
-    and relative m, yaw deg, flags CAMERA_FEEDBACK_PHOTO, completed_captures)."""
+    each photo is reported by CAMERA_FEEDBACK (send_camera_feedback: img_idx from 1 per boot, lat/lng 1e-7 deg,
+    alt MSL and relative m, yaw deg, flags CAMERA_FEEDBACK_PHOTO, completed_captures 0 without a feedback pin:
+    as measured on ArduCopter 4.5.6 SITL)."""
     m = _with_camera(20.0)
     expected, first = camera_plan_figures(m)
     assert first == 20.0 and expected > 10
@@ -48,9 +49,9 @@ def test_distance_triggering_sends_camera_feedback_per_photo_and_the_mcap_logs_t
                    mcap_path=path)
     assert r.all_complete
     fb = read_camera_feedback(path)["uav1"]
-    assert [f["img_idx"] for f in fb] == list(range(len(fb)))
+    assert [f["img_idx"] for f in fb] == list(range(1, len(fb) + 1))  # from 1 per boot, as SITL 4.5.6 counts
     assert abs(len(fb) - expected) <= 2, (len(fb), expected)
-    assert all(f["flags"] == 0 and f["completed_captures"] == k + 1 for k, f in enumerate(fb))
+    assert all(f["flags"] == 0 and f["completed_captures"] == 0 for f in fb)  # no feedback pin
     assert all(f["alt_rel"] == pytest.approx(100.0, abs=1.0) for f in fb[1:])
     # consecutive photos along a leg are 20 m apart
     gaps = [geodesic_distance_m(a["lat"] * 1e-7, a["lng"] * 1e-7, b["lat"] * 1e-7, b["lng"] * 1e-7)
