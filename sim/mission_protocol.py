@@ -82,6 +82,8 @@ class MissionProtocolOptions:
     legacy_item_replies: bool = False
     reject_item: dict[int, int] = field(default_factory=dict)
     reject_mission_types: frozenset[int] = frozenset()
+    ardupilot_params: bool = False
+    """Check params as ArduPilot's AP_Mission::sanity_check_params does (NaN only where it allows it)."""
 
 
 @dataclass
@@ -116,6 +118,20 @@ def item_from_message(msg: Any, *, mission_type: int | None = None) -> MissionIt
     return MissionItem(int(msg.seq), int(msg.frame), int(msg.command), int(msg.current), int(msg.autocontinue),
                        float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4), x, y,
                        float(msg.z), mtype)
+
+
+#: Params (0-based) that may be NaN, per command, in ArduPilot 4.5 AP_Mission::sanity_check_params: param4 of
+#: NAV_WAYPOINT, NAV_LAND, NAV_TAKEOFF and NAV_VTOL_TAKEOFF, param3 and param4 of NAV_VTOL_LAND; none elsewhere.
+_ARDUPILOT_NAN_OK = {16: (3,), 21: (3,), 22: (3,), 84: (3,), 85: (2, 3)}
+
+
+def _ardupilot_param_error(it: MissionItem) -> int | None:
+    """MAV_MISSION_INVALID_PARAMn for a NaN where ArduPilot refuses one, or an infinite param anywhere."""
+    ok = _ARDUPILOT_NAN_OK.get(it.command, ())
+    for k, v in enumerate(it.params):
+        if math.isinf(v) or (math.isnan(v) and k not in ok):
+            return MAV_MISSION_INVALID_PARAM1 + k  # INVALID_PARAM1..4 are 6..9
+    return None
 
 
 class MissionServer:
@@ -280,6 +296,10 @@ class MissionServer:
                 return MAV_MISSION_UNSUPPORTED
         elif it.command not in _RALLY_COMMANDS:
             return MAV_MISSION_UNSUPPORTED
+        if mtype == MAV_MISSION_TYPE_MISSION and self.options.ardupilot_params:
+            bad = _ardupilot_param_error(it)
+            if bad is not None:
+                return bad
         if it.frame in _GLOBAL_FRAMES and not (it.x == 0 and it.y == 0):
             if not -900_000_000 <= it.x <= 900_000_000:
                 return MAV_MISSION_INVALID_PARAM5_X

@@ -273,3 +273,42 @@ def test_ardupilot_reports_its_own_home_at_seq_0_in_the_global_frame() -> None:
             assert [it.command for it in got[1:]] == [it.command for it in m.items[1:]]
         finally:
             g.close()
+
+
+def test_ardupilot_refuses_nan_params_where_sanity_check_params_does_and_tic3_missions_pass() -> None:
+    """ArduPilot 4.5 AP_Mission::sanity_check_params: NaN only in param4 of NAV_WAYPOINT / NAV_LAND / NAV_TAKEOFF
+    (and VTOL), an infinite param nowhere -> MAV_MISSION_INVALID_PARAMn. ArduPlane 4.5.6 SITL refused a tic3
+    mission's final NAV_LOITER_UNLIM with param4 NaN (INVALID_PARAM4); tic3 now writes 0 there."""
+    import math as _math
+
+    from sim.testing import sample_mission, spec_for
+    from tic3_mav.mission import MAV_CMD_NAV_LOITER_UNLIM
+
+    m = sample_mission(kind="fixed_wing")
+    loiter = replace(m.items[-1], seq=len(m.items), command=MAV_CMD_NAV_LOITER_UNLIM, param4=_math.nan, current=0)
+    with running_fleet([spec_for(m)], paused=True) as fleet:
+        g = Gcs(fleet.urls()["uav1"])
+        try:
+            assert g.upload((*m.items, loiter)) == mavutil.mavlink.MAV_MISSION_INVALID_PARAM4
+            wp_nan = replace(m.items[1], param4=_math.nan)
+            assert g.upload((m.items[0], wp_nan, *m.items[2:])) == mavutil.mavlink.MAV_MISSION_ACCEPTED
+            inf = replace(m.items[1], param2=_math.inf)
+            assert g.upload((m.items[0], inf, *m.items[2:])) == mavutil.mavlink.MAV_MISSION_INVALID_PARAM2
+        finally:
+            g.close()
+
+
+def test_every_item_tic3_writes_passes_ardupilots_param_check() -> None:
+    """No NaN where ArduPilot refuses one in any mission of the mixed scenario (every kind and end action)."""
+    from pathlib import Path
+    from tempfile import TemporaryDirectory
+
+    from sim.mission_protocol import _ardupilot_param_error
+    from tests.mission_fixtures import mixed_scenario, synthetic_plan
+    from tic3_mav.export.bundle import prepare_export
+
+    with TemporaryDirectory() as d:
+        s = mixed_scenario(Path(d))
+    ex = prepare_export(s.problem, synthetic_plan(s.problem))
+    for m in ex.missions:
+        assert [it.seq for it in m.items if _ardupilot_param_error(it) is not None] == [], m.vehicle

@@ -588,7 +588,9 @@ def to_mission(waypoints: Waypoints, vehicle: Vehicle, frame: LocalFrame, *, fir
         nav(MAV_CMD_NAV_LAND, 0.0, 0.0, 0.0, nan, lat[-1], lon[-1], 0.0)
     elif end == "loiter":
         radius = float(vehicle.turn_radius_m) if kind == "fixed_wing" else 0.0
-        nav(MAV_CMD_NAV_LOITER_UNLIM, 0.0, 0.0, radius, nan, lat[-1], lon[-1], z)
+        # param4 0, not NaN: ArduPilot allows NaN only in param4 of WAYPOINT / LAND / TAKEOFF
+        # (AP_Mission::sanity_check_params; ArduPlane SITL refused NaN here with INVALID_PARAM4)
+        nav(MAV_CMD_NAV_LOITER_UNLIM, 0.0, 0.0, radius, 0.0, lat[-1], lon[-1], z)
 
     # A fixed wing waits whole loiter laps (exit_loiter), the others hold the wait at the exit waypoint.
     wait_at_exit_s = 0.0
