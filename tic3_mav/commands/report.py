@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -75,6 +76,7 @@ def load_report_input(folder: Path, *, use_replay: bool = True) -> tuple[ReportI
         missions = ()
         notes.append(f"no waypoints in the report: {e}")
     flown: tuple = ()
+    replans: tuple[tuple[float, tuple[str, ...], bool], ...] = ()
     flown_exit: dict[str, tuple[float, float]] = {}
     source = ""
     replay = folder / "replay.json"
@@ -88,8 +90,18 @@ def load_report_input(folder: Path, *, use_replay: bool = True) -> tuple[ReportI
         flown = flown_tracks(doc, scenario.problem, source=str(replay), notes=notes)
         flown_exit = flown_exit_errors(doc)
         source = str(replay)
+        replans = replan_marks(doc)
     return ReportInput(scenario.name, scenario.problem, plan, missions, flown, scenario.description, source,
-                       flown_exit=flown_exit), notes
+                       flown_exit=flown_exit, replans=replans), notes
+
+
+def replan_marks(doc: dict[str, Any]) -> tuple[tuple[float, tuple[str, ...], bool], ...]:
+    """replay.json's re-plans as (mission time, vehicles, sent); malformed entries are skipped."""
+    out = []
+    for r in doc.get("replans") or []:
+        if isinstance(r, dict) and isinstance(r.get("t_s"), int | float) and math.isfinite(r["t_s"]):
+            out.append((float(r["t_s"]), tuple(str(v) for v in r.get("vehicles") or []), bool(r.get("sent"))))
+    return tuple(out)
 
 
 def mcap_summaries(folder: Path) -> list[tuple[dict[str, Any], str]]:

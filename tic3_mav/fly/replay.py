@@ -154,6 +154,7 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
                 expected = max([v.exit.t_s for v in vehicles.values()] or [0.0])
                 last_data = time.monotonic()
                 lost: dict[str, float] = {}
+                logged_replans = 0
                 t_fly_wall = time.monotonic()
                 listening_since = t_fly_wall
 
@@ -187,6 +188,8 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
                             controller.look(t_hold, lost=dict(lost),
                                             news=[z for z in ff.popups if z.appears_t_s <= t_hold + 1e-9])
                             listening_since = time.monotonic()
+                            if logger is not None:
+                                logged_replans = _log_controller(logger, controller, logged_replans)
                         fleet.hold_at(_next_hold(groups, ticks))
                         fleet.resume()
                     lost.update(lost_vehicles(recorder.records.values(), lost_after_s, lost,
@@ -236,6 +239,22 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
         result = replace(result, mcap_close_s=time.monotonic() - t_close)
         result = replace(result, mcap_path=str(logger.path))
     return result
+
+
+def _log_controller(logger: Any, controller: Controller, done: int) -> int:
+    """The controller's new re-plans into replay.mcap: one /replans line each, the missions it sent."""
+    replans = list(getattr(controller, "replans", []))
+    for r in replans[done:]:
+        sent = [n for n, u in r["uploads"].items() if u.get("ok")]
+        state = f"sent to {', '.join(sent)}" if sent else (r.get("kept") or "kept")
+        before, after = r.get("coverage_before"), r.get("coverage_after")
+        cov = "" if before is None else f"; predicted coverage {100 * before:.2f} %" + (
+            "" if after is None else f" -> {100 * after:.2f} %")
+        logger.log_replan(r["t_s"], f"re-plan at {r['t_s']:.0f} s ({'; '.join(r['triggers'])}): {state}{cov}; "
+                          f"{r['wall_s']:.1f} s wall of {r['budget_s']:g} s", level=2 if sent else 3)
+        if sent:
+            logger.log_missions([m for m in controller.missions_now() if m.vehicle in sent], r["t_s"])
+    return len(replans)
 
 
 class _Ticks:

@@ -36,7 +36,7 @@ from tic3_mav.log import channels as ch
 from tic3_mav.log import foxglove as fx
 from tic3_mav.log.metadata import summary_record, write_metadata
 from tic3_mav.log.plan_log import COVERAGE_POINTS, FOOTPRINT_EVERY, LogResult, auto_position_period_s
-from tic3_mav.log.schemas import COVERAGE, FRAME_TRANSFORMS, LOCATION_FIX, mavlink_schema
+from tic3_mav.log.schemas import COVERAGE, FRAME_TRANSFORMS, LOCATION_FIX, LOG, mavlink_schema
 from tic3_mav.log.writer import McapLog, MissionClock, interruption_reason, json_safe
 from tic3_mav.mission import Mission
 from tic3_mav.scenario import Scenario
@@ -47,6 +47,10 @@ DIRECTIONS = ("in", "out")
 #: A live log writes its chunk in progress out at least this often (wall seconds): a run killed outright
 #: loses at most this much of its log (tic3_mav.log.recover recovers the rest).
 LIVE_FLUSH_PERIOD_S = 2.0
+
+
+#: The in-flight controller's log (re-plans, kept missions, speed commands), foxglove.Log.
+REPLANS_TOPIC = "/replans"
 
 
 class ReplayLogger:
@@ -183,6 +187,14 @@ class ReplayLogger:
                 self._add(e.topic, e.schema, t_s, e.message)
             known = {m.vehicle for m in missions}
             self._missions = [m for m in self._missions if m.vehicle not in known] + list(missions)
+
+    def log_replan(self, t_s: float, text: str, *, level: int = 2, name: str = "tic3.fly") -> None:
+        """One line of the in-flight controller's log on ``/replans`` (foxglove.Log; level 2 INFO, 3 WARNING)."""
+        with self._lock:
+            ns = self.clock.ns(t_s)
+            self._add(REPLANS_TOPIC, LOG, t_s, {"timestamp": {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000},
+                                                "level": int(level), "message": text, "name": name, "file": "",
+                                                "line": 0})
 
     def log_coverage(self, t_s: float, *, fleet_fraction: float, per_vehicle_fraction: Mapping[str, float]) -> None:
         """Coverage figures the caller computed with :mod:`tic3_mav.evaluate` (e.g. live); when used, close()

@@ -211,6 +211,13 @@ def coverage_map_png(inp: ReportInput, *, width_in: float = 10.0) -> bytes:
     if inp.missions:
         handles.append(Line2D([], [], ls="none", marker="o", ms=3 if dense else 5, mfc="#333333" if dense else "white",
                               mec="#555555", mew=0 if dense else 0.9, label="mission waypoints"))
+    marks = _replan_points(inp)
+    for x_km, y_km, sent in marks:
+        ax.plot([x_km], [y_km], ls="none", marker="*", ms=13, mfc="#7B2D8E" if sent else "white", mec="#7B2D8E",
+                mew=1.4, zorder=12)
+    if marks:
+        handles.append(Line2D([], [], ls="none", marker="*", ms=11, mfc="#7B2D8E", mec="#7B2D8E",
+                              label="re-planned here (hollow: kept)"))
     if inp.has_replay:
         handles.append(Line2D([], [], color="#555555", lw=1.1, ls=(0, (4, 3)), label="planned"))
         handles.append(Line2D([], [], color="#555555", lw=2.0, label="flown (replay)"))
@@ -223,6 +230,19 @@ def coverage_map_png(inp: ReportInput, *, width_in: float = 10.0) -> bytes:
     fig.text(0.715, 0.06, f"origin {p.frame.origin_lat_deg:.5f}°, {p.frame.origin_lon_deg:.5f}°\n"
              "local frame: x east, y north", fontsize=7.5, color="#555555")
     return _png(fig, canvas)
+
+
+def _replan_points(inp: ReportInput) -> list[tuple[float, float, bool]]:
+    """Where each re-planned vehicle was (flown track, km) at each re-plan."""
+    flown = {tr.vehicle: tr for tr in inp.flown}
+    out = []
+    for t_r, names, sent in inp.replans:
+        for n in names:
+            tr = flown.get(n)
+            if tr is not None and tr.t_s[0] <= t_r <= tr.t_s[-1]:
+                out.append((float(np.interp(t_r, tr.t_s, tr.x_m)) / 1e3, float(np.interp(t_r, tr.t_s, tr.y_m)) / 1e3,
+                            sent))
+    return out
 
 
 def _scale_bar(fig: Figure, ax: Axes, length_km: float) -> None:
@@ -280,6 +300,9 @@ def coverage_time_png(inp: ReportInput, summary: Summary, *, width_in: float = 9
     for v in p.vehicles:
         if v.name in tl.per_vehicle:
             ax.axvline(v.exit.t_s / div, color=colours[v.name], lw=0.8, ls=":", alpha=0.8)
+    for k, (t_r, _names, sent) in enumerate(inp.replans):
+        ax.axvline(t_r / div, color="#7B2D8E", lw=1.3 if sent else 0.9, ls="-" if sent else (0, (1, 2)),
+                   alpha=0.9, label=("re-plan (sent; dotted: kept)" if k == 0 else None))
     final = 100 * float(tl.fleet[-1])
     label = f"{final:.1f} %"
     if replay:

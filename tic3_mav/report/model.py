@@ -99,6 +99,8 @@ class ReportInput:
     flown_exit: dict[str, tuple[float, float]] = field(default_factory=dict)
     """Per vehicle, replay.json's (exit_error_m, exit_time_error_s): the sim's arrival within α_d, used
     instead of the flown track's end (which is after landing / loitering) when present."""
+    replans: tuple[tuple[float, tuple[str, ...], bool], ...] = ()
+    """The closed loop's re-plans from replay.json: (mission time s, vehicles re-planned, sent)."""
 
     @property
     def has_replay(self) -> bool:
