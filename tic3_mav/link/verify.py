@@ -53,8 +53,10 @@ _AP_PARAMS: dict[int, dict[str, tuple[tuple[int, float], ...]]] = {
     189: {"any": ()},                                           # DO_LAND_START
     206: {"any": ((1, 1e-4),)},                                 # DO_SET_CAM_TRIGG_DIST
 }
-#: ArduPilot commands stored with a location (AP_Mission::stored_in_location, the ones tic3 emits).
-_AP_LOCATION_COMMANDS = frozenset({16, 17, 18, 19, 20, 21, 22, 31, 82, 189})
+#: ArduPilot commands stored with a location (AP_Mission::stored_in_location, the ones tic3 emits). Not
+#: NAV_RETURN_TO_LAUNCH (20): ArduPilot 4.5 stores no location for it and returns it with frame 0 and x = y = z = 0
+#: whatever was sent (measured on ArduPlane SITL: an uploaded frame 2 came back as frame 0).
+_AP_LOCATION_COMMANDS = frozenset({16, 17, 18, 19, 21, 22, 31, 82, 189})
 
 
 def _normal(item: MissionItem) -> MissionItem:
