@@ -235,3 +235,56 @@ def test_camera_plan_between_times_rounds_outwards_and_merges() -> None:
         wp.with_camera([CameraTrigger(9, 5.0)])
     with pytest.raises(ValueError):
         CameraTrigger(0, float("nan"))
+
+
+# ------------------------------------------------------------------------------------- turn vertices
+
+
+def _u_turn(radius_m: float = 10.0, *, laps: float = 0.0) -> Trajectory:
+    """200 m north, (``laps`` full left circles), a left U-turn of radius ρ, 200 m south; 10 m/s."""
+    segs = [Segment(0.0, 200.0)]
+    if laps:
+        segs.append(Segment(1.0 / radius_m, laps * 2 * math.pi * radius_m))
+    segs += [Segment(1.0 / radius_m, math.pi * radius_m), Segment(0.0, 200.0)]
+    return route_to_trajectory("u", Route((0.0, 0.0, math.pi / 2), tuple(segs)), speed_m_s=10.0, t0_s=0.0,
+                               dt_s=0.5)
+
+
+def test_a_u_turn_becomes_two_vertices_whose_acceptance_starts_the_planned_turn() -> None:
+    from tic3_mav.waypoints import to_corner_waypoints
+
+    wp = to_corner_waypoints(_u_turn(10.0), tolerance_m=0.5)
+    assert wp.style == "corners" and wp.count == 4
+    # (the quarter-turn split falls on the sample nearest 90°: samples every 0.05 rad of turn)
+    assert np.allclose(wp.xy, [[0, 0], [0, 210], [-20, 210], [-20, 0]], atol=0.5)
+    # ρ·tan(90°/2) = ρ: the distance from each vertex to where the planned turn begins / ends
+    assert wp.acceptance_m is not None and np.allclose(wp.acceptance_m[1:3], 10.0, atol=0.5)
+    assert wp.max_deviation_m == pytest.approx(10.0 * (1 - math.cos(math.pi / 4)), abs=0.25)
+    assert np.all(np.diff(wp.t_s) > 0)
+
+
+def test_a_turn_beyond_the_autopilots_reach_is_cut_into_sub_turns_within_it() -> None:
+    """ArduPlane holds at most 255 m of acceptance: with a cap of 5 m and ρ = 10 m, each quarter turn (needing 10 m)
+    becomes two vertices of 45° needing ρ·tan(22.5°) = 4.14 m, still on the planned turn's outer polygon."""
+    from tic3_mav.waypoints import to_corner_waypoints
+
+    wp = to_corner_waypoints(_u_turn(10.0), tolerance_m=0.5, max_acceptance_m=5.0)
+    assert wp.count == 6
+    assert wp.acceptance_m is not None and np.all(wp.acceptance_m[1:5] <= 5.0)
+    assert np.allclose(wp.acceptance_m[1:5], 10 * math.tan(math.pi / 8), atol=0.25)
+    centre = np.array([-10.0, 200.0])
+    assert np.allclose(np.hypot(*(wp.xy[1:5] - centre).T), 10.0 / math.cos(math.pi / 8), atol=0.5)
+
+
+def test_whole_loiter_laps_become_a_hover_of_their_duration() -> None:
+    from tic3_mav.waypoints import to_corner_waypoints
+
+    tr = _u_turn(10.0, laps=2)
+    wp = to_corner_waypoints(tr, tolerance_m=0.5, hold_laps=True)
+    assert wp.hold_s is not None
+    k = int(np.argmax(wp.hold_s))
+    assert wp.hold_s[k] == pytest.approx(2 * 2 * math.pi * 10.0 / 10.0, abs=0.6)  # two laps at 10 m/s
+    assert np.allclose(wp.xy[k], [0.0, 200.0], atol=1e-6)  # where the laps begin and end
+    assert wp.count == 5  # start, hover point, the U-turn's two vertices, end
+    plain = to_corner_waypoints(tr, tolerance_m=0.5)
+    assert plain.hold_s is None and plain.count > wp.count  # without holds the laps are drawn as squares

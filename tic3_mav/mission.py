@@ -269,7 +269,25 @@ def flight_envelope(vehicle: Vehicle, paths: Sequence[BaseGeometry]) -> BaseGeom
     launch = launch_point_m(vehicle)
     if math.hypot(launch[0] - en.x_m, launch[1] - en.y_m) > 1e-6:  # a fixed wing's take-off run and climb-out
         parts.append(LineString([launch, (en.x_m, en.y_m)]))
-    return shapely.union_all([g.buffer(margin, quad_segs=4) for g in parts])
+    return shapely.union_all([_grow(g, margin) for g in parts])
+
+
+#: A path is grown in pieces of this many vertices: GEOS buffers a line that overlaps itself many times (a loiter's
+#: repeated laps) very slowly as a whole (minutes), quickly piece by piece.
+_GROW_PIECE_VERTICES = 64
+
+
+def _grow(g: BaseGeometry, margin_m: float) -> BaseGeometry:
+    """``g`` grown by ``margin_m`` (a long line in overlapping pieces, unioned)."""
+    import shapely
+    from shapely.geometry import LineString
+
+    if not isinstance(g, LineString) or len(g.coords) <= _GROW_PIECE_VERTICES:
+        return g.buffer(margin_m, quad_segs=4)
+    xy = list(g.coords)
+    step = _GROW_PIECE_VERTICES - 1
+    pieces = [LineString(xy[i : i + _GROW_PIECE_VERTICES]) for i in range(0, len(xy) - 1, step)]
+    return shapely.union_all(shapely.buffer([p for p in pieces if len(p.coords) >= 2], margin_m, quad_segs=4))
 
 
 def fence_for_problem(problem: Problem, *, envelopes: Sequence[BaseGeometry] = ()) -> tuple[FencePolygon, ...]:
