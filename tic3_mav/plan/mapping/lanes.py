@@ -14,6 +14,7 @@ Frame: lane positions in the region's lane frame (u along the heading, w across,
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, replace
 
@@ -85,6 +86,17 @@ class Lane:
     def stations(self, *, forward: bool) -> tuple[XY, XY, XY, XY]:
         """(run-in start, trigger on = first photo, trigger off, run-out end) in local metres, flying along the
         heading (``forward``) or against it."""
+        return self._forward_stations if forward else self._backward_stations
+
+    @functools.cached_property
+    def _forward_stations(self) -> tuple[XY, XY, XY, XY]:
+        return self._stations(True)
+
+    @functools.cached_property
+    def _backward_stations(self) -> tuple[XY, XY, XY, XY]:
+        return self._stations(False)
+
+    def _stations(self, forward: bool) -> tuple[XY, XY, XY, XY]:
         half = TRIGGER_TAIL * self.trigger_m
         if forward:
             us = (self.u_first_m - self.run_m, self.u_first_m, self.u_last_m + half, self.u_last_m + half + self.run_m)

@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from dataclasses import replace as dataclass_replace
 from typing import Any
 
 import numpy as np
@@ -140,6 +141,13 @@ def _other_exits(problem: Problem) -> dict[str, BaseGeometry]:
     return out
 
 
+def check_constraints(problem: Problem, trajectories: tuple[Trajectory, ...]) -> Evaluation:
+    """:func:`tic3_mav.evaluate.evaluate`'s constraint checks without its coverage (the swath unions cost most of
+    the time and mapping does not use them): the same checks on a problem whose area is a point far away."""
+    far = shapely.Point(-1e9, -1e9).buffer(1.0, quad_segs=1)
+    return evaluate(dataclass_replace(problem, area=far), trajectories)
+
+
 def parked_separation_ok(problem: Problem, trajectories: tuple[Trajectory, ...]) -> bool:
     """Same-altitude separation with every vehicle kept at its last position until the last one ends (a
     multirotor that has landed at its exit, a vessel at its mooring)."""
@@ -171,7 +179,7 @@ def _fly(problem: Problem, alloc: Allocation, obstacles: dict[str, BaseGeometry]
             except (RoutingError, ValueError):
                 return best
         trajs = tuple(_trajectory(problem.vehicle(n), routes[n]) for n in (v.name for v in problem.vehicles))
-        cand = Candidate(alloc, routes, trajs, evaluate(problem, trajs), reserve_s,
+        cand = Candidate(alloc, routes, trajs, check_constraints(problem, trajs), reserve_s,
                          parked_separation_ok(problem, trajs))
         if best is None or cand.rank(problem) < best.rank(problem):
             best = cand
@@ -246,6 +254,8 @@ def plan_mapping(problem: Problem, *, time_limit_s: float, covered: BaseGeometry
     if best is None:
         return Plan(METHOD, PlanStatus.INFEASIBLE, (), problem.planner, time.perf_counter() - t0,
                     diagnostics={"reason": "no clear route through the lanes for some vehicle (no-fly zones)"})
+    best = Candidate(best.allocation, best.routes, best.trajectories, evaluate(problem, best.trajectories),
+                     best.reserve_s, best.parked_ok)
     diag = _diagnostics(problem, best, regions, grids, geoms, target, band, tried)
     ok = best.evaluation.all_ok and not best.late
     return Plan(METHOD, PlanStatus.EXACT if ok else PlanStatus.APPROXIMATE, best.trajectories, problem.planner,
