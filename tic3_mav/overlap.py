@@ -22,6 +22,7 @@ import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import shapely
@@ -125,20 +126,20 @@ def photos_for_waypoints(waypoints: Waypoints, camera: CameraFootprint, *, step_
     return photos_along(tr, windows, trigger_distance_m=dist, camera=camera, step_m=step_m, leg_headings=True)
 
 
-def photos_from_feedback(problem: Problem, vehicle: str, messages: Sequence[dict[str, object]]) -> tuple[Photo, ...]:
+def photos_from_feedback(problem: Problem, vehicle: str, messages: Sequence[dict[str, Any]]) -> tuple[Photo, ...]:
     """Photos from a vehicle's CAMERA_FEEDBACK messages (lat/lng in 1e-7 degrees, yaw in compass degrees,
     time_usec since boot = mission time), as rectangles of its camera in the scenario's local frame."""
     cam = problem.vehicle(vehicle).footprint
     if not isinstance(cam, CameraFootprint) or not messages:
         return ()
-    lat = np.array([float(m["lat"]) * 1e-7 for m in messages])  # type: ignore[arg-type]
-    lon = np.array([float(m["lng"]) * 1e-7 for m in messages])  # type: ignore[arg-type]
+    lat = np.array([float(m["lat"]) * 1e-7 for m in messages])
+    lon = np.array([float(m["lng"]) * 1e-7 for m in messages])
     x, y = problem.frame.to_local(lat, lon)
     out = []
     for k, m in enumerate(messages):
-        yaw = float(m.get("yaw", 0.0))  # type: ignore[arg-type]
+        yaw = float(m.get("yaw", 0.0))
         heading = math.remainder(math.radians(90.0 - yaw), 2 * math.pi)
-        out.append(Photo(vehicle, int(m.get("img_idx", k)), float(m.get("time_usec", 0)) * 1e-6,  # type: ignore[arg-type]
+        out.append(Photo(vehicle, int(m.get("img_idx", k)), float(m.get("time_usec", 0)) * 1e-6,
                          float(x[k]), float(y[k]), heading, cam.ground_width_m, cam.ground_height_m))
     return tuple(out)
 
