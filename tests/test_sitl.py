@@ -295,11 +295,10 @@ def test_an_airborne_fixed_wing_mission_does_not_start_from_the_ground_on_ardupl
         assert mon.get("GLOBAL_POSITION_INT").relative_alt < 3_000
 
 
-@pytest.mark.xfail(strict=True, reason="tic3 exports NAV_LOITER_UNLIM with param4 = NaN; ArduPilot allows NaN only in "
-                   "param4 of NAV_WAYPOINT/LAND/TAKEOFF (AP_Mission::sanity_check_params) and answers "
-                   "MAV_MISSION_INVALID_PARAM4 (found 2026-12-16; issue 14)")
 def test_a_fixed_wing_mission_ending_in_a_loiter_is_accepted_by_arduplane(tmp_path):
-    """The fixed-wing default end action (loiter at the exit) must be an item ArduPlane stores."""
+    """The fixed-wing default end action (loiter at the exit) must be an item ArduPlane stores: ArduPilot allows
+    NaN only in param4 of NAV_WAYPOINT/LAND/TAKEOFF (AP_Mission::sanity_check_params) and answered the NaN param4
+    tic3 once exported for NAV_LOITER_UNLIM with MAV_MISSION_INVALID_PARAM4."""
     m = _fixed_wing_mission(tmp_path, launch="airborne", end_action="loiter")
     assert m.items[-1].command == 17  # MAV_CMD_NAV_LOITER_UNLIM
     with sitl("plane", (m.home_lat_deg, m.home_lon_deg, m.home_alt_amsl_m), tmp_path) as (_mon, url):
