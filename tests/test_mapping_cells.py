@@ -88,3 +88,15 @@ def test_lanes_keep_off_an_obstacle() -> None:
                 a, _, _, d = ln.stations(forward=fwd)
                 assert LineString([a, d]).distance(zone) >= 5 + g.turn_radius_m - 1e-6
     assert polygons_of(ground)
+
+
+def test_each_arm_of_an_l_gets_its_own_heading_when_that_is_cheaper() -> None:
+    from tic3_mav.plan.mapping.regions import choose_regions, flight_cost_m
+
+    g = geometry()
+    arm_l = Polygon([(0, 0), (2000, 0), (2000, 300), (300, 300), (300, 2000), (0, 2000)])
+    regions = choose_regions(arm_l, g)
+    assert sorted(round(math.degrees(r.heading_rad)) for r in regions) == [0, 90]  # east-west below, north-south up
+    split = sum(flight_cost_m(r.ground, r.heading_rad, g) for r in regions)
+    assert split < min(flight_cost_m(arm_l, h, g) for h in (0.0, math.pi / 2))
+    assert sum(r.ground.area for r in regions) == pytest.approx(arm_l.area)

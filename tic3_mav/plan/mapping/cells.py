@@ -74,10 +74,12 @@ def _slice_positions(ground: BaseGeometry) -> list[float]:
     return out
 
 
-def decompose(ground: BaseGeometry, heading_rad: float) -> tuple[Cell, ...]:
+def decompose(ground: BaseGeometry, heading_rad: float, *, merge: bool = True) -> tuple[Cell, ...]:
     """The boustrophedon cells of ``ground`` (local metres, holes allowed) for lanes at ``heading_rad``.
 
-    Cells are returned ordered by their cross-track position (w of their lowest point, then u)."""
+    Cells are returned ordered by their cross-track position (w of their lowest point, then u). ``merge=False``
+    keeps every slice between two vertices as its own cell (a trapezoidal decomposition): where the ground's
+    shape changes without its connectivity changing (the corner of an L), for the choice of headings."""
     rot = to_lane_frame(ground, heading_rad)
     if rot.is_empty:
         return ()
@@ -100,7 +102,7 @@ def decompose(ground: BaseGeometry, heading_rad: float) -> tuple[Cell, ...]:
         now: dict[int, int] = {}
         for i, p in enumerate(pieces):
             js = links[i]
-            if len(js) == 1 and len(ups[js[0]]) == 1 and js[0] in open_chain:
+            if merge and len(js) == 1 and len(ups[js[0]]) == 1 and js[0] in open_chain:
                 c = open_chain[js[0]]
                 chains[c].append(p)
             else:

@@ -41,7 +41,7 @@ def choose_regions(ground: BaseGeometry, g: SurveyGeometry, *, heading_rad: floa
         best_h = min(options, key=lambda h: (flight_cost_m(ground, h, g), h))
         single = flight_cost_m(ground, best_h, g)
         parts = {}
-        for cell in decompose(ground, best_h):
+        for cell in decompose(ground, best_h, merge=False):
             hs = [best_h] + [h for h in candidate_headings(cell.polygon)
                              if abs(math.remainder(h - best_h, math.pi)) > 1e-6]
             h = min(hs, key=lambda x: (flight_cost_m(cell.polygon, x, g), x != best_h))
