@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from tic3_mav.plan.dubins import loiter_until, route_to_trajectory, transit_route
+from tic3_mav.plan.dubins import route_to_trajectory
+from tic3_mav.plan.transit import loiter_until, transit_route
 from tic3_mav.problem import Problem
 from tic3_mav.trajectory import Plan, PlanStatus, Trajectory
 

@@ -13,19 +13,15 @@ from shapely.geometry import LineString, Point, box
 from tic3_mav.plan.dubins import (
     Route,
     Segment,
-    distance_field,
     dubins_paths,
     dubins_shortest,
     dubins_to_point,
     dubins_to_point_paths,
-    loiter_until,
     mod2pi,
-    route_clear,
     route_to_trajectory,
     sample_route,
-    shortest_polyline,
-    transit_route,
 )
+from tic3_mav.plan.transit import distance_field, loiter_until, route_clear, shortest_polyline, transit_route
 
 RHO = 2500.0
 

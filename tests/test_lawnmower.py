@@ -14,12 +14,12 @@ from shapely.geometry import LineString, Polygon, box
 
 from tic3_mav.evaluate import evaluate
 from tic3_mav.geo import LocalFrame
-from tic3_mav.plan.dubins import route_clear
 from tic3_mav.plan.lawnmower.lanes import Sweep, lanes
 from tic3_mav.plan.lawnmower.partition import Cut, guillotine_regions, split_by_area
 from tic3_mav.plan.lawnmower.routes import planned_margins, route_context, sweep_route
 from tic3_mav.plan.lawnmower.search import allocate_regions, plan_lawnmower
 from tic3_mav.plan.termination import Budget
+from tic3_mav.plan.transit import route_clear
 from tic3_mav.problem import DiskFootprint, ExitState, NoFlyZone, PlannerSettings, Pose, Problem, Vehicle, VehicleKind
 from tic3_mav.trajectory import PlanStatus
 

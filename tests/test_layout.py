@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from shapely.geometry import LineString, box
 from shapely.ops import unary_union
 
-from tests.test_rhc import small_problem
+from tests.planning_fixtures import small_problem
 from tic3_mav.evaluate import evaluate
 from tic3_mav.plan.layout import rounds
 from tic3_mav.plan.layout.anneal import AnnealingState, GuideRoutes, forbidden_zones, optimise_layout

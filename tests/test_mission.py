@@ -168,7 +168,7 @@ def test_camera_triggers_become_do_set_cam_trigg_dist_after_their_waypoint(scen,
     AP_Mission_Commands.cpp: set_trigger_distance(meters); take_picture() when trigger == 1); the item follows the
     navigation item of the waypoint the triggering starts / stops at, so it applies from that waypoint on."""
     from tic3_mav.mission import MAV_CMD_DO_SET_CAM_TRIGG_DIST
-    from tic3_mav.waypoints import CameraTrigger
+    from tic3_mav.trajectory import CameraTrigger
 
     p = scen.problem
     v = p.vehicle(name)

@@ -9,20 +9,14 @@ import numpy as np
 import pytest
 from shapely.geometry import box
 
+from tests.planning_fixtures import fixed_wing
 from tic3_mav.evaluate import evaluate
 from tic3_mav.geo import LocalFrame
 from tic3_mav.plan import plan
 from tic3_mav.plan.grid import hex_grid
 from tic3_mav.plan.paper import _Run, _solve_stage, _State, _Tree, paper_levels, paper_step_s, paper_vehicle
-from tic3_mav.problem import DiskFootprint, ExitState, NoFlyZone, PlannerSettings, Pose, Problem, Vehicle, VehicleKind
+from tic3_mav.problem import NoFlyZone, PlannerSettings, Problem
 from tic3_mav.trajectory import PlanStatus
-
-
-def _vehicle(name, sysid, entry, exit_xy, t_exit_s, *, speed=20.0, rho=100.0, r=400.0, alt=100.0):
-    return Vehicle(name=name, kind=VehicleKind.FIXED_WING, sysid=sysid, speed_m_s=speed, turn_radius_m=rho,
-                   altitude_m=alt, footprint=DiskFootprint(r),
-                   entry=Pose(entry[0], entry[1], entry[2], 0.0),
-                   exit=ExitState(exit_xy[0], exit_xy[1], t_exit_s, None, 100.0, 30.0))
 
 
 def paper_problem(*, meet: bool = False, **planner) -> Problem:
@@ -30,11 +24,11 @@ def paper_problem(*, meet: bool = False, **planner) -> Problem:
     area = box(0, 0, 6000, 4000)
     nf = (NoFlyZone("box", box(2600, 1500, 3400, 2500)),)
     if meet:
-        v1 = _vehicle("a", 1, (500, 3000, 0.0), (5500, 3000), 400.0)
-        v2 = _vehicle("b", 2, (5500, 3200, math.pi), (500, 3200), 400.0)
+        v1 = fixed_wing("a", 1, (500, 3000, 0.0), (5500, 3000), 400.0)
+        v2 = fixed_wing("b", 2, (5500, 3200, math.pi), (500, 3200), 400.0)
     else:
-        v1 = _vehicle("a", 1, (1000, 0, math.pi / 2), (1000, 4000), 700.0)
-        v2 = _vehicle("b", 2, (5000, 0, math.pi / 2), (5000, 4000), 700.0)
+        v1 = fixed_wing("a", 1, (1000, 0, math.pi / 2), (1000, 4000), 700.0)
+        v2 = fixed_wing("b", 2, (5000, 0, math.pi / 2), (5000, 4000), 700.0)
     planner.setdefault("horizon_steps", 3)
     settings = PlannerSettings(method="tic3-paper", time_limit_s=60.0, **planner)
     return Problem("paper-small", LocalFrame.at(0.0, 0.0), area, nf, (v1, v2), d_safe_m=300.0, planner=settings)
@@ -70,7 +64,7 @@ def test_coupled_vehicles_go_to_the_solver_and_keep_d_safe():
 
 
 def test_levels_turn_at_most_90_degrees_per_first_level_step():
-    v = _vehicle("a", 1, (0, 0, 0), (0, 0), 100.0, speed=111.0, rho=2500.0)
+    v = fixed_wing("a", 1, (0, 0, 0), (0, 0), 100.0, speed=111.0, rho=2500.0)
     for hold in (20.0, 60.0, 101.0, 400.0):
         m = paper_levels(v, hold, 1)
         assert v.speed_m_s * hold / (m * v.turn_radius_m) <= math.pi / 2 + 1e-9

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from shapely.geometry import box
 
+from tests.planning_fixtures import fixed_wing, small_problem
 from tic3_mav.errors import PlanningError
 from tic3_mav.evaluate import evaluate
 from tic3_mav.geo import LocalFrame
@@ -16,36 +17,14 @@ from tic3_mav.plan.grid import hex_grid
 from tic3_mav.plan.rhc.allocate import allocate_regions, detour_m
 from tic3_mav.plan.safety import timed_exit_route
 from tic3_mav.problem import (
-    DiskFootprint,
     ExitState,
     NoFlyZone,
     PlannerSettings,
     Pose,
     Problem,
     Vehicle,
-    VehicleKind,
 )
 from tic3_mav.trajectory import PlanStatus
-
-
-def _vehicle(name, sysid, entry, exit_xy, t_exit_s, *, speed=20.0, rho=100.0, r=400.0, alt=100.0):
-    return Vehicle(name=name, kind=VehicleKind.FIXED_WING, sysid=sysid, speed_m_s=speed, turn_radius_m=rho,
-                   altitude_m=alt, footprint=DiskFootprint(r),
-                   entry=Pose(entry[0], entry[1], entry[2], 0.0),
-                   exit=ExitState(exit_xy[0], exit_xy[1], t_exit_s, None, 100.0, 30.0))
-
-
-def small_problem(**planner) -> Problem:
-    """6 x 4 km field, a no-fly box in the middle, two same-altitude aircraft entering from the south."""
-    area = box(0, 0, 6000, 4000)
-    nf = (NoFlyZone("box", box(2600, 1500, 3400, 2500)),)
-    v1 = _vehicle("a", 1, (1000, 0, math.pi / 2), (1000, 4000), 700.0)
-    v2 = _vehicle("b", 2, (5000, 0, math.pi / 2), (5000, 4000), 700.0)
-    planner.setdefault("variants", 1)
-    planner.setdefault("refine_rounds", 0)
-    planner.setdefault("layout", False)  # these tests are of the receding-horizon stage (test_tic3: the pipeline)
-    settings = PlannerSettings(time_limit_s=20.0, **planner)
-    return Problem("small", LocalFrame.at(0.0, 0.0), area, nf, (v1, v2), d_safe_m=300.0, planner=settings)
 
 
 @pytest.mark.parametrize("solver", ["cbc", "highs"])
@@ -102,8 +81,8 @@ def test_keep_inside_area_and_covered():
 def test_same_altitude_separation_is_kept():
     # two vehicles entering close together at the same altitude and heading the same way
     area = box(0, 0, 4000, 4000)
-    v1 = _vehicle("a", 1, (1800, 0, math.pi / 2), (1000, 4000), 500.0)
-    v2 = _vehicle("b", 2, (2200, 0, math.pi / 2), (3000, 4000), 500.0)
+    v1 = fixed_wing("a", 1, (1800, 0, math.pi / 2), (1000, 4000), 500.0)
+    v2 = fixed_wing("b", 2, (2200, 0, math.pi / 2), (3000, 4000), 500.0)
     p = Problem("sep", LocalFrame.at(0.0, 0.0), area, (), (v1, v2), d_safe_m=350.0,
                 planner=PlannerSettings(time_limit_s=20.0, variants=1, refine_rounds=0, layout=False))
     pl = plan(p)
@@ -151,7 +130,7 @@ def test_exit_behind_a_no_fly_zone():
     # entry straight below the box, exit straight above it: every way to the exit goes around the box
     area = box(0, 0, 6000, 6000)
     nf = (NoFlyZone("wall", box(1000, 2500, 5000, 3500)),)
-    v = _vehicle("a", 1, (3000, 0, math.pi / 2), (3000, 6000), 700.0)
+    v = fixed_wing("a", 1, (3000, 0, math.pi / 2), (3000, 6000), 700.0)
     p = Problem("wall", LocalFrame.at(0.0, 0.0), area, nf, (v,), d_safe_m=300.0,
                 planner=PlannerSettings(time_limit_s=20.0, variants=1, refine_rounds=0, layout=False))
     pl = plan(p)
@@ -168,8 +147,8 @@ def test_random_boxes_never_entered(seed):
     for k in range(3):
         x0, y0 = rng.uniform(1500, 6000), rng.uniform(1000, 4500)
         zones.append(NoFlyZone(f"z{k}", box(x0, y0, x0 + rng.uniform(300, 1200), y0 + rng.uniform(300, 1200))))
-    v1 = _vehicle("a", 1, (500, 0, math.pi / 2), (7500, 6000), 800.0)
-    v2 = _vehicle("b", 2, (7500, 0, math.pi / 2), (500, 6000), 800.0, alt=200.0)
+    v1 = fixed_wing("a", 1, (500, 0, math.pi / 2), (7500, 6000), 800.0)
+    v2 = fixed_wing("b", 2, (7500, 0, math.pi / 2), (500, 6000), 800.0, alt=200.0)
     p = Problem("boxes", LocalFrame.at(0.0, 0.0), area, tuple(zones), (v1, v2), d_safe_m=300.0,
                 planner=PlannerSettings(time_limit_s=20.0, variants=1, refine_rounds=0, layout=False))
     pl = plan(p)
@@ -276,7 +255,7 @@ def test_explicit_no_fly_margin_is_kept():
     # every way to the exit goes around the wall: the route keeps the margin (also the final approach)
     area = box(0, 0, 6000, 6000)
     nf = (NoFlyZone("wall", box(1000, 2500, 5000, 3500)),)
-    v = _vehicle("a", 1, (3000, 0, math.pi / 2), (3000, 6000), 700.0)
+    v = fixed_wing("a", 1, (3000, 0, math.pi / 2), (3000, 6000), 700.0)
     p = Problem("wall", LocalFrame.at(0.0, 0.0), area, nf, (v,), d_safe_m=300.0,
                 planner=PlannerSettings(time_limit_s=20.0, variants=1, refine_rounds=0, no_fly_margin_m=400.0,
                                         layout=False))

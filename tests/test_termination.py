@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from tests.test_rhc import small_problem
+from tests.planning_fixtures import small_problem
 from tic3_mav.evaluate import evaluate
 from tic3_mav.plan import plan
 from tic3_mav.plan.termination import Budget

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.test_rhc import small_problem
+from tests.planning_fixtures import small_problem
 from tic3_mav.evaluate import evaluate
 from tic3_mav.plan import plan
 from tic3_mav.trajectory import PlanStatus
@@ -105,15 +105,15 @@ def test_layout_that_breaks_separation_is_repaired_by_the_receding_horizon():
 
     from shapely.geometry import box
 
-    from tests.test_rhc import _vehicle
+    from tests.planning_fixtures import fixed_wing
     from tic3_mav.geo import LocalFrame
     from tic3_mav.plan.dubins import route_to_trajectory
     from tic3_mav.plan.layout.fly import guide_route
     from tic3_mav.plan.tic3 import _Candidate, _repair_separation
     from tic3_mav.problem import PlannerSettings, Problem
 
-    a = _vehicle("a", 1, (1000, 0, math.pi / 2), (5000, 4000), 330.0)
-    b = _vehicle("b", 2, (5000, 0, math.pi / 2), (1000, 4000), 330.0)
+    a = fixed_wing("a", 1, (1000, 0, math.pi / 2), (5000, 4000), 330.0)
+    b = fixed_wing("b", 2, (5000, 0, math.pi / 2), (1000, 4000), 330.0)
     p = Problem("cross", LocalFrame.at(0.0, 0.0), box(0, 0, 6000, 4000), (), (a, b), d_safe_m=300.0,
                 planner=PlannerSettings(time_limit_s=3.0, workers=1, refine_rounds=1))
     trajs = tuple(route_to_trajectory(v.name, guide_route(p, v, [])[0], speed_m_s=v.speed_m_s, t0_s=0.0, dt_s=2.0)

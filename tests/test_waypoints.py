@@ -11,9 +11,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from shapely.geometry import LineString, Point, box
 
-from tic3_mav.plan.dubins import Route, Segment, dubins_to_point, route_to_trajectory, transit_route
-from tic3_mav.trajectory import Trajectory
-from tic3_mav.waypoints import Waypoints, refine_arcs, to_waypoints
+from tic3_mav.plan.dubins import Route, Segment, dubins_to_point, route_to_trajectory
+from tic3_mav.plan.transit import transit_route
+from tic3_mav.trajectory import Trajectory, Waypoints
+from tic3_mav.waypoints import refine_arcs, to_waypoints
 
 
 def leg_deviation(tr: Trajectory, wp) -> float:
@@ -207,7 +208,8 @@ def _zigzag() -> Waypoints:
 
 
 def test_coverage_camera_plan_is_on_over_the_area_and_off_on_transits_and_at_the_exit() -> None:
-    from tic3_mav.waypoints import CameraTrigger, camera_triggers_for_coverage
+    from tic3_mav.trajectory import CameraTrigger
+    from tic3_mav.waypoints import camera_triggers_for_coverage
 
     wp = _zigzag()
     assert wp.count == 5
@@ -224,7 +226,8 @@ def test_coverage_camera_plan_is_on_over_the_area_and_off_on_transits_and_at_the
 
 
 def test_camera_plan_between_times_rounds_outwards_and_merges() -> None:
-    from tic3_mav.waypoints import CameraTrigger, camera_triggers_between
+    from tic3_mav.trajectory import CameraTrigger
+    from tic3_mav.waypoints import camera_triggers_between
 
     wp = _zigzag()  # waypoint times 0, 50, 80, 90, 150 s
     assert list(np.round(wp.t_s)) == [0, 50, 80, 90, 150]

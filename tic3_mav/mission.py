@@ -20,7 +20,7 @@ if TYPE_CHECKING:
 
     from tic3_mav.geo import LocalFrame
     from tic3_mav.problem import Problem, Vehicle
-    from tic3_mav.waypoints import Waypoints
+    from tic3_mav.trajectory import Waypoints
 
 # MAVLink numbers used across tic3-mav (common.xml). Named here once so no module repeats magic numbers.
 MAV_FRAME_GLOBAL = 0

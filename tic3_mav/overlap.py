@@ -31,8 +31,7 @@ from shapely.geometry import Polygon
 from shapely.geometry.base import BaseGeometry
 
 from tic3_mav.problem import CameraFootprint, Problem, VehicleKind
-from tic3_mav.trajectory import Trajectory
-from tic3_mav.waypoints import Waypoints
+from tic3_mav.trajectory import Trajectory, Waypoints
 
 #: Consecutive photos farther apart than this many footprint heights, or turned more than STRIP_TURN_RAD, start
 #: a new strip.

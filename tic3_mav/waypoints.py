@@ -16,7 +16,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 import shapely
@@ -24,119 +24,10 @@ from numpy.typing import NDArray
 from shapely.geometry import LineString, Polygon
 from shapely.geometry.base import BaseGeometry
 
-from tic3_mav.trajectory import Trajectory
+from tic3_mav.trajectory import CameraTrigger, Trajectory, Waypoints
 
 #: Default largest heading change one leg may span (radians): a turn keeps a point every 30°.
 DEFAULT_MAX_TURN_RAD = math.radians(30.0)
-
-
-@dataclass(frozen=True)
-class CameraTrigger:
-    """Camera distance triggering from waypoint ``index`` on: the camera fires every ``distance_m`` metres of
-    flight along the legs that leave waypoint ``index`` and the following ones (``distance_m = 0``: it stops
-    firing there), until the next trigger.
-
-    The mission (:func:`tic3_mav.mission.to_mission`) emits it as ``MAV_CMD_DO_SET_CAM_TRIGG_DIST``
-    (param1 = distance_m, param3 = 1: one photo at once when it starts) right after waypoint ``index``'s
-    navigation item, so the firmware applies it as the vehicle leaves that waypoint (a DO item runs when the
-    navigation item before it is reached)."""
-
-    index: int
-    distance_m: float
-
-    def __post_init__(self) -> None:
-        if not (self.index >= 0 and math.isfinite(self.distance_m) and self.distance_m >= 0):
-            raise ValueError(f"camera trigger at waypoint {self.index}: distance {self.distance_m} m "
-                             "(needs index >= 0 and a finite distance >= 0)")
-
-    @property
-    def on(self) -> bool:
-        return self.distance_m > 0
-
-
-@dataclass(frozen=True, eq=False)
-class Waypoints:
-    """One vehicle's waypoint sequence (local metres) with the times the plan passes each point.
-
-    ``index`` are the indices of the waypoints in ``reference`` (the planned path they were taken from,
-    possibly refined on arcs); ``max_deviation_m`` is the largest distance from a point of the reference
-    path to the leg that replaces it.
-    """
-
-    vehicle: str
-    t_s: NDArray[np.float64]
-    x_m: NDArray[np.float64]
-    y_m: NDArray[np.float64]
-    heading_rad: NDArray[np.float64]
-    index: NDArray[np.int64]
-    tolerance_m: float
-    max_deviation_m: float
-    reference: Trajectory
-    no_fly_splits: int = 0
-    camera: tuple[CameraTrigger, ...] = ()
-    """Where the camera starts / stops distance triggering (waypoint order, at most one per waypoint)."""
-    acceptance_m: NDArray[np.float64] | None = None
-    """Per-waypoint acceptance radius (m) the path needs (turn vertices of a fixed wing: where its own turn
-    must begin to follow the planned one), or None to let the mission choose (:mod:`tic3_mav.mission`)."""
-    hold_s: NDArray[np.float64] | None = None
-    """Seconds to wait at each waypoint (a multirotor's hover for a loiter the plan flies), or None."""
-    style: str = "samples"
-    """How the points were chosen: ``"samples"`` (points of the planned path, :func:`to_waypoints`) or
-    ``"corners"`` (turn vertices, :func:`to_corner_waypoints`)."""
-
-    @property
-    def count(self) -> int:
-        return len(self.t_s)
-
-    def with_camera(self, triggers: Sequence[CameraTrigger]) -> Waypoints:
-        """These waypoints with ``triggers`` as their camera plan (replacing any): sorted by waypoint, at most
-        one per waypoint, every index a waypoint of this path."""
-        out = tuple(sorted(triggers, key=lambda c: c.index))
-        idx = [c.index for c in out]
-        if len(set(idx)) != len(idx):
-            raise ValueError(f"{self.vehicle}: two camera triggers at one waypoint ({idx})")
-        if out and out[-1].index >= self.count:
-            raise ValueError(f"{self.vehicle}: camera trigger at waypoint {out[-1].index}, the path has {self.count}")
-        return replace(self, camera=out)
-
-    def camera_legs_m(self) -> list[tuple[float, float]]:
-        """(distance_m, length_m) of every stretch flown with the camera on, in path order."""
-        out: list[tuple[float, float]] = []
-        legs = self.leg_lengths_m
-        for k, c in enumerate(self.camera):
-            end = self.camera[k + 1].index if k + 1 < len(self.camera) else self.count - 1
-            if c.on and end > c.index:
-                out.append((c.distance_m, float(legs[c.index:end].sum())))
-        return out
-
-    def expected_photos(self) -> int:
-        """Photos the camera plan takes on the waypoint path: one when triggering starts (param3 = 1), then
-        one every ``distance_m`` along each stretch flown with the camera on."""
-        return sum(1 + math.floor(length / d + 1e-9) for d, length in self.camera_legs_m())
-
-    @property
-    def xy(self) -> NDArray[np.float64]:
-        return np.column_stack([self.x_m, self.y_m])
-
-    @property
-    def length_m(self) -> float:
-        """Length of the straight-leg path, metres."""
-        return float(np.hypot(np.diff(self.x_m), np.diff(self.y_m)).sum())
-
-    @property
-    def leg_lengths_m(self) -> NDArray[np.float64]:
-        return np.hypot(np.diff(self.x_m), np.diff(self.y_m))
-
-    def line(self) -> LineString:
-        return LineString(self.xy)
-
-    def as_trajectory(self) -> Trajectory:
-        """The waypoint path as a Trajectory (straight legs, planned times at the waypoints, κ = 0).
-
-        Headings are the planned ones at the waypoints (so the entry check still applies); the curvature
-        array is zero, so evaluate it with ``check_curvature=False``."""
-        return Trajectory(self.vehicle, self.t_s.copy(), self.x_m.copy(), self.y_m.copy(),
-                          self.heading_rad.copy(), np.zeros(self.count))
 
 
 def refine_arcs(trajectory: Trajectory, *, tolerance_m: float) -> Trajectory:

@@ -113,12 +113,12 @@ def open_client(scheduler: str, *, workers: int | None = None, connect_timeout_s
 
 def _scenario_files(path: Path) -> tuple[tuple[str, bytes], ...]:
     """The scenario's bytes and the relative area/no-fly files it names (sent to the worker with the case)."""
-    from tic3_mav.export.folder import _referenced_files
+    from tic3_mav.export.folder import referenced_files
 
     data = path.read_bytes()
     files = [(path.name, data)]
     try:
-        refs = _referenced_files(data.decode("utf-8"))
+        refs = referenced_files(data.decode("utf-8"))
     except UnicodeDecodeError:
         refs = []
     for rel in refs:

@@ -24,9 +24,8 @@ from tic3_mav.mission import (
     to_mission,
 )
 from tic3_mav.problem import CameraFootprint, Problem, Vehicle
-from tic3_mav.trajectory import Plan, Trajectory
+from tic3_mav.trajectory import Plan, Trajectory, Waypoints
 from tic3_mav.waypoints import (
-    Waypoints,
     camera_triggers_between,
     camera_triggers_for_coverage,
     to_corner_waypoints,

@@ -187,7 +187,7 @@ def plan_dict(scenario: Scenario, export: PlanExport, *, extra: dict[str, Any] |
     return _jsonable(d)
 
 
-def _referenced_files(text: str) -> list[str]:
+def referenced_files(text: str) -> list[str]:
     """Relative file names a scenario refers to (``geojson``/``qgc_plan`` keys), for copying beside it."""
     try:
         doc = tomllib.loads(text)
@@ -214,7 +214,7 @@ def check_referenced_files(scenario: Scenario) -> None:
     """Refuse a scenario whose area/no-fly file (copied beside scenario.toml in the plan folder) has the name
     of a plan-folder output: one would overwrite the other (raises ScenarioError, exit 2)."""
     taken = output_names([v.name for v in scenario.problem.vehicles])
-    clash = sorted({rel for rel in _referenced_files(scenario.text) if rel in taken})
+    clash = sorted({rel for rel in referenced_files(scenario.text) if rel in taken})
     if clash:
         raise ScenarioError([f"{scenario.path}: the file '{rel}' the scenario refers to has the name of a file "
                              "tic3 writes into the plan folder (it is copied there beside scenario.toml); "
@@ -252,7 +252,7 @@ def write_plan_folder(out_dir: str | Path, scenario: Scenario, plan: Plan, evalu
         out.mkdir(parents=True, exist_ok=True)
         files = write_exports(out, scenario, export, ("plan", "waypoints", "geojson"))
         files.append(write_text_atomic(out / "scenario.toml", scenario.text))
-        for rel in _referenced_files(scenario.text):
+        for rel in referenced_files(scenario.text):
             src = (scenario.path.parent / rel).resolve()
             dst = out / rel
             if src.is_file() and src != dst.resolve():

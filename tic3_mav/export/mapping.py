@@ -17,8 +17,7 @@ from tic3_mav.geo import compass_deg_to_math_rad
 from tic3_mav.overlap import OverlapResult, Photo, mapping_target, measure_missions, measure_overlap
 from tic3_mav.plan.mapping.baseline import QgcSurvey, qgc_photos, qgc_survey
 from tic3_mav.problem import CameraFootprint, Problem
-from tic3_mav.trajectory import Plan
-from tic3_mav.waypoints import Waypoints
+from tic3_mav.trajectory import Plan, Waypoints
 
 
 @dataclass(frozen=True, eq=False)

@@ -17,7 +17,7 @@ import shapely
 from shapely.geometry.base import BaseGeometry
 
 from tic3_mav.errors import PlanningError
-from tic3_mav.plan import dubins
+from tic3_mav.plan import dubins, transit
 from tic3_mav.problem import Problem, Vehicle
 
 #: Cross-track error allowed for in the separation margin: half a second of flight at cruise speed.
@@ -81,7 +81,7 @@ def timed_exit_route(problem: Problem, v: Vehicle, pose: tuple[float, float, flo
                      score: Callable[[dubins.Route], float] | None = None) -> dubins.Route:
     """A clear Dubins route from ``pose`` at ``t0_s`` to ``v``'s exit arriving within half of α_t of t_exit.
 
-    The shortest transit (:func:`dubins.transit_route`) lengthened by :func:`dubins.loiter_until`; when that
+    The shortest transit (:func:`transit.transit_route`) lengthened by :func:`transit.loiter_until`; when that
     cannot hit the window (a wait shorter than a loiter circle), an initial turn of angle φ (radius ρ to 2ρ,
     either side) is prepended and φ scanned: the route's length varies continuously with φ from the shortest
     transit to one full circle longer, so some φ lands in the window. The no-fly zones are grown by
@@ -95,8 +95,8 @@ def timed_exit_route(problem: Problem, v: Vehicle, pose: tuple[float, float, flo
     tol = 0.5 * ex.time_tolerance_s
     goal = (ex.x_m, ex.y_m)
 
-    def transit(p: tuple[float, float, float]) -> dubins.Route | None:
-        return dubins.transit_route(p, goal, v.turn_radius_m, obstacles, goal_heading=ex.heading_rad)
+    def transit_from(p: tuple[float, float, float]) -> dubins.Route | None:
+        return transit.transit_route(p, goal, v.turn_radius_m, obstacles, goal_heading=ex.heading_rad)
 
     circle_s = 2 * np.pi * v.turn_radius_m / v.speed_m_s
 
@@ -109,7 +109,7 @@ def timed_exit_route(problem: Problem, v: Vehicle, pose: tuple[float, float, flo
         if not short_waits and ex.t_s - arrive < circle_s:
             return None  # the caller's turn-angle scan handles waits shorter than a loiter circle
         try:
-            out = dubins.loiter_until(route, speed_m_s=v.speed_m_s, t0_s=t0_s, due_t_s=ex.t_s, tolerance_s=tol,
+            out = transit.loiter_until(route, speed_m_s=v.speed_m_s, t0_s=t0_s, due_t_s=ex.t_s, tolerance_s=tol,
                                       radius_m=v.turn_radius_m, obstacles=obstacles)
         except ValueError:
             return None
@@ -122,9 +122,9 @@ def timed_exit_route(problem: Problem, v: Vehicle, pose: tuple[float, float, flo
                 k = (1.0 if left else -1.0) / radius
                 for phi in np.linspace(0.0, 2 * np.pi, 145)[1:]:
                     pre = dubins.Route(pose, (dubins.Segment(k, float(phi) * radius),), "turn")
-                    if not dubins.route_clear(pre, obstacles):
+                    if not transit.route_clear(pre, obstacles):
                         continue
-                    rest = transit(pre.end_pose())
+                    rest = transit_from(pre.end_pose())
                     if rest is None:
                         continue
                     if not want_timed:
@@ -134,7 +134,7 @@ def timed_exit_route(problem: Problem, v: Vehicle, pose: tuple[float, float, flo
                     if got is not None:
                         yield got
 
-    base = transit(pose)
+    base = transit_from(pose)
     if base is None:
         # facing a zone: turn first (on a clear circle) until a transit exists
         base = next(scan(want_timed=False), None)

@@ -79,7 +79,7 @@ def geometry_path(geom: BaseGeometry, *, scale: float = 1e-3) -> MplPath | None:
     return MplPath(np.concatenate(verts), np.concatenate(codes))
 
 
-def _add_geom(ax: Axes, geom: BaseGeometry, **kw: Any) -> None:
+def add_geometry(ax: Axes, geom: BaseGeometry, **kw: Any) -> None:
     path = geometry_path(geom)
     if path is not None:
         ax.add_patch(PathPatch(path, **kw))
@@ -99,12 +99,12 @@ def _fmt_km(km: float) -> str:
     return f"{km:g} km" if km >= 1 else f"{km:g} km ({km * 1000:g} m)"
 
 
-def _canvas(width_in: float, height_in: float) -> tuple[Figure, FigureCanvasAgg]:
+def new_canvas(width_in: float, height_in: float) -> tuple[Figure, FigureCanvasAgg]:
     fig = Figure(figsize=(width_in, height_in), dpi=DPI)
     return fig, FigureCanvasAgg(fig)
 
 
-def _png(fig: Figure, canvas: FigureCanvasAgg) -> bytes:
+def png_bytes(fig: Figure, canvas: FigureCanvasAgg) -> bytes:
     buf = io.BytesIO()
     canvas.print_png(buf)
     return buf.getvalue()
@@ -121,7 +121,7 @@ def coverage_map_png(inp: ReportInput, *, width_in: float = 10.0) -> bytes:
     # Room on the right for the legend; keep the map itself about width_in * 0.7 wide.
     map_w = width_in * 0.63
     height_in = max(5.0, min(12.0, map_w * aspect / 0.84))
-    fig, canvas = _canvas(width_in, height_in)
+    fig, canvas = new_canvas(width_in, height_in)
     ax = fig.add_axes((0.07, 0.08, 0.63, 0.84))
     ax.set_facecolor("white")
 
@@ -129,14 +129,14 @@ def coverage_map_png(inp: ReportInput, *, width_in: float = 10.0) -> bytes:
     tracks = inp.flown if inp.has_replay else inp.plan.trajectories
     covered = covered_geometry(p, tracks)
     uncovered = p.area.difference(covered)
-    _add_geom(ax, p.area, facecolor="#F7F7F7", edgecolor="none", zorder=0)
-    _add_geom(ax, uncovered, facecolor=UNCOVERED_COLOUR, alpha=0.45, edgecolor="none", zorder=1)
+    add_geometry(ax, p.area, facecolor="#F7F7F7", edgecolor="none", zorder=0)
+    add_geometry(ax, uncovered, facecolor=UNCOVERED_COLOUR, alpha=0.45, edgecolor="none", zorder=1)
     for tr in tracks:
         sw = swath(tr, p.vehicle(tr.vehicle).footprint_radius_m).intersection(p.area)
-        _add_geom(ax, sw, facecolor=colours[tr.vehicle], alpha=0.16, edgecolor="none", zorder=2)
-    _add_geom(ax, p.area, facecolor="none", edgecolor=AREA_EDGE, linewidth=1.6, zorder=5)
+        add_geometry(ax, sw, facecolor=colours[tr.vehicle], alpha=0.16, edgecolor="none", zorder=2)
+    add_geometry(ax, p.area, facecolor="none", edgecolor=AREA_EDGE, linewidth=1.6, zorder=5)
     for z in p.no_fly:
-        _add_geom(ax, z.polygon, facecolor="#F6C9C9", edgecolor=NO_FLY_COLOUR, hatch="///", linewidth=1.4,
+        add_geometry(ax, z.polygon, facecolor="#F6C9C9", edgecolor=NO_FLY_COLOUR, hatch="///", linewidth=1.4,
                   zorder=6)
 
     # Paths: planned (dashed when a replay is drawn over them), flown, waypoints, entry and exit.
@@ -229,7 +229,7 @@ def coverage_map_png(inp: ReportInput, *, width_in: float = 10.0) -> bytes:
     fig.legend(handles=handles, loc="upper left", bbox_to_anchor=(0.715, 0.92), fontsize=8.5, frameon=False)
     fig.text(0.715, 0.06, f"origin {p.frame.origin_lat_deg:.5f}°, {p.frame.origin_lon_deg:.5f}°\n"
              "local frame: x east, y north", fontsize=7.5, color="#555555")
-    return _png(fig, canvas)
+    return png_bytes(fig, canvas)
 
 
 def _replan_points(inp: ReportInput) -> list[tuple[float, float, bool]]:
@@ -278,7 +278,7 @@ def coverage_time_png(inp: ReportInput, summary: Summary, *, width_in: float = 9
     if summary.flown_timeline is not None:
         t_end = max(t_end, float(summary.flown_timeline.t_s[-1]))
     unit, div = ("h", 3600.0) if t_end > 5 * 3600 else ("min", 60.0) if t_end > 600 else ("s", 1.0)
-    fig, canvas = _canvas(width_in, 5.0)
+    fig, canvas = new_canvas(width_in, 5.0)
     ax = fig.add_axes((0.08, 0.11, 0.6, 0.8))
     replay = summary.flown_timeline is not None
     ax.plot(tl.t_s / div, 100 * tl.fleet, color="black", lw=2.6, label="fleet" + (" (planned)" if replay else ""))
@@ -317,7 +317,7 @@ def coverage_time_png(inp: ReportInput, summary: Summary, *, width_in: float = 9
     ax.set_title(f"{inp.name}: coverage over time (exact, from the paths)", fontsize=11, loc="left")
     ax.grid(True, color="#DDDDDD", lw=0.5)
     ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8.5, frameon=False)
-    return _png(fig, canvas)
+    return png_bytes(fig, canvas)
 
 
 def trajectories_extent_m(trs: Sequence[Trajectory]) -> tuple[float, float, float, float]:

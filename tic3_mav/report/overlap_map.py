@@ -15,7 +15,7 @@ from matplotlib.colors import BoundaryNorm, ListedColormap
 
 from tic3_mav.overlap import OverlapResult
 from tic3_mav.problem import Problem
-from tic3_mav.report.figures import _add_geom, _canvas, _png
+from tic3_mav.report.figures import add_geometry, new_canvas, png_bytes
 
 
 def overlap_map_png(problem: Problem, overlap: OverlapResult, *, title: str, width_in: float = 9.0) -> bytes:
@@ -24,7 +24,7 @@ def overlap_map_png(problem: Problem, overlap: OverlapResult, *, title: str, wid
     m = overlap.map
     x0, x1, y0, y1 = (v / 1e3 for v in m.extent_m())
     aspect = (y1 - y0) / max(x1 - x0, 1e-9)
-    fig, canvas = _canvas(width_in, max(4.0, min(12.0, 0.8 * width_in * aspect + 1.2)))
+    fig, canvas = new_canvas(width_in, max(4.0, min(12.0, 0.8 * width_in * aspect + 1.2)))
     ax = fig.add_axes((0.08, 0.08, 0.74, 0.84))
     counts = np.where(m.inside, m.counts, -1).astype(float)
     top = max(int(np.percentile(m.counts[m.inside], 99)) if m.inside.any() else 1, overlap.n_side * overlap.n_front)
@@ -38,9 +38,9 @@ def overlap_map_png(problem: Problem, overlap: OverlapResult, *, title: str, wid
     if under.any():
         ax.contour(np.where(under, 1.0, 0.0), levels=[0.5], colors="#d62728", linewidths=1.2, origin="lower",
                    extent=(x0, x1, y0, y1))
-    _add_geom(ax, problem.area, facecolor="none", edgecolor="#333333", linewidth=1.0)
+    add_geometry(ax, problem.area, facecolor="none", edgecolor="#333333", linewidth=1.0)
     for z in problem.no_fly:
-        _add_geom(ax, z.polygon, facecolor="#444444", alpha=0.5, edgecolor="#222222", linewidth=0.8)
+        add_geometry(ax, z.polygon, facecolor="#444444", alpha=0.5, edgecolor="#222222", linewidth=0.8)
     ax.set_xlabel("x east (km)")
     ax.set_ylabel("y north (km)")
     ax.set_aspect("equal")
@@ -49,7 +49,7 @@ def overlap_map_png(problem: Problem, overlap: OverlapResult, *, title: str, wid
     cax = fig.add_axes((0.85, 0.15, 0.03, 0.7))
     cb = fig.colorbar(im, cax=cax, ticks=[0, *list(range(1, top + 1, max(1, top // 10)))])
     cb.set_label("photos per point (red: none; outlined: under the requested overlap)")
-    return _png(fig, canvas)
+    return png_bytes(fig, canvas)
 
 
 def _ramp(f: float) -> str:

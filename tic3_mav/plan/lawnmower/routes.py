@@ -18,21 +18,17 @@ from shapely.geometry.base import BaseGeometry
 from shapely.ops import unary_union
 
 from tic3_mav.plan.dubins import (
-    DistanceField,
     Pose2,
     Route,
     Segment,
-    distance_field,
     dubins_paths,
     dubins_to_point_paths,
-    loiter_until,
     poses_along,
-    route_clear,
     route_to_trajectory,
-    transit_route,
 )
 from tic3_mav.plan.lawnmower.lanes import Sweep, cut_lanes, lanes
 from tic3_mav.plan.safety import no_fly_margin_m, separation_margin_m
+from tic3_mav.plan.transit import DistanceField, distance_field, loiter_until, route_clear, transit_route
 from tic3_mav.problem import Problem, Vehicle
 from tic3_mav.trajectory import Trajectory
 

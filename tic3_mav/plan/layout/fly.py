@@ -16,7 +16,7 @@ from shapely.geometry.base import BaseGeometry
 from shapely.ops import unary_union
 
 from tic3_mav.errors import PlanningError
-from tic3_mav.plan import dubins
+from tic3_mav.plan import dubins, transit
 from tic3_mav.plan.dubins import Route, route_to_trajectory, sample_route
 from tic3_mav.plan.layout.anneal import XY, GuideRoutes
 from tic3_mav.plan.safety import route_obstacles, separation_margin_m, timed_exit_route
@@ -56,7 +56,7 @@ def guide_route(problem: Problem, v: Vehicle, waypoints: Sequence[XY], *, avoid:
     legs: list[dubins.Route] = []
 
     def fly_to(p: XY) -> bool:
-        leg = dubins.transit_route(legs[-1].end_pose() if legs else start, p, v.turn_radius_m, obs)
+        leg = transit.transit_route(legs[-1].end_pose() if legs else start, p, v.turn_radius_m, obs)
         if leg is not None:
             legs.append(leg)
         return leg is not None

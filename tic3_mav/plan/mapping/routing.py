@@ -14,18 +14,9 @@ from dataclasses import dataclass
 
 from shapely.geometry.base import BaseGeometry
 
-from tic3_mav.plan.dubins import (
-    Pose2,
-    Route,
-    Segment,
-    dubins_paths,
-    dubins_shortest,
-    dubins_to_point_paths,
-    loiter_until,
-    route_clear,
-    transit_route,
-)
+from tic3_mav.plan.dubins import Pose2, Route, Segment, dubins_paths, dubins_shortest, dubins_to_point_paths
 from tic3_mav.plan.mapping.lanes import Lane
+from tic3_mav.plan.transit import loiter_until, route_clear, transit_route
 from tic3_mav.problem import Vehicle
 
 
