@@ -244,7 +244,7 @@ def test_planned_safety_margins_small_field():
     assert sep_m == pytest.approx(13.6)
     nf_m = no_fly_margin_m(p, p.vehicles[0])
     assert nf_m == pytest.approx(2 * 0.8 + 2.0)
-    pl = plan(p)
+    pl = plan(p, work_s=p.planner.time_limit_s)  # no clock: a loaded machine must not shorten the horizon
     ev = evaluate(p, pl.trajectories)
     assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
     assert min_separation(p, pl.trajectories)[0] >= p.d_safe_m + sep_m - 0.5
