@@ -79,7 +79,7 @@ def _urls(args: argparse.Namespace, names: list[str]) -> dict[str, str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from tic3_mav.commands.simulate import _load
+    from tic3_mav.commands.simulate import load_for_simulation
 
     for opt, v in (("--replan-every", args.replan_every), ("--replan-budget", args.replan_budget),
                    ("--lost-after", args.lost_after), ("--control-period", args.control_period),
@@ -87,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
         if not (v > 0 and math.isfinite(v)):
             raise FaultOptionError(f"{opt} must be > 0 seconds, got {v:g}")
     plan_dir = Path(args.plan_dir)
-    scenario, plan, missions = _load(plan_dir)
+    scenario, plan, missions = load_for_simulation(plan_dir)
     if scenario is None:
         raise FaultOptionError(f"{plan_dir}: no scenario.toml; tic3 fly needs the plan folder tic3 plan wrote")
     urls = _urls(args, [m.vehicle for m in missions])

@@ -107,7 +107,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _load(plan_dir: Path):
+def load_for_simulation(plan_dir: Path):
     from tic3_mav.export.folder import load_missions, read_plan_folder
 
     if not plan_dir.is_dir():
@@ -149,7 +149,7 @@ def run(args: argparse.Namespace) -> int:
                                "fleet")
     if args.preload and not args.serve:
         raise OptionError("--preload only makes sense with --serve (the default run always uploads)")
-    scenario, plan, missions = _load(plan_dir)
+    scenario, plan, missions = load_for_simulation(plan_dir)
     args.flight_faults = faults_from_options(
         scenario.problem if scenario is not None else None, wind=args.wind, gust_m_s=args.gust, lose=args.lose,
         speed=args.speed, no_fly_at=args.no_fly_at, seed=args.seed, vehicles=[m.vehicle for m in missions])
