@@ -108,12 +108,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def load_for_simulation(plan_dir: Path):
-    from tic3_mav.export.folder import load_missions, read_plan_folder
+    from tic3_mav.export.folder import load_missions, read_plan_folder, read_summary
 
     if not plan_dir.is_dir():
         raise Tic3Error(f"{plan_dir}: no such plan folder (write one with: tic3 plan SCENARIO --out {plan_dir})")
     scenario, plan = read_plan_folder(plan_dir)
     missions = load_missions(plan_dir)
+    if (plan_dir / "summary.json").is_file():  # its planned figures go into replay.json
+        read_summary(plan_dir)
     return scenario, plan, missions
 
 

@@ -470,5 +470,32 @@ def check_plan_folder(path: str | Path) -> PlanFolderCheck:
     scenario, plan = read_plan_folder(d)
     plan_folder_settings(d)
     missions = tuple(load_missions(d))
-    summary = _read_json(d / "summary.json", SUMMARY_FORMAT)
+    summary = read_summary(d)
     return PlanFolderCheck(scenario, plan, missions, summary)
+
+
+def read_summary(path: str | Path) -> dict[str, Any]:
+    """DIR/summary.json, with the figures commands read back from it checked (``coverage.trajectory`` /
+    ``.waypoints`` fractions, ``checks[].name`` / ``.margin``); raises ExportError naming the key."""
+    f = Path(path) / "summary.json"
+    doc = _read_json(f, SUMMARY_FORMAT)
+    r = Reader(f)
+    cov = doc.get("coverage")
+    if isinstance(cov, dict):
+        for k in ("trajectory", "waypoints"):
+            _optional(r, cov, "coverage", k, lo=0, hi=1)
+    elif cov is not None:
+        r.err("", f"'coverage' must be a table, got {type_name(cov)}")
+    checks = doc.get("checks")
+    if isinstance(checks, list):
+        for i, c in enumerate(checks):
+            if not isinstance(c, dict):
+                r.err(f"checks[{i}]", f"must be a table, got {type_name(c)}")
+                continue
+            r.string(c, f"checks[{i}]", "name", required=True)
+            _optional(r, c, f"checks[{i}]", "margin")
+    elif checks is not None:
+        r.err("", f"'checks' must be an array of tables, got {type_name(checks)}")
+    if r.problems:
+        raise ExportError("\n".join(r.problems))
+    return doc

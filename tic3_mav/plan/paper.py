@@ -53,7 +53,7 @@ from shapely.geometry.base import BaseGeometry
 
 from tic3_mav.errors import PlanningError
 from tic3_mav.evaluate import evaluate
-from tic3_mav.plan import dubins
+from tic3_mav.plan import dubins, milp
 from tic3_mav.plan.grid import HexGrid, default_cell_radius_m, hex_grid
 from tic3_mav.plan.primitives import PrimitiveSet, Segment, concatenate, primitive_set, sample_segments
 from tic3_mav.plan.rhc.stage_ip import quiet_stdout
@@ -372,9 +372,9 @@ def _solve_ip(run: _Run, members: list[int], trees: list[_Tree], own: list[NDArr
     t0 = time.perf_counter()
     if run.problem.planner.solver == "highs":
         with quiet_stdout():
-            lp.solve(pulp.HiGHS(msg=False, timeLimit=max(0.5, time_limit_s)))
+            lp.solve(milp.solver("highs", time_limit_s=max(0.5, time_limit_s)))
     else:
-        lp.solve(pulp.PULP_CBC_CMD(msg=False, timeLimit=max(1, math.ceil(time_limit_s))))
+        lp.solve(milp.solver("cbc", time_limit_s=time_limit_s))
     diag["ip_solves"] += 1
     diag["ip_solve_s"] += time.perf_counter() - t0
     diag["ip_max_binaries"] = max(diag["ip_max_binaries"], sum(len(v) for v in x.values()))
