@@ -41,15 +41,16 @@ def cbc_path() -> str | None:
     return shutil.which("cbc")
 
 
-def solver(name: str, *, time_limit_s: float, msg: bool = False) -> pulp.LpSolver:
-    """A PuLP solver for ``name`` (``cbc`` | ``highs``) with a wall-time limit in seconds (CBC takes whole
-    seconds, at least 1). Raises :class:`PlanningError` when the solver is not installed."""
+def solver(name: str, *, time_limit_s: float | None, msg: bool = False) -> pulp.LpSolver:
+    """A PuLP solver for ``name`` (``cbc`` | ``highs``) with a wall-time limit in seconds (None: none; CBC
+    takes whole seconds, at least 1). Raises :class:`PlanningError` when the solver is not installed."""
     if name == "highs":
-        return pulp.HiGHS(msg=msg, timeLimit=max(0.01, float(time_limit_s)))
+        return pulp.HiGHS(msg=msg, timeLimit=None if time_limit_s is None else max(0.01, float(time_limit_s)))
     if name != "cbc":
         raise PlanningError(f"unknown MILP solver {name!r} (one of {', '.join(SOLVERS)})")
     path = cbc_path()
     if path is None:
         raise PlanningError("no CBC solver found: install it with `pip install pulp[cbc]` (or set "
                             "[planner] solver = \"highs\" with highspy installed)")
-    return pulp.COIN_CMD(path=path, msg=msg, timeLimit=max(1, math.ceil(time_limit_s)))
+    return pulp.COIN_CMD(path=path, msg=msg,
+                         timeLimit=None if time_limit_s is None else max(1, math.ceil(time_limit_s)))

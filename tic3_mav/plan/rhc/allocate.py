@@ -12,6 +12,7 @@ import numpy as np
 import pulp
 from numpy.typing import NDArray
 
+from tic3_mav.plan import milp
 from tic3_mav.plan.grid import HexGrid
 from tic3_mav.problem import Problem, Vehicle
 
@@ -202,9 +203,9 @@ def _transport(problem: Problem, grid: HexGrid, seen: NDArray[np.bool_], vehicle
     a = {}
     for i in range(nv):
         for k in np.nonzero(feas[i])[0].tolist():
-            a[i, k] = pulp.LpVariable(f"a_{i}_{k}", lowBound=0, upBound=1)
+            a[i, k] = lp.add_variable(f"a_{i}_{k}", lowBound=0, upBound=1)
     # unassigned slack per cell (cells nobody can take, or over capacity) at a high price
-    u = [pulp.LpVariable(f"u_{k}", lowBound=0, upBound=1) for k in range(len(todo))]
+    u = [lp.add_variable(f"u_{k}", lowBound=0, upBound=1) for k in range(len(todo))]
     scale = 1.0 / max(float(det[feas].max()) if feas.any() else 1.0, 1.0)
     lp += pulp.lpSum(float(w[k] * det[i, k] * scale) * var for (i, k), var in a.items()) + pulp.lpSum(
         10.0 * float(w[k]) * u[k] for k in range(len(todo)))
@@ -217,7 +218,7 @@ def _transport(problem: Problem, grid: HexGrid, seen: NDArray[np.bool_], vehicle
         lp += pulp.lpSum(per_cell[k]) + u[k] == 1
     for i in range(nv):
         lp += pulp.lpSum(c * var for c, var in per_veh[i]) <= float(cap[i])
-    lp.solve(pulp.PULP_CBC_CMD(msg=False, timeLimit=10))
+    lp.solve(milp.solver("cbc", time_limit_s=10))
     share = np.zeros((nv, len(todo)))
     for (i, k), var in a.items():
         share[i, k] = pulp.value(var) or 0.0

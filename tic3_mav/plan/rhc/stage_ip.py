@@ -16,6 +16,7 @@ import numpy as np
 import pulp
 from numpy.typing import NDArray
 
+from tic3_mav.plan import milp
 from tic3_mav.plan.rhc.setup import RunState, SequenceTree, VehicleState
 
 
@@ -74,8 +75,8 @@ def solve_stage(ctx: RunState, trees: list[SequenceTree], states: list[VehicleSt
     # the IP
     scale = 1.0 / max(float(grid_w.max()), 1.0)
     prob = pulp.LpProblem("tic3_stage", pulp.LpMaximize)
-    x = [[pulp.LpVariable(f"x_{a}_{i}", cat="Binary") for i in range(len(trees[a].leaf_cells))] for a in range(n)]
-    ys = {int(c): pulp.LpVariable(f"y_{int(c)}", lowBound=0, upBound=1) for c in contested}
+    x = [[prob.add_variable(f"x_{a}_{i}", cat="Binary") for i in range(len(trees[a].leaf_cells))] for a in range(n)]
+    ys = {int(c): prob.add_variable(f"y_{int(c)}", lowBound=0, upBound=1) for c in contested}
     seers: dict[int, list[pulp.LpVariable]] = {c: [] for c in ys}
     for a in range(n):
         for i, cells in enumerate(trees[a].leaf_cells):
@@ -93,13 +94,10 @@ def solve_stage(ctx: RunState, trees: list[SequenceTree], states: list[VehicleSt
     solver_name = ctx.problem.planner.solver
     t0 = time.perf_counter()
     if solver_name == "highs":
-        solver = pulp.HiGHS(msg=False, timeLimit=time_limit_s)
         with quiet_stdout():  # highspy prints its banner on every model, whatever msg says
-            prob.solve(solver)
+            prob.solve(milp.solver("highs", time_limit_s=time_limit_s))
     else:
-        cbc_s = None if time_limit_s is None else max(1, math.ceil(time_limit_s))
-        solver = pulp.PULP_CBC_CMD(msg=False, timeLimit=cbc_s)
-        prob.solve(solver)
+        prob.solve(milp.solver("cbc", time_limit_s=time_limit_s))
     dt = time.perf_counter() - t0
     diag["ip_solves"] += 1
     diag["ip_solve_s"].append(round(dt, 4))
