@@ -312,10 +312,13 @@ def _search_problem():
 
 def test_same_seed_same_plan_on_a_slower_machine(monkeypatch):
     """The amount of search and refinement work is decided from the budget, not the clock: a run whose
-    clock runs three times as fast (a slower machine) gives the identical plan."""
+    clock runs three times as fast (a slower machine) gives the identical plan. The clock cut (the safety
+    net past CLOCK_CUT_FACTOR x the budget, tested below) is moved out of the way: a loaded test machine is
+    slower still, and the cut is not what this test is about."""
     from tic3_mav.plan.rhc import search
 
     monkeypatch.setattr(search, "SEARCH_MIN_BUDGET_S", 2.0)  # a search on a small problem in test time
+    monkeypatch.setattr(search, "CLOCK_CUT_FACTOR", 1e6)
     p = _search_problem()
     a = plan(p)
     _patch_clock(monkeypatch, _Clock(3.0))
@@ -350,7 +353,9 @@ def test_progress_during_search_and_refinement():
     calls = []
     t0 = time.perf_counter()
     p = small_problem(refine_rounds=2, refine_top=1, refine_tries=2).with_planner(time_limit_s=6.0)
-    pl = plan(p, progress=lambda k, n, cov, left: calls.append((time.perf_counter() - t0, k, n, cov, left)))
+    # a work budget: the same search and refinement on any machine and load (a clock would do less when busy)
+    pl = plan(p, work_s=6.0,
+              progress=lambda k, n, cov, left: calls.append((time.perf_counter() - t0, k, n, cov, left)))
     wall = time.perf_counter() - t0
     assert calls[0][0] < 0.25 * wall
     assert any(k == 0 for _, k, _, _, _ in calls)  # inside the first run

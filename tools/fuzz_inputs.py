@@ -266,6 +266,27 @@ def fuzz_scenario(path: Path, *, subprocess_mode: bool = False, limit: int | Non
     return rep
 
 
+def fuzz_study(path: Path, *, subprocess_mode: bool = False, limit: int | None = None,
+               progress: Callable[[str], None] | None = None) -> Report:
+    """Every single mutation of a ``tic3 batch`` study file through ``tic3 batch FILE --dry-run`` (which checks
+    the study and lists its cases without running any); the scenarios it names are copied beside it."""
+    doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    rep = Report(f"study {path}")
+    with tempfile.TemporaryDirectory(prefix="tic3-fuzz-") as tmp:
+        names = doc.get("scenarios") or []
+        for pattern in names if isinstance(names, list) else []:
+            for src in path.parent.glob(str(pattern)):
+                shutil.copy(src, Path(tmp) / src.name)
+        target = Path(tmp) / path.name
+        for m in mutations_of(doc)[:limit]:
+            target.write_text(dumps_toml(apply_mutation(doc, m)), encoding="utf-8")
+            cls = rep.add(m, run_tic3(["batch", str(target), "--out", str(Path(tmp) / "out"), "--dry-run",
+                                       "--quiet"], subprocess_mode=subprocess_mode))
+            if progress and cls in BAD:
+                progress(f"{cls}: {m.describe()}")
+    return rep
+
+
 def make_area_files_scenario(base: Path, out_dir: Path) -> Path:
     """A copy of scenario ``base`` whose area is read from a GeoJSON file and whose first no-fly zone from a
     QGroundControl .plan geofence (both written here from the scenario's own polygons), in ``out_dir``."""
@@ -429,6 +450,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("scenarios", nargs="*", type=Path,
                     default=[ROOT / "missions" / "tic3_paper.toml", ROOT / "missions" / "small_field.toml"])
     ap.add_argument("--no-scenarios", action="store_true", help="do not fuzz the scenario files themselves")
+    ap.add_argument("--study", type=Path, action="append", default=[],
+                    help="also fuzz this tic3 batch study file (through tic3 batch FILE --dry-run)")
     ap.add_argument("--no-plan-folder", action="store_true", help="do not fuzz a plan folder")
     ap.add_argument("--no-area-files", action="store_true",
                     help="do not fuzz the GeoJSON / .plan area imports (of --plan-folder-of's scenario)")
@@ -455,6 +478,8 @@ def main(argv: list[str] | None = None) -> int:
     reports = [] if args.no_scenarios else [
         fuzz_scenario(p, subprocess_mode=args.subprocess, limit=args.limit, progress=progress)
         for p in args.scenarios]
+    for st in args.study:
+        reports.append(fuzz_study(st, subprocess_mode=args.subprocess, limit=args.limit, progress=progress))
     if not args.no_area_files:
         reports.append(fuzz_area_files(args.plan_folder_of, subprocess_mode=args.subprocess, limit=args.limit,
                                        progress=progress))
