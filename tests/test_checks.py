@@ -396,3 +396,15 @@ def test_any_signing_key_file_loads_or_is_a_link_error(tmp_path_factory, data):
         assert str(f) in str(e)
         return
     assert isinstance(key, bytes) and len(key) == 32
+
+
+@pytest.mark.parametrize("argv", [["validate", "{long}"], ["export", "{long}", "--format", "plan"],
+                                  ["simulate", "{long}"], ["report", "{long}"],
+                                  ["plan", "{scenario}", "--out", "{tmp}/{long}"],
+                                  ["batch", "{long}", "--out", "{tmp}/o", "--dry-run"]])
+def test_a_path_the_os_refuses_is_a_message_not_a_traceback(tmp_path, capsys, write_scenario, argv):
+    """A 5,000-character name: ENAMETOOLONG from deep inside pathlib reaches the user as one line, exit 2."""
+    fill = {"long": "x" * 5000, "scenario": str(write_scenario()), "tmp": str(tmp_path)}
+    code = main([a.format(**fill) for a in argv])
+    err = capsys.readouterr().err
+    assert code == 2 and err.strip() and "Traceback" not in err , err[:300]

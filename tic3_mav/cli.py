@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import errno
 import json
 import os
 import sys
@@ -17,6 +18,10 @@ from collections.abc import Sequence
 from tic3_mav import __version__
 from tic3_mav.commands import batch, export, fly, plan, report, simulate, upload, validate
 from tic3_mav.errors import ScenarioError, Tic3Error
+
+#: OSError numbers that mean the path the user gave cannot be used (exit 2, bad input).
+_BAD_PATH_ERRNOS = {errno.ENAMETOOLONG, errno.ENOENT, errno.ENOTDIR, errno.EISDIR, errno.EACCES, errno.EPERM,
+                    errno.ELOOP, errno.EROFS, errno.EEXIST}
 
 COMMANDS = (validate, plan, export, simulate, upload, fly, report, batch)
 
@@ -60,6 +65,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 1
+    except OSError as e:
+        # A path the OS refuses (too long, no permission, a folder where a file belongs) that no check of the
+        # command caught: still a message naming it, not a traceback; bad input (exit 2) unless the machine
+        # failed (disk full, I/O error: exit 1).
+        code = 2 if e.errno in _BAD_PATH_ERRNOS else 1
+        name = "" if e.filename is None else str(e.filename)
+        where = (name if len(name) <= 200 else name[:100] + "..." + name[-60:]) + ": " if name else ""
+        print(f"tic3 {args.command}: {where}{e.strerror or e}", file=sys.stderr)
+        _json_failure(want_json, args, code, [f"{where}{e.strerror or e}"])
+        return code
 
 
 def _json_failure(want_json: bool, args: argparse.Namespace, exit_code: int, problems: list[str]) -> None:

@@ -280,6 +280,14 @@ def _axis(r: _Reader, command: str, opt: str, v: Any, sweep: str) -> Axis | None
     return Axis(command, opt, values=tuple(values))
 
 
+def _is_file(p: Path) -> bool:
+    """Path.is_file that answers False for a name the OS refuses (too long, ...) instead of raising."""
+    try:
+        return p.is_file()
+    except OSError:
+        return False
+
+
 def _scenarios(r: _Reader, doc: dict[str, Any], base: Path) -> tuple[Path, ...]:
     v = doc.get("scenarios")
     if v is None:
@@ -295,12 +303,12 @@ def _scenarios(r: _Reader, doc: dict[str, Any], base: Path) -> tuple[Path, ...]:
         p = Path(pat).expanduser()
         full = p if p.is_absolute() else base / p
         if glob.has_magic(pat):
-            hits = sorted(Path(h) for h in glob.glob(str(full), recursive=True) if Path(h).is_file())
+            hits = sorted(Path(h) for h in glob.glob(str(full), recursive=True) if _is_file(Path(h)))
             if not hits:
                 r.err(f"scenarios[{i}]", f"the glob '{pat}' matches no file (relative to {base})")
             out += hits
-        elif not full.is_file():
-            r.err(f"scenarios[{i}]", f"no such file: {full}")
+        elif not _is_file(full):
+            r.err(f"scenarios[{i}]", f"no such file: {str(full)[:300]}")
         else:
             out.append(full)
     seen: set[Path] = set()

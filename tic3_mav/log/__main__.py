@@ -18,8 +18,21 @@ from tic3_mav.log.summary import print_summary
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] == ["recover"]:
-        return recover_main(argv[1:])
+    try:
+        if argv[:1] == ["recover"]:
+            return recover_main(argv[1:])
+        return summary_main(argv)
+    except BrokenPipeError:  # the reader went away (| head): not an error of ours, and no traceback
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+    except OSError as e:  # a path the OS refuses (too long, no permission): a message, not a traceback
+        name = "" if e.filename is None else str(e.filename)
+        name = name if len(name) <= 200 else name[:100] + "..." + name[-60:]
+        print(f"python -m tic3_mav.log: {name + ': ' if name else ''}{e.strerror or e}", file=sys.stderr)
+        return 2
+
+
+def summary_main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m tic3_mav.log",
         description="Print what MCAP files hold: channels, message counts, time range, completeness and "
