@@ -232,7 +232,7 @@ def number_arg(*, lo: float | None = None, hi: float | None = None, lo_open: boo
             raise argparse.ArgumentTypeError(f"invalid value {text!r}: {why}")
         return v
 
-    convert.__name__ = "integer" if integer else "number"
+    convert.__name__ = "int" if integer else "float"  # what argparse and tic3 batch's checks call the type
     return convert
 
 
