@@ -90,8 +90,11 @@ def open_client(scheduler: str, *, workers: int | None = None, connect_timeout_s
 
     if scheduler == "local":
         n = workers or local_worker_count()
-        with LocalCluster(n_workers=n, threads_per_worker=1, processes=False, dashboard_address=None,
-                          silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+        # No dashboard; the HTTP servers Dask starts anyway (health, metrics) listen on loopback only.
+        with LocalCluster(n_workers=n, threads_per_worker=1, processes=False,
+                          dashboard_address="127.0.0.1:0", worker_dashboard_address="127.0.0.1:0",
+                          scheduler_kwargs={"dashboard": False}, silence_logs=logging.ERROR) as cluster, \
+                Client(cluster) as client:
             yield client
         return
     check_scheduler(scheduler, workers=workers)

@@ -44,7 +44,7 @@ class LoopbackCluster:
         try:
             self.scheduler = subprocess.Popen(
                 [sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port", "0",
-                 "--no-dashboard", "--scheduler-file", str(sched_file)],
+                 "--no-dashboard", "--dashboard-address", "127.0.0.1:0", "--scheduler-file", str(sched_file)],
                 stdout=self._log, stderr=self._log, env=env, stdin=subprocess.DEVNULL)
             t_end = time.monotonic() + self.start_timeout_s
             while not self.address:
@@ -56,7 +56,8 @@ class LoopbackCluster:
             for i in range(self.n_workers):
                 self.workers.append(subprocess.Popen(
                     [sys.executable, "-m", "distributed.cli.dask_worker", self.address, "--nthreads", "1",
-                     "--no-nanny", "--no-dashboard", "--host", "127.0.0.1", "--name", f"w{i}"],
+                     "--no-nanny", "--no-dashboard", "--dashboard-address", "127.0.0.1:0", "--host", "127.0.0.1",
+                     "--name", f"w{i}"],
                     stdout=self._log, stderr=self._log, env=env, stdin=subprocess.DEVNULL))
             from distributed import Client
 
