@@ -4,6 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
 from tic3_mav.batch import expand_cases, load_study
 from tic3_mav.batch.cases import axis_points
 from tic3_mav.batch.study import option_argv
@@ -66,3 +69,24 @@ def test_random_draws_are_seeded_in_range_and_shared_by_the_scenarios(write_stud
     assert len(cases) == 50
     assert [c.axes for c in cases[:25]] == [c.axes for c in cases[25:]]
     assert len({c.key for c in cases}) == 50
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seeds=st.lists(st.integers(0, 10**6), min_size=1, max_size=5, unique=True),
+       budgets=st.lists(st.floats(0.5, 100, allow_nan=False), min_size=1, max_size=4, unique=True),
+       lo=st.integers(0, 50), span=st.integers(0, 50), draws=st.integers(1, 30), draw_seed=st.integers(0, 2**31))
+def test_a_product_has_every_combination_once_and_draws_stay_in_range(write_study, seeds, budgets, lo, span, draws,
+                                                                       draw_seed):
+    product = load_study(write_study(f'scenarios = ["tiny.toml"]\n[axes]\nplan.seed = {seeds}\n'
+                                     f'plan.time-limit = {budgets}\n', "p.toml"))
+    cases = expand_cases(product)
+    assert sorted(c.axes for c in cases) == sorted((("plan.seed", s), ("plan.time-limit", b))
+                                                   for s in seeds for b in budgets)
+    assert len({c.key for c in cases}) == len(cases)
+    rnd = load_study(write_study(f'scenarios = ["tiny.toml"]\nsweep = "random"\ndraws = {draws}\n'
+                                 f'draw_seed = {draw_seed}\n[axes]\nplan.seed = {{integers = [{lo}, {lo + span}]}}\n'
+                                 f'plan.time-limit = {{uniform = [{lo + 0.5}, {lo + span + 0.5}]}}\n', "r.toml"))
+    pts = axis_points(rnd)
+    assert len(pts) == draws and pts == axis_points(rnd)
+    assert all(lo <= s <= lo + span and isinstance(s, int) for s, _ in pts)
+    assert all(lo + 0.5 <= t <= lo + span + 0.5 for _, t in pts)

@@ -196,3 +196,14 @@ def test_a_simulator_fault_is_an_axis_like_any_option(tmp_path):
     assert healthy["flown_lost"] == "0" and lost["flown_lost"] == "1"
     assert float(lost["coverage_flown"]) < 0.5 * float(healthy["coverage_flown"])
     assert healthy["simulate_exit"] == "0" and (out / healthy["folder"] / "replay.json").is_file()
+
+
+def test_the_local_cluster_listens_on_loopback_only():
+    from tic3_mav.batch.engine import open_client
+
+    with open_client("local", workers=2) as client:
+        assert len(client.scheduler_info()["workers"]) == 2
+        me = psutil.Process()
+        conns = me.net_connections(kind="tcp") if hasattr(me, "net_connections") else me.connections(kind="tcp")
+        listening = [c.laddr.ip for c in conns if c.status == psutil.CONN_LISTEN]
+    assert listening and set(listening) == {"127.0.0.1"}
