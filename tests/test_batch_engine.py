@@ -149,6 +149,11 @@ def test_a_broken_scenario_is_one_failed_case_and_the_others_finish(tmp_path, ca
     assert rows["broken.toml"]["coverage_planned"] == ""
     printed = capsys.readouterr().out
     assert "1 error, 1 ok" in printed and e.value.problems[0] in printed
+    # --resume --retry-failed runs the failed case again (only it)
+    assert main(["batch", str(tmp_path / "study.toml"), "--out", str(out), "--resume", "--retry-failed",
+                 "--json"]) == 1
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["skipped"] == 1 and doc["counts"] == {"error": 1, "ok": 1}
 
 
 def test_ctrl_c_stops_cleanly_and_resume_runs_only_the_rest(tmp_path):

@@ -231,11 +231,12 @@ class Progress:
 
 
 def run_study(study: Study, out_dir: Path, *, scheduler: str = "local", workers: int | None = None,
-              resume: bool = False, quiet: bool = False, tty: bool = False,
+              resume: bool = False, retry_failed: bool = False, quiet: bool = False, tty: bool = False,
               client_factory: Callable[..., Any] = open_client) -> StudyRun:
     """Run every case of ``study`` not yet finished in ``out_dir``; write case folders and results as they come.
 
-    Raises KeyboardInterrupt after stopping the running cases (finished ones stay written)."""
+    ``retry_failed`` runs failed and timed-out cases again (with ``resume``). Raises KeyboardInterrupt after
+    stopping the running cases (finished ones stay written)."""
     t0 = time.perf_counter()
     check_scheduler(scheduler, workers=workers)
     cases = expand_cases(study)
@@ -245,7 +246,9 @@ def run_study(study: Study, out_dir: Path, *, scheduler: str = "local", workers:
     write_text_atomic(out_dir / "study.toml", study.text)
     write_text_atomic(out_dir / STUDY_FILE, json.dumps(study_document(study, cases), indent=1) + "\n")
     axis_names = [a.name for a in study.axes]
-    finished = {k: r for k, r in read_finished(out_dir).items() if k in {c.key for c in cases}}
+    again = ("error", "timeout") if retry_failed else ()
+    finished = {k: r for k, r in read_finished(out_dir).items()
+                if k in {c.key for c in cases} and r.get("status") not in again}
     todo = [c for c in cases if c.key not in finished]
     run = StudyRun(total=len(cases), skipped=len(finished))
     rows = dict(finished)

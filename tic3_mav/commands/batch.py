@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 from tic3_mav.commands import add_output_flags
+from tic3_mav.errors import ScenarioError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -30,6 +31,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, metavar="N", help="with --scheduler local: N workers (default: one per core)")
     p.add_argument("--resume", action="store_true",
                    help="continue the study in DIR: run only the cases it has not finished")
+    p.add_argument("--retry-failed", action="store_true",
+                   help="with --resume: also run the cases that failed or timed out again")
     p.add_argument("--dry-run", action="store_true", help="list the cases and their commands; run nothing")
     add_output_flags(p)
     p.set_defaults(func=run)
@@ -40,6 +43,8 @@ def run(args: argparse.Namespace) -> int:
 
     study = load_study(args.study)
     out = Path(args.out)
+    if args.retry_failed and not args.resume:
+        raise ScenarioError(["--retry-failed only makes sense with --resume"])
     if args.dry_run:
         for c in expand_cases(study):
             sim = "" if c.simulate_argv is None else f" && tic3 simulate DIR {' '.join(c.simulate_argv)}"
@@ -47,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     try:
         result = run_study(study, out, scheduler=args.scheduler, workers=args.workers, resume=args.resume,
-                           quiet=args.quiet or args.json, tty=sys.stderr.isatty())
+                           retry_failed=args.retry_failed, quiet=args.quiet or args.json, tty=sys.stderr.isatty())
     except KeyboardInterrupt:
         print(f"tic3 batch: interrupted; the finished cases are in {out} (continue with: tic3 batch {args.study} "
               f"--out {out} --resume)", file=sys.stderr)
