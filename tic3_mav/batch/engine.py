@@ -179,6 +179,7 @@ class Progress:
         self.t0 = time.monotonic()
         self.done = 0
         self.counts: dict[str, int] = {}
+        self.last_draw = 0.0
 
     @staticmethod
     def _clock(s: float) -> str:
@@ -223,6 +224,13 @@ class Progress:
             sys.stderr.write(f"[{self.done}/{self.total}] case {case.number} {row['status']}: {case.scenario_label}"
                              f" {axes}  {what}  (ETA {self._clock(self.eta_s())})\n")
         sys.stderr.flush()
+
+    def tick(self) -> None:
+        """Redraw the bar (elapsed time, ETA) about once a second while waiting, on a terminal."""
+        if self.tty and not self.quiet and time.monotonic() - self.last_draw >= 1.0:
+            self.last_draw = time.monotonic()
+            sys.stderr.write("\r\x1b[2K" + self.line())
+            sys.stderr.flush()
 
     def end(self) -> None:
         if self.tty and not self.quiet:
@@ -286,6 +294,7 @@ def run_study(study: Study, out_dir: Path, *, scheduler: str = "local", workers:
                 if stopping.is_set():
                     raise KeyboardInterrupt
                 if not ready.has_ready():
+                    progress.tick()
                     time.sleep(0.1)
                     continue
                 for fut in ready.next_batch(block=False):
