@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
 import json
 import os
 import platform
@@ -30,6 +31,15 @@ sys.path.insert(0, str(REPO))
 
 from tic3_mav.batch import WALL_COLUMNS  # noqa: E402
 from tic3_mav.batch.loopback import LoopbackCluster  # noqa: E402
+
+
+def _code_state() -> str:
+    """The checkout's commit and uncommitted changes: the cases import tic3_mav from it while they run, so a
+    rebase during the benchmark would compare different code (checked after every run)."""
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True).stdout.strip()
+    diff = subprocess.run(["git", "diff", "HEAD", "--", "tic3_mav", "sim"], cwd=REPO, capture_output=True,
+                          text=True).stdout
+    return f"{head} {hashlib.sha256(diff.encode()).hexdigest()[:12]}"
 
 
 def _rows(out: Path) -> list[dict[str, str]]:
@@ -73,6 +83,7 @@ def main() -> int:
     study.write_text(f'name = "paper_{args.seeds}_seeds"\nscenarios = ["{REPO / "missions" / "tic3_paper.toml"}"]\n'
                      f'case_timeout_s = 900\n[plan]\nno-mcap = true\n[axes]\n'
                      f'plan.seed = [{", ".join(str(s) for s in range(args.seeds))}]\nplan.work = [{works}]\n')
+    code = _code_state()
     runs = []
     runs.append(_run("local (LocalCluster, 1 worker per core)", study, out / "local", []))
     with LoopbackCluster(out / "dask", 2) as cluster:
@@ -80,6 +91,9 @@ def main() -> int:
                          ["--scheduler", cluster.address]))
     if not args.skip_sequential:
         runs.append(_run("sequential (local, --workers 1)", study, out / "sequential", ["--workers", "1"]))
+    if _code_state() != code:
+        print("WARNING: the code changed during the benchmark (a rebase?): the rows compare different code",
+              file=sys.stderr)
     base = [{k: v for k, v in r.items() if k not in WALL_COLUMNS} for r in _rows(out / "local")]
     same = {}
     for name in ("tcp", "sequential"):
@@ -105,7 +119,8 @@ def main() -> int:
     for w, xs in sorted(cov.items(), key=lambda kv: float(kv[0])):
         print(f"work {w} s: coverage min {100 * min(xs):.2f} % mean {100 * sum(xs) / len(xs):.2f} % "
               f"max {100 * max(xs):.2f} % over {len(xs)} seeds")
-    doc = {"machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version()},
+    doc = {"code": code, "code_changed": _code_state() != code,
+           "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version()},
            "runs": runs, "same_rows": same, "coverage_by_work": cov}
     (out / "bench.json").write_text(json.dumps(doc, indent=1))
     print(f"\nwrote {out / 'bench.json'}")
