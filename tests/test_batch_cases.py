@@ -36,12 +36,15 @@ def test_flags_and_fault_options_are_just_command_options(write_study):
         [axes]
         plan.no-mcap = [true, false]
         simulate.packet-loss = [0.0, 0.05]
+        simulate.lose = [[], "quad@60", ["quad@60", "quad@90"]]
+        simulate.replan = [false, true]
         """)
     cases = expand_cases(load_study(p))
-    assert len(cases) == 4
+    assert len(cases) == 2 * 2 * 3 * 2
     assert {c.plan_argv for c in cases} == {("--no-mcap",), ()}
-    assert {c.simulate_argv for c in cases} == {("--no-mcap", "--packet-loss", "0.0"),
-                                                ("--no-mcap", "--packet-loss", "0.05")}
+    sims = {c.simulate_argv for c in cases}
+    assert ("--no-mcap", "--packet-loss", "0.0") in sims  # nobody lost, no re-planning
+    assert ("--no-mcap", "--packet-loss", "0.05", "--lose", "quad@60", "--lose", "quad@90", "--replan") in sims
     assert option_argv("plan", "no-mcap", False) == []
 
 
