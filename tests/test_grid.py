@@ -65,3 +65,33 @@ def test_cells_in_geometry():
     assert np.all(g.xy_m[m, 0] <= 3000 + 300) and np.all(g.xy_m[m, 1] <= 3000 + 300)
     assert m.sum() > 0.8 * 9e6 / (1.5 * math.sqrt(3) * 300**2)
     assert not g.cells_in_geometry(Polygon()).any()
+
+
+def test_paper_cell_rule_on_a_hand_computed_grid():
+    """Eq. 19 on a grid worked out by hand: r = 1, so disk centres sit √3 apart along a row and rows 1.5
+    apart (odd rows shifted by √3/2); every lattice neighbour of a centre is exactly √3 away. A footprint of
+    radius R at a centre contains a cell's disk iff the cell's centre is within R - r: with R = 1 + √3 that is
+    the centre cell and its six neighbours (7 cells), with R a hair smaller only the centre cell, and the
+    rule is applied once (the pre-fix double inset, R - 2r = √3 - 1, saw only the centre even at R = 1 + √3)."""
+    g = hex_grid(box(0.0, 0.0, 12.0, 12.0), 1.0)
+    assert g.dx_m == pytest.approx(math.sqrt(3.0)) and g.dy_m == pytest.approx(1.5)
+    row, col = 4, 3  # an even row: centre (x0 + 3·√3, y0 + 4·1.5)
+    cx, cy = g.centre(np.array([row]), np.array([col]))
+    centre = int(g.index[row, col])
+    assert centre >= 0
+    # its six lattice neighbours (even row: the rows above and below are shifted left by half a column)
+    hand = {(row, col - 1), (row, col + 1), (row - 1, col - 1), (row - 1, col), (row + 1, col - 1), (row + 1, col)}
+    want = {centre} | {int(g.index[r, c]) for r, c in hand}
+    assert -1 not in want and len(want) == 7
+    for r_, c_ in hand:
+        nx, ny = g.centre(np.array([r_]), np.array([c_]))
+        assert math.hypot(float(nx[0] - cx[0]), float(ny[0] - cy[0])) == pytest.approx(math.sqrt(3.0))
+    big = 1.0 + math.sqrt(3.0) + 1e-9
+    _, seen = g.seen_by_disk(cx, cy, big)
+    assert set(seen.tolist()) == want
+    _, seen = g.seen_by_disk(cx, cy, big - 2e-6)
+    assert set(seen.tolist()) == {centre}
+    # each seen disk lies inside the footprint disk, and no other cell's does (eq. 19 checked with shapely)
+    foot = Point(float(cx[0]), float(cy[0])).buffer(big, quad_segs=256)
+    inside = {i for i in range(g.n) if foot.buffer(1e-6).contains(Point(*g.xy_m[i]).buffer(1.0, quad_segs=64))}
+    assert inside == want

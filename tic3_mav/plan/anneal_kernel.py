@@ -1,0 +1,616 @@
+"""Compiled inner loop of the layout annealing (numba): the same moves, penalties and raster score as the
+Python reference (:func:`tic3_mav.plan.layout.optimise_layout`), about an order of magnitude faster, so the
+search can afford a finer raster and more proposals within the same budget.
+
+Everything here works on plain arrays (local metres): per vehicle a fixed-capacity waypoint array, the pixel
+counts of its swath, the fleet's counts, the no-fly edges it may not cross and the same-altitude separation
+model. Footprints are rasterised as capsules (every pixel whose centre is within r of a leg) row by row:
+each row of a capsule is one interval, so a leg costs its area in pixels, not its bounding box.
+
+Deterministic: numba's own generator seeded per call; no fast-math (no reordered float sums), so the same
+inputs give the same result on any machine.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+_NJIT = {"cache": True, "nogil": True}
+
+
+@numba.njit(**_NJIT)
+def _row_interval(ax: float, ay: float, bx: float, by: float, r: float, y: float) -> tuple[float, float]:
+    """[lo, hi] of the x where (x, y) is within r of segment ab (lo > hi: empty)."""
+    lo, hi = math.inf, -math.inf
+    dy = y - ay
+    if dy * dy <= r * r:
+        h = math.sqrt(r * r - dy * dy)
+        lo, hi = ax - h, ax + h
+    dy = y - by
+    if dy * dy <= r * r:
+        h = math.sqrt(r * r - dy * dy)
+        lo, hi = min(lo, bx - h), max(hi, bx + h)
+    dx, dyy = bx - ax, by - ay
+    ll = dx * dx + dyy * dyy
+    if ll > 0.0:
+        ln = math.sqrt(ll)
+        # 0 <= (x - ax)·dx + (y - ay)·dy <= L²
+        c = (y - ay) * dyy
+        if dx > 0.0:
+            l1, h1 = ax + (-c) / dx, ax + (ll - c) / dx
+        elif dx < 0.0:
+            l1, h1 = ax + (ll - c) / dx, ax + (-c) / dx
+        elif 0.0 <= c <= ll:
+            l1, h1 = -math.inf, math.inf
+        else:
+            l1, h1 = math.inf, -math.inf
+        # |(x - ax)·dy - (y - ay)·dx| <= r·L
+        e = (y - ay) * dx
+        if dyy > 0.0:
+            l2, h2 = ax + (e - r * ln) / dyy, ax + (e + r * ln) / dyy
+        elif dyy < 0.0:
+            l2, h2 = ax + (e + r * ln) / dyy, ax + (e - r * ln) / dyy
+        elif abs(e) <= r * ln:
+            l2, h2 = -math.inf, math.inf
+        else:
+            l2, h2 = math.inf, -math.inf
+        bl, bh = max(l1, l2), min(h1, h2)
+        if bl <= bh:
+            lo = min(lo, bl)
+            hi = max(hi, bh)
+    return lo, hi
+
+
+@numba.njit(**_NJIT)
+def _stamp(dsub: NDArray[np.int32], row_lo: NDArray[np.int64], row_hi: NDArray[np.int64], ax: float, ay: float,
+           bx: float, by: float, r: float, x0: float, y0: float, px: float, sign: int) -> None:
+    """Add ``sign`` to the raster pixels of ``dsub`` in the capsule, widening each row's touched interval."""
+    ny, nx = dsub.shape
+    ja = max(0, int(math.floor((min(ay, by) - r - y0) / px - 0.5)))
+    jb = min(ny - 1, int(math.ceil((max(ay, by) + r - y0) / px - 0.5)))
+    for j in range(ja, jb + 1):
+        yc = y0 + (j + 0.5) * px
+        lo, hi = _row_interval(ax, ay, bx, by, r, yc)
+        if lo > hi:
+            continue
+        ia = max(0, int(math.ceil((lo - x0) / px - 0.5)))
+        ib = min(nx - 1, int(math.floor((hi - x0) / px - 0.5)))
+        if ia > ib:
+            continue
+        for i in range(ia, ib + 1):
+            dsub[j, i] += sign
+        row_lo[j] = min(row_lo[j], ia)
+        row_hi[j] = max(row_hi[j], ib)
+
+
+@numba.njit(**_NJIT)
+def capsule_count(ax: float, ay: float, bx: float, by: float, r: float, x0: float, y0: float, px: float, nx: int,
+                  ny: int) -> NDArray[np.int32]:
+    """The (ny, nx) 0/1 mask of one capsule (for tests against the reference)."""
+    out = np.zeros((ny, nx), dtype=np.int32)
+    lo = np.full(ny, nx, dtype=np.int64)
+    hi = np.full(ny, -1, dtype=np.int64)
+    _stamp(out, lo, hi, ax, ay, bx, by, r, x0, y0, px, 1)
+    return out
+
+
+@numba.njit(**_NJIT)
+def _leg_lengths(pts: NDArray[np.float64], n: int, heading0: float, rho: float, out: NDArray[np.float64]) -> float:
+    """Turn-then-straight length of each leg of pts[:n] (the model of layout.leg_lengths_m); returns the sum."""
+    tot = 0.0
+    prev = heading0
+    for j in range(n - 1):
+        dx = pts[j + 1, 0] - pts[j, 0]
+        dy = pts[j + 1, 1] - pts[j, 1]
+        ell = math.hypot(dx, dy)
+        head = math.atan2(dy, dx)
+        rel = head - prev
+        bx = ell * math.cos(rel)
+        byy = abs(ell * math.sin(rel))
+        dyy = byy - rho
+        dd = math.hypot(bx, dyy)
+        if dd < rho * (1 - 1e-9):
+            val = 2 * math.pi * rho + ell
+        else:
+            t = math.sqrt(max(dd * dd - rho * rho, 0.0))
+            phi = (math.atan2(dyy, bx) + math.atan2(rho, t)) % (2 * math.pi)
+            val = rho * phi + t
+        out[j] = val
+        tot += val
+        prev = head
+    return tot
+
+
+@numba.njit(**_NJIT)
+def _on(px: float, py: float, qx: float, qy: float, rx: float, ry: float) -> bool:
+    """Whether point r (collinear with pq) lies within the box of segment pq."""
+    return min(px, qx) <= rx <= max(px, qx) and min(py, qy) <= ry <= max(py, qy)
+
+
+@numba.njit(**_NJIT)
+def _seg_cross(ax: float, ay: float, bx: float, by: float, cx: float, cy: float, dx: float, dy: float) -> bool:
+    """Whether closed segments ab and cd intersect (touching counts)."""
+    d1 = (dx - cx) * (ay - cy) - (dy - cy) * (ax - cx)
+    d2 = (dx - cx) * (by - cy) - (dy - cy) * (bx - cx)
+    d3 = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+    d4 = (bx - ax) * (dy - ay) - (by - ay) * (dx - ax)
+    if ((d1 > 0 and d2 < 0) or (d1 < 0 and d2 > 0)) and ((d3 > 0 and d4 < 0) or (d3 < 0 and d4 > 0)):
+        return True
+    if d1 == 0 and _on(cx, cy, dx, dy, ax, ay):
+        return True
+    if d2 == 0 and _on(cx, cy, dx, dy, bx, by):
+        return True
+    if d3 == 0 and _on(ax, ay, bx, by, cx, cy):
+        return True
+    return d4 == 0 and _on(ax, ay, bx, by, dx, dy)
+
+
+@numba.njit(**_NJIT)
+def _inside(x: float, y: float, edges: NDArray[np.float64], ne: int) -> bool:
+    """Even-odd point-in-polygon over every ring's edges (x1, y1, x2, y2)."""
+    c = False
+    for e in range(ne):
+        x1, y1, x2, y2 = edges[e, 0], edges[e, 1], edges[e, 2], edges[e, 3]
+        if (y1 > y) != (y2 > y):
+            xi = x1 + (y - y1) * (x2 - x1) / (y2 - y1)
+            if x < xi:
+                c = not c
+    return c
+
+
+@numba.njit(**_NJIT)
+def _clear(ax: float, ay: float, bx: float, by: float, edges: NDArray[np.float64], ne: int) -> bool:
+    """Whether segment ab keeps out of the forbidden region bounded by ``edges``."""
+    if ne == 0:
+        return True
+    if _inside(ax, ay, edges, ne) or _inside(bx, by, edges, ne):
+        return False
+    for e in range(ne):
+        if _seg_cross(ax, ay, bx, by, edges[e, 0], edges[e, 1], edges[e, 2], edges[e, 3]):
+            return False
+    return True
+
+
+@numba.njit(**_NJIT)
+def _positions(pts: NDArray[np.float64], n: int, legs: NDArray[np.float64], t_entry: float, speed: float,
+               sep_t: NDArray[np.float64], out_x: NDArray[np.float64], out_y: NDArray[np.float64]) -> None:
+    tw = np.empty(n)
+    tw[0] = t_entry
+    for j in range(n - 1):
+        tw[j + 1] = tw[j] + legs[j] / speed
+    out_x[:] = np.interp(sep_t, tw, pts[:n, 0])
+    out_y[:] = np.interp(sep_t, tw, pts[:n, 1])
+
+
+@numba.njit(**_NJIT)
+def _violation(k: int, px: NDArray[np.float64], py: NDArray[np.float64], partners: NDArray[np.int64],
+               pos_x: NDArray[np.float64], pos_y: NDArray[np.float64], need: float, dt: float,
+               out: NDArray[np.float64]) -> float:
+    out[:] = 0.0
+    tot = 0.0
+    for j in range(partners.shape[1]):
+        if not partners[k, j]:
+            continue
+        s = 0.0
+        for q in range(px.size):
+            g = need - math.hypot(px[q] - pos_x[j, q], py[q] - pos_y[j, q])
+            if g > 0:
+                s += g
+        out[j] = s * dt
+        tot += out[j]
+    return tot
+
+
+@numba.njit(**_NJIT)
+def _delta(k: int, cnt: NDArray[np.int32], fleet: NDArray[np.int32], weight: NDArray[np.float64],
+           old: NDArray[np.float64], n_old: int, new: NDArray[np.float64], n_new: int, r: float, x0: float,
+           y0: float, px: float, dsub: NDArray[np.int32], row_lo: NDArray[np.int64], row_hi: NDArray[np.int64]
+           ) -> tuple[float, int, int]:
+    """Score change of replacing legs ``old`` (rows ax, ay, bx, by) by ``new`` for vehicle k. The count
+    changes are left in ``dsub`` over the rows j0..j1-1 (touched columns row_lo..row_hi): the caller applies
+    them (:func:`_apply`) or clears them (:func:`_clear_delta`)."""
+    ny, nx = fleet.shape
+    ya, yb = math.inf, -math.inf
+    for s in range(n_old):
+        ya = min(ya, min(old[s, 1], old[s, 3]))
+        yb = max(yb, max(old[s, 1], old[s, 3]))
+    for s in range(n_new):
+        ya = min(ya, min(new[s, 1], new[s, 3]))
+        yb = max(yb, max(new[s, 1], new[s, 3]))
+    j0 = max(0, int(math.floor((ya - r - y0) / px - 0.5)))
+    j1 = min(ny, int(math.ceil((yb + r - y0) / px - 0.5)) + 1)
+    if j0 >= j1:
+        return 0.0, 0, 0
+    for j in range(j0, j1):
+        row_lo[j] = nx
+        row_hi[j] = -1
+    for s in range(n_old):
+        _stamp(dsub, row_lo, row_hi, old[s, 0], old[s, 1], old[s, 2], old[s, 3], r, x0, y0, px, -1)
+    for s in range(n_new):
+        _stamp(dsub, row_lo, row_hi, new[s, 0], new[s, 1], new[s, 2], new[s, 3], r, x0, y0, px, 1)
+    d = 0.0
+    for j in range(j0, j1):
+        for i in range(row_lo[j], row_hi[j] + 1):
+            dv = dsub[j, i]
+            if dv == 0:
+                continue
+            c = cnt[k, j, i]
+            was = c > 0
+            now = c + dv > 0
+            if was != now:
+                f = fleet[j, i]
+                nf = f - (1 if was else 0) + (1 if now else 0)
+                if (nf > 0) != (f > 0):
+                    d += weight[j, i] if nf > 0 else -weight[j, i]
+    return d, j0, j1
+
+
+@numba.njit(**_NJIT)
+def _apply(k: int, cnt: NDArray[np.int32], fleet: NDArray[np.int32], dsub: NDArray[np.int32], j0: int, j1: int,
+           row_lo: NDArray[np.int64], row_hi: NDArray[np.int64]) -> None:
+    for j in range(j0, j1):
+        for i in range(row_lo[j], row_hi[j] + 1):
+            dv = dsub[j, i]
+            if dv == 0:
+                continue
+            c = cnt[k, j, i]
+            was = c > 0
+            now = c + dv > 0
+            cnt[k, j, i] = c + dv
+            if was != now:
+                fleet[j, i] += 1 if now else -1
+            dsub[j, i] = 0
+
+
+@numba.njit(**_NJIT)
+def _clear_delta(dsub: NDArray[np.int32], j0: int, j1: int, row_lo: NDArray[np.int64], row_hi: NDArray[np.int64]
+                 ) -> None:
+    for j in range(j0, j1):
+        for i in range(row_lo[j], row_hi[j] + 1):
+            dsub[j, i] = 0
+
+
+@numba.njit(**_NJIT)
+def set_route(k: int, pts: NDArray[np.float64], n_pts: NDArray[np.int64], new_pts: NDArray[np.float64], n_new: int,
+              cnt: NDArray[np.int32], fleet: NDArray[np.int32], weight: NDArray[np.float64], radius: NDArray[np.float64],
+              x0: float, y0: float, px: float, scratch: NDArray[np.int32]) -> float:
+    """Replace vehicle k's whole route (counts and fleet updated); returns the score change."""
+    n = n_pts[k]
+    old = np.empty((max(1, n - 1), 4))
+    for s in range(n - 1):
+        old[s, 0], old[s, 1], old[s, 2], old[s, 3] = pts[k, s, 0], pts[k, s, 1], pts[k, s + 1, 0], pts[k, s + 1, 1]
+    new = np.empty((max(1, n_new - 1), 4))
+    for s in range(n_new - 1):
+        new[s, 0], new[s, 1] = new_pts[s, 0], new_pts[s, 1]
+        new[s, 2], new[s, 3] = new_pts[s + 1, 0], new_pts[s + 1, 1]
+    row_lo = np.empty(fleet.shape[0], dtype=np.int64)
+    row_hi = np.empty(fleet.shape[0], dtype=np.int64)
+    d, j0, j1 = _delta(k, cnt, fleet, weight, old, max(0, n - 1), new, max(0, n_new - 1), radius[k], x0, y0,
+                       px, scratch, row_lo, row_hi)
+    _apply(k, cnt, fleet, scratch, j0, j1, row_lo, row_hi)
+    pts[k, :n_new] = new_pts[:n_new]
+    n_pts[k] = n_new
+    return d
+
+
+@numba.njit(**_NJIT)
+def anneal_chunk(seed: int, first: bool, it0: int, it1: int, iterations: int,
+                 pts: NDArray[np.float64], n_pts: NDArray[np.int64], lengths: NDArray[np.float64],
+                 budget: NDArray[np.float64], rate: NDArray[np.float64], radius: NDArray[np.float64],
+                 rho: NDArray[np.float64], heading0: NDArray[np.float64], t_entry: NDArray[np.float64],
+                 speed: NDArray[np.float64], sig_scale: NDArray[np.float64], pick_cum: NDArray[np.float64],
+                 edges: NDArray[np.float64], n_edges: NDArray[np.int64],
+                 partners: NDArray[np.int64], has_partner: NDArray[np.bool_], sep_t: NDArray[np.float64],
+                 sep_dt: float, need: float, sep_rate: NDArray[np.float64],
+                 pos_x: NDArray[np.float64], pos_y: NDArray[np.float64], viol: NDArray[np.float64],
+                 cnt: NDArray[np.int32], fleet: NDArray[np.int32], weight: NDArray[np.float64],
+                 x0: float, y0: float, px: float, bounds: NDArray[np.float64],
+                 t_hi: float, t_lo: float, sig_hi: float, sig_lo: float, penalty_start: float, n_hard: int,
+                 score: NDArray[np.float64], best: NDArray[np.float64], best_pts: NDArray[np.float64],
+                 best_n: NDArray[np.int64], scratch: NDArray[np.int32]) -> None:
+    """Iterations it0..it1-1 of one annealing run of ``iterations`` (state in the arrays, updated in place;
+    ``score[0]`` the raster score, ``best[0]`` the best feasible score seen, its routes in best_pts/best_n).
+    ``first``: seed numba's generator (the first chunk of a run)."""
+    if first:
+        np.random.seed(seed)
+    nveh = pts.shape[0]
+    cap = pts.shape[1]
+    new = np.empty((cap, 2))
+    legs = np.empty(cap)
+    old_legs = np.empty((8, 4))
+    new_legs = np.empty((8, 4))
+    npx = np.empty(sep_t.size)
+    npy = np.empty(sep_t.size)
+    vrow = np.empty(nveh)
+    row_lo = np.empty(fleet.shape[0], dtype=np.int64)
+    row_hi = np.empty(fleet.shape[0], dtype=np.int64)
+    minx, miny, maxx, maxy, span = bounds[0], bounds[1], bounds[2], bounds[3], bounds[4]
+    for it in range(it0, it1):
+        frac = it / max(1, iterations - 1)
+        temp = t_hi * (t_lo / t_hi) ** frac
+        sig = sig_hi * (sig_lo / sig_hi) ** frac
+        hard = it >= iterations - n_hard
+        lam = penalty_start * (50.0 / penalty_start) ** frac
+        u0 = np.random.random()
+        k = 0
+        while k < nveh - 1 and u0 >= pick_cum[k]:
+            k += 1
+        sig_k = sig * sig_scale[k]
+        n = n_pts[k]
+        n_in = n - 2
+        u = np.random.random()
+        for q in range(n):
+            new[q, 0] = pts[k, q, 0]
+            new[q, 1] = pts[k, q, 1]
+        if n_in == 0 or u < 0.25:  # insert a waypoint on a leg
+            if n + 1 > cap:
+                continue
+            j = np.random.randint(0, n - 1)
+            f = np.random.random()
+            qx = pts[k, j, 0] + f * (pts[k, j + 1, 0] - pts[k, j, 0]) + np.random.normal(0.0, sig_k)
+            qy = pts[k, j, 1] + f * (pts[k, j + 1, 1] - pts[k, j, 1]) + np.random.normal(0.0, sig_k)
+            for q in range(n, j + 1, -1):
+                new[q, 0] = new[q - 1, 0]
+                new[q, 1] = new[q - 1, 1]
+            new[j + 1, 0] = qx
+            new[j + 1, 1] = qy
+            m = n + 1
+            lo, hi = j, j + 1
+        elif u < 0.35 and n_in >= 1:  # delete one
+            j = np.random.randint(1, n - 1)
+            for q in range(j, n - 1):
+                new[q, 0] = new[q + 1, 0]
+                new[q, 1] = new[q + 1, 1]
+            m = n - 1
+            lo, hi = j - 1, j + 1
+        elif u < 0.5 and n_in >= 2:  # translate a run of waypoints
+            j0 = np.random.randint(1, n - 1)
+            j1 = min(n - 2, j0 + np.random.randint(1, 4))
+            dx = np.random.normal(0.0, sig_k)
+            dy = np.random.normal(0.0, sig_k)
+            for j in range(j0, j1 + 1):
+                new[j, 0] = pts[k, j, 0] + dx
+                new[j, 1] = pts[k, j, 1] + dy
+            m = n
+            lo, hi = j0 - 1, j1 + 1
+        else:  # move one waypoint
+            j = np.random.randint(1, n - 1)
+            new[j, 0] = pts[k, j, 0] + np.random.normal(0.0, sig_k)
+            new[j, 1] = pts[k, j, 1] + np.random.normal(0.0, sig_k)
+            m = n
+            lo, hi = j - 1, j + 1
+        dn = m - n
+        n_old = hi - lo
+        n_new = hi + dn - lo
+        ok = True
+        for q in range(lo + 1, hi + dn):
+            if not (minx - span <= new[q, 0] <= maxx + span and miny - span <= new[q, 1] <= maxy + span):
+                ok = False
+        if not ok:
+            continue
+        length = _leg_lengths(new, m, heading0[k], rho[k], legs)
+        pen_old = max(0.0, lengths[k] - budget[k]) * rate[k]
+        pen_new = max(0.0, length - budget[k]) * rate[k]
+        if hard and pen_new > 0 and pen_new >= pen_old:
+            continue
+        for s in range(n_new):
+            a = lo + s
+            if not _clear(new[a, 0], new[a, 1], new[a + 1, 0], new[a + 1, 1], edges[k], n_edges[k]):
+                ok = False
+                break
+        if not ok:
+            continue
+        sep_old = 0.0
+        sep_new = 0.0
+        if has_partner[k]:
+            _positions(new, m, legs, t_entry[k], speed[k], sep_t, npx, npy)
+            sep_new = _violation(k, npx, npy, partners, pos_x, pos_y, need, sep_dt, vrow)
+            for j in range(nveh):
+                sep_old += viol[k, j]
+            if hard and sep_new > 0 and sep_new >= sep_old:
+                continue
+        for s in range(n_old):
+            a = lo + s
+            old_legs[s, 0], old_legs[s, 1] = pts[k, a, 0], pts[k, a, 1]
+            old_legs[s, 2], old_legs[s, 3] = pts[k, a + 1, 0], pts[k, a + 1, 1]
+        for s in range(n_new):
+            a = lo + s
+            new_legs[s, 0], new_legs[s, 1], new_legs[s, 2], new_legs[s, 3] = new[a, 0], new[a, 1], new[a + 1, 0], \
+                new[a + 1, 1]
+        d, j0w, j1w = _delta(k, cnt, fleet, weight, old_legs, n_old, new_legs, n_new, radius[k], x0, y0, px,
+                             scratch, row_lo, row_hi)
+        dj = d - lam * (pen_new - pen_old) - lam * sep_rate[k] * (sep_new - sep_old)
+        if not (dj >= 0 or np.random.random() < math.exp(dj / temp)):
+            _clear_delta(scratch, j0w, j1w, row_lo, row_hi)
+        else:
+            _apply(k, cnt, fleet, scratch, j0w, j1w, row_lo, row_hi)
+            score[0] += d
+            for q in range(m):
+                pts[k, q, 0] = new[q, 0]
+                pts[k, q, 1] = new[q, 1]
+            n_pts[k] = m
+            lengths[k] = length
+            if has_partner[k]:
+                pos_x[k, :] = npx
+                pos_y[k, :] = npy
+                for j in range(nveh):
+                    viol[k, j] = vrow[j]
+                    viol[j, k] = vrow[j]
+            if d > 0 and score[0] > best[0]:
+                fits = True
+                for q in range(nveh):
+                    if lengths[q] > budget[q]:
+                        fits = False
+                if fits:
+                    for a in range(nveh):
+                        for b in range(nveh):
+                            if viol[a, b] > 0:
+                                fits = False
+                if fits:
+                    best[0] = score[0]
+                    best_pts[:] = pts
+                    best_n[:] = n_pts
+
+
+# --- The Python side: set up the arrays, run the chunks, watch the clock between them -------------------
+
+#: proposals per compiled chunk (the clock, for time budgets, is looked at between chunks)
+CHUNK = 2000
+
+
+def _edges(geom: object) -> NDArray[np.float64]:
+    """(n, 4) edges (x1, y1, x2, y2) of every ring of a (multi)polygon."""
+    from shapely.geometry.base import BaseGeometry
+
+    assert isinstance(geom, BaseGeometry)
+    out: list[tuple[float, float, float, float]] = []
+    for g in getattr(geom, "geoms", [geom]):
+        if g.is_empty or not hasattr(g, "exterior"):
+            continue
+        for ring in (g.exterior, *g.interiors):
+            c = list(ring.coords)
+            out.extend((c[i][0], c[i][1], c[i + 1][0], c[i + 1][1]) for i in range(len(c) - 1))
+    return np.asarray(out, dtype=float).reshape(-1, 4)
+
+
+def optimise_layout_fast(problem, *, iterations: int, seed: int = 0, covered=None, init=None,  # type: ignore[no-untyped-def]
+                         reserve: float = 0.005, vehicles=None, penalty_start: float = 0.3,
+                         hard_share: float = 0.15, pixels_per_radius: float = 5.0, max_pixels: int | None = None,
+                         temp_start: float = 2e-3, sigma_start: float = 0.15, deadline: float | None = None,
+                         size_moves: bool = True, inset_px: float = 0.5):
+    """:func:`tic3_mav.plan.layout.optimise_layout` with the compiled loop (same arguments, same result type);
+    ``max_pixels``: the raster's pixel cap (default the layout's); ``inset_px``: a pixel counts when its centre
+    is this many pixels inside a footprint."""
+    import time
+
+    from tic3_mav.plan import layout as L
+    from tic3_mav.plan.rhc import separation_margin_m
+
+    cap_px = L.MAX_PIXELS
+    if max_pixels is not None:
+        L.MAX_PIXELS = int(max_pixels)
+    try:
+        ras = L._raster(problem, covered, pixels_per_radius=pixels_per_radius)
+    finally:
+        L.MAX_PIXELS = cap_px
+    vs = [problem.vehicle(n) for n in vehicles] if vehicles else list(problem.vehicles)
+    nveh = len(vs)
+    forbidden = L._forbidden(problem)
+    ref = L._Search.__new__(L._Search)  # only its geometry helpers (no rasters)
+    ref.problem, ref.ras, ref.forbidden, ref.vehicles = problem, ras, forbidden, vs
+    ref.budget = [L._budget_m(v, reserve) for v in vs]
+    ref.pts = []
+    starts: list[list[tuple[float, float]]] = []
+    for k, v in enumerate(vs):
+        if init and v.name in init:
+            starts.append([(v.entry.x_m, v.entry.y_m), *[(float(p[0]), float(p[1])) for p in init[v.name]],
+                           (v.exit.x_m, v.exit.y_m)])
+        else:
+            starts.append(L._initial(problem, v, ref, k, lead_m=2.0 * v.footprint_radius_m))
+    cap = max(64, 2 * max(len(s) for s in starts) + 64)
+    pts = np.zeros((nveh, cap, 2))
+    n_pts = np.zeros(nveh, dtype=np.int64)
+    ny, nx = ras.weight.shape
+    cnt = np.zeros((nveh, ny, nx), dtype=np.int32)
+    fleet = np.zeros((ny, nx), dtype=np.int32)
+    scratch = np.zeros((ny, nx), dtype=np.int32)
+    weight = np.ascontiguousarray(ras.weight, dtype=float)
+    radius = np.array([v.footprint_radius_m - inset_px * ras.px_m for v in vs])
+    score = np.zeros(1)
+    for k in range(nveh):
+        p = np.asarray(starts[k], dtype=float)
+        score[0] += set_route(k, pts, n_pts, p, len(p), cnt, fleet, weight, radius, ras.x0, ras.y0, ras.px_m, scratch)
+    rho = np.array([v.turn_radius_m for v in vs])
+    heading0 = np.array([v.entry.heading_rad for v in vs])
+    speed = np.array([v.speed_m_s for v in vs])
+    t_entry = np.array([v.entry.t_s for v in vs])
+    budget = np.array(ref.budget)
+    legs = np.zeros(cap)
+    lengths = np.array([_leg_lengths(pts[k], int(n_pts[k]), heading0[k], rho[k], legs) for k in range(nveh)])
+    edge_list = [_edges(forbidden[v.name]) for v in vs]
+    me = max(1, max(len(e) for e in edge_list))
+    edges = np.zeros((nveh, me, 4))
+    n_edges = np.zeros(nveh, dtype=np.int64)
+    for k, e in enumerate(edge_list):
+        edges[k, : len(e)] = e
+        n_edges[k] = len(e)
+    # same-altitude separation model (as layout._Search._separation_model)
+    partners = np.array([[int(j != k and math.isclose(o.altitude_m, v.altitude_m, abs_tol=1e-6))
+                          for j, o in enumerate(vs)] for k, v in enumerate(vs)], dtype=np.int64).reshape(nveh, nveh)
+    has_partner = partners.any(axis=1)
+    need, sep_dt = 0.0, 1.0
+    sep_t = np.zeros(2)
+    if has_partner.any():
+        need = problem.d_safe_m + separation_margin_m(problem) + 2.0 * max(
+            v.speed_m_s for k, v in enumerate(vs) if has_partner[k])
+        t0 = min(v.entry.t_s for v in vs)
+        t1 = max(v.exit.t_s for v in vs)
+        dt = min(need / (2.0 * v.speed_m_s) for k, v in enumerate(vs) if has_partner[k])
+        n_t = int(min(6000, max(2, math.ceil((t1 - t0) / dt) + 1)))
+        sep_t = np.linspace(t0, t1, n_t)
+        sep_dt = (t1 - t0) / max(1, n_t - 1)
+    pos_x = np.zeros((nveh, sep_t.size))
+    pos_y = np.zeros((nveh, sep_t.size))
+    viol = np.zeros((nveh, nveh))
+    vrow = np.zeros(nveh)
+    for k in range(nveh):
+        if has_partner[k]:
+            _leg_lengths(pts[k], int(n_pts[k]), heading0[k], rho[k], legs)
+            _positions(pts[k], int(n_pts[k]), legs, t_entry[k], speed[k], sep_t, pos_x[k], pos_y[k])
+    for k in range(nveh):
+        if has_partner[k]:
+            _violation(k, pos_x[k], pos_y[k], partners, pos_x, pos_y, need, sep_dt, vrow)
+            viol[k, :] = vrow
+            viol[:, k] = vrow
+    minx, miny, maxx, maxy = problem.area.bounds
+    span = max(maxx - minx, maxy - miny)
+    bounds = np.array([minx, miny, maxx, maxy, span])
+    total = float(ras.weight.sum())
+    t_hi, t_lo = temp_start * total, 2e-6 * total
+    sig_hi, sig_lo = sigma_start * span, 0.5 * min(v.footprint_radius_m for v in vs)
+    r_ref = max(v.footprint_radius_m for v in vs)
+    sig_scale = np.array([math.sqrt(v.footprint_radius_m / r_ref) if size_moves else 1.0 for v in vs])
+    capw = np.array([2 * v.footprint_radius_m * b for v, b in zip(vs, budget, strict=True)])
+    pick_cum = np.cumsum(capw / capw.sum())
+    pick_cum[-1] = 1.0
+    rate = np.array([2.0 * v.footprint_radius_m for v in vs])
+    sep_rate = np.array([2.0 * v.footprint_radius_m * v.speed_m_s / max(need, 1.0) for v in vs])
+    n_hard = int(hard_share * iterations)
+    fits = bool(np.all(lengths <= budget)) and not viol.any()
+    best = np.array([score[0] if fits else -math.inf])
+    best_pts = pts.copy()
+    best_n = n_pts.copy()
+    done = iterations
+    it = 0
+    while it < iterations:
+        if deadline is not None and it > 0 and time.time() > deadline:
+            done = it
+            break
+        it1 = min(iterations, it + CHUNK)
+        anneal_chunk(int(seed), it == 0, it, it1, iterations, pts, n_pts, lengths, budget, rate, radius, rho,
+                     heading0, t_entry, speed, sig_scale, pick_cum, edges, n_edges, partners, has_partner, sep_t,
+                     float(sep_dt), float(need), sep_rate, pos_x, pos_y, viol, cnt, fleet, weight, ras.x0, ras.y0,
+                     ras.px_m, bounds, t_hi, t_lo, sig_hi, sig_lo, penalty_start, n_hard, score, best, best_pts,
+                     best_n, scratch)
+        it = it1
+    if best[0] > score[0] + 1e-6:  # annealing wandered off: the best layout it saw
+        for k in range(nveh):
+            score[0] += set_route(k, pts, n_pts, best_pts[k, : best_n[k]].copy(), int(best_n[k]), cnt, fleet, weight,
+                                  radius, ras.x0, ras.y0, ras.px_m, scratch)
+            lengths[k] = _leg_lengths(pts[k], int(n_pts[k]), heading0[k], rho[k], legs)
+    for k in range(nveh):  # still too long (rare): drop waypoints from the end until it fits
+        while lengths[k] > budget[k] and n_pts[k] > 2:
+            n = int(n_pts[k])
+            p = np.concatenate([pts[k, : n - 2], pts[k, n - 1: n]])
+            score[0] += set_route(k, pts, n_pts, p, n - 1, cnt, fleet, weight, radius, ras.x0, ras.y0, ras.px_m,
+                                  scratch)
+            lengths[k] = _leg_lengths(pts[k], int(n_pts[k]), heading0[k], rho[k], legs)
+    routes = {v.name: tuple((float(x), float(y)) for x, y in pts[k, : n_pts[k]]) for k, v in enumerate(vs)}
+    return L.GuideRoutes(routes, float(score[0]) / max(total, 1.0), done)
+
+
+__all__ = ["anneal_chunk", "capsule_count", "optimise_layout_fast", "set_route"]
