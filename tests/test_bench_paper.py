@@ -55,15 +55,16 @@ def test_rows_say_what_happened(bench):
     err = bench._fmt_row(run, {"error": "exit 1: boom", "wall_s": 2.0})
     assert "error: exit 1: boom" in err
     ok = bench._fmt_row(run, {"coverage": 0.8, "ceiling": 0.959, "plan_s": 9.5, "wall_s": 11.0,
-                              "peak_rss_mb": 300.0, "failed": [], "status": "exact"})
+                              "peak_rss_mb": 300.0, "failed": [], "status": "exact",
+                              "stages": "start 77.6 → layout 80.0 → RHC +0.0 (1 re-plans)"})
     cells = [c.strip() for c in ok.strip("|").split("|")]
     assert cells[3] == "80.0" and cells[4] == f"{80 / 0.959:.1f}" and cells[5] == "—"
-    assert cells[9] == "all ok (exact)"
+    assert cells[10] == "all ok (exact)" and cells[11].startswith("start 77.6")
     assert len(cells) == bench.HEADER.splitlines()[0].count("|") - 1
     bad = bench._fmt_row(run, {"coverage": 0.8, "ceiling": 0.959, "plan_s": 9.5, "wall_s": 11.0,
                                "peak_rss_mb": 300.0, "failed": ["separation"], "status": "approximate"})
     assert "FAIL: separation" in bad
-    assert not math.isnan(float(cells[8]))
+    assert not math.isnan(float(cells[9]))
     for row in (missing, err, bad):
         assert row.count("|") == ok.count("|")
 

@@ -30,8 +30,9 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "missions" / "tic3_paper.toml"
 DEFAULT_OUT = ROOT / "docs" / "benchmarks.md"
-TARGETS = ("default ≥ 85 % in ≤ 60 s, fast ≥ 83 % in ≤ 10 s, peak memory ≤ 1 GB, every constraint, "
-           "≥ 5 points over the lawnmower")
+TARGETS = ("paper scenario ≥ 90 % with a 10 s budget (wall ≤ 10 s) and ≥ 91 % with 60 s; 16 vehicles with "
+           "10 s above the lawnmower's 60 s figure and ≥ 90 % with 60 s; tic3-paper ≥ 83 % in ≤ 83 s; peak "
+           "memory ≤ 500 MB on every row; every constraint")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,31 +47,49 @@ class Run:
     quick: bool = False
     max_layouts: int | None = None  # lawnmower: a fixed amount of search work instead of the time limit
     growth: bool = False  # a fixed-work row for the planner-time-growth comparison
+    scenario: str | None = None  # a file in missions/ instead of the paper's (copies must be 1)
+    work_s: float | None = None  # a work budget (plan(work_s=...), clock-free) instead of the time limit
+
+    @property
+    def where(self) -> str:
+        """The scenario column: the paper's fleet size, or the mission file's name."""
+        return self.scenario.removesuffix(".toml") if self.scenario else f"paper, {4 * self.copies} vehicles"
 
 
 def runs() -> list[Run]:
-    """The rows: the baseline, TIC³ (fast, default, long; and its receding-horizon stage alone), scaling."""
+    """The rows: the baseline and TIC³ on the paper scenario, 8 and 16 vehicles, the small field and the two
+    benchmark shapes, each with a time budget and (clock-free, bit-identical) with the same work budget;
+    the paper's method as written; fixed-work growth rows."""
     rhc_alone = {"layout": False}
-    return [
+    out: list[Run] = [
         Run("lawnmower", "lawnmower", {}, 60.0),
-        Run("lawnmower (10 s)", "lawnmower", {}, 10.0, quick=True),
-        Run("tic3 fast (8 s budget)", "tic3", {}, 8.0, quick=True),
-        Run("tic3 default", "tic3", {}, 60.0),
-        Run("tic3 long (180 s)", "tic3", {}, 180.0),
+        Run("tic3 (10 s)", "tic3", {}, 10.0, quick=True),
+        Run("tic3 (work 10)", "tic3", {}, 10.0, quick=True, work_s=10.0),
+        Run("tic3 (60 s)", "tic3", {}, 60.0),
+        Run("tic3 (work 60)", "tic3", {}, 60.0, work_s=60.0),
         Run("tic3 receding horizon alone", "tic3", rhc_alone, 60.0),
-        Run("tic3 receding horizon alone, horizon 1", "tic3", {**rhc_alone, "horizon_steps": 1}, 10.0),
-        Run("lawnmower", "lawnmower", {}, 60.0, copies=2),
-        Run("tic3 fast (8 s budget)", "tic3", {}, 8.0, copies=2, quick=True),
-        Run("tic3 default", "tic3", {}, 60.0, copies=2),
-        Run("lawnmower", "lawnmower", {}, 60.0, copies=4),
-        Run("tic3 fast (8 s budget)", "tic3", {}, 8.0, copies=4),
-        Run("tic3 default", "tic3", {}, 60.0, copies=4),
-        # Fixed work (no time limit reached): how planning time grows with the fleet.
-        *(Run("lawnmower, 20 layouts", "lawnmower", {}, 3600.0, copies=c, max_layouts=20, growth=True)
-          for c in (1, 2, 4)),
-        *(Run("tic3, one RHC pass", "tic3", {**rhc_alone, "variants": 1, "refine_rounds": 0}, 3600.0, copies=c,
-              growth=True) for c in (1, 2, 4)),
+        Run("tic3-paper (83 s)", "tic3-paper", {}, 83.0, quick=True),
+        Run("tic3-paper, horizon 5", "tic3-paper", {"horizon_steps": 5}, 600.0),
     ]
+    for copies in (2, 4):
+        out += [Run("lawnmower", "lawnmower", {}, 60.0, copies=copies),
+                Run("tic3 (10 s)", "tic3", {}, 10.0, copies=copies),
+                Run("tic3 (work 10)", "tic3", {}, 10.0, copies=copies, work_s=10.0),
+                Run("tic3 (60 s)", "tic3", {}, 60.0, copies=copies),
+                Run("tic3 (work 60)", "tic3", {}, 60.0, copies=copies, work_s=60.0)]
+    for sc in ("small_field.toml", "bench_bay.toml", "bench_one_altitude.toml"):
+        out += [Run("lawnmower", "lawnmower", {}, 30.0, scenario=sc),
+                Run("tic3 (10 s)", "tic3", {}, 10.0, scenario=sc),
+                Run("tic3 (work 10)", "tic3", {}, 10.0, scenario=sc, work_s=10.0),
+                Run("tic3 (30 s)", "tic3", {}, 30.0, scenario=sc)]
+    out.append(Run("tic3 (work 10), 5 m turns", "tic3", {}, 10.0, scenario="small_field.toml", work_s=10.0,
+                   copies=1))
+    # Fixed work (no time limit reached): how planning time grows with the fleet.
+    out += [Run("lawnmower, 20 layouts", "lawnmower", {}, 3600.0, copies=c, max_layouts=20, growth=True)
+            for c in (1, 2, 4)]
+    out += [Run("tic3, one RHC pass", "tic3", {**rhc_alone, "variants": 1, "refine_rounds": 0}, 3600.0, copies=c,
+                growth=True) for c in (1, 2, 4)]
+    return out
 
 
 # --- The worker (runs in the subprocess) ---------------------------------------------------------------
@@ -113,6 +132,29 @@ def scaled_problem(problem: Any, copies: int) -> Any:
                                vehicles=tuple(vehicles))
 
 
+def _stages(diag: dict[str, Any]) -> str | None:
+    """What each stage of the TIC³ pipeline gave (exact coverage %): the lawnmower start, the best layout run,
+    after the receding-horizon refinement (and the separation repair when it ran)."""
+    lay = diag.get("layout")
+    if not (isinstance(lay, dict) and lay.get("used")):
+        return None
+    runs_ = lay.get("runs", [])
+    start = next((r.get("coverage") for r in runs_ if str(r.get("init", "")).startswith("lawnmower plan")), None)
+    best_layout = max((float(r["coverage"]) for r in runs_ if r.get("ok") and "coverage" in r), default=None)
+    parts = []
+    if start is not None:
+        parts.append(f"start {100 * float(start):.1f}")
+    if best_layout is not None:
+        parts.append(f"layout {100 * best_layout:.1f}")
+    if "separation_repair" in lay:
+        parts.append(f"repair {100 * float(lay['separation_repair'].get('coverage', 0)):.1f}")
+    rhc = lay.get("rhc_refinement")
+    if isinstance(rhc, dict):
+        gain = float(rhc.get("coverage", 0.0)) - float(lay.get("coverage", 0.0))
+        parts.append(f"RHC {100 * gain:+.1f} ({rhc.get('replans', 0)} re-plans)")
+    return " → ".join(parts)
+
+
 def _work(diag: dict[str, Any]) -> str | None:
     """How much search the planner did (its own diagnostics), to explain run-to-run differences."""
     lay = diag.get("layout")
@@ -141,6 +183,9 @@ def worker(spec: dict[str, Any]) -> dict[str, Any]:
 
     problem = load_scenario(spec["scenario"]).problem
     problem = scaled_problem(problem, int(spec["copies"]))
+    if spec.get("turn_radius_m") is not None:
+        problem = dataclasses.replace(problem, vehicles=tuple(
+            dataclasses.replace(v, turn_radius_m=float(spec["turn_radius_m"])) for v in problem.vehicles))
     known = {f.name for f in dataclasses.fields(PlannerSettings)}
     unknown = sorted(set(spec["settings"]) - known)
     if unknown:
@@ -162,6 +207,8 @@ def worker(spec: dict[str, Any]) -> dict[str, Any]:
 
         result = plan_lawnmower(problem, Budget.from_limits(time_limit_s=spec["time_limit_s"]),
                                 max_layouts=spec["max_layouts"])
+    elif spec.get("work_s") is not None:
+        result = plan(problem, time_limit_s=spec["time_limit_s"], work_s=spec["work_s"])
     else:
         result = plan(problem, time_limit_s=spec["time_limit_s"])
     plan_s = time.perf_counter() - t0
@@ -178,6 +225,7 @@ def worker(spec: dict[str, Any]) -> dict[str, Any]:
         "coverage": ev.coverage_fraction,
         "planner_estimate": float(result.coverage_fraction[-1]) if len(result.coverage_fraction) else None,
         "work": _work(result.diagnostics),
+        "stages": _stages(result.diagnostics),
         "ceiling": problem.sweep_ceiling_fraction,
         "failed": [c.name for c in ev.checks if not c.ok],
         "checks": len(ev.checks),
@@ -190,8 +238,10 @@ def worker(spec: dict[str, Any]) -> dict[str, Any]:
 
 
 def run_one(run: Run, *, scenario: Path, python: str) -> dict[str, Any]:
-    spec = {"scenario": str(scenario), "method": run.method, "settings": run.settings,
-            "time_limit_s": run.time_limit_s, "copies": run.copies, "max_layouts": run.max_layouts}
+    path = ROOT / "missions" / run.scenario if run.scenario else scenario
+    spec = {"scenario": str(path), "method": run.method, "settings": run.settings,
+            "time_limit_s": run.time_limit_s, "copies": run.copies, "max_layouts": run.max_layouts,
+            "work_s": run.work_s, "turn_radius_m": 5.0 if "5 m turns" in run.label else None}
     t0 = time.perf_counter()
     with tempfile.TemporaryFile(mode="w+") as errf:
         proc = subprocess.Popen([python, str(Path(__file__).resolve()), "--worker", json.dumps(spec)],
@@ -220,27 +270,34 @@ def run_one(run: Run, *, scenario: Path, python: str) -> dict[str, Any]:
 
 
 def _fmt_row(run: Run, r: dict[str, Any]) -> str:
-    fleet = f"{4 * run.copies}"
+    fleet = run.where
     settings = ", ".join(f"{k}={v}" for k, v in run.settings.items()) or "scenario defaults"
     if run.max_layouts is not None:
         settings += f", {run.max_layouts} layouts"
-    settings += ", no time limit" if run.time_limit_s >= 3600 else f", limit {run.time_limit_s:g} s"
+    if run.work_s is not None:
+        settings += f", work {run.work_s:g} (no clock)"
+    else:
+        settings += ", no time limit" if run.time_limit_s >= 3600 else f", limit {run.time_limit_s:g} s"
     if "missing" in r:
-        return f"| {fleet} | {run.label} | {settings} | — | — | — | — | — | — | not run: {r['missing']} |"
+        return f"| {fleet} | {run.label} | {settings} | — | — | — | — | — | — | — | not run: {r['missing']} | — |"
     if "error" in r:
-        return f"| {fleet} | {run.label} | {settings} | — | — | — | — | {r['wall_s']:.1f} | — | error: {r['error']} |"
+        return (f"| {fleet} | {run.label} | {settings} | — | — | — | — | {r['wall_s']:.1f} | — | — | "
+                f"error: {r['error']} | — |")
     cov = 100 * r["coverage"]
     est = r.get("planner_estimate")
     est_s = "—" if est is None else f"{100 * est:.1f}"
     of_ceiling = 100 * r["coverage"] / r["ceiling"] if r["ceiling"] > 0 else math.nan
     ok = "all ok" if not r["failed"] else "FAIL: " + ", ".join(r["failed"])
     rss = r.get("peak_rss_mb", math.nan)
+    cpu = r.get("cpu_s")
+    cpu_s = "—" if cpu is None else f"{cpu:.1f}"
     return (f"| {fleet} | {run.label} | {settings} | {cov:.1f} | {of_ceiling:.1f} | {est_s} | {r['plan_s']:.1f} | "
-            f"{r['wall_s']:.1f} | {rss:.0f} | {ok} ({r['status']}) |")
+            f"{r['wall_s']:.1f} | {cpu_s} | {rss:.0f} | {ok} ({r['status']}) | {r.get('stages') or '—'} |")
 
 
-HEADER = ("| vehicles | method | settings | coverage % (exact) | % of ceiling | planner's estimate % | plan s |"
-          " wall s | peak RSS MB | constraints (status) |\n|---:|---|---|---:|---:|---:|---:|---:|---:|---|")
+HEADER = ("| scenario | method | settings | coverage % (exact) | % of ceiling | planner's estimate % | plan s |"
+          " wall s | CPU s | peak RSS MB | constraints (status) | stages (exact %) |\n"
+          "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---|---|")
 
 
 def machine() -> dict[str, str]:
@@ -291,7 +348,7 @@ def render(rows: list[tuple[Run, dict[str, Any]]], *, quick: bool, info: dict[st
            notes: list[str]) -> str:
     table = "\n".join([HEADER, *(_fmt_row(run, r) for run, r in rows)])
     mach = "\n".join(f"- {k}: {v}" for k, v in info.items())
-    paper = [r for run, r in rows if run.copies == 1 and "coverage" in r]
+    paper = [r for run, r in rows if run.copies == 1 and not run.scenario and "coverage" in r]
     lines = [
         "# Benchmarks",
         "",
@@ -349,21 +406,23 @@ def render(rows: list[tuple[Run, dict[str, Any]]], *, quick: bool, info: dict[st
 
 def auto_notes(rows: list[tuple[Run, dict[str, Any]]]) -> list[str]:
     notes = []
-    base = [r for run, r in rows if run.copies == 1 and run.method == "lawnmower" and "coverage" in r]
-    tic = [(run, r) for run, r in rows if run.copies == 1 and run.method == "tic3" and "coverage" in r]
+    base = [r for run, r in rows if run.copies == 1 and not run.scenario and run.method == "lawnmower"
+            and "coverage" in r]
+    tic = [(run, r) for run, r in rows if run.copies == 1 and not run.scenario and run.method.startswith("tic3")
+           and "coverage" in r]
     if base:
         b = max(x["coverage"] for x in base)
         notes.append(f"Best lawnmower on the paper scenario: {100 * b:.1f} %.")
         for run, r in tic:
             notes.append(f"{run.label}: {100 * (r['coverage'] - b):+.1f} points over the best lawnmower.")
-    work = [f"{run.label} ({4 * run.copies} vehicles): {r['work']}" for run, r in rows if r.get("work")]
+    work = [f"{run.label} ({run.where}): {r['work']}" for run, r in rows if r.get("work")]
     if work:
         notes.append("Search work done within each budget (anytime planners: more work on a less loaded machine): "
                      + "; ".join(work) + ".")
     missing = [run.label for run, r in rows if "missing" in r]
     if missing:
         notes.append("Not run because the TIC³ planner is not committed yet: " + ", ".join(missing) + ".")
-    errors = [f"{run.label} ({4 * run.copies} vehicles): {r['error']}" for run, r in rows if "error" in r]
+    errors = [f"{run.label} ({run.where}): {r['error']}" for run, r in rows if "error" in r]
     notes += [f"Error: {e}" for e in errors]
     for method in ("lawnmower", "tic3"):
         grow = sorted(((run.copies, r) for run, r in rows if run.growth and run.method == method and "plan_s" in r),
@@ -402,7 +461,7 @@ def main(argv: list[str] | None = None) -> int:
     todo = [r for r in runs() if r.quick or not args.quick]
     if args.only:
         keys = [k.strip() for k in args.only.split(",") if k.strip()]
-        todo = [r for r in todo if any(k in f"{r.label} x{r.copies}" for k in keys)]
+        todo = [r for r in todo if any(k in f"{r.label} x{r.copies} {r.where}" for k in keys)]
     rows: list[tuple[Run, dict[str, Any]]] = []
     print(HEADER, flush=True)
     for run in todo:
