@@ -57,6 +57,10 @@ def runs(args: argparse.Namespace, defaults_limit_s: float) -> list[Run]:
         Run("rhc-alone", "receding horizon alone (no global layout), horizon 4", "tic3",
             {"layout": False, "horizon_steps": args.long_horizon}, defaults_limit_s),
         Run("lawnmower", "lawnmower baseline (QGC Survey-style)", "lawnmower", {}, args.lawnmower_limit_s),
+        Run("paper-method", "the paper's method as written (tic3-paper), the paper's 83 s", "tic3-paper", {},
+            PAPER_FAST[1], PAPER_FAST),
+        Run("paper-method-long", f"the paper's method as written (tic3-paper), horizon {args.paper_long_horizon}",
+            "tic3-paper", {"horizon_steps": args.paper_long_horizon}, args.long_limit_s, PAPER_LONG),
     ]
 
 
@@ -254,9 +258,22 @@ def write_doc(path: Path, scenario: Scenario, rs: list[Run], machine_desc: str, 
         "The paper's two runs differ in the planning horizon; its settings are not stated beyond that. Our TIC³ "
         "planner adds a global layout stage (guide routes for the whole fleet chosen together, then the receding-"
         "horizon IP re-plans against them), so our \"long\" and \"fast\" rows differ only in the time budget; "
-        "the \"receding horizon alone\" row is the paper's method without the layout stage. Our TIC³ planner "
-        "sizes its search from the budget before it starts (so that a run is deterministic), and "
+        "the \"receding horizon alone\" row is the receding-horizon stage with this planner's additions "
+        "(regions, cost-to-go, per-vehicle steps) and no layout. The **tic3-paper** rows are the paper's method as "
+        "written (`--method tic3-paper`, docs/planner.md lists its few deviations): common stage times for the "
+        "fleet, one IP per stage over all vehicles, the terminal cost alone as the long-range term. Our TIC³ "
+        "planner sizes its search from the budget before it starts (so that a run is deterministic), and "
         "may finish before the budget is spent: the wall-time column is what it used.",
+        "",
+        "Why the paper's method as written falls short of the paper's figures here: its only long-range term is "
+        "the terminal cost, which is zero while a vehicle has more than t_safe of slack, so each vehicle "
+        "sweeps greedily what its short horizon sees (H steps of δ, about 45 km for a UAV), crosses ground "
+        "others will see, and leaves gaps that no later stage is drawn to (the tie-break only breaks ties). The "
+        "paper does not state δ1, δ2, m, H, r, t_safe or where the no-fly zone is, and its result is sensitive to "
+        "them: on this scenario the same method gives 57-69 % over δ = 135-300 s and H = 3-5 (our sweep, "
+        "2026-12-16), none near 83 %. The cell rule (a cell counts when its whole disk is inside the footprint) "
+        "also makes the planner under-count what a swath sees (R - r of R), so lanes are planned closer than "
+        "the footprint allows.",
         "",
     ]
     if (path.parent / "img" / "paper_compare.png").is_file() and any(r.result.get("timeline_t_s") for r in rs):
@@ -314,8 +331,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--long-limit-s", type=float, default=300.0, help="time budget of the long-horizon run")
     ap.add_argument("--fast-limit-s", type=float, default=10.0, help="time budget of the fast run (paper: 83 s)")
     ap.add_argument("--lawnmower-limit-s", type=float, default=60.0)
+    ap.add_argument("--paper-long-horizon", type=int, default=5,
+                    help="horizon steps of the long run of the paper's method as written (tic3-paper)")
     ap.add_argument("--only", default="",
-                    help="comma-separated run keys (paper-long, paper-fast, paper-fast-83s, default, lawnmower)")
+                    help="comma-separated run keys (paper-long, paper-fast, paper-fast-83s, default, rhc-alone, "
+                         "lawnmower, paper-method, paper-method-long)")
     args = ap.parse_args(argv)
     started = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M")
     scenario = load_scenario(args.scenario)
