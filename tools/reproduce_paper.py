@@ -270,7 +270,7 @@ def write_doc(path: Path, scenario: Scenario, rs: list[Run], machine_desc: str, 
         "sweeps greedily what its short horizon sees (H steps of δ, about 45 km for a UAV), crosses ground "
         "others will see, and leaves gaps that no later stage is drawn to (the tie-break only breaks ties). The "
         "paper does not state δ1, δ2, m, H, r, t_safe or where the no-fly zone is, and its result is sensitive to "
-        "them: on this scenario the same method gives 57-69 % over δ = 135-300 s and H = 3-5 (our sweep, "
+        "them: on this scenario the same method gives 57-69 % over δ = 135-400 s and H = 3-5 (our sweep, "
         "2026-12-16), none near 83 %. The cell rule (a cell counts when its whole disk is inside the footprint) "
         "also makes the planner under-count what a swath sees (R - r of R), so lanes are planned closer than "
         "the footprint allows.",
