@@ -14,6 +14,7 @@ from tic3_mav.trajectory import PlanStatus
 def _layout_problem(**planner):
     planner.setdefault("layout", True)
     planner.setdefault("refine_rounds", 1)
+    planner.setdefault("layout_share", 0.8)  # these tests exercise the refinement stage too (default: off)
     limit = planner.pop("time_limit_s", 3.0)
     return small_problem(**planner).with_planner(time_limit_s=limit)
 

@@ -209,8 +209,9 @@ class PlannerSettings:
     planning_radius_factor: float = 1.0
     turn_per_step_rad: float = 1.5707963267948966
     min_steps: int = 24
-    # a cell counts as seen when its centre is within r_footprint - cell_inset·r_cell (1 = the paper's rule)
-    cell_inset: float = 0.0
+    # a cell counts as seen when its centre is within r_footprint - cell_inset·r_cell (1 = the paper's rule: the
+    # cell's disk inside the footprint; applied once, the receding horizon used R - (1 + cell_inset)·r before)
+    cell_inset: float = 1.0
     # objective weights: cost-to-go (area swept over covered ground to reach uncovered cells, x this);
     # terminal cost weight (x sweep rate·step·ε, None = 1); allot regions to vehicles for the cost-to-go
     cost_to_go: float = 1.0
@@ -274,9 +275,10 @@ class PlannerSettings:
     # the global layout stage (tic3_mav.plan.layout): guide routes for the whole fleet chosen together by
     # simulated annealing with layout_share of the budget, flown with Dubins legs; the receding-horizon IP then
     # re-plans vehicles against it with the rest (kept when the fleet's exact coverage grows); False = the
-    # receding-horizon search alone
+    # receding-horizon search alone. Default 1.0: the whole budget to the layout (measured, work 10: paper
+    # 87.1 -> 88.4 %, 8 vehicles 87.4 -> 88.5 %, 16 vehicles 81.0 -> 85.5 % against 0.8 with the re-plans)
     layout: bool = True
-    layout_share: float = 0.8
+    layout_share: float = 1.0
     # what a plan is for: "coverage" (the paper's objective: ground seen by the footprint disk) or "mapping"
     # (photogrammetry: straight parallel lanes, every point photographed with the [mission] side and front
     # overlaps; tic3_mav.plan.mapping); for mapping: the lane heading (compass degrees, None = chosen per

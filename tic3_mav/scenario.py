@@ -321,7 +321,7 @@ def _planner_spec() -> dict[str, tuple[str, Any]]:
         # TIC³ per-vehicle discretisation and objective weights (see PlannerSettings)
         "planning_radius_factor": ("float", (0.05, 10.0)),
         "min_steps": ("int", 1),
-        "cell_inset": ("float", (0.0, 1.0)),
+        "cell_inset": ("float", (0.0, 2.0)),
         "cost_to_go": ("float", (0.0, 10.0)),
         "terminal_weight": ("float", (0.0, 1000.0)),
         "regions": ("bool", None),

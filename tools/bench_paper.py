@@ -58,37 +58,30 @@ class Run:
 
 def runs() -> list[Run]:
     """The rows: the baseline and TIC³ on the paper scenario, 8 and 16 vehicles, the small field and the two
-    benchmark shapes, each with a time budget and (clock-free, bit-identical) with the same work budget;
-    the paper's method as written; fixed-work growth rows."""
-    rhc_alone = {"layout": False}
+    benchmark shapes, with a time budget and (clock-free, bit-identical) with a work budget; the refinement
+    stage's contribution (layout_share 0.8); the paper's method as written."""
+    stage2 = {"layout_share": 0.8}
     out: list[Run] = [
         Run("lawnmower", "lawnmower", {}, 60.0),
         Run("tic3 (10 s)", "tic3", {}, 10.0, quick=True),
         Run("tic3 (work 10)", "tic3", {}, 10.0, quick=True, work_s=10.0),
         Run("tic3 (60 s)", "tic3", {}, 60.0),
         Run("tic3 (work 60)", "tic3", {}, 60.0, work_s=60.0),
-        Run("tic3 receding horizon alone", "tic3", rhc_alone, 60.0),
+        Run("tic3 + RHC refinement (work 10)", "tic3", stage2, 10.0, work_s=10.0),
+        Run("tic3 receding horizon alone (work 10)", "tic3", {"layout": False}, 10.0, work_s=10.0),
         Run("tic3-paper (83 s)", "tic3-paper", {}, 83.0, quick=True),
-        Run("tic3-paper, horizon 5", "tic3-paper", {"horizon_steps": 5}, 600.0),
     ]
     for copies in (2, 4):
         out += [Run("lawnmower", "lawnmower", {}, 60.0, copies=copies),
                 Run("tic3 (10 s)", "tic3", {}, 10.0, copies=copies),
                 Run("tic3 (work 10)", "tic3", {}, 10.0, copies=copies, work_s=10.0),
                 Run("tic3 (60 s)", "tic3", {}, 60.0, copies=copies),
-                Run("tic3 (work 60)", "tic3", {}, 60.0, copies=copies, work_s=60.0)]
+                Run("tic3 + RHC refinement (work 10)", "tic3", stage2, 10.0, copies=copies, work_s=10.0)]
     for sc in ("small_field.toml", "bench_bay.toml", "bench_one_altitude.toml"):
         out += [Run("lawnmower", "lawnmower", {}, 30.0, scenario=sc),
                 Run("tic3 (10 s)", "tic3", {}, 10.0, scenario=sc),
-                Run("tic3 (work 10)", "tic3", {}, 10.0, scenario=sc, work_s=10.0),
-                Run("tic3 (30 s)", "tic3", {}, 30.0, scenario=sc)]
-    out.append(Run("tic3 (work 10), 5 m turns", "tic3", {}, 10.0, scenario="small_field.toml", work_s=10.0,
-                   copies=1))
-    # Fixed work (no time limit reached): how planning time grows with the fleet.
-    out += [Run("lawnmower, 20 layouts", "lawnmower", {}, 3600.0, copies=c, max_layouts=20, growth=True)
-            for c in (1, 2, 4)]
-    out += [Run("tic3, one RHC pass", "tic3", {**rhc_alone, "variants": 1, "refine_rounds": 0}, 3600.0, copies=c,
-                growth=True) for c in (1, 2, 4)]
+                Run("tic3 (work 10)", "tic3", {}, 10.0, scenario=sc, work_s=10.0)]
+    out.append(Run("tic3 (work 10), 5 m turns", "tic3", {}, 10.0, scenario="small_field.toml", work_s=10.0))
     return out
 
 
@@ -375,17 +368,26 @@ def render(rows: list[tuple[Run, dict[str, Any]]], *, quick: bool, info: dict[st
         "with Dubins turns, leaves its lanes when the shortest no-fly-avoiding route to its exit would "
         "otherwise be late, and loiters if early. A seeded search (cut order and direction, region sizes, lane "
         "direction and order, lane-end inset) scores layouts on a raster and measures the best three exactly.",
-        "- **tic3** (`tic3_mav/plan/tic3.py`): the global layout stage (`layout.py`: guide routes for the whole "
-        "fleet chosen together by seeded simulated annealing on a raster of Ω, started from a quick lawnmower "
-        "plan, the best continued with low-temperature reheats; flown as Dubins legs with the timed final "
-        "approach, measured exactly) with 80 % of the budget, then the paper's receding-horizon IP "
-        "(`rhc.py`) re-plans one vehicle at a time against the others (kept only if the exact coverage "
-        "grows). *receding horizon alone* (`layout = false`) is the paper's method with this planner's "
-        "additions and no global layout. The settings column lists what differs from the scenario's "
-        "`[planner]` table.",
-        "- **fixed-work rows** (no time limit): the lawnmower with exactly 20 layouts and one TIC³ receding-horizon "
-        "pass (`variants=1, refine_rounds=0`), for 4, 8 and 16 vehicles: how planning time grows with the fleet "
-        "when the budget does not cap it.",
+        "- **tic3** (`tic3_mav/plan/tic3.py`): the global layout stage (`plan/layout/`: guide routes for the whole "
+        "fleet chosen together by seeded simulated annealing on a raster of Ω, compiled loop, started from a quick "
+        "lawnmower plan, the best continued with low-temperature reheats; flown as Dubins legs with the timed "
+        "final approach, measured exactly) with the whole budget by default. *+ RHC refinement* gives 20 % of "
+        "it to the paper's receding-horizon IP re-planning one vehicle at a time against the others (kept only "
+        "if the exact coverage grows), the previous default: the *stages* column shows what each stage added "
+        "(the lawnmower start, the best layout run, the refinement). *receding horizon alone* (`layout = "
+        "false`) is the receding-horizon search with this planner's additions and no layout.",
+        "- **tic3-paper** (`tic3_mav/plan/paper.py`): the paper's Sec. III as written (common stage times, one IP "
+        "per stage over the fleet), see docs/planner.md and docs/paper_reproduction.md.",
+        "- **time and work budgets**: *(10 s)* is a wall-clock budget (the clock stops the stages at their share "
+        "of it on a loaded machine, and the plan says how much of the planned work it did); *(work 10)* is the "
+        "work the cost model sizes for 10 s of the reference machine with no clock at all: bit-identical on "
+        "any machine, so it shows the planner's quality independent of the load. *CPU s* is the CPU time "
+        "(user + system) `os.wait4` reports for the row's process; Linux counts its finished worker processes "
+        "in it, so it is about what an idle 2-core machine would need.",
+        "- **other scenarios**: `small_field` (three quads, L-shaped field with a pond), `bench_bay` (a concave bay "
+        "with two lakes and three islands, two UAVs at different altitudes and a USV), `bench_one_altitude` "
+        "(five UAVs at one altitude entering 6 km apart); *5 m turns* is the small field with every turn radius "
+        "set to 5 m.",
         "",
         "## Machine",
         "",

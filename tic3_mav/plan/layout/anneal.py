@@ -20,6 +20,7 @@ from shapely.geometry import LineString, Polygon
 from shapely.geometry.base import BaseGeometry
 from shapely.ops import unary_union
 
+from tic3_mav.plan.layout import kernel
 from tic3_mav.plan.raster import PixelRaster, pixel_raster
 from tic3_mav.plan.safety import no_fly_margin_m, separation_margin_m
 from tic3_mav.problem import Problem, Vehicle
@@ -250,19 +251,162 @@ def _initial(problem: Problem, v: Vehicle, search: AnnealingState, k: int, *, le
     return [e, x]
 
 
+def _optimise_compiled(problem: Problem, *, iterations: int, seed: int, covered: BaseGeometry | None,
+                       init: Mapping[str, Sequence[XY]] | None, reserve: float, vehicles: Sequence[str] | None,
+                       penalty_start: float, hard_share: float, pixels_per_radius: float, temp_start: float,
+                       sigma_start: float, deadline: float | None, size_moves: bool, inset_px: float = 0.5
+                       ) -> GuideRoutes:
+    """:func:`optimise_layout` with the compiled loop (:mod:`.kernel`): the same moves, penalties, schedule and
+    raster score (a pixel counts when its centre is ``inset_px`` pixels inside a footprint); numba's generator
+    instead of Python's, so the runs differ from the reference loop's, not in kind. The clock (``deadline``)
+    is looked at between chunks of :data:`~.kernel.CHUNK` proposals."""
+    ras = pixel_raster(problem, covered, pixels_per_radius=pixels_per_radius)
+    vs = [problem.vehicle(n) for n in vehicles] if vehicles else list(problem.vehicles)
+    nveh = len(vs)
+    forbidden = forbidden_zones(problem)
+    ref = AnnealingState(problem, ras, forbidden, reserve, vs)  # its length model and clearance for the start
+    starts: list[list[XY]] = []
+    for k, v in enumerate(vs):
+        if init and v.name in init:
+            starts.append([(v.entry.x_m, v.entry.y_m), *[(float(p[0]), float(p[1])) for p in init[v.name]],
+                           (v.exit.x_m, v.exit.y_m)])
+        else:
+            starts.append(_initial(problem, v, ref, k, lead_m=2.0 * v.footprint_radius_m))
+    cap = max(64, 2 * max(len(s) for s in starts) + 64)
+    pts = np.zeros((nveh, cap, 2))
+    n_pts = np.zeros(nveh, dtype=np.int64)
+    ny, nx = ras.weight.shape
+    cnt = np.zeros((nveh, ny, nx), dtype=np.int32)
+    fleet = np.zeros((ny, nx), dtype=np.int32)
+    scratch = np.zeros((ny, nx), dtype=np.int32)
+    weight = np.ascontiguousarray(ras.weight, dtype=float)
+    radius = np.array([v.footprint_radius_m - inset_px * ras.px_m for v in vs])
+    score = np.zeros(1)
+    for k in range(nveh):
+        p = np.asarray(starts[k], dtype=float)
+        score[0] += kernel.set_route(k, pts, n_pts, p, len(p), cnt, fleet, weight, radius, ras.x0, ras.y0,
+                                     ras.px_m, scratch)
+    rho = np.array([v.turn_radius_m for v in vs])
+    heading0 = np.array([v.entry.heading_rad for v in vs])
+    speed = np.array([v.speed_m_s for v in vs])
+    t_entry = np.array([v.entry.t_s for v in vs])
+    budget = np.array(ref.budget)
+    legs = np.zeros(cap)
+    lengths = np.array([kernel.leg_lengths(pts[k], int(n_pts[k]), heading0[k], rho[k], legs) for k in range(nveh)])
+    edge_list = [kernel.edges_of(forbidden[v.name]) for v in vs]
+    me = max(1, max(len(e) for e in edge_list))
+    edges = np.zeros((nveh, me, 4))
+    n_edges = np.zeros(nveh, dtype=np.int64)
+    for k, e in enumerate(edge_list):
+        edges[k, : len(e)] = e
+        n_edges[k] = len(e)
+    # same-altitude separation model (as layout._Search._separation_model)
+    partners = np.array([[int(j != k and math.isclose(o.altitude_m, v.altitude_m, abs_tol=1e-6))
+                          for j, o in enumerate(vs)] for k, v in enumerate(vs)], dtype=np.int64).reshape(nveh, nveh)
+    has_partner = partners.any(axis=1)
+    need, sep_dt = 0.0, 1.0
+    sep_t = np.zeros(2)
+    if has_partner.any():
+        need = problem.d_safe_m + separation_margin_m(problem) + 2.0 * max(
+            v.speed_m_s for k, v in enumerate(vs) if has_partner[k])
+        t0 = min(v.entry.t_s for v in vs)
+        t1 = max(v.exit.t_s for v in vs)
+        dt = min(need / (2.0 * v.speed_m_s) for k, v in enumerate(vs) if has_partner[k])
+        n_t = int(min(6000, max(2, math.ceil((t1 - t0) / dt) + 1)))
+        sep_t = np.linspace(t0, t1, n_t)
+        sep_dt = (t1 - t0) / max(1, n_t - 1)
+    pos_x = np.zeros((nveh, sep_t.size))
+    pos_y = np.zeros((nveh, sep_t.size))
+    viol = np.zeros((nveh, nveh))
+    vrow = np.zeros(nveh)
+    for k in range(nveh):
+        if has_partner[k]:
+            kernel.leg_lengths(pts[k], int(n_pts[k]), heading0[k], rho[k], legs)
+            kernel.guide_positions(pts[k], int(n_pts[k]), legs, t_entry[k], speed[k], sep_t, pos_x[k], pos_y[k])
+    for k in range(nveh):
+        if has_partner[k]:
+            kernel.separation_violation(k, pos_x[k], pos_y[k], partners, pos_x, pos_y, need, sep_dt, vrow)
+            viol[k, :] = vrow
+            viol[:, k] = vrow
+    minx, miny, maxx, maxy = problem.area.bounds
+    span = max(maxx - minx, maxy - miny)
+    bounds = np.array([minx, miny, maxx, maxy, span])
+    total = float(ras.weight.sum())
+    t_hi, t_lo = temp_start * total, 2e-6 * total
+    sig_hi, sig_lo = sigma_start * span, 0.5 * min(v.footprint_radius_m for v in vs)
+    r_ref = max(v.footprint_radius_m for v in vs)
+    sig_scale = np.array([math.sqrt(v.footprint_radius_m / r_ref) if size_moves else 1.0 for v in vs])
+    capw = np.array([2 * v.footprint_radius_m * b for v, b in zip(vs, budget, strict=True)])
+    pick_cum = np.cumsum(capw / capw.sum())
+    pick_cum[-1] = 1.0
+    rate = np.array([2.0 * v.footprint_radius_m for v in vs])
+    sep_rate = np.array([2.0 * v.footprint_radius_m * v.speed_m_s / max(need, 1.0) for v in vs])
+    n_hard = int(hard_share * iterations)
+    fits = bool(np.all(lengths <= budget)) and not viol.any()
+    best = np.array([score[0] if fits else -math.inf])
+    best_pts = pts.copy()
+    best_n = n_pts.copy()
+    done = iterations
+    it = 0
+    while it < iterations:
+        if deadline is not None and time.time() > deadline:
+            done = it
+            break
+        it1 = min(iterations, it + kernel.CHUNK)
+        kernel.anneal_chunk(int(seed), it == 0, it, it1, iterations, pts, n_pts, lengths, budget, rate, radius, rho,
+                     heading0, t_entry, speed, sig_scale, pick_cum, edges, n_edges, partners, has_partner, sep_t,
+                     float(sep_dt), float(need), sep_rate, pos_x, pos_y, viol, cnt, fleet, weight, ras.x0, ras.y0,
+                     ras.px_m, bounds, t_hi, t_lo, sig_hi, sig_lo, penalty_start, n_hard, score, best, best_pts,
+                     best_n, scratch)
+        it = it1
+    if best[0] > score[0] + 1e-6:  # annealing wandered off: the best layout it saw
+        for k in range(nveh):
+            score[0] += kernel.set_route(k, pts, n_pts, best_pts[k, : best_n[k]].copy(), int(best_n[k]), cnt,
+                                         fleet, weight, radius, ras.x0, ras.y0, ras.px_m, scratch)
+            lengths[k] = kernel.leg_lengths(pts[k], int(n_pts[k]), heading0[k], rho[k], legs)
+    for k in range(nveh):  # still too long (rare): drop waypoints from the end until it fits
+        while lengths[k] > budget[k] and n_pts[k] > 2:
+            n = int(n_pts[k])
+            p = np.concatenate([pts[k, : n - 2], pts[k, n - 1: n]])
+            score[0] += kernel.set_route(k, pts, n_pts, p, n - 1, cnt, fleet, weight, radius, ras.x0, ras.y0, ras.px_m,
+                                  scratch)
+            lengths[k] = kernel.leg_lengths(pts[k], int(n_pts[k]), heading0[k], rho[k], legs)
+    routes = {v.name: tuple((float(x), float(y)) for x, y in pts[k, : n_pts[k]]) for k, v in enumerate(vs)}
+    return GuideRoutes(routes, float(score[0]) / max(total, 1.0), done)
+
+
+
+
+#: the annealing loop optimise_layout runs by default: "compiled" (:mod:`.kernel`) or "reference" (Python)
+ENGINE = "compiled"
+
+
 def optimise_layout(problem: Problem, *, iterations: int, seed: int = 0, covered: BaseGeometry | None = None,
                     init: Mapping[str, Sequence[XY]] | None = None, reserve: float = 0.005,
                     vehicles: Sequence[str] | None = None, penalty_start: float = 0.3,
                     hard_share: float = 0.15, pixels_per_radius: float = 5.0,
                     temp_start: float = 2e-3, sigma_start: float = 0.15,
-                    deadline: float | None = None, size_moves: bool = True) -> GuideRoutes:
+                    deadline: float | None = None, size_moves: bool = True, engine: str | None = None
+                    ) -> GuideRoutes:
     """Guide routes for the fleet by simulated annealing (``iterations`` proposals; deterministic per seed).
+
+    ``engine``: "compiled" (default, :data:`ENGINE`: the loop in :mod:`.kernel`) or "reference" (the loop
+    below, in Python; the same algorithm, a different random stream). With a finite ``deadline`` (a time
+    budget) and the compiled loop not built yet (the first run after installing) the reference loop runs.
 
     ``init`` gives starting interior waypoints per vehicle (default: straight to the exit); ``reserve`` is the
     fraction of each vehicle's travel v·T kept back for what the polyline does not model (Dubins turns longer
     than the model's, the timed final approach). ``deadline`` (time.time()) is a safety cut for a machine much
     slower than the cost model: the annealing then stops early and ``GuideRoutes.iterations`` says where.
     """
+    eng = engine or ENGINE
+    if eng == "compiled" and engine is None and deadline is not None and math.isfinite(deadline) and not kernel.ready():
+        eng = "reference"  # a time budget cannot wait for the one-off compilation (work budgets can)
+    if eng == "compiled":
+        return _optimise_compiled(problem, iterations=iterations, seed=seed, covered=covered, init=init,
+                                  reserve=reserve, vehicles=vehicles, penalty_start=penalty_start,
+                                  hard_share=hard_share, pixels_per_radius=pixels_per_radius, temp_start=temp_start,
+                                  sigma_start=sigma_start, deadline=deadline, size_moves=size_moves)
     rng = random.Random(seed)
     ras = pixel_raster(problem, covered, pixels_per_radius=pixels_per_radius)
     vs = [problem.vehicle(n) for n in vehicles] if vehicles else list(problem.vehicles)

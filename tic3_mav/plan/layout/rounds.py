@@ -17,9 +17,10 @@ from tic3_mav.plan.termination import Budget
 from tic3_mav.problem import Problem
 from tic3_mav.trajectory import Plan
 
-#: annealing proposals per second of one core the search is sized with (measured about 4,000/s on the paper
-#: scenario on a 2-core AMD EPYC; sizing is by this model, never by the clock, so plans are deterministic)
-ITERATIONS_PER_S = 4000.0
+#: annealing proposals per second of one core the search is sized with: the compiled loop (layout/kernel.py)
+#: measured 18,900/s of CPU time on the paper scenario on the 2-core AMD EPYC (the Python reference loop
+#: 2,700/s), rounded down; sizing is by this model, never by the clock, so plans are deterministic
+ITERATIONS_PER_S = 15000.0
 
 
 #: model cost (s) of the lawnmower plan the fresh runs start from, x sqrt(vehicles) (its layouts are fewer

@@ -19,7 +19,7 @@ VARIANT_SPACE: dict[str, tuple] = {
     "thin_target": (0.5, 0.7),
     "intent_weight": (0.0, 0.3, 1.0),
     "planning_radius_factor": (0.8, 1.0, 1.2),
-    "cell_inset": (0.0, 0.0, 0.5),
+    "cell_inset": (1.0, 1.0, 1.5),
     "turn_per_step_rad": (math.pi / 2, math.pi / 3),
 }
 

@@ -1,6 +1,6 @@
 """Compiled inner loop of the layout annealing (numba): the same moves, penalties and raster score as the
-Python reference (:func:`tic3_mav.plan.layout.optimise_layout`), about an order of magnitude faster, so the
-search can afford a finer raster and more proposals within the same budget.
+Python reference loop of :func:`tic3_mav.plan.layout.anneal.optimise_layout` (``engine="reference"``),
+about seven times faster (CPU time, paper scenario), so the search affords more proposals within a budget.
 
 Everything here works on plain arrays (local metres): per vehicle a fixed-capacity waypoint array, the pixel
 counts of its swath, the fleet's counts, the no-fly edges it may not cross and the same-altitude separation
@@ -11,6 +11,8 @@ Deterministic: numba's own generator seeded per call; no fast-math (no reordered
 inputs give the same result on any machine.
 """
 
+# numba compiles explicit loops and needs explicit int(): generator expressions and bare floor() are not for it
+# ruff: noqa: RUF046, SIM110
 from __future__ import annotations
 
 import math
@@ -275,9 +277,9 @@ def _clear_delta(dsub: NDArray[np.int32], j0: int, j1: int, row_lo: NDArray[np.i
 
 
 @numba.njit(**_NJIT)
-def set_route(k: int, pts: NDArray[np.float64], n_pts: NDArray[np.int64], new_pts: NDArray[np.float64], n_new: int,
-              cnt: NDArray[np.int32], fleet: NDArray[np.int32], weight: NDArray[np.float64], radius: NDArray[np.float64],
-              x0: float, y0: float, px: float, scratch: NDArray[np.int32]) -> float:
+def set_route(k: int, pts: NDArray[np.float64], n_pts: NDArray[np.int64], new_pts: NDArray[np.float64],
+              n_new: int, cnt: NDArray[np.int32], fleet: NDArray[np.int32], weight: NDArray[np.float64],
+              radius: NDArray[np.float64], x0: float, y0: float, px: float, scratch: NDArray[np.int32]) -> float:
     """Replace vehicle k's whole route (counts and fleet updated); returns the score change."""
     n = n_pts[k]
     old = np.empty((max(1, n - 1), 4))
@@ -456,20 +458,11 @@ def anneal_chunk(seed: int, first: bool, it0: int, it1: int, iterations: int,
                     best_n[:] = n_pts
 
 
-# --- The Python side: set up the arrays, run the chunks, watch the clock between them -------------------
-
-#: proposals per compiled chunk (the clock, for time budgets, is looked at between chunks)
-CHUNK = 2000
-
-
-def _edges(geom: object) -> NDArray[np.float64]:
-    """(n, 4) edges (x1, y1, x2, y2) of every ring of a (multi)polygon."""
-    from shapely.geometry.base import BaseGeometry
-
-    assert isinstance(geom, BaseGeometry)
+def edges_of(geom: object) -> NDArray[np.float64]:
+    """(n, 4) edges (x1, y1, x2, y2) of every ring of a (multi)polygon, for :func:`segment_clear`."""
     out: list[tuple[float, float, float, float]] = []
     for g in getattr(geom, "geoms", [geom]):
-        if g.is_empty or not hasattr(g, "exterior"):
+        if getattr(g, "is_empty", True) or not hasattr(g, "exterior"):
             continue
         for ring in (g.exterior, *g.interiors):
             c = list(ring.coords)
@@ -477,140 +470,35 @@ def _edges(geom: object) -> NDArray[np.float64]:
     return np.asarray(out, dtype=float).reshape(-1, 4)
 
 
-def optimise_layout_fast(problem, *, iterations: int, seed: int = 0, covered=None, init=None,  # type: ignore[no-untyped-def]
-                         reserve: float = 0.005, vehicles=None, penalty_start: float = 0.3,
-                         hard_share: float = 0.15, pixels_per_radius: float = 5.0, max_pixels: int | None = None,
-                         temp_start: float = 2e-3, sigma_start: float = 0.15, deadline: float | None = None,
-                         size_moves: bool = True, inset_px: float = 0.5):
-    """:func:`tic3_mav.plan.layout.optimise_layout` with the compiled loop (same arguments, same result type);
-    ``max_pixels``: the raster's pixel cap (default the layout's); ``inset_px``: a pixel counts when its centre
-    is this many pixels inside a footprint."""
-    import time
+def ready() -> bool:
+    """Whether the compiled loop can start without compiling: compiled in this process already, or in numba's
+    cache beside this module (the first run after installing compiles it once, tens of seconds)."""
+    import glob
+    import os
 
-    from tic3_mav.plan import layout as L
-    from tic3_mav.plan.rhc import separation_margin_m
-
-    cap_px = L.MAX_PIXELS
-    if max_pixels is not None:
-        L.MAX_PIXELS = int(max_pixels)
-    try:
-        ras = L._raster(problem, covered, pixels_per_radius=pixels_per_radius)
-    finally:
-        L.MAX_PIXELS = cap_px
-    vs = [problem.vehicle(n) for n in vehicles] if vehicles else list(problem.vehicles)
-    nveh = len(vs)
-    forbidden = L._forbidden(problem)
-    ref = L._Search.__new__(L._Search)  # only its geometry helpers (no rasters)
-    ref.problem, ref.ras, ref.forbidden, ref.vehicles = problem, ras, forbidden, vs
-    ref.budget = [L._budget_m(v, reserve) for v in vs]
-    ref.pts = []
-    starts: list[list[tuple[float, float]]] = []
-    for k, v in enumerate(vs):
-        if init and v.name in init:
-            starts.append([(v.entry.x_m, v.entry.y_m), *[(float(p[0]), float(p[1])) for p in init[v.name]],
-                           (v.exit.x_m, v.exit.y_m)])
-        else:
-            starts.append(L._initial(problem, v, ref, k, lead_m=2.0 * v.footprint_radius_m))
-    cap = max(64, 2 * max(len(s) for s in starts) + 64)
-    pts = np.zeros((nveh, cap, 2))
-    n_pts = np.zeros(nveh, dtype=np.int64)
-    ny, nx = ras.weight.shape
-    cnt = np.zeros((nveh, ny, nx), dtype=np.int32)
-    fleet = np.zeros((ny, nx), dtype=np.int32)
-    scratch = np.zeros((ny, nx), dtype=np.int32)
-    weight = np.ascontiguousarray(ras.weight, dtype=float)
-    radius = np.array([v.footprint_radius_m - inset_px * ras.px_m for v in vs])
-    score = np.zeros(1)
-    for k in range(nveh):
-        p = np.asarray(starts[k], dtype=float)
-        score[0] += set_route(k, pts, n_pts, p, len(p), cnt, fleet, weight, radius, ras.x0, ras.y0, ras.px_m, scratch)
-    rho = np.array([v.turn_radius_m for v in vs])
-    heading0 = np.array([v.entry.heading_rad for v in vs])
-    speed = np.array([v.speed_m_s for v in vs])
-    t_entry = np.array([v.entry.t_s for v in vs])
-    budget = np.array(ref.budget)
-    legs = np.zeros(cap)
-    lengths = np.array([_leg_lengths(pts[k], int(n_pts[k]), heading0[k], rho[k], legs) for k in range(nveh)])
-    edge_list = [_edges(forbidden[v.name]) for v in vs]
-    me = max(1, max(len(e) for e in edge_list))
-    edges = np.zeros((nveh, me, 4))
-    n_edges = np.zeros(nveh, dtype=np.int64)
-    for k, e in enumerate(edge_list):
-        edges[k, : len(e)] = e
-        n_edges[k] = len(e)
-    # same-altitude separation model (as layout._Search._separation_model)
-    partners = np.array([[int(j != k and math.isclose(o.altitude_m, v.altitude_m, abs_tol=1e-6))
-                          for j, o in enumerate(vs)] for k, v in enumerate(vs)], dtype=np.int64).reshape(nveh, nveh)
-    has_partner = partners.any(axis=1)
-    need, sep_dt = 0.0, 1.0
-    sep_t = np.zeros(2)
-    if has_partner.any():
-        need = problem.d_safe_m + separation_margin_m(problem) + 2.0 * max(
-            v.speed_m_s for k, v in enumerate(vs) if has_partner[k])
-        t0 = min(v.entry.t_s for v in vs)
-        t1 = max(v.exit.t_s for v in vs)
-        dt = min(need / (2.0 * v.speed_m_s) for k, v in enumerate(vs) if has_partner[k])
-        n_t = int(min(6000, max(2, math.ceil((t1 - t0) / dt) + 1)))
-        sep_t = np.linspace(t0, t1, n_t)
-        sep_dt = (t1 - t0) / max(1, n_t - 1)
-    pos_x = np.zeros((nveh, sep_t.size))
-    pos_y = np.zeros((nveh, sep_t.size))
-    viol = np.zeros((nveh, nveh))
-    vrow = np.zeros(nveh)
-    for k in range(nveh):
-        if has_partner[k]:
-            _leg_lengths(pts[k], int(n_pts[k]), heading0[k], rho[k], legs)
-            _positions(pts[k], int(n_pts[k]), legs, t_entry[k], speed[k], sep_t, pos_x[k], pos_y[k])
-    for k in range(nveh):
-        if has_partner[k]:
-            _violation(k, pos_x[k], pos_y[k], partners, pos_x, pos_y, need, sep_dt, vrow)
-            viol[k, :] = vrow
-            viol[:, k] = vrow
-    minx, miny, maxx, maxy = problem.area.bounds
-    span = max(maxx - minx, maxy - miny)
-    bounds = np.array([minx, miny, maxx, maxy, span])
-    total = float(ras.weight.sum())
-    t_hi, t_lo = temp_start * total, 2e-6 * total
-    sig_hi, sig_lo = sigma_start * span, 0.5 * min(v.footprint_radius_m for v in vs)
-    r_ref = max(v.footprint_radius_m for v in vs)
-    sig_scale = np.array([math.sqrt(v.footprint_radius_m / r_ref) if size_moves else 1.0 for v in vs])
-    capw = np.array([2 * v.footprint_radius_m * b for v, b in zip(vs, budget, strict=True)])
-    pick_cum = np.cumsum(capw / capw.sum())
-    pick_cum[-1] = 1.0
-    rate = np.array([2.0 * v.footprint_radius_m for v in vs])
-    sep_rate = np.array([2.0 * v.footprint_radius_m * v.speed_m_s / max(need, 1.0) for v in vs])
-    n_hard = int(hard_share * iterations)
-    fits = bool(np.all(lengths <= budget)) and not viol.any()
-    best = np.array([score[0] if fits else -math.inf])
-    best_pts = pts.copy()
-    best_n = n_pts.copy()
-    done = iterations
-    it = 0
-    while it < iterations:
-        if deadline is not None and it > 0 and time.time() > deadline:
-            done = it
-            break
-        it1 = min(iterations, it + CHUNK)
-        anneal_chunk(int(seed), it == 0, it, it1, iterations, pts, n_pts, lengths, budget, rate, radius, rho,
-                     heading0, t_entry, speed, sig_scale, pick_cum, edges, n_edges, partners, has_partner, sep_t,
-                     float(sep_dt), float(need), sep_rate, pos_x, pos_y, viol, cnt, fleet, weight, ras.x0, ras.y0,
-                     ras.px_m, bounds, t_hi, t_lo, sig_hi, sig_lo, penalty_start, n_hard, score, best, best_pts,
-                     best_n, scratch)
-        it = it1
-    if best[0] > score[0] + 1e-6:  # annealing wandered off: the best layout it saw
-        for k in range(nveh):
-            score[0] += set_route(k, pts, n_pts, best_pts[k, : best_n[k]].copy(), int(best_n[k]), cnt, fleet, weight,
-                                  radius, ras.x0, ras.y0, ras.px_m, scratch)
-            lengths[k] = _leg_lengths(pts[k], int(n_pts[k]), heading0[k], rho[k], legs)
-    for k in range(nveh):  # still too long (rare): drop waypoints from the end until it fits
-        while lengths[k] > budget[k] and n_pts[k] > 2:
-            n = int(n_pts[k])
-            p = np.concatenate([pts[k, : n - 2], pts[k, n - 1: n]])
-            score[0] += set_route(k, pts, n_pts, p, n - 1, cnt, fleet, weight, radius, ras.x0, ras.y0, ras.px_m,
-                                  scratch)
-            lengths[k] = _leg_lengths(pts[k], int(n_pts[k]), heading0[k], rho[k], legs)
-    routes = {v.name: tuple((float(x), float(y)) for x, y in pts[k, : n_pts[k]]) for k, v in enumerate(vs)}
-    return L.GuideRoutes(routes, float(score[0]) / max(total, 1.0), done)
+    if anneal_chunk.signatures:
+        return True
+    cache = os.path.join(os.path.dirname(os.path.abspath(__file__)), "__pycache__")
+    return bool(glob.glob(os.path.join(cache, "kernel.anneal_chunk-*.nbi")))
 
 
-__all__ = ["anneal_chunk", "capsule_count", "optimise_layout_fast", "set_route"]
+#: proposals per compiled chunk (for time budgets the clock is looked at between chunks)
+CHUNK = 1000
+
+segment_clear = _clear
+leg_lengths = _leg_lengths
+guide_positions = _positions
+separation_violation = _violation
+
+__all__ = [
+    "CHUNK",
+    "anneal_chunk",
+    "capsule_count",
+    "edges_of",
+    "guide_positions",
+    "leg_lengths",
+    "ready",
+    "segment_clear",
+    "separation_violation",
+    "set_route",
+]
