@@ -401,8 +401,9 @@ def test_small_field_budget_spent_mid_run_keeps_every_constraint(monkeypatch, bu
 
 
 def test_cell_inset_is_applied_once():
-    """The receding horizon sees a cell when its centre is within R - cell_inset·r of the path (once: the
-    default 1 is the paper's rule, the cell's disk inside the footprint; before the fix it was R - (1 + inset)·r)."""
+    """The receding horizon sees a cell when its centre is within R - cell_inset·r of the path, the inset
+    applied once: the default 1 is the paper's rule (the cell's disk inside the footprint), 0 the cell's centre
+    inside it. Before the fix the documented "paper" value 1 counted cells within R - 2r."""
     from tic3_mav.plan.grid import default_cell_radius_m
     from tic3_mav.plan.rhc.setup import vehicle_setup
 
@@ -410,12 +411,10 @@ def test_cell_inset_is_applied_once():
     r = default_cell_radius_m(p)
     grid = hex_grid(p.area, r)
     v = p.vehicles[0]
+    x, y = np.array([3000.0]), np.array([2000.0])
     for inset in (0.0, 0.5, 1.0):
         su = vehicle_setup(p.with_planner(cell_inset=inset), v, grid)
-        assert su.seen_radius_m == pytest.approx(v.footprint_radius_m - inset * r)
-    # the cells the run marks along a path are those within that radius of its samples (cells_within), and
-    # with inset 1 exactly the cells whose disk lies inside the footprint
-    su = vehicle_setup(p, v, grid)
-    _, seen = grid.cells_within(np.array([3000.0]), np.array([2000.0]), su.seen_radius_m)
-    _, paper = grid.seen_by_disk(np.array([3000.0]), np.array([2000.0]), v.footprint_radius_m)
-    assert set(seen.tolist()) == set(paper.tolist())
+        _, seen = grid.seen_by_disk(x, y, su.seen_radius_m)  # what the run marks (expand, commit, final approach)
+        _, want = grid.cells_within(x, y, v.footprint_radius_m - inset * r)
+        assert set(seen.tolist()) == set(want.tolist())
+    assert PlannerSettings().cell_inset == 1.0

@@ -80,7 +80,7 @@ def expand(ctx: RunState, st: VehicleState, seen: NDArray[np.bool_], others: lis
         keep = np.nonzero(valid)[0]
         par, clev = par[keep], clev[keep]
         xs, ys, ths, ts, slack = xs[keep], ys[keep], ths[keep], ts[keep], slack[keep]
-        pi, ci = grid.cells_within(xs.ravel(), ys.ravel(), su.seen_radius_m)
+        pi, ci = grid.seen_by_disk(xs.ravel(), ys.ravel(), su.seen_radius_m)
         node = pi // q
         m = ~seen[ci]
         node, ci = node[m], ci[m]

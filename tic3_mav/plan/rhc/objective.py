@@ -44,7 +44,7 @@ def heading_values_m2(ctx: RunState, st: VehicleState, seen: NDArray[np.bool_], 
     s = length * np.arange(1, n + 1) / n
     xs = x[:, None] + np.cos(th)[:, None] * s[None, :]
     ys = y[:, None] + np.sin(th)[:, None] * s[None, :]
-    pi, ci = ctx.grid.cells_within(xs.ravel(), ys.ravel(), su.seen_radius_m)
+    pi, ci = ctx.grid.seen_by_disk(xs.ravel(), ys.ravel(), su.seen_radius_m)
     leaf = pi // n
     keep = ~seen[ci]
     leaf, ci = leaf[keep], ci[keep]

@@ -60,7 +60,7 @@ def commit_steps(st: VehicleState, tree: SequenceTree, leaf: int, steps: int, se
     st.ct.append(ts)
     st.cx.append(xs)
     st.cy.append(ys)
-    _, ci = grid.cells_within(xs, ys, su.seen_radius_m)
+    _, ci = grid.seen_by_disk(xs, ys, su.seen_radius_m)
     seen[ci] = True
     cells = tree.leaf_cells[leaf]
     st.intent = cells[~seen[cells]]
@@ -180,7 +180,7 @@ def plan_once(problem: Problem, *, wall_s: float, covered: BaseGeometry | None,
             st.ct, st.cx, st.cy = [st.prefix.t_s], [st.prefix.x_m], [st.prefix.y_m]
             ts = np.arange(tr.start_t_s, t_r, 0.5 * grid.radius_m / st.setup.vehicle.speed_m_s)
             fx, fy = tr.position_at(np.append(ts, t_r))
-            _, ci = grid.cells_within(fx, fy, st.setup.seen_radius_m)
+            _, ci = grid.seen_by_disk(fx, fy, st.setup.seen_radius_m)
             seen[ci] = True
             continue
         tr = fixed.get(st.name)
@@ -193,7 +193,7 @@ def plan_once(problem: Problem, *, wall_s: float, covered: BaseGeometry | None,
         # the planner's own seen rule along the fixed path, sampled at most half a cell apart
         ts = np.arange(tr.start_t_s, tr.end_t_s, 0.5 * grid.radius_m / v.speed_m_s)
         fx, fy = tr.position_at(np.append(ts, tr.end_t_s))
-        _, ci = grid.cells_within(fx, fy, st.setup.seen_radius_m)
+        _, ci = grid.seen_by_disk(fx, fy, st.setup.seen_radius_m)
         seen[ci] = True
     ctx.states = states
     diag: dict = {"stages": 0, "ip_solves": 0, "ip_enumerated": 0, "separable_stages": 0,
@@ -283,7 +283,7 @@ def mark_final(st: VehicleState, seen: NDArray[np.bool_], grid: HexGrid) -> None
     if st.final is None:
         return
     tr = st.final
-    _, ci = grid.cells_within(tr.x_m, tr.y_m, st.setup.seen_radius_m)
+    _, ci = grid.seen_by_disk(tr.x_m, tr.y_m, st.setup.seen_radius_m)
     seen[ci] = True
     st.ct.append(tr.t_s)
     st.cx.append(tr.x_m)

@@ -33,6 +33,8 @@ class VehicleSetup:
     prims: PrimitiveSet
     horizon: int
     sample_tau_s: NDArray[np.float64]
+    #: the radius handed to :meth:`HexGrid.seen_by_disk`, which takes the cell's own r off once more (eq. 19):
+    #: R - (cell_inset - 1)·r, so cells within R - cell_inset·r of the path are seen (inset applied once)
     seen_radius_m: float
     timer: ExitTimer
     sweep_rate_m2_s: float
@@ -70,7 +72,7 @@ def vehicle_setup(problem: Problem, v: Vehicle, grid: HexGrid) -> VehicleSetup:
                        turn_radius_m=v.turn_radius_m, margin_m=margin)
     rate = 2.0 * R * v.speed_m_s
     tw = s.terminal_weight if s.terminal_weight is not None else 1.0
-    return VehicleSetup(v, prims, s.horizon_steps, tau, R - s.cell_inset * grid.radius_m, timer, rate,
+    return VehicleSetup(v, prims, s.horizon_steps, tau, R - (s.cell_inset - 1.0) * grid.radius_m, timer, rate,
                         tw * rate * step * s.epsilon_s, clearance, nf_margin)
 
 
