@@ -130,6 +130,10 @@ def test_layout_rounds_are_sized_from_the_budget():
     serial = 2 * rounds.LAWNMOWER_INIT_S + 7 * 4 * rounds.EVALUATE_S
     assert per_worker <= 48.0 - serial and per_worker >= 0.8 * (48.0 - serial)
     assert rounds.lawnmower_layouts(4) == 12 and rounds.lawnmower_layouts(16) == 3
+    # a short layout budget gets a cheaper start: at most a quarter of it, at least two layouts
+    assert rounds.lawnmower_layouts(4, 3.0) == 3 and rounds.lawnmower_layouts(16, 10.0) == 2
+    assert rounds.lawnmower_start_s(4, 3.0) <= 0.25 * 3.0 + 1e-9
+    assert rounds.lawnmower_start_s(4, 60.0) == rounds.lawnmower_start_s(4) == 2 * rounds.LAWNMOWER_INIT_S
 
 
 def test_continue_run_needs_its_start_and_improves_on_it():

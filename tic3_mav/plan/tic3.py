@@ -20,7 +20,6 @@ Frame: local metres (x east, y north); times in seconds from mission start.
 
 from __future__ import annotations
 
-import math
 import multiprocessing as mp
 import os
 import time
@@ -35,9 +34,9 @@ from tic3_mav.plan.layout.anneal import XY, GuideRoutes
 from tic3_mav.plan.layout.fly import fly_guides
 from tic3_mav.plan.layout.rounds import (
     EVALUATE_S,
-    LAWNMOWER_INIT_S,
     LayoutRun,
     lawnmower_start,
+    lawnmower_start_s,
     layout_rounds,
     run_layout,
 )
@@ -154,13 +153,13 @@ def plan_tic3(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | N
     t_lawn = time.time()
     try:
         # sized by its number of layouts alone (its own clock would make the start depend on the load)
-        init, lawn = lawnmower_start(problem, covered=covered, seed=s.seed)
+        init, lawn = lawnmower_start(problem, covered=covered, seed=s.seed, budget_s=layout_s)
     except PlanningError as e:  # the layout search then starts from the direct routes
         errors.append(f"lawnmower start: {e}")
         init, lawn = None, None
         first = [LayoutRun(r.seed, "direct", r.iterations) for r in first]
     lawn_s = time.time() - t_lawn
-    lawn_model_s = LAWNMOWER_INIT_S * math.sqrt(max(1, n_veh))
+    lawn_model_s = lawnmower_start_s(n_veh, layout_s)
     if budget_obj.clock and lawn_s > 1.1 * lawn_model_s:
         # a machine (or a load) slower than the cost model: size what is left for it, so that every annealing
         # run completes its schedule inside the budget instead of being cut at high temperature

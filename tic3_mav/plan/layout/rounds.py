@@ -4,7 +4,6 @@ lawnmower start, round one of fresh runs, round two continuing the best with reh
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from shapely.geometry import LineString
@@ -69,9 +68,24 @@ class LayoutRun:
         return self.iterations * max(1, self.reheats) / ITERATIONS_PER_S
 
 
-def lawnmower_layouts(n_vehicles: int) -> int:
-    """Layouts the lawnmower start tries: 12 for four vehicles, fewer for more (its cost grows with the fleet)."""
-    return max(2, min(12, 48 // max(1, n_vehicles)))
+def lawnmower_layouts(n_vehicles: int, budget_s: float | None = None) -> int:
+    """Layouts the lawnmower start tries: 12 for four vehicles, fewer for more (its cost grows with the fleet),
+    and with a layout budget ``budget_s`` (model seconds) no more than fit in a quarter of it (at least 2)."""
+    most = max(2, min(12, 48 // max(1, n_vehicles)))
+    if budget_s is None:
+        return most
+    return max(2, min(most, int(0.25 * budget_s / lawnmower_layout_s(n_vehicles))))
+
+
+def lawnmower_layout_s(n_vehicles: int) -> float:
+    """Model seconds of one layout of the lawnmower start: :data:`LAWNMOWER_INIT_S` x √4 for the 12 layouts of
+    four vehicles, growing as vehicles^1.5 (16 vehicles: 3 layouts in 1.2 x √16 s)."""
+    return LAWNMOWER_INIT_S * 2.0 / 12.0 * (max(1, n_vehicles) / 4.0) ** 1.5
+
+
+def lawnmower_start_s(n_vehicles: int, budget_s: float | None = None) -> float:
+    """Model seconds of the lawnmower start for a layout budget ``budget_s`` (:func:`lawnmower_layouts`)."""
+    return lawnmower_layouts(n_vehicles, budget_s) * lawnmower_layout_s(n_vehicles)
 
 
 def layout_rounds(budget_s: float, *, workers: int, seed: int, n_vehicles: int = 4
@@ -81,14 +95,14 @@ def layout_rounds(budget_s: float, *, workers: int, seed: int, n_vehicles: int =
     on the machine).
 
     Every fresh run starts from the same quick lawnmower plan (computed once before the runs,
-    :data:`LAWNMOWER_INIT_S` x √vehicles) with its own seed, and every run's layout is flown and measured
+    :func:`lawnmower_start_s`) with its own seed, and every run's layout is flown and measured
     exactly after it (:data:`EVALUATE_S` per vehicle); both are serial and come off the budget first. Round
     one: two fresh runs per worker when the budget holds them and the reheats after, else one per worker using
     the whole budget. Round two: the best ``workers`` layouts of round one continued with reheats for the
     rest of the budget.
     """
     w = max(1, workers)
-    serial_s = LAWNMOWER_INIT_S * math.sqrt(max(1, n_vehicles))
+    serial_s = lawnmower_start_s(n_vehicles, budget_s)
     fresh_s = FRESH_ITERATIONS / ITERATIONS_PER_S
     reheat_s = REHEAT_ITERATIONS / ITERATIONS_PER_S
     two_rounds = budget_s - serial_s - EVALUATE_S * n_vehicles * (3 * w + 1)
@@ -109,14 +123,14 @@ def lawnmower_init(problem: Problem, *, covered: BaseGeometry | None, seed: int)
     return lawnmower_start(problem, covered=covered, seed=seed)[0]
 
 
-def lawnmower_start(problem: Problem, *, covered: BaseGeometry | None, seed: int
+def lawnmower_start(problem: Problem, *, covered: BaseGeometry | None, seed: int, budget_s: float | None = None
                     ) -> tuple[dict[str, list[XY]], Plan]:
-    """A quick lawnmower plan (:func:`lawnmower_layouts`) and its interior waypoints, simplified to its turn
-    points."""
+    """A quick lawnmower plan (:func:`lawnmower_layouts` for a layout budget of ``budget_s`` model seconds)
+    and its interior waypoints, simplified to its turn points."""
 
     # sized by its number of layouts alone, on a work budget (its own clock would make the start load-dependent)
     lp = plan_lawnmower(problem, Budget.from_limits(time_limit_s=LAWNMOWER_INIT_S, work_s=LAWNMOWER_INIT_S),
-                        covered=covered, max_layouts=lawnmower_layouts(len(problem.vehicles)), seed=seed)
+                        covered=covered, max_layouts=lawnmower_layouts(len(problem.vehicles), budget_s), seed=seed)
     out: dict[str, list[XY]] = {}
     info = lp.diagnostics.get("vehicles", {})
     for tr in lp.trajectories:
