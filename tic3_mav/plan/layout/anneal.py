@@ -6,6 +6,7 @@ Frame: local metres (x east, y north).
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import math
 import random
@@ -282,6 +283,9 @@ def _optimise_compiled(problem: Problem, *, iterations: int, seed: int, covered:
     weight = np.ascontiguousarray(ras.weight, dtype=float)
     radius = np.array([v.footprint_radius_m - inset_px * ras.px_m for v in vs])
     score = np.zeros(1)
+    # the first use in this process compiles (or loads from numba's cache) every kernel: one process at a time
+    lock = contextlib.ExitStack()
+    lock.enter_context(kernel.compile_lock(not kernel.anneal_chunk.signatures))
     for k in range(nveh):
         p = np.asarray(starts[k], dtype=float)
         score[0] += kernel.set_route(k, pts, n_pts, p, len(p), cnt, fleet, weight, radius, ras.x0, ras.y0,
@@ -346,6 +350,14 @@ def _optimise_compiled(problem: Problem, *, iterations: int, seed: int, covered:
     best = np.array([score[0] if fits else -math.inf])
     best_pts = pts.copy()
     best_n = n_pts.copy()
+    try:  # no proposals: only builds the compiled loop for these argument types (inside the lock)
+        kernel.anneal_chunk(int(seed), True, 0, 0, iterations, pts, n_pts, lengths, budget, rate, radius, rho,
+                            heading0, t_entry, speed, sig_scale, pick_cum, edges, n_edges, partners, has_partner,
+                            sep_t, float(sep_dt), float(need), sep_rate, pos_x, pos_y, viol, cnt, fleet, weight,
+                            ras.x0, ras.y0, ras.px_m, bounds, t_hi, t_lo, sig_hi, sig_lo, penalty_start, n_hard,
+                            score, best, best_pts, best_n, scratch)
+    finally:
+        lock.close()
     done = iterations
     it = 0
     while it < iterations:

@@ -15,7 +15,9 @@ inputs give the same result on any machine.
 # ruff: noqa: RUF046, SIM110
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Iterator
 
 import numba
 import numpy as np
@@ -482,6 +484,32 @@ def ready() -> bool:
     return bool(glob.glob(os.path.join(cache, "kernel.anneal_chunk-*.nbi")))
 
 
+@contextlib.contextmanager
+def compile_lock(needed: bool) -> Iterator[None]:
+    """Hold an exclusive file lock beside numba's cache while this process compiles or loads the kernels for
+    the first time (``needed``): two processes compiling into the same cache at once can fail ("no compiled
+    object yet"). Without a writable cache directory, no lock."""
+    if not needed:
+        yield
+        return
+    import fcntl
+    import os
+
+    cache = os.path.join(os.path.dirname(os.path.abspath(__file__)), "__pycache__")
+    try:
+        os.makedirs(cache, exist_ok=True)
+        fd = os.open(os.path.join(cache, "kernel.compile.lock"), os.O_CREAT | os.O_RDWR, 0o644)
+    except OSError:
+        yield
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        os.close(fd)
+
+
 #: proposals per compiled chunk (for time budgets the clock is looked at between chunks)
 CHUNK = 1000
 
@@ -494,6 +522,7 @@ __all__ = [
     "CHUNK",
     "anneal_chunk",
     "capsule_count",
+    "compile_lock",
     "edges_of",
     "guide_positions",
     "leg_lengths",
