@@ -83,7 +83,7 @@ def planner_available(method: str) -> str | None:
     return None
 
 
-def do_run(run: Run, scenario: Scenario, img_dir: Path) -> dict[str, Any]:
+def do_run(run: Run, scenario: Scenario, img_dir: Path, *, work: bool = False) -> dict[str, Any]:
     why = planner_available(run.method)
     if why is not None:
         return {"available": False, "reason": why}
@@ -94,7 +94,7 @@ def do_run(run: Run, scenario: Scenario, img_dir: Path) -> dict[str, Any]:
     problem = scenario.problem.with_planner(method=run.method, time_limit_s=run.time_limit_s, **changes)
     t0 = time.perf_counter()
     try:
-        plan = plan_fn(problem, time_limit_s=run.time_limit_s)
+        plan = plan_fn(problem, time_limit_s=run.time_limit_s, work_s=run.time_limit_s if work else None)
     except Exception as e:  # report any failure honestly in the table
         return {"available": True, "error": f"{type(e).__name__}: {e}", "trace": traceback.format_exc(limit=3),
                 "wall_s": time.perf_counter() - t0}
@@ -236,7 +236,8 @@ def write_doc(path: Path, scenario: Scenario, rs: list[Run], machine_desc: str, 
         paper_cov = f"≈ {100 * r.paper[0]:.0f} %" if r.paper else "–"
         paper_rt = _secs(r.paper[1]) if r.paper else "–"
         sett = ", ".join(f"{k} {v}" for k, v in r.changes.items()) or "scenario defaults"
-        sett += f", budget {_secs(r.time_limit_s)}"
+        kind = "work" if res.get("budget") == "work" else "budget"
+        sett += f", {kind} {_secs(r.time_limit_s)}" + (" (no clock)" if kind == "work" else "")
         if not res.get("available", False):
             lines.append(f"| {r.label} | {sett} | {paper_cov} | {paper_rt} | not available | – | – | – | "
                          f"{res.get('reason', 'not run')} |")
@@ -331,6 +332,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--long-limit-s", type=float, default=300.0, help="time budget of the long-horizon run")
     ap.add_argument("--fast-limit-s", type=float, default=10.0, help="time budget of the fast run (paper: 83 s)")
     ap.add_argument("--lawnmower-limit-s", type=float, default=60.0)
+    ap.add_argument("--work", action="store_true",
+                    help="give each run its budget as a work budget (clock-free, the same plan on any machine and "
+                         "load) instead of a wall-clock limit")
     ap.add_argument("--paper-long-horizon", type=int, default=5,
                     help="horizon steps of the long run of the paper's method as written (tic3-paper)")
     ap.add_argument("--only", default="",
@@ -352,7 +356,8 @@ def main(argv: list[str] | None = None) -> int:
             r.result = previous.get(r.key, {"available": False, "reason": "not run this time"})
             continue
         print(f"{r.key}: {r.label}, budget {r.time_limit_s:g} s ...", flush=True)
-        r.result = do_run(r, scenario, img_dir)
+        r.result = do_run(r, scenario, img_dir, work=args.work)
+        r.result["budget"] = "work" if args.work else "time"
         res = r.result
         if not res.get("available"):
             print(f"  not available: {res['reason']}")
