@@ -195,9 +195,26 @@ def test_closed_loop_wins_back_a_lost_vehicles_ground(mini_plan: Path, tmp_path:
     shutil.copytree(mini_plan, folder)
     main(["simulate", str(folder), "--no-mcap", "--json", "--lose", "b@300"])
     open_doc = json.loads((folder / "replay.json").read_text())
-    rc = main(["simulate", str(folder), "--no-mcap", "--json", "--lose", "b@300", "--replan", "--replan-work", "2"])
+    rc = main(["simulate", str(folder), "--json", "--lose", "b@300", "--replan", "--replan-work", "2"])
     capsys.readouterr()
     doc = json.loads((folder / "replay.json").read_text())
+    # replay.mcap: the re-plan on /replans as a foxglove.Log that Foxglove's own schema accepts, the new mission
+    import jsonschema
+    from mcap.reader import make_reader
+
+    from tests.log_support import FIXTURE_SCHEMAS
+
+    log_schema = json.loads((FIXTURE_SCHEMAS / "foxglove.Log.json").read_text())
+    with open(folder / "replay.mcap", "rb") as f:
+        msgs = [(sch.name, json.loads(m.data)) for sch, _c, m in make_reader(f).iter_messages(topics=["/replans"])]
+    assert msgs and msgs[0][0] == "foxglove.Log" and "lost: b" in msgs[0][1]["message"]
+    for _, body in msgs:
+        jsonschema.validate(body, log_schema)
+    # tic3 report marks it
+    from tic3_mav.commands.report import replan_marks
+
+    assert replan_marks(doc) == ((pytest.approx(lost_t := doc["replans"][0]["t_s"]), ("a",), True),)
+    assert main(["report", str(folder)]) == 0 and lost_t > 300
     assert rc == 0, [c for c in doc["checks"] if not c["ok"]]
     lost = [r for r in doc["replans"] if any(t.startswith("lost: b") for t in r["triggers"])]
     assert lost and lost[0]["vehicles"] == ["a"] and lost[0]["sent"] and lost[0]["uploads"]["a"]["verified"]
