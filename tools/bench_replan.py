@@ -55,10 +55,11 @@ def _zone_file(folder: Path, vehicle: str, t_s: float, side_m: float, out: Path)
     return out
 
 
-def _run(folder: Path, faults: list[str], *, closed: bool, work: float, budget: float) -> dict[str, Any]:
+def _run(folder: Path, faults: list[str], *, closed: bool, work: float, budget: float, every: float
+         ) -> dict[str, Any]:
     args = ["simulate", str(folder), "--no-mcap", "--quiet", *faults]
     if closed:
-        args += ["--replan", "--replan-budget", str(budget), "--replan-work", str(work)]
+        args += ["--replan", "--replan-budget", str(budget), "--replan-work", str(work), "--replan-every", str(every)]
     t0 = time.monotonic()
     rc = _tic3(*args)
     doc = json.loads((folder / "replay.json").read_text())
@@ -77,6 +78,7 @@ def main_(argv: list[str] | None = None) -> int:
     ap.add_argument("--plan-work", type=float, default=10.0, help="tic3 plan --work for both plans (default 10)")
     ap.add_argument("--replan-work", type=float, default=3.0, help="work per re-plan (default 3)")
     ap.add_argument("--replan-budget", type=float, default=10.0, help="wall budget per re-plan (default 10)")
+    ap.add_argument("--replan-every", type=float, default=1800.0, help="--replan-every of the closed loop (1800)")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "replan_bench.md")
     a = ap.parse_args(argv)
     tmp = Path(tempfile.mkdtemp(prefix="bench_replan_"))
@@ -102,7 +104,8 @@ def main_(argv: list[str] | None = None) -> int:
         for closed in (False, True):
             if not faults and closed:
                 continue
-            r = _run(folders[key], faults, closed=closed, work=a.replan_work, budget=a.replan_budget)
+            r = _run(folders[key], faults, closed=closed, work=a.replan_work, budget=a.replan_budget,
+                     every=a.replan_every if key == "paper" else 300.0)
             r.update(scenario=key, case=name, loop="closed" if closed else "open")
             rows.append(r)
             print(f"{key:6} {name:38} {r['loop']:6} coverage {100 * r['coverage']:6.2f} %  exits {r['exits_s']}  "
@@ -122,7 +125,8 @@ def main_(argv: list[str] | None = None) -> int:
                f"{platform.python_version()}, load average {os.getloadavg()[0]:.1f} at the end (shared machine: "
                "wall times are inflated; coverage and exits are deterministic for the same plans and work)")
     text = (f"Measured {dt.datetime.now(dt.UTC):%Y-%m-%d %H:%M} UTC by tools/bench_replan.py (plans --work "
-            f"{a.plan_work:g}, re-plans --replan-work {a.replan_work:g}, budget {a.replan_budget:g} s); {machine}.\n\n"
+            f"{a.plan_work:g}, re-plans --replan-work {a.replan_work:g}, budget {a.replan_budget:g} s, --replan-every "
+            f"{a.replan_every:g} s (paper) / 300 s (small field)); {machine}.\n\n"
             + "\n".join(lines) + "\n")
     print(text)
     a.out.write_text(text, encoding="utf-8")

@@ -14,6 +14,7 @@ endpoints (``tic3 fly``). Frame: the scenario's local metres; times: mission sec
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Mapping, Sequence
@@ -166,6 +167,14 @@ class ClosedLoop:
             if live is not None and tr.trajectory is not None:
                 tol = 2.0 * _tolerance_m(v)
                 off = off_track_m(tr.trajectory, live.x_m, live.y_m, t_s)
+                route = self.route_from(tr, rec)
+                if off > tol and route is not None and len(route) >= 3:
+                    # following its own mission legs (corner cutting) is not off track: the nearest of both
+                    legs = _polyline_distance_m(route[1:3] if rec.current_seq > 0 else route[1:], live.x_m, live.y_m)
+                    prev = tr.route_xy[rec.current_seq - 1] if 0 < rec.current_seq <= len(tr.route_xy) else None
+                    if prev is not None:
+                        legs = min(legs, _polyline_distance_m([prev, route[1]], live.x_m, live.y_m))
+                    off = min(off, legs)
                 if off > tol:
                     drift.append(f"off_track: {name} {off:,.0f} m from its planned path (2 x tolerance {tol:,.0f} m)")
         for z in news:
@@ -413,3 +422,14 @@ def _tolerance_m(v: Vehicle) -> float:
     from tic3_mav.mission import acceptance_radius_m
 
     return float(acceptance_radius_m(v))
+
+
+def _polyline_distance_m(pts: Sequence[tuple[float, float]], x_m: float, y_m: float) -> float:
+    """Distance from (x, y) to the polyline ``pts`` (local metres)."""
+    best = math.inf
+    for (ax, ay), (bx, by) in itertools.pairwise(pts):
+        dx, dy = bx - ax, by - ay
+        L2 = dx * dx + dy * dy
+        u = 0.0 if L2 < 1e-12 else max(0.0, min(1.0, ((x_m - ax) * dx + (y_m - ay) * dy) / L2))
+        best = min(best, math.hypot(ax + u * dx - x_m, ay + u * dy - y_m))
+    return best
