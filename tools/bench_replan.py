@@ -57,7 +57,7 @@ def _zone_file(folder: Path, vehicle: str, t_s: float, side_m: float, out: Path)
 
 def _run(folder: Path, faults: list[str], *, closed: bool, work: float, budget: float, every: float
          ) -> dict[str, Any]:
-    args = ["simulate", str(folder), "--no-mcap", "--quiet", *faults]
+    args = ["simulate", str(folder), "--no-mcap", "--quiet", "--wall-limit", "3600", *faults]
     if closed:
         args += ["--replan", "--replan-budget", str(budget), "--replan-work", str(work), "--replan-every", str(every)]
     t0 = time.monotonic()
@@ -79,6 +79,7 @@ def main_(argv: list[str] | None = None) -> int:
     ap.add_argument("--replan-work", type=float, default=3.0, help="work per re-plan (default 3)")
     ap.add_argument("--replan-budget", type=float, default=10.0, help="wall budget per re-plan (default 10)")
     ap.add_argument("--replan-every", type=float, default=1800.0, help="--replan-every of the closed loop (1800)")
+    ap.add_argument("--only", default=None, help="only the cases whose name contains this text")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "replan_bench.md")
     a = ap.parse_args(argv)
     tmp = Path(tempfile.mkdtemp(prefix="bench_replan_"))
@@ -101,6 +102,8 @@ def main_(argv: list[str] | None = None) -> int:
                   ("small", "quad1 slow 0.8x", ["--speed", "quad1@0.8"]),
                   ("small", "quad3 fast 1.036x", ["--speed", "quad3@1.036"])]
     for key, name, faults in cases:
+        if a.only and a.only not in name:
+            continue
         for closed in (False, True):
             if not faults and closed:
                 continue
