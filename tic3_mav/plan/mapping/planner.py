@@ -8,7 +8,9 @@ time (:mod:`.routing`) → trajectories, checked with :func:`tic3_mav.evaluate.e
 separation, curvature, entry, exit within α_d/α_t). Allocations are tried best first until one keeps every
 constraint; a vehicle that cannot finish its lanes on time is named in the diagnostics (status APPROXIMATE).
 
-Deterministic (no randomness, no clock in the decisions). Frame: local metres; times in seconds from start.
+Deterministic: no randomness, and the candidates and their order follow from the problem; the clock only stops
+the candidate loop when ``time_limit_s`` has passed (on a machine far slower than the few seconds a plan takes,
+fewer candidates are flown). Frame: local metres; times in seconds from start.
 """
 
 from __future__ import annotations
