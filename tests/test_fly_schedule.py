@@ -64,14 +64,14 @@ def test_the_chosen_speed_arrives_on_time_or_saturates_at_the_band() -> None:
 
 @pytest.mark.sim
 def test_keep_schedule_brings_a_fast_vehicle_to_its_exit_on_time(mini_plan: Path, tmp_path: Path, capsys) -> None:
-    """Open loop, a 10 % fast fixed wing reaches its exit over α_t early; with the controller commanding its
+    """Open loop, a 15 % fast fixed wing reaches its exit over α_t early; with the controller commanding its
     speed (DO_CHANGE_SPEED over MAVLink) it arrives within α_t, and replay.json records the commands."""
     folder = tmp_path / "p"
     shutil.copytree(mini_plan, folder)
-    rc_open = main(["simulate", str(folder), "--no-mcap", "--json", "--speed", "a@1.1"])
+    rc_open = main(["simulate", str(folder), "--no-mcap", "--json", "--speed", "a@1.15"])
     capsys.readouterr()
     open_a = next(v for v in json.loads((folder / "replay.json").read_text())["vehicles"] if v["vehicle"] == "a")
-    rc = main(["simulate", str(folder), "--no-mcap", "--json", "--speed", "a@1.1", "--keep-schedule"])
+    rc = main(["simulate", str(folder), "--no-mcap", "--json", "--speed", "a@1.15", "--keep-schedule"])
     capsys.readouterr()
     doc = json.loads((folder / "replay.json").read_text())
     a = next(v for v in doc["vehicles"] if v["vehicle"] == "a")

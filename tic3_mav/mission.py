@@ -30,6 +30,7 @@ MAV_FRAME_GLOBAL_TERRAIN_ALT = 10
 
 MAV_CMD_NAV_WAYPOINT = 16
 MAV_CMD_NAV_LOITER_UNLIM = 17
+MAV_CMD_NAV_LOITER_TURNS = 18
 MAV_CMD_NAV_LOITER_TIME = 19
 MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
 MAV_CMD_NAV_LAND = 21
@@ -546,7 +547,7 @@ def to_mission(waypoints: Waypoints, vehicle: Vehicle, frame: LocalFrame, *, fir
         rows.append((MAV_FRAME_MISSION, cmd, p1, p2, p3, p4, 0, 0, 0.0))
 
     # Arrival estimate along the straight legs at cruise speed; wait at the exit when early.
-    holds_s = float(np.sum(waypoints.hold_s)) if waypoints.hold_s is not None and kind == "multirotor" else 0.0
+    holds_s = float(np.sum(waypoints.hold_s)) if waypoints.hold_s is not None else 0.0
     t_arrive = vehicle.entry.t_s + waypoints.length_m / vehicle.speed_m_s + holds_s
     wait_s = vehicle.exit.t_s - t_arrive
     threshold = vehicle.exit.time_tolerance_s if early_threshold_s is None else early_threshold_s
@@ -571,8 +572,15 @@ def to_mission(waypoints: Waypoints, vehicle: Vehicle, frame: LocalFrame, *, fir
         nav(MAV_CMD_NAV_WAYPOINT, 0.0, acc[0], 0.0, nan, lat[0], lon[0], z)
         do(MAV_CMD_DO_CHANGE_SPEED, SPEED_TYPE[kind], speed, -1.0, 0.0)
         camera(0)
+        laps = {lo.index: lo for lo in waypoints.loiters}
         for i in range(1, n):
             nav(MAV_CMD_NAV_WAYPOINT, 0.0, acc[i], 0.0, nan, lat[i], lon[i], z)
+            lo = laps.get(i)
+            if lo is not None:
+                # the plan's whole laps: NAV_LOITER_TURNS around their centre (param1 turns, param3 radius, +
+                # clockwise; param4 1: leave on the tangent), which ArduPlane stores up to 2550 m (AP_Mission.cpp)
+                clat, clon = frame.point_to_wgs84(lo.cx_m, lo.cy_m)
+                nav(MAV_CMD_NAV_LOITER_TURNS, float(lo.turns), 0.0, round(lo.radius_m, 1), 1.0, clat, clon, z)
             camera(i)
         loiter = exit_loiter(waypoints, vehicle, wait_s) if early else None
         if loiter is not None:

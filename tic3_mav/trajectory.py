@@ -110,6 +110,19 @@ class Trajectory:
 
 
 @dataclass(frozen=True)
+class Loiter:
+    """Whole laps of a circle the plan flies from waypoint ``index`` back to it: centre (local metres), radius (m,
+    MAVLink sign: positive clockwise), number of laps and their duration (s)."""
+
+    index: int
+    cx_m: float
+    cy_m: float
+    radius_m: float
+    turns: int
+    duration_s: float
+
+
+@dataclass(frozen=True)
 class CameraTrigger:
     """Camera distance triggering from waypoint ``index`` on: the camera fires every ``distance_m`` metres of
     flight along the legs that leave waypoint ``index`` and the following ones (``distance_m = 0``: it stops
@@ -158,7 +171,10 @@ class Waypoints:
     """Per-waypoint acceptance radius (m) the path needs (turn vertices of a fixed wing: where its own turn
     must begin to follow the planned one), or None to let the mission choose (:mod:`tic3_mav.mission`)."""
     hold_s: NDArray[np.float64] | None = None
-    """Seconds to wait at each waypoint (a multirotor's hover for a loiter the plan flies), or None."""
+    """Seconds the plan spends loitering from each waypoint (whole laps), or None."""
+    loiters: tuple[Loiter, ...] = ()
+    """The plan's loiters of whole laps, each starting and ending at a waypoint (a multirotor hovers there for
+    their duration; a fixed wing flies NAV_LOITER_TURNS around their centre)."""
     style: str = "samples"
     """How the points were chosen: ``"samples"`` (points of the planned path, :func:`to_waypoints`) or
     ``"corners"`` (turn vertices, :func:`to_corner_waypoints`)."""

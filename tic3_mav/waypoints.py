@@ -17,6 +17,7 @@ import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 import shapely
@@ -24,7 +25,7 @@ from numpy.typing import NDArray
 from shapely.geometry import LineString, Polygon
 from shapely.geometry.base import BaseGeometry
 
-from tic3_mav.trajectory import CameraTrigger, Trajectory, Waypoints
+from tic3_mav.trajectory import CameraTrigger, Loiter, Trajectory, Waypoints
 
 #: Default largest heading change one leg may span (radians): a turn keeps a point every 30°.
 DEFAULT_MAX_TURN_RAD = math.radians(30.0)
@@ -333,6 +334,10 @@ class _Vertex:
     turn_rad: float  # signed heading change of the turn it replaces (0: an end of the path)
     radius_m: float  # that turn's radius (0: an end)
     hold_s: float = 0.0  # a loiter of whole laps replaced by a hold here (hold_laps)
+    loiter_turns: int = 0  # ... of this many laps
+    loiter_cx_m: float = 0.0  # around this centre
+    loiter_cy_m: float = 0.0
+    loiter_radius_m: float = 0.0  # MAVLink sign: positive clockwise
 
 
 def _turn_vertices(ref: Trajectory, max_vertex_turn_rad: float, *, hold_laps: bool = False) -> list[_Vertex]:
@@ -360,8 +365,13 @@ def _turn_vertices(ref: Trajectory, max_vertex_turn_rad: float, *, hold_laps: bo
             cum_abs = np.abs(h[i : j + 1] - h[i])
             e = i + int(np.searchsorted(cum_abs, laps * 2 * math.pi - 1e-6))
             e = min(max(e, i + 1), j)
+            lap_m = float(np.hypot(np.diff(x[i : e + 1]), np.diff(y[i : e + 1])).sum())
+            rho = lap_m / (laps * 2 * math.pi)
+            side = 1.0 if total > 0 else -1.0  # left (counter-clockwise): the centre is on the left
+            cx, cy = float(x[i]) - side * rho * math.sin(h[i]), float(y[i]) + side * rho * math.cos(h[i])
             out.append(_Vertex(float(x[i]), float(y[i]), float(t[i]), float(h[i]), i, 0.0, 0.0,
-                               hold_s=float(t[e] - t[i])))
+                               hold_s=float(t[e] - t[i]), loiter_turns=laps, loiter_cx_m=cx, loiter_cy_m=cy,
+                               loiter_radius_m=-side * rho))
             i = e
             total = float(h[j] - h[i])
             if abs(total) < 1e-6 or j <= i:
@@ -451,25 +461,33 @@ def to_corner_waypoints(trajectory: Trajectory, *, tolerance_m: float,
     ts = np.array([v.t_s for v in verts])
     hs = np.array([v.heading_rad for v in verts])
     holds = np.array([v.hold_s for v in verts])
+    loiters = tuple(Loiter(k, v.loiter_cx_m, v.loiter_cy_m, v.loiter_radius_m, v.loiter_turns, v.hold_s)
+                    for k, v in enumerate(verts) if v.loiter_turns > 0)
     if max_acceptance_m is not None and np.any(acc > max_acceptance_m):
-        vx, vy, ts, hs, idx, acc = _split_wide_turns(vx, vy, ts, hs, idx, acc, [v.radius_m for v in verts],
-                                                     max_acceptance_m)
+        keep_at = {lo.index: lo for lo in loiters}
+        vx, vy, ts, hs, idx, acc, at = _split_wide_turns(vx, vy, ts, hs, idx, acc, [v.radius_m for v in verts],
+                                                         max_acceptance_m)
+        loiters = tuple(replace(keep_at[int(a)], index=k) for k, a in enumerate(at) if int(a) in keep_at)
         holds = np.zeros(len(vx))
+        for lo in loiters:
+            holds[lo.index] = lo.duration_s
     return Waypoints(ref.vehicle, ts, vx, vy, hs, idx, float(tolerance_m), _deviation_m(ref, vx, vy), ref, splits,
-                     acceptance_m=acc, style="corners", hold_s=holds if np.any(holds > 0) else None)
+                     acceptance_m=acc, style="corners", hold_s=holds if np.any(holds > 0) else None,
+                     loiters=loiters)
 
 
 def _split_wide_turns(vx: NDArray[np.float64], vy: NDArray[np.float64], ts: NDArray[np.float64],
                       hs: NDArray[np.float64], idx: NDArray[np.int64], acc: NDArray[np.float64],
-                      radius_m: list[float], max_acceptance_m: float) -> tuple[NDArray[np.float64], ...]:
+                      radius_m: list[float], max_acceptance_m: float) -> tuple[NDArray[Any], ...]:
     """Vertices whose acceptance (ρ·tan(θ/2)) exceeds ``max_acceptance_m`` replaced by the outer vertices of their
     turn (the fillet of radius ρ tangent to both legs) cut into k equal sub-turns with ρ·tan(θ/2k) within reach."""
-    out: list[tuple[float, float, float, float, int, float]] = [(vx[0], vy[0], ts[0], hs[0], int(idx[0]), acc[0])]
+    out: list[tuple[float, float, float, float, int, float, int]] = [
+        (vx[0], vy[0], ts[0], hs[0], int(idx[0]), acc[0], 0)]
     n = len(vx)
     for k in range(1, n - 1):
         rho = radius_m[k]
         if not (acc[k] > max_acceptance_m and rho > 0):
-            out.append((vx[k], vy[k], ts[k], hs[k], int(idx[k]), acc[k]))
+            out.append((vx[k], vy[k], ts[k], hs[k], int(idx[k]), acc[k], k))
             continue
         h_in = math.atan2(vy[k] - vy[k - 1], vx[k] - vx[k - 1])
         h_out = math.atan2(vy[k + 1] - vy[k], vx[k + 1] - vx[k])
@@ -487,11 +505,11 @@ def _split_wide_turns(vx: NDArray[np.float64], vy: NDArray[np.float64], ts: NDAr
             a = phi0 + (j + 0.5) * step
             u = (j + 0.5) / parts
             out.append((cx + reach * math.cos(a), cy + reach * math.sin(a), ts[k] + (2 * u - 1) * dt,
-                        h_in + (j + 0.5) * step, int(idx[k]), rho * math.tan(abs(step) / 2)))
-    out.append((vx[-1], vy[-1], ts[-1], hs[-1], int(idx[-1]), acc[-1]))
+                        h_in + (j + 0.5) * step, int(idx[k]), rho * math.tan(abs(step) / 2), -1))
+    out.append((vx[-1], vy[-1], ts[-1], hs[-1], int(idx[-1]), acc[-1], n - 1))
     cols = list(zip(*out, strict=True))
     return (np.array(cols[0]), np.array(cols[1]), np.array(cols[2]), np.array(cols[3]),
-            np.array(cols[4], dtype=np.int64), np.array(cols[5]))
+            np.array(cols[4], dtype=np.int64), np.array(cols[5]), np.array(cols[6], dtype=np.int64))
 
 
 def _corner_no_fly(ref: Trajectory, verts: list[_Vertex], zones: BaseGeometry, tolerance_m: float

@@ -177,7 +177,8 @@ def waypoints_for(vehicle: Vehicle, trajectory: Trajectory, *, tolerance_m: floa
     the path within the tolerance (:func:`to_waypoints`)."""
     if vehicle.kind.value == "fixed_wing":
         reach = ARDUPLANE_MAX_ACCEPTANCE_M if firmware == "ardupilot" else None
-        return to_corner_waypoints(trajectory, tolerance_m=tolerance_m, no_fly=no_fly, max_acceptance_m=reach)
+        return to_corner_waypoints(trajectory, tolerance_m=tolerance_m, no_fly=no_fly, max_acceptance_m=reach,
+                                   hold_laps=True)
     if vehicle.kind.value == "multirotor":
         return to_corner_waypoints(trajectory, tolerance_m=tolerance_m, no_fly=no_fly, hold_laps=True)
     return to_waypoints(trajectory, tolerance_m=tolerance_m, no_fly=no_fly)
