@@ -131,7 +131,7 @@ def test_photos_round_trip_through_a_replay_log(tmp_path, small_field_mapping) -
     from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
     from tic3_mav.log.photos import read_camera_feedback
-    from tic3_mav.log.replay import ReplayLogger
+    from tic3_mav.log.replay_log import ReplayLogger
     from tic3_mav.overlap import photos_from_feedback
 
     s = small_field_mapping

@@ -20,7 +20,7 @@ from tic3_mav.cli import main
 from tic3_mav.evaluate import coverage_fraction
 from tic3_mav.report import ReportInput, format_table, render_report, summarise, waypoint_path
 from tic3_mav.report.figures import UNCOVERED_COLOUR, nice_length_km
-from tic3_mav.report.replay import flown_tracks
+from tic3_mav.report.flown import flown_tracks
 from tic3_mav.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]

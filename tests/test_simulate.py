@@ -48,7 +48,7 @@ def test_simulate_writes_replay_json_that_matches_the_plan(mini_plan: Path, caps
     assert {"/vehicles/b/position", "/mavlink/a/MISSION_ITEM_INT", "/mavlink/b/MISSION_ITEM_REACHED"} <= topics
     # the report helper's reader takes the flown tracks back
     from tic3_mav.export.folder import read_plan_folder
-    from tic3_mav.report.replay import flown_tracks
+    from tic3_mav.report.flown import flown_tracks
 
     scenario, _ = read_plan_folder(mini_plan)
     tracks = flown_tracks(doc, scenario.problem)

@@ -19,7 +19,7 @@ from tic3_mav.commands import add_output_flags
 from tic3_mav.errors import ExportError
 from tic3_mav.fileio import write_bytes_atomic
 from tic3_mav.report import MappingReport, ReportInput, format_table, render_report
-from tic3_mav.report.replay import flown_exit_errors, flown_tracks
+from tic3_mav.report.flown import flown_exit_errors, flown_tracks
 
 REPORT_FILES = ("coverage_map.png", "coverage_time.png", "report.html", "overlap_map.png", "overlap_map_flown.png")
 

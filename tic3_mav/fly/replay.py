@@ -21,7 +21,7 @@ from tic3_mav.fly.controller import Controller
 from tic3_mav.fly.faults import FlightFaults
 from tic3_mav.fly.live import DEFAULT_LOST_AFTER_S, lost_vehicles
 from tic3_mav.fly.measure import measure_flight
-from tic3_mav.fly.result import ProgressFn, ReplayResult, SimulationError
+from tic3_mav.fly.result import ReplayProgressFn, ReplayResult, SimulationError
 from tic3_mav.fly.specs import choose_step_s, mcap_position_period_s, position_period_s, spec_from
 from tic3_mav.link.fleet import FleetTransferError, start_fleet, upload_fleet
 from tic3_mav.link.telemetry import MSG_GLOBAL_POSITION_INT, TelemetryRecorder
@@ -49,7 +49,7 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
                speedup: float | None = None, via: str = "pymavlink", step_s: float | None = None,
                faults: LinkFaults | None = None, sim_time_limit_s: float | None = None,
                wall_time_limit_s: float = 600.0, upload_timeout_s: float = 15.0,
-               progress: ProgressFn | None = None, mcap_path: str | Path | None = None,
+               progress: ReplayProgressFn | None = None, mcap_path: str | Path | None = None,
                log_telemetry: bool = False, planned: dict[str, Any] | None = None,
                mission_start_unix_ns: int | None = None, flight_faults: FlightFaults | None = None,
                lost_after_s: float = DEFAULT_LOST_AFTER_S, controller: Controller | None = None) -> ReplayResult:
@@ -61,7 +61,7 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
     replay.mcap afterwards are not limited. ``speedup`` None = lock-step as fast as possible. Missions all
     start at simulated t = 0 (the clock is
     held while they are uploaded and started). ``mcap_path`` writes the replay MCAP through
-    :class:`tic3_mav.log.replay.ReplayLogger` (positions, mission-protocol and command traffic both ways;
+    :class:`tic3_mav.log.replay_log.ReplayLogger` (positions, mission-protocol and command traffic both ways;
     every telemetry message too with ``log_telemetry``; the plan's paths beside them, on the plan's clock
     ``mission_start_unix_ns`` when given).
 
@@ -87,7 +87,7 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
     t_wall0 = time.monotonic()
     logger = None
     if mcap_path is not None and scenario is not None:
-        from tic3_mav.log.replay import ReplayLogger
+        from tic3_mav.log.replay_log import ReplayLogger
 
         logger = ReplayLogger.open(mcap_path, scenario=scenario, missions=list(missions), plan=plan,
                                    mission_start_unix_ns=mission_start_unix_ns,

@@ -15,9 +15,9 @@ from sim.geofence import FenceBreach
 from tic3_mav.evaluate import Check, Evaluation
 from tic3_mav.trajectory import Trajectory
 
-__all__ = ["ProgressFn", "ReplayResult", "SimulationError", "VehicleReplay"]
+__all__ = ["ReplayProgressFn", "ReplayResult", "SimulationError", "VehicleReplay"]
 
-ProgressFn = Callable[[float, float, dict[str, tuple[int, int, bool]]], None]
+ReplayProgressFn = Callable[[float, float, dict[str, tuple[int, int, bool]]], None]
 """progress(sim_t_s, expected_end_s, {vehicle: (current_seq, total, complete)})."""
 
 

@@ -27,9 +27,9 @@ from tic3_mav.link.types import (
     FirmwareMismatchError,
     ItemRejectedError,
     LinkLostError,
-    ProgressFn,
     TapFn,
     TransferProgress,
+    TransferProgressFn,
     TransferResult,
     VehicleInfo,
     VerificationError,
@@ -108,7 +108,7 @@ def _confirm_by_download(session: Session, items: tuple[MissionItem, ...], missi
 
 
 def _transfer(session: Session, items: tuple[MissionItem, ...], mission_type: int, *, vehicle: str,
-              progress: ProgressFn | None, transfer_retries: int, firmware: str = "px4",
+              progress: TransferProgressFn | None, transfer_retries: int, firmware: str = "px4",
               kind_: str = "fixed_wing", clear_on_failure: bool = True) -> None:
     """Upload one item type, restarting the whole transfer after a lost link ``transfer_retries`` times;
     on failure clear that type and re-raise with what the vehicle now holds."""
@@ -200,14 +200,14 @@ def _cleanup(session: Session, mission_type: int) -> str:
     return f"The partial {kind} was cleared from the vehicle."
 
 
-def _progress(progress: ProgressFn | None, vehicle: str, ep: str, stage: str, done: int, total: int) -> None:
+def _progress(progress: TransferProgressFn | None, vehicle: str, ep: str, stage: str, done: int, total: int) -> None:
     if progress is not None:
         progress(TransferProgress(vehicle, ep, stage, done, total))
 
 
 def upload(mission: Mission, url: str | Endpoint, *, via: str = "mavsdk", timeout_s: float = DEFAULT_TIMEOUT_S,
            verify: bool = True, sysid: int | None = None, signing_key: bytes | str | Path | None = None,
-           progress: ProgressFn | None = None, tap: TapFn | None = None, fence: bool = True,
+           progress: TransferProgressFn | None = None, tap: TapFn | None = None, fence: bool = True,
            rally: bool = True, start: bool = False, timing: Any = None,
            transfer_retries: int = 2, force_firmware: bool = False, clear_on_failure: bool = True) -> TransferResult:
     """Upload ``mission`` (and its geofence and rally points) to the vehicle at ``url``.

@@ -105,7 +105,7 @@ class TransferProgress:
     total: int
 
 
-ProgressFn = Callable[[TransferProgress], None]
+TransferProgressFn = Callable[[TransferProgress], None]
 
 #: Raw-traffic tap of the pymavlink transport: ``tap(direction, msg, t)`` with direction ``"tx"`` (we sent)
 #: or ``"rx"`` (we received), ``msg`` the pymavlink ``MAVLink_message`` (``get_msgbuf()`` is the wire bytes

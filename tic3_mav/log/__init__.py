@@ -8,9 +8,9 @@
 Channels, schemas and the time epoch are documented in docs/mcap.md.
 """
 
-from tic3_mav.log.layout import foxglove_layout, write_foxglove_layout
+from tic3_mav.log.foxglove_layout import foxglove_layout, write_foxglove_layout
 from tic3_mav.log.plan_log import LogResult, write_plan_mcap
-from tic3_mav.log.replay import ReplayLogger
+from tic3_mav.log.replay_log import ReplayLogger
 from tic3_mav.log.summary import (
     McapReadError,
     McapSummary,

@@ -107,8 +107,9 @@ def _choose_separated(options: dict[str, list[tuple[float, VehicleRoute, Sweep, 
 
 
 @dataclass(frozen=True)
-class Layout:
-    """One candidate split of Ω: the order vehicles are cut in and the cuts."""
+class Partition:
+    """One candidate split of Ω (the lawnmower's "layout" in its diagnostics): the order vehicles are cut in
+    and the cuts."""
 
     order: tuple[str, ...]
     cuts: tuple[Cut, ...]
@@ -118,7 +119,7 @@ class Layout:
 @dataclass
 class _Candidate:
     score: float
-    layout: Layout
+    layout: Partition
     regions: dict[str, BaseGeometry]
     routes: dict[str, VehicleRoute]
     sweeps: dict[str, Sweep]
@@ -139,7 +140,7 @@ def _region_angles(region: BaseGeometry) -> list[float]:
 SOUTH_FIRST, WEST_FIRST = 0.0, 1.5 * math.pi
 
 
-def _side_strip_layouts(problem: Problem) -> list[Layout]:
+def _side_strip_layouts(problem: Problem) -> list[Partition]:
     """One vehicle takes a full-width strip along one side of Ω; the others share the rest in strips
     across it, in their natural order (e.g. a long-endurance plane sweeping the north edge)."""
     mid = {v.name: ((v.entry.x_m + v.exit.x_m) / 2, (v.entry.y_m + v.exit.y_m) / 2) for v in problem.vehicles}
@@ -154,10 +155,10 @@ def _side_strip_layouts(problem: Problem) -> list[Layout]:
         by_y = sorted(others, key=lambda m: mid[m][1])
         across_x = tuple(Cut(1, WEST_FIRST) for _ in range(n - 2))
         across_y = tuple(Cut(1, SOUTH_FIRST) for _ in range(n - 2))
-        out.append(Layout((*by_x, name), (Cut(n - 1, SOUTH_FIRST), *across_x)))  # name along the north edge
-        out.append(Layout((name, *by_x), (Cut(1, SOUTH_FIRST), *across_x)))  # south edge
-        out.append(Layout((name, *by_y), (Cut(1, WEST_FIRST), *across_y)))  # west edge
-        out.append(Layout((*by_y, name), (Cut(n - 1, WEST_FIRST), *across_y)))  # east edge
+        out.append(Partition((*by_x, name), (Cut(n - 1, SOUTH_FIRST), *across_x)))  # name along the north edge
+        out.append(Partition((name, *by_x), (Cut(1, SOUTH_FIRST), *across_x)))  # south edge
+        out.append(Partition((name, *by_y), (Cut(1, WEST_FIRST), *across_y)))  # west edge
+        out.append(Partition((*by_y, name), (Cut(n - 1, WEST_FIRST), *across_y)))  # east edge
     return out
 
 
@@ -170,17 +171,17 @@ def _natural_orders(problem: Problem) -> list[tuple[tuple[str, ...], float]]:
     return [(by_x, WEST_FIRST), (by_y, SOUTH_FIRST)]
 
 
-def _structured_layouts(problem: Problem, rng: random.Random, *, cap: int = 600) -> list[Layout]:
+def _structured_layouts(problem: Problem, rng: random.Random, *, cap: int = 600) -> list[Partition]:
     """Strip splits and balanced two-level splits: the natural orders first, then (shuffled) every order
     for small fleets or ``cap`` random orders for large ones."""
     names = [v.name for v in problem.vehicles]
     n = len(names)
-    first: list[Layout] = []
+    first: list[Partition] = []
     for order, ang in _natural_orders(problem):
-        first.append(Layout(order, tuple(Cut(1, ang) for _ in range(n - 1))))
+        first.append(Partition(order, tuple(Cut(1, ang) for _ in range(n - 1))))
         if n >= 3:
             k = n // 2
-            first.append(Layout(order, (Cut(k, ang), *(Cut(max(1, m // 2), ang) for m in (k, n - k) if m > 1))))
+            first.append(Partition(order, (Cut(k, ang), *(Cut(max(1, m // 2), ang) for m in (k, n - k) if m > 1))))
     first += _side_strip_layouts(problem)
     if math.factorial(n) <= cap // 4:
         orders = [tuple(p) for p in itertools.permutations(names)]
@@ -190,19 +191,19 @@ def _structured_layouts(problem: Problem, rng: random.Random, *, cap: int = 600)
             shuffled = names[:]
             rng.shuffle(shuffled)
             orders.append(tuple(shuffled))
-    rest: list[Layout] = []
+    rest: list[Partition] = []
     for perm in orders:
         for ang in (math.pi / 2, 0.0):
-            rest.append(Layout(perm, tuple(Cut(1, ang) for _ in range(n - 1))))
+            rest.append(Partition(perm, tuple(Cut(1, ang) for _ in range(n - 1))))
         if n >= 3:
             k = n // 2
             for a1, a2 in ((math.pi / 2, 0.0), (0.0, math.pi / 2)):
-                rest.append(Layout(perm, (Cut(k, a1), *(Cut(max(1, m // 2), a2) for m in (k, n - k) if m > 1))))
+                rest.append(Partition(perm, (Cut(k, a1), *(Cut(max(1, m // 2), a2) for m in (k, n - k) if m > 1))))
     rng.shuffle(rest)
     return first + rest
 
 
-def _random_layout(names: list[str], rng: random.Random) -> Layout:
+def _random_layout(names: list[str], rng: random.Random) -> Partition:
     perm = names[:]
     rng.shuffle(perm)
     cuts = []
@@ -210,10 +211,10 @@ def _random_layout(names: list[str], rng: random.Random) -> Layout:
         cuts.append(Cut(rng.randint(1, max(1, len(names) - 1)),
                         rng.choice([0.0, math.pi / 2, math.pi, 1.5 * math.pi, rng.uniform(0, 2 * math.pi)])))
     factors = tuple(rng.uniform(0.75, 1.3) for _ in names)
-    return Layout(tuple(perm), tuple(cuts), factors)
+    return Partition(tuple(perm), tuple(cuts), factors)
 
 
-def _mutate(layout: Layout, names: list[str], rng: random.Random) -> Layout:
+def _mutate(layout: Partition, names: list[str], rng: random.Random) -> Partition:
     """A neighbour of ``layout``: region sizes rescaled, a cut turned or moved, or two vehicles swapped."""
     order = list(layout.order)
     cuts = list(layout.cuts) or [Cut(1, 0.0) for _ in range(len(names) - 1)]
@@ -234,7 +235,7 @@ def _mutate(layout: Layout, names: list[str], rng: random.Random) -> Layout:
         i, j = rng.sample(range(len(order)), 2)
         order[i], order[j] = order[j], order[i]
         factors[i], factors[j] = factors[j], factors[i]
-    return Layout(tuple(order), tuple(cuts), tuple(factors))
+    return Partition(tuple(order), tuple(cuts), tuple(factors))
 
 
 def _sweeps_for(region: BaseGeometry, rng: random.Random | None) -> list[Sweep]:
@@ -244,8 +245,9 @@ def _sweeps_for(region: BaseGeometry, rng: random.Random | None) -> list[Sweep]:
             for ins in insets]
 
 
-def _evaluate_layout(layout: Layout, free: BaseGeometry, weights: dict[str, float], ctx: RouteContext, ras: CellRaster,
-                     rng: random.Random | None, pairs: list[tuple[str, str]], deadline: float = math.inf
+def _evaluate_layout(layout: Partition, free: BaseGeometry, weights: dict[str, float], ctx: RouteContext,
+                     ras: CellRaster, rng: random.Random | None, pairs: list[tuple[str, str]],
+                     deadline: float = math.inf
                      ) -> _Candidate | None:
     problem = ctx.problem
     w = dict(weights)
@@ -296,7 +298,7 @@ def _search(problem: Problem, *, covered: BaseGeometry | None, time_limit_s: flo
     structured = _structured_layouts(problem, rng)
     best: list[_Candidate] = []
     tried = 0
-    seen_layouts: set[Layout] = set()
+    seen_layouts: set[Partition] = set()
     stopped_by = "layouts"
     while True:
         if max_layouts is not None and tried >= max_layouts:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 from tests.log_support import REPO, read_back, synthetic_missions, synthetic_plan
-from tic3_mav.log.layout import PANEL_IDS, foxglove_layout, layout_json, map_zoom, write_foxglove_layout
+from tic3_mav.log.foxglove_layout import PANEL_IDS, foxglove_layout, layout_json, map_zoom, write_foxglove_layout
 from tic3_mav.log.plan_log import write_plan_mcap
 from tic3_mav.scenario import load_scenario
 

@@ -13,7 +13,7 @@ from tests.log_support import read_back, synthetic_missions, synthetic_plan, val
 from tic3_mav.evaluate import evaluate
 from tic3_mav.geo import math_rad_to_compass_deg
 from tic3_mav.log.plan_log import write_plan_mcap
-from tic3_mav.log.replay import ReplayLogger
+from tic3_mav.log.replay_log import ReplayLogger
 from tic3_mav.log.summary import mission_start_for_folder, mission_start_unix_ns, summarise_mcap
 from tic3_mav.log.writer import MissionClock
 from tic3_mav.scenario import load_scenario
