@@ -219,15 +219,11 @@ class PlannerSettings:
     regions: bool = True
     # value of a cell in another vehicle's region (x its weight) while that vehicle is still sweeping
     foreign_cell_weight: float = 0.3
-    # cost-to-go target: the uncovered cell minimising transit - sweep_order·distance(cell, exit)
-    sweep_order: float = 0.0
     # how cells are allotted to vehicles: "corridor" (only low-slack vehicles get their swath reserved, the
     # others roam), "power" (capacity-balanced power diagram) or "lp" (transport LP)
     allocation: str = "corridor"
     # x value of the unseen cells a straight flight from the end of a sequence would see next
     heading_value: float = 0.5
-    # cost-to-go as a potential field of uncovered own cells with decay length potential_length·r (0: nearest cell)
-    potential_length: float = 0.0
     # TIC³ search: at most this many settings variants (each a full receding-horizon plan; the best exact
     # coverage wins), fewer when time_limit_s does not allow them by the planner's cost estimate (decided up
     # front, not by the clock: deterministic); 0 = as many as time_limit_s allows, 1 = exactly these settings.
@@ -247,24 +243,14 @@ class PlannerSettings:
     refine_tries: int = 3
     # inside the search, each variant's plan gets one refinement pass of up to this long (s; 0 = only the top ones)
     refine_each_s: float = 4.0
-    # corridor vehicles fly the corridor_rank-th best single-bend route (0 = the one that sees most)
-    corridor_rank: int = 0
     # beam search over the curvature sequences: keep the best beam_width partial sequences per step
     # (0 = enumerate all 3^horizon, the paper's exhaustive enumeration)
     beam_width: int = 0
-    # cells whose lattice neighbours are seen, outside Ω or in another region are worth (1 + edge_bonus x
-    # that fraction): the sweep hugs edges (contour-parallel) instead of leaving slivers
-    edge_bonus: float = 0.0
     # cost-to-go targets: cells around which a footprint pass sees at least this fraction of open cells
     # (thin leftovers along another vehicle's swath do not pull a vehicle into loops); 0 = any cell
     thin_target: float = 0.7
     # value (x weight) of cells another vehicle plans to see over the rest of its chosen sequence
     intent_weight: float = 0.3
-    # cost-to-go targets within claim_radius_factor x r_footprint of another vehicle's target are its own
-    claim_radius_factor: float = 0.0
-    # open cells in thin leftovers (open mass within r_footprint below a full disk) are worth up to
-    # (1 + thin_bonus) x their weight: sweeps take edge strips while passing rather than leave them
-    thin_bonus: float = 0.0
     # safety margins TIC³ plans with, beyond the hard limits the evaluator checks (flown paths deviate from
     # planned ones): same-altitude vehicles are planned d_safe + separation_margin_m apart, None = max(10 %
     # of d_safe, 2 x (waypoint tolerance + 0.5 s of flight at cruise speed)) over the same-altitude vehicles;

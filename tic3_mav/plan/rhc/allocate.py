@@ -99,7 +99,7 @@ def allocate_regions(problem: Problem, grid: HexGrid, seen: NDArray[np.bool_], *
         v = problem.vehicles[i]
         slack = v.speed_m_s * v.task_s - v.straight_line_to_exit_m
         if slack < 2.0 * v.footprint_radius_m:
-            b, mask = corridor_route(problem, v, grid, taken, rank=problem.planner.corridor_rank)
+            b, mask = corridor_route(problem, v, grid, taken)
             bends[i] = b
             mine = mask & ~taken
             out[mine] = i

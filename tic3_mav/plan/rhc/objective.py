@@ -67,10 +67,9 @@ def cost_to_go_m2(ctx: RunState, st: VehicleState, seen: NDArray[np.bool_], x: N
     """Area (m²) swept over covered ground while transiting from (x, y) at ``t_s`` to the next uncovered cell.
 
     Candidate cells: uncovered cells of the vehicle's allotted region (any uncovered cell once its region is
-    done) that it can still visit and reach its exit from in time. The next cell minimises the transit
-    d(p, c) - r minus ``sweep_order`` x d(c, exit): with sweep_order > 0 the vehicle works from the far
-    side of its region back toward its exit. Corridor vehicles (see :func:`allocate_regions`) instead pay
-    the route length through their bend point.
+    done) that it can still visit and reach its exit from in time, "thick" ones first (``thin_target``). The
+    next cell minimises the transit d(p, c) - r. Corridor vehicles (see
+    :func:`tic3_mav.plan.rhc.allocate.allocate_regions`) instead pay the route length through their bend point.
     """
     grid = ctx.grid
     su = st.setup
@@ -88,7 +87,6 @@ def cost_to_go_m2(ctx: RunState, st: VehicleState, seen: NDArray[np.bool_], x: N
     # slivers at the edge of Ω are not worth a trip: targets are cells at least a third inside Ω
     todo = ~seen & ctx.reachable_for(st) & (grid.weight_m2 >= np.pi * grid.radius_m**2 / 3.0)
     dexit = np.hypot(grid.xy_m[:, 0] - ex.x_m, grid.xy_m[:, 1] - ex.y_m)
-    beta = ctx.problem.planner.sweep_order
     if ctx.region is not None:
         me = index_of_vehicle(ctx, st)
         for name in ctx.corridor:
@@ -115,31 +113,15 @@ def cost_to_go_m2(ctx: RunState, st: VehicleState, seen: NDArray[np.bool_], x: N
             thick[near[frac[near] >= thin]] = True
         if np.any(thick):
             todo = thick
-    claim = ctx.problem.planner.claim_radius_factor
-    if claim > 0 and np.any(todo):
-        # targets other vehicles are heading for are theirs (no two vehicles race for the same ground)
-        free = todo.copy()
-        for o in ctx.states:
-            if o is st or o.done or o.target is None:
-                continue
-            rc = claim * o.setup.vehicle.footprint_radius_m
-            free &= np.hypot(grid.xy_m[:, 0] - o.target[0], grid.xy_m[:, 1] - o.target[1]) > rc
-        if np.any(free):
-            todo = free
     if not np.any(todo):
         ctx.last_targets = None
         return np.zeros(len(x))
     idx = np.nonzero(todo)[0]
     c = grid.xy_m[idx]
     d = np.sqrt((x[:, None] - c[None, :, 0]) ** 2 + (y[:, None] - c[None, :, 1]) ** 2)
-    lam = ctx.problem.planner.potential_length
-    if lam > 0:
-        # potential field: uncovered own mass nearby, discounted with distance (a smooth, less myopic pull)
-        pot = np.exp(-np.maximum(d - r, 0.0) / (lam * v.footprint_radius_m)) @ grid.weight_m2[idx]
-        return -pot
     hop = np.maximum(d - r, 0.0)
     late = hop + np.maximum(dexit[idx] - r, 0.0)[None, :] > budget
-    score = np.where(late, np.inf, hop - beta * dexit[idx][None, :])
+    score = np.where(late, np.inf, hop)
     best = np.min(score, axis=1)
     ctx.last_targets = c[np.argmin(score, axis=1)]
     if not np.all(np.isfinite(best)):

@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 from shapely.geometry.base import BaseGeometry
 
 from tic3_mav.errors import PlanningError
-from tic3_mav.plan.grid import HexGrid, open_mass_fraction
+from tic3_mav.plan.grid import HexGrid
 from tic3_mav.plan.primitives import PrimitiveSet, Segment, primitive_set
 from tic3_mav.plan.rhc.cost import step_length_s
 from tic3_mav.plan.safety import no_fly_margin_m, separation_margin_m
@@ -147,7 +147,6 @@ class RunState:
         shapely.prepare(self.area_cover)
         self.bends: dict[str, tuple[float, float]] = {}
         self.corridor: frozenset[str] = frozenset()
-        self.neighbours = grid.neighbours()
         self.seen: NDArray[np.bool_] | None = None
         self.states_done: dict[str, bool] = {}
         self.states: list[VehicleState] = []
@@ -188,32 +187,12 @@ class RunState:
         done = np.array([o.done for o in states] + [True])  # index -1 (unassigned) counts as done
         full = (self.region == me) | done[self.region]
         out = np.where(full, w, self.problem.planner.foreign_cell_weight * w)
-        beta = self.problem.planner.edge_bonus
-        if beta > 0 and self.seen is not None:
-            # cells next to seen ground, another region or outside Ω are worth more: sweeps hug edges
-            nb = self.neighbours
-            nbc = np.maximum(nb, 0)
-            other = (self.region[nbc] >= 0) & (self.region[nbc] != me)
-            closed = np.where(nb >= 0, self.seen[nbc] | other, True)
-            out = out * (1.0 + beta * closed.mean(axis=1))
         out = self._intent(st, states, out)
         # a corridor vehicle's cells will be seen on its way: worth nothing to the others meanwhile
         for name in self.corridor:
             k = [v.name for v in self.problem.vehicles].index(name)
             if k != me and not done[k]:
                 out[self.region == k] = 0.0
-        tb = self.problem.planner.thin_bonus
-        if tb > 0 and self.seen is not None:
-            # open ground in thin leftovers (strips narrower than a swath along edges and seen ground) is
-            # worth more now: passing by later for it would cost a whole pass for part of a swath
-            su = st.setup
-            reach = su.horizon * su.prims.step_s * su.vehicle.speed_m_s + 2.0 * su.vehicle.footprint_radius_m
-            _, near = self.grid.cells_within(np.array([st.x]), np.array([st.y]), reach)
-            open_ = (out > 0) & ~self.seen
-            near = near[open_[near]]
-            if near.size:
-                frac = open_mass_fraction(self.grid, open_, su.seen_radius_m, at=near)
-                out[near] *= 1.0 + tb * np.clip(1.0 - frac[near], 0.0, 1.0)
         return out
 
     def _intent(self, st: VehicleState, states: list[VehicleState], out: NDArray[np.float64]) -> NDArray[np.float64]:
