@@ -53,11 +53,11 @@ from shapely.geometry.base import BaseGeometry
 
 from tic3_mav.errors import PlanningError
 from tic3_mav.evaluate import evaluate
-from tic3_mav.plan import dubins, milp
+from tic3_mav.plan import milp
 from tic3_mav.plan.grid import HexGrid, default_cell_radius_m, hex_grid
 from tic3_mav.plan.primitives import PrimitiveSet, Segment, concatenate, primitive_set, sample_segments
 from tic3_mav.plan.rhc.stage_ip import quiet_stdout
-from tic3_mav.plan.safety import no_fly_margin_m, separation_margin_m, timed_exit_route
+from tic3_mav.plan.safety import final_approach, no_fly_margin_m, separation_margin_m
 from tic3_mav.plan.terminal import ExitTimer, exit_timer, terminal_cost
 from tic3_mav.plan.termination import Budget
 from tic3_mav.problem import Pose, Problem, Vehicle
@@ -413,26 +413,11 @@ def _final_approach(run: _Run, st: _State, states: list[_State], seen: NDArray[n
     """The timed Dubins route to the exit (see the module docstring), clear of the same-altitude vehicles'
     committed paths where some timing of it can be."""
     v = st.v
-    dt = max(0.5, min(5.0, 0.2 * v.turn_radius_m / v.speed_m_s))
     others = [o.committed() for o in states if o is not st
               and math.isclose(o.v.altitude_m, v.altitude_m, abs_tol=1e-6)]
     others = [c for c in others if c[0][-1] >= st.t]
-
-    def separation(route: dubins.Route) -> float:
-        tr = dubins.route_to_trajectory(v.name, route, speed_m_s=v.speed_m_s, t0_s=st.t, dt_s=dt)
-        worst = math.inf
-        for ot, ox, oy in others:
-            oxi = np.interp(tr.t_s, ot, ox, left=np.nan, right=np.nan)
-            oyi = np.interp(tr.t_s, ot, oy, left=np.nan, right=np.nan)
-            d = np.hypot(tr.x_m - oxi, tr.y_m - oyi)
-            d = d[~np.isnan(d)]
-            if d.size:
-                worst = min(worst, float(d.min()))
-        return worst - run.sep_need_m
-
-    route = timed_exit_route(run.problem, v, (st.x, st.y, st.th), st.t, margin_m=st.pv.no_fly_margin_m,
-                             score=separation if others else None)
-    st.final = dubins.route_to_trajectory(v.name, route, speed_m_s=v.speed_m_s, t0_s=st.t, dt_s=dt)
+    st.final = final_approach(run.problem, v, (st.x, st.y, st.th), st.t, margin_m=st.pv.no_fly_margin_m,
+                              others=others, separation_m=run.sep_need_m)
     st.done = True
     tr = st.final
     st.ct.append(tr.t_s)

@@ -19,6 +19,7 @@ from shapely.geometry.base import BaseGeometry
 from tic3_mav.errors import PlanningError
 from tic3_mav.plan import dubins, transit
 from tic3_mav.problem import Problem, Vehicle
+from tic3_mav.trajectory import Trajectory
 
 #: Cross-track error allowed for in the separation margin: half a second of flight at cruise speed.
 ALONG_TRACK_ERROR_S = 0.5
@@ -164,3 +165,30 @@ def timed_exit_route(problem: Problem, v: Vehicle, pose: tuple[float, float, flo
             break
     # last resort: the best timed route, else the shortest transit arriving early (reported by the exit check)
     return best[1] if best is not None else base
+
+
+def final_approach(problem: Problem, v: Vehicle, pose: tuple[float, float, float], t0_s: float, *,
+                   margin_m: float, others: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]],
+                   separation_m: float) -> Trajectory:
+    """``v``'s timed final approach from ``pose`` at ``t0_s`` (:func:`timed_exit_route`, no-fly zones grown by
+    ``margin_m``), sampled every 0.2 ρ/v (0.5 to 5 s): where some timing of the route can, it keeps
+    ``separation_m`` from the ``others``' committed samples (t_s, x_m, y_m arrays of same-altitude vehicles)."""
+    dt = max(0.5, min(5.0, 0.2 * v.turn_radius_m / v.speed_m_s))
+
+    def separation(route: dubins.Route) -> float:
+        """Smallest distance to a committed same-altitude path minus the planned separation (m)."""
+        if not others:
+            return math.inf
+        tr = dubins.route_to_trajectory(v.name, route, speed_m_s=v.speed_m_s, t0_s=t0_s, dt_s=dt)
+        worst = math.inf
+        for ot, ox, oy in others:
+            oxi = np.interp(tr.t_s, ot, ox, left=np.nan, right=np.nan)
+            oyi = np.interp(tr.t_s, ot, oy, left=np.nan, right=np.nan)
+            d = np.hypot(tr.x_m - oxi, tr.y_m - oyi)
+            d = d[~np.isnan(d)]
+            if d.size:
+                worst = min(worst, float(d.min()))
+        return worst - separation_m
+
+    route = timed_exit_route(problem, v, pose, t0_s, margin_m=margin_m, score=separation if others else None)
+    return dubins.route_to_trajectory(v.name, route, speed_m_s=v.speed_m_s, t0_s=t0_s, dt_s=dt)

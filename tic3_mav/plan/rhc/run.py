@@ -16,7 +16,6 @@ from shapely.geometry.base import BaseGeometry
 
 from tic3_mav.errors import PlanningError
 from tic3_mav.evaluate import evaluate
-from tic3_mav.plan import dubins
 from tic3_mav.plan.grid import HexGrid, default_cell_radius_m, hex_grid
 from tic3_mav.plan.primitives import concatenate, sample_segments
 from tic3_mav.plan.rhc.allocate import allocate_regions
@@ -30,7 +29,7 @@ from tic3_mav.plan.rhc.setup import (
     vehicle_setup,
 )
 from tic3_mav.plan.rhc.stage_ip import solve_stage
-from tic3_mav.plan.safety import timed_exit_route
+from tic3_mav.plan.safety import final_approach
 from tic3_mav.plan.termination import ProgressFn
 from tic3_mav.problem import PlannerSettings, Pose, Problem
 from tic3_mav.trajectory import Plan, PlanStatus, Trajectory
@@ -86,30 +85,12 @@ def fly_final_approach(ctx: RunState, st: VehicleState) -> None:
     same-altitude vehicles.
     """
     v = st.setup.vehicle
-    dt = max(0.5, min(5.0, 0.2 * v.turn_radius_m / v.speed_m_s))
     same_alt = [o for o in ctx.states if o is not st
                 and math.isclose(o.setup.vehicle.altitude_m, v.altitude_m, abs_tol=1e-6)]
     others = [o.committed(since_t_s=st.t) for o in same_alt]
     others = [c for c in others if c[0][-1] >= st.t]
-
-    def separation(route: dubins.Route) -> float:
-        """Smallest distance to a committed same-altitude path minus the planned separation (m)."""
-        if not others:
-            return math.inf
-        tr = dubins.route_to_trajectory(v.name, route, speed_m_s=v.speed_m_s, t0_s=st.t, dt_s=dt)
-        worst = math.inf
-        for ot, ox, oy in others:
-            oxi = np.interp(tr.t_s, ot, ox, left=np.nan, right=np.nan)
-            oyi = np.interp(tr.t_s, ot, oy, left=np.nan, right=np.nan)
-            d = np.hypot(tr.x_m - oxi, tr.y_m - oyi)
-            d = d[~np.isnan(d)]
-            if d.size:
-                worst = min(worst, float(d.min()))
-        return worst - ctx.sep_need_m
-
-    route = timed_exit_route(ctx.problem, v, (st.x, st.y, st.th), st.t, margin_m=st.setup.no_fly_margin_m,
-                             score=separation if others else None)
-    st.final = dubins.route_to_trajectory(v.name, route, speed_m_s=v.speed_m_s, t0_s=st.t, dt_s=dt)
+    st.final = final_approach(ctx.problem, v, (st.x, st.y, st.th), st.t, margin_m=st.setup.no_fly_margin_m,
+                              others=others, separation_m=ctx.sep_need_m)
     st.done = True
 
 
