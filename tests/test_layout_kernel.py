@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from shapely.geometry import LineString, box
 
-from tests.test_rhc import small_problem
+from tests.planning_fixtures import small_problem
 from tic3_mav.evaluate import evaluate
 from tic3_mav.plan.layout import kernel as K
 from tic3_mav.plan.layout.anneal import AnnealingState, forbidden_zones, optimise_layout
