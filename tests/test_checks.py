@@ -408,3 +408,14 @@ def test_a_path_the_os_refuses_is_a_message_not_a_traceback(tmp_path, capsys, wr
     code = main([a.format(**fill) for a in argv])
     err = capsys.readouterr().err
     assert code == 2 and err.strip() and "Traceback" not in err , err[:300]
+
+
+@pytest.mark.parametrize(("line", "message"), [
+    ("speed_range_m_s = [10, 1e300]", "'speed_range_m_s' must satisfy 0 < lo <= hi <= 1,000"),
+    ("speed_range_m_s = [nan, 30]", "'speed_range_m_s' must be two numbers"),
+    ("launch = 7", "'launch' must be a string"),
+])
+def test_other_engineers_new_vehicle_keys_are_checked_too(write_scenario, capsys, line, message):
+    f = write_scenario(replace=[("speed_m_s = 20\n", f"speed_m_s = 20\n{line}\n")])
+    code, err = _validate(f, capsys)
+    assert code == 2 and "vehicles[0] 'a'" in err and message in err, err

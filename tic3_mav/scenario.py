@@ -19,7 +19,7 @@ from typing import Any
 from shapely.geometry import Point, Polygon
 from shapely.validation import explain_validity
 
-from tic3_mav.checks import UNITS, is_finite_number
+from tic3_mav.checks import MAX_QUANTITY_SI, UNITS, is_finite_number
 from tic3_mav.checks import Reader as _Reader
 from tic3_mav.checks import join_key as _join
 from tic3_mav.checks import quantity_keys as _quantity_keys
@@ -499,8 +499,9 @@ def _read_speed_range(r: Any, d: dict[str, Any], where: str, speed: float | None
         r.err(where, f"'speed_range_m_s' must be two numbers [lo, hi] in m/s, got {v!r}")
         return None
     lo, hi = float(v[0]), float(v[1])
-    if not 0 < lo <= hi:
-        r.err(where, f"'speed_range_m_s' must satisfy 0 < lo <= hi, got [{lo:g}, {hi:g}]")
+    if not 0 < lo <= hi <= MAX_QUANTITY_SI["speed"]:
+        r.err(where, f"'speed_range_m_s' must satisfy 0 < lo <= hi <= {MAX_QUANTITY_SI['speed']:,.0f}, "
+              f"got [{lo:g}, {hi:g}]")
         return None
     if speed is not None and not lo <= speed <= hi:
         r.err(where, f"'speed_range_m_s' [{lo:g}, {hi:g}] must contain the vehicle's speed {speed:g} m/s")
