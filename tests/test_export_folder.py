@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import replace
 
 import numpy as np
@@ -50,8 +49,9 @@ def test_summary_content(written):
             tr = next(t for t in plan.trajectories if t.vehicle == row["vehicle"])
             k = np.abs(tr.curvature_1_m)
             rho = float(1.0 / k[k > 1e-9].min()) if np.any(k > 1e-9) else 0.0
-            # ... and a multirotor hovers where the plan loiters: the loiter circle lies up to 2ρ from that point
-            spread = 2.0 if row["type"] == "multirotor" else 1 - math.cos(math.pi / 4)
+            # ... and where the plan loiters the mission holds (multirotor) or flies LOITER_TURNS (fixed wing) from
+            # one point: the loiter circle lies up to 2ρ from it
+            spread = 2.0
             assert row["max_deviation_m"] <= row["tolerance_m"] + spread * rho + 1e-6
         assert row["trajectory_length_m"] > 0 and row["flight_time_s"] > 0
         assert set(row["exit_error"]) >= {"trajectory_distance_m", "trajectory_time_s"}
