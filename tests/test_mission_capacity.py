@@ -58,7 +58,7 @@ def serving(folder: Path):
         assert doc is not None, (text, proc.stderr.read() if proc.poll() is not None else "")
         yield {r["vehicle"]: r["endpoints"][0] for r in doc["serving"]}
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=20) == 0
+        assert proc.wait(timeout=180) == 0  # a hang guard, not a measurement (a loaded machine took > 20 s)
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -90,7 +90,7 @@ def test_simulate_serve_preloads_and_stops_on_ctrl_c(mini_plan: Path) -> None:
         finally:
             c.close()
         proc.send_signal(signal.SIGINT)
-        rc = proc.wait(timeout=15)
+        rc = proc.wait(timeout=180)  # a guard against a hang, not a measurement (a loaded machine took > 15 s)
         assert rc == 0, proc.stderr.read()
     finally:
         if proc.poll() is None:
