@@ -68,7 +68,11 @@ def test_ground_launched_fixed_wing_exports_takeoff_first_and_is_over_its_entry_
     a = next(v for v in doc["vehicles"] if v["vehicle"] == "a")
     t, x, y = (np.array(a["track"][k]) for k in ("t_s", "x_m", "y_m"))
     assert t[0] == pytest.approx(40.0, abs=1.0)  # started its take-off at the launch time
-    assert math.hypot(x[0] - 100.0, y[0] + 400.0) < 5.0  # from the launch point
+    # from the launch point: the first report comes at most one telemetry period after the start, so it is at
+    # most what the vehicle rolls in the time since the launch (cruise speed bounds it) from the launch point
+    speed_m_s = s.problem.vehicle("a").speed_m_s
+    assert math.hypot(x[0] - 100.0, y[0] + 400.0) <= 1.0 + speed_m_s * max(t[0] - 40.0, 0.0)
+    assert t[0] - 40.0 <= 0.5  # ...and that period is short (the replay samples positions at 5 Hz or faster)
     d = np.hypot(x - 100.0, y - 0.0)
     k = int(np.argmin(d))
     assert d[k] < 10.0 and t[k] == pytest.approx(60.0, abs=3.0)  # over its entry at the entry time

@@ -209,6 +209,14 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
                         last_report = now
                         progress(fleet.t_s, expected, {r.name: (r.current_seq, r.total, r.complete)
                                                        for r in recorder.records.values()})
+                # The loop can end (the fleet at its time limit, nothing more arriving) before a silent vehicle
+                # has been silent for the wall-clock floor of lost_vehicles: on a fast machine that takes
+                # less than MIN_SILENCE_WALL_S. Judged in mission time at the end, exactly as at a held instant:
+                # an unfinished vehicle whose last report is lost_after_s older than what the fleet reached.
+                t_seen = max((r.last_t_s for r in recorder.records.values() if len(r.t_s)), default=0.0)
+                lost.update({r.name: r.last_t_s for r in recorder.records.values()
+                             if not r.complete and r.name not in lost and len(r.t_s)
+                             and t_seen - r.last_t_s > lost_after_s})
                 if progress is not None:
                     progress(fleet.t_s, expected, {r.name: (r.current_seq, r.total, r.complete)
                                                    for r in recorder.records.values()})
