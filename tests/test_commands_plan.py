@@ -13,6 +13,7 @@ import tic3_mav.plan as planner_pkg
 from tests.conftest import MISSIONS
 from tests.mission_fixtures import MIXED_SCENARIO, synthetic_plan
 from tic3_mav.cli import main
+from tic3_mav.commands.plan import planning_budget_s
 from tic3_mav.export.folder import load_missions
 from tic3_mav.trajectory import Plan, Trajectory
 
@@ -49,7 +50,11 @@ def test_plan_writes_the_folder_and_reports(scenario_file, tmp_path, fake_planne
     rc, stdout, stderr = _run(["plan", str(scenario_file), "--out", str(out), "--no-mcap", "--time-limit", "5",
                                "--seed", "3", "--method", "lawnmower"], capsys)
     assert rc == 0, stderr
-    assert fake_planner[0]["time_limit_s"] == 5 and fake_planner[0]["seed"] == 3
+    # --time-limit is the command's wall time: the planner gets it less the start-up and the writing reserve
+    assert planning_budget_s(5, 3, started_s=0.0) == 3.5
+    assert 0.6 * 5 <= fake_planner[0]["time_limit_s"] <= 3.5 and fake_planner[0]["seed"] == 3
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    assert summary["time_limit_s"] == 5 and summary["planning_budget_s"] == round(fake_planner[0]["time_limit_s"], 2)
     assert fake_planner[0]["method"] == "lawnmower"
     for v in ("wing", "quad", "boat"):
         assert (out / f"{v}.plan").is_file() and (out / f"{v}.waypoints").is_file()

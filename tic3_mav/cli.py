@@ -13,6 +13,7 @@ import errno
 import json
 import os
 import sys
+import time
 from collections.abc import Sequence
 
 from tic3_mav import __version__
@@ -40,8 +41,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    t_main = time.monotonic()
     parser = build_parser()
     args = parser.parse_args(argv)
+    # when the command started (time.monotonic()): the process's start for the `tic3` command itself (its
+    # imports count against a wall-clock budget such as tic3 plan --time-limit), this call's for an in-process one
+    args.started_monotonic = t_main - (plan.process_age_s() if argv is None else 0.0)
     want_json = bool(getattr(args, "json", False))
     try:
         return int(args.func(args))

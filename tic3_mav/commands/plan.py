@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -53,7 +54,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--covered-from", metavar="DIR",
                    help="a previous plan folder whose coverage counts as already seen")
     p.add_argument("--method", choices=("tic3", "tic3-paper", "lawnmower"), help="planner (default: the scenario's)")
-    p.add_argument("--time-limit", type=float, metavar="S", help="planner time budget in seconds")
+    p.add_argument("--time-limit", type=float, metavar="S",
+                   help="wall-clock budget of this command in seconds: the planner gets what is left after the "
+                        "start-up and a reserve for measuring and writing the plan folder")
     p.add_argument("--work", type=float, metavar="N",
                    help="instead of a time budget, a fixed amount of work: what the planner does in N seconds on "
                         "its cost model's reference machine, never stopped by the clock (bit-identical plans on "
@@ -126,6 +129,33 @@ def _progress_printer(enabled: bool) -> Callable[[int, int, float, float], None]
     return show
 
 
+#: what ``tic3 plan`` keeps back from ``--time-limit`` for its work after planning (exact evaluation, missions,
+#: plan folder, MCAP): a second plus a quarter second per vehicle (paper scenario on the 2-core reference
+#: machine: 1.2 s), at most 30 % of the limit
+WRITE_RESERVE_S = 1.0
+WRITE_RESERVE_PER_VEHICLE_S = 0.25
+
+
+def planning_budget_s(time_limit_s: float, n_vehicles: int, *, started_s: float) -> float:
+    """The planner's share of a command budget of ``time_limit_s`` wall seconds, ``started_s`` of which the
+    start-up has used already (imports, scenario): the rest less :data:`WRITE_RESERVE_S` and a per-vehicle
+    reserve, never below 60 % of the limit (a budget too short for the start-up still plans)."""
+    reserve = min(0.3 * time_limit_s, WRITE_RESERVE_S + WRITE_RESERVE_PER_VEHICLE_S * n_vehicles)
+    return max(0.6 * time_limit_s, time_limit_s - max(0.0, started_s) - reserve)
+
+
+def process_age_s() -> float:
+    """Wall seconds since this process started (Linux /proc; 0 where that is not available)."""
+    try:
+        with open("/proc/self/stat") as f:
+            start_ticks = float(f.read().rsplit(")", 1)[1].split()[19])
+        with open("/proc/uptime") as f:
+            uptime_s = float(f.read().split()[0])
+        return max(0.0, uptime_s - start_ticks / os.sysconf("SC_CLK_TCK"))
+    except (OSError, ValueError, IndexError):
+        return 0.0
+
+
 def run(args: argparse.Namespace) -> int:
     scenario = _restrict(load_scenario(args.scenario), args.vehicles)
     out = Path(args.out)
@@ -163,7 +193,14 @@ def run(args: argparse.Namespace) -> int:
         print(f"tic3 plan: {scenario.name}, {len(problem.vehicles)} vehicles, method {problem.planner.method}, "
               f"{limit}", file=sys.stderr)
     t0 = time.perf_counter()
-    # the budget: problem.planner.time_limit_s (set from --time-limit above), or --work
+    budget_note: dict[str, Any] = {}
+    if args.work is None and args.time_limit is not None:
+        # --time-limit is the command's wall time: the planner gets what start-up left, less the writing
+        started = time.monotonic() - float(getattr(args, "started_monotonic", time.monotonic()))
+        limit = planning_budget_s(args.time_limit, len(problem.vehicles), started_s=started)
+        budget_note = {"time_limit_s": args.time_limit, "planning_budget_s": round(limit, 2)}
+        problem = problem.with_planner(time_limit_s=limit)
+    # the budget: problem.planner.time_limit_s (the scenario's, or from --time-limit above), or --work
     plan = run_planner(problem, covered=covered, progress=_progress_printer(show), work_s=args.work)
     wall_s = time.perf_counter() - t0
     if show:
@@ -175,7 +212,7 @@ def run(args: argparse.Namespace) -> int:
     evaluation = evaluate(problem, plan.trajectories)
     export = prepare_export(problem, plan, evaluation, firmware=args.firmware, tolerance_m=args.tolerance)
     start_ns = (time.time_ns() // 1_000_000_000) * 1_000_000_000
-    extra: dict[str, Any] = {"mission_start_unix_ns": start_ns, "planning_wall_s": wall_s}
+    extra: dict[str, Any] = {"mission_start_unix_ns": start_ns, "planning_wall_s": wall_s, **budget_note}
     if args.covered_from:
         extra["covered_from"] = str(args.covered_from)
         extra["coverage_with_covered_from"] = float(

@@ -13,7 +13,10 @@ With ``planner.layout = false`` (or when no layout run gives a plan keeping ever
 the receding-horizon search alone (:func:`.rhc.search.plan_rhc`).
 
 Deterministic: the runs and their iteration counts are decided from the budget by a cost model, never by
-the clock; the clock only cuts a machine much slower than the model (then the plan is TIMEOUT).
+the clock (a work budget never looks at it); with a time budget the clock stops each stage at its share of the
+budget and the plan says how much of the planned work was done (``diagnostics.work``). The worker processes
+start before the lawnmower start and load the compiled annealing loop meanwhile; each run is flown and
+measured in its worker.
 
 Frame: local metres (x east, y north); times in seconds from mission start.
 """
@@ -30,7 +33,8 @@ from shapely.geometry.base import BaseGeometry
 
 from tic3_mav.errors import PlanningError
 from tic3_mav.evaluate import Evaluation, covered_geometry, evaluate
-from tic3_mav.plan.layout.anneal import XY, GuideRoutes
+from tic3_mav.plan.layout import kernel
+from tic3_mav.plan.layout.anneal import XY, GuideRoutes, optimise_layout
 from tic3_mav.plan.layout.fly import fly_guides
 from tic3_mav.plan.layout.rounds import (
     EVALUATE_S,
@@ -124,7 +128,7 @@ def plan_tic3(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | N
     tried: list[dict[str, object]] = []
     errors: list[str] = []
 
-    def measure(runs: list[LayoutRun], results: list[GuideRoutes | PlanningError]) -> None:
+    def measure(runs: list[LayoutRun], results: list[_Flown | PlanningError]) -> None:
         for run, got in zip(runs, results, strict=True):
             k = len(tried)
             info: dict[str, object] = {"seed": run.seed, "init": run.init}
@@ -135,57 +139,57 @@ def plan_tic3(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | N
                 errors.append(str(got))
                 info["error"] = str(got)
                 continue
-            try:
-                trajs, kept = fly_guides(problem, got)
-            except PlanningError as e:
-                errors.append(str(e))
-                info["error"] = str(e)
-                continue
-            ev = evaluate(problem, trajs)
-            candidates.append(_measured(problem, ev, k, trajs, got, kept, covered))
-            info.update({"iterations": got.iterations, "planned_iterations": run.iterations * max(1, run.reheats),
-                         "raster": round(got.raster_coverage, 4), "coverage": round(ev.coverage_fraction, 4),
+            g, ev = got.guides, got.evaluation
+            candidates.append(_measured(problem, ev, k, got.trajectories, g, got.kept, covered))
+            info.update({"iterations": g.iterations, "planned_iterations": run.iterations * max(1, run.reheats),
+                         "raster": round(g.raster_coverage, 4), "coverage": round(ev.coverage_fraction, 4),
                          "ok": ev.all_ok, "failed": [c.name for c in ev.checks if not c.ok]})
             if progress is not None:
                 good = [c.score for c in candidates if c.ok]
                 progress(len(tried), n_total, max(good, default=0.0), budget - (time.perf_counter() - t_start))
 
-    t_lawn = time.time()
+    # the workers start first and load the compiled loop while this process computes the lawnmower start
+    pool = _start_pool(problem, workers)
     try:
-        # sized by its number of layouts alone (its own clock would make the start depend on the load)
-        init, lawn = lawnmower_start(problem, covered=covered, seed=s.seed, budget_s=layout_s)
-    except PlanningError as e:  # the layout search then starts from the direct routes
-        errors.append(f"lawnmower start: {e}")
-        init, lawn = None, None
-        first = [LayoutRun(r.seed, "direct", r.iterations) for r in first]
-    lawn_s = time.time() - t_lawn
-    lawn_model_s = lawnmower_start_s(n_veh, layout_s)
-    if budget_obj.clock and lawn_s > 1.1 * lawn_model_s:
-        # a machine (or a load) slower than the cost model: size what is left for it, so that every annealing
-        # run completes its schedule inside the budget instead of being cut at high temperature
-        slow = lawn_s / lawn_model_s
-        left_model = lawn_model_s + max(0.0, layout_s - lawn_s) / slow
-        first2, second2 = layout_rounds(left_model, workers=PLANNED_PARALLELISM, seed=s.seed, n_vehicles=n_veh)
-        first = [LayoutRun(r.seed, first[0].init if first else r.init, r.iterations) for r in first2]
-        second = second2
-        n_total = len(first) + len(second) + 1
-    if lawn is not None and lawn.trajectories:
-        # the start itself competes: annealing that cannot beat the lawnmower plan does not replace it
-        ev = evaluate(problem, lawn.trajectories)
-        tried.append({"seed": s.seed, "init": "lawnmower plan (the start, unchanged)",
-                      "coverage": round(ev.coverage_fraction, 4), "ok": ev.all_ok,
-                      "failed": [c.name for c in ev.checks if not c.ok]})
-        candidates.append(_measured(problem, ev, len(tried) - 1, lawn.trajectories, None, {}, covered))
-    measure(first, _run_all(problem, first, covered, layout_deadline, workers, init=init))
-    if second:
-        # round two goes with the winners: the best layouts of round one (every constraint kept first)
-        ranked = sorted((c for c in candidates if c.guides is not None), key=_Candidate.rank, reverse=True)
-        starts = [ranked[r.parent].guides if r.parent < len(ranked) else None for r in second]
-        runs2 = [r for r, st in zip(second, starts, strict=True) if st is not None]
-        parents = [ranked[r.parent].run for r in runs2]
-        runs2 = [LayoutRun(r.seed, r.init, r.iterations, r.reheats, p) for r, p in zip(runs2, parents, strict=True)]
-        measure(runs2, _run_all(problem, runs2, covered, layout_deadline, workers,
-                                starts=[st for st in starts if st is not None]))
+        t_lawn = time.time()
+        try:
+            # sized by its number of layouts alone (its own clock would make the start depend on the load)
+            init, lawn = lawnmower_start(problem, covered=covered, seed=s.seed, budget_s=layout_s)
+        except PlanningError as e:  # the layout search then starts from the direct routes
+            errors.append(f"lawnmower start: {e}")
+            init, lawn = None, None
+            first = [LayoutRun(r.seed, "direct", r.iterations) for r in first]
+        lawn_s = time.time() - t_lawn
+        lawn_model_s = lawnmower_start_s(n_veh, layout_s)
+        if budget_obj.clock and lawn_s > 1.1 * lawn_model_s:
+            # a machine (or a load) slower than the cost model: size what is left for it, so that every annealing
+            # run completes its schedule inside the budget instead of being cut at high temperature
+            slow = lawn_s / lawn_model_s
+            left_model = lawn_model_s + max(0.0, layout_s - lawn_s) / slow
+            first2, second2 = layout_rounds(left_model, workers=PLANNED_PARALLELISM, seed=s.seed, n_vehicles=n_veh)
+            first = [LayoutRun(r.seed, first[0].init if first else r.init, r.iterations) for r in first2]
+            second = second2
+            n_total = len(first) + len(second) + 1
+        if lawn is not None and lawn.trajectories:
+            # the start itself competes: annealing that cannot beat the lawnmower plan does not replace it
+            ev = evaluate(problem, lawn.trajectories)
+            tried.append({"seed": s.seed, "init": "lawnmower plan (the start, unchanged)",
+                          "coverage": round(ev.coverage_fraction, 4), "ok": ev.all_ok,
+                          "failed": [c.name for c in ev.checks if not c.ok]})
+            candidates.append(_measured(problem, ev, len(tried) - 1, lawn.trajectories, None, {}, covered))
+        measure(first, _run_all(problem, first, covered, layout_deadline, pool, init=init))
+        if second:
+            # round two goes with the winners: the best layouts of round one (every constraint kept first)
+            ranked = sorted((c for c in candidates if c.guides is not None), key=_Candidate.rank, reverse=True)
+            starts = [ranked[r.parent].guides if r.parent < len(ranked) else None for r in second]
+            runs2 = [r for r, st in zip(second, starts, strict=True) if st is not None]
+            parents = [ranked[r.parent].run for r in runs2]
+            runs2 = [LayoutRun(r.seed, r.init, r.iterations, r.reheats, p) for r, p in zip(runs2, parents, strict=True)]
+            measure(runs2, _run_all(problem, runs2, covered, layout_deadline, pool,
+                                    starts=[st for st in starts if st is not None]))
+    finally:
+        if pool is not None:
+            pool.shutdown()
     ok = [c for c in candidates if c.ok]
     layout_diag: dict[str, object] = {"runs": tried, "workers": workers, "budget_s": round(layout_s, 2),
                                       "wall_s": round(time.perf_counter() - t_start, 2)}
@@ -288,18 +292,60 @@ def _repair_separation(problem: Problem, candidates: list[_Candidate], tried: li
     return None
 
 
-def _run_all(problem: Problem, runs: list[LayoutRun], covered: BaseGeometry | None, deadline: float,
-             workers: int, *, starts: list[GuideRoutes] | None = None, init: dict[str, list[XY]] | None = None
-             ) -> list[GuideRoutes | PlanningError]:
-    """The runs, ``workers`` at a time in worker processes (in this process for one worker or one run)."""
-    st: list[GuideRoutes | None] = list(starts) if starts is not None else [None] * len(runs)
-    if workers <= 1 or len(runs) == 1:
-        return [run_layout(problem, r, covered, deadline, s, init) for r, s in zip(runs, st, strict=True)]
+def _warm_worker(problem: Problem) -> None:
+    """A worker's start: load the compiled annealing loop from numba's cache (a fraction of a second) while the
+    parent computes the lawnmower start, so the runs do not pay for it; nothing when the cache is not ready
+    (then the compile or the reference loop happens in the run, as without the warm-up)."""
+    if kernel.ready():
+        optimise_layout(problem, iterations=0, seed=0)
+
+
+def _start_pool(problem: Problem, workers: int) -> ProcessPoolExecutor | None:
+    """The worker processes of the layout runs (None for one worker), started now and warmed
+    (:func:`_warm_worker`); both rounds use them."""
+    if workers <= 1:
+        return None
     ctx_name = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(ctx_name)) as pool:
-        futs = [pool.submit(run_layout, problem, r, covered, deadline, s, init)
-                for r, s in zip(runs, st, strict=True)]
-        return [f.result() for f in futs]
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(ctx_name),
+                               initializer=_warm_worker, initargs=(problem,))
+    for _ in range(workers):
+        pool.submit(int)  # the workers start (and warm up) now, not at the first run
+    return pool
+
+
+@dataclass(frozen=True)
+class _Flown:
+    """One layout run's guides, flown (:func:`fly_guides`) and measured exactly, in the worker that ran it."""
+
+    guides: GuideRoutes
+    trajectories: tuple[Trajectory, ...]
+    kept: dict[str, int]
+    evaluation: Evaluation
+
+
+def _run_and_fly(problem: Problem, run: LayoutRun, covered: BaseGeometry | None, deadline: float,
+                 start: GuideRoutes | None, init: dict[str, list[XY]] | None) -> _Flown | PlanningError:
+    """:func:`run_layout`, then its guides flown and measured (top level, for the worker processes: the
+    measuring runs in parallel too); planning errors are returned, not raised."""
+    got = run_layout(problem, run, covered, deadline, start, init)
+    if isinstance(got, PlanningError):
+        return got
+    try:
+        trajs, kept = fly_guides(problem, got)
+    except PlanningError as e:
+        return e
+    return _Flown(got, trajs, kept, evaluate(problem, trajs))
+
+
+def _run_all(problem: Problem, runs: list[LayoutRun], covered: BaseGeometry | None, deadline: float,
+             pool: ProcessPoolExecutor | None, *, starts: list[GuideRoutes] | None = None,
+             init: dict[str, list[XY]] | None = None) -> list[_Flown | PlanningError]:
+    """The runs, flown and measured, in the worker processes of ``pool`` (in this process without one)."""
+    st: list[GuideRoutes | None] = list(starts) if starts is not None else [None] * len(runs)
+    if pool is None:
+        return [_run_and_fly(problem, r, covered, deadline, s, init) for r, s in zip(runs, st, strict=True)]
+    futs = [pool.submit(_run_and_fly, problem, r, covered, deadline, s, init) for r, s in zip(runs, st, strict=True)]
+    return [f.result() for f in futs]
 
 
 __all__ = ["METHOD", "plan_tic3"]

@@ -474,14 +474,20 @@ def edges_of(geom: object) -> NDArray[np.float64]:
 
 def ready() -> bool:
     """Whether the compiled loop can start without compiling: compiled in this process already, or in numba's
-    cache beside this module (the first run after installing compiles it once, tens of seconds)."""
-    import glob
-    import os
-
+    cache beside this module *for this source and this CPU* (the first run after installing, after an edit
+    of this file or on another CPU model compiles it once, tens of seconds: a stale cache file is not ready)."""
     if anneal_chunk.signatures:
         return True
-    cache = os.path.join(os.path.dirname(os.path.abspath(__file__)), "__pycache__")
-    return bool(glob.glob(os.path.join(cache, "kernel.anneal_chunk-*.nbi")))
+    try:  # numba's cache index: empty when its source stamp is not this file's; keys name the CPU they are for
+        index = anneal_chunk._cache._cache_file._load_index()
+        magic = anneal_chunk.targetctx.codegen().magic_tuple()
+        return any(key[1] == magic for key in index)
+    except Exception:  # another numba version's internals: the cache file's presence alone
+        import glob
+        import os
+
+        cache = os.path.join(os.path.dirname(os.path.abspath(__file__)), "__pycache__")
+        return bool(glob.glob(os.path.join(cache, "kernel.anneal_chunk-*.nbi")))
 
 
 @contextlib.contextmanager
