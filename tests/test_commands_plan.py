@@ -64,6 +64,12 @@ def test_plan_writes_the_folder_and_reports(scenario_file, tmp_path, fake_planne
     assert "coverage (exact): trajectories" in stdout and "waypoint paths" in stdout
     assert "no_fly (waypoint legs)" in stdout and "FAIL" not in stdout
     assert stderr == ""  # progress only on a TTY
+    # the wing's corner mission departs from its straight legs by more than the tolerance at its turns, which
+    # its autopilot flies from the acceptance radius: said once, for the wing only (the quad flies its legs)
+    rows = {r["vehicle"]: r for r in summary["vehicles"]}
+    assert rows["wing"]["max_deviation_m"] > rows["wing"]["tolerance_m"]
+    note = next(ln for ln in stdout.splitlines() if ln.startswith("note: max dev of"))
+    assert "wing" in note and "quad" not in note
 
 
 def test_plan_json_and_quiet(scenario_file, tmp_path, fake_planner, capsys):

@@ -327,6 +327,14 @@ def report_text(scenario: Scenario, folder: PlanFolder, mcap_path: Path | None) 
             f"{r['flight_time_s'] / 60:>6.1f} min {100 * (r['coverage_trajectory'] or 0):>7.2f}% "
             f"{100 * (r['coverage_waypoints'] or 0):>7.2f}% {_m(e['trajectory_distance_m']):>7}/"
             f"{signed_s(e['trajectory_time_s'])} s" + cam)
+    wide = [r["vehicle"] for r in rows
+            if r.get("waypoint_style") == "corners" and r["type"] == "fixed_wing"
+            and r["max_deviation_m"] > r["tolerance_m"]]
+    if wide:  # (a multirotor turns on the spot at its vertices: its max dev is what it flies)
+        lines.append(f"note: max dev of {', '.join(wide)} (fixed-wing corner missions) is measured to the straight "
+                     "legs between turn vertices: the autopilot starts each turn at its acceptance radius and flies "
+                     "loiters as NAV_LOITER_TURNS circles, so the gap at a turn or loiter is flown, not lost; "
+                     "`tic3 simulate` measures the flown path")
     rewritten = {f.name for f in folder.files} | ({mcap_path.name} if mcap_path else set())
     gone = sorted(f.name for f in folder.removed if f.name not in rewritten)
     if gone:
