@@ -145,6 +145,7 @@ def fly(scenario: Any, plan: Any, missions: list, urls: dict[str, str], *, args:
         rec.poll(0.1)
         for m in missions:
             rec.start_mission_clock(m.vehicle)
+        loop.while_waiting = rec.poll  # telemetry keeps being read while a re-plan runs (in a child process)
         loop.begin(rec, urls, {m.vehicle: 0.0 for m in missions})
         lost: dict[str, float] = {}
         zones: list = []

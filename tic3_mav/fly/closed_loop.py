@@ -17,7 +17,7 @@ from __future__ import annotations
 import itertools
 import math
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -26,9 +26,18 @@ import numpy as np
 from tic3_mav.evaluate import covered_geometry
 from tic3_mav.fly.faults import PopUpZone
 from tic3_mav.fly.live import live_vehicle
-from tic3_mav.fly.replan import StartState, off_track_m, remaining, replan_fleet, takeover_seq
+from tic3_mav.fly.replan import (
+    StartState,
+    choose_replanned,
+    off_track_m,
+    remaining,
+    replan_fleet,
+    replan_within,
+    takeover_seq,
+    warm_up_planner,
+)
 from tic3_mav.fly.result import ReplayResult
-from tic3_mav.fly.schedule import choose_speed, fit_flight_model
+from tic3_mav.fly.schedule import FlightModel, choose_speed, fit_flight_model, predict_track
 from tic3_mav.link.telemetry import TelemetryRecorder, VehicleRecord
 from tic3_mav.mission import MAV_CMD_DO_CHANGE_SPEED, Mission
 from tic3_mav.problem import NoFlyZone, Problem, Vehicle, VehicleKind
@@ -66,6 +75,10 @@ class ControlSettings:
     """How far ahead of the look the new missions take over (s): 0 on the mock fleet (its clock is held while
     the controller plans and uploads); ``tic3 fly`` uses the budget plus the upload time."""
     min_task_left_s: float = 120.0
+    max_loss_to_fix: float = 0.005
+    """When the triggers predict a hard constraint broken (an exit outside α_t, separation), a re-plan that keeps
+    every constraint is sent even if it predicts up to this fraction of Ω less coverage than keeping the
+    missions (which would break it)."""
     via: str = "pymavlink"
     upload_timeout_s: float = 10.0
 
@@ -84,6 +97,9 @@ class _Tracked:
     predicted_error_s: float = 0.0
     trajectory: Trajectory | None = None
     dropped: str | None = None
+    hold_began_t_s: dict[int, float] = field(default_factory=dict)
+    separation_conflict: str | None = None
+    """Set when no speed inside the band keeps its predicted separation from a same-altitude vehicle."""
 
 
 class ClosedLoop:
@@ -104,6 +120,11 @@ class ClosedLoop:
                                                trajectory=planned.get(m.vehicle))
         self.zones_known: dict[str, PopUpZone] = {}
         self.lost_known: set[str] = set()
+        self.trigger_vehicles: frozenset[str] = frozenset()
+        self.hard_break_predicted = False
+        """The last drift triggers predict a hard constraint broken (an exit outside α_t, separation): a
+        feasible re-plan may then cost up to ``max_loss_to_fix`` of Ω's predicted coverage."""
+        """The vehicles the last triggers were about (lost, off track, late or early, crossing a new zone)."""
         self.last_replan_t_s = 0.0
         self.retry_after_t_s = 0.0
         self.recorder: TelemetryRecorder | None = None
@@ -112,6 +133,15 @@ class ClosedLoop:
         self.replans: list[dict[str, Any]] = []
         self.looks = 0
         self.wall_s = 0.0
+        self.warm_up_s: float | None = None
+        self.after_plan_s: float | None = None
+        """How long the checks and missions after the planner took at the last re-plan (wall s): the reserve
+        the next re-plan keeps out of the planner's budget."""
+        self.planner_overrun = 1.0
+        """How much longer than its time budget the planner ran at the last re-plans (≥ 1): the next one gets
+        its share divided by it, so that the whole re-plan ends inside ``replan_budget_s``."""
+        self.while_waiting: Callable[[float], None] | None = None
+        """Called while a re-plan runs (``tic3 fly`` reads telemetry meanwhile; the mock fleet's clock is held)."""
 
     # ---------------------------------------------------------------------------------------- protocol
     def begin(self, recorder: TelemetryRecorder, urls: Mapping[str, str], start_times: Mapping[str, float]) -> None:
@@ -120,6 +150,9 @@ class ClosedLoop:
         for name, tr in self.tracked.items():
             tr.start_t_s = float(start_times.get(name, 0.0))
             tr.speed_log = [(tr.start_t_s, tr.commanded_m_s)]
+        if self.settings.replan and self.warm_up_s is None:
+            # imports and the layout kernels' compilation once, now, instead of inside the first re-plan's budget
+            self.warm_up_s = warm_up_planner(self.problem)
 
     def look(self, t_s: float, *, lost: Mapping[str, float], news: Sequence[PopUpZone]) -> None:
         assert self.recorder is not None, "begin() first"
@@ -148,8 +181,11 @@ class ClosedLoop:
         events: list[str] = []
         drift: list[str] = []
         must_change = False
+        ev_who: set[str] = set()  # the vehicles each kind of trigger is about
+        drift_who: set[str] = set()
         for name in sorted(set(lost) - self.lost_known):
             self.lost_known.add(name)
+            ev_who.add(name)
             events.append(f"lost: {name} silent since {lost[name]:.0f} s")
         for name, tr in self.tracked.items():
             rec = self.recorder.records[name]
@@ -157,12 +193,17 @@ class ClosedLoop:
                 continue
             if rec.mission_state == MISSION_STATE_ACTIVE and not rec.base_mode & 4:  # MAV_MODE_FLAG_AUTO_ENABLED
                 tr.dropped = "left AUTO"
+                ev_who.add(name)
                 events.append(f"lost: {name} left AUTO (custom mode {rec.custom_mode})")
                 continue
             v = tr.vehicle
             if tr.saturated and abs(tr.predicted_error_s) > 0.5 * v.exit.time_tolerance_s:
+                drift_who.add(name)
                 drift.append(f"exit: {name} predicted {tr.predicted_error_s:+.0f} s at its exit even at the edge of "
                              f"its speed band (α_t {v.exit.time_tolerance_s:g} s)")
+            if tr.separation_conflict is not None:
+                drift_who.add(name)
+                drift.append(tr.separation_conflict)
             live = live_vehicle(rec, self.problem.frame)
             if live is not None and tr.trajectory is not None:
                 tol = 2.0 * _tolerance_m(v)
@@ -176,6 +217,7 @@ class ClosedLoop:
                         legs = min(legs, _polyline_distance_m([prev, route[1]], live.x_m, live.y_m))
                     off = min(off, legs)
                 if off > tol:
+                    drift_who.add(name)
                     drift.append(f"off_track: {name} {off:,.0f} m from its planned path (2 x tolerance {tol:,.0f} m)")
         for z in news:
             if z.name in self.zones_known:
@@ -184,12 +226,18 @@ class ClosedLoop:
             crossing = [n for n, tr in self.tracked.items() if tr.trajectory is not None and n not in lost
                         and (r := remaining(tr.trajectory, t_s)) is not None and r.line().intersects(z.polygon)]
             must_change |= bool(crossing)
+            ev_who.update(crossing)
             events.append(f"no_fly: {z.name} appeared" + (f" across {', '.join(crossing)}'s path" if crossing else ""))
         periodic = (t_s - self.last_replan_t_s >= self.settings.replan_every_s and bool(drift))
+        self.hard_break_predicted = False
         if events:
+            self.trigger_vehicles = frozenset(ev_who)
             return events, must_change
         if drift and (t_s >= self.retry_after_t_s or periodic):
+            self.trigger_vehicles = frozenset(drift_who)
+            self.hard_break_predicted = any(d.startswith(("exit:", "separation:")) for d in drift)
             return drift, False
+        self.trigger_vehicles = frozenset()
         return [], False
 
     # ------------------------------------------------------------------------------------------ re-plan
@@ -210,22 +258,49 @@ class ClosedLoop:
                     fixed.append(r)
                 continue
             lead = self.settings.lead_s
+            speed, commanded = self.plan_speed(tr, self.flight_model(tr, rec, t_s))
             starts[name] = StartState(live.x_m + lead * live.ground_speed_m_s * math.cos(live.heading_rad),
                                       live.y_m + lead * live.ground_speed_m_s * math.sin(live.heading_rad),
-                                      live.heading_rad, t_s + lead)
+                                      live.heading_rad, t_s + lead, speed_m_s=speed, commanded_m_s=commanded)
         seen = covered_geometry(self.problem, self.flown_tracks(t_s)) if self.tracked else None
+        planned = {n: tr.trajectory for n, tr in self.tracked.items() if tr.trajectory is not None}
+        lost_now = sorted(n for n in self.trigger_vehicles if n in self.lost_known or self.tracked[n].dropped)
+        chosen, why = choose_replanned(self.problem, starts, t_s, about=sorted(self.trigger_vehicles - set(lost_now)),
+                                       lost=lost_now, planned=planned, seen=seen)
+        if not chosen and starts and not lost_now:
+            chosen = tuple(sorted(starts))  # nothing specific (a zone across no one's path): everyone
+        for name in sorted(set(starts) - set(chosen)):  # these keep their missions: their paths count as ahead
+            if (r := remaining(planned[name], t_s) if name in planned else None) is not None:
+                fixed.append(r)
+            del starts[name]
         current = {n: self.tracked[n].trajectory for n in starts if self.tracked[n].trajectory is not None}
+        fixed_tracks = self.predicted_tracks(t_s, exclude=set(starts))
         zones = [NoFlyZone(z.name, z.polygon) for z in self.zones_known.values()]
-        outcome = replan_fleet(self.problem, starts, seen=seen, current=current, fixed=fixed, new_zones=zones,
-                               budget_s=self.settings.replan_budget_s, planner_share=0.6,
-                               work_s=self.settings.replan_work_s,
-                               missions={n: self.tracked[n].mission for n in starts}, must_change=must_change)
+        budget_s = self.settings.replan_budget_s
+        # the checks and missions after the planner: what they took last time, with room (a quarter at first)
+        reserve_s = (0.25 * budget_s if self.after_plan_s is None
+                     else min(0.5 * budget_s, max(0.1 * budget_s, 1.5 * self.after_plan_s)))
+        outcome = replan_within(budget_s, replan_fleet, while_waiting=self.while_waiting,
+                                problem=self.problem, starts=starts, seen=seen, current=current, fixed=fixed,
+                                new_zones=zones, budget_s=budget_s, reserve_s=reserve_s, fixed_tracks=fixed_tracks,
+                                planner_overrun=self.planner_overrun, work_s=self.settings.replan_work_s,
+                                missions={n: self.tracked[n].mission for n in starts}, must_change=must_change,
+                                min_gain=-self.settings.max_loss_to_fix if self.hard_break_predicted else 1e-4)
+        if "plan" in outcome.phases_s:
+            self.after_plan_s = sum(v for k, v in outcome.phases_s.items() if k not in ("setup", "plan"))
+            if outcome.planner_budget.get("mode") == "time":  # how far past its time budget the planner ran
+                ratio = float(outcome.phases_s["plan"]) / max(1e-3, float(outcome.planner_budget["sizing_s"]))
+                self.planner_overrun = max(1.0, min(4.0, 0.5 * self.planner_overrun + 0.5 * ratio))
+        elif not outcome.accepted and outcome.reason.startswith("no plan within the budget"):
+            self.planner_overrun = min(4.0, 1.5 * self.planner_overrun)  # stopped: give the planner less next time
         entry: dict[str, Any] = {
             "t_s": t_s, "triggers": triggers, "vehicles": list(outcome.vehicles),
             "coverage_before": outcome.coverage_before, "coverage_after": outcome.coverage_after,
-            "wall_s": outcome.wall_s, "budget_s": outcome.budget_s,
-            "within_budget": outcome.wall_s <= 1.5 * outcome.budget_s + 1.0, "sent": False,
-            "kept": None, "uploads": {}}
+            "wall_s": outcome.wall_s, "budget_s": outcome.budget_s, "within_budget": outcome.within_budget,
+            "phases_s": dict(outcome.phases_s), "planner_budget": dict(outcome.planner_budget),
+            "reserve_s": round(reserve_s, 3), "planner_overrun": round(self.planner_overrun, 3),
+            "plan_speeds_m_s": {n: s.speed_m_s for n, s in starts.items() if s.speed_m_s is not None},
+            "chosen_because": why, "sent": False, "kept": None, "uploads": {}}
         self.last_replan_t_s = t_s
         if not outcome.accepted:
             entry["kept"] = f"current missions kept: {outcome.reason}"
@@ -244,6 +319,8 @@ class ClosedLoop:
                 tr.trajectory = outcome.trajectories.get(name, tr.trajectory)
                 recs[name].reached.clear()
                 recs[name].reached_t_s.clear()
+                tr.hold_began_t_s.clear()
+                tr.separation_conflict = None
                 for it in new.items[res["current_seq"]:]:  # a speed item before the next leg resets the speed
                     if it.command == MAV_CMD_DO_CHANGE_SPEED and it.param2 > 0:
                         tr.commanded_m_s = float(it.param2)
@@ -255,6 +332,32 @@ class ClosedLoop:
             failed = [n for n, u in entry["uploads"].items() if not u["ok"]]
             entry["kept"] = f"upload failed for {', '.join(failed)}: their previous missions keep flying"
         self.replans.append(entry)
+
+    def predicted_tracks(self, t_s: float, *, exclude: set[str]) -> list[Trajectory]:
+        """Where every vehicle still out (not lost, not in ``exclude``) is predicted to be from ``t_s`` until
+        the last exit (+ α_t + 2 min): along its route at its commanded speed and flight model, or where it
+        is when its mission has ended (hovering, landed or circling at its exit). Scenario frame."""
+        assert self.recorder is not None
+        until = max(tr.vehicle.exit.t_s + tr.vehicle.exit.time_tolerance_s for tr in self.tracked.values()) + 120.0
+        out = []
+        for n, o in self.tracked.items():
+            if n in exclude or n in self.lost_known or o.dropped:
+                continue
+            rec = self.recorder.records[n]
+            live = live_vehicle(rec, self.problem.frame)
+            if live is None:
+                continue
+            dt = min(10.0, max(0.5, self.problem.d_safe_m / (4.0 * max(o.vehicle.speed_band_m_s))))
+            ahead = self.route_ahead(o, rec, t_s) if rec.mission_state == MISSION_STATE_ACTIVE and not rec.complete \
+                else None
+            if ahead is None:
+                t = np.array([t_s, until])
+                x, y = np.full(2, live.x_m), np.full(2, live.y_m)
+            else:
+                t, x, y = predict_track(ahead.points, ahead.holds_s, now_t_s=t_s, commanded_m_s=o.commanded_m_s,
+                                        model=self.flight_model(o, rec, t_s), until_t_s=until, dt_s=dt)
+            out.append(Trajectory(n, t, x, y, np.zeros(len(t)), np.zeros(len(t))))
+        return out
 
     def send_in_flight(self, name: str, new: Mission) -> dict[str, Any]:
         """Upload ``new`` to the flying vehicle (verified by download, nothing cleared on failure), then move it
@@ -329,6 +432,7 @@ class ClosedLoop:
     def finish(self, result: ReplayResult) -> ReplayResult:
         speed_cmds = [e for e in self.events if e["kind"] == "speed"]
         summary = {"period_s": self.period_s, "looks": self.looks, "wall_s": self.wall_s,
+                   "warm_up_s": self.warm_up_s,
                    "keep_schedule": self.settings.keep_schedule, "replan": self.settings.replan,
                    "speed_commands": len(speed_cmds), "events": self.events,
                    "speed_bands_m_s": {n: list(tr.vehicle.speed_band_m_s) for n, tr in self.tracked.items()}}
@@ -338,36 +442,131 @@ class ClosedLoop:
     def _keep_schedule(self, t_s: float, name: str, tr: _Tracked, rec: VehicleRecord) -> None:
         v = tr.vehicle
         t_left = v.exit.t_s - t_s
-        route = self.route_from(tr, rec)
-        if route is None or t_left <= self.settings.settle_s:
+        ahead = self.route_ahead(tr, rec, t_s)
+        if ahead is None or t_left <= self.settings.settle_s:
             return
         model = self.flight_model(tr, rec, t_s)
-        choice = choose_speed(route, now_t_s=t_s, exit_t_s=v.exit.t_s, model=model, band_m_s=v.speed_band_m_s)
+        choice = choose_speed(ahead.points, now_t_s=t_s, exit_t_s=v.exit.t_s, model=model, band_m_s=v.speed_band_m_s,
+                              wait_s=ahead.wait_s, loiter_m=ahead.loiter_m)
         tr.saturated = choice.saturated
         tr.predicted_error_s = choice.predicted_error_s
         if abs(choice.speed_m_s - tr.commanded_m_s) <= self.settings.min_speed_step * v.speed_m_s:
             return
+        speed, sep = self.separation_safe_speed(t_s, name, choice.speed_m_s, ahead, model)
+        if abs(speed - tr.commanded_m_s) <= self.settings.min_speed_step * v.speed_m_s:
+            return
         speed_type = 0 if v.kind == VehicleKind.FIXED_WING else 1  # airspeed for planes, ground speed otherwise
         assert self.recorder is not None
-        result = self.recorder.command(name, MAV_CMD_DO_CHANGE_SPEED, (speed_type, choice.speed_m_s, -1.0))
+        result = self.recorder.command(name, MAV_CMD_DO_CHANGE_SPEED, (speed_type, speed, -1.0))
         ok = result == 0
         self.events.append({"kind": "speed", "t_s": t_s, "vehicle": name, "from_m_s": tr.commanded_m_s,
-                            "to_m_s": choice.speed_m_s, "accepted": ok, "result": result,
+                            "to_m_s": speed, "wanted_m_s": choice.speed_m_s, "accepted": ok, "result": result,
                             "predicted_arrival_t_s": choice.predicted_arrival_t_s,
                             "predicted_error_s": choice.predicted_error_s, "saturated": choice.saturated,
+                            "predicted_separation_m": sep,
                             "model": {"factor": model.factor, "wind_e_m_s": model.wind_e_m_s,
                                       "wind_n_m_s": model.wind_n_m_s}})
         if ok:
-            tr.commanded_m_s = choice.speed_m_s
-            tr.speed_log.append((t_s, choice.speed_m_s))
+            tr.commanded_m_s = speed
+            tr.speed_log.append((t_s, speed))
 
-    def flight_model(self, tr: _Tracked, rec: VehicleRecord, t_s: float):
+    def separation_safe_speed(self, t_s: float, name: str, wanted_m_s: float, ahead: RouteAhead,
+                              model: FlightModel) -> tuple[float, float | None]:
+        """The speed to command instead of ``wanted_m_s`` so that the vehicle's predicted track (its route,
+        holds and flight model) keeps d_safe plus a margin from every other same-altitude vehicle's predicted
+        track (at the speed it is commanded now; a vehicle that ended its mission stays where it is): the
+        wanted speed when it does, else the band's speed nearest to it that does, else the one keeping the
+        largest separation (then :attr:`_Tracked.separation_conflict` is set: a re-plan trigger). Returns the
+        speed and the predicted smallest separation (m; None without a same-altitude vehicle)."""
+        assert self.recorder is not None
+        me = self.tracked[name]
+        v = me.vehicle
+        others = []
+        for n, o in self.tracked.items():
+            if n == name or n in self.lost_known or o.dropped or abs(o.vehicle.altitude_m - v.altitude_m) > 1e-6:
+                continue
+            rec = self.recorder.records[n]
+            live = live_vehicle(rec, self.problem.frame)
+            if live is None:
+                continue
+            oa = self.route_ahead(o, rec, t_s) if rec.mission_state == MISSION_STATE_ACTIVE and not rec.complete \
+                else None
+            others.append((n, o, rec, oa, live))
+        if not others:
+            me.separation_conflict = None
+            return wanted_m_s, None
+        d_safe = self.problem.d_safe_m
+        need = d_safe + max(0.25 * d_safe, 2.0 * _tolerance_m(v))
+        v_max = max(max(v.speed_band_m_s), *(max(o.vehicle.speed_band_m_s) for _, o, *_ in others))
+        dt = min(10.0, max(0.5, d_safe / (4.0 * v_max)))
+        until = v.exit.t_s + v.exit.time_tolerance_s + 120.0
+        tracks = []
+        for n, o, rec, oa, live in others:
+            if oa is None:  # done (landed, hovering or circling at its exit): where it is
+                tracks.append((n, None, live.x_m, live.y_m))
+            else:
+                om = self.flight_model(o, rec, t_s)
+                tracks.append((n, predict_track(oa.points, oa.holds_s, now_t_s=t_s, commanded_m_s=o.commanded_m_s,
+                                                model=om, until_t_s=until, dt_s=dt), 0.0, 0.0))
+
+        def separation(speed: float) -> tuple[float, str]:
+            t, x, y = predict_track(ahead.points, ahead.holds_s, now_t_s=t_s, commanded_m_s=speed, model=model,
+                                    until_t_s=until, dt_s=dt)
+            best, who = math.inf, ""
+            for n, tk, sx, sy in tracks:
+                if tk is None:
+                    d = np.hypot(x - sx, y - sy)
+                else:
+                    k = min(len(t), len(tk[0]))
+                    d = np.hypot(x[:k] - tk[1][:k], y[:k] - tk[2][:k])
+                if len(d) and float(np.min(d)) < best:
+                    best, who = float(np.min(d)), f"{n} at t = {t[int(np.argmin(d))]:.0f} s"
+            return best, who
+
+        sep, who = separation(wanted_m_s)
+        me.separation_conflict = None
+        if sep >= need:
+            return wanted_m_s, sep
+        now_sep, _ = separation(me.commanded_m_s)
+        if sep >= min(need, now_sep):
+            # no worse than flying on at the speed it has: the conflict is the route's, not the command's
+            if sep < d_safe:
+                me.separation_conflict = (f"separation: {name} predicted {sep:,.0f} m from {who} "
+                                          f"(d_safe {d_safe:,.0f} m)")
+            return wanted_m_s, sep
+        # the wanted speed would bring it closer than the margin to another vehicle: the band's speed nearest
+        # to it that keeps the margin, or at least no less than the current speed keeps
+        lo, hi = v.speed_band_m_s
+        cands = sorted(np.linspace(lo, hi, 13).tolist(), key=lambda c: abs(c - wanted_m_s))
+        for c in cands:
+            cs, cw = separation(c)
+            if cs >= min(need, now_sep):
+                if cs < d_safe:
+                    me.separation_conflict = (f"separation: {name} predicted {cs:,.0f} m from {cw} "
+                                              f"(d_safe {d_safe:,.0f} m)")
+                return c, cs
+        if now_sep < d_safe:
+            me.separation_conflict = f"separation: {name} predicted {now_sep:,.0f} m (d_safe {d_safe:,.0f} m)"
+        return me.commanded_m_s, now_sep
+
+    def plan_speed(self, tr: _Tracked, model: FlightModel) -> tuple[float | None, float | None]:
+        """The ground speed a re-plan plans the vehicle with and the speed its mission then commands: its planned
+        speed when its band can command it (speed factor f: it flies f × commanded), else the band's nearest
+        edge × f (a slow vehicle is planned as slow as it really is, so that the new plan's timing, and the
+        separation kept on it, is what it flies). (None, None): as planned."""
+        v = tr.vehicle
+        f = model.factor if model.samples >= 10 else 1.0
+        lo, hi = v.speed_band_m_s
+        ground = min(max(v.speed_m_s, f * lo), f * hi)
+        if abs(ground - v.speed_m_s) <= 0.005 * v.speed_m_s:
+            return None, None
+        return ground, ground / f
+
+    def flight_model(self, tr: _Tracked, rec: VehicleRecord, t_s: float) -> FlightModel:
         """The vehicle's flight model fitted to its recent track (scenario frame)."""
         t = np.frombuffer(rec.t_s, dtype=float)
         keep = (t >= max(tr.start_t_s, t_s - self.settings.fit_window_s)) & (t <= t_s + 1e-6)
         if keep.sum() < 3:
-            from tic3_mav.fly.schedule import FlightModel
-
             return FlightModel()
         lat = np.frombuffer(rec.lat_deg, dtype=float)[keep]
         lon = np.frombuffer(rec.lon_deg, dtype=float)[keep]
@@ -395,6 +594,13 @@ class ClosedLoop:
     def route_from(self, tr: _Tracked, rec: VehicleRecord) -> list[tuple[float, float]] | None:
         """The polyline the vehicle still flies to its exit: its position, the mission's positions from the
         current item on (up to the last one farther than α_d from the exit), the exit point."""
+        ahead = self.route_ahead(tr, rec, None)
+        return None if ahead is None else ahead.points
+
+    def route_ahead(self, tr: _Tracked, rec: VehicleRecord, t_s: float | None) -> RouteAhead | None:
+        """:meth:`route_from` with what the vehicle will wait on the way: each point's hold (NAV_WAYPOINT's
+        param1, NAV_LOITER_TIME; the current item's hold counted from when the vehicle got there) and the
+        length of the loiter laps ahead (NAV_LOITER_TURNS)."""
         live = live_vehicle(rec, self.problem.frame)
         if live is None:
             return None
@@ -407,12 +613,46 @@ class ClosedLoop:
                 last_far = i
         seq = max(rec.current_seq, 0)
         route = [(live.x_m, live.y_m)]
+        holds = [0.0]
+        loiter_m = 0.0
+        near_m = max(5.0, 2.0 * _tolerance_m(tr.vehicle))
         for i in range(seq, last_far + 1):
             p = pts[i] if i < len(pts) else None
-            if p is not None:
-                route.append(p)
+            if p is None:
+                continue
+            it = tr.mission.items[i]
+            hold = float(it.param1) if it.command in (16, 19) and it.param1 > 0 else 0.0
+            if it.command == 18:
+                loiter_m += abs(float(it.param1)) * 2.0 * math.pi * abs(float(it.param3))
+            if i == seq and hold > 0 and t_s is not None and math.hypot(live.x_m - p[0], live.y_m - p[1]) <= near_m:
+                began = tr.hold_began_t_s.setdefault(i, t_s)
+                hold = max(0.0, hold - (t_s - began))
+            route.append(p)
+            holds.append(hold)
+        # the waits at the items within α_d of the exit (a hover over the pad until the exit time) count too
+        end_wait = 0.0
+        for i in range(max(seq, last_far + 1), len(tr.mission.items)):
+            it = tr.mission.items[i]
+            if it.command in (16, 19) and it.param1 > 0 and i < len(pts) and pts[i] is not None:
+                hold = float(it.param1)
+                p = pts[i]
+                if i == seq and t_s is not None and math.hypot(live.x_m - p[0], live.y_m - p[1]) <= near_m:
+                    hold = max(0.0, hold - (t_s - tr.hold_began_t_s.setdefault(i, t_s)))
+                end_wait += hold
         route.append((ex.x_m, ex.y_m))
-        return route
+        holds.append(end_wait)
+        return RouteAhead(route, holds, float(sum(holds)), loiter_m)
+
+
+@dataclass(frozen=True)
+class RouteAhead:
+    """What a vehicle still flies to its exit (scenario frame): ``points`` (its position first), ``holds_s`` at
+    each point, their sum ``wait_s``, and ``loiter_m`` of loiter laps."""
+
+    points: list[tuple[float, float]]
+    holds_s: list[float]
+    wait_s: float
+    loiter_m: float
 
 
 def _tolerance_m(v: Vehicle) -> float:

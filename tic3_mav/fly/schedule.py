@@ -66,7 +66,9 @@ def fit_flight_model(t_s: NDArray[np.float64], x_m: NDArray[np.float64], y_m: ND
     hm = np.arctan2(np.sin(h[:-1]) + np.sin(h[1:]), np.cos(h[:-1]) + np.cos(h[1:]))  # mid-interval heading
     vc = np.asarray(commanded_m_s, float)[k][:-1]
     dh = np.abs(np.remainder(h[1:] - h[:-1] + np.pi, 2 * np.pi) - np.pi)
-    moving = (vc > 0.1) & (dh < 0.35)  # sharp turns inside an interval blur its heading: left out
+    # sharp turns inside an interval blur its heading, and a vehicle barely moving over the ground (taking off,
+    # climbing, hovering at a waypoint) says nothing about its cruise: both left out
+    moving = (vc > 0.1) & (dh < 0.35) & (np.hypot(vx, vy) > 0.25 * vc)
     if moving.sum() < 2:
         return FlightModel()
     vx, vy, hm, vc = vx[moving], vy[moving], hm[moving], vc[moving]
@@ -113,22 +115,58 @@ class SpeedChoice:
 
 
 def choose_speed(route_xy: Sequence[tuple[float, float]], *, now_t_s: float, exit_t_s: float, model: FlightModel,
-                 band_m_s: tuple[float, float], iterations: int = 40) -> SpeedChoice:
-    """Bisection on the commanded speed (flight time falls as the speed rises) for arrival at ``exit_t_s``."""
+                 band_m_s: tuple[float, float], iterations: int = 40, wait_s: float = 0.0,
+                 loiter_m: float = 0.0) -> SpeedChoice:
+    """Bisection on the commanded speed (flight time falls as the speed rises) for arrival at ``exit_t_s``.
+
+    ``wait_s``: the holds still ahead (seconds whatever the speed: a NAV_WAYPOINT's hold, NAV_LOITER_TIME);
+    ``loiter_m``: the loiter laps still ahead (NAV_LOITER_TURNS), flown at the vehicle's air speed."""
     lo, hi = band_m_s
-    t_left = exit_t_s - now_t_s
-    slow, fast = flight_time_s(route_xy, lo, model), flight_time_s(route_xy, hi, model)
+    t_left = exit_t_s - now_t_s - wait_s
+
+    def flight_time(v: float) -> float:
+        return flight_time_s(route_xy, v, model) + loiter_m / max(0.1, model.factor * v)
+
+    slow, fast = flight_time(lo), flight_time(hi)
     if t_left <= fast:  # late even at the top of the band
-        return SpeedChoice(hi, now_t_s + fast, now_t_s + fast - exit_t_s, True)
+        return SpeedChoice(hi, now_t_s + wait_s + fast, now_t_s + wait_s + fast - exit_t_s, True)
     if t_left >= slow:  # early even at the bottom
-        return SpeedChoice(lo, now_t_s + slow, now_t_s + slow - exit_t_s, True)
+        return SpeedChoice(lo, now_t_s + wait_s + slow, now_t_s + wait_s + slow - exit_t_s, True)
     a, b = lo, hi
     for _ in range(iterations):
         mid = 0.5 * (a + b)
-        if flight_time_s(route_xy, mid, model) > t_left:
+        if flight_time(mid) > t_left:
             a = mid
         else:
             b = mid
     v = 0.5 * (a + b)
-    arrival = now_t_s + flight_time_s(route_xy, v, model)
+    arrival = now_t_s + wait_s + flight_time(v)
     return SpeedChoice(v, arrival, 0.0, False)
+
+
+def predict_track(route_xy: Sequence[tuple[float, float]], holds_s: Sequence[float], *, now_t_s: float,
+                  commanded_m_s: float, model: FlightModel, until_t_s: float, dt_s: float
+                  ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Where the vehicle will be every ``dt_s`` from ``now_t_s`` to ``until_t_s`` flying ``route_xy`` (its
+    position first) at ``commanded_m_s`` under ``model``, holding ``holds_s[i]`` seconds at point i, then
+    staying at the last point (at its exit: landed, hovering or circling there). Returns (t, x, y)."""
+    knots_t = [now_t_s]
+    knots = [route_xy[0]]
+    t = now_t_s
+    for i in range(1, len(route_xy)):
+        (ax, ay), (bx, by) = route_xy[i - 1], route_xy[i]
+        d = math.hypot(bx - ax, by - ay)
+        if d > 1e-6:
+            t += d / model.ground_speed_along_m_s(math.atan2(by - ay, bx - ax), commanded_m_s)
+        knots_t.append(t)
+        knots.append((bx, by))
+        h = holds_s[i] if i < len(holds_s) else 0.0
+        if h > 0:
+            t += h
+            knots_t.append(t)
+            knots.append((bx, by))
+    times = np.arange(now_t_s, max(until_t_s, now_t_s) + 0.5 * dt_s, dt_s)
+    kt = np.asarray(knots_t)
+    kx = np.asarray([k[0] for k in knots])
+    ky = np.asarray([k[1] for k in knots])
+    return times, np.interp(times, kt, kx), np.interp(times, kt, ky)
