@@ -90,8 +90,10 @@ def small_field_scenario():
     return load_scenario(MISSIONS / "small_field.toml")
 
 
-def make_plan_folder(scenario_path: Path, out: Path, *, method: str = "lawnmower", time_limit_s: float = 3.0) -> Path:
-    """A plan folder as ``tic3 plan`` writes it (planner, evaluation, missions, summary.json)."""
+def make_plan_folder(scenario_path: Path, out: Path, *, method: str = "lawnmower", time_limit_s: float = 3.0,
+                     work: bool = True) -> Path:
+    """A plan folder as ``tic3 plan`` writes it (planner, evaluation, missions, summary.json), planned with a
+    fixed amount of work (``work_s = time_limit_s``: the same plan under any load; ``work=False``: the clock)."""
     from dataclasses import replace
 
     from tic3_mav.evaluate import evaluate
@@ -102,7 +104,7 @@ def make_plan_folder(scenario_path: Path, out: Path, *, method: str = "lawnmower
     s = load_scenario(scenario_path)
     p = s.problem.with_planner(method=method)
     s = replace(s, problem=p)
-    pl = plan(p, time_limit_s=time_limit_s)
+    pl = plan(p, work_s=time_limit_s) if work else plan(p, time_limit_s=time_limit_s)
     write_plan_folder(out, s, pl, evaluate(p, pl.trajectories), force=True)
     return out
 

@@ -64,14 +64,17 @@ def test_fly_replans_in_flight_and_mavsdk_downloads_the_new_mission_in_auto(mini
         "type": "Polygon", "coordinates": [[[lon, lat] for lat, lon in [*ring, ring[0]]]]}}))
     proc, urls = _serve(mini_plan, 10.0)
     try:
+        # load-robust: a fixed amount of planning work, and budget and timeouts as hang guards (a re-plan stopped
+        # by its budget, or a late upload, would keep the missions and fail the assertions below)
         rc = main(["fly", str(mini_plan), "--connect", f"a={urls['a']}", "--connect", f"b={urls['b']}", "--replan",
-                   "--no-fly-watch", str(zone), "--control-period", "5", "--replan-budget", "3", "--duration", "20",
-                   "--json"])
+                   "--no-fly-watch", str(zone), "--control-period", "5", "--replan-work", "0.3", "--replan-budget",
+                   "120", "--timeout", "60", "--duration", "40", "--json"])
         capsys.readouterr()
         doc = json.loads((mini_plan / "flight.json").read_text())
         sent = [r for r in doc["replans"] if r["sent"]]
         assert sent, [(r['triggers'], r['kept']) for r in doc['replans']]
-        assert sent[0]["triggers"][0].startswith("no_fly: zones appeared across a")
+        assert sent[0]["triggers"][0].startswith("no_fly: zones ") and " across a" in sent[0]["triggers"][0]
+        assert all(r["within_budget"] and r["planner_budget"] == {"mode": "work", "sizing_s": 0.3} for r in sent)
         up = next((u for n, u in sent[-1]["uploads"].items() if n == "a" and u["ok"]), None)
         assert up is not None and up["verified"], sent[-1]["uploads"]
         assert rc in (0, 1)

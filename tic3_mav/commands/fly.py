@@ -38,8 +38,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--replan-every", type=float, default=600.0, metavar="S",
                    help="re-plan at most every S s of mission time while drifted (default 600)")
     p.add_argument("--replan-budget", type=float, default=5.0, metavar="S",
-                   help="wall-time budget of each re-plan (default 5); the new missions take over this far ahead "
-                   "of the state they start from, since the vehicles keep flying meanwhile")
+                   help="wall-time budget of each re-plan (default 5): a re-plan not done by then is stopped and the "
+                   "current missions stay; the new missions start from the state the vehicles are predicted to have "
+                   "when they take over (the vehicles keep flying meanwhile)")
+    p.add_argument("--replan-work", type=float, default=None, metavar="S",
+                   help="plan each re-plan with a fixed amount of work (tic3 plan --work) instead of the clock; "
+                   "--replan-budget still stops it")
     p.add_argument("--no-fly-watch", metavar="FILE.geojson", default=None,
                    help="a GeoJSON (or QGC .plan exclusion fence) of no-fly zones read again whenever it changes; "
                    "a new zone re-plans at once and no mission is sent that enters it")
@@ -83,7 +87,8 @@ def run(args: argparse.Namespace) -> int:
 
     for opt, v in (("--replan-every", args.replan_every), ("--replan-budget", args.replan_budget),
                    ("--lost-after", args.lost_after), ("--control-period", args.control_period),
-                   ("--timeout", args.timeout), ("--duration", args.duration or 1.0)):
+                   ("--timeout", args.timeout), ("--duration", args.duration or 1.0),
+                   ("--replan-work", args.replan_work or 1.0)):
         if not (v > 0 and math.isfinite(v)):
             raise FaultOptionError(f"{opt} must be > 0 seconds, got {v:g}")
     plan_dir = Path(args.plan_dir)
@@ -128,8 +133,8 @@ def fly(scenario: Any, plan: Any, missions: list, urls: dict[str, str], *, args:
     except FleetTransferError as e:
         raise Tic3Error(f"upload to {e.vehicle} failed: {e.cause}") from None
     settings = ControlSettings(period_s=args.control_period, replan=args.replan, replan_every_s=args.replan_every,
-                               replan_budget_s=args.replan_budget, lost_after_s=args.lost_after,
-                               lead_s=args.replan_budget + 2.0)
+                               replan_budget_s=args.replan_budget, replan_work_s=args.replan_work,
+                               lost_after_s=args.lost_after, lead_s=None, upload_timeout_s=args.timeout)
     loop = ClosedLoop(problem, plan, missions, settings=settings)
     t_wall0 = time.monotonic()
     with TelemetryRecorder([(m.vehicle, m.sysid, urls[m.vehicle]) for m in missions],
@@ -174,6 +179,7 @@ def fly(scenario: Any, plan: Any, missions: list, urls: dict[str, str], *, args:
                                       sim_rate=rate, listening_since_wall_s=listening))
             if all(r.complete or r.name in lost for r in rec.records.values()):
                 break
+            loop.mission_rate = rate  # mission seconds per wall second (1 on real vehicles)
             if t >= next_look:
                 loop.look(t, lost=dict(lost), news=zones)
                 listening = time.monotonic()

@@ -71,9 +71,10 @@ class ControlSettings:
     replan_work_s: float | None = None
     """Plan each re-plan with this fixed amount of work (reproducible under any load) instead of the clock."""
     lost_after_s: float = 10.0
-    lead_s: float = 0.0
-    """How far ahead of the look the new missions take over (s): 0 on the mock fleet (its clock is held while
-    the controller plans and uploads); ``tic3 fly`` uses the budget plus the upload time."""
+    lead_s: float | None = 0.0
+    """How far ahead of the look the new missions take over (mission s): 0 on the mock fleet (its clock is held
+    while the controller plans and uploads); None (``tic3 fly``): what the re-plan and the uploads are expected
+    to take (the last re-plan's wall time, else the budget, plus the last upload's), in mission seconds."""
     min_task_left_s: float = 120.0
     max_loss_to_fix: float = 0.005
     """When the triggers predict a hard constraint broken (an exit outside α_t, separation), a re-plan that keeps
@@ -121,6 +122,8 @@ class ClosedLoop:
         self.zones_known: dict[str, PopUpZone] = {}
         self.lost_known: set[str] = set()
         self.trigger_vehicles: frozenset[str] = frozenset()
+        self.zones_unresolved: set[str] = set()
+        """Zones across a planned path that no re-plan has resolved yet (re-tried at every look)."""
         self.hard_break_predicted = False
         """The last drift triggers predict a hard constraint broken (an exit outside α_t, separation): a
         feasible re-plan may then cost up to ``max_loss_to_fix`` of Ω's predicted coverage."""
@@ -138,6 +141,10 @@ class ClosedLoop:
         """How long the checks and missions after the planner took at the last re-plan (wall s): the reserve
         the next re-plan keeps out of the planner's budget."""
         self.planner_overrun = 1.0
+        self.mission_rate = 1.0
+        """Mission seconds per wall second (``tic3 fly`` measures it: 1 on real vehicles, more on a fast mock)."""
+        self.last_replan_wall_s: float | None = None
+        self.last_upload_wall_s: float | None = None
         """How much longer than its time budget the planner ran at the last re-plans (≥ 1): the next one gets
         its share divided by it, so that the whole re-plan ends inside ``replan_budget_s``."""
         self.while_waiting: Callable[[float], None] | None = None
@@ -227,7 +234,23 @@ class ClosedLoop:
                         and (r := remaining(tr.trajectory, t_s)) is not None and r.line().intersects(z.polygon)]
             must_change |= bool(crossing)
             ev_who.update(crossing)
+            if crossing:
+                self.zones_unresolved.add(z.name)
             events.append(f"no_fly: {z.name} appeared" + (f" across {', '.join(crossing)}'s path" if crossing else ""))
+        if not events and self.zones_unresolved:
+            # a zone across a path whose re-plan kept the missions: they still break it, so again at every look
+            for zname in sorted(self.zones_unresolved):
+                z = self.zones_known[zname]
+                crossing = [n for n, tr in self.tracked.items() if tr.trajectory is not None and n not in lost
+                            and not tr.dropped and (r := remaining(tr.trajectory, t_s)) is not None
+                            and r.line().intersects(z.polygon)]
+                if crossing:
+                    must_change = True
+                    ev_who.update(crossing)
+                    events.append(f"no_fly: {zname} still across {', '.join(crossing)}'s path (the last re-plan "
+                                  "kept the missions)")
+                else:
+                    self.zones_unresolved.discard(zname)
         periodic = (t_s - self.last_replan_t_s >= self.settings.replan_every_s and bool(drift))
         self.hard_break_predicted = False
         if events:
@@ -257,7 +280,7 @@ class ClosedLoop:
                 if tr.trajectory is not None and (r := remaining(tr.trajectory, t_s)) is not None:
                     fixed.append(r)
                 continue
-            lead = self.settings.lead_s
+            lead = self.lead_s()
             speed, commanded = self.plan_speed(tr, self.flight_model(tr, rec, t_s))
             starts[name] = StartState(live.x_m + lead * live.ground_speed_m_s * math.cos(live.heading_rad),
                                       live.y_m + lead * live.ground_speed_m_s * math.sin(live.heading_rad),
@@ -286,6 +309,7 @@ class ClosedLoop:
                                 planner_overrun=self.planner_overrun, work_s=self.settings.replan_work_s,
                                 missions={n: self.tracked[n].mission for n in starts}, must_change=must_change,
                                 min_gain=-self.settings.max_loss_to_fix if self.hard_break_predicted else 1e-4)
+        self.last_replan_wall_s = outcome.wall_s
         if "plan" in outcome.phases_s:
             self.after_plan_s = sum(v for k, v in outcome.phases_s.items() if k not in ("setup", "plan"))
             if outcome.planner_budget.get("mode") == "time":  # how far past its time budget the planner ran
@@ -311,6 +335,7 @@ class ClosedLoop:
         for name, new in outcome.missions.items():
             res = self.send_in_flight(name, new)
             entry["uploads"][name] = res
+            self.last_upload_wall_s = float(res.get("wall_s") or 0.0)
             if res["ok"]:
                 sent_any = True
                 tr = self.tracked[name]
@@ -332,6 +357,17 @@ class ClosedLoop:
             failed = [n for n, u in entry["uploads"].items() if not u["ok"]]
             entry["kept"] = f"upload failed for {', '.join(failed)}: their previous missions keep flying"
         self.replans.append(entry)
+
+    def lead_s(self) -> float:
+        """Mission seconds between the look and the new missions taking over (:attr:`ControlSettings.lead_s`)."""
+        if self.settings.lead_s is not None:
+            return self.settings.lead_s
+        plan_s = self.settings.replan_budget_s if self.last_replan_wall_s is None else min(
+            self.settings.replan_budget_s, self.last_replan_wall_s)
+        if self.last_replan_wall_s is None and self.settings.replan_work_s is not None:
+            plan_s = min(plan_s, 1.0 + 2.0 * self.settings.replan_work_s)  # the work's model seconds, with room
+        upload_s = 2.0 if self.last_upload_wall_s is None else self.last_upload_wall_s
+        return self.mission_rate * (plan_s + upload_s)
 
     def predicted_tracks(self, t_s: float, *, exclude: set[str]) -> list[Trajectory]:
         """Where every vehicle still out (not lost, not in ``exclude``) is predicted to be from ``t_s`` until
@@ -386,10 +422,11 @@ class ClosedLoop:
         """DO_SET_MISSION_CURRENT (ArduPilot and PX4 jump to the item at once, no mode change); when its ACK is
         missing, MISSION_CURRENT reporting the item confirms it."""
         assert self.recorder is not None
-        ack = self.recorder.command(name, MAV_CMD_DO_SET_MISSION_CURRENT, (float(seq), 0.0), timeout_s=6.0)
+        wait_s = max(6.0, self.settings.upload_timeout_s)  # hang guards: a loaded link answers late
+        ack = self.recorder.command(name, MAV_CMD_DO_SET_MISSION_CURRENT, (float(seq), 0.0), timeout_s=wait_s)
         if ack is None:
             rec = self.recorder.records[name]
-            end = time.monotonic() + 2.0
+            end = time.monotonic() + wait_s / 2
             while time.monotonic() < end and rec.current_seq != seq:
                 self.recorder.poll(0.05)
             if rec.current_seq == seq:
