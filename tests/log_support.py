@@ -25,7 +25,7 @@ from tic3_mav.mission import (
 )
 from tic3_mav.problem import Problem, Vehicle
 from tic3_mav.scenario import Scenario
-from tic3_mav.trajectory import Plan, PlanStatus, Trajectory
+from tic3_mav.trajectory import Plan, PlanDiagnostics, PlanStatus, Trajectory
 
 REPO = Path(__file__).resolve().parent.parent
 FIXTURE_SCHEMAS = REPO / "tests" / "fixtures" / "foxglove_schemas"
@@ -72,7 +72,7 @@ def sweep_trajectory(problem: Problem, v: Vehicle, *, dt_s: float = 2.0, lane_fr
 def synthetic_plan(problem: Problem, *, dt_s: float = 2.0) -> Plan:
     trajs = tuple(sweep_trajectory(problem, v, dt_s=dt_s) for v in problem.vehicles)
     return Plan("synthetic-sweep", PlanStatus.APPROXIMATE, trajs, problem.planner, runtime_s=0.0,
-                diagnostics={"note": "synthetic sweep for log tests", "array": np.arange(3)})
+                diagnostics=PlanDiagnostics(details={"note": "synthetic sweep for log tests", "array": np.arange(3)}))
 
 
 def synthetic_mission(problem: Problem, tr: Trajectory, *, every: int = 50) -> Mission:

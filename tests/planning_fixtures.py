@@ -40,5 +40,5 @@ def small_problem(**planner) -> Problem:
     planner.setdefault("variants", 1)
     planner.setdefault("refine_rounds", 0)
     planner.setdefault("layout", False)  # the receding-horizon stage alone (test_tic3: the pipeline)
-    settings = PlannerSettings(time_limit_s=20.0, **planner)
+    settings = PlannerSettings.of(time_limit_s=20.0, **planner)
     return Problem("small", LocalFrame.at(0.0, 0.0), area, nf, (v1, v2), d_safe_m=300.0, planner=settings)

@@ -30,7 +30,8 @@ def fake_planner(monkeypatch):
     calls: list[dict] = []
 
     def fake(problem, *, covered=None, progress=None, work_s=None):
-        calls.append({"vehicles": [v.name for v in problem.vehicles], "time_limit_s": problem.planner.time_limit_s,
+        calls.append({"vehicles": [v.name for v in problem.vehicles],
+                      "time_limit_s": problem.planner.budget.time_limit_s,
                       "covered": covered, "method": problem.planner.method, "seed": problem.planner.seed,
                       "work_s": work_s})
         return synthetic_plan(problem)

@@ -59,7 +59,7 @@ def _plan(problem) -> Plan:
         _polyline("boat", [(boat.entry.x_m, boat.entry.y_m), (2900, 1800), (boat.exit.x_m, boat.exit.y_m)],
                   boat.speed_m_s),
     )
-    return Plan("test", PlanStatus.EXACT, trs, problem.planner, 0.0, np.array([0.0]), np.array([0.0]), {})
+    return Plan("test", PlanStatus.EXACT, trs, problem.planner, 0.0, np.array([0.0]), np.array([0.0]))
 
 
 def _fence_local(problem, mission):
@@ -103,7 +103,7 @@ def test_fence_is_the_area_when_paths_stay_inside(tmp_path):
     problem = sc.problem.with_vehicles(["boat"])
     plan = _plan(sc.problem.with_vehicles(["quad", "boat"]))
     plan = Plan("test", PlanStatus.EXACT, plan.trajectories[1:], problem.planner, 0.0, np.array([0.0]),
-                np.array([0.0]), {})
+                np.array([0.0]))
     export = prepare_export(problem, plan)
     fence = _fence_local(problem, export.vehicles[0].mission)
     assert export.fence_summary()["inclusion_beyond_area_m"] < 0.05
@@ -135,7 +135,7 @@ def test_a_path_bulging_out_many_times_still_gives_a_fence_autopilots_can_store(
         pts += [(x, 200), (x, -40 - 3 * (i % 4)), (x + 45, -40), (x + 45, 200)]
     pts.append((quad.exit.x_m, quad.exit.y_m))
     tr = _polyline("quad", pts, quad.speed_m_s)
-    plan = Plan("test", PlanStatus.EXACT, (tr,), problem.planner, 0.0, np.array([0.0]), np.array([0.0]), {})
+    plan = Plan("test", PlanStatus.EXACT, (tr,), problem.planner, 0.0, np.array([0.0]), np.array([0.0]))
     export = prepare_export(problem, plan)
     fence = _fence_local(problem, export.vehicles[0].mission)
     inc = next(p for i, p in fence if i)

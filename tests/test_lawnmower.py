@@ -45,7 +45,7 @@ def small_problem(**planner) -> Problem:
                  kind=VehicleKind.SURFACE),
     )
     return Problem("small", LocalFrame.at(45.0, 7.0), area, (nofly,), vs, d_safe_m=500.0,
-                   planner=PlannerSettings(method="lawnmower", time_limit_s=4.0, **planner))
+                   planner=PlannerSettings.of(method="lawnmower", time_limit_s=4.0, **planner))
 
 
 @pytest.fixture(scope="module")
@@ -74,10 +74,10 @@ def test_coverage_is_decent(small_plan):
     ceiling = p.sweep_ceiling_fraction
     # A lawnmower sweeps lanes 2r apart: it should see a large part of what its capacity allows.
     assert ev.coverage_fraction >= 0.7 * ceiling, (ev.coverage_fraction, ceiling)
-    assert plan.diagnostics["exact_coverage"] == pytest.approx(ev.coverage_fraction)
+    assert plan.diagnostics.exact_coverage == pytest.approx(ev.coverage_fraction)
     # The planner's raster estimate agrees with the exact figure to a few points.
-    assert abs(plan.diagnostics["raster_score"] - ev.coverage_fraction) < 0.05
-    assert plan.coverage_fraction[-1] == pytest.approx(plan.diagnostics["raster_score"], abs=0.02)
+    assert abs(plan.diagnostics.details["raster_score"] - ev.coverage_fraction) < 0.05
+    assert plan.coverage_fraction[-1] == pytest.approx(plan.diagnostics.details["raster_score"], abs=0.02)
     assert np.all(np.diff(plan.coverage_fraction) >= -1e-12)
 
 
@@ -150,7 +150,7 @@ def test_covered_area_is_left_out_and_counted():
     for r in regs.values():
         assert r.intersection(covered).area < 1e-3 * r.area + 1.0
     plan = plan_lawnmower(p, Budget.from_limits(time_limit_s=5.0), covered=covered, max_layouts=4)
-    assert plan.diagnostics["raster_score"] > 0.5  # the covered half counts as seen
+    assert plan.diagnostics.details["raster_score"] > 0.5  # the covered half counts as seen
 
 
 @pytest.mark.slow
@@ -180,7 +180,7 @@ def test_random_fields_keep_every_constraint(w, h, nfx, nfy, ex, xx, slack, seed
     v2 = _vehicle("q", 2, speed=15.0, rho=30.0, alt=200.0, r=400.0, entry=(w, 0.5 * h, math.pi),
                   exit_xy=(0.0, 0.5 * h), t_exit=slack * w / 15.0 + 600.0)
     p = Problem("rnd", LocalFrame.at(45.0, 7.0), area, (nofly,), (v1, v2), d_safe_m=50.0,
-                planner=PlannerSettings(method="lawnmower"))
+                planner=PlannerSettings.of(method="lawnmower"))
     plan = plan_lawnmower(p, Budget.from_limits(time_limit_s=20.0), max_layouts=3, seed=seed)
     ev = evaluate(p, plan.trajectories)
     assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]

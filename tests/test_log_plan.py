@@ -133,7 +133,7 @@ def test_metadata_records(paper, paper_mcap) -> None:
     md = rb.metadata
     assert md["tic3.scenario"]["text"] == sc.text
     assert md["tic3.tool"]["name"] == "tic3-mav" and md["tic3.tool"]["foxglove_schemas"] == "@foxglove/schemas@2.1.0"
-    assert json.loads(md["tic3.planner"]["settings"])["time_limit_s"] == sc.problem.planner.time_limit_s
+    assert json.loads(md["tic3.planner"]["settings"])["time_limit_s"] == sc.problem.planner.budget.time_limit_s
     assert md["tic3.planner"]["method"] == plan.method
     assert float(md["tic3.summary"]["coverage_fraction"]) == pytest.approx(ev.coverage_fraction, abs=1e-6)
     assert md["tic3.time"]["mission_start_unix_ns"] == str(START_NS)

@@ -30,7 +30,7 @@ def paper_problem(*, meet: bool = False, **planner) -> Problem:
         v1 = fixed_wing("a", 1, (1000, 0, math.pi / 2), (1000, 4000), 700.0)
         v2 = fixed_wing("b", 2, (5000, 0, math.pi / 2), (5000, 4000), 700.0)
     planner.setdefault("horizon_steps", 3)
-    settings = PlannerSettings(method="tic3-paper", time_limit_s=60.0, **planner)
+    settings = PlannerSettings.of(method="tic3-paper", time_limit_s=60.0, **planner)
     return Problem("paper-small", LocalFrame.at(0.0, 0.0), area, nf, (v1, v2), d_safe_m=300.0, planner=settings)
 
 
@@ -46,9 +46,9 @@ def test_paper_method_keeps_every_constraint_and_is_deterministic():
     for ta, tb in zip(a.trajectories, b.trajectories, strict=True):
         np.testing.assert_array_equal(ta.x_m, tb.x_m)
     # common stage times: every vehicle's decisions fall on the same grid t0 + k·δ
-    step = a.diagnostics["stage_s"]
+    step = a.diagnostics.details["stage_s"]
     assert step == pytest.approx(paper_step_s(p))
-    assert a.diagnostics["stages"] >= math.floor(600.0 / step)
+    assert a.diagnostics.details["stages"] >= math.floor(600.0 / step)
 
 
 def test_coupled_vehicles_go_to_the_solver_and_keep_d_safe():
@@ -59,7 +59,7 @@ def test_coupled_vehicles_go_to_the_solver_and_keep_d_safe():
         pl = plan(p)
         ev = evaluate(p, pl.trajectories)
         assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
-        assert pl.diagnostics["ip_solves"] > 0
+        assert pl.diagnostics.details["ip_solves"] > 0
         assert ev.min_separation_m >= p.d_safe_m
 
 

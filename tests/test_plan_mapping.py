@@ -88,7 +88,7 @@ def test_small_field_mapping_reaches_full_overlap_and_keeps_every_constraint(fie
 
 def test_lanes_are_straight_and_parallel_within_each_cell(field_plan) -> None:
     _problem, pl, _ = field_plan
-    for name, v in pl.diagnostics["mapping"]["vehicles"].items():
+    for name, v in pl.diagnostics.mapping["vehicles"].items():
         tr = pl.trajectory(name)
         headings = {round(h % 180.0, 6) for h in v["lane_headings_deg"]}
         assert len(headings) <= 2  # one heading per region (at most a second region)
@@ -111,7 +111,7 @@ def test_mixed_fleet_with_hole_and_no_fly_zone(mixed_fleet_mapping) -> None:
     export = prepare_export(problem, pl)
     fig = mapping_figures(problem, pl, [ve.waypoints for ve in export.vehicles])
     assert fig.overlap.overlap_met and fig.overlap.fraction_at_overlap == 1.0
-    spacing = {n: v["spacing_m"] for n, v in pl.diagnostics["mapping"]["vehicles"].items()}
+    spacing = {n: v["spacing_m"] for n, v in pl.diagnostics.mapping["vehicles"].items()}
     assert spacing["fast"] != pytest.approx(spacing["slow"])  # each camera its own lanes
 
 
@@ -126,14 +126,14 @@ def test_a_vehicle_that_cannot_finish_says_so_before_flight(tmp_path: Path) -> N
     p = load_scenario(tiny(tmp_path, t_min=3)).problem
     pl = plan(p)
     assert pl.status == PlanStatus.APPROXIMATE
-    assert "q cannot finish its" in pl.diagnostics["reason"]
-    assert pl.diagnostics["mapping"]["vehicles"]["q"]["can_finish"] is False
+    assert "q cannot finish its" in pl.diagnostics.reason
+    assert pl.diagnostics.mapping["vehicles"]["q"]["can_finish"] is False
 
 
 def test_given_heading_and_crosshatch(tmp_path: Path) -> None:
     p = load_scenario(tiny(tmp_path, t_min=30, extra="lane_heading_deg = 0\ncrosshatch = true")).problem
     pl = plan(p)
-    heads = {round(h % 180) for h in pl.diagnostics["mapping"]["vehicles"]["q"]["lane_headings_deg"]}
+    heads = {round(h % 180) for h in pl.diagnostics.mapping["vehicles"]["q"]["lane_headings_deg"]}
     assert heads == {0, 90}  # north-south lanes and the cross pass east-west
 
 
@@ -225,7 +225,7 @@ def test_the_camera_switches_on_and_off_at_the_planned_photo_stretches(field_pla
     points (added on the straight, with_points_at), so the first photo is taken on the lane's heading."""
     _, pl, export = field_plan
     for ve in export.vehicles:
-        d = pl.diagnostics["mapping"]["vehicles"][ve.name]
+        d = pl.diagnostics.mapping["vehicles"][ve.name]
         wp = ve.waypoints
         ons = [c.index for c in wp.camera if c.on]
         offs = [c.index for c in wp.camera if not c.on]

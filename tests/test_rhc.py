@@ -37,7 +37,7 @@ def test_small_scenario_end_to_end(solver):
     assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
     # two vehicles sweep 2·400·20·700 m² each over a 24 km² field: they should see most of it
     assert ev.coverage_fraction > 0.6
-    assert pl.diagnostics["stages"] > 0
+    assert pl.diagnostics.details["stages"] > 0
     # the plan's own cell bookkeeping is reported next to the exact figure, not instead of it
     assert 0 < pl.coverage_fraction[-1] <= 1.0
 
@@ -45,7 +45,7 @@ def test_small_scenario_end_to_end(solver):
 def test_variant_search_keeps_the_best():
     p = small_problem(variants=3)
     pl = plan(p)
-    tried = pl.diagnostics["search"]["tried"]
+    tried = pl.diagnostics.search["tried"]
     assert len(tried) == 3 and tried[0]["settings"] == {}
     ev = evaluate(p, pl.trajectories)
     assert ev.all_ok
@@ -55,13 +55,13 @@ def test_variant_search_keeps_the_best():
 def test_refinement_only_improves():
     # work budgets (the same sizing as the time limit, no clock): a loaded machine must not cut the refinement
     b = small_problem()
-    base = plan(b, work_s=b.planner.time_limit_s)
+    base = plan(b, work_s=b.planner.budget.time_limit_s)
     p = small_problem(refine_rounds=2, refine_top=1, refine_tries=2)
-    pl = plan(p, work_s=p.planner.time_limit_s)
+    pl = plan(p, work_s=p.planner.budget.time_limit_s)
     ev = evaluate(p, pl.trajectories)
     assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
     assert ev.coverage_fraction >= evaluate(p, base.trajectories).coverage_fraction - 1e-9
-    steps = pl.diagnostics["search"]["refined"][0]["steps"]
+    steps = pl.diagnostics.search["refined"][0]["steps"]
     assert steps and {s["vehicle"] for s in steps} <= {"a", "b"}
 
 
@@ -84,7 +84,7 @@ def test_same_altitude_separation_is_kept():
     v1 = fixed_wing("a", 1, (1800, 0, math.pi / 2), (1000, 4000), 500.0)
     v2 = fixed_wing("b", 2, (2200, 0, math.pi / 2), (3000, 4000), 500.0)
     p = Problem("sep", LocalFrame.at(0.0, 0.0), area, (), (v1, v2), d_safe_m=350.0,
-                planner=PlannerSettings(time_limit_s=20.0, variants=1, refine_rounds=0, layout=False))
+                planner=PlannerSettings.of(time_limit_s=20.0, variants=1, refine_rounds=0, layout=False))
     pl = plan(p)
     ev = evaluate(p, pl.trajectories)
     assert ev.check("separation").ok, ev.check("separation").line()
@@ -132,7 +132,7 @@ def test_exit_behind_a_no_fly_zone():
     nf = (NoFlyZone("wall", box(1000, 2500, 5000, 3500)),)
     v = fixed_wing("a", 1, (3000, 0, math.pi / 2), (3000, 6000), 700.0)
     p = Problem("wall", LocalFrame.at(0.0, 0.0), area, nf, (v,), d_safe_m=300.0,
-                planner=PlannerSettings(time_limit_s=20.0, variants=1, refine_rounds=0, layout=False))
+                planner=PlannerSettings.of(time_limit_s=20.0, variants=1, refine_rounds=0, layout=False))
     pl = plan(p)
     ev = evaluate(p, pl.trajectories)
     assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
@@ -150,7 +150,7 @@ def test_random_boxes_never_entered(seed):
     v1 = fixed_wing("a", 1, (500, 0, math.pi / 2), (7500, 6000), 800.0)
     v2 = fixed_wing("b", 2, (7500, 0, math.pi / 2), (500, 6000), 800.0, alt=200.0)
     p = Problem("boxes", LocalFrame.at(0.0, 0.0), area, tuple(zones), (v1, v2), d_safe_m=300.0,
-                planner=PlannerSettings(time_limit_s=20.0, variants=1, refine_rounds=0, layout=False))
+                planner=PlannerSettings.of(time_limit_s=20.0, variants=1, refine_rounds=0, layout=False))
     pl = plan(p)
     ev = evaluate(p, pl.trajectories)
     assert ev.check("no_fly").ok, ev.check("no_fly").line()
@@ -161,13 +161,13 @@ def test_progress_and_diagnostics():
     calls = []
     p = small_problem()
     pl = plan(p, progress=lambda k, n, cov, left: calls.append((k, n, cov, left)))
-    assert calls and calls[-1][0] == pl.diagnostics["stages"]
+    assert calls and calls[-1][0] == pl.diagnostics.details["stages"]
     assert all(0.0 <= c[2] <= 1.0 for c in calls)
     assert [c[0] for c in calls] == sorted(c[0] for c in calls)
-    d = pl.diagnostics
+    d = pl.diagnostics.details
     assert set(d["margins"]) >= {"no_fly", "separation", "curvature", "entry", "exit"}
     assert all(m["ok"] for m in d["margins"].values())
-    assert d["exact_coverage"] == pytest.approx(evaluate(p, pl.trajectories).coverage_fraction, abs=1e-5)
+    assert pl.diagnostics.exact_coverage == pytest.approx(evaluate(p, pl.trajectories).coverage_fraction, abs=1e-5)
     assert set(d["vehicles"]) == {"a", "b"} and all(v["step_s"] > 0 for v in d["vehicles"].values())
 
 
@@ -197,7 +197,7 @@ def test_solver_and_enumeration_agree(monkeypatch, solver):
 
     def both(ctx, trees, states, values, *, time_limit_s, diag):
         pick_enum = real(ctx, trees, states, values, time_limit_s=time_limit_s, diag=diag)
-        ctx_ip = setup.RunState(replace(ctx.problem, planner=replace(ctx.problem.planner, ip_enumerate_max=0)),
+        ctx_ip = setup.RunState(replace(ctx.problem, planner=ctx.problem.planner.changed(ip_enumerate_max=0)),
                           ctx.grid, ctx.region)
         pick_ip = real(ctx_ip, trees, states, values, time_limit_s=time_limit_s, diag=diag)
         a, b = objective(trees, values, pick_enum), objective(trees, values, pick_ip)
@@ -206,7 +206,7 @@ def test_solver_and_enumeration_agree(monkeypatch, solver):
 
     monkeypatch.setattr(run, "solve_stage", both)
     pl = plan(small_problem(solver=solver))
-    assert pl.diagnostics["ip_solves"] > 0
+    assert pl.diagnostics.details["ip_solves"] > 0
     assert gaps and max(gaps) < 1e-4
 
 
@@ -244,7 +244,7 @@ def test_planned_safety_margins_small_field():
     assert sep_m == pytest.approx(13.6)
     nf_m = no_fly_margin_m(p, p.vehicles[0])
     assert nf_m == pytest.approx(2 * 0.8 + 2.0)
-    pl = plan(p, work_s=p.planner.time_limit_s)  # no clock: a loaded machine must not shorten the horizon
+    pl = plan(p, work_s=p.planner.budget.time_limit_s)  # no clock: a loaded machine must not shorten the horizon
     ev = evaluate(p, pl.trajectories)
     assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
     assert min_separation(p, pl.trajectories)[0] >= p.d_safe_m + sep_m - 0.5
@@ -257,7 +257,7 @@ def test_explicit_no_fly_margin_is_kept():
     nf = (NoFlyZone("wall", box(1000, 2500, 5000, 3500)),)
     v = fixed_wing("a", 1, (3000, 0, math.pi / 2), (3000, 6000), 700.0)
     p = Problem("wall", LocalFrame.at(0.0, 0.0), area, nf, (v,), d_safe_m=300.0,
-                planner=PlannerSettings(time_limit_s=20.0, variants=1, refine_rounds=0, no_fly_margin_m=400.0,
+                planner=PlannerSettings.of(time_limit_s=20.0, variants=1, refine_rounds=0, no_fly_margin_m=400.0,
                                         layout=False))
     pl = plan(p)
     ev = evaluate(p, pl.trajectories)
@@ -272,7 +272,7 @@ def test_small_field_never_traps_a_vehicle(seed):
     zones". Step ends now keep a clear turning circle and the final approach may turn first."""
     p = _small_field(time_limit_s=0.01, seed=seed)
     pl = plan(p)
-    assert pl.status == PlanStatus.TIMEOUT and pl.diagnostics["degraded_at_stage"] == 0
+    assert pl.status == PlanStatus.TIMEOUT and pl.diagnostics.details["degraded_at_stage"] == 0
     ev = evaluate(p, pl.trajectories)
     assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
     assert ev.coverage_fraction > 0.7
@@ -324,8 +324,8 @@ def test_same_seed_same_plan_on_a_slower_machine(monkeypatch):
     _patch_clock(monkeypatch, _Clock(3.0))
     b = plan(p)
     for pl in (a, b):
-        assert pl.status == PlanStatus.EXACT and "clock_cut" not in pl.diagnostics
-    sa, sb = a.diagnostics["search"], b.diagnostics["search"]
+        assert pl.status == PlanStatus.EXACT and not pl.diagnostics.clock_cut
+    sa, sb = a.diagnostics.search, b.diagnostics.search
     assert sa["variants_tried"] == sb["variants_tried"] >= 2
     assert [len(r["steps"]) for r in sa["refined"]] == [len(r["steps"]) for r in sb["refined"]]
     assert sum(len(r["steps"]) for r in sa["refined"]) >= 2
@@ -340,7 +340,7 @@ def test_much_slower_machine_is_cut_and_says_so(monkeypatch):
     _patch_clock(monkeypatch, _Clock(40.0, 40.0))  # the work takes 40 x as long as estimated
     pl = plan(_search_problem())
     assert pl.status == PlanStatus.TIMEOUT
-    assert pl.diagnostics["clock_cut"]
+    assert pl.diagnostics.clock_cut
     ev = evaluate(_search_problem(), pl.trajectories)
     assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
 
@@ -359,7 +359,7 @@ def test_progress_during_search_and_refinement():
     wall = time.perf_counter() - t0
     assert calls[0][0] < 0.25 * wall
     assert any(k == 0 for _, k, _, _, _ in calls)  # inside the first run
-    n_runs = pl.diagnostics["search"]["variants_tried"]
+    n_runs = pl.diagnostics.search["variants_tried"]
     during_refinement = [c for c in calls if c[1] > n_runs]
     assert len(during_refinement) >= 2
     assert [c[1] for c in calls] == sorted(c[1] for c in calls)
@@ -395,7 +395,7 @@ def test_small_field_budget_spent_mid_run_keeps_every_constraint(monkeypatch, bu
     _patch_clock(monkeypatch, _TickClock(0.005))
     p = _small_field(time_limit_s=budget_s)
     pl = plan(p)
-    assert pl.diagnostics["degraded"] and pl.diagnostics["degraded_at_stage"] > 0
+    assert pl.diagnostics.details["degraded"] and pl.diagnostics.details["degraded_at_stage"] > 0
     ev = evaluate(p, pl.trajectories)
     assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
 
@@ -417,4 +417,4 @@ def test_cell_inset_is_applied_once():
         _, seen = grid.seen_by_disk(x, y, su.seen_radius_m)  # what the run marks (expand, commit, final approach)
         _, want = grid.cells_within(x, y, v.footprint_radius_m - inset * r)
         assert set(seen.tolist()) == set(want.tolist())
-    assert PlannerSettings().cell_inset == 1.0
+    assert PlannerSettings().rhc.cell_inset == 1.0

@@ -218,8 +218,8 @@ def test_planner_settings_are_read_and_checked(write_scenario):
     s = load_scenario(write_scenario(replace=[("[fleet]", "[planner]\nhorizon_steps = 5\nstep_s = 30\n"
                                                           "time_limit_min = 2\n"
                                                           "solver = \"highs\"\n\n[fleet]")]))
-    assert s.problem.planner.horizon_steps == 5 and s.problem.planner.step_s == 30.0
-    assert s.problem.planner.time_limit_s == 120.0 and s.problem.planner.solver == "highs"
+    assert s.problem.planner.horizon.horizon_steps == 5 and s.problem.planner.horizon.step_s == 30.0
+    assert s.problem.planner.budget.time_limit_s == 120.0 and s.problem.planner.horizon.solver == "highs"
     msg = only_problem(write_scenario(replace=[("[fleet]", "[planner]\nhorizon = 5\n\n[fleet]")]))
     assert "planner" in msg and "unknown key 'planner.horizon'" in msg and "horizon_steps" in msg
 
@@ -266,8 +266,9 @@ def test_same_altitude_entries_closer_than_d_safe(write_scenario):
 def test_planner_safety_margins_are_read(write_scenario):
     table = "[planner]\nseparation_margin_m = 15\nno_fly_margin_km = 0.01\n\n[fleet]"
     s = load_scenario(write_scenario(replace=[("[fleet]", table)]))
-    assert s.problem.planner.separation_margin_m == 15.0 and s.problem.planner.no_fly_margin_m == pytest.approx(10.0)
+    safety = s.problem.planner.safety
+    assert safety.separation_margin_m == 15.0 and safety.no_fly_margin_m == pytest.approx(10.0)
     s0 = load_scenario(write_scenario(replace=[("[fleet]", "[planner]\nseparation_margin_m = 0\n\n[fleet]")]))
-    assert s0.problem.planner.separation_margin_m == 0.0
+    assert s0.problem.planner.safety.separation_margin_m == 0.0
     msg = only_problem(write_scenario(replace=[("[fleet]", "[planner]\nno_fly_margin_m = -1\n\n[fleet]")]))
     assert "'no_fly_margin_m' must not be negative" in msg

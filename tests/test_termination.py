@@ -47,8 +47,9 @@ def test_work_budget_never_looks_at_the_clock(monkeypatch):
     for a, b in zip(ref.trajectories, slow.trajectories, strict=True):
         assert np.array_equal(a.x_m, b.x_m) and np.array_equal(a.t_s, b.t_s)
     assert slow.status == PlanStatus.EXACT
-    w = slow.diagnostics["work"]
-    assert w["mode"] == "work" and w["done_share"] == 1.0 and "stopped_by_clock" not in w
+    w = slow.diagnostics.work
+    assert w is not None and w.mode == "work" and w.done_share == 1.0 and not w.stopped_by_clock
+    assert "stopped_by_clock" not in w.as_dict()
     assert evaluate(p, slow.trajectories).all_ok
 
 
@@ -63,5 +64,5 @@ def test_time_budget_on_a_slow_machine_degrades_gracefully(monkeypatch):
     ev = evaluate(p, pl.trajectories)
     assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
     assert pl.status == PlanStatus.EXACT
-    w = pl.diagnostics["work"]
-    assert w["mode"] == "time" and w["done_share"] < 1.0
+    w = pl.diagnostics.work
+    assert w is not None and w.mode == "time" and w.done_share < 1.0

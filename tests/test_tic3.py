@@ -25,12 +25,12 @@ def test_layout_plan_keeps_every_constraint_and_records_its_stages():
     assert pl.method == "tic3" and pl.status == PlanStatus.EXACT
     ev = evaluate(p, pl.trajectories)
     assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
-    lay = pl.diagnostics["layout"]
+    lay = pl.diagnostics.layout
     assert lay["used"] and lay["runs"] and all(r["ok"] for r in lay["runs"])
     # the plan kept is the best run measured exactly (or better, if the receding-horizon re-plans won)
     assert ev.coverage_fraction >= max(r["coverage"] for r in lay["runs"]) - 1e-4
-    assert ev.coverage_fraction == pl.diagnostics["exact_coverage"] or abs(
-        ev.coverage_fraction - pl.diagnostics["exact_coverage"]) < 1e-4
+    assert ev.coverage_fraction == pl.diagnostics.exact_coverage or abs(
+        ev.coverage_fraction - pl.diagnostics.exact_coverage) < 1e-4
     assert lay["rhc_refinement"]["replans"] >= 1
     assert 0 < pl.coverage_fraction[-1] <= 1.0 and np.all(np.diff(pl.coverage_fraction) >= 0)
 
@@ -41,7 +41,7 @@ def test_layout_beats_the_receding_horizon_alone_here():
     with_layout = plan(_layout_problem())
     alone = plan(_layout_problem(layout=False, refine_rounds=0))
     p = _layout_problem()
-    assert "layout" not in alone.diagnostics
+    assert alone.diagnostics.layout is None
     a = evaluate(p, with_layout.trajectories).coverage_fraction
     b = evaluate(p, alone.trajectories).coverage_fraction
     assert a > b
@@ -92,8 +92,8 @@ def test_much_slower_machine_is_cut_and_says_so(monkeypatch):
     pl = plan(p)
     # the clock stopped the annealing: the plan is the best found within the budget, says so, and keeps
     # every constraint (exact, not timeout)
-    assert pl.status == PlanStatus.EXACT and pl.diagnostics["clock_cut"]
-    assert pl.diagnostics["work"]["stopped_by_clock"] and pl.diagnostics["work"]["done_share"] < 1.0
+    assert pl.status == PlanStatus.EXACT and pl.diagnostics.clock_cut
+    assert pl.diagnostics.work.stopped_by_clock and pl.diagnostics.work.done_share < 1.0
     assert evaluate(p, pl.trajectories).all_ok
 
 
@@ -116,7 +116,7 @@ def test_layout_that_breaks_separation_is_repaired_by_the_receding_horizon():
     a = fixed_wing("a", 1, (1000, 0, math.pi / 2), (5000, 4000), 330.0)
     b = fixed_wing("b", 2, (5000, 0, math.pi / 2), (1000, 4000), 330.0)
     p = Problem("cross", LocalFrame.at(0.0, 0.0), box(0, 0, 6000, 4000), (), (a, b), d_safe_m=300.0,
-                planner=PlannerSettings(time_limit_s=3.0, workers=1, refine_rounds=1))
+                planner=PlannerSettings.of(time_limit_s=3.0, workers=1, refine_rounds=1))
     trajs = tuple(route_to_trajectory(v.name, guide_route(p, v, [])[0], speed_m_s=v.speed_m_s, t0_s=0.0, dt_s=2.0)
                   for v in (a, b))
     ev = evaluate(p, trajs)

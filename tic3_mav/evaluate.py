@@ -270,7 +270,7 @@ def evaluate(problem: Problem, trajectories: Sequence[Trajectory], *, separation
         exit_errs.append(f"{tr.vehicle} {d:,.0f} m / {dt_text} s")
     checks.append(Check("exit", ok, margin, "of α_d/α_t", "; ".join(exit_errs)))
 
-    if problem.planner.keep_inside_area:
+    if problem.planner.safety.keep_inside_area:
         outside = {tr.vehicle: float(tr.line().difference(problem.area.buffer(1e-6)).length) for tr in trajectories}
         w = max(outside.values(), default=0.0)
         checks.append(Check("inside_area", w <= 1e-6, -w, "m",

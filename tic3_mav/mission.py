@@ -314,7 +314,7 @@ def fence_for_problem(problem: Problem, *, envelopes: Sequence[BaseGeometry] = (
 
     outer = Polygon(problem.area.exterior)
     envs = [e for e in envelopes if not e.is_empty]
-    if problem.planner.keep_inside_area or not envs:
+    if problem.planner.safety.keep_inside_area or not envs:
         out.append(FencePolygon(True, ring(problem.area.exterior.coords)))
         out.extend(FencePolygon(False, ring(h.coords)) for h in problem.area.interiors)
     else:

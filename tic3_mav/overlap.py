@@ -155,7 +155,7 @@ def mapping_band_m(problem: Problem) -> float:
         cam = v.footprint
         if not isinstance(cam, CameraFootprint):
             continue
-        turn = problem.planner.turnaround_m
+        turn = problem.planner.mapping.turnaround_m
         if turn is None:
             turn = 10.0 if v.kind == VehicleKind.MULTIROTOR else 30.0
         along = (whole_count(front) - 1) * cam.trigger_distance_m(front) - 0.5 * cam.ground_height_m
@@ -166,7 +166,7 @@ def mapping_band_m(problem: Problem) -> float:
         slack = 2.0 * max(1.0, 0.01 * max(cam.ground_width_m, cam.ground_height_m))
         trig = cam.trigger_distance_m(front)
         best = max(best, max(max(0.0, along) + 1.5 * trig + turn + v.turn_radius_m, cross, 0.0) + slack)
-    clearance = max(BAND_CLEARANCE_M, (problem.planner.no_fly_margin_m or 0.0) + 5.0)
+    clearance = max(BAND_CLEARANCE_M, (problem.planner.safety.no_fly_margin_m or 0.0) + 5.0)
     return best + clearance
 
 

@@ -8,7 +8,7 @@ scenario's mission start (t = 0).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from enum import StrEnum
 from typing import Any
 
@@ -186,94 +186,270 @@ class Vehicle:
 
 
 @dataclass(frozen=True)
+class BudgetSettings:
+    """What :func:`tic3_mav.plan.plan` turns into its one :class:`~tic3_mav.plan.termination.Budget`, and the
+    worker processes it may spend it on."""
+
+    time_limit_s: float = 60.0
+    """The planning budget (s): every planner sizes its work from it by its cost model; ``plan(work_s=)`` /
+    ``tic3 plan --work`` replace it with a clock-free work budget."""
+    workers: int = 0
+    """Worker processes for the layout runs and the receding-horizon search (0 = min(2, CPU count), 1 = in
+    this process); the plan does not depend on it."""
+
+
+@dataclass(frozen=True)
+class SafetySettings:
+    """The margins every planner plans with beyond the hard limits the evaluator checks (flown paths deviate
+    from planned ones); read by :mod:`tic3_mav.plan.safety`."""
+
+    separation_margin_m: float | None = None
+    """Same-altitude vehicles are planned d_safe + this apart; None = max(10 % of d_safe, 2 x (waypoint
+    tolerance + 0.5 s of flight at cruise speed)) over the same-altitude vehicles."""
+    no_fly_margin_m: float | None = None
+    """No-fly zones are inflated by this for every planned path; None = per vehicle max(0.1·ρ, 2 x waypoint
+    tolerance) + 2 m (an autopilot's fence margin, e.g. ArduPilot FENCE_MARGIN)."""
+    keep_inside_area: bool = False
+    """Keep whole paths inside Ω, not only the coverage (the evaluator then checks it too)."""
+
+
+@dataclass(frozen=True)
+class HorizonSettings:
+    """The paper's receding-horizon parameters (Sec. III): both TIC³'s receding-horizon stage
+    (:mod:`tic3_mav.plan.rhc`) and the paper's method as written (``tic3-paper``, :mod:`tic3_mav.plan.paper`)
+    read them. None means "choose per vehicle"."""
+
+    horizon_steps: int = 3
+    """N: the horizon, in curvature steps."""
+    step_s: float | None = None
+    """δ1 + δ2: one curvature step (s); None = per vehicle (see :class:`RhcSettings`)."""
+    transition_s: float | None = None
+    """δ2: the linear change between adjacent curvature levels (s); None = a quarter of the step."""
+    curvature_levels: int = 1
+    """m: curvatures i/(m·ρ_p), i = -m..m."""
+    t_safe_s: float = 600.0
+    """Slack (s) above which the terminal cost is 0."""
+    epsilon_s: float = 1.0
+    """ε in the terminal cost 1/(slack + ε) (s)."""
+    cell_radius_m: float | None = None
+    """r of the hexagonal disk covering of Ω (m); None = ``resolution`` x the smallest footprint radius."""
+    resolution: float = 0.35
+    """r as a fraction of the smallest footprint radius, when ``cell_radius_m`` is None."""
+    solver: str = "cbc"
+    """The stage IPs' solver: ``cbc`` (PuLP's bundled CBC) or ``highs`` (HiGHS through highspy)."""
+
+
+@dataclass(frozen=True)
+class RhcSettings:
+    """TIC³'s own receding-horizon stage beyond the paper (:mod:`tic3_mav.plan.rhc`): the per-vehicle
+    discretisation, the objective's extra terms, region allocation and the stage IP's enumeration.
+    ``tic3-paper`` ignores them."""
+
+    execute_steps: int = 1
+    """Steps flown per receding-horizon stage."""
+    planning_radius_factor: float = 1.0
+    """Per vehicle (``step_s`` None): the largest curvature level is 1/max(ρ, factor·r_footprint)."""
+    turn_per_step_rad: float = 1.5707963267948966
+    """Per vehicle: a step turns at most this far at the largest curvature level (no scenario key; the
+    settings search also tries π/3, :mod:`tic3_mav.plan.rhc.variants`)."""
+    min_steps: int = 24
+    """Per vehicle: a step lasts at most T_i / min_steps."""
+    cell_inset: float = 1.0
+    """A cell counts as seen when its centre is within r_footprint - cell_inset·r_cell (1 = the paper's rule:
+    the cell's disk inside the footprint; 0 = its centre inside)."""
+    cost_to_go: float = 1.0
+    """Weight of the cost-to-go (area swept over covered ground to reach uncovered cells); 0 = off."""
+    terminal_weight: float | None = None
+    """Weight of the terminal cost (x sweep rate·step·ε); None = 1."""
+    regions: bool = True
+    """Allot regions of Ω to vehicles for the cost-to-go and the cell values."""
+    foreign_cell_weight: float = 0.3
+    """Value (x its weight) of a cell in another vehicle's region while that vehicle is still sweeping."""
+    allocation: str = "corridor"
+    """How cells are allotted to vehicles: ``corridor`` (only low-slack vehicles get their swath reserved, the
+    others roam), ``power`` (capacity-balanced power diagram) or ``lp`` (transport LP)."""
+    heading_value: float = 0.5
+    """x value of the unseen cells a straight flight from the end of a sequence would see next; 0 = off."""
+    thin_target: float = 0.7
+    """Cost-to-go targets: cells around which a footprint pass sees at least this fraction of open cells
+    (thin leftovers along another vehicle's swath do not pull a vehicle into loops); 0 = any cell."""
+    intent_weight: float = 0.3
+    """Value (x weight) of cells another vehicle plans to see over the rest of its chosen sequence (1 = off)."""
+    beam_width: int = 0
+    """Keep the best beam_width partial sequences per step (0 = enumerate all 3^horizon, as the paper)."""
+    ip_enumerate_max: int = 20000
+    """Stage IPs with at most this many sequence combinations are solved by exact enumeration (no solver
+    start-up); larger ones go to the solver (0 = always the solver). No scenario key."""
+
+
+@dataclass(frozen=True)
+class SearchSettings:
+    """TIC³'s search over receding-horizon plans (:mod:`tic3_mav.plan.rhc.search`, ``.refine``): settings
+    variants, then best-response refinement (re-plan one vehicle at a time with the others' trajectories
+    fixed, kept when the fleet's exact coverage grows). Used when the layout is off, and by the refinement
+    after the layout (``layout_share`` < 1)."""
+
+    variants: int = 24
+    """At most this many settings variants (each a full receding-horizon plan; the best exact coverage wins),
+    fewer when the budget does not allow them by the cost estimate (decided up front: deterministic); 0 = as
+    many as the budget allows, 1 = exactly these settings."""
+    refine_rounds: int = 3
+    """Refinement passes over the fleet; 0 = off."""
+    refine_top: int = 4
+    """How many of the best search plans are refined."""
+    refine_share: float = 0.15
+    """Share of the budget kept for the final refinement."""
+    refine_tries: int = 3
+    """Settings tried per re-plan (the plan's own and local perturbations)."""
+    refine_each_s: float = 4.0
+    """Inside the search, each variant's plan gets one refinement pass of up to this much work (s; 0 = only
+    the top ones)."""
+
+
+@dataclass(frozen=True)
+class LayoutSettings:
+    """TIC³'s global layout stage (:mod:`tic3_mav.plan.layout`): guide routes for the whole fleet chosen
+    together by simulated annealing, flown with Dubins legs; the receding horizon then re-plans vehicles
+    against it with the rest of the budget (kept when the fleet's exact coverage grows)."""
+
+    enabled: bool = True
+    """Scenario key ``layout``; False = the receding-horizon search alone."""
+    share: float = 1.0
+    """Scenario key ``layout_share``: the layout's share of the budget (default 1.0, the whole budget:
+    measured, work 10: paper 87.1 -> 88.4 %, 8 vehicles 87.4 -> 88.5 %, 16 vehicles 81.0 -> 85.5 % against
+    0.8 with the re-plans)."""
+
+
+@dataclass(frozen=True)
+class MappingSettings:
+    """``objective = "mapping"`` (:mod:`tic3_mav.plan.mapping`): photogrammetry lanes."""
+
+    lane_heading_deg: float | None = None
+    """The lane heading (compass degrees); None = chosen per cell to minimise turns."""
+    crosshatch: bool = False
+    """A second pass over every region at 90°."""
+    turnaround_m: float | None = None
+    """The straight run-in/run-out beyond each lane's photo run (m); None = QGroundControl's default: 10 m
+    multirotor, 30 m otherwise."""
+
+
+#: The groups of :class:`PlannerSettings`, by attribute name.
+PLANNER_GROUPS: dict[str, type] = {
+    "budget": BudgetSettings, "safety": SafetySettings, "horizon": HorizonSettings, "rhc": RhcSettings,
+    "search": SearchSettings, "layout": LayoutSettings, "mapping": MappingSettings}
+
+#: Every planner setting by its flat name (the scenario's ``[planner]`` key without a unit suffix is the flat
+#: name without ``_s``/``_m``; plan.json's ``settings``; :meth:`PlannerSettings.of`) -> (group, field); group
+#: None: a field of :class:`PlannerSettings` itself. In the order plan.json has always listed them.
+PLANNER_KEYS: dict[str, tuple[str | None, str]] = {
+    "method": (None, "method"),
+    "horizon_steps": ("horizon", "horizon_steps"),
+    "step_s": ("horizon", "step_s"),
+    "transition_s": ("horizon", "transition_s"),
+    "curvature_levels": ("horizon", "curvature_levels"),
+    "cell_radius_m": ("horizon", "cell_radius_m"),
+    "resolution": ("horizon", "resolution"),
+    "t_safe_s": ("horizon", "t_safe_s"),
+    "epsilon_s": ("horizon", "epsilon_s"),
+    "execute_steps": ("rhc", "execute_steps"),
+    "seed": (None, "seed"),
+    "time_limit_s": ("budget", "time_limit_s"),
+    "solver": ("horizon", "solver"),
+    "keep_inside_area": ("safety", "keep_inside_area"),
+    "planning_radius_factor": ("rhc", "planning_radius_factor"),
+    "turn_per_step_rad": ("rhc", "turn_per_step_rad"),
+    "min_steps": ("rhc", "min_steps"),
+    "cell_inset": ("rhc", "cell_inset"),
+    "cost_to_go": ("rhc", "cost_to_go"),
+    "terminal_weight": ("rhc", "terminal_weight"),
+    "regions": ("rhc", "regions"),
+    "foreign_cell_weight": ("rhc", "foreign_cell_weight"),
+    "allocation": ("rhc", "allocation"),
+    "heading_value": ("rhc", "heading_value"),
+    "variants": ("search", "variants"),
+    "workers": ("budget", "workers"),
+    "ip_enumerate_max": ("rhc", "ip_enumerate_max"),
+    "refine_rounds": ("search", "refine_rounds"),
+    "refine_top": ("search", "refine_top"),
+    "refine_share": ("search", "refine_share"),
+    "refine_tries": ("search", "refine_tries"),
+    "refine_each_s": ("search", "refine_each_s"),
+    "beam_width": ("rhc", "beam_width"),
+    "thin_target": ("rhc", "thin_target"),
+    "intent_weight": ("rhc", "intent_weight"),
+    "separation_margin_m": ("safety", "separation_margin_m"),
+    "no_fly_margin_m": ("safety", "no_fly_margin_m"),
+    "layout": ("layout", "enabled"),
+    "layout_share": ("layout", "share"),
+    "objective": (None, "objective"),
+    "lane_heading_deg": ("mapping", "lane_heading_deg"),
+    "crosshatch": ("mapping", "crosshatch"),
+    "turnaround_m": ("mapping", "turnaround_m"),
+}
+
+
+@dataclass(frozen=True)
 class PlannerSettings:
-    """Planner settings as the scenario's ``[planner]`` table gives them; None means "choose per vehicle"."""
+    """Planner settings as the scenario's ``[planner]`` table gives them, grouped by the stage that reads them.
+
+    The scenario file, plan.json and :meth:`of` / :meth:`changed` / :meth:`Problem.with_planner` use the flat
+    names of :data:`PLANNER_KEYS` (``layout_share``, ``refine_rounds``, …); code reads the groups
+    (``settings.layout.share``, ``settings.search.refine_rounds``). docs/scenario.md lists every key with its
+    group.
+    """
 
     method: str = "tic3"
-    horizon_steps: int = 3
-    step_s: float | None = None
-    transition_s: float | None = None
-    curvature_levels: int = 1
-    cell_radius_m: float | None = None
-    resolution: float = 0.35
-    t_safe_s: float = 600.0
-    epsilon_s: float = 1.0
-    execute_steps: int = 1
-    seed: int = 0
-    time_limit_s: float = 60.0
-    solver: str = "cbc"
-    keep_inside_area: bool = False
-    # TIC³ discretisation per vehicle (used when step_s is None): the largest curvature level is
-    # 1/max(ρ, planning_radius_factor·r_footprint); a step turns at most turn_per_step_rad at that level and
-    # lasts at most T_i/min_steps.
-    planning_radius_factor: float = 1.0
-    turn_per_step_rad: float = 1.5707963267948966
-    min_steps: int = 24
-    # a cell counts as seen when its centre is within r_footprint - cell_inset·r_cell (1 = the paper's rule: the
-    # cell's disk inside the footprint; applied once, the receding horizon used R - (1 + cell_inset)·r before)
-    cell_inset: float = 1.0
-    # objective weights: cost-to-go (area swept over covered ground to reach uncovered cells, x this);
-    # terminal cost weight (x sweep rate·step·ε, None = 1); allot regions to vehicles for the cost-to-go
-    cost_to_go: float = 1.0
-    terminal_weight: float | None = None
-    regions: bool = True
-    # value of a cell in another vehicle's region (x its weight) while that vehicle is still sweeping
-    foreign_cell_weight: float = 0.3
-    # how cells are allotted to vehicles: "corridor" (only low-slack vehicles get their swath reserved, the
-    # others roam), "power" (capacity-balanced power diagram) or "lp" (transport LP)
-    allocation: str = "corridor"
-    # x value of the unseen cells a straight flight from the end of a sequence would see next
-    heading_value: float = 0.5
-    # TIC³ search: at most this many settings variants (each a full receding-horizon plan; the best exact
-    # coverage wins), fewer when time_limit_s does not allow them by the planner's cost estimate (decided up
-    # front, not by the clock: deterministic); 0 = as many as time_limit_s allows, 1 = exactly these settings.
-    variants: int = 24
-    # worker processes for the search (0 = min(2, CPU count), 1 = in this process)
-    workers: int = 0
-    # stage IPs with at most this many sequence combinations are solved by exact enumeration (no solver
-    # start-up); larger ones go to the solver (0 = always the solver)
-    ip_enumerate_max: int = 20000
-    # best-response refinement after the search: re-plan one vehicle at a time with the others' whole
-    # trajectories fixed (kept when the fleet's exact coverage grows), refine_rounds passes over the
-    # fleet, on the refine_top best plans, with refine_share of the time budget, each re-plan tried with
-    # refine_tries settings (the plan's own and local perturbations); 0 rounds = off
-    refine_rounds: int = 3
-    refine_top: int = 4
-    refine_share: float = 0.15
-    refine_tries: int = 3
-    # inside the search, each variant's plan gets one refinement pass of up to this long (s; 0 = only the top ones)
-    refine_each_s: float = 4.0
-    # beam search over the curvature sequences: keep the best beam_width partial sequences per step
-    # (0 = enumerate all 3^horizon, the paper's exhaustive enumeration)
-    beam_width: int = 0
-    # cost-to-go targets: cells around which a footprint pass sees at least this fraction of open cells
-    # (thin leftovers along another vehicle's swath do not pull a vehicle into loops); 0 = any cell
-    thin_target: float = 0.7
-    # value (x weight) of cells another vehicle plans to see over the rest of its chosen sequence
-    intent_weight: float = 0.3
-    # safety margins TIC³ plans with, beyond the hard limits the evaluator checks (flown paths deviate from
-    # planned ones): same-altitude vehicles are planned d_safe + separation_margin_m apart, None = max(10 %
-    # of d_safe, 2 x (waypoint tolerance + 0.5 s of flight at cruise speed)) over the same-altitude vehicles;
-    # no-fly zones are inflated by no_fly_margin_m for every planned path, None = per vehicle
-    # max(0.1·ρ, 2 x waypoint tolerance) + 2 m (an autopilot's fence margin, e.g. ArduPilot FENCE_MARGIN)
-    separation_margin_m: float | None = None
-    no_fly_margin_m: float | None = None
-    # the global layout stage (tic3_mav.plan.layout): guide routes for the whole fleet chosen together by
-    # simulated annealing with layout_share of the budget, flown with Dubins legs; the receding-horizon IP then
-    # re-plans vehicles against it with the rest (kept when the fleet's exact coverage grows); False = the
-    # receding-horizon search alone. Default 1.0: the whole budget to the layout (measured, work 10: paper
-    # 87.1 -> 88.4 %, 8 vehicles 87.4 -> 88.5 %, 16 vehicles 81.0 -> 85.5 % against 0.8 with the re-plans)
-    layout: bool = True
-    layout_share: float = 1.0
-    # what a plan is for: "coverage" (the paper's objective: ground seen by the footprint disk) or "mapping"
-    # (photogrammetry: straight parallel lanes, every point photographed with the [mission] side and front
-    # overlaps; tic3_mav.plan.mapping); for mapping: the lane heading (compass degrees, None = chosen per
-    # cell to minimise turns), a second pass at 90°, and the straight run-in/run-out beyond each lane's photo
-    # run (m, None = QGroundControl's default: 10 m multirotor, 30 m otherwise)
+    """``tic3`` (layout, then the receding horizon), ``tic3-paper`` (the paper's Sec. III as written) or
+    ``lawnmower`` (the QGroundControl-style baseline; it has no settings of its own: it reads ``seed`` and
+    ``safety``)."""
     objective: str = "coverage"
-    lane_heading_deg: float | None = None
-    crosshatch: bool = False
-    turnaround_m: float | None = None
+    """``coverage`` (the paper's objective: ground seen by the footprint disk) or ``mapping`` (photogrammetry:
+    straight parallel lanes, every point photographed with the [mission] side and front overlaps)."""
+    seed: int = 0
+    """Seeds the layout annealing, the settings search and the lawnmower's layouts."""
+    budget: BudgetSettings = field(default_factory=BudgetSettings)
+    safety: SafetySettings = field(default_factory=SafetySettings)
+    horizon: HorizonSettings = field(default_factory=HorizonSettings)
+    rhc: RhcSettings = field(default_factory=RhcSettings)
+    search: SearchSettings = field(default_factory=SearchSettings)
+    layout: LayoutSettings = field(default_factory=LayoutSettings)
+    mapping: MappingSettings = field(default_factory=MappingSettings)
+
+    @classmethod
+    def of(cls, **flat: Any) -> PlannerSettings:
+        """The defaults with some settings given by their flat names (keyword-only, :data:`PLANNER_KEYS`)."""
+        return cls().changed(**flat)
+
+    def changed(self, **flat: Any) -> PlannerSettings:
+        """These settings with some changed, by their flat names (:data:`PLANNER_KEYS`); an unknown name is a
+        TypeError, as for a dataclass constructor."""
+        by_group: dict[str | None, dict[str, Any]] = {}
+        for k, v in flat.items():
+            if k not in PLANNER_KEYS:
+                raise TypeError(f"unknown planner setting {k!r}")
+            group, name = PLANNER_KEYS[k]
+            by_group.setdefault(group, {})[name] = v
+        top = by_group.pop(None, {})
+        for group, changes in by_group.items():
+            assert group is not None
+            top[group] = replace(getattr(self, group), **changes)
+        return replace(self, **top) if top else self
+
+    def value(self, key: str) -> Any:
+        """One setting by its flat name."""
+        group, name = PLANNER_KEYS[key]
+        return getattr(self if group is None else getattr(self, group), name)
+
+    def flat(self) -> dict[str, Any]:
+        """Every setting by its flat name, in :data:`PLANNER_KEYS` order (plan.json's ``settings``)."""
+        return {k: self.value(k) for k in PLANNER_KEYS}
+
+    @staticmethod
+    def key_fields() -> dict[str, Any]:
+        """The :class:`dataclasses.Field` of every flat name (its ``type`` is a string: annotations are lazy)."""
+        own = {f.name: f for f in fields(PlannerSettings)}
+        by_group = {g: {f.name: f for f in fields(t)} for g, t in PLANNER_GROUPS.items()}
+        return {k: (own[n] if g is None else by_group[g][n]) for k, (g, n) in PLANNER_KEYS.items()}
 
 
 #: Default cross-track tolerance of the waypoint legs as a fraction of the footprint radius.
@@ -336,7 +512,7 @@ class Problem:
 
     def outside_area(self) -> Polygon:
         """Everything outside Ω within a frame one Ω-size wide around it (local metres): the obstacle that
-        keeps paths inside Ω when ``planner.keep_inside_area`` asks for it."""
+        keeps paths inside Ω when ``planner.safety.keep_inside_area`` asks for it."""
         minx, miny, maxx, maxy = self.area.bounds
         pad = max(maxx - minx, maxy - miny)
         return shapely.box(minx - pad, miny - pad, maxx + pad, maxy + pad).difference(self.area)
@@ -361,8 +537,9 @@ class Problem:
         return replace(self, vehicles=tuple(self.vehicle(n) for n in names))
 
     def with_planner(self, **changes: Any) -> Problem:
-        """The same problem with some planner settings changed (keyword-only, names of PlannerSettings)."""
-        return replace(self, planner=replace(self.planner, **changes))
+        """The same problem with some planner settings changed, by their flat names (keyword-only,
+        :data:`PLANNER_KEYS`: ``layout=False``, ``refine_rounds=0``, ``time_limit_s=10.0``)."""
+        return replace(self, planner=self.planner.changed(**changes))
 
     def contains_point(self, x_m: float, y_m: float, *, tolerance_m: float = 1.0) -> bool:
         return bool(self.area.buffer(tolerance_m).covers(Point(x_m, y_m)))

@@ -378,12 +378,12 @@ def _read_planner(r: _Reader, d: dict[str, Any] | None) -> PlannerSettings:
             lo, hi = extra if extra else (1e-3, 10.0)
             v = r.number(d, "planner", k, lo=lo, hi=hi)
         elif kind == "bool":
-            v = r.boolean(d, "planner", k, default=getattr(PlannerSettings(), fname))
+            v = r.boolean(d, "planner", k, default=PlannerSettings().value(fname))
         else:
             v = r.string(d, "planner", k, choices=extra)
         if v is not None:
             vals[fname] = v
-    return PlannerSettings(**vals)
+    return PlannerSettings.of(**vals)
 
 
 def _read_mission(r: _Reader, d: dict[str, Any] | None) -> MissionSettings:
@@ -676,7 +676,10 @@ def _check_start_separation(c: _Ctx, vehicles: list[Vehicle], d_safe_m: float) -
 
 
 def settings_dict(s: PlannerSettings | MissionSettings) -> dict[str, Any]:
-    """A settings dataclass as a plain dict (for JSON summaries and MCAP metadata)."""
+    """A settings dataclass as a plain dict (for JSON summaries and MCAP metadata); planner settings flat, by
+    the names of :data:`tic3_mav.problem.PLANNER_KEYS` (plan.json's ``settings`` keeps its keys)."""
+    if isinstance(s, PlannerSettings):
+        return s.flat()
     return {f.name: getattr(s, f.name) for f in fields(s)}
 
 
@@ -689,7 +692,8 @@ def describe(s: Scenario) -> str:
              f"  area {_km2(p.area_m2)} km² ({_plural(len(p.area.interiors), 'hole')}), "
              f"{_plural(len(p.no_fly), 'no-fly zone')}"
              + "".join(f"\n    no-fly '{z.name}': {_km2(z.polygon.area)} km²" for z in p.no_fly),
-             f"  d_safe {p.d_safe_m:,.0f} m; planner {p.planner.method}, time limit {p.planner.time_limit_s:g} s",
+             f"  d_safe {p.d_safe_m:,.0f} m; planner {p.planner.method}, "
+             f"time limit {p.planner.budget.time_limit_s:g} s",
              f"  {'vehicle':<10} {'type':<10} {'sysid':>5} {'speed':>9} {'turn r':>8} {'alt':>7} "
              f"{'footprint r':>11} {'task':>8} {'sweep 2rvT':>14}"]
     for v in p.vehicles:

@@ -9,8 +9,8 @@ Frame: local metres (x east, y north); headings in radians CCW from east; curvat
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, fields, replace
 from enum import StrEnum
 from typing import Any
 
@@ -243,6 +243,108 @@ class PlanStatus(StrEnum):
     INFEASIBLE = "infeasible"  # no plan could be produced
 
 
+@dataclass(frozen=True)
+class WorkReport:
+    """How much of the work a TIC³ plan's budget sized was done (``diagnostics.work``; plan.json keeps the
+    same keys)."""
+
+    mode: str
+    """``"time"`` (a wall-clock budget) or ``"work"`` (clock-free: ``plan(work_s=)`` / ``--work``)."""
+    sizing_s: float
+    """The seconds of work on the cost model's reference machine the search was sized for."""
+    slower_than_model: float
+    """How much slower than the cost model this machine measured (1.0 for a work budget)."""
+    layout_iterations_planned: int
+    layout_iterations_done: int
+    done_share: float
+    """layout_iterations_done / layout_iterations_planned."""
+    replans: int
+    """Receding-horizon re-plans the refinement after the layout made."""
+    wall_s: float
+    stopped_by_clock: bool = False
+    """True when the clock stopped some work at its share of the budget (time budgets only)."""
+
+    def as_dict(self) -> dict[str, Any]:
+        d: dict[str, Any] = {f.name: getattr(self, f.name) for f in fields(self)}
+        if not self.stopped_by_clock:
+            del d["stopped_by_clock"]
+        return d
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> WorkReport:
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in names})
+
+
+#: The keys of plan.json's ``diagnostics`` that :class:`PlanDiagnostics` holds as typed fields.
+_TYPED_DIAGNOSTICS = ("exact_coverage", "reason", "clock_cut", "stage", "work", "layout", "search", "mapping",
+                      "decision_states")
+
+
+@dataclass(frozen=True)
+class PlanDiagnostics:
+    """What a planner says about its plan, built before the :class:`Plan` (never written to afterwards).
+
+    The typed fields are what other stages read (the exporters, the report, the CLI, the refinement, the
+    benchmarks); ``details`` holds the rest of the planner's own record (counters, per-vehicle discretisation,
+    search logs: :mod:`tic3_mav.plan`'s modules say what they write), JSON-able, for people and plan.json, not
+    an API. The section mappings (``layout``, ``search``, ``mapping``, ``details``) are read-only by contract:
+    build a new value with :func:`dataclasses.replace`. :meth:`as_dict` is plan.json's ``diagnostics`` (the
+    same keys and values as the dict it replaced) and :meth:`from_dict` reads it back.
+    """
+
+    exact_coverage: float | None = None
+    """The plan's exact coverage fraction as the planner measured it with :func:`tic3_mav.evaluate.evaluate`
+    (None: not measured, e.g. the mapping planner)."""
+    reason: str | None = None
+    """Why a plan is infeasible or incomplete ("" or None: nothing to say)."""
+    clock_cut: tuple[str, ...] = ()
+    """Where the clock stopped work (time budgets only; a work budget never looks at the clock)."""
+    stage: str | None = None
+    """TIC³: the stage whose plan this is (``"layout"``, ``"layout + receding-horizon refinement"``)."""
+    work: WorkReport | None = None
+    """TIC³: the work done against the work planned."""
+    layout: Mapping[str, Any] | None = None
+    """TIC³'s layout stage record (runs, the winner, ``used``, ``rhc_refinement``), or the lawnmower's chosen
+    partition (``order``, ``cuts``, ``weight_factors``)."""
+    search: Mapping[str, Any] | None = None
+    """The receding-horizon search record (variants tried and planned, the best, the refinement log)."""
+    mapping: Mapping[str, Any] | None = None
+    """``objective = "mapping"``: lanes, photos and camera trigger windows per vehicle, regions, problems."""
+    decision_states: Mapping[str, Sequence[Sequence[float]]] | None = None
+    """Receding horizon: each vehicle's decision states [t_s, x_m, y_m, heading_rad, curvature level]
+    (the refinement re-plans from them)."""
+    details: Mapping[str, Any] = field(default_factory=dict)
+    """The rest of the planner's record (plan.json's other ``diagnostics`` keys)."""
+
+    def as_dict(self) -> dict[str, Any]:
+        """plan.json's ``diagnostics``: ``details`` with the typed fields that are set."""
+        d: dict[str, Any] = dict(self.details)
+        for k in _TYPED_DIAGNOSTICS:
+            v = getattr(self, k)
+            if v is None or (k == "clock_cut" and not v):
+                continue
+            if isinstance(v, WorkReport):
+                v = v.as_dict()
+            elif isinstance(v, tuple):
+                v = list(v)
+            d[k] = v
+        return d
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> PlanDiagnostics:
+        """Diagnostics from plan.json (keys :meth:`as_dict` writes; unknown keys go to ``details``)."""
+        rest = {k: v for k, v in d.items() if k not in _TYPED_DIAGNOSTICS}
+        work = d.get("work")
+        cov = d.get("exact_coverage")
+        return cls(
+            exact_coverage=None if cov is None else float(cov), reason=d.get("reason"),
+            clock_cut=tuple(str(c) for c in d.get("clock_cut") or ()), stage=d.get("stage"),
+            work=WorkReport.from_dict(work) if isinstance(work, Mapping) else None,
+            layout=d.get("layout"), search=d.get("search"), mapping=d.get("mapping"),
+            decision_states=d.get("decision_states"), details=rest)
+
+
 @dataclass(frozen=True, eq=False)
 class Plan:
     """A planner's answer: one trajectory per requested vehicle plus what the planner knows about it.
@@ -258,7 +360,7 @@ class Plan:
     runtime_s: float
     coverage_t_s: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
     coverage_fraction: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
-    diagnostics: dict[str, Any] = field(default_factory=dict)
+    diagnostics: PlanDiagnostics = field(default_factory=PlanDiagnostics)
 
     def trajectory(self, vehicle: str) -> Trajectory:
         for tr in self.trajectories:

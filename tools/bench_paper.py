@@ -171,7 +171,7 @@ def _work(diag: dict[str, Any]) -> str | None:
 def worker(spec: dict[str, Any]) -> dict[str, Any]:
     t_import = time.perf_counter()
     from tic3_mav.evaluate import evaluate
-    from tic3_mav.problem import PlannerSettings
+    from tic3_mav.problem import PLANNER_KEYS
     from tic3_mav.scenario import load_scenario
 
     problem = load_scenario(spec["scenario"]).problem
@@ -179,7 +179,7 @@ def worker(spec: dict[str, Any]) -> dict[str, Any]:
     if spec.get("turn_radius_m") is not None:
         problem = dataclasses.replace(problem, vehicles=tuple(
             dataclasses.replace(v, turn_radius_m=float(spec["turn_radius_m"])) for v in problem.vehicles))
-    known = {f.name for f in dataclasses.fields(PlannerSettings)}
+    known = set(PLANNER_KEYS)
     unknown = sorted(set(spec["settings"]) - known)
     if unknown:
         return {"error": f"planner settings not known to this version: {', '.join(unknown)}"}
@@ -217,8 +217,8 @@ def worker(spec: dict[str, Any]) -> dict[str, Any]:
         "status": str(result.status),
         "coverage": ev.coverage_fraction,
         "planner_estimate": float(result.coverage_fraction[-1]) if len(result.coverage_fraction) else None,
-        "work": _work(result.diagnostics),
-        "stages": _stages(result.diagnostics),
+        "work": _work(result.diagnostics.as_dict()),
+        "stages": _stages(result.diagnostics.as_dict()),
         "ceiling": problem.sweep_ceiling_fraction,
         "failed": [c.name for c in ev.checks if not c.ok],
         "checks": len(ev.checks),

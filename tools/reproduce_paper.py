@@ -30,6 +30,7 @@ sys.path.insert(0, str(ROOT))
 
 from tic3_mav.evaluate import evaluate  # noqa: E402
 from tic3_mav.fileio import write_bytes_atomic, write_text_atomic  # noqa: E402
+from tic3_mav.problem import PLANNER_KEYS  # noqa: E402
 from tic3_mav.report import ReportInput, coverage_map_png, coverage_time_png, summarise  # noqa: E402
 from tic3_mav.scenario import Scenario, load_scenario  # noqa: E402
 
@@ -89,7 +90,7 @@ def do_run(run: Run, scenario: Scenario, img_dir: Path, *, work: bool = False) -
         return {"available": False, "reason": why}
     from tic3_mav.plan import plan as plan_fn
 
-    known = set(scenario.problem.planner.__dataclass_fields__)
+    known = set(PLANNER_KEYS)
     changes = {k: v for k, v in run.changes.items() if k in known}
     problem = scenario.problem.with_planner(method=run.method, time_limit_s=run.time_limit_s, **changes)
     t0 = time.perf_counter()
@@ -345,7 +346,7 @@ def main(argv: list[str] | None = None) -> int:
     scenario = load_scenario(args.scenario)
     out = Path(args.out)
     img_dir = out.parent / "img"
-    rs = runs(args, scenario.problem.planner.time_limit_s)
+    rs = runs(args, scenario.problem.planner.budget.time_limit_s)
     only = {k for k in args.only.split(",") if k}
     results_path = out.with_suffix(".json")
     previous: dict[str, Any] = {}

@@ -189,7 +189,7 @@ def run(args: argparse.Namespace) -> int:
     show = not args.quiet and not args.json and sys.stderr.isatty()
     if show:
         limit = (f"work {args.work:g} model s" if args.work is not None
-                 else f"budget {problem.planner.time_limit_s:g} s")
+                 else f"budget {problem.planner.budget.time_limit_s:g} s")
         print(f"tic3 plan: {scenario.name}, {len(problem.vehicles)} vehicles, method {problem.planner.method}, "
               f"{limit}", file=sys.stderr)
     t0 = time.perf_counter()
@@ -200,13 +200,13 @@ def run(args: argparse.Namespace) -> int:
         limit = planning_budget_s(args.time_limit, len(problem.vehicles), started_s=started)
         budget_note = {"time_limit_s": args.time_limit, "planning_budget_s": round(limit, 2)}
         problem = problem.with_planner(time_limit_s=limit)
-    # the budget: problem.planner.time_limit_s (the scenario's, or from --time-limit above), or --work
+    # the budget: problem.planner.budget.time_limit_s (the scenario's, or from --time-limit above), or --work
     plan = run_planner(problem, covered=covered, progress=_progress_printer(show), work_s=args.work)
     wall_s = time.perf_counter() - t0
     if show:
         print(file=sys.stderr)
     if plan.status == PlanStatus.INFEASIBLE or not plan.trajectories:
-        why = plan.diagnostics.get("reason") or plan.diagnostics.get("message") or "no trajectories"
+        why = plan.diagnostics.reason or "no trajectories"
         raise PlanningError(f"{scenario.path}: the planner found no plan ({why})")
 
     evaluation = evaluate(problem, plan.trajectories)

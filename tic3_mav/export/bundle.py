@@ -196,12 +196,12 @@ def trigger_distance_m(problem: Problem, vehicle: Vehicle) -> float | None:
 
 def with_camera_plan(problem: Problem, plan: Plan, vehicle: Vehicle, waypoints: Waypoints) -> Waypoints:
     """The waypoints with the camera plan of a camera vehicle: the planner's photo stretches when it gives them
-    (``plan.diagnostics["mapping"]["vehicles"][name]["triggers"]``, ``[[t_on_s, t_off_s], ...]`` on the planned
+    (``plan.diagnostics.mapping["vehicles"][name]["triggers"]``, ``[[t_on_s, t_off_s], ...]`` on the planned
     trajectory), else on over Ω and off on transits and at the exit (:func:`camera_triggers_for_coverage`)."""
     d = trigger_distance_m(problem, vehicle)
     if d is None or not d > 0:
         return waypoints
-    mapping = plan.diagnostics.get("mapping") if isinstance(plan.diagnostics, dict) else None
+    mapping = plan.diagnostics.mapping
     mine = ((mapping or {}).get("vehicles") or {}).get(vehicle.name) if isinstance(mapping, dict) else None
     if isinstance(mine, dict) and mine.get("triggers"):
         dist = float(mine.get("trigger_distance_m") or mapping.get("trigger_distance_m") or d)  # type: ignore[union-attr]

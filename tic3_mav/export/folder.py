@@ -14,7 +14,7 @@ import math
 import os
 import tempfile
 import tomllib
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -30,9 +30,9 @@ from tic3_mav.export.qgc_plan import read_plan, write_plan
 from tic3_mav.export.waypoints_file import write_waypoints
 from tic3_mav.fileio import write_bytes_atomic, write_text_atomic
 from tic3_mav.mission import Mission
-from tic3_mav.problem import PlannerSettings
+from tic3_mav.problem import PLANNER_KEYS, PlannerSettings
 from tic3_mav.scenario import Scenario, load_scenario, settings_dict
-from tic3_mav.trajectory import Plan, PlanStatus, Trajectory
+from tic3_mav.trajectory import Plan, PlanDiagnostics, PlanStatus, Trajectory
 
 #: ``format`` marker in summary.json and plan.json: what makes a folder "a tic3 plan folder".
 SUMMARY_FORMAT = "tic3-plan-summary"
@@ -179,7 +179,7 @@ def plan_dict(scenario: Scenario, export: PlanExport, *, extra: dict[str, Any] |
         "settings": settings_dict(plan.settings),
         "firmware": export.firmware, "tolerance_m": export.tolerance_m,
         "coverage_t_s": plan.coverage_t_s, "coverage_fraction": plan.coverage_fraction,
-        "diagnostics": plan.diagnostics,
+        "diagnostics": plan.diagnostics.as_dict(),
         "trajectories": [tr.to_dict() for tr in plan.trajectories],
     }
     if extra:
@@ -302,13 +302,12 @@ def read_plan_folder(path: str | Path) -> tuple[Scenario, Plan]:
         raise ExportError("\n".join(problems))
     try:
         trajectories = tuple(Trajectory.from_dict(t) for t in doc["trajectories"])
-        settings_d = {k: v for k, v in (doc.get("settings") or {}).items()
-                      if k in PlannerSettings.__dataclass_fields__}
+        settings_d = {k: v for k, v in (doc.get("settings") or {}).items() if k in PLANNER_KEYS}
         plan = Plan(method=str(doc["method"]), status=PlanStatus(doc["status"]), trajectories=trajectories,
-                    settings=PlannerSettings(**settings_d), runtime_s=float(doc.get("runtime_s") or 0.0),
+                    settings=PlannerSettings.of(**settings_d), runtime_s=float(doc.get("runtime_s") or 0.0),
                     coverage_t_s=np.asarray(doc.get("coverage_t_s") or [], dtype=float),
                     coverage_fraction=np.asarray(doc.get("coverage_fraction") or [], dtype=float),
-                    diagnostics=dict(doc.get("diagnostics") or {}))
+                    diagnostics=PlanDiagnostics.from_dict(doc.get("diagnostics") or {}))
         names = [tr.vehicle for tr in trajectories]
         problem = scenario.problem.with_vehicles(names)
     except KeyError as e:
@@ -412,22 +411,22 @@ def _number_array(r: Reader, d: dict[str, Any], where: str, key: str, *, require
 def _check_settings(r: Reader, s: dict[str, Any]) -> None:
     """plan.json's planner settings: each known field of the type PlannerSettings gives it (unknown ignored)."""
     defaults = PlannerSettings()
-    for f in fields(PlannerSettings):
-        if f.name not in s:
+    for name, f in PlannerSettings.key_fields().items():
+        if name not in s:
             continue
-        v, typ, where = s[f.name], str(f.type), "settings"
+        v, typ, where = s[name], str(f.type), "settings"
         if v is None and "None" in typ:
             continue
         if typ.startswith("bool"):
-            r.boolean(s, where, f.name, default=False)
+            r.boolean(s, where, name, default=False)
         elif typ.startswith("int"):
-            r.number(s, where, f.name, integer=True, hi=2**63 - 1)
+            r.number(s, where, name, integer=True, hi=2**63 - 1)
         elif typ.startswith("float"):
-            r.number(s, where, f.name)
+            r.number(s, where, name)
         elif typ.startswith("str"):
-            r.string(s, where, f.name)
-        elif isinstance(getattr(defaults, f.name), bool | int | float | str):  # pragma: no cover - new field types
-            r.err(where, f"'{f.name}' has an unexpected value {v!r}")
+            r.string(s, where, name)
+        elif isinstance(defaults.value(name), bool | int | float | str):  # pragma: no cover - new field types
+            r.err(where, f"'{name}' has an unexpected value {v!r}")
 
 
 def plan_folder_settings(path: str | Path) -> dict[str, Any]:

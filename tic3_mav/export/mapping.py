@@ -59,7 +59,7 @@ def mapping_figures(problem: Problem, plan: Plan, waypoints: Sequence[Waypoints]
                     resolution_m: float = 2.0) -> MappingFigures:
     """The mapping figures of a plan whose ``waypoints`` carry their camera plans (see the module docstring)."""
     result, photos = measure_missions(problem, waypoints, resolution_m=resolution_m)
-    diag = (plan.diagnostics or {}).get("mapping") or {}
+    diag = plan.diagnostics.mapping or {}
     per: dict[str, dict[str, Any]] = {}
     done = 0.0
     for wp in waypoints:

@@ -38,7 +38,7 @@ def write_metadata(log: McapLog, *, scenario: Scenario, plan: Plan | None = None
         log.add_metadata("tic3.planner", {
             "method": plan.method, "status": str(plan.status), "runtime_s": f"{plan.runtime_s:.3f}",
             "settings": settings_dict(plan.settings), "mission": settings_dict(p.mission),
-            "diagnostics": _jsonable(plan.diagnostics)})
+            "diagnostics": _jsonable(plan.diagnostics.as_dict())})
     if with_summary:
         log.add_metadata("tic3.summary", summary_record(scenario, plan=plan, missions=missions, evaluation=evaluation))
     for name, rec in (extra or {}).items():

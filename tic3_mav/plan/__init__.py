@@ -34,7 +34,7 @@ def plan(problem: Problem, *, time_limit_s: float | None = None, covered: BaseGe
         raise ValueError("plan(): give budget, or time_limit_s / work_s, not both")
     method = problem.planner.method
     if budget is None:
-        limit = time_limit_s if time_limit_s is not None else problem.planner.time_limit_s
+        limit = time_limit_s if time_limit_s is not None else problem.planner.budget.time_limit_s
         budget = Budget.from_limits(time_limit_s=float(limit), work_s=work_s)
     if problem.planner.objective == "mapping":
         return MappingPlanner().plan(problem, time_limit_s=budget.sizing_s, covered=covered)

@@ -135,9 +135,9 @@ class HexGrid:
 
 def default_cell_radius_m(problem: Problem) -> float:
     """r from the least capable sensor and the resolution: min footprint radius x planner.resolution."""
-    if problem.planner.cell_radius_m:
-        return float(problem.planner.cell_radius_m)
-    return min(v.footprint_radius_m for v in problem.vehicles) * problem.planner.resolution
+    if problem.planner.horizon.cell_radius_m:
+        return float(problem.planner.horizon.cell_radius_m)
+    return min(v.footprint_radius_m for v in problem.vehicles) * problem.planner.horizon.resolution
 
 
 def hex_grid(area: Polygon, radius_m: float) -> HexGrid:

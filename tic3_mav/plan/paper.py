@@ -61,7 +61,7 @@ from tic3_mav.plan.safety import final_approach, no_fly_margin_m, separation_mar
 from tic3_mav.plan.terminal import ExitTimer, exit_timer, terminal_cost
 from tic3_mav.plan.termination import Budget
 from tic3_mav.problem import Pose, Problem, Vehicle
-from tic3_mav.trajectory import Plan, PlanStatus, Trajectory
+from tic3_mav.trajectory import Plan, PlanDiagnostics, PlanStatus, Trajectory
 
 METHOD = "tic3-paper"
 
@@ -91,8 +91,8 @@ def paper_step_s(problem: Problem) -> float:
     """δ = δ1 + δ2 (s), common to the fleet: ``planner.step_s``, else min_i R_i / v_i, at most T/8 of the
     shortest task."""
     s = problem.planner
-    if s.step_s:
-        return float(s.step_s)
+    if s.horizon.step_s:
+        return float(s.horizon.step_s)
     step = min(v.footprint_radius_m / v.speed_m_s for v in problem.vehicles)
     return min(step, min(v.task_s for v in problem.vehicles) / 8.0)
 
@@ -106,10 +106,10 @@ def paper_levels(v: Vehicle, hold_s: float, at_least: int) -> int:
 def paper_vehicle(problem: Problem, v: Vehicle, grid: HexGrid, step_s: float) -> PaperVehicle:
     """Vehicle ``v``'s primitives (K(ρ_v), δ1, δ2), sample times and exit timer."""
     s = problem.planner
-    trans = float(s.transition_s) if s.transition_s else TRANSITION_SHARE * step_s
+    trans = float(s.horizon.transition_s) if s.horizon.transition_s else TRANSITION_SHARE * step_s
     trans = min(trans, 0.5 * step_s)
     hold = step_s - trans
-    m = paper_levels(v, hold, s.curvature_levels)
+    m = paper_levels(v, hold, s.horizon.curvature_levels)
     prims = primitive_set(turn_radius_m=v.turn_radius_m, speed_m_s=v.speed_m_s, m=m, hold_s=hold,
                           transition_s=trans)
     spacing = min(grid.radius_m, 0.5 * v.footprint_radius_m)
@@ -120,7 +120,7 @@ def paper_vehicle(problem: Problem, v: Vehicle, grid: HexGrid, step_s: float) ->
     clearance = chord * chord / (8.0 * v.turn_radius_m) + 1.0 + nf
     timer = exit_timer((v.exit.x_m, v.exit.y_m), [z.polygon for z in problem.no_fly], speed_m_s=v.speed_m_s,
                        turn_radius_m=v.turn_radius_m, margin_m=3.0 * v.turn_radius_m + nf)
-    weight = 2.0 * v.footprint_radius_m * v.speed_m_s * step_s * s.epsilon_s
+    weight = 2.0 * v.footprint_radius_m * v.speed_m_s * step_s * s.horizon.epsilon_s
     return PaperVehicle(v, prims, m, tau, timer, weight, clearance, nf)
 
 
@@ -178,7 +178,7 @@ class _Run:
         self._blockers: dict[float, BaseGeometry | None] = {}
         self._grown: dict[float, BaseGeometry | None] = {}
         self.inside = None
-        if problem.planner.keep_inside_area:
+        if problem.planner.safety.keep_inside_area:
             self.inside = problem.area.buffer(1e-6)
             shapely.prepare(self.inside)
 
@@ -275,7 +275,7 @@ def _expand(run: _Run, st: _State, seen: NDArray[np.bool_], fixed: list[_State],
         return None
     h_lev, h_t, h_x, h_y, sees, slack, px, py, d = best
     s = run.problem.planner
-    cost = pv.terminal_weight_m2_s * terminal_cost(slack, t_safe_s=s.t_safe_s, epsilon_s=s.epsilon_s)
+    cost = pv.terminal_weight_m2_s * terminal_cost(slack, t_safe_s=s.horizon.t_safe_s, epsilon_s=s.horizon.epsilon_s)
     if np.any(open_w):
         c = grid.xy_m[open_w]
         near = np.min(np.hypot(px[:, None] - c[None, :, 0], py[:, None] - c[None, :, 1]), axis=1)
@@ -370,7 +370,7 @@ def _solve_ip(run: _Run, members: list[int], trees: list[_Tree], own: list[NDArr
                 lp += x[a][i] + x[b][j] <= 1
                 n_conf += 1
     t0 = time.perf_counter()
-    if run.problem.planner.solver == "highs":
+    if run.problem.planner.horizon.solver == "highs":
         with quiet_stdout():
             lp.solve(milp.solver("highs", time_limit_s=max(0.5, time_limit_s)))
     else:
@@ -455,8 +455,8 @@ def plan_paper(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | 
     budget = budget_obj.sizing_s
     if not problem.vehicles:
         raise PlanningError("the problem has no vehicles to plan for")
-    if s.horizon_steps < 1:
-        raise PlanningError(f"planner.horizon_steps must be at least 1, got {s.horizon_steps}")
+    if s.horizon.horizon_steps < 1:
+        raise PlanningError(f"planner.horizon_steps must be at least 1, got {s.horizon.horizon_steps}")
     r = default_cell_radius_m(problem)
     grid = hex_grid(problem.area, r)
     seen = np.zeros(grid.n, dtype=bool)
@@ -487,7 +487,7 @@ def plan_paper(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | 
             st.x, st.y, st.th, st.t = float(xa[0, 0]), float(ya[0, 0]), float(tha[0, 0]), t0 + k * step
         states.append(st)
     diag: dict = {"stage_s": round(step, 3), "cell_radius_m": round(r, 1), "cells": grid.n,
-                  "horizon_steps": s.horizon_steps, "stages": 0, "ip_solves": 0, "ip_solve_s": 0.0,
+                  "horizon_steps": s.horizon.horizon_steps, "stages": 0, "ip_solves": 0, "ip_solve_s": 0.0,
                   "ip_max_binaries": 0, "ip_max_conflicts": 0, "ip_fallbacks": 0, "separate_parts": 0,
                   "coupled_stages": 0, "degraded_at_stage": None,
                   "vehicles": {st.v.name: {"m": st.pv.m, "hold_s": round(st.pv.prims.hold_s, 3),
@@ -500,7 +500,7 @@ def plan_paper(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | 
     n_est = max(1, math.ceil(max(v.exit.t_s for v in problem.vehicles) - t0) // max(step, 1e-9))
     while any(not st.done for st in states):
         t_now = t0 + k_stage * step
-        horizon = s.horizon_steps
+        horizon = s.horizon.horizon_steps
         if budget_obj.clock and time.perf_counter() - t_start > budget:
             horizon = 1
             if diag["degraded_at_stage"] is None:
@@ -541,7 +541,8 @@ def plan_paper(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | 
     if diag["degraded_at_stage"] is not None:
         diag["degraded"] = "the time budget ran out: later stages looked one step ahead"
     diag["runtime_s"] = round(runtime, 2)
-    return Plan(METHOD, status, trajs, s, runtime, np.asarray(cov_t), np.asarray(cov_f), diag)
+    return Plan(METHOD, status, trajs, s, runtime, np.asarray(cov_t), np.asarray(cov_f),
+                PlanDiagnostics.from_dict(diag))
 
 
 __all__ = ["METHOD", "PaperVehicle", "paper_levels", "paper_step_s", "paper_vehicle", "plan_paper"]

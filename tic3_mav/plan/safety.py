@@ -37,8 +37,8 @@ def separation_margin_m(problem: Problem) -> float:
     tolerance of the plan (cross-track) and may run a little early or late along it.
     """
     s = problem.planner
-    if s.separation_margin_m is not None:
-        return float(s.separation_margin_m)
+    if s.safety.separation_margin_m is not None:
+        return float(s.safety.separation_margin_m)
     worst = 0.0
     for v in problem.vehicles:
         if any(o is not v and math.isclose(o.altitude_m, v.altitude_m, abs_tol=1e-6) for o in problem.vehicles):
@@ -54,8 +54,8 @@ def no_fly_margin_m(problem: Problem, v: Vehicle) -> float:
     tenth of the turn radius covers turns overshooting in wind; the autopilot's own fence margin on top.
     """
     s = problem.planner
-    if s.no_fly_margin_m is not None:
-        return float(s.no_fly_margin_m)
+    if s.safety.no_fly_margin_m is not None:
+        return float(s.safety.no_fly_margin_m)
     return max(0.1 * v.turn_radius_m, 2.0 * problem.mission.tolerance_m(v)) + FENCE_MARGIN_M
 
 
@@ -72,7 +72,7 @@ def route_obstacles(problem: Problem, v: Vehicle, near: Sequence[tuple[float, fl
         obstacles.append(raw.buffer(m, join_style="mitre", mitre_limit=2.0) if m > 0 else raw)
     else:
         obstacles.extend(z.polygon for z in problem.no_fly)
-    if problem.planner.keep_inside_area:
+    if problem.planner.safety.keep_inside_area:
         obstacles.append(problem.outside_area())
     return obstacles
 

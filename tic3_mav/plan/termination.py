@@ -75,8 +75,5 @@ class Budget:
             return Budget(max(floor_s, self.left_s()), True, time.time())
         return Budget(max(floor_s, self.sizing_s - spent_s), False, time.time())
 
-    def describe(self) -> dict[str, object]:
-        return {"mode": self.mode, "sizing_s": round(self.sizing_s, 3)}
-
 
 __all__ = ["Budget", "ProgressFn"]

@@ -27,7 +27,7 @@ import multiprocessing as mp
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from shapely.geometry.base import BaseGeometry
 
@@ -50,7 +50,7 @@ from tic3_mav.plan.rhc.refine import refine, run_variant
 from tic3_mav.plan.rhc.search import plan_rhc
 from tic3_mav.plan.termination import Budget, ProgressFn
 from tic3_mav.problem import Problem, Vehicle
-from tic3_mav.trajectory import Plan, PlanStatus, Trajectory
+from tic3_mav.trajectory import Plan, PlanDiagnostics, PlanStatus, Trajectory, WorkReport
 
 METHOD = "tic3"
 #: the layout stage is sized for this share of its budget: what the cost model leaves out (process start-up,
@@ -108,11 +108,11 @@ def plan_tic3(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | N
     budget = budget_obj.sizing_s
     if not problem.vehicles:
         raise PlanningError("the problem has no vehicles to plan for")
-    if not s.layout:
+    if not s.layout.enabled:
         return plan_rhc(problem, budget_obj, covered=covered, progress=progress)
     n_veh = len(problem.vehicles)
-    workers = s.workers if s.workers > 0 else min(2, os.cpu_count() or 1)
-    share = s.layout_share if s.refine_rounds > 0 and n_veh > 1 else 1.0
+    workers = s.budget.workers if s.budget.workers > 0 else min(2, os.cpu_count() or 1)
+    share = s.layout.share if s.search.refine_rounds > 0 and n_veh > 1 else 1.0
     layout_s = LAYOUT_MODEL_SHARE * share * budget
     first, second = layout_rounds(layout_s, workers=PLANNED_PARALLELISM, seed=s.seed, n_vehicles=n_veh)
     planned_its = sum(r.iterations * max(1, r.reheats) for r in first + second)
@@ -202,9 +202,8 @@ def plan_tic3(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | N
         # no layout keeps every constraint: the receding-horizon search alone, with what is left
         rest = budget_obj.remaining(spent_s=layout_s, floor_s=1.0)
         pl = plan_rhc(problem, rest, covered=covered, progress=progress)
-        pl.diagnostics["layout"] = {**layout_diag, "used": False,
-                                    "reason": "no layout run kept every hard constraint"}
-        return pl
+        return replace(pl, diagnostics=replace(pl.diagnostics, layout={
+            **layout_diag, "used": False, "reason": "no layout run kept every hard constraint"}))
     win = max(ok, key=_Candidate.rank)
     trajs, guides, kept, cov = win.trajectories, win.guides, win.kept, win.coverage
     layout_diag.update({"used": True, "best_run": win.run, "coverage": round(cov, 4)})
@@ -220,45 +219,43 @@ def plan_tic3(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | N
                  if "iterations" in r and r["iterations"] != r["planned_iterations"]]
     done_its = sum(int(r["iterations"]) for r in tried if isinstance(r.get("iterations"), int))
     base = Plan(METHOD, PlanStatus.EXACT, trajs, s, time.perf_counter() - t_start, t_cov, f_cov,
-                {"exact_coverage": cov, "layout": layout_diag, "stage": "layout"})
+                PlanDiagnostics(exact_coverage=cov, layout=dict(layout_diag), stage="layout"))
     best = base
-    refine_s = budget * (1.0 - s.layout_share) / slow
+    refine_s = budget * (1.0 - s.layout.share) / slow
     refine_log: list[dict[str, object]] = []
-    if s.refine_rounds > 0 and len(problem.vehicles) > 1 and refine_s > 0:
+    if s.search.refine_rounds > 0 and len(problem.vehicles) > 1 and refine_s > 0:
         # stage 2: the receding-horizon IP re-plans one vehicle at a time against the others' layout paths
         def step(n_done: int, c: float) -> None:
             if progress is not None:
                 progress(len(tried), n_total, c, budget - (time.perf_counter() - t_start))
 
-        got, log = refine(problem, base, {}, work_s=refine_s, covered=covered, rounds=s.refine_rounds,
-                          n_tries=s.refine_tries, tails=False, deadline=deadline, on_step=step)
+        got, log = refine(problem, base, {}, work_s=refine_s, covered=covered, rounds=s.search.refine_rounds,
+                          n_tries=s.search.refine_tries, tails=False, deadline=deadline, on_step=step)
         refine_log = log
         clock_cut.extend(str(e["clock_cut"]) for e in log if "clock_cut" in e)
         kept_rhc = sorted({str(e["vehicle"]) for e in log if e.get("kept")})
         layout_diag["rhc_refinement"] = {"replans": sum(1 for e in log if "vehicle" in e),
                                          "kept_for": kept_rhc, "coverage": round(float(
-                                             got.diagnostics["exact_coverage"]), 4), "steps": log}
+                                             got.diagnostics.exact_coverage or 0.0), 4), "steps": log}
         if got is not base:
             best = got
     if progress is not None:
-        progress(n_total, n_total, float(best.diagnostics["exact_coverage"]), budget - (time.perf_counter() - t_start))
-    diag = dict(best.diagnostics)
-    diag["layout"] = layout_diag
-    diag["stage"] = "layout + receding-horizon refinement" if best is not base else "layout"
-    if errors:
-        diag["layout_errors"] = errors
+        progress(n_total, n_total, float(best.diagnostics.exact_coverage or 0.0),
+                 budget - (time.perf_counter() - t_start))
     status = best.status
-    # how much of the work planned for this budget (on the reference machine) was done
-    diag["work"] = {**budget_obj.describe(), "slower_than_model": round(slow, 2),
-                    "layout_iterations_planned": planned_its, "layout_iterations_done": done_its,
-                    "done_share": round(done_its / max(1, planned_its), 3),
-                    "replans": sum(1 for e in refine_log if "vehicle" in e),
-                    "wall_s": round(time.perf_counter() - t_start, 2)}
-    if clock_cut:
-        # the clock stopped some work at its share of the budget: the plan is the best found within it and
-        # keeps every constraint it reports (status from the checks, not "timeout")
-        diag["clock_cut"] = clock_cut
-        diag["work"]["stopped_by_clock"] = True
+    # how much of the work planned for this budget (on the reference machine) was done; when the clock
+    # stopped some work at its share of the budget, the plan is the best found within it and keeps every
+    # constraint it reports (status from the checks, not "timeout")
+    work = WorkReport(budget_obj.mode, round(budget_obj.sizing_s, 3), slower_than_model=round(slow, 2),
+                      layout_iterations_planned=planned_its, layout_iterations_done=done_its,
+                      done_share=round(done_its / max(1, planned_its), 3),
+                      replans=sum(1 for e in refine_log if "vehicle" in e),
+                      wall_s=round(time.perf_counter() - t_start, 2), stopped_by_clock=bool(clock_cut))
+    d = best.diagnostics
+    diag = replace(d, layout=layout_diag, work=work,
+                   stage="layout + receding-horizon refinement" if best is not base else "layout",
+                   details={**d.details, "layout_errors": errors} if errors else d.details,
+                   clock_cut=tuple(clock_cut) if clock_cut else d.clock_cut)
     return Plan(METHOD, status, best.trajectories, s, time.perf_counter() - t_start,
                 best.coverage_t_s if best is not base else t_cov,
                 best.coverage_fraction if best is not base else f_cov, diag)
@@ -285,7 +282,7 @@ def _repair_separation(problem: Problem, candidates: list[_Candidate], tried: li
         fixed = {n: t for n, t in trajs.items() if n != v.name}
         got = run_variant(problem, {}, min(max(deadline - time.time(), 1.0), 3600.0), covered, fixed)
         if isinstance(got, Plan) and got.status == PlanStatus.EXACT:
-            cov = float(got.diagnostics["exact_coverage"])
+            cov = float(got.diagnostics.exact_coverage or 0.0)
             info: dict[str, object] = {"from_run": cand.run, "replanned": v.name, "coverage": round(cov, 4)}
             return _Candidate(True, _score(problem, got.trajectories, cov, covered), cand.run, got.trajectories,
                               cand.guides, cand.kept, cov), info

@@ -63,7 +63,7 @@ def planned_margins(problem: Problem) -> tuple[float, dict[str, float]]:
 
 def route_context(problem: Problem) -> RouteContext:
     sep_margin, nofly_margin = planned_margins(problem)
-    outside: list[BaseGeometry] = [problem.outside_area()] if problem.planner.keep_inside_area else []
+    outside: list[BaseGeometry] = [problem.outside_area()] if problem.planner.safety.keep_inside_area else []
     obstacles: dict[str, BaseGeometry] = {}
     fly = {}
     for v in problem.vehicles:
@@ -75,7 +75,7 @@ def route_context(problem: Problem) -> RouteContext:
         obstacles[v.name] = obs
         margin = 1.2 * v.turn_radius_m
         allowed: BaseGeometry = problem.area.buffer(2.0 * v.footprint_radius_m)
-        if problem.planner.keep_inside_area:
+        if problem.planner.safety.keep_inside_area:
             allowed = problem.area.buffer(-margin)
         if problem.no_fly:
             allowed = allowed.difference(problem.no_fly_union.buffer(margin + nofly_margin[v.name]))

@@ -32,7 +32,7 @@ from tic3_mav.plan.lawnmower.routes import (
 from tic3_mav.plan.raster import CellRaster, cell_raster, cell_raster_coverage, cell_raster_timeline, route_cells
 from tic3_mav.plan.termination import Budget
 from tic3_mav.problem import Problem
-from tic3_mav.trajectory import Plan, PlanStatus
+from tic3_mav.trajectory import Plan, PlanDiagnostics, PlanStatus
 
 METHOD = "lawnmower"
 
@@ -384,7 +384,8 @@ def plan_lawnmower(problem: Problem, budget_obj: Budget, *, covered: BaseGeometr
                           max_layouts=max_layouts)
     if not best:
         return Plan(METHOD, PlanStatus.INFEASIBLE, (), problem.planner, time.perf_counter() - t_start,
-                    diagnostics={"reason": "no layout gave every vehicle a clear route to its exit", **stats})
+                    diagnostics=PlanDiagnostics.from_dict(
+                        {"reason": "no layout gave every vehicle a clear route to its exit", **stats}))
     finalists = []
     for cand in best:
         t_eval = time.perf_counter()
@@ -415,4 +416,5 @@ def plan_lawnmower(problem: Problem, budget_obj: Budget, *, covered: BaseGeometr
         "checks": {c.name: c.ok for c in ev.checks},
     }
     status = PlanStatus.EXACT if ok else PlanStatus.APPROXIMATE
-    return Plan(METHOD, status, trajs, problem.planner, time.perf_counter() - t_start, t_cov, f_cov, diag)
+    return Plan(METHOD, status, trajs, problem.planner, time.perf_counter() - t_start, t_cov, f_cov,
+                PlanDiagnostics.from_dict(diag))

@@ -221,7 +221,7 @@ class AnnealingState:
 def forbidden_zones(problem: Problem) -> dict[str, BaseGeometry]:
 
     out: dict[str, BaseGeometry] = {}
-    outside: BaseGeometry = problem.outside_area() if problem.planner.keep_inside_area else Polygon()
+    outside: BaseGeometry = problem.outside_area() if problem.planner.safety.keep_inside_area else Polygon()
     for v in problem.vehicles:
         grow = no_fly_margin_m(problem, v) + 1.5 * v.turn_radius_m
         parts: list[BaseGeometry] = []
@@ -233,7 +233,7 @@ def forbidden_zones(problem: Problem) -> dict[str, BaseGeometry]:
                 if d < grow:
                     g = z.polygon.buffer(0.9 * d, join_style="mitre") if d > 0 else z.polygon
             parts.append(g)
-        if problem.planner.keep_inside_area:
+        if problem.planner.safety.keep_inside_area:
             parts.append(outside.buffer(v.turn_radius_m))
         f = unary_union(parts) if parts else Polygon()
         shapely.prepare(f)

@@ -132,7 +132,7 @@ def lawnmower_start(problem: Problem, *, covered: BaseGeometry | None, seed: int
     lp = plan_lawnmower(problem, Budget.from_limits(time_limit_s=LAWNMOWER_INIT_S, work_s=LAWNMOWER_INIT_S),
                         covered=covered, max_layouts=lawnmower_layouts(len(problem.vehicles), budget_s), seed=seed)
     out: dict[str, list[XY]] = {}
-    info = lp.diagnostics.get("vehicles", {})
+    info = lp.diagnostics.details.get("vehicles", {})
     for tr in lp.trajectories:
         v = problem.vehicle(tr.vehicle)
         # the sweep only: a vehicle done early loiters at its exit, and circles are no guide

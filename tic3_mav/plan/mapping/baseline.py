@@ -59,7 +59,7 @@ def qgc_survey(problem: Problem, vehicle: Vehicle, heading_rad: float) -> QgcSur
     side, front = problem.mission.side_overlap, problem.mission.front_overlap
     spacing = cam.lane_spacing_m(side)
     trigger = cam.trigger_distance_m(front)
-    turn = problem.planner.turnaround_m
+    turn = problem.planner.mapping.turnaround_m
     if turn is None:
         turn = QGC_TURNAROUND_MULTIROTOR_M if vehicle.kind == VehicleKind.MULTIROTOR else QGC_TURNAROUND_M
     outline = Polygon(problem.area.exterior)

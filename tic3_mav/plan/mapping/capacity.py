@@ -56,14 +56,14 @@ class MappingCapacity:
 def mapping_capacity(problem: Problem) -> MappingCapacity:
     """The capacity estimate (see the module docstring)."""
     target = mapping_target(problem)
-    heading = (None if problem.planner.lane_heading_deg is None
-               else compass_deg_to_math_rad(problem.planner.lane_heading_deg))
+    heading = (None if problem.planner.mapping.lane_heading_deg is None
+               else compass_deg_to_math_rad(problem.planner.mapping.lane_heading_deg))
     out = []
     for v in problem.vehicles:
         if not isinstance(v.footprint, CameraFootprint):
             continue
         g = survey_geometry(problem, v)
-        regions = choose_regions(target, g, heading_rad=heading, crosshatch=problem.planner.crosshatch)
+        regions = choose_regions(target, g, heading_rad=heading, crosshatch=problem.planner.mapping.crosshatch)
         lanes = [ln for r in regions for row in lane_grid(r, g).lanes for ln in row]
         need = sum(flight_cost_m(r.ground, r.heading_rad, g) for r in regions)
         out.append(VehicleCapacity(v.name, len(lanes), sum(ln.photo_run_m for ln in lanes) / 1000.0, need / 1000.0,

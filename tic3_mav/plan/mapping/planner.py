@@ -38,7 +38,7 @@ from tic3_mav.plan.mapping.regions import choose_regions
 from tic3_mav.plan.mapping.routing import LaneRoute, RoutingError, route_lanes
 from tic3_mav.plan.mapping.survey import SurveyGeometry, survey_geometry
 from tic3_mav.problem import CameraFootprint, Problem, Vehicle, VehicleKind
-from tic3_mav.trajectory import Plan, PlanStatus, Trajectory
+from tic3_mav.trajectory import Plan, PlanDiagnostics, PlanStatus, Trajectory
 
 METHOD = "mapping"
 #: Allocations (vehicle orders) built into trajectories and checked, at most.
@@ -198,7 +198,7 @@ def plan_mapping(problem: Problem, *, time_limit_s: float, covered: BaseGeometry
     t0 = time.perf_counter()
     if not problem.vehicles:
         raise PlanningError("the problem has no vehicles to plan for")
-    if problem.planner.keep_inside_area:
+    if problem.planner.safety.keep_inside_area:
         raise PlanningError("objective = \"mapping\" turns outside the area (run-in, run-out, turns beyond its edge); "
                             "it cannot keep inside it: set [planner] keep_inside_area = false")
     cams = tuple(v for v in problem.vehicles if isinstance(v.footprint, CameraFootprint))
@@ -210,10 +210,10 @@ def plan_mapping(problem: Problem, *, time_limit_s: float, covered: BaseGeometry
     if target.is_empty:
         raise PlanningError("nothing to map: the no-fly zones and their unmappable band cover the whole area")
     ref = max(cams, key=lambda v: v.speed_m_s * v.task_s * geoms[v.name].spacing_m)
-    heading = (None if problem.planner.lane_heading_deg is None
-               else compass_deg_to_math_rad(problem.planner.lane_heading_deg))
+    heading = (None if problem.planner.mapping.lane_heading_deg is None
+               else compass_deg_to_math_rad(problem.planner.mapping.lane_heading_deg))
     regions = _region_order(choose_regions(target, geoms[ref.name], heading_rad=heading,
-                                           crosshatch=problem.planner.crosshatch), problem)
+                                           crosshatch=problem.planner.mapping.crosshatch), problem)
     regions = tuple(make_region(i, r.ground, r.heading_rad) for i, r in enumerate(regions))
     obstacles = _obstacles(problem)
     exits = _other_exits(problem)
@@ -255,13 +255,14 @@ def plan_mapping(problem: Problem, *, time_limit_s: float, covered: BaseGeometry
             budget[n] = max(0.2 * problem.vehicle(n).task_s, budget[n] - 1.2 * need)
     if best is None:
         return Plan(METHOD, PlanStatus.INFEASIBLE, (), problem.planner, time.perf_counter() - t0,
-                    diagnostics={"reason": "no clear route through the lanes for some vehicle (no-fly zones)"})
+                    diagnostics=PlanDiagnostics(
+                        reason="no clear route through the lanes for some vehicle (no-fly zones)"))
     best = Candidate(best.allocation, best.routes, best.trajectories, evaluate(problem, best.trajectories),
                      best.reserve_s, best.parked_ok)
     diag = _diagnostics(problem, best, regions, grids, geoms, target, band, tried)
     ok = best.evaluation.all_ok and not best.late
     return Plan(METHOD, PlanStatus.EXACT if ok else PlanStatus.APPROXIMATE, best.trajectories, problem.planner,
-                time.perf_counter() - t0, diagnostics=diag)
+                time.perf_counter() - t0, diagnostics=PlanDiagnostics.from_dict(diag))
 
 
 def _diagnostics(problem: Problem, best: Candidate, regions: tuple[Region, ...],

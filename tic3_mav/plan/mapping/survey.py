@@ -84,7 +84,7 @@ def survey_geometry(problem: Problem, vehicle: Vehicle) -> SurveyGeometry:
     if not isinstance(cam, CameraFootprint):
         raise ValueError(f"vehicle {vehicle.name!r} has no camera footprint (mapping needs one)")
     side, front = problem.mission.side_overlap, problem.mission.front_overlap
-    turn = problem.planner.turnaround_m
+    turn = problem.planner.mapping.turnaround_m
     if turn is None:
         turn = QGC_TURNAROUND_MULTIROTOR_M if vehicle.kind == VehicleKind.MULTIROTOR else QGC_TURNAROUND_M
     return SurveyGeometry(

@@ -106,8 +106,8 @@ def allocate_regions(problem: Problem, grid: HexGrid, seen: NDArray[np.bool_], *
             taken |= mask
         else:
             free.append(i)
-    if free and problem.planner.allocation != "corridor":
-        if problem.planner.allocation == "lp":
+    if free and problem.planner.rhc.allocation != "corridor":
+        if problem.planner.rhc.allocation == "lp":
             sub = _transport(problem, grid, taken, free, efficiency=efficiency)
         else:
             sub = _power_split(problem, grid, taken, free, efficiency=efficiency)

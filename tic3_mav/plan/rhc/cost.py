@@ -14,12 +14,12 @@ from tic3_mav.problem import PlannerSettings, Problem, Vehicle
 
 def step_length_s(s: PlannerSettings, v: Vehicle) -> float:
     """δ1 + δ2 of vehicle ``v``: ``step_s``, else a step turning ``turn_per_step_rad`` at the largest level."""
-    if s.step_s:
-        return float(s.step_s)
-    rho_p = max(v.turn_radius_m, s.planning_radius_factor * v.footprint_radius_m)
-    step = min(s.turn_per_step_rad * rho_p / v.speed_m_s, v.task_s / s.min_steps)
+    if s.horizon.step_s:
+        return float(s.horizon.step_s)
+    rho_p = max(v.turn_radius_m, s.rhc.planning_radius_factor * v.footprint_radius_m)
+    step = min(s.rhc.turn_per_step_rad * rho_p / v.speed_m_s, v.task_s / s.rhc.min_steps)
     # never a step shorter than the vehicle needs to turn at its own limit by that angle
-    return max(step, s.turn_per_step_rad * v.turn_radius_m / v.speed_m_s)
+    return max(step, s.rhc.turn_per_step_rad * v.turn_radius_m / v.speed_m_s)
 
 
 #: Seconds per (vehicle stage x sequence x cell of Ω's covering) of one receding-horizon run, measured on
@@ -40,7 +40,7 @@ PLANNED_PARALLELISM = 2
 
 
 #: The clock cuts the work short only past this multiple of the time budget (a machine much slower than
-#: :data:`RUN_COST_S` assumes); the plan is then marked TIMEOUT and ``diagnostics["clock_cut"]`` says where.
+#: :data:`RUN_COST_S` assumes); the plan is then marked TIMEOUT and ``diagnostics.clock_cut`` says where.
 CLOCK_CUT_FACTOR = 1.25
 
 
@@ -53,9 +53,9 @@ def estimate_run_s(problem: Problem, *, vehicles: frozenset[str] | None = None, 
     s = problem.planner
     r = default_cell_radius_m(problem)
     cells = float(problem.area.buffer(r).area) / (1.5 * math.sqrt(3.0) * r * r)
-    seqs = sum(3**d for d in range(1, s.horizon_steps + 1))
-    if s.beam_width > 0:
-        seqs = min(seqs, 3 * s.beam_width * s.horizon_steps)
+    seqs = sum(3**d for d in range(1, s.horizon.horizon_steps + 1))
+    if s.rhc.beam_width > 0:
+        seqs = min(seqs, 3 * s.rhc.beam_width * s.horizon.horizon_steps)
     work = 0.0
     for v in problem.vehicles:
         if vehicles is not None and v.name not in vehicles:

@@ -94,7 +94,7 @@ def expand(ctx: RunState, st: VehicleState, seen: NDArray[np.bool_], others: lis
         hist_x = np.concatenate([hist_x[par], xs], axis=1)
         hist_y = np.concatenate([hist_y[par], ys], axis=1)
         px, py, pth, plev = xs[:, -1], ys[:, -1], ths[:, -1], clev
-        beam = ctx.problem.planner.beam_width
+        beam = ctx.problem.planner.rhc.beam_width
         if beam > 0 and len(hist_cells) > beam and d < su.horizon and values is not None:
             # beam search: keep the best partial sequences (same score as the leaves, heading term aside)
             cost = sequence_costs(ctx, st, seen, values, hist_cells, slack, px, py, pth, t0 + d * prims.step_s,

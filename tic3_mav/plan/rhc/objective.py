@@ -22,11 +22,11 @@ def sequence_costs(ctx: RunState, st: VehicleState, seen: NDArray[np.bool_], val
     """Terminal cost (eqs. 25-26, weighted) + cost-to-go - heading value of sequences ending at (px, py, pth)."""
     s = ctx.problem.planner
     su = st.setup
-    cost = su.terminal_weight_m2_s * terminal_cost(slack, t_safe_s=s.t_safe_s, epsilon_s=s.epsilon_s)
-    if s.cost_to_go > 0:
-        cost = cost + s.cost_to_go * cost_to_go_m2(ctx, st, seen, px, py, t_s)
-    if heading and s.heading_value > 0 and values is not None:
-        cost = cost - s.heading_value * heading_values_m2(ctx, st, seen, values, cells, px, py, pth)
+    cost = su.terminal_weight_m2_s * terminal_cost(slack, t_safe_s=s.horizon.t_safe_s, epsilon_s=s.horizon.epsilon_s)
+    if s.rhc.cost_to_go > 0:
+        cost = cost + s.rhc.cost_to_go * cost_to_go_m2(ctx, st, seen, px, py, t_s)
+    if heading and s.rhc.heading_value > 0 and values is not None:
+        cost = cost - s.rhc.heading_value * heading_values_m2(ctx, st, seen, values, cells, px, py, pth)
     return cost
 
 
@@ -96,7 +96,7 @@ def cost_to_go_m2(ctx: RunState, st: VehicleState, seen: NDArray[np.bool_], x: N
         mine = todo & (ctx.region == me)
         if np.any(mine):
             todo = mine
-    thin = ctx.problem.planner.thin_target
+    thin = ctx.problem.planner.rhc.thin_target
     if thin > 0 and np.any(todo):
         # a pass over the target should see a fair share of a footprint's worth of open cells; tested on
         # the cells nearest the sequences' ends first (the target is the nearest thick one), then on all

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from dataclasses import replace
 
 from shapely.geometry.base import BaseGeometry
 
@@ -38,13 +39,13 @@ def run_variant(problem: Problem, changes: dict[str, object], wall_s: float,
     except PlanningError as e:
         return e
     if quick_work_s > 0 and rounds > 0 and len(problem.vehicles) > 1:
-        before = float(pl.diagnostics["exact_coverage"])
+        before = float(pl.diagnostics.exact_coverage or 0.0)
         pl, log = refine(problem, pl, changes, work_s=quick_work_s, covered=covered, rounds=rounds,
                          tails=False, deadline=deadline)
-        pl.diagnostics["unrefined_coverage"] = before
-        cut = [e["clock_cut"] for e in log if "clock_cut" in e]
-        if cut:
-            pl.diagnostics["clock_cut"] = list(pl.diagnostics.get("clock_cut", [])) + cut
+        cut = tuple(str(e["clock_cut"]) for e in log if "clock_cut" in e)
+        d = pl.diagnostics
+        pl = replace(pl, diagnostics=replace(d, details={**d.details, "unrefined_coverage": before},
+                                             clock_cut=d.clock_cut + cut))
     return pl
 
 
@@ -66,15 +67,14 @@ def refine(problem: Problem, plan: Plan, changes: dict[str, object], *, work_s: 
     """
     def accept(got: Plan, name: str) -> Plan:
         """``got`` with the decision states of the vehicles it kept fixed carried over from ``best``."""
-        dec = dict(best.diagnostics.get("decision_states", {}))
-        dec[name] = got.diagnostics.get("decision_states", {}).get(name, [])
-        got.diagnostics["decision_states"] = dec
-        return got
+        dec = dict(best.diagnostics.decision_states or {})
+        dec[name] = (got.diagnostics.decision_states or {}).get(name, [])
+        return replace(got, diagnostics=replace(got.diagnostics, decision_states=dec))
 
     spent = 0.0
     n_done = 0
     best = plan
-    best_cov = float(plan.diagnostics["exact_coverage"])
+    best_cov = float(plan.diagnostics.exact_coverage or 0.0)
     log: list[dict[str, object]] = []
     # the plan's own settings first, then a few local perturbations (seeded) for each re-planned vehicle
     sub = problem.with_planner(**changes) if changes else problem
@@ -105,7 +105,7 @@ def refine(problem: Problem, plan: Plan, changes: dict[str, object], *, work_s: 
         if isinstance(got, PlanningError):
             entry["error"] = str(got)
         else:
-            cov = float(got.diagnostics["exact_coverage"])
+            cov = float(got.diagnostics.exact_coverage or 0.0)
             entry["coverage"] = round(cov, 4)
             if got.status == PlanStatus.EXACT and cov > best_cov + 1e-4:
                 best, best_cov, kept = accept(got, name), cov, True
@@ -122,19 +122,19 @@ def refine(problem: Problem, plan: Plan, changes: dict[str, object], *, work_s: 
         improved = False
         for name in sorted(trajs, key=lambda n: (marginal[n], n)):
             # tail re-plans first: keep the vehicle's beginning, re-plan from a later decision on
-            dec = best.diagnostics.get("decision_states", {}).get(name, [])
+            dec = (best.diagnostics.decision_states or {}).get(name, [])
             for frac in tail_fracs if len(dec) >= 4 else ():
                 cost = estimate_run_s(sub, vehicles=frozenset([name]), share=1.0 - frac)
                 if not affordable(cost):
                     return best, log
                 spent += cost
-                cut = dec[: max(1, int(frac * len(dec)))]
+                cut = list(dec[: max(1, int(frac * len(dec)))])
                 fixed = {n: t for n, t in trajs.items() if n != name}
                 if replan({"round": rnd, "vehicle": name, "from_t_s": round(cut[-1][0], 1)}, name, cost, changes,
                           fixed, {name: (trajs[name], cut)}):
                     improved = True
                     trajs = {tr.vehicle: tr for tr in best.trajectories}
-                    dec = best.diagnostics.get("decision_states", {}).get(name, [])
+                    dec = (best.diagnostics.decision_states or {}).get(name, [])
             fixed = {n: t for n, t in trajs.items() if n != name}
             for j, ch in enumerate(tries):
                 cost = estimate_run_s(sub.with_planner(**ch) if ch else sub, vehicles=frozenset([name]))

@@ -32,7 +32,7 @@ from tic3_mav.plan.rhc.stage_ip import solve_stage
 from tic3_mav.plan.safety import final_approach
 from tic3_mav.plan.termination import ProgressFn
 from tic3_mav.problem import PlannerSettings, Pose, Problem
-from tic3_mav.trajectory import Plan, PlanStatus, Trajectory
+from tic3_mav.trajectory import Plan, PlanDiagnostics, PlanStatus, Trajectory
 
 
 def commit_steps(st: VehicleState, tree: SequenceTree, leaf: int, steps: int, seen: NDArray[np.bool_],
@@ -134,7 +134,7 @@ def plan_once(problem: Problem, *, wall_s: float, covered: BaseGeometry | None,
     seen = np.zeros(grid.n, dtype=bool)
     if covered is not None and not covered.is_empty:
         seen |= grid.cells_in_geometry(covered)
-    region, bends = allocate_regions(problem, grid, seen) if s.regions else (None, {})
+    region, bends = allocate_regions(problem, grid, seen) if s.rhc.regions else (None, {})
     ctx = RunState(problem, grid, region)
     ctx.bends = {problem.vehicles[i].name: b for i, b in bends.items()}
     ctx.corridor = frozenset(ctx.bends)
@@ -223,7 +223,7 @@ def plan_once(problem: Problem, *, wall_s: float, covered: BaseGeometry | None,
             picks = solve_stage(ctx, trees, tstates, values, time_limit_s=ip_s if math.isfinite(ip_s) else None,
                                 diag=diag)
             for st, tree, k in zip(tstates, trees, picks, strict=True):
-                commit_steps(st, tree, k, s.execute_steps, seen, grid)
+                commit_steps(st, tree, k, s.rhc.execute_steps, seen, grid)
         stage += 1
         frac = float(grid.weight_m2[seen].sum()) / total_w
         cov_t.append(t_now)
@@ -257,7 +257,8 @@ def plan_once(problem: Problem, *, wall_s: float, covered: BaseGeometry | None,
         status = PlanStatus.APPROXIMATE
     diag["ip_solve_s_total"] = round(float(sum(diag["ip_solve_s"])), 3)
     return Plan(method="tic3", status=status, trajectories=trajs, settings=s, runtime_s=runtime,
-                coverage_t_s=np.asarray(cov_t), coverage_fraction=np.asarray(cov_f), diagnostics=diag)
+                coverage_t_s=np.asarray(cov_t), coverage_fraction=np.asarray(cov_f),
+                diagnostics=PlanDiagnostics.from_dict(diag))
 
 
 def mark_final(st: VehicleState, seen: NDArray[np.bool_], grid: HexGrid) -> None:

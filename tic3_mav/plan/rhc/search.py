@@ -9,6 +9,7 @@ import multiprocessing as mp
 import os
 import time
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import replace
 
 from shapely.geometry.base import BaseGeometry
 
@@ -42,24 +43,24 @@ def plan_rhc(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | No
     ``budget_obj.sizing_s`` and :func:`estimate_run_s` (a conservative cost model), never from the clock, so
     the same scenario and seed give the same plan on any machine. With a time budget the clock only cuts the
     work short on a machine much slower than the model (past :data:`CLOCK_CUT_FACTOR` x the budget): the plan
-    is then TIMEOUT and ``diagnostics["clock_cut"]`` records it; a work budget is never cut.
+    is then TIMEOUT and ``diagnostics.clock_cut`` records it; a work budget is never cut.
     """
     t_start = time.perf_counter()
     s = problem.planner
     check_settings(s)
     budget = budget_obj.sizing_s
-    do_refine = s.refine_rounds > 0 and len(problem.vehicles) > 1
-    if s.variants == 1 and not do_refine:
+    do_refine = s.search.refine_rounds > 0 and len(problem.vehicles) > 1
+    if s.search.variants == 1 and not do_refine:
         # one run: it shortens its horizon once the (time) budget is spent
         return plan_once(problem, wall_s=budget if budget_obj.clock else math.inf, covered=covered,
                          progress=progress)
     deadline = budget_obj.deadline(CLOCK_CUT_FACTOR)  # safety only (cross-process clock); inf for work
-    search_budget = budget * (1.0 - s.refine_share) if do_refine else budget
+    search_budget = budget * (1.0 - s.search.refine_share) if do_refine else budget
     # each variant's plan gets a short refinement of its own inside the search (local optima differ a lot)
-    quick = s.refine_each_s if do_refine else 0.0
-    n_max = s.variants if s.variants > 0 else 10_000
+    quick = s.search.refine_each_s if do_refine else 0.0
+    n_max = s.search.variants if s.search.variants > 0 else 10_000
     cands = variants(s, min(n_max, 400))
-    if s.variants == 1 or (do_refine and budget < SEARCH_MIN_BUDGET_S):
+    if s.search.variants == 1 or (do_refine and budget < SEARCH_MIN_BUDGET_S):
         cands = [{}]  # a short budget is better spent refining the plan of the given settings
     # size the search up front: variants while their estimated cost fits the search budget
     capacity = PLANNED_PARALLELISM * search_budget
@@ -73,7 +74,7 @@ def plan_rhc(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | No
         todo.append(ch)
         est.append(e)
     search_est_s = sum(est) / PLANNED_PARALLELISM
-    workers = s.workers if s.workers > 0 else min(2, os.cpu_count() or 1)
+    workers = s.budget.workers if s.budget.workers > 0 else min(2, os.cpu_count() or 1)
     results: dict[int, Plan] = {}
     walls: dict[int, float] = {}
     errors: dict[int, str] = {}
@@ -86,7 +87,7 @@ def plan_rhc(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | No
         return len(todo) + n_refine_est[0]
 
     def best_cov() -> float:
-        return max((float(p.diagnostics["exact_coverage"]) for p in results.values()), default=0.0)
+        return max((float(p.diagnostics.exact_coverage or 0.0) for p in results.values()), default=0.0)
 
     def record(k: int, outcome: Plan | PlanningError, wall_s: float) -> None:
         nonlocal first_error
@@ -101,7 +102,7 @@ def plan_rhc(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | No
             progress(len(results) + len(errors), n_total(), best_cov(), budget - (time.perf_counter() - t_start))
 
     if do_refine:
-        top_n = min(max(1, s.refine_top), len(todo))
+        top_n = min(max(1, s.search.refine_top), len(todo))
         per_top = refine_budget / top_n
         n_refine_est[0] = top_n * max(0, int(per_top / max(estimate_run_s(problem) / len(problem.vehicles), 1e-3)))
 
@@ -157,16 +158,16 @@ def plan_rhc(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | No
         raise PlanningError("the TIC³ search produced no plan: " + "; ".join(errors.values()))
     order = sorted(results)
     tried = [{"settings": {kk: (round(vv, 4) if isinstance(vv, float) else vv) for kk, vv in todo[k].items()},
-              "coverage": round(float(results[k].diagnostics["exact_coverage"]), 4),
-              "unrefined": round(float(results[k].diagnostics.get("unrefined_coverage",
-                                                                  results[k].diagnostics["exact_coverage"])), 4),
+              "coverage": round(float(results[k].diagnostics.exact_coverage or 0.0), 4),
+              "unrefined": round(float(results[k].diagnostics.details.get(
+                  "unrefined_coverage", results[k].diagnostics.exact_coverage)), 4),
               "ok": results[k].status == PlanStatus.EXACT, "wall_s": round(walls[k], 2)} for k in order]
     for k in order:
-        if results[k].diagnostics.get("clock_cut"):
-            clock_cut.append(f"variant {k}: " + "; ".join(results[k].diagnostics["clock_cut"]))
+        if results[k].diagnostics.clock_cut:
+            clock_cut.append(f"variant {k}: " + "; ".join(results[k].diagnostics.clock_cut))
 
     def score(pl: Plan, k: int) -> tuple[bool, float, int]:
-        return pl.status == PlanStatus.EXACT, float(pl.diagnostics["exact_coverage"]), -k
+        return pl.status == PlanStatus.EXACT, float(pl.diagnostics.exact_coverage or 0.0), -k
 
     # best: every constraint kept, then coverage; ties go to the earlier variant (deterministic)
     ranked = sorted(order, key=lambda k: score(results[k], k), reverse=True)
@@ -175,14 +176,14 @@ def plan_rhc(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | No
     refined_log: list[dict[str, object]] = []
     if do_refine:
         # best-response refinement of the best few joint plans, sharing the rest of the (estimated) budget
-        top = ranked[: max(1, s.refine_top)]
+        top = ranked[: max(1, s.search.refine_top)]
         done_before = len(order) + len(errors)
         for j, k in enumerate(top):
             if time.time() > deadline:
                 clock_cut.append(f"refinement: {j} of {len(top)} plans refined")
                 break
 
-            def step(n_done: int, cov: float, _j: int = j, _best: float = float(pl.diagnostics["exact_coverage"])
+            def step(n_done: int, cov: float, _j: int = j, _best: float = float(pl.diagnostics.exact_coverage or 0.0)
                      ) -> None:
                 if progress is not None:
                     progress(min(done_before + _j * (n_refine_est[0] // max(1, len(top))) + n_done, n_total()),
@@ -190,23 +191,24 @@ def plan_rhc(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | No
                              budget - (time.perf_counter() - t_start))
 
             got, log = refine(problem, results[k], todo[k], work_s=refine_budget / len(top), covered=covered,
-                              rounds=s.refine_rounds, n_tries=s.refine_tries, deadline=deadline, on_step=step)
-            refined_log.append({"variant": k, "coverage": float(got.diagnostics["exact_coverage"]), "steps": log})
+                              rounds=s.search.refine_rounds, n_tries=s.search.refine_tries, deadline=deadline,
+                              on_step=step)
+            refined_log.append({"variant": k, "coverage": float(got.diagnostics.exact_coverage or 0.0), "steps": log})
             clock_cut.extend(f"refinement of variant {k}: {e['clock_cut']}" for e in log if "clock_cut" in e)
             if score(got, k) > score(pl, k_best):
                 pl, k_best = got, k
         if progress is not None:
-            progress(n_total(), n_total(), float(pl.diagnostics["exact_coverage"]),
+            progress(n_total(), n_total(), float(pl.diagnostics.exact_coverage or 0.0),
                      budget - (time.perf_counter() - t_start))
-    diag = dict(pl.diagnostics)
-    diag["search"] = {"variants_tried": len(order), "variants_planned": len(todo), "workers": workers,
-                      "planned_parallelism": PLANNED_PARALLELISM, "estimated_s": round(search_est_s, 2),
-                      "refine_budget_s": round(refine_budget, 2),
-                      "best_index": k_best, "best": tried[order.index(k_best)]["settings"], "tried": tried,
-                      "complete": len(order) + len(errors) == len(todo), "refined": refined_log}
+    search = {"variants_tried": len(order), "variants_planned": len(todo), "workers": workers,
+              "planned_parallelism": PLANNED_PARALLELISM, "estimated_s": round(search_est_s, 2),
+              "refine_budget_s": round(refine_budget, 2),
+              "best_index": k_best, "best": tried[order.index(k_best)]["settings"], "tried": tried,
+              "complete": len(order) + len(errors) == len(todo), "refined": refined_log}
+    diag = replace(pl.diagnostics, search=search)
     status = pl.status
     if clock_cut:
-        diag["clock_cut"] = clock_cut
+        diag = replace(diag, clock_cut=tuple(clock_cut))
         if status == PlanStatus.EXACT:
             status = PlanStatus.TIMEOUT
     return Plan(method=pl.method, status=status, trajectories=pl.trajectories, settings=pl.settings,

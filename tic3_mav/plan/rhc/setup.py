@@ -52,13 +52,13 @@ def vehicle_setup(problem: Problem, v: Vehicle, grid: HexGrid) -> VehicleSetup:
     """
     s = problem.planner
     R = v.footprint_radius_m
-    rho_p = max(v.turn_radius_m, s.planning_radius_factor * R)
+    rho_p = max(v.turn_radius_m, s.rhc.planning_radius_factor * R)
     step = step_length_s(s, v)
-    trans = float(s.transition_s) if s.transition_s else 0.25 * step
+    trans = float(s.horizon.transition_s) if s.horizon.transition_s else 0.25 * step
     trans = min(trans, 0.5 * step)
     hold = step - trans
     # levels: K(ρ_p); ρ_p never tighter than the vehicle can fly
-    prims = primitive_set(turn_radius_m=v.turn_radius_m, speed_m_s=v.speed_m_s, m=s.curvature_levels,
+    prims = primitive_set(turn_radius_m=v.turn_radius_m, speed_m_s=v.speed_m_s, m=s.horizon.curvature_levels,
                           hold_s=hold, transition_s=trans, planning_radius_m=rho_p)
     spacing = min(grid.radius_m, 0.5 * R)
     q = max(3, math.ceil(v.speed_m_s * step / spacing))
@@ -71,9 +71,9 @@ def vehicle_setup(problem: Problem, v: Vehicle, grid: HexGrid) -> VehicleSetup:
     timer = exit_timer((v.exit.x_m, v.exit.y_m), [z.polygon for z in problem.no_fly], speed_m_s=v.speed_m_s,
                        turn_radius_m=v.turn_radius_m, margin_m=margin)
     rate = 2.0 * R * v.speed_m_s
-    tw = s.terminal_weight if s.terminal_weight is not None else 1.0
-    return VehicleSetup(v, prims, s.horizon_steps, tau, R - (s.cell_inset - 1.0) * grid.radius_m, timer, rate,
-                        tw * rate * step * s.epsilon_s, clearance, nf_margin)
+    tw = s.rhc.terminal_weight if s.rhc.terminal_weight is not None else 1.0
+    return VehicleSetup(v, prims, s.horizon.horizon_steps, tau, R - (s.rhc.cell_inset - 1.0) * grid.radius_m, timer,
+                        rate, tw * rate * step * s.horizon.epsilon_s, clearance, nf_margin)
 
 
 @dataclass
@@ -142,7 +142,7 @@ class RunState:
         self.region = region
         nf = [z.polygon for z in problem.no_fly]
         self.no_fly = shapely.unary_union(nf) if nf else None
-        self.keep_inside = problem.planner.keep_inside_area
+        self.keep_inside = problem.planner.safety.keep_inside_area
         self.area_cover = problem.area.buffer(1e-6)
         shapely.prepare(self.area_cover)
         self.bends: dict[str, tuple[float, float]] = {}
@@ -186,7 +186,7 @@ class RunState:
         me = index_of_vehicle(self, st)
         done = np.array([o.done for o in states] + [True])  # index -1 (unassigned) counts as done
         full = (self.region == me) | done[self.region]
-        out = np.where(full, w, self.problem.planner.foreign_cell_weight * w)
+        out = np.where(full, w, self.problem.planner.rhc.foreign_cell_weight * w)
         out = self._intent(st, states, out)
         # a corridor vehicle's cells will be seen on its way: worth nothing to the others meanwhile
         for name in self.corridor:
@@ -197,7 +197,7 @@ class RunState:
 
     def _intent(self, st: VehicleState, states: list[VehicleState], out: NDArray[np.float64]) -> NDArray[np.float64]:
         """Scale by ``intent_weight`` the cells other vehicles plan to see over the rest of their sequences."""
-        iw = self.problem.planner.intent_weight
+        iw = self.problem.planner.rhc.intent_weight
         if iw < 1.0:
             for o in states:
                 if o is not st and not o.done and o.intent.size:
@@ -236,14 +236,14 @@ def shorter_horizon(su: VehicleSetup) -> VehicleSetup:
 def check_settings(s: PlannerSettings) -> None:
     """Reject settings the planner cannot use, naming the [planner] key."""
     problems = []
-    if s.allocation not in ("corridor", "power", "lp"):
-        problems.append(f"planner.allocation must be 'corridor', 'power' or 'lp', got {s.allocation!r}")
-    if s.solver not in ("cbc", "highs"):
-        problems.append(f"planner.solver must be 'cbc' or 'highs', got {s.solver!r}")
-    if s.horizon_steps < 1 or s.curvature_levels < 1 or s.execute_steps < 1:
+    if s.rhc.allocation not in ("corridor", "power", "lp"):
+        problems.append(f"planner.allocation must be 'corridor', 'power' or 'lp', got {s.rhc.allocation!r}")
+    if s.horizon.solver not in ("cbc", "highs"):
+        problems.append(f"planner.solver must be 'cbc' or 'highs', got {s.horizon.solver!r}")
+    if s.horizon.horizon_steps < 1 or s.horizon.curvature_levels < 1 or s.rhc.execute_steps < 1:
         problems.append("planner.horizon_steps, curvature_levels and execute_steps must be at least 1")
-    if not 0.0 <= s.refine_share < 1.0:
-        problems.append(f"planner.refine_share must be in [0, 1), got {s.refine_share}")
+    if not 0.0 <= s.search.refine_share < 1.0:
+        problems.append(f"planner.refine_share must be in [0, 1), got {s.search.refine_share}")
     if problems:
         raise PlanningError("; ".join(problems))
 

@@ -69,7 +69,7 @@ def solve_stage(ctx: RunState, trees: list[SequenceTree], states: list[VehicleSt
         diag["separable_stages"] += 1
         return [int(np.argmax(c)) for c in coef]
     sizes = [len(t.leaf_cells) for t in trees]
-    if math.prod(sizes) <= ctx.problem.planner.ip_enumerate_max:
+    if math.prod(sizes) <= ctx.problem.planner.rhc.ip_enumerate_max:
         diag["ip_enumerated"] += 1
         return _enumerate_stage(trees, coef, contested, grid_w, conflicts)
     # the IP
@@ -91,7 +91,7 @@ def solve_stage(ctx: RunState, trees: list[SequenceTree], states: list[VehicleSt
         prob += yv <= pulp.lpSum(seers[c])
     for a, i, b, j in conflicts:
         prob += x[a][i] + x[b][j] <= 1
-    solver_name = ctx.problem.planner.solver
+    solver_name = ctx.problem.planner.horizon.solver
     t0 = time.perf_counter()
     if solver_name == "highs":
         with quiet_stdout():  # highspy prints its banner on every model, whatever msg says

@@ -9,7 +9,7 @@ import numpy as np
 
 from tic3_mav.problem import PlannerSettings
 
-#: Settings the variant search draws from (each a PlannerSettings field and its candidate values).
+#: Settings the variant search draws from (each a flat PlannerSettings name, PLANNER_KEYS, and its candidate values).
 VARIANT_SPACE: dict[str, tuple] = {
     "resolution": (0.3, 0.35, 0.4),
     "curvature_levels": (1, 1, 2),
@@ -53,7 +53,7 @@ def variants(settings: PlannerSettings, n: int) -> list[dict[str, object]]:
             ch: dict[str, object] = {}
             for k in rng.choice(local_keys, size=int(rng.integers(2, 4)), replace=False).tolist():
                 f = LOCAL_SPACE[k][int(rng.integers(len(LOCAL_SPACE[k])))]
-                val = float(getattr(settings, k)) * f
+                val = float(settings.value(k)) * f
                 if k in ("intent_weight", "thin_target"):
                     val = min(val, 1.0)
                 ch[k] = round(val, 4)
