@@ -8,7 +8,7 @@ import numpy as np
 from tic3_mav.plan.dubins import route_to_trajectory
 from tic3_mav.plan.transit import loiter_until, transit_route
 from tic3_mav.problem import Problem
-from tic3_mav.trajectory import Plan, PlanStatus, Trajectory
+from tic3_mav.trajectory import Plan, PlanDiagnostics, PlanStatus, Trajectory
 
 
 def synthetic_plan(problem: Problem, *, dt_s: float | None = None) -> Plan:
@@ -24,7 +24,7 @@ def synthetic_plan(problem: Problem, *, dt_s: float | None = None) -> Plan:
         step = dt_s if dt_s is not None else max(1.0, v.turn_radius_m / v.speed_m_s / 4)
         trs.append(route_to_trajectory(v.name, route, speed_m_s=v.speed_m_s, t0_s=v.entry.t_s, dt_s=step))
     return Plan("synthetic", PlanStatus.EXACT, tuple(trs), problem.planner, 0.01,
-                np.array([0.0]), np.array([0.0]), {"note": "synthetic transit plan for tests"})
+                np.array([0.0]), np.array([0.0]), PlanDiagnostics(details={"note": "synthetic transit plan for tests"}))
 
 
 #: Three vehicle kinds over a 3 x 2 km field with a no-fly block: fixed wing (loiter), multirotor (land),
