@@ -335,12 +335,16 @@ class PlanDiagnostics:
     def from_dict(cls, d: Mapping[str, Any]) -> PlanDiagnostics:
         """Diagnostics from plan.json (keys :meth:`as_dict` writes; unknown keys go to ``details``)."""
         rest = {k: v for k, v in d.items() if k not in _TYPED_DIAGNOSTICS}
-        work = d.get("work")
+        work: WorkReport | None = None
+        if isinstance(d.get("work"), Mapping):
+            try:
+                work = WorkReport.from_dict(d["work"])
+            except TypeError:  # a record this version does not know: kept as it is
+                rest["work"] = d["work"]
         cov = d.get("exact_coverage")
         return cls(
             exact_coverage=None if cov is None else float(cov), reason=d.get("reason"),
-            clock_cut=tuple(str(c) for c in d.get("clock_cut") or ()), stage=d.get("stage"),
-            work=WorkReport.from_dict(work) if isinstance(work, Mapping) else None,
+            clock_cut=tuple(str(c) for c in d.get("clock_cut") or ()), stage=d.get("stage"), work=work,
             layout=d.get("layout"), search=d.get("search"), mapping=d.get("mapping"),
             decision_states=d.get("decision_states"), details=rest)
 

@@ -1,0 +1,76 @@
+"""tic3_mav/problem.py: the planner settings' groups and their flat names (scenario keys, plan.json)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from tic3_mav.problem import PLANNER_GROUPS, PLANNER_KEYS, MissionSettings, PlannerSettings, default_tolerance_m
+from tic3_mav.scenario import load_scenario, settings_dict
+
+
+def test_every_flat_name_is_one_field_and_every_field_has_a_flat_name():
+    own = {f.name for f in dataclasses.fields(PlannerSettings)} - set(PLANNER_GROUPS)
+    targets = {(g, n) for g, n in PLANNER_KEYS.values()}
+    assert len(targets) == len(PLANNER_KEYS)  # no two flat names share a field
+    expected = {(None, n) for n in own} | {(g, f.name) for g, t in PLANNER_GROUPS.items()
+                                          for f in dataclasses.fields(t)}
+    assert targets == expected
+    for g, t in PLANNER_GROUPS.items():
+        assert isinstance(getattr(PlannerSettings(), g), t)
+        assert t.__dataclass_params__.frozen  # type: ignore[attr-defined]
+
+
+def test_flat_names_round_trip_and_reach_their_group():
+    s = PlannerSettings.of(layout=False, layout_share=0.8, refine_rounds=1, time_limit_s=5.0, solver="highs",
+                           beam_width=7, no_fly_margin_m=3.0, turnaround_m=12.0, seed=9)
+    assert not s.layout.enabled and s.layout.share == 0.8 and s.search.refine_rounds == 1
+    assert s.budget.time_limit_s == 5.0 and s.horizon.solver == "highs" and s.rhc.beam_width == 7
+    assert s.safety.no_fly_margin_m == 3.0 and s.mapping.turnaround_m == 12.0 and s.seed == 9
+    flat = s.flat()
+    assert list(flat) == list(PLANNER_KEYS)
+    assert PlannerSettings.of(**flat) == s
+    assert settings_dict(s) == flat
+    assert PlannerSettings().changed() == PlannerSettings()
+
+
+def test_changing_one_group_keeps_the_others_and_the_input():
+    base = PlannerSettings()
+    s = base.changed(refine_top=2)
+    assert s.search.refine_top == 2 and base.search.refine_top == 4
+    assert s.rhc is base.rhc and s.layout is base.layout and s.horizon is base.horizon
+
+
+def test_an_unknown_name_is_refused():
+    with pytest.raises(TypeError, match="sweep_order"):
+        PlannerSettings.of(sweep_order=True)
+    with pytest.raises(TypeError):
+        PlannerSettings().changed(enabled=False)  # a group's own field name is not a flat name
+
+
+def test_key_fields_give_each_flat_name_its_type():
+    f = PlannerSettings.key_fields()
+    assert list(f) == list(PLANNER_KEYS)
+    assert str(f["layout"].type) == "bool" and str(f["refine_each_s"].type) == "float"
+    assert "None" in str(f["step_s"].type) and str(f["method"].type) == "str"
+
+
+def test_with_planner_takes_flat_names(paper_scenario):
+    p = paper_scenario.problem.with_planner(layout=False, variants=1)
+    assert not p.planner.layout.enabled and p.planner.search.variants == 1
+    assert paper_scenario.problem.planner.layout.enabled  # the input is unchanged
+
+
+def test_the_scenario_planner_table_maps_to_the_groups(write_scenario):
+    path = write_scenario(replace=[("[fleet]", "[planner]\nlayout = false\nlayout_share = 0.5\nrefine_each_min = 1\n"
+                                               "horizon_steps = 4\nturnaround_m = 8\n\n[fleet]")])
+    s = load_scenario(path).problem.planner
+    assert not s.layout.enabled and s.layout.share == 0.5 and s.search.refine_each_s == 60.0
+    assert s.horizon.horizon_steps == 4 and s.mapping.turnaround_m == 8.0
+
+
+def test_mission_tolerance_defaults_to_two_percent_of_the_footprint(paper_scenario):
+    v = paper_scenario.problem.vehicles[0]
+    assert MissionSettings().tolerance_m(v) == pytest.approx(default_tolerance_m(v.footprint_radius_m))
+    assert MissionSettings(waypoint_tolerance_m=3.0).tolerance_m(v) == 3.0
