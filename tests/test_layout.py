@@ -15,7 +15,7 @@ from shapely.ops import unary_union
 from tests.planning_fixtures import small_problem
 from tic3_mav.evaluate import evaluate
 from tic3_mav.plan.layout import rounds
-from tic3_mav.plan.layout.anneal import AnnealingState, GuideRoutes, forbidden_zones, optimise_layout
+from tic3_mav.plan.layout.anneal import INSET_PX, AnnealingState, GuideRoutes, forbidden_zones, optimise_layout
 from tic3_mav.plan.layout.fly import fly_guides, guide_route
 from tic3_mav.plan.layout.rounds import LayoutRun, layout_rounds, run_layout
 from tic3_mav.plan.raster import pixel_raster, raster_timeline
@@ -66,7 +66,7 @@ def test_raster_delta_matches_the_shapely_union(pts_a, pts_b):
     rb = [(b.entry.x_m, b.entry.y_m), *pts_b, (b.exit.x_m, b.exit.y_m)]
     s.set_route(0, ra)
     s.set_route(1, rb)
-    inset = 0.5 * ras.px_m  # pixels count half a pixel inside the footprint
+    inset = INSET_PX * ras.px_m  # pixels count INSET_PX pixels inside the footprint
     union = unary_union([LineString(ra).buffer(a.footprint_radius_m - inset, quad_segs=64),
                          LineString(rb).buffer(b.footprint_radius_m - inset, quad_segs=64)]).intersection(p.area)
     # pixels are 80 m: the sampled area is within a pixel ring of the true one

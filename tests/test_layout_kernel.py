@@ -13,7 +13,7 @@ from shapely.geometry import LineString, box
 from tests.planning_fixtures import small_problem
 from tic3_mav.evaluate import evaluate
 from tic3_mav.plan.layout import kernel as K
-from tic3_mav.plan.layout.anneal import AnnealingState, forbidden_zones, optimise_layout
+from tic3_mav.plan.layout.anneal import INSET_PX, AnnealingState, forbidden_zones, optimise_layout
 from tic3_mav.plan.layout.fly import fly_guides
 from tic3_mav.plan.raster import pixel_raster
 
@@ -59,7 +59,7 @@ def test_compiled_search_score_is_the_recount_and_its_plan_keeps_every_constrain
     zones = forbidden_zones(p)
     for name, pts in a.points_m.items():
         v = p.vehicle(name)
-        r = v.footprint_radius_m - 0.5 * ras.px_m
+        r = v.footprint_radius_m - INSET_PX * ras.px_m
         for (ax, ay), (bx, by) in itertools.pairwise(pts):
             fleet |= K.capsule_count(ax, ay, bx, by, r, ras.x0, ras.y0, ras.px_m, nx, ny) > 0
         search = AnnealingState(p, ras, zones, 0.005, [v])

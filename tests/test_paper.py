@@ -14,7 +14,16 @@ from tic3_mav.evaluate import evaluate
 from tic3_mav.geo import LocalFrame
 from tic3_mav.plan import plan
 from tic3_mav.plan.grid import hex_grid
-from tic3_mav.plan.paper import _Run, _solve_stage, _State, _Tree, paper_levels, paper_step_s, paper_vehicle
+from tic3_mav.plan.paper import (
+    _corridor_claims,
+    _Run,
+    _solve_stage,
+    _State,
+    _Tree,
+    paper_levels,
+    paper_step_s,
+    paper_vehicle,
+)
 from tic3_mav.problem import NoFlyZone, PlannerSettings, Problem
 from tic3_mav.trajectory import PlanStatus
 
@@ -125,3 +134,52 @@ def test_stage_ip_matches_enumeration(seed):
     val += float(w[seen].sum())
     assert val == pytest.approx(best, rel=1e-6)
     assert diag["ip_solves"] == 1
+
+
+def test_a_vehicle_with_little_slack_claims_its_corridor_for_the_others():
+    """_corridor_claims: a slow vehicle whose travel exceeds its straight entry-exit line by s claims the cells
+    within R - s/2 - r of that line (hand-computed on a 6 x 4 km field); one with ample slack claims nothing."""
+    area = box(0, 0, 6000, 4000)
+    # 'slow': 6,000 m in 330 s at 20 m/s -> 6,600 m of travel, slack 600 m; R 1,000 m: half-width 1000 - 300 - r
+    slow = fixed_wing("slow", 1, (0, 2000, 0.0), (6000, 2000), 330.0, r=1000.0)
+    free = fixed_wing("free", 2, (3000, 0, math.pi / 2), (3000, 4000), 2000.0, r=400.0)
+    p = Problem("claims", LocalFrame.at(0.0, 0.0), area, (), (slow, free), d_safe_m=100.0,
+                planner=PlannerSettings(method="tic3-paper"))
+    grid = hex_grid(p.area, 100.0)
+    step = paper_step_s(p)
+    states = [_State(paper_vehicle(p, v, grid, step), v.entry.x_m, v.entry.y_m, v.entry.heading_rad, 0.0, 1)
+              for v in p.vehicles]
+    claims = _corridor_claims(p, grid, states)
+    assert claims[0] is None  # nothing claimed for 'slow' ('free' has 2,000 s x 20 m/s for a 4 km line)
+    assert claims[1] is not None
+    half_width = 1000.0 - 300.0 - grid.radius_m
+    dist = np.abs(grid.xy_m[:, 1] - 2000.0)
+    np.testing.assert_array_equal(claims[1], dist <= half_width + 1e-9)
+    assert claims[1].sum() > 0
+
+
+@pytest.mark.parametrize("solver", ["cbc", "highs"])
+def test_a_stage_without_a_separated_choice_takes_the_farthest_apart(solver):
+    """Two same-altitude vehicles whose every sequence pair is closer than the planned separation: the stage IP
+    has no solution, and the stage takes the pair of sequences farthest apart (not each one's best own)."""
+    p = paper_problem(solver=solver)
+    grid = hex_grid(p.area, 300.0)
+    run = _Run(p, grid)
+    step = paper_step_s(p)
+    q = 3
+    t = np.tile(np.linspace(10.0, 30.0, q), (3, 1))
+    trees, states = [], []
+    for k, v in enumerate(p.vehicles):
+        # three parallel sequences, 0, 40 and 80 m north of y0; a's y0 = 2000, b's y0 = 2100: every pair is
+        # closer than d_safe (300 m); the farthest apart is a's southernmost with b's northernmost (180 m)
+        y = 2000.0 + 100.0 * k + np.array([[0.0], [40.0], [80.0]]) + np.zeros((1, q))
+        x = np.tile(np.linspace(3000.0, 3400.0, q), (3, 1))
+        sees = np.zeros((3, grid.n), dtype=bool)
+        cost = np.array([0.0, -1.0, -2.0]) if k == 0 else np.array([2.0, 1.0, 0.0])  # own best: a 2, b 0
+        trees.append(_Tree(np.zeros((3, 1), dtype=np.int64), t, x, y, sees, cost, q, 1))
+        states.append(_State(paper_vehicle(p, v, grid, step), 0.0, 0.0, 0.0, 0.0, 1))
+    diag = {"ip_solves": 0, "ip_solve_s": 0.0, "ip_max_binaries": 0, "ip_max_conflicts": 0, "ip_fallbacks": 0,
+            "separate_parts": 0}
+    pick = _solve_stage(run, states, trees, diag, time_limit_s=10.0)
+    assert diag["ip_fallbacks"] == 1
+    assert pick == [0, 2]

@@ -49,6 +49,7 @@ class Run:
     growth: bool = False  # a fixed-work row for the planner-time-growth comparison
     scenario: str | None = None  # a file in missions/ instead of the paper's (copies must be 1)
     work_s: float | None = None  # a work budget (plan(work_s=...), clock-free) instead of the time limit
+    cli: bool = False  # the whole command `tic3 plan SCENARIO --time-limit S` (wall = the command's, start-up included)
 
     @property
     def where(self) -> str:
@@ -64,6 +65,7 @@ def runs() -> list[Run]:
     out: list[Run] = [
         Run("lawnmower", "lawnmower", {}, 60.0),
         Run("tic3 (10 s)", "tic3", {}, 10.0, quick=True),
+        Run("tic3 plan --time-limit 10 (the command)", "tic3", {}, 10.0, quick=True, cli=True),
         Run("tic3 (work 10)", "tic3", {}, 10.0, quick=True, work_s=10.0),
         Run("tic3 (60 s)", "tic3", {}, 60.0),
         Run("tic3 (work 60)", "tic3", {}, 60.0, work_s=60.0),
@@ -230,8 +232,46 @@ def worker(spec: dict[str, Any]) -> dict[str, Any]:
 # --- The parent ---------------------------------------------------------------------------------------
 
 
+def run_cli(run: Run, path: Path, python: str) -> dict[str, Any]:
+    """A ``cli`` row: the ``tic3`` console script beside ``python`` plans into a temporary folder; wall time is
+    the whole command's (interpreter start-up, planning, exact evaluation, missions, files); coverage and checks
+    are from its summary.json."""
+    tic3 = Path(python).with_name("tic3")
+    with tempfile.TemporaryDirectory() as tmp, tempfile.TemporaryFile(mode="w+") as errf:
+        t0 = time.perf_counter()
+        proc = subprocess.Popen([str(tic3), "plan", str(path), "--time-limit", f"{run.time_limit_s:g}", "--out",
+                                 str(Path(tmp) / "plan"), "--json"], stdout=subprocess.PIPE, stderr=errf, cwd=ROOT,
+                                text=True)
+        assert proc.stdout is not None
+        out = proc.stdout.read()
+        proc.stdout.close()
+        _pid, status, usage = os.wait4(proc.pid, 0)
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        wall = time.perf_counter() - t0
+        res: dict[str, Any] = {"wall_s": wall, "returncode": proc.returncode,
+                               "peak_rss_mb": usage.ru_maxrss / 1024.0, "cpu_s": usage.ru_utime + usage.ru_stime}
+        try:
+            doc = json.loads(out)
+        except json.JSONDecodeError:
+            errf.seek(0)
+            res["error"] = f"exit {proc.returncode}: {(errf.read().strip().splitlines() or ['no output'])[-1][:160]}"
+            return res
+    cov = doc.get("coverage", {})
+    from tic3_mav.scenario import load_scenario
+
+    problem = load_scenario(path).problem
+    res.update({"plan_s": float(doc.get("planning_wall_s", math.nan)), "status": str(doc.get("status")),
+                "coverage": float(cov.get("trajectory", math.nan)),
+                "planner_estimate": cov.get("planner_estimate"), "ceiling": problem.sweep_ceiling_fraction,
+                "failed": [c["name"] for c in doc.get("checks", []) if not c.get("ok")],
+                "stages": f"planner budget {doc.get('planning_budget_s', '?')} s of {run.time_limit_s:g} s"})
+    return res
+
+
 def run_one(run: Run, *, scenario: Path, python: str) -> dict[str, Any]:
     path = ROOT / "missions" / run.scenario if run.scenario else scenario
+    if run.cli:
+        return run_cli(run, path, python)
     spec = {"scenario": str(path), "method": run.method, "settings": run.settings,
             "time_limit_s": run.time_limit_s, "copies": run.copies, "max_layouts": run.max_layouts,
             "work_s": run.work_s, "turn_radius_m": 5.0 if "5 m turns" in run.label else None}

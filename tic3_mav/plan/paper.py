@@ -31,6 +31,10 @@ Deviations the method cannot do without (listed with reasons in docs/planner.md)
   step end keeps a clear turning circle, so the final approach always has a way out;
 - a tie-break: a sequence whose end is nearer to ground not seen yet is preferred by a small amount
   (:data:`TIE_BREAK`); without it a vehicle over seen ground has only equal (zero) choices and circles;
+- corridor claims (:func:`_corridor_claims`): cells that a vehicle with little slack sees on any route it
+  can fly are worth nothing to the others (the myopic objective had them swept twice);
+- a stage IP without a solution (every same-altitude sequence pair in conflict) takes the sequences that keep
+  the pairs farthest apart (:func:`_safest`);
 - the terminal cost is weighted by the area one step sweeps x ε (the paper adds C, in 1/s, to an area);
 - the paper leaves δ1, δ2, m, H, r, t_safe open: δ = min_i R_i/v_i (a step moves the vehicle whose footprint
   is smallest for its speed one footprint radius), δ2 = δ/4, m_i the smallest with a first-level step
@@ -141,6 +145,8 @@ class _State:
     ct: list[NDArray[np.float64]] = field(default_factory=list)
     cx: list[NDArray[np.float64]] = field(default_factory=list)
     cy: list[NDArray[np.float64]] = field(default_factory=list)
+    # cells another vehicle's corridor claims (:func:`_corridor_claims`): worth nothing to this vehicle
+    claimed: NDArray[np.bool_] | None = None
 
     @property
     def v(self) -> Vehicle:
@@ -199,6 +205,43 @@ class _Run:
         return self._grown[margin_m]
 
 
+#: claim corridors (a deviation, docs/planner.md): cells any route of a vehicle with little slack must see
+CLAIM_CORRIDORS = True
+#: the corridor's half-width is R - CLAIM_SLACK_SHARE x (v·T - D) - r (0.5: what every route must see)
+CLAIM_SLACK_SHARE = 0.5
+
+
+def _corridor_claims(problem: Problem, grid: HexGrid, states: list[_State]) -> list[NDArray[np.bool_] | None]:
+    """Per vehicle, the cells that the corridors of the *other* vehicles claim (None: none).
+
+    A vehicle whose travel v·T exceeds its straight entry-exit distance D by less than its footprint diameter
+    cannot stray far from that line: every route of length v·T stays within (v·T - D)/2 of it, so the cells
+    within R - (v·T - D)/2 of the line are seen by it whatever it does (its shortest route must be the straight
+    line, clear of the no-fly zones). Other vehicles sweeping them early would sweep them twice."""
+    claims = []
+    for st in states:
+        v = st.v
+        ex, ey, nx, ny = v.entry.x_m, v.entry.y_m, v.exit.x_m, v.exit.y_m
+        d = math.hypot(nx - ex, ny - ey)
+        slack_m = v.speed_m_s * (v.exit.t_s - v.entry.t_s) - d
+        width = v.footprint_radius_m - CLAIM_SLACK_SHARE * slack_m - grid.radius_m
+        if width <= 0 or d <= 0:
+            claims.append(None)
+            continue
+        if abs(float(st.pv.timer.min_time_s(ex, ey, math.atan2(ny - ey, nx - ex))[0]) * v.speed_m_s - d) > 0.01 * d:
+            claims.append(None)  # the shortest route is not the straight line (a no-fly zone in the way)
+            continue
+        c = grid.xy_m
+        u = np.clip(((c[:, 0] - ex) * (nx - ex) + (c[:, 1] - ey) * (ny - ey)) / (d * d), 0.0, 1.0)
+        dist = np.hypot(c[:, 0] - (ex + u * (nx - ex)), c[:, 1] - (ey + u * (ny - ey)))
+        claims.append(dist <= width)
+    out: list[NDArray[np.bool_] | None] = []
+    for i in range(len(states)):
+        others = [m for j, m in enumerate(claims) if j != i and m is not None]
+        out.append(np.any(others, axis=0) if others else None)
+    return out
+
+
 def _escape_clear(grown: BaseGeometry, x: NDArray[np.float64], y: NDArray[np.float64], th: NDArray[np.float64],
                   radius_m: float) -> NDArray[np.bool_]:
     """Per pose: whether its left or right turning circle of ``radius_m`` keeps out of ``grown``."""
@@ -225,7 +268,7 @@ def _expand(run: _Run, st: _State, seen: NDArray[np.bool_], fixed: list[_State],
     best: tuple | None = None
     nf_block = run.blocker(pv.clearance_m)
     grown = run.grown(pv.no_fly_margin_m)
-    open_w = ~seen
+    open_w = ~seen if st.claimed is None else ~seen & ~st.claimed
     for d in range(1, horizon + 1):
         par = np.repeat(np.arange(len(px)), 3)
         clev = np.repeat(plev, 3) + np.tile(np.array([-1, 0, 1]), len(px))
@@ -339,7 +382,7 @@ def _solve_stage(run: _Run, states: list[_State], trees: list[_Tree], diag: dict
         if len(members) == 1:
             diag["separate_parts"] += 1
             continue
-        got = _solve_ip(run, members, trees, own, contested, conflicts, diag, time_limit_s=time_limit_s)
+        got = _solve_ip(run, members, trees, own, contested, conflicts, diag, states, time_limit_s=time_limit_s)
         for a, k in zip(members, got, strict=True):
             pick[a] = k
     return pick
@@ -347,7 +390,7 @@ def _solve_stage(run: _Run, states: list[_State], trees: list[_Tree], diag: dict
 
 def _solve_ip(run: _Run, members: list[int], trees: list[_Tree], own: list[NDArray[np.float64]],
               contested: NDArray[np.bool_], conflicts: dict[tuple[int, int], list[tuple[int, int]]], diag: dict,
-              *, time_limit_s: float) -> list[int]:
+              states: list[_State], *, time_limit_s: float) -> list[int]:
     """The coupled part of the stage IP through PuLP (binary x per sequence, y per contested cell)."""
     w = run.grid.weight_m2
     cells = np.nonzero(contested & np.any([trees[a].sees.any(axis=0) for a in members], axis=0))[0]
@@ -380,14 +423,54 @@ def _solve_ip(run: _Run, members: list[int], trees: list[_Tree], own: list[NDArr
     diag["ip_max_binaries"] = max(diag["ip_max_binaries"], sum(len(v) for v in x.values()))
     diag["ip_max_conflicts"] = max(diag["ip_max_conflicts"], n_conf)
     out = []
+    infeasible = lp.status == pulp.LpStatusInfeasible
     for a in members:
         vals = [pulp.value(xv) or 0.0 for xv in x[a]]
         k = int(np.argmax(vals))
-        if vals[k] < 0.5:  # no integer solution reported (time limit): the best own value
-            k = int(np.argmax(own[a]))
+        if infeasible or vals[k] < 0.5:  # no integer solution (infeasible, or the time limit): the safest choice
             diag["ip_fallbacks"] += 1
+            return _safest(run, members, trees, own, states)
         out.append(k)
     return out
+
+
+def _pair_distance(ta: _Tree, tb: _Tree) -> NDArray[np.float64]:
+    """(La, Lb) smallest distance between every sequence of a and every one of b at a's sample times that b's
+    sequences span (inf where they share none)."""
+    lo, hi = max(ta.t[0, 0], tb.t[0, 0]), min(ta.t[0, -1], tb.t[0, -1])
+    if hi < lo:
+        return np.full((len(ta.t), len(tb.t)), np.inf)
+    sel = (ta.t[0] >= lo) & (ta.t[0] <= hi)
+    tt = ta.t[0][sel]
+    bx = np.array([np.interp(tt, tb.t[j], tb.x[j]) for j in range(len(tb.t))])
+    by = np.array([np.interp(tt, tb.t[j], tb.y[j]) for j in range(len(tb.t))])
+    ax, ay = ta.x[:, sel], ta.y[:, sel]
+    return np.min(np.hypot(ax[:, None, :] - bx[None, :, :], ay[:, None, :] - by[None, :, :]), axis=2)
+
+
+def _safest(run: _Run, members: list[int], trees: list[_Tree], own: list[NDArray[np.float64]],
+            states: list[_State]) -> list[int]:
+    """When no choice keeps every same-altitude pair of the part apart: the choices that keep the pairs farthest
+    apart, by coordinate ascent from every vehicle's best own sequence (each vehicle in turn takes the sequence
+    farthest from the others' current ones; sequences the planned separation apart all tie, the best own value
+    breaks the tie), so the conflict is as brief and as mild as the horizon allows."""
+    chosen = {a: int(np.argmax(own[a])) for a in members}
+    pairs = {(a, b): _pair_distance(trees[a], trees[b]) for a in members for b in members
+             if a != b and math.isclose(states[a].v.altitude_m, states[b].v.altitude_m, abs_tol=1e-6)}
+    for _ in range(4):
+        changed = False
+        for a in members:
+            far = np.full(len(own[a]), run.sep_need_m)
+            for (i, b), d in pairs.items():
+                if i == a:
+                    far = np.minimum(far, d[:, chosen[b]])
+            best = np.flatnonzero(far >= far.max() - 1e-9)
+            k = int(best[np.argmax(own[a][best])])
+            changed |= k != chosen[a]
+            chosen[a] = k
+        if not changed:
+            break
+    return [chosen[a] for a in members]
 
 
 def _commit(run: _Run, st: _State, tree: _Tree, leaf: int, seen: NDArray[np.bool_]) -> None:
@@ -486,6 +569,9 @@ def plan_paper(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | 
                                                 np.array([pv.m]), np.array([pv.m]), np.array([[lead]]))
             st.x, st.y, st.th, st.t = float(xa[0, 0]), float(ya[0, 0]), float(tha[0, 0]), t0 + k * step
         states.append(st)
+    if CLAIM_CORRIDORS:
+        for st, claimed in zip(states, _corridor_claims(problem, grid, states), strict=True):
+            st.claimed = claimed
     diag: dict = {"stage_s": round(step, 3), "cell_radius_m": round(r, 1), "cells": grid.n,
                   "horizon_steps": s.horizon.horizon_steps, "stages": 0, "ip_solves": 0, "ip_solve_s": 0.0,
                   "ip_max_binaries": 0, "ip_max_conflicts": 0, "ip_fallbacks": 0, "separate_parts": 0,

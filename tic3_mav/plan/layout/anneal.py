@@ -28,6 +28,20 @@ from tic3_mav.problem import Problem, Vehicle
 
 XY = tuple[float, float]
 
+#: a raster pixel counts as seen when its centre is this many pixels inside a footprint: 0 is the unbiased
+#: pixel-centre estimate, but the annealing then places lanes where slivers between them fall between pixel
+#: centres (the exact coverage sees the slivers); 0.5 (before 2026-12-16) made lanes overlap more than needed.
+#: Single annealing runs (73,000 proposals, paper scenario, exact coverage, mean of seeds 3-6): 0.5 with
+#: temp_start 2e-3 86.7 %, 0.25 with 5e-4 88.2 %, 0 with 5e-4 88.1 %
+INSET_PX = 0.25
+
+#: the fresh runs' starting temperature (x the raster's total weight; 2e-3 before 2026-12-16). The whole
+#: pipeline at work 10 with INSET_PX 0.25 (exact %): 5e-4 / 1e-3 / 2e-3 -> paper 89.2 / 89.5 / 88.1,
+#: bench_bay 65.8 / 66.3 / 69.4, bench_one_altitude 67.8 / 68.5 / 68.3, 16 vehicles 88.6 / 87.9 / -
+#: (before: 88.4, 66.5, 68.5, 87.5); one seed each, so differences of 1-3 points elsewhere than on the paper
+#: scenario are within the run-to-run spread
+TEMP_START = 1e-3
+
 
 @dataclass(frozen=True)
 class GuideRoutes:
@@ -50,8 +64,9 @@ class AnnealingState:
     """Incremental state of the annealing: per-vehicle segment counts and the fleet's pixel counts."""
 
     def __init__(self, problem: Problem, ras: PixelRaster, forbidden: dict[str, BaseGeometry], reserve: float,
-                 vehicles: Sequence[Vehicle]) -> None:
+                 vehicles: Sequence[Vehicle], inset_px: float | None = None) -> None:
         self.problem = problem
+        self.inset_px = INSET_PX if inset_px is None else inset_px
         self.ras = ras
         self.forbidden = forbidden
         self.vehicles = list(vehicles)
@@ -177,9 +192,8 @@ class AnnealingState:
 
     def delta(self, k: int, old: Sequence[tuple[XY, XY]], new: Sequence[tuple[XY, XY]]
               ) -> tuple[float, tuple[slice, slice] | None, NDArray[np.int32] | None]:
-        # a pixel counts when its centre is half a pixel inside the footprint: sweeps exactly 2r apart on the
-        # raster leave slivers the exact (continuous) coverage sees, so lanes are made to overlap a little
-        r = self.vehicles[k].footprint_radius_m - 0.5 * self.ras.px_m
+        # a pixel counts when its centre is INSET_PX pixels inside the footprint (docs of INSET_PX)
+        r = self.vehicles[k].footprint_radius_m - self.inset_px * self.ras.px_m
         box = self._bbox(list(old) + list(new), r)
         if box is None:
             return 0.0, None, None
@@ -255,7 +269,7 @@ def _initial(problem: Problem, v: Vehicle, search: AnnealingState, k: int, *, le
 def _optimise_compiled(problem: Problem, *, iterations: int, seed: int, covered: BaseGeometry | None,
                        init: Mapping[str, Sequence[XY]] | None, reserve: float, vehicles: Sequence[str] | None,
                        penalty_start: float, hard_share: float, pixels_per_radius: float, temp_start: float,
-                       sigma_start: float, deadline: float | None, size_moves: bool, inset_px: float = 0.5
+                       sigma_start: float, deadline: float | None, size_moves: bool, inset_px: float = INSET_PX
                        ) -> GuideRoutes:
     """:func:`optimise_layout` with the compiled loop (:mod:`.kernel`): the same moves, penalties, schedule and
     raster score (a pixel counts when its centre is ``inset_px`` pixels inside a footprint); numba's generator
@@ -397,9 +411,9 @@ def optimise_layout(problem: Problem, *, iterations: int, seed: int = 0, covered
                     init: Mapping[str, Sequence[XY]] | None = None, reserve: float = 0.005,
                     vehicles: Sequence[str] | None = None, penalty_start: float = 0.3,
                     hard_share: float = 0.15, pixels_per_radius: float = 5.0,
-                    temp_start: float = 2e-3, sigma_start: float = 0.15,
-                    deadline: float | None = None, size_moves: bool = True, engine: str | None = None
-                    ) -> GuideRoutes:
+                    temp_start: float = TEMP_START, sigma_start: float = 0.15,
+                    deadline: float | None = None, size_moves: bool = True, engine: str | None = None,
+                    inset_px: float = INSET_PX) -> GuideRoutes:
     """Guide routes for the fleet by simulated annealing (``iterations`` proposals; deterministic per seed).
 
     ``engine``: "compiled" (default, :data:`ENGINE`: the loop in :mod:`.kernel`) or "reference" (the loop
@@ -410,6 +424,8 @@ def optimise_layout(problem: Problem, *, iterations: int, seed: int = 0, covered
     fraction of each vehicle's travel v·T kept back for what the polyline does not model (Dubins turns longer
     than the model's, the timed final approach). ``deadline`` (time.time()) is a safety cut for a machine much
     slower than the cost model: the annealing then stops early and ``GuideRoutes.iterations`` says where.
+    ``inset_px``: a raster pixel counts as seen when its centre is this many pixels inside a footprint
+    (:data:`INSET_PX`).
     """
     eng = engine or ENGINE
     if eng == "compiled" and engine is None and deadline is not None and math.isfinite(deadline) and not kernel.ready():
@@ -418,11 +434,12 @@ def optimise_layout(problem: Problem, *, iterations: int, seed: int = 0, covered
         return _optimise_compiled(problem, iterations=iterations, seed=seed, covered=covered, init=init,
                                   reserve=reserve, vehicles=vehicles, penalty_start=penalty_start,
                                   hard_share=hard_share, pixels_per_radius=pixels_per_radius, temp_start=temp_start,
-                                  sigma_start=sigma_start, deadline=deadline, size_moves=size_moves)
+                                  sigma_start=sigma_start, deadline=deadline, size_moves=size_moves,
+                                  inset_px=inset_px)
     rng = random.Random(seed)
     ras = pixel_raster(problem, covered, pixels_per_radius=pixels_per_radius)
     vs = [problem.vehicle(n) for n in vehicles] if vehicles else list(problem.vehicles)
-    search = AnnealingState(problem, ras, forbidden_zones(problem), reserve, vs)
+    search = AnnealingState(problem, ras, forbidden_zones(problem), reserve, vs, inset_px)
     for k, v in enumerate(vs):
         start_pts: list[XY]
         if init and v.name in init:
