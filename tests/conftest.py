@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import textwrap
+import threading
 from pathlib import Path
 
 import pytest
@@ -143,3 +145,60 @@ def write_study(tmp_path: Path):
         return p
 
     return _write
+
+
+# --- MAVLink links: the autopilot test double and the sim's mock fleet -----------------------------------------
+
+
+@pytest.fixture
+def quiet_mavsdk():
+    """MAVSDK's own log silenced for the test (it floods the output when a transfer is meant to fail)."""
+    from mavsdk import log_subscribe, log_unsubscribe
+
+    log_subscribe(lambda *a: True)
+    yield
+    log_unsubscribe()
+
+
+@pytest.fixture
+def autopilot_double():
+    """``make(behaviour=None, **kw) -> DoubleAutopilot`` (tests/link_double.py); every double made is closed
+    after the test."""
+    from tests.link_double import DoubleAutopilot
+
+    made: list[DoubleAutopilot] = []
+
+    def make(behaviour=None, **kw) -> DoubleAutopilot:
+        d = DoubleAutopilot(behaviour, **kw)
+        made.append(d)
+        return d
+
+    yield make
+    for d in made:
+        d.close()
+
+
+def sim_spec(m, *, sysid: int | None = None, turn_radius_m: float = 80.0, altitude_m: float | None = 120.0):
+    """A sim VehicleSpec flying mission ``m`` (its vehicle, sysid, kind, home, speed, firmware); altitude None:
+    the mission's."""
+    from sim.vehicle import VehicleSpec
+
+    return VehicleSpec(name=m.vehicle, sysid=m.sysid if sysid is None else sysid, kind=m.kind,
+                       home_lat_deg=m.home_lat_deg, home_lon_deg=m.home_lon_deg, home_alt_amsl_m=m.home_alt_amsl_m,
+                       cruise_speed_m_s=m.cruise_speed_m_s, turn_radius_m=turn_radius_m,
+                       altitude_m=m.altitude_m if altitude_m is None else altitude_m, firmware=m.firmware)
+
+
+@contextlib.contextmanager
+def sim_fleet(specs, options=None, **kw):
+    """A started sim Fleet of ``specs`` in real time, closed after; no thread is left behind."""
+    from sim.fleet import Fleet
+
+    before = threading.active_count()
+    f = Fleet(specs, options=options, speedup=1.0, **kw)
+    try:
+        f.start()
+        yield f
+    finally:
+        f.close()
+    assert threading.active_count() <= before

@@ -8,7 +8,6 @@ autopilot type (ArduPilot prepends home). The sender plays an autopilot (compone
 from __future__ import annotations
 
 import contextlib
-import socket
 import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -17,16 +16,8 @@ from mavsdk import ComponentType, Configuration, Mavsdk
 from mavsdk.plugins.mission_raw import MissionRaw
 from pymavlink import mavutil
 
+from tests.link_double import free_port
 from tic3_mav.mission import MissionItem
-
-
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-    finally:
-        s.close()
 
 
 @dataclass
@@ -38,7 +29,7 @@ class GroundStation:
 @contextlib.contextmanager
 def mavsdk_ground_station(*, autopilot: int, mav_type: int = 2, timeout_s: float = 10.0) -> Iterator[GroundStation]:
     """A MAVSDK ground station that sees one autopilot of the given MAV_AUTOPILOT (3 ArduPilot, 12 PX4)."""
-    port = free_udp_port()
+    port = free_port()
     mav = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     stop = threading.Event()
     conn = None

@@ -7,30 +7,11 @@ import time
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from tests.link_double import Behaviour, DoubleAutopilot, make_mission
+from tests.link_double import Behaviour, make_mission
 from tic3_mav import link
 
+pytestmark = pytest.mark.usefixtures("quiet_mavsdk")
 
-@pytest.fixture(autouse=True)
-def _quiet_mavsdk():
-    from mavsdk import log_subscribe, log_unsubscribe
-    log_subscribe(lambda *a: True)
-    yield
-    log_unsubscribe()
-
-
-@pytest.fixture
-def double():
-    made: list[DoubleAutopilot] = []
-
-    def make(behaviour: Behaviour | None = None, **kw) -> DoubleAutopilot:
-        d = DoubleAutopilot(behaviour, **kw)
-        made.append(d)
-        return d
-
-    yield make
-    for d in made:
-        d.close()
 
 
 def _up(mission, d, **kw):
@@ -40,8 +21,8 @@ def _up(mission, d, **kw):
 
 
 @pytest.mark.parametrize("tcp", [False, True])
-def test_mavsdk_upload_mission_fence_rally_verified(double, tcp):
-    d = double(tcp=tcp)
+def test_mavsdk_upload_mission_fence_rally_verified(autopilot_double, tcp):
+    d = autopilot_double(tcp=tcp)
     m = make_mission()
     progress: list[link.TransferProgress] = []
     r = _up(m, d, progress=progress.append)
@@ -52,37 +33,38 @@ def test_mavsdk_upload_mission_fence_rally_verified(double, tcp):
     assert mission_steps and mission_steps[-1] == 40  # per item, seen on the wire by MavlinkDirect
 
 
-def test_mavsdk_ardupilot_home_is_not_compared(double):
-    d = double(Behaviour(autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, home_overwrite=(473900000, 85400000, 401.5)))
+def test_mavsdk_ardupilot_home_is_not_compared(autopilot_double):
+    d = autopilot_double(Behaviour(autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                   home_overwrite=(473900000, 85400000, 401.5)))
     r = _up(make_mission(firmware="ardupilot"), d)
     assert r.verified is True and "ArduPilot replaces the uploaded home" in r.verify_note
 
 
-def test_mavsdk_no_heartbeat(double):
-    d = double(Behaviour(silent=True))
+def test_mavsdk_no_heartbeat(autopilot_double):
+    d = autopilot_double(Behaviour(silent=True))
     with pytest.raises(link.NoHeartbeatError) as e:
         _up(make_mission(), d, timeout_s=0.8)
     assert f"udpout://127.0.0.1:{d.port}: no autopilot heartbeat within 0.8 s; heard nothing" in str(e.value)
 
 
-def test_mavsdk_heartbeat_from_other_component_is_not_an_autopilot(double):
-    d = double(Behaviour(heartbeat_compid=42))
+def test_mavsdk_heartbeat_from_other_component_is_not_an_autopilot(autopilot_double):
+    d = autopilot_double(Behaviour(heartbeat_compid=42))
     with pytest.raises(link.NoHeartbeatError) as e:
         _up(make_mission(), d, timeout_s=1.5)
     msg = str(e.value)
     assert "sysid 1 components [42]" in msg and "MAVSDK needs a HEARTBEAT from component 1" in msg
 
 
-def test_mavsdk_sysid_mismatch(double):
-    d = double(Behaviour(sysid=5))
+def test_mavsdk_sysid_mismatch(autopilot_double):
+    d = autopilot_double(Behaviour(sysid=5))
     with pytest.raises(link.SysidMismatchError) as e:
         _up(make_mission(sysid=2), d)
     assert "system id 5" in str(e.value) and "--sysid 5" in str(e.value)
     assert d.state.received_count == 0
 
 
-def test_mavsdk_item_rejected_names_result_and_item(double):
-    d = double(Behaviour(reject_seq=7, reject_result=mavlink.MAV_MISSION_UNSUPPORTED_FRAME))
+def test_mavsdk_item_rejected_names_result_and_item(autopilot_double):
+    d = autopilot_double(Behaviour(reject_seq=7, reject_result=mavlink.MAV_MISSION_UNSUPPORTED_FRAME))
     with pytest.raises(link.ItemRejectedError) as e:
         _up(make_mission(), d)
     msg = str(e.value)
@@ -90,8 +72,8 @@ def test_mavsdk_item_rejected_names_result_and_item(double):
     assert "The partial mission was cleared" in msg and 0 in d.state.clears
 
 
-def test_mavsdk_fence_not_supported(double):
-    d = double(Behaviour(fence_supported=False))
+def test_mavsdk_fence_not_supported(autopilot_double):
+    d = autopilot_double(Behaviour(fence_supported=False))
     with pytest.raises(link.FenceNotSupportedError) as e:
         _up(make_mission(), d)
     assert "does not support geofence upload" in str(e.value) and "--no-fence" in str(e.value)
@@ -99,8 +81,8 @@ def test_mavsdk_fence_not_supported(double):
 
 
 @pytest.mark.slow
-def test_mavsdk_link_drop_fails_clearly(double):
-    d = double(Behaviour(drop_after_seq=10))
+def test_mavsdk_link_drop_fails_clearly(autopilot_double):
+    d = autopilot_double(Behaviour(drop_after_seq=10))
     t = time.monotonic()
     with pytest.raises(link.LinkLostError) as e:
         _up(make_mission(fence=False, rally=False), d, transfer_retries=1)
@@ -110,20 +92,20 @@ def test_mavsdk_link_drop_fails_clearly(double):
     assert time.monotonic() - t < 30
 
 
-def test_mavsdk_refuses_signing_key(double):
-    d = double()
+def test_mavsdk_refuses_signing_key(autopilot_double):
+    d = autopilot_double()
     with pytest.raises(link.SigningError, match=r"MAVSDK 4\.x does not implement MAVLink 2 message signing"):
         _up(make_mission(), d, signing_key=bytes(32))
 
 
-def test_mavsdk_tap_is_refused(double):
-    d = double()
+def test_mavsdk_tap_is_refused(autopilot_double):
+    d = autopilot_double()
     with pytest.raises(link.LinkError, match="tap needs the pymavlink transport"):
         _up(make_mission(), d, tap=lambda *a: None)
 
 
-def test_mavsdk_download_verify_start(double):
-    d = double()
+def test_mavsdk_download_verify_start(autopilot_double):
+    d = autopilot_double()
     m = make_mission()
     _up(m, d)
     got = link.download(d.url_for_gcs, via="mavsdk", sysid=1, timeout_s=3)

@@ -32,19 +32,11 @@ def transfer_budget_s(t: ProtocolTiming, *, attempts: int) -> float:
     return attempts * (t.item_budget_s + t.default_timeout_s) + (t.retries + 1) * t.default_timeout_s
 
 
-@pytest.fixture
-def double():
-    made: list[DoubleAutopilot] = []
+@pytest.fixture(autouse=True)
+def _no_thread_left():
+    """The client's reader threads end with the transfer."""
     before = threading.active_count()
-
-    def make(behaviour: Behaviour | None = None, **kw) -> DoubleAutopilot:
-        d = DoubleAutopilot(behaviour, **kw)
-        made.append(d)
-        return d
-
-    yield make
-    for d in made:
-        d.close()
+    yield
     assert threading.active_count() <= before
 
 
@@ -99,8 +91,8 @@ def test_pymavlink_upload_to_mavsdk_mission_raw_server_receives_exactly_the_item
 # ---- against the test double ----------------------------------------------------------------------------
 
 @pytest.mark.parametrize("tcp", [False, True])
-def test_upload_mission_fence_rally_and_verify(double, tcp):
-    d = double(tcp=tcp)
+def test_upload_mission_fence_rally_and_verify(autopilot_double, tcp):
+    d = autopilot_double(tcp=tcp)
     m = make_mission()
     r = _up(m, d)
     assert (r.mission_items, r.fence_items, r.rally_items) == (40, 7, 1)
@@ -109,8 +101,9 @@ def test_upload_mission_fence_rally_and_verify(double, tcp):
     assert d.state.stored[1][0][2] == 5001 and d.state.stored[1][4][2] == 5002
 
 
-def test_ardupilot_home_at_seq0_is_overwritten_and_not_compared(double):
-    d = double(Behaviour(autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, home_overwrite=(473900000, 85400000, 401.5)))
+def test_ardupilot_home_at_seq0_is_overwritten_and_not_compared(autopilot_double):
+    d = autopilot_double(Behaviour(autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                   home_overwrite=(473900000, 85400000, 401.5)))
     m = make_mission(firmware="ardupilot")
     r = _up(m, d)
     assert r.verified is True
@@ -118,9 +111,9 @@ def test_ardupilot_home_at_seq0_is_overwritten_and_not_compared(double):
     assert d.state.stored[0][0][9] == 473900000  # the vehicle's own home, not ours
 
 
-def test_verification_reports_first_difference_and_clears(double):
+def test_verification_reports_first_difference_and_clears(autopilot_double):
     # A PX4 vehicle that rewrites seq 0 the way ArduPilot does: not expected for PX4, so it is a difference.
-    d = double(Behaviour(home_overwrite=(473900000, 85400000, 401.5)))
+    d = autopilot_double(Behaviour(home_overwrite=(473900000, 85400000, 401.5)))
     with pytest.raises(link.VerificationError) as e:
         _up(make_mission(firmware="px4"), d)
     msg = str(e.value)
@@ -129,8 +122,8 @@ def test_verification_reports_first_difference_and_clears(double):
     assert 0 in d.state.clears
 
 
-def test_no_heartbeat_names_endpoint_and_what_was_heard(double):
-    d = double(Behaviour(silent=True))
+def test_no_heartbeat_names_endpoint_and_what_was_heard(autopilot_double):
+    d = autopilot_double(Behaviour(silent=True))
     t = time.monotonic()
     with pytest.raises(link.NoHeartbeatError) as e:
         _up(make_mission(), d, timeout_s=0.6)
@@ -139,15 +132,15 @@ def test_no_heartbeat_names_endpoint_and_what_was_heard(double):
     assert f"udpout://127.0.0.1:{d.port}: no autopilot heartbeat within 0.6 s; heard nothing" in str(e.value)
 
 
-def test_no_heartbeat_lists_non_autopilot_heard(double):
-    d = double(Behaviour(sysid=7, compid=190, autopilot=mavlink.MAV_AUTOPILOT_INVALID, mav_type=6))
+def test_no_heartbeat_lists_non_autopilot_heard(autopilot_double):
+    d = autopilot_double(Behaviour(sysid=7, compid=190, autopilot=mavlink.MAV_AUTOPILOT_INVALID, mav_type=6))
     with pytest.raises(link.NoHeartbeatError) as e:
         _up(make_mission(), d, timeout_s=1.2)
     assert "heard sysid 7 comp 190 (GCS)" in str(e.value)
 
 
-def test_sysid_mismatch_then_override(double):
-    d = double(Behaviour(sysid=3))
+def test_sysid_mismatch_then_override(autopilot_double):
+    d = autopilot_double(Behaviour(sysid=3))
     with pytest.raises(link.SysidMismatchError) as e:
         _up(make_mission(sysid=1), d)
     msg = str(e.value)
@@ -157,8 +150,8 @@ def test_sysid_mismatch_then_override(double):
     assert r.sysid == 3 and r.verified
 
 
-def test_item_rejected_names_result_seq_command_and_clears(double):
-    d = double(Behaviour(reject_seq=5, reject_result=mavlink.MAV_MISSION_INVALID_PARAM2))
+def test_item_rejected_names_result_seq_command_and_clears(autopilot_double):
+    d = autopilot_double(Behaviour(reject_seq=5, reject_result=mavlink.MAV_MISSION_INVALID_PARAM2))
     with pytest.raises(link.ItemRejectedError) as e:
         _up(make_mission(), d)
     msg = str(e.value)
@@ -168,8 +161,8 @@ def test_item_rejected_names_result_seq_command_and_clears(double):
     assert d.state.clears == [0] and d.state.stored[0] == []
 
 
-def test_link_drop_mid_transfer_retries_then_says_partial_mission(double):
-    d = double(Behaviour(drop_after_seq=10))
+def test_link_drop_mid_transfer_retries_then_says_partial_mission(autopilot_double):
+    d = autopilot_double(Behaviour(drop_after_seq=10))
     t = time.monotonic()
     with pytest.raises(link.LinkLostError) as e:
         _up(make_mission(), d)
@@ -180,9 +173,9 @@ def test_link_drop_mid_transfer_retries_then_says_partial_mission(double):
     assert time.monotonic() - t < SLACK * transfer_budget_s(FAST, attempts=2)
 
 
-def test_fence_not_supported_by_capabilities_uploads_nothing(double):
+def test_fence_not_supported_by_capabilities_uploads_nothing(autopilot_double):
     caps = Behaviour().capabilities & ~mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
-    d = double(Behaviour(capabilities=caps))
+    d = autopilot_double(Behaviour(capabilities=caps))
     with pytest.raises(link.FenceNotSupportedError) as e:
         _up(make_mission(), d)
     assert "does not support geofences" in str(e.value) and "--no-fence" in str(e.value)
@@ -191,8 +184,8 @@ def test_fence_not_supported_by_capabilities_uploads_nothing(double):
     assert r.fence_items == 0 and r.verified
 
 
-def test_fence_refused_with_mav_mission_unsupported(double):
-    d = double(Behaviour(fence_supported=False))
+def test_fence_refused_with_mav_mission_unsupported(autopilot_double):
+    d = autopilot_double(Behaviour(fence_supported=False))
     with pytest.raises(link.FenceNotSupportedError) as e:
         _up(make_mission(), d)
     assert "MAV_MISSION_UNSUPPORTED for the fence" in str(e.value) and "no mission was uploaded" in str(e.value)
@@ -202,16 +195,16 @@ def test_fence_refused_with_mav_mission_unsupported(double):
 KEY = bytes(range(32))
 
 
-def test_signing_required_unsigned_is_ignored_with_hint(double):
-    d = double(Behaviour(require_signing=KEY))
+def test_signing_required_unsigned_is_ignored_with_hint(autopilot_double):
+    d = autopilot_double(Behaviour(require_signing=KEY))
     with pytest.raises(link.LinkLostError) as e:
         _up(make_mission(), d, transfer_retries=0)
     assert "signs its messages (MAVLink 2 signing)" in str(e.value) and "--signing-key" in str(e.value)
     assert d.state.unsigned_rejected > 0 and d.state.stored[0] == []
 
 
-def test_signing_with_right_key_uploads_and_signs_everything(double):
-    d = double(Behaviour(require_signing=KEY))
+def test_signing_with_right_key_uploads_and_signs_everything(autopilot_double):
+    d = autopilot_double(Behaviour(require_signing=KEY))
     signed: list[bool] = []
     r = _up(make_mission(), d, signing_key=KEY,
             tap=lambda direction, msg, t: signed.append(bool(msg.get_msgbuf()[2] & 1)) if direction == "tx" else None)
@@ -220,32 +213,32 @@ def test_signing_with_right_key_uploads_and_signs_everything(double):
     assert len(d.state.stored[0]) == 40
 
 
-def test_signing_with_wrong_key_reports_bad_signatures(double):
-    d = double(Behaviour(require_signing=KEY))
+def test_signing_with_wrong_key_reports_bad_signatures(autopilot_double):
+    d = autopilot_double(Behaviour(require_signing=KEY))
     with pytest.raises(link.NoHeartbeatError) as e:
         _up(make_mission(), d, signing_key=bytes(32), timeout_s=1.2)
     assert "bad MAVLink signature" in str(e.value) and "wrong --signing-key" in str(e.value)
 
 
-def test_signing_key_file_path_is_accepted(double, tmp_path):
+def test_signing_key_file_path_is_accepted(autopilot_double, tmp_path):
     passphrase = "correct horse battery staple"
-    d = double(Behaviour(require_signing=link.key_from_passphrase(passphrase)))
+    d = autopilot_double(Behaviour(require_signing=link.key_from_passphrase(passphrase)))
     f = tmp_path / "key.txt"
     f.write_text(passphrase + "\n")
     assert _up(make_mission(), d, signing_key=f).verified
 
 
-def test_legacy_mission_request_answered_with_item_int_when_supported(double):
-    d = double(Behaviour(legacy_requests=True))
+def test_legacy_mission_request_answered_with_item_int_when_supported(autopilot_double):
+    d = autopilot_double(Behaviour(legacy_requests=True))
     taps: list[str] = []
     r = _up(make_mission(), d, tap=lambda di, m, t: taps.append(f"{di}:{m.get_type()}"))
     assert r.verified
     assert "rx:MISSION_REQUEST" in taps and "tx:MISSION_ITEM_INT" in taps and "tx:MISSION_ITEM" not in taps
 
 
-def test_legacy_mission_request_without_mission_int_gets_float_items(double):
+def test_legacy_mission_request_without_mission_int_gets_float_items(autopilot_double):
     caps = Behaviour().capabilities & ~mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
-    d = double(Behaviour(legacy_requests=True, capabilities=caps))
+    d = autopilot_double(Behaviour(legacy_requests=True, capabilities=caps))
     taps: list[str] = []
     m = make_mission(fence=False, rally=False)
     _up(m, d, verify=False, tap=lambda di, msg, t: taps.append(f"{di}:{msg.get_type()}"))
@@ -254,8 +247,8 @@ def test_legacy_mission_request_without_mission_int_gets_float_items(double):
         assert abs(got[9] - want.x) < 50 and abs(got[10] - want.y) < 50  # float32 degrees: ~0.5 m
 
 
-def test_tap_sees_both_directions_with_wall_clock_times(double):
-    d = double()
+def test_tap_sees_both_directions_with_wall_clock_times(autopilot_double):
+    d = autopilot_double()
     seen: list[tuple[str, str, float]] = []
     t0 = time.time()
     _up(make_mission(fence=False, rally=False), d, tap=lambda di, m, t: seen.append((di, m.get_type(), t)))
@@ -266,8 +259,8 @@ def test_tap_sees_both_directions_with_wall_clock_times(double):
     assert all(t0 - 1 <= t <= time.time() + 1 for *_, t in seen)
 
 
-def test_download_start_and_clear(double):
-    d = double()
+def test_download_start_and_clear(autopilot_double):
+    d = autopilot_double()
     m = make_mission()
     _up(m, d)
     got = link.download(d.url_for_gcs, via="pymavlink", sysid=1, timing=FAST, timeout_s=3)
@@ -281,14 +274,14 @@ def test_download_start_and_clear(double):
         link.start(d.url_for_gcs, via="pymavlink", sysid=1, timing=FAST, timeout_s=3)
 
 
-def test_upload_with_start_arms_and_starts(double):
-    d = double()
+def test_upload_with_start_arms_and_starts(autopilot_double):
+    d = autopilot_double()
     r = _up(make_mission(), d, start=True)
     assert r.started and d.state.started
 
 
-def test_unanswered_commands_fail_clearly(double):
-    d = double(Behaviour(answer_commands=False))
+def test_unanswered_commands_fail_clearly(autopilot_double):
+    d = autopilot_double(Behaviour(answer_commands=False))
     with pytest.raises(link.CommandError, match="no COMMAND_ACK for COMPONENT_ARM_DISARM"):
         _up(make_mission(), d, start=True)
 
@@ -316,8 +309,8 @@ def test_serial_link_reads_heartbeat_through_a_pty():
         os.close(slave)
 
 
-def test_nan_params_survive_the_round_trip(double):
-    d = double()
+def test_nan_params_survive_the_round_trip(autopilot_double):
+    d = autopilot_double()
     m = make_mission(fence=False, rally=False)
     _up(m, d)
     assert all(math.isnan(it[8]) for it in d.state.stored[0])
@@ -358,10 +351,10 @@ def test_round_trip_over_the_wire_is_exact(shared_session, fields, mission_type)
 
 
 @pytest.mark.parametrize("via", ["pymavlink", "mavsdk"])
-def test_udpin_vehicle_sends_to_us(double, via):
+def test_udpin_vehicle_sends_to_us(autopilot_double, via):
     """SITL style: the vehicle sends to the ground station's UDP port; we listen (udpin)."""
     gcs_port = free_port()
-    d = double(gcs_port=gcs_port)
+    d = autopilot_double(gcs_port=gcs_port)
     r = link.upload(make_mission(), f"udpin://127.0.0.1:{gcs_port}", via=via, timeout_s=3.0, timing=FAST)
     assert r.verified and len(d.state.stored[0]) == 40
 
@@ -382,19 +375,19 @@ def test_exported_plan_files_reach_mission_raw_server_exactly(mission_raw_server
         assert want.first_difference(got_item) is None
 
 
-def test_lost_final_ack_is_confirmed_by_download_not_cleared(double):
-    d = double(Behaviour(drop_final_ack=True))
+def test_lost_final_ack_is_confirmed_by_download_not_cleared(autopilot_double):
+    d = autopilot_double(Behaviour(drop_final_ack=True))
     r = _up(make_mission(fence=False, rally=False), d)
     assert r.verified and len(d.state.stored[0]) == 40 and d.state.clears == []
     assert r.warnings == ("no final MISSION_ACK for the mission; confirmed by downloading it",)
 
 
 @pytest.mark.parametrize("via", ["pymavlink", "mavsdk"])
-def test_two_vehicles_sending_to_one_udp_port_each_get_their_own_mission(double, via):
+def test_two_vehicles_sending_to_one_udp_port_each_get_their_own_mission(autopilot_double, via):
     """A shared ground-station port (udpin) with two autopilots: the right sysid is picked and answered."""
     gcs_port = free_port()
-    d1 = double(Behaviour(sysid=1), gcs_port=gcs_port)
-    d2 = double(Behaviour(sysid=2), gcs_port=gcs_port)
+    d1 = autopilot_double(Behaviour(sysid=1), gcs_port=gcs_port)
+    d2 = autopilot_double(Behaviour(sysid=2), gcs_port=gcs_port)
     url = f"udpin://127.0.0.1:{gcs_port}"
     r = link.upload(make_mission(sysid=2), url, via=via, timeout_s=3.0, timing=FAST)
     assert r.sysid == 2 and r.verified
@@ -412,8 +405,8 @@ def test_port_already_in_use_is_explained(via):
 
 
 @pytest.mark.parametrize("via", ["pymavlink", "mavsdk"])
-def test_arming_refused_is_named_and_nothing_starts(double, via):
-    d = double(Behaviour(arm_result=mavlink.MAV_RESULT_DENIED))
+def test_arming_refused_is_named_and_nothing_starts(autopilot_double, via):
+    d = autopilot_double(Behaviour(arm_result=mavlink.MAV_RESULT_DENIED))
     with pytest.raises(link.CommandError) as e:
         link.upload(make_mission(), d.url_for_gcs, via=via, timeout_s=3.0, timing=FAST, start=True)
     assert "refused" in str(e.value) and ("MAV_RESULT_DENIED" in str(e.value) or "COMMAND_DENIED" in str(e.value))
@@ -425,8 +418,8 @@ def test_arming_refused_is_named_and_nothing_starts(double, via):
     (mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, mavlink.MAV_TYPE_QUADROTOR, (1.0, 3.0, 0.0)),
     (mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, mavlink.MAV_TYPE_SURFACE_BOAT, (1.0, 10.0, 0.0)),
 ])
-def test_start_falls_back_to_auto_mode_when_mission_start_is_unsupported(double, autopilot, mav_type, mode):
-    d = double(Behaviour(autopilot=autopilot, mav_type=mav_type, mission_start_supported=False))
+def test_start_falls_back_to_auto_mode_when_mission_start_is_unsupported(autopilot_double, autopilot, mav_type, mode):
+    d = autopilot_double(Behaviour(autopilot=autopilot, mav_type=mav_type, mission_start_supported=False))
     fw = "px4" if autopilot == mavlink.MAV_AUTOPILOT_PX4 else "ardupilot"  # (other firmware is refused)
     r = _up(make_mission(firmware=fw), d, start=True, verify=False)
     assert r.started and d.state.started and d.state.mode_params == mode

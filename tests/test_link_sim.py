@@ -2,50 +2,19 @@
 
 from __future__ import annotations
 
-import contextlib
-import threading
-
 import pytest
 
 from sim.autopilot import AutopilotOptions
-from sim.fleet import Fleet
 from sim.mission_protocol import MAV_MISSION_INVALID_PARAM1, MissionProtocolOptions
-from sim.vehicle import VehicleSpec
+from tests.conftest import sim_fleet as fleet_of
+from tests.conftest import sim_spec as spec
 from tests.link_double import make_mission
 from tic3_mav import link
 from tic3_mav.link.pymavlink_transport import ProtocolTiming
-from tic3_mav.mission import Mission
 
-pytestmark = pytest.mark.sim
+pytestmark = [pytest.mark.sim, pytest.mark.usefixtures("quiet_mavsdk")]
 FAST = ProtocolTiming(default_timeout_s=0.4, item_timeout_s=0.15, retries=3, command_timeout_s=0.5)
 KEY = bytes(range(100, 132))
-
-
-@pytest.fixture(autouse=True)
-def _quiet_mavsdk():
-    from mavsdk import log_subscribe, log_unsubscribe
-    log_subscribe(lambda *a: True)
-    yield
-    log_unsubscribe()
-
-
-def spec(m: Mission, *, sysid: int | None = None) -> VehicleSpec:
-    return VehicleSpec(name=m.vehicle, sysid=m.sysid if sysid is None else sysid, kind=m.kind,
-                       home_lat_deg=m.home_lat_deg, home_lon_deg=m.home_lon_deg, home_alt_amsl_m=m.home_alt_amsl_m,
-                       cruise_speed_m_s=m.cruise_speed_m_s, turn_radius_m=80.0, altitude_m=120.0,
-                       firmware=m.firmware)
-
-
-@contextlib.contextmanager
-def fleet_of(specs, options=None, **kw):
-    before = threading.active_count()
-    f = Fleet(specs, options=options, speedup=1.0, **kw)
-    try:
-        f.start()
-        yield f
-    finally:
-        f.close()
-    assert threading.active_count() <= before
 
 
 @pytest.mark.parametrize("via", ["mavsdk", "pymavlink"])

@@ -5,26 +5,19 @@ from __future__ import annotations
 import contextlib
 import io
 import json
-import threading
 import time
 
 import pytest
 
 from sim.autopilot import AutopilotOptions
-from sim.fleet import Fleet
 from sim.vehicle import VehicleSpec
+from tests.conftest import sim_fleet as fleet_of
+from tests.conftest import sim_spec
 from tests.link_double import write_paper_folder
 from tic3_mav.cli import main
 from tic3_mav.mission import Mission
 
-pytestmark = pytest.mark.sim
-
-
-@pytest.fixture(autouse=True)
-def _quiet_mavsdk():
-    from mavsdk import log_unsubscribe
-    yield
-    log_unsubscribe()
+pytestmark = [pytest.mark.sim, pytest.mark.usefixtures("quiet_mavsdk")]
 
 
 @pytest.fixture(scope="module")
@@ -41,22 +34,7 @@ def paper_missions(paper_dir) -> list[Mission]:
 
 
 def spec(m: Mission, *, sysid: int | None = None) -> VehicleSpec:
-    return VehicleSpec(name=m.vehicle, sysid=m.sysid if sysid is None else sysid, kind=m.kind,
-                       home_lat_deg=m.home_lat_deg, home_lon_deg=m.home_lon_deg, home_alt_amsl_m=m.home_alt_amsl_m,
-                       cruise_speed_m_s=m.cruise_speed_m_s, turn_radius_m=500.0, altitude_m=m.altitude_m,
-                       firmware=m.firmware)
-
-
-@contextlib.contextmanager
-def fleet_of(specs, options=None):
-    before = threading.active_count()
-    f = Fleet(specs, options=options, speedup=1.0)
-    try:
-        f.start()
-        yield f
-    finally:
-        f.close()
-    assert threading.active_count() <= before
+    return sim_spec(m, sysid=sysid, turn_radius_m=500.0, altitude_m=None)
 
 
 def run_cli(argv, monkeypatch, *, stdin: str | None = None):

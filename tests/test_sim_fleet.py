@@ -12,15 +12,10 @@ from pymavlink import mavutil
 from sim.autopilot import AutopilotOptions
 from sim.fleet import Fleet
 from sim.testing import running_fleet, sample_mission, spec_for
+from tests.link_double import free_port
 from tests.sim_gcs import Gcs
 
 pytestmark = pytest.mark.sim
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def test_each_vehicle_has_its_own_sysid_and_port_and_nothing_is_left_behind() -> None:
@@ -94,7 +89,7 @@ def test_lock_step_replays_are_deterministic() -> None:
 
 
 def test_udpout_to_a_ground_station_port_and_udpin() -> None:
-    gcs_port = free_udp_port()
+    gcs_port = free_port()
     m = sample_mission()
     opts = AutopilotOptions(endpoints=(f"udpout:127.0.0.1:{gcs_port}", "udpin:127.0.0.1:0"))
     with running_fleet([spec_for(m)], options=opts, paused=True) as fleet:
