@@ -220,3 +220,93 @@ def test_closed_loop_wins_back_a_lost_vehicles_ground(mini_plan: Path, tmp_path:
     assert lost and lost[0]["vehicles"] == ["a"] and lost[0]["sent"] and lost[0]["uploads"]["a"]["verified"]
     assert doc["fleet"]["coverage_fraction"] > open_doc["fleet"]["coverage_fraction"]
     assert all(c["ok"] for c in doc["checks"])
+
+
+def _sleeper(*, started_s: float, pid_file: str, **_: object):
+    """A re-plan that never ends, with a worker process of its own (as the planner's pool has)."""
+    import subprocess
+    import sys
+
+    child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(600)"])
+    Path(pid_file).write_text(str(child.pid))
+    time.sleep(600)
+
+
+def _quick(*, started_s: float, starts: dict, **_: object):
+    from tic3_mav.fly.replan import ReplanOutcome
+
+    return ReplanOutcome(True, "accepted", tuple(sorted(starts)), 0.1, 0.2, 0.0, 1.0, phases_s={"plan": 0.0})
+
+
+def _broken(*, started_s: float, **_: object):
+    raise RuntimeError("the planner fell over")
+
+
+def test_a_replan_past_its_budget_is_stopped_with_its_workers_and_the_missions_stay(tmp_path: Path) -> None:
+    """replan_within ends the re-plan's process group at the budget: the outcome keeps the current missions
+    and says why, and no process of it is left (its own worker included)."""
+    import os
+
+    from tic3_mav.fly.replan import replan_within
+
+    pid_file = tmp_path / "worker.pid"
+    waited = []
+    out = replan_within(1.0, _sleeper, while_waiting=waited.append, pid_file=str(pid_file), starts={"a": None})
+    assert not out.accepted and out.reason.startswith("no plan within the budget"), out.reason
+    assert out.vehicles == ("a",) and waited  # telemetry would have been read meanwhile
+    worker = int(pid_file.read_text())
+    end = time.monotonic() + 30.0  # a hang guard: SIGKILL is immediate, reaping may lag under load
+    while time.monotonic() < end:
+        try:
+            os.kill(worker, 0)
+        except ProcessLookupError:
+            break
+        with open(f"/proc/{worker}/stat") as f:  # a zombie waiting for init is gone too
+            if f.read().split(") ")[1].startswith("Z"):
+                break
+        time.sleep(0.05)
+    else:
+        pytest.fail(f"the re-plan's worker {worker} is still running")
+    ok = replan_within(60.0, _quick, starts={"a": None, "b": None})
+    assert ok.accepted and ok.vehicles == ("a", "b") and ok.coverage_after == 0.2
+    bad = replan_within(60.0, _broken, starts={"a": None})
+    assert not bad.accepted and "the planner fell over" in bad.reason
+
+
+def test_a_slow_vehicle_is_re_planned_at_the_speed_it_can_fly(mini) -> None:
+    """A vehicle flying 0.8 x its commands cannot reach its planned 20 m/s inside its band (±15 %): the re-plan
+    plans it at 0.8 x the band's top over the ground, and its mission commands the band's top."""
+    from tic3_mav.fly.schedule import FlightModel
+
+    loop, _ = _loop(mini)
+    tr = loop.tracked["a"]
+    lo, hi = tr.vehicle.speed_band_m_s
+    assert loop.plan_speed(tr, FlightModel(1.0, samples=50)) == (None, None)
+    assert loop.plan_speed(tr, FlightModel(1.05, samples=50)) == (None, None)  # the band absorbs 5 %
+    ground, cmd = loop.plan_speed(tr, FlightModel(0.8, samples=50))
+    assert ground == pytest.approx(0.8 * hi) and cmd == pytest.approx(hi)
+    ground, cmd = loop.plan_speed(tr, FlightModel(1.3, samples=50))
+    assert ground == pytest.approx(1.3 * lo) and cmd == pytest.approx(lo)
+    assert loop.plan_speed(tr, FlightModel(0.8, samples=3)) == (None, None)  # too little flown to tell
+
+
+def test_only_the_vehicles_a_trigger_is_about_or_that_can_reach_a_lost_one_s_ground_are_re_planned(mini) -> None:
+    from shapely.geometry import Polygon
+
+    from tic3_mav.fly.replan import choose_replanned, reach_region
+
+    scenario, plan, _ = mini
+    p = scenario.problem
+    planned = {tr.vehicle: tr for tr in plan.trajectories}
+    starts = {n: StartState(float(np.interp(100.0, tr.t_s, tr.x_m)), float(np.interp(100.0, tr.t_s, tr.y_m)),
+                            0.0, 100.0) for n, tr in planned.items()}
+    assert choose_replanned(p, starts, 100.0, about=["a"], lost=[], planned=planned, seen=Polygon())[0] == ("a",)
+    chosen, why = choose_replanned(p, {"a": starts["a"]}, 100.0, about=[], lost=["b"], planned=planned,
+                                   seen=Polygon())
+    reach = reach_region(p.vehicle("a"), starts["a"])
+    assert reach.contains(Polygon([(1000, 0), (2000, 0), (2000, 1000), (1000, 1000)]))  # 20 m/s for 500 s: all of Ω
+    assert chosen == ("a",) and "a can reach b's unseen ground" in why
+    # a vehicle with 5 s left (α_t included) reaches nothing beyond its own way to the exit
+    ex = p.vehicle("a").exit
+    late = StartState(ex.x_m - 100.0, ex.y_m, 0.0, ex.t_s + ex.time_tolerance_s - 5.0)
+    assert reach_region(p.vehicle("a"), late).area < 0.05 * p.area_m2

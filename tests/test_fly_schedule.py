@@ -96,3 +96,46 @@ def test_the_scenario_gives_a_speed_band_per_vehicle(write_scenario) -> None:
                      ("[10]", "two numbers")):
         with pytest.raises(ScenarioError, match=msg.replace("[", r"\[")):
             load_scenario(write_scenario(replace=[(line, line + f"speed_range_m_s = {bad}\n")]))
+
+
+def test_holds_and_loiter_laps_ahead_count_in_the_predicted_arrival() -> None:
+    """A hover of 300 s at a waypoint ahead (NAV_WAYPOINT param1) makes the vehicle 300 s later whatever its
+    speed; without counting it the controller would think it early and slow it down."""
+    route = [(0.0, 0.0), (2000.0, 0.0)]
+    m = FlightModel()
+    plain = choose_speed(route, now_t_s=0.0, exit_t_s=400.0, model=m, band_m_s=(8.0, 12.0))
+    held = choose_speed(route, now_t_s=0.0, exit_t_s=500.0, model=m, band_m_s=(8.0, 12.0), wait_s=300.0)
+    assert plain.saturated and plain.predicted_error_s < 0  # 2 km at 8 m/s: 250 s, early for 400 s
+    assert not held.saturated and held.speed_m_s == pytest.approx(10.0, rel=1e-3)  # 200 s + 300 s of hold
+    laps = choose_speed(route, now_t_s=0.0, exit_t_s=400.0, model=m, band_m_s=(8.0, 12.0), loiter_m=2000.0)
+    assert not laps.saturated and laps.speed_m_s == pytest.approx(10.0, rel=1e-3)  # 4 km of flight in 400 s
+
+
+def test_predicted_track_holds_then_stays_at_its_end() -> None:
+    from tic3_mav.fly.schedule import predict_track
+
+    t, x, y = predict_track([(0.0, 0.0), (100.0, 0.0), (100.0, 100.0)], [0.0, 20.0, 0.0], now_t_s=10.0,
+                            commanded_m_s=10.0, model=FlightModel(), until_t_s=100.0, dt_s=1.0)
+    at = {round(float(a)): (float(b), float(c)) for a, b, c in zip(t, x, y, strict=True)}
+    assert at[15] == pytest.approx((50.0, 0.0)) and at[25] == pytest.approx((100.0, 0.0))  # held 20..40 s
+    assert at[40] == pytest.approx((100.0, 0.0)) and at[45] == pytest.approx((100.0, 50.0))
+    assert at[100] == pytest.approx((100.0, 100.0))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(0.0, 200.0), min_size=4, max_size=4), st.floats(10.0, 14.0), st.floats(10.0, 14.0),
+       st.floats(5.0, 60.0))
+def test_a_speed_command_never_brings_a_vehicle_closer_than_flying_on_would(knots, wanted, current, need) -> None:
+    """Whatever the predicted separation as a function of the commanded speed, the speed chosen keeps at least
+    min(need, separation at the current speed): a command never creates (or worsens) a conflict."""
+    from tic3_mav.fly.schedule import separated_speed
+
+    def sep(v: float) -> float:
+        return float(np.interp(v, [10.0, 11.0, 13.0, 14.0], knots))
+
+    speed, got = separated_speed(wanted, current, (10.0, 14.0), sep, need_m=need)
+    assert 10.0 <= speed <= 14.0 or speed == current
+    assert got == pytest.approx(sep(speed))
+    assert got >= min(need, sep(current)) - 1e-9
+    if sep(wanted) >= min(need, sep(current)):
+        assert speed == wanted  # the schedule's speed whenever it is safe

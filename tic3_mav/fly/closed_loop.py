@@ -37,7 +37,13 @@ from tic3_mav.fly.replan import (
     warm_up_planner,
 )
 from tic3_mav.fly.result import ReplayResult
-from tic3_mav.fly.schedule import FlightModel, choose_speed, fit_flight_model, predict_track
+from tic3_mav.fly.schedule import (
+    FlightModel,
+    choose_speed,
+    fit_flight_model,
+    predict_track,
+    separated_speed,
+)
 from tic3_mav.link.telemetry import TelemetryRecorder, VehicleRecord
 from tic3_mav.mission import MAV_CMD_DO_CHANGE_SPEED, Mission
 from tic3_mav.problem import NoFlyZone, Problem, Vehicle, VehicleKind
@@ -511,10 +517,11 @@ class ClosedLoop:
                               model: FlightModel) -> tuple[float, float | None]:
         """The speed to command instead of ``wanted_m_s`` so that the vehicle's predicted track (its route,
         holds and flight model) keeps d_safe plus a margin from every other same-altitude vehicle's predicted
-        track (at the speed it is commanded now; a vehicle that ended its mission stays where it is): the
-        wanted speed when it does, else the band's speed nearest to it that does, else the one keeping the
-        largest separation (then :attr:`_Tracked.separation_conflict` is set: a re-plan trigger). Returns the
-        speed and the predicted smallest separation (m; None without a same-altitude vehicle)."""
+        track (at the speed it is commanded now; a vehicle that ended its mission stays where it is), or at
+        least no less than flying on at its current speed keeps (:func:`~tic3_mav.fly.schedule.separated_speed`).
+        A predicted separation below d_safe sets :attr:`_Tracked.separation_conflict` (a re-plan trigger: the
+        route, not the speed, is the problem). Returns the speed and the predicted smallest separation (m; None
+        without a same-altitude vehicle)."""
         assert self.recorder is not None
         me = self.tracked[name]
         v = me.vehicle
@@ -560,31 +567,19 @@ class ClosedLoop:
                     best, who = float(np.min(d)), f"{n} at t = {t[int(np.argmin(d))]:.0f} s"
             return best, who
 
-        sep, who = separation(wanted_m_s)
+        seps: dict[float, tuple[float, str]] = {}
+
+        def sep_m(speed: float) -> float:
+            if speed not in seps:
+                seps[speed] = separation(speed)
+            return seps[speed][0]
+
+        speed, sep = separated_speed(wanted_m_s, me.commanded_m_s, v.speed_band_m_s, sep_m, need_m=need)
         me.separation_conflict = None
-        if sep >= need:
-            return wanted_m_s, sep
-        now_sep, _ = separation(me.commanded_m_s)
-        if sep >= min(need, now_sep):
-            # no worse than flying on at the speed it has: the conflict is the route's, not the command's
-            if sep < d_safe:
-                me.separation_conflict = (f"separation: {name} predicted {sep:,.0f} m from {who} "
-                                          f"(d_safe {d_safe:,.0f} m)")
-            return wanted_m_s, sep
-        # the wanted speed would bring it closer than the margin to another vehicle: the band's speed nearest
-        # to it that keeps the margin, or at least no less than the current speed keeps
-        lo, hi = v.speed_band_m_s
-        cands = sorted(np.linspace(lo, hi, 13).tolist(), key=lambda c: abs(c - wanted_m_s))
-        for c in cands:
-            cs, cw = separation(c)
-            if cs >= min(need, now_sep):
-                if cs < d_safe:
-                    me.separation_conflict = (f"separation: {name} predicted {cs:,.0f} m from {cw} "
-                                              f"(d_safe {d_safe:,.0f} m)")
-                return c, cs
-        if now_sep < d_safe:
-            me.separation_conflict = f"separation: {name} predicted {now_sep:,.0f} m (d_safe {d_safe:,.0f} m)"
-        return me.commanded_m_s, now_sep
+        if sep < d_safe:  # predicted closer than d_safe whatever the command: the route is the problem
+            me.separation_conflict = (f"separation: {name} predicted {sep:,.0f} m from {seps[speed][1]} "
+                                      f"(d_safe {d_safe:,.0f} m)")
+        return speed, sep
 
     def plan_speed(self, tr: _Tracked, model: FlightModel) -> tuple[float | None, float | None]:
         """The ground speed a re-plan plans the vehicle with and the speed its mission then commands: its planned

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -170,3 +170,25 @@ def predict_track(route_xy: Sequence[tuple[float, float]], holds_s: Sequence[flo
     kx = np.asarray([k[0] for k in knots])
     ky = np.asarray([k[1] for k in knots])
     return times, np.interp(times, kt, kx), np.interp(times, kt, ky)
+
+
+def separated_speed(wanted_m_s: float, current_m_s: float, band_m_s: tuple[float, float],
+                    separation_m: Callable[[float], float], *, need_m: float, candidates: int = 13
+                    ) -> tuple[float, float]:
+    """The speed to command instead of ``wanted_m_s`` so that a speed command never brings the vehicle closer
+    to another one than ``need_m`` (d_safe plus a margin) unless flying on at ``current_m_s`` would already:
+    the wanted speed when its predicted separation (``separation_m(speed)``, metres) is at least
+    min(``need_m``, separation at the current speed), else the nearest of ``candidates`` speeds across the
+    band that is, else the current speed (no command). Returns the speed and its predicted separation."""
+    sep = separation_m(wanted_m_s)
+    if sep >= need_m:
+        return wanted_m_s, sep
+    floor = min(need_m, separation_m(current_m_s))
+    if sep >= floor:
+        return wanted_m_s, sep  # no worse than flying on: the conflict is the route's, not the command's
+    lo, hi = band_m_s
+    for c in sorted(np.linspace(lo, hi, candidates).tolist(), key=lambda c: abs(c - wanted_m_s)):
+        cs = separation_m(c)
+        if cs >= floor:
+            return c, cs
+    return current_m_s, separation_m(current_m_s)
