@@ -44,6 +44,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--replan-work", type=float, default=None, metavar="S",
                    help="plan each re-plan with a fixed amount of work (tic3 plan --work) instead of the clock; "
                    "--replan-budget still stops it")
+    p.add_argument("--no-sprint", action="store_true",
+                   help="re-plan the survivors of a lost vehicle at their planned speed (default: at the top of "
+                   "their speed band, to win back the lost vehicle's ground)")
     p.add_argument("--no-fly-watch", metavar="FILE.geojson", default=None,
                    help="a GeoJSON (or QGC .plan exclusion fence) of no-fly zones read again whenever it changes; "
                    "a new zone re-plans at once and no mission is sent that enters it")
@@ -134,7 +137,8 @@ def fly(scenario: Any, plan: Any, missions: list, urls: dict[str, str], *, args:
         raise Tic3Error(f"upload to {e.vehicle} failed: {e.cause}") from None
     settings = ControlSettings(period_s=args.control_period, replan=args.replan, replan_every_s=args.replan_every,
                                replan_budget_s=args.replan_budget, replan_work_s=args.replan_work,
-                               lost_after_s=args.lost_after, lead_s=None, upload_timeout_s=args.timeout)
+                               lost_after_s=args.lost_after, lead_s=None, upload_timeout_s=args.timeout,
+                               sprint_after_loss=not args.no_sprint)
     loop = ClosedLoop(problem, plan, missions, settings=settings)
     t_wall0 = time.monotonic()
     with TelemetryRecorder([(m.vehicle, m.sysid, urls[m.vehicle]) for m in missions],

@@ -93,6 +93,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     cl.add_argument("--replan", action="store_true",
                     help="keep the schedule and re-plan the remaining missions in flight from the live state when "
                     "reality departs from the plan (lost vehicle, exit miss, off track, a pop-up no-fly zone)")
+    cl.add_argument("--no-sprint", action="store_true",
+                    help="with --replan: re-plan the survivors of a lost vehicle at their planned speed (default: at "
+                    "the top of their speed band, to win back the lost vehicle's ground)")
     cl.add_argument("--replan-every", type=float, default=600.0, metavar="S",
                     help="with --replan: re-plan at most every S seconds of mission time while drifted (events "
                     "re-plan at once) (default 600)")
@@ -275,7 +278,8 @@ def _replay(args: argparse.Namespace, plan_dir: Path, scenario, plan, missions) 
                                 settings=ControlSettings(period_s=args.control_period, lost_after_s=args.lost_after,
                                                          replan=args.replan, replan_every_s=args.replan_every,
                                                          replan_budget_s=args.replan_budget, via=args.via,
-                                                         replan_work_s=args.replan_work))
+                                                         replan_work_s=args.replan_work,
+                                                         sprint_after_loss=not args.no_sprint))
     try:
         faults = LinkFaults(args.packet_loss, args.packet_loss, seed=args.seed) if args.packet_loss else None
         result = run_replay(scenario, plan, missions, speedup=args.speedup, via=args.via, step_s=args.step,

@@ -82,6 +82,10 @@ class ControlSettings:
     while the controller plans and uploads); None (``tic3 fly``): what the re-plan and the uploads are expected
     to take (the last re-plan's wall time, else the budget, plus the last upload's), in mission seconds."""
     min_task_left_s: float = 120.0
+    sprint_after_loss: bool = True
+    """A re-plan after a vehicle is lost plans the survivors it changes at the top of their speed band (as fast as
+    their commands may make them, within their exits): the fleet has lost sweep capacity, and the band is what
+    the scenario allows. False: at their planned speed."""
     max_loss_to_fix: float = 0.005
     """When the triggers predict a hard constraint broken (an exit outside α_t, separation), a re-plan that keeps
     every constraint is sent even if it predicts up to this fraction of Ω less coverage than keeping the
@@ -287,7 +291,9 @@ class ClosedLoop:
                     fixed.append(r)
                 continue
             lead = self.lead_s()
-            speed, commanded = self.plan_speed(tr, self.flight_model(tr, rec, t_s))
+            sprint = self.settings.sprint_after_loss and any(
+                n in self.lost_known or self.tracked[n].dropped for n in self.trigger_vehicles)
+            speed, commanded = self.plan_speed(tr, self.flight_model(tr, rec, t_s), sprint=sprint)
             starts[name] = StartState(live.x_m + lead * live.ground_speed_m_s * math.cos(live.heading_rad),
                                       live.y_m + lead * live.ground_speed_m_s * math.sin(live.heading_rad),
                                       live.heading_rad, t_s + lead, speed_m_s=speed, commanded_m_s=commanded)
@@ -581,15 +587,17 @@ class ClosedLoop:
                                       f"(d_safe {d_safe:,.0f} m)")
         return speed, sep
 
-    def plan_speed(self, tr: _Tracked, model: FlightModel) -> tuple[float | None, float | None]:
+    def plan_speed(self, tr: _Tracked, model: FlightModel, *, sprint: bool = False
+                   ) -> tuple[float | None, float | None]:
         """The ground speed a re-plan plans the vehicle with and the speed its mission then commands: its planned
         speed when its band can command it (speed factor f: it flies f × commanded), else the band's nearest
         edge × f (a slow vehicle is planned as slow as it really is, so that the new plan's timing, and the
-        separation kept on it, is what it flies). (None, None): as planned."""
+        separation kept on it, is what it flies); ``sprint``: near the band's top (f × (hi − a tenth of the band)). (None, None): as planned."""
         v = tr.vehicle
         f = model.factor if model.samples >= 10 else 1.0
         lo, hi = v.speed_band_m_s
-        ground = min(max(v.speed_m_s, f * lo), f * hi)
+        # a sprint keeps a tenth of the band in hand for schedule keeping (wind, corner cutting)
+        ground = f * (hi - 0.1 * (hi - lo)) if sprint else min(max(v.speed_m_s, f * lo), f * hi)
         if abs(ground - v.speed_m_s) <= 0.005 * v.speed_m_s:
             return None, None
         return ground, ground / f
