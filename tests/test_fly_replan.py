@@ -195,7 +195,9 @@ def test_closed_loop_wins_back_a_lost_vehicles_ground(mini_plan: Path, tmp_path:
     shutil.copytree(mini_plan, folder)
     main(["simulate", str(folder), "--no-mcap", "--json", "--lose", "b@300"])
     open_doc = json.loads((folder / "replay.json").read_text())
-    rc = main(["simulate", str(folder), "--json", "--lose", "b@300", "--replan", "--replan-work", "2"])
+    # a fixed work, and a budget that is a hang guard only: the same re-plan under any load
+    rc = main(["simulate", str(folder), "--json", "--lose", "b@300", "--replan", "--replan-work", "2",
+               "--replan-budget", "300"])
     capsys.readouterr()
     doc = json.loads((folder / "replay.json").read_text())
     # replay.mcap: the re-plan on /replans as a foxglove.Log that Foxglove's own schema accepts, the new mission
@@ -288,6 +290,9 @@ def test_a_slow_vehicle_is_re_planned_at_the_speed_it_can_fly(mini) -> None:
     ground, cmd = loop.plan_speed(tr, FlightModel(1.3, samples=50))
     assert ground == pytest.approx(1.3 * lo) and cmd == pytest.approx(lo)
     assert loop.plan_speed(tr, FlightModel(0.8, samples=3)) == (None, None)  # too little flown to tell
+    # after a loss: near the band's top (a tenth of the band kept for schedule keeping)
+    ground, cmd = loop.plan_speed(tr, FlightModel(1.0, samples=50), sprint=True)
+    assert ground == pytest.approx(hi - 0.1 * (hi - lo)) and cmd == pytest.approx(ground) and ground > tr.vehicle.speed_m_s
 
 
 def test_only_the_vehicles_a_trigger_is_about_or_that_can_reach_a_lost_one_s_ground_are_re_planned(mini) -> None:
