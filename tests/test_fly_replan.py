@@ -290,6 +290,10 @@ def test_a_slow_vehicle_is_re_planned_at_the_speed_it_can_fly(mini) -> None:
     ground, cmd = loop.plan_speed(tr, FlightModel(1.3, samples=50))
     assert ground == pytest.approx(1.3 * lo) and cmd == pytest.approx(lo)
     assert loop.plan_speed(tr, FlightModel(0.8, samples=3)) == (None, None)  # too little flown to tell
+    # a 12 m/s wind: even the band's top flies less than 20 m/s on average over the ground
+    ground, cmd = loop.plan_speed(tr, FlightModel(1.0, 12.0, 0.0, samples=50))
+    assert ground < tr.vehicle.speed_m_s and cmd == pytest.approx(hi, rel=1e-6)
+    assert loop.plan_speed(tr, FlightModel(1.0, 3.0, 0.0, samples=50)) == (None, None)  # a light wind: as planned
     # after a loss: near the band's top (a tenth of the band kept for schedule keeping)
     ground, cmd = loop.plan_speed(tr, FlightModel(1.0, samples=50), sprint=True)
     assert ground == pytest.approx(hi - 0.1 * (hi - lo)) and cmd == pytest.approx(ground) and ground > tr.vehicle.speed_m_s

@@ -27,6 +27,7 @@ from tic3_mav.evaluate import covered_geometry
 from tic3_mav.fly.faults import PopUpZone
 from tic3_mav.fly.live import live_vehicle
 from tic3_mav.fly.replan import (
+    ReplanOutcome,
     StartState,
     choose_replanned,
     off_track_m,
@@ -133,6 +134,8 @@ class ClosedLoop:
         self.lost_known: set[str] = set()
         self.trigger_vehicles: frozenset[str] = frozenset()
         self.zones_unresolved: set[str] = set()
+        self.loss_retries: dict[str, int] = {}
+        """Lost vehicles whose re-plan was stopped at its budget: re-planned again at the next look (3 tries)."""
         """Zones across a planned path that no re-plan has resolved yet (re-tried at every look)."""
         self.hard_break_predicted = False
         """The last drift triggers predict a hard constraint broken (an exit outside α_t, separation): a
@@ -200,6 +203,10 @@ class ClosedLoop:
         must_change = False
         ev_who: set[str] = set()  # the vehicles each kind of trigger is about
         drift_who: set[str] = set()
+        for name in sorted(self.loss_retries):
+            if name not in set(lost) - self.lost_known:
+                ev_who.add(name)
+                events.append(f"lost: {name} (again: the last re-plan was stopped at its budget)")
         for name in sorted(set(lost) - self.lost_known):
             self.lost_known.add(name)
             ev_who.add(name)
@@ -338,6 +345,16 @@ class ClosedLoop:
             "plan_speeds_m_s": {n: s.speed_m_s for n, s in starts.items() if s.speed_m_s is not None},
             "chosen_because": why, "sent": False, "kept": None, "uploads": {}}
         self.last_replan_t_s = t_s
+        stopped = not outcome.accepted and outcome.reason.startswith("no plan within the budget")
+        for name in lost_now:
+            tries = self.loss_retries.pop(name, 0) + 1
+            if stopped and tries < 3:
+                self.loss_retries[name] = tries
+        if outcome.accepted:
+            late = self.exits_missed_by(outcome, t_s)
+            if late:
+                outcome = replace(outcome, accepted=False, reason="the new routes cannot reach their exits in time "
+                                  "either (" + "; ".join(late) + ")", missions={}, trajectories={})
         if not outcome.accepted:
             entry["kept"] = f"current missions kept: {outcome.reason}"
             self.retry_after_t_s = t_s + self.settings.replan_every_s
@@ -369,6 +386,29 @@ class ClosedLoop:
             failed = [n for n, u in entry["uploads"].items() if not u["ok"]]
             entry["kept"] = f"upload failed for {', '.join(failed)}: their previous missions keep flying"
         self.replans.append(entry)
+
+    def exits_missed_by(self, outcome: ReplanOutcome, t_s: float) -> list[str]:
+        """The new missions of ``outcome`` whose route (from the item they take over at), holds and loiter laps,
+        flown under the vehicle's learned flight model at the best speed of its band, still miss the exit by
+        more than α_t/2 — a re-plan that would only trade one predicted miss for another is not sent."""
+        assert self.recorder is not None
+        out = []
+        for name, m in outcome.missions.items():
+            tr = self.tracked[name]
+            rec = self.recorder.records[name]
+            live = live_vehicle(rec, self.problem.frame)
+            if live is None:
+                continue
+            probe = _Tracked(tr.vehicle, m, self._route_points(m), tr.commanded_m_s)
+            seq = takeover_seq(m)
+            ahead = self._route_ahead_from(probe, live, seq, None)
+            v = tr.vehicle
+            choice = choose_speed(ahead.points, now_t_s=t_s + self.lead_s(), exit_t_s=v.exit.t_s,
+                                  model=self.flight_model(tr, rec, t_s), band_m_s=v.speed_band_m_s,
+                                  wait_s=ahead.wait_s, loiter_m=ahead.loiter_m)
+            if choice.saturated and abs(choice.predicted_error_s) > 0.5 * v.exit.time_tolerance_s:
+                out.append(f"{name} predicted {choice.predicted_error_s:+.0f} s at its exit at the edge of its band")
+        return out
 
     def lead_s(self) -> float:
         """Mission seconds between the look and the new missions taking over (:attr:`ControlSettings.lead_s`)."""
@@ -589,18 +629,32 @@ class ClosedLoop:
 
     def plan_speed(self, tr: _Tracked, model: FlightModel, *, sprint: bool = False
                    ) -> tuple[float | None, float | None]:
-        """The ground speed a re-plan plans the vehicle with and the speed its mission then commands: its planned
-        speed when its band can command it (speed factor f: it flies f × commanded), else the band's nearest
-        edge × f (a slow vehicle is planned as slow as it really is, so that the new plan's timing, and the
-        separation kept on it, is what it flies); ``sprint``: near the band's top (f × (hi − a tenth of the band)). (None, None): as planned."""
+        """The ground speed a re-plan plans the vehicle with and the speed its mission then commands.
+
+        Its planned speed when its band can make it fly that over the ground, else the band's nearest edge: a
+        slow vehicle (it flies f × commanded) or one in a wind is planned as fast as it really flies, so the new
+        plan's timing, and the separation kept on it, is what it flies. Over the ground means the mean (the
+        harmonic one: equal lengths in every direction) of the ground speeds the learned flight model gives in
+        all directions. ``sprint``: near the band's top (a tenth of the band kept for schedule keeping).
+        (None, None): as planned."""
         v = tr.vehicle
-        f = model.factor if model.samples >= 10 else 1.0
-        lo, hi = v.speed_band_m_s
-        # a sprint keeps a tenth of the band in hand for schedule keeping (wind, corner cutting)
-        ground = f * (hi - 0.1 * (hi - lo)) if sprint else min(max(v.speed_m_s, f * lo), f * hi)
-        if abs(ground - v.speed_m_s) <= 0.005 * v.speed_m_s:
+        if model.samples < 10:
             return None, None
-        return ground, ground / f
+        lo, hi = v.speed_band_m_s
+        dirs = np.linspace(0.0, 2.0 * math.pi, 24, endpoint=False)
+
+        def ground(cmd: float) -> float:
+            return float(len(dirs) / sum(1.0 / model.ground_speed_along_m_s(float(d), cmd) for d in dirs))
+
+        top = hi - 0.1 * (hi - lo) if sprint else hi
+        target = ground(top) if sprint else min(max(v.speed_m_s, ground(lo)), ground(hi))
+        if abs(target - v.speed_m_s) <= 0.005 * v.speed_m_s:
+            return None, None
+        a, b = lo, hi  # the command that flies ``target`` over the ground (ground() rises with the command)
+        for _ in range(40):
+            mid = 0.5 * (a + b)
+            a, b = (mid, b) if ground(mid) < target else (a, mid)
+        return target, 0.5 * (a + b)
 
     def flight_model(self, tr: _Tracked, rec: VehicleRecord, t_s: float) -> FlightModel:
         """The vehicle's flight model fitted to its recent track (scenario frame)."""
@@ -644,6 +698,9 @@ class ClosedLoop:
         live = live_vehicle(rec, self.problem.frame)
         if live is None:
             return None
+        return self._route_ahead_from(tr, live, max(rec.current_seq, 0), t_s)
+
+    def _route_ahead_from(self, tr: _Tracked, live: Any, seq: int, t_s: float | None) -> RouteAhead:
         ex = tr.vehicle.exit
         pts = tr.route_xy
         last_far = -1
@@ -651,7 +708,6 @@ class ClosedLoop:
         for i, p in enumerate(pts):
             if p is not None and i >= first and math.hypot(p[0] - ex.x_m, p[1] - ex.y_m) > ex.distance_tolerance_m:
                 last_far = i
-        seq = max(rec.current_seq, 0)
         route = [(live.x_m, live.y_m)]
         holds = [0.0]
         loiter_m = 0.0
