@@ -296,7 +296,8 @@ def test_a_slow_vehicle_is_re_planned_at_the_speed_it_can_fly(mini) -> None:
     assert loop.plan_speed(tr, FlightModel(1.0, 3.0, 0.0, samples=50)) == (None, None)  # a light wind: as planned
     # after a loss: near the band's top (a tenth of the band kept for schedule keeping)
     ground, cmd = loop.plan_speed(tr, FlightModel(1.0, samples=50), sprint=True)
-    assert ground == pytest.approx(hi - 0.1 * (hi - lo)) and cmd == pytest.approx(ground) and ground > tr.vehicle.speed_m_s
+    assert ground == pytest.approx(hi - 0.1 * (hi - lo)) and cmd == pytest.approx(ground)
+    assert ground > tr.vehicle.speed_m_s
 
 
 def test_only_the_vehicles_a_trigger_is_about_or_that_can_reach_a_lost_one_s_ground_are_re_planned(mini) -> None:

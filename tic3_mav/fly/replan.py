@@ -295,7 +295,7 @@ def warm_up_planner(problem: Problem) -> float:
     from tic3_mav.plan import plan
 
     t0 = time.monotonic()
-    quick = replace(problem, planner=replace(problem.planner, workers=1))
+    quick = problem.with_planner(workers=1)
     with contextlib.suppress(Tic3Error, ValueError):
         plan(quick, work_s=0.2)
     return time.monotonic() - t0
