@@ -163,7 +163,7 @@ def replan_fleet(problem: Problem, starts: Mapping[str, StartState], *, seen: Ba
                 return kept(f"no plan within the budget: {budget_s:g} s leave no time to plan after "
                             f"{time.time() - t_start:.1f} s of setup and {reserve:.1f} s kept for the checks")
             budget = Budget.from_limits(time_limit_s=planner_s)
-        given.update(budget.describe())
+        given.update({"mode": budget.mode, "sizing_s": round(budget.sizing_s, 3)})
         new_plan: Plan = plan(p2, budget=budget, covered=ahead)
     except (Tic3Error, ValueError) as e:
         lap("plan")
