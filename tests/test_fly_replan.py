@@ -15,7 +15,7 @@ import pytest
 from shapely.geometry import Polygon
 
 from tic3_mav.cli import main
-from tic3_mav.fly.closed_loop import ClosedLoop, ControlSettings
+from tic3_mav.fly.closed_loop import SPRINT_MARGIN, ClosedLoop, ControlSettings
 from tic3_mav.fly.faults import PopUpZone
 from tic3_mav.fly.replan import StartState, replan_fleet
 from tic3_mav.link.telemetry import VehicleRecord
@@ -294,9 +294,9 @@ def test_a_slow_vehicle_is_re_planned_at_the_speed_it_can_fly(mini) -> None:
     ground, cmd = loop.plan_speed(tr, FlightModel(1.0, 12.0, 0.0, samples=50))
     assert ground < tr.vehicle.speed_m_s and cmd == pytest.approx(hi, rel=1e-6)
     assert loop.plan_speed(tr, FlightModel(1.0, 3.0, 0.0, samples=50)) == (None, None)  # a light wind: as planned
-    # after a loss: near the band's top (a tenth of the band kept for schedule keeping)
+    # after a loss: near the band's top (SPRINT_MARGIN of the band kept for schedule keeping)
     ground, cmd = loop.plan_speed(tr, FlightModel(1.0, samples=50), sprint=True)
-    assert ground == pytest.approx(hi - 0.1 * (hi - lo)) and cmd == pytest.approx(ground)
+    assert ground == pytest.approx(hi - SPRINT_MARGIN * (hi - lo)) and cmd == pytest.approx(ground)
     assert ground > tr.vehicle.speed_m_s
 
 

@@ -51,6 +51,8 @@ from tic3_mav.problem import NoFlyZone, Problem, Vehicle, VehicleKind
 from tic3_mav.trajectory import Plan, Trajectory
 
 MAV_CMD_DO_SET_MISSION_CURRENT = 224
+SPRINT_MARGIN = 0.05
+"""The share of its speed band below the top a sprint (a re-plan after a loss) plans a survivor at."""
 
 #: Navigation commands whose position the route to the exit passes through.
 _ROUTE_COMMANDS = frozenset({16, 17, 18, 19, 21, 22, 31, 82})
@@ -110,6 +112,8 @@ class _Tracked:
     trajectory: Trajectory | None = None
     dropped: str | None = None
     hold_began_t_s: dict[int, float] = field(default_factory=dict)
+    planned_speed_m_s: float | None = None
+    """The ground speed its current plan was made with (None: its scenario speed)."""
     separation_conflict: str | None = None
     """Set when no speed inside the band keeps its predicted separation from a same-altitude vehicle."""
 
@@ -371,6 +375,7 @@ class ClosedLoop:
                 tr.mission = new
                 tr.route_xy = self._route_points(new)
                 tr.trajectory = outcome.trajectories.get(name, tr.trajectory)
+                tr.planned_speed_m_s = starts[name].speed_m_s if name in starts else tr.planned_speed_m_s
                 recs[name].reached.clear()
                 recs[name].reached_t_s.clear()
                 tr.hold_began_t_s.clear()
@@ -635,8 +640,8 @@ class ClosedLoop:
         slow vehicle (it flies f × commanded) or one in a wind is planned as fast as it really flies, so the new
         plan's timing, and the separation kept on it, is what it flies. Over the ground means the mean (the
         harmonic one: equal lengths in every direction) of the ground speeds the learned flight model gives in
-        all directions. ``sprint``: near the band's top (a tenth of the band kept for schedule keeping).
-        (None, None): as planned."""
+        all directions. ``sprint``: near the band's top (:data:`SPRINT_MARGIN` of the band kept for schedule
+        keeping). (None, None): at its scenario speed."""
         v = tr.vehicle
         if model.samples < 10:
             return None, None
@@ -646,8 +651,9 @@ class ClosedLoop:
         def ground(cmd: float) -> float:
             return float(len(dirs) / sum(1.0 / model.ground_speed_along_m_s(float(d), cmd) for d in dirs))
 
-        top = hi - 0.1 * (hi - lo) if sprint else hi
-        target = ground(top) if sprint else min(max(v.speed_m_s, ground(lo)), ground(hi))
+        planned = tr.planned_speed_m_s or v.speed_m_s  # what its current plan flies (a sprint's, after a loss)
+        top = hi - SPRINT_MARGIN * (hi - lo) if sprint else hi
+        target = ground(top) if sprint else min(max(planned, ground(lo)), ground(hi))
         if abs(target - v.speed_m_s) <= 0.005 * v.speed_m_s:
             return None, None
         a, b = lo, hi  # the command that flies ``target`` over the ground (ground() rises with the command)
