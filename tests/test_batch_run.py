@@ -3,6 +3,7 @@ messages."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -41,35 +42,38 @@ def test_a_broken_scenario_fails_with_its_own_message_and_path(tmp_path):
 
 
 def test_a_case_past_its_deadline_is_killed_and_recorded_as_timeout():
-    t0 = time.monotonic()
     out = run_case(_job(FIXTURES / "tiny.toml", timeout_s=0.5))
     assert out.status == "timeout"
     assert "case_timeout_s = 0.5" in out.error and "tic3 plan" in out.error
-    assert out.commands[0].exit_code is None
-    assert time.monotonic() - t0 < 60  # killed, not waited for (a generous bound: no wall-clock assertion)
+    assert out.commands[0].exit_code is None  # killed, not waited for
 
 
 def test_the_child_dies_with_its_parent(tmp_path):
-    """A worker killed with SIGKILL leaves no tic3 command running (PR_SET_PDEATHSIG in the child)."""
+    """A worker killed with SIGKILL leaves no tic3 command running (PR_SET_PDEATHSIG in the child).
+
+    The child plans the paper scenario with a 10-minute budget: left alone it would write its plan folder after
+    ten minutes. It must be gone long before (a hang guard of 3 minutes, not a measurement: a loaded machine
+    may take many seconds just to start the child's interpreter) and must have written nothing."""
     code = ("import subprocess, sys, time\n"
             "import os\n"
             "p = subprocess.Popen([sys.executable, '-m', 'tic3_mav.batch.child', '--parent-pid', str(os.getpid()),\n"
-            "                      'plan', sys.argv[1], '--out', sys.argv[2], '--time-limit', '60', '--quiet'])\n"
+            "                      'plan', sys.argv[1], '--out', sys.argv[2], '--time-limit', '600', '--quiet'])\n"
             "print(p.pid, flush=True)\n"
-            "time.sleep(120)\n")
-    # The paper scenario with a 60 s budget: the child would run for a minute if nothing killed it.
-    parent = subprocess.Popen([sys.executable, "-c", code, str(MISSIONS / "tic3_paper.toml"), str(tmp_path / "o")],
+            "time.sleep(1200)\n")
+    out = tmp_path / "o"
+    parent = subprocess.Popen([sys.executable, "-c", code, str(MISSIONS / "tic3_paper.toml"), str(out)],
                               stdout=subprocess.PIPE, text=True)
+    child = None
     try:
         assert parent.stdout is not None
         child = int(parent.stdout.readline())
         time.sleep(1.0)
         os.kill(child, 0)  # running
         os.kill(parent.pid, signal.SIGKILL)
-        parent.wait(timeout=10)
-        for _ in range(50):
+        parent.wait(timeout=60)
+        deadline = time.monotonic() + 180  # hang guard only
+        while time.monotonic() < deadline:
             try:
-                os.kill(child, 0)
                 with open(f"/proc/{child}/stat") as f:  # a zombie is gone too (reaped by init later)
                     if f.read().split(")")[-1].split()[0] == "Z":
                         break
@@ -77,9 +81,13 @@ def test_the_child_dies_with_its_parent(tmp_path):
                 break
             time.sleep(0.1)
         else:
-            os.kill(child, signal.SIGKILL)
-            pytest.fail("the child outlived its parent")
+            pytest.fail("the child outlived its parent by 3 minutes")
+        child = None
+        assert not (out / "plan.json").exists(), "the child ran its command to the end instead of dying"
     finally:
+        if child is not None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(child, signal.SIGKILL)
         if parent.poll() is None:
             parent.kill()
             parent.wait()

@@ -157,3 +157,73 @@ def test_sim_drop_link_after_items_is_survived_by_a_retry(via):
     with fleet_of([spec(m)], AutopilotOptions(drop_link_after_items=15)) as f:
         r = link.upload(m, f.urls()[m.vehicle], via=via, timeout_s=4.0)
         assert r.verified and r.retries >= 1
+
+
+def test_the_link_counts_inbound_loss_from_sequence_gaps():
+    """MavlinkLink.inbound_loss_fraction: packets missing from a sender's MAVLink sequence numbers."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    class _Buf:
+        data = b""
+
+        def write(self, b):
+            self.data += b
+
+    enc = mavlink.MAVLink(_Buf(), srcSystem=7, srcComponent=1)
+    sent = []
+    for k in range(200):
+        enc.file.data = b""
+        enc.heartbeat_send(2, 3, 0, 0, 0)
+        if k % 5 != 4:  # every fifth packet lost
+            sent.append(enc.file.data)
+    dec = mavlink.MAVLink(None)
+    from tic3_mav.link.mavlink_io import MavlinkLink
+
+    lk = MavlinkLink.__new__(MavlinkLink)
+    lk._rx_seq, lk.rx_seq_count, lk.rx_seq_gaps = {}, 0, 0
+    assert lk.inbound_loss_fraction() is None
+    for data in sent:
+        for m in dec.parse_buffer(data) or []:
+            lk._count_seq(m)
+    assert lk.inbound_loss_fraction() == pytest.approx(0.2, abs=0.01)
+
+
+@pytest.mark.parametrize(("loss", "resends", "sends"), [(None, 3, 4), (0.0, 3, 4), (0.01, 5, 6), (0.2, 3, 14),
+                                                        (0.2, 20, 21), (0.6, 3, 20)])
+def test_a_lossy_link_gets_the_resends_it_needs(loss, resends, sends):
+    """The spec's resends on a clean link; on a lossy one as many as make a lost request a 1e-6 event."""
+    from types import SimpleNamespace
+
+    from tic3_mav.link.pymavlink_transport import PymavlinkSession
+
+    fake = SimpleNamespace(timing=ProtocolTiming(), link=SimpleNamespace(inbound_loss_fraction=lambda: loss))
+    assert PymavlinkSession._sends(fake, resends) == sends  # type: ignore[arg-type]
+
+
+@pytest.mark.slow
+def test_commands_over_a_thirty_percent_lossy_link_all_get_through():
+    """30 % of the packets lost each way: a command and its ACK both arrive only half the time, so the spec's
+    4 sends would lose about one command in 15 (30 commands: 9 runs in 10 fail); the measured loss buys the
+    resends that make it one in a million."""
+    import time
+
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    from sim.autopilot import LinkFaults
+
+    m = make_mission(fence=False, rally=False)
+    opts = AutopilotOptions(faults=LinkFaults(drop_in_fraction=0.3, drop_out_fraction=0.3, seed=3))
+    timing = ProtocolTiming(command_timeout_s=0.25, command_retries=3)
+    with fleet_of([spec(m)], opts) as f:
+        s = link.open_session(f.urls()[m.vehicle], via="pymavlink", timeout_s=10.0, timing=timing)
+        try:
+            guard = time.monotonic() + 120  # hang guard only
+            while s.link.inbound_loss_fraction() is None and time.monotonic() < guard:
+                s.link.poll(0.1)  # the vehicle's telemetry gives the estimate its packets
+            loss = s.link.inbound_loss_fraction()
+            assert loss is not None and 0.15 < loss < 0.45
+            assert s._sends(timing.command_retries) == timing.max_sends
+            for _ in range(30):
+                s.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        finally:
+            s.close()

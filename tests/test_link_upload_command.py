@@ -5,7 +5,6 @@ from __future__ import annotations
 import contextlib
 import io
 import json
-import time
 
 import pytest
 
@@ -58,9 +57,7 @@ def connects(fleet, names=None):
 def test_fleet_upload_of_the_paper_plan_to_four_mock_vehicles(paper_dir, paper_missions, monkeypatch, via):
     assert len(paper_missions) == 4
     with fleet_of([spec(m) for m in paper_missions]) as f:
-        t = time.monotonic()
         code, out, err = run_cli(["upload", str(paper_dir), *connects(f), "--via", via], monkeypatch)
-        wall = time.monotonic() - t
         assert code == 0, err
         lines = out.splitlines()
         assert lines[0].split() == ["vehicle", "endpoint", "items", "fence", "verified", "time"]
@@ -73,11 +70,16 @@ def test_fleet_upload_of_the_paper_plan_to_four_mock_vehicles(paper_dir, paper_m
             for want, got in zip(m.items[1:], held[1:], strict=True):  # ArduPilot: seq 0 is the vehicle's home
                 assert want.first_difference(got, ignore_current=True) is None
         assert "note: seq 0 (home) not compared" in out
-        # the four uploads run side by side: the whole takes less than the vehicles' own times (the "time"
-        # column the command reports) added up; a ratio of the command's figures, not a number of seconds
+        # the four uploads run side by side: the whole (the command's last line) takes less than the vehicles'
+        # own times (its "time" column) added up; a ratio of the command's figures, not a number of seconds
+        # (loading the plan folder before the uploads start is in neither)
         per_vehicle = [float(ln.split()[-2]) for ln in lines[1:] if ln.split()[:1] and
                        ln.split()[0] in {m.vehicle for m in paper_missions}]
-        assert len(per_vehicle) == 4 and wall < 0.9 * sum(per_vehicle), (wall, per_vehicle)
+        fleet_line = lines[-1].split()
+        assert fleet_line[:2] == ["fleet:", "4"] and fleet_line[-1] == "s", lines[-1]
+        wall = float(fleet_line[-2])
+        assert len(per_vehicle) == 4 and max(per_vehicle) <= wall + 0.01 < 0.9 * sum(per_vehicle), \
+            (wall, per_vehicle)
         assert "mission" in err and "items sent" in err  # progress lines per vehicle (stderr)
 
 

@@ -50,6 +50,19 @@ def read_every_message(path: Path) -> tuple[int, int, dict[str, int]]:
     return indexed, streamed, stats
 
 
+def messages_in_partial(part: Path) -> int:
+    """What the partial file of a killed writer holds: the messages the mcap library's own stream reader
+    yields from it before the torn end (every whole chunk; the chunk being written when it died is lost)."""
+    n = 0
+    with open(part, "rb") as f:
+        try:
+            for _ in NonSeekingReader(f, validate_crcs=True).iter_messages(log_time_order=False):  # as stored
+                n += 1
+        except Exception:  # the torn end of the file (EndOfFile, a short record): what follows is lost
+            pass
+    return n
+
+
 def _killed_copy(log: McapLog, tmp_path: Path) -> Path:
     """What a SIGKILL leaves: the partial file as it is on disk now, its writer gone."""
     part = next(p for p in tmp_path.iterdir() if PART_RE.match(p.name))
@@ -78,6 +91,7 @@ def test_a_flushed_log_loses_nothing_before_its_last_flush(tmp_path) -> None:
         log.add("/vehicles/a/position", LOCATION_FIX, float(k), _fix(k))
     dead = _killed_copy(log, tmp_path)
     log.abort()
+    assert messages_in_partial(dead) == 300
     r = recover_log(dead)
     assert r.messages == 300 and not dead.exists() and r.path.name.startswith("x.recovered-")
     indexed, streamed, stats = read_every_message(r.path)
@@ -168,6 +182,8 @@ def test_sigkill_mid_replay_then_recover_and_read_every_message(mini_plan: Path,
     assert not (folder / "replay.mcap").exists()
     (part,) = [p for p in folder.iterdir() if PART_RE.match(p.name)]
     assert not part.name.startswith(".")  # the user sees it
+    held = messages_in_partial(part)
+    assert held > 0, "the killed run's partial file holds flushed messages"
 
     assert log_main(["recover", str(folder)]) == 0
     out = capsys.readouterr().out
@@ -175,7 +191,7 @@ def test_sigkill_mid_replay_then_recover_and_read_every_message(mini_plan: Path,
     assert f"-> {rec}" in out and not part.exists()
     indexed, streamed, stats = read_every_message(rec)
     s = summarise_mcap(rec)
-    assert indexed == streamed == sum(stats.values()) == s.message_count > 0
+    assert indexed == streamed == sum(stats.values()) == s.message_count == held
     assert s.complete is False and "recovered from the partial file" in s.metadata["tic3.status"]["reason"]
     flown = [c for c in s.channels if c.topic.startswith("/vehicles/") and c.topic.endswith("/position")]
     assert flown and all(c.message_count > 0 for c in flown), "flown positions are in the recovered log"

@@ -132,7 +132,11 @@ def _jobs(args: argparse.Namespace) -> list[Job]:
                             f"(vehicles: {', '.join(by_name)})")
         m = by_name[name]
         sysid = args.sysid if args.sysid is not None else (m.sysid if from_scenario else 1)
-        jobs.append(Job(replace(m, sysid=sysid), parse_url(url), sysid))
+        try:
+            endpoint = parse_url(url)
+        except LinkError as e:  # name the vehicle the bad URL was for, as tic3 fly does
+            raise Tic3Error(f"--connect {name}={url}: {e}") from None
+        jobs.append(Job(replace(m, sysid=sysid), endpoint, sysid))
     vehicles = [j.mission.vehicle for j in jobs]
     dup = sorted({n for n in vehicles if vehicles.count(n) > 1})
     if dup:
@@ -325,7 +329,7 @@ def run(args: argparse.Namespace) -> int:
             out["vehicles"].append(row)
         print(json.dumps(out, indent=2))
     elif not args.quiet:
-        print(_table(jobs, results, errors, started if args.start else None))
+        print(_table(jobs, results, errors, started if args.start else None, wall_s=wall_s))
     if not args.quiet:
         for n, r in results.items():
             for w in r.warnings:
@@ -357,7 +361,7 @@ def _done_text(r: TransferResult) -> str:
 
 
 def _table(jobs: list[Job], results: dict[str, TransferResult], errors: dict[str, str],
-           started: dict[str, bool] | None) -> str:
+           started: dict[str, bool] | None, *, wall_s: float | None = None) -> str:
     head = ["vehicle", "endpoint", "items", "fence", "verified", "time"]
     if started is not None:
         head.append("started")
@@ -379,4 +383,6 @@ def _table(jobs: list[Job], results: dict[str, TransferResult], errors: dict[str
     widths = [max(len(r[i]) for r in rows) for i in range(len(head))]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in rows]
     lines.extend(f"note: {n}" for n in notes)
+    if wall_s is not None and len(jobs) > 1:
+        lines.append(f"fleet: {len(jobs)} vehicles side by side in {wall_s:.2f} s")
     return "\n".join(lines)

@@ -67,6 +67,11 @@ class MavlinkLink:
         self.rx_count = 0
         self.bad_count = 0
         self.signed_rx_count = 0
+        #: MAVLink sequence numbers per sender (sysid, compid): packets missing between two received ones were
+        #: lost on the way in (what mavutil's packet_loss counts); ``inbound_loss_fraction`` reports them
+        self._rx_seq: dict[tuple[int, int], int] = {}
+        self.rx_seq_count = 0
+        self.rx_seq_gaps = 0
         self.mav = mavlink.MAVLink(self, srcSystem=source_sysid, srcComponent=source_compid)
         self.mav.robust_parsing = True
         if signing_key is not None:
@@ -238,6 +243,7 @@ class MavlinkLink:
             if m.get_type() == "BAD_DATA":
                 self.bad_count += 1
                 continue
+            self._count_seq(m)
             buf = getattr(m, "_msgbuf", None)
             if buf and buf[0] == 0xFD and len(buf) > 2 and buf[2] & MAVLINK_IFLAG_SIGNED:
                 self.signed_rx_count += 1
@@ -248,6 +254,25 @@ class MavlinkLink:
                 self._tap("rx", m, now)
             out.append(m)
         return out
+
+    def _count_seq(self, m: Any) -> None:
+        key = (m.get_srcSystem(), m.get_srcComponent())
+        seq = m.get_seq()
+        last = self._rx_seq.get(key)
+        self._rx_seq[key] = seq
+        self.rx_seq_count += 1
+        if last is not None:
+            gap = (seq - last - 1) % 256
+            if gap < 128:  # a larger jump is a duplicate, a reordering or a restarted sender: not counted
+                self.rx_seq_gaps += gap
+
+    def inbound_loss_fraction(self, *, min_packets: int = 30) -> float | None:
+        """Fraction of the packets sent to us that never arrived, from the gaps in the senders' sequence
+        numbers (None until ``min_packets`` arrived). A sender that numbers the packets of several links with
+        one counter makes this an over-estimate, never an under-estimate."""
+        if self.rx_seq_count < min_packets:
+            return None
+        return self.rx_seq_gaps / (self.rx_seq_count + self.rx_seq_gaps)
 
     def recv_until(self, accept: Callable[[Any], bool], timeout_s: float,
                    on_other: Callable[[Any], None] | None = None) -> Any | None:

@@ -12,6 +12,7 @@ the legacy float MISSION_ITEM otherwise; legacy MISSION_ITEM answers to our requ
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -57,6 +58,13 @@ class ProtocolTiming:
     #: radio it is the spec's pacing.
     adaptive: bool = True
     min_item_timeout_s: float = 0.03
+
+    #: On a link measured lossy (sequence-number gaps of what arrives, the same loss assumed on the way out),
+    #: a request is sent until it and its answer would all have been lost with at most this probability,
+    #: rather than the fixed resends above (which at 20 % loss each way fail 1 request in 60), up to
+    #: ``max_sends`` times. A loss-free link keeps the spec's counts; a dead link sends no gaps.
+    give_up_probability: float = 1e-6
+    max_sends: int = 20
 
     @property
     def item_budget_s(self) -> float:
@@ -215,6 +223,17 @@ class PymavlinkSession:
             self._answered = True
         return m
 
+    def _sends(self, resends: int) -> int:
+        """How many times one request goes out before it is given up: ``resends + 1`` (the spec's count), more
+        on a link this session measured lossy (see :attr:`ProtocolTiming.give_up_probability`)."""
+        n = resends + 1
+        loss = self.link.inbound_loss_fraction()
+        if not loss:
+            return n
+        lost_round_trip = 1.0 - (1.0 - min(loss, 0.9)) ** 2  # the request or its answer lost
+        need = math.ceil(math.log(self.timing.give_up_probability) / math.log(lost_round_trip))
+        return max(n, min(need, self.timing.max_sends))
+
     def _sample_rtt(self, rtt_s: float) -> None:
         self._srtt_s = rtt_s if self._srtt_s is None else 0.875 * self._srtt_s + 0.125 * rtt_s
 
@@ -255,7 +274,7 @@ class PymavlinkSession:
         send_count()
         highest = -1  # highest seq the vehicle asked for
         last_seq, last_legacy = -1, False
-        left = timing.retries  # resends of MISSION_COUNT
+        stalled = 0  # resends since the vehicle last asked for a new item (or since MISSION_COUNT)
         sent_at, resent = time.monotonic(), False
         progress_at = time.monotonic()
         while True:
@@ -264,16 +283,21 @@ class PymavlinkSession:
                            and getattr(m, "mission_type", 0) == mission_type, timeout)
             now = time.monotonic()
             if m is None:
-                if highest == n - 1 and now - progress_at >= timing.item_budget_s:
+                # an item is given up after the spec's silence AND the resends the link needs (a loaded machine
+                # that wakes late fits fewer resends into the silence; a lossy link needs more)
+                exhausted = stalled + 1 >= self._sends(timing.retries)
+                if highest == n - 1 and now - progress_at >= timing.item_budget_s and exhausted:
                     self.unconfirmed.add(mission_type)  # every item went out; only the final ACK is missing
                     return
-                if (highest < 0 and left <= 0) or (highest >= 0 and now - progress_at >= timing.item_budget_s):
+                if (highest < 0 and exhausted) or (highest >= 0 and now - progress_at >= timing.item_budget_s
+                                                   and exhausted):
                     where = ("no MISSION_REQUEST after MISSION_COUNT "
-                             f"({timing.retries} resends, {timing.default_timeout_s:g} s each)" if highest < 0 else
-                             f"no answer after item {last_seq + 1}/{n} for {now - progress_at:.2g} s")
+                             f"({stalled} resends, {timing.default_timeout_s:g} s each)" if highest < 0 else
+                             f"no answer after item {last_seq + 1}/{n} for {now - progress_at:.2g} s "
+                             f"({stalled} resends)")
                     raise LinkLostError(
                         f"{self.endpoint}: link lost during {kind} upload: {where}.{self._silence_hint()}")
-                left -= 1
+                stalled += 1
                 self.retries += 1
                 resent = True
                 if last_seq < 0:
@@ -309,6 +333,7 @@ class PymavlinkSession:
                     self._sample_rtt(now - sent_at)  # Karn: only round trips without a resend
                 highest = seq
                 progress_at = now
+                stalled = 0
                 if on_item is not None:
                     on_item(seq + 1, n)
             legacy = m.get_type() == "MISSION_REQUEST" and not int_ok
@@ -321,7 +346,9 @@ class PymavlinkSession:
         t, timing = self.info, self.timing
         kind = MISSION_TYPE_NAMES.get(mission_type, str(mission_type))
         count_msg = None
-        for _ in range(timing.retries + 1):
+        sent = 0
+        while sent < self._sends(timing.retries):
+            sent += 1
             self.link.mav.mission_request_list_send(t.sysid, t.compid, mission_type)
             count_msg = self._wait(lambda m: (m.get_type() == "MISSION_COUNT"
                                               and getattr(m, "mission_type", 0) == mission_type)
@@ -333,7 +360,7 @@ class PymavlinkSession:
             self.retries += 1
         if count_msg is None:
             raise LinkLostError(f"{self.endpoint}: no MISSION_COUNT for the {kind} download "
-                                f"({timing.retries} resends).{self._silence_hint()}")
+                                f"({sent - 1} resends).{self._silence_hint()}")
         if count_msg.get_type() == "MISSION_ACK":
             raise ItemRejectedError(f"{self.endpoint}: the vehicle refused the {kind} download with "
                                     f"{mission_result_name(count_msg.type)}",
@@ -344,7 +371,8 @@ class PymavlinkSession:
             got = None
             first_at = time.monotonic()
             tries = 0
-            while got is None and time.monotonic() - first_at < timing.item_budget_s:
+            while got is None and (time.monotonic() - first_at < timing.item_budget_s
+                                   or tries + 1 < self._sends(timing.retries)):
                 sent_at = time.monotonic()
                 self.link.mav.mission_request_int_send(t.sysid, t.compid, seq, mission_type)
                 got = self._wait(lambda m, s=seq: m.get_type() in ("MISSION_ITEM_INT", "MISSION_ITEM")
@@ -357,7 +385,7 @@ class PymavlinkSession:
                     self._sample_rtt(time.monotonic() - sent_at)
             if got is None:
                 raise LinkLostError(f"{self.endpoint}: link lost during {kind} download at item {seq}/{n} "
-                                    f"(no answer for {timing.item_budget_s:.2g} s)")
+                                    f"(no answer for {time.monotonic() - first_at:.2g} s, {tries} requests)")
             if got.get_type() == "MISSION_ITEM":
                 x, y = round(got.x * 1e7), round(got.y * 1e7)
             else:
@@ -373,7 +401,9 @@ class PymavlinkSession:
         t, timing = self.info, self.timing
         kind = MISSION_TYPE_NAMES.get(mission_type, str(mission_type))
         n = timing.retries if retries is None else retries
-        for _ in range(n + 1):
+        sent = 0
+        while sent < (self._sends(n) if n else 1):
+            sent += 1
             self.link.mav.mission_clear_all_send(t.sysid, t.compid, mission_type)
             m = self._wait(lambda m: m.get_type() == "MISSION_ACK"
                            and getattr(m, "mission_type", 0) == mission_type, timing.default_timeout_s)
@@ -392,8 +422,10 @@ class PymavlinkSession:
         """COMMAND_LONG with the command protocol's resends (confirmation counts up); raises unless ACCEPTED."""
         t, timing = self.info, self.timing
         p = [*params, *[0.0] * (7 - len(params))]
-        for confirmation in range(timing.command_retries + 1):
+        confirmation = 0
+        while confirmation < self._sends(timing.command_retries):
             self.link.mav.command_long_send(t.sysid, t.compid, cmd, confirmation, *p)
+            confirmation += 1
             deadline = time.monotonic() + timing.command_timeout_s
             while True:
                 left = deadline - time.monotonic()
@@ -409,7 +441,7 @@ class PymavlinkSession:
                 raise CommandError(f"{self.endpoint}: the vehicle refused {command_name(cmd)} with "
                                    f"{MAV_RESULT_NAMES.get(int(m.result), m.result)}")
         raise CommandError(f"{self.endpoint}: no COMMAND_ACK for {command_name(cmd)} after "
-                           f"{timing.command_retries + 1} sends")
+                           f"{confirmation} sends")
 
     def _auto_mode(self) -> tuple[float, float, float] | None:
         """DO_SET_MODE params (base mode, custom mode, custom sub mode) for AUTO/mission, as MAVSDK sends
