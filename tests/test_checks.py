@@ -356,6 +356,37 @@ def test_number_flags_refuse_nan_inf_and_out_of_range_with_exit_2(tmp_path, caps
     assert not (tmp_path / "out").exists()  # refused before any work
 
 
+@pytest.mark.parametrize("argv", [
+    ["simulate", "{folder}", "--wind", "1e300@270"], ["simulate", "{folder}", "--gust", "1e300"],
+    ["simulate", "{folder}", "--lose", "{vehicle}@1e300"], ["simulate", "{folder}", "--speedup", "1e300"],
+    ["simulate", "{folder}", "--replan-budget", "1e300"], ["simulate", "{folder}", "--control-period", "1e300"],
+    ["fly", "{folder}", "{connect_all}", "--duration", "0"],
+    ["fly", "{folder}", "{connect_all}", "--timeout", "1e300"],
+    ["fly", "{folder}", "{connect_all}", "--no-fly-watch", ""],
+    ["upload", "{folder}", "--connect", "{vehicle}=tcpout://127.0.0.1:9", "--signing-key", ""],
+    ["plan", "{scenario}", "--out", "{out}", "--vehicles", ""],
+    ["plan", "{scenario}", "--out", "{out}", "--tolerance", "1e300"],
+    ["plan", "{scenario}", "--out", "{out}", "--time-limit", "1e300"],
+])
+def test_option_values_nobody_means_are_refused_not_run(tmp_path, capsys, write_scenario, plan_folder, argv):
+    """What tools/fuzz_inputs.py's option fuzz found accepted: a 1e300 m/s wind or gust, a 1e300 s budget,
+    --duration 0 read as 'no duration', an empty --signing-key / --no-fly-watch / --vehicles read as not given."""
+    vehicle = sorted(p.stem for p in plan_folder.glob("*.plan"))[0]
+    fill = {"folder": str(plan_folder), "vehicle": vehicle, "scenario": str(write_scenario()),
+            "out": str(tmp_path / "out")}
+    connect_all = [a for k, p in enumerate(sorted(plan_folder.glob("*.plan")))
+                   for a in ("--connect", f"{p.stem}=tcpout://127.0.0.1:{9 + k}")]
+    argv = [b for a in argv for b in (connect_all if a == "{connect_all}" else [a.format(**fill)])]
+    try:
+        code = main(argv)
+    except SystemExit as e:  # argparse's own refusal
+        code = e.code
+    err = capsys.readouterr().err
+    assert code == 2 and "Traceback" not in err and err.strip(), err
+    assert argv[-2] in err or "signing key file" in err or "no vehicle named" in err, err
+    assert not (tmp_path / "out").exists()
+
+
 # ------------------------------------------------------------------------------- URLs and signing keys
 
 

@@ -436,6 +436,128 @@ def fuzz_plan_folder(folder: Path, *, subprocess_mode: bool = False, limit: int 
     return rep
 
 
+#: Values put into every value option, alone and inside compound values (NAME@T, SPEED@FROM, FILE@T).
+OPTION_VALUES: tuple[tuple[str, str], ...] = (
+    ("nan", "nan"), ("inf", "inf"), ("-inf", "-inf"), ("zero", "0"), ("negative", "-1.5"), ("huge", "1e300"),
+    ("string", "abc"), ("empty", ""), ("unicode", "ünï✈"), ("long_string", "x" * 5000),
+)
+
+#: (command, option, how a value is written into it): {v} is the mutated value, {name} a vehicle of the folder,
+#: {zone} a valid GeoJSON zone file. Each command also gets its required options (see fuzz_options).
+OPTION_TEMPLATES: tuple[tuple[str, str, str], ...] = tuple(
+    [("simulate", o, "{v}") for o in ("--speedup", "--step", "--packet-loss", "--seed", "--wall-limit",
+                                     "--gust", "--lost-after", "--replan-every", "--replan-budget",
+                                     "--replan-work", "--control-period", "--base-port")]
+    + [("simulate", "--wind", "{v}@270"), ("simulate", "--wind", "10@{v}"), ("simulate", "--wind", "{v}"),
+       ("simulate", "--lose", "{name}@{v}"), ("simulate", "--lose", "{v}@600"), ("simulate", "--lose", "{v}"),
+       ("simulate", "--speed", "{name}@{v}"), ("simulate", "--speed", "{v}@0.8"),
+       ("simulate", "--no-fly-at", "{zone}@{v}"), ("simulate", "--no-fly-at", "{v}@600"),
+       ("simulate", "--udp-gcs", "{v}"), ("simulate", "--udp-gcs", "127.0.0.1:{v}")]
+    + [("fly", o, "{v}") for o in ("--replan-every", "--replan-budget", "--lost-after", "--control-period",
+                                   "--duration", "--timeout")]
+    + [("fly", "--connect", "{name}={v}"), ("fly", "--connect", "{name}=tcpout://127.0.0.1:{v}"),
+       ("fly", "--no-fly-watch", "{v}")]
+    + [("upload", o, "{v}") for o in ("--timeout", "--sysid", "--signing-key")]
+    + [("upload", "--connect", "{name}={v}"), ("upload", "--connect", "{name}=tcpout://127.0.0.1:{v}"),
+       ("upload", "--connect", "{v}=tcpout://127.0.0.1:5760")]
+    + [("plan", o, "{v}") for o in ("--time-limit", "--work", "--seed", "--tolerance", "--vehicles")]
+    + [("export", o, "{v}") for o in ("--tolerance", "--max-items")]
+)
+
+
+class _Accepted(Exception):
+    """Raised where a command would start its real work: the options were all accepted."""
+
+
+def fuzz_options(folder: Path, scenario: Path, *, progress: Callable[[str], None] | None = None) -> Report:
+    """Every value option of simulate / fly / upload / plan / export given each of OPTION_VALUES (alone and
+    inside compound values), in-process; the commands' real work (a replay, a flight, an upload, planning) is
+    replaced by a stop once the options are accepted, so an accepted NaN is caught where it would be used."""
+    from unittest import mock
+
+    from tic3_mav.cli import build_parser
+
+    rep = Report(f"option values ({folder.name})")
+    known = {c: _options_of(build_parser(), c) for c in {t[0] for t in OPTION_TEMPLATES}}
+    stops = ["tic3_mav.commands.simulate._replay", "tic3_mav.commands.simulate._serve",
+             "tic3_mav.commands.fly.fly", "tic3_mav.commands.upload.ProgressBoard", "tic3_mav.plan.plan",
+             "tic3_mav.commands.export.write_exports"]
+    with tempfile.TemporaryDirectory(prefix="tic3-fuzz-opt-") as tmp:
+        zone = Path(tmp) / "zone.geojson"
+        zone.write_text(json.dumps({"type": "Polygon", "coordinates": [[[0, 0], [0.001, 0], [0.001, 0.001],
+                                                                       [0, 0.001], [0, 0]]]}), encoding="utf-8")
+        names = sorted(p.stem for p in folder.glob("*.plan"))  # the folder's vehicles
+        name = names[0]
+        others = [a for k, n in enumerate(names[1:], 1) for a in ("--connect", f"{n}=tcpout://127.0.0.1:{9 + k}")]
+        with contextlib.ExitStack() as stack:
+            for target in stops:
+                mod, _, attr = target.rpartition(".")
+                try:
+                    module = __import__(mod, fromlist=[attr])
+                except ImportError:
+                    continue
+                if hasattr(module, attr):
+                    stack.enter_context(mock.patch(target, side_effect=_Accepted(target)))
+            for cmd, opt, tmpl in OPTION_TEMPLATES:
+                if opt not in known[cmd]:
+                    continue  # this tree's command has no such option
+                for label, v in OPTION_VALUES:
+                    value = tmpl.format(v=v, name=name, zone=zone)
+                    base = {"simulate": [str(folder), "--quiet"],
+                            "fly": [str(folder), "--quiet", *others] + (
+                                [] if opt == "--connect" else ["--connect", f"{name}=tcpout://127.0.0.1:9"]),
+                            "upload": [str(folder), "--quiet"] + ([] if opt == "--connect" else
+                                                                  ["--connect", f"{name}=tcpout://127.0.0.1:9"]),
+                            "plan": [str(scenario), "--out", str(Path(tmp) / "out"), "--quiet"],
+                            "export": [str(folder), "--quiet"]}[cmd]
+                    argv = [cmd, *base, f"{opt}={value}"]
+                    o = _run_stopped(argv)
+                    m = Mutation((cmd, opt), "set", label if tmpl == "{v}" else f"{label} in {tmpl}")
+                    cls = rep.add(_OptMutation(m, label in NONFINITE), o)  # type: ignore[arg-type]
+                    if progress and cls in BAD:
+                        progress(f"{cls}: {' '.join(argv)[:200]}")
+    return rep
+
+
+@dataclass(frozen=True)
+class _OptMutation:
+    inner: Mutation
+    nonfinite: bool
+
+    def describe(self) -> str:
+        return self.inner.describe()
+
+
+def _options_of(parser: Any, command: str) -> set[str]:
+    import argparse as _argparse
+
+    for a in parser._actions:
+        if isinstance(a, _argparse._SubParsersAction) and command in a.choices:
+            return {s for act in a.choices[command]._actions for s in act.option_strings}
+    return set()
+
+
+def _run_stopped(argv: list[str]) -> Outcome:
+    """run_tic3, where reaching a command's real work (the _Accepted stop) counts as exit 0."""
+    if _TRACE:
+        print("  case:", " ".join(argv)[:300], file=sys.stderr, flush=True)
+    from tic3_mav.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            code = main(argv)
+    except SystemExit as e:
+        return Outcome(e.code if isinstance(e.code, int) else 2, err.getvalue())
+    except _Accepted:
+        return Outcome(0, err.getvalue())
+    except Exception as e:  # the stop may arrive wrapped by the command
+        if isinstance(e.__cause__, _Accepted) or isinstance(e.__context__, _Accepted):
+            return Outcome(0, err.getvalue())
+        return Outcome(None, err.getvalue(), traceback.format_exc())
+    return Outcome(code, err.getvalue())
+
+
 def _trimmed_view(doc: Any, max_array: int) -> Any:
     """The document with long arrays cut to their first elements (only for choosing mutation paths)."""
     if isinstance(doc, dict):
@@ -459,6 +581,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="scenario planned (lawnmower) for the plan-folder fuzz (default small_field)")
     ap.add_argument("--plan-folder", type=Path, default=None,
                     help="fuzz this existing plan folder instead of planning one")
+    ap.add_argument("--no-options", action="store_true",
+                    help="do not fuzz the command-line option values (simulate, fly, upload, plan, export)")
     ap.add_argument("--subprocess", action="store_true", help="run the tic3 executable for every case (slow)")
     ap.add_argument("--limit", type=int, default=None, help="at most N mutations per file")
     ap.add_argument("--direct", action="store_true",
@@ -490,6 +614,8 @@ def main(argv: list[str] | None = None) -> int:
                                             progress=progress, direct=args.direct))
             reports[-1].target = f"plan folder {args.plan_folder}" if args.plan_folder else \
                 f"plan folder of {args.plan_folder_of}"
+            if not args.no_options:
+                reports.append(fuzz_options(folder, args.plan_folder_of, progress=progress))
     if args.json:
         print(json.dumps([r.as_dict() for r in reports], indent=2))
     else:

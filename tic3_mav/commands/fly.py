@@ -20,7 +20,7 @@ from typing import Any
 from tic3_mav.commands import add_output_flags
 from tic3_mav.errors import Tic3Error
 from tic3_mav.fileio import write_text_atomic
-from tic3_mav.fly.faults import FaultOptionError
+from tic3_mav.fly.faults import MAX_T_S, FaultOptionError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -90,16 +90,16 @@ def run(args: argparse.Namespace) -> int:
 
     for opt, v in (("--replan-every", args.replan_every), ("--replan-budget", args.replan_budget),
                    ("--lost-after", args.lost_after), ("--control-period", args.control_period),
-                   ("--timeout", args.timeout), ("--duration", args.duration or 1.0),
-                   ("--replan-work", args.replan_work or 1.0)):
-        if not (v > 0 and math.isfinite(v)):
-            raise FaultOptionError(f"{opt} must be > 0 seconds, got {v:g}")
+                   ("--timeout", args.timeout), ("--duration", 1.0 if args.duration is None else args.duration),
+                   ("--replan-work", 1.0 if args.replan_work is None else args.replan_work)):
+        if not 0 < v <= MAX_T_S:
+            raise FaultOptionError(f"{opt} must be in (0, {MAX_T_S:g}] seconds, got {v:g}")
     plan_dir = Path(args.plan_dir)
     scenario, plan, missions = load_for_simulation(plan_dir)
     if scenario is None:
         raise FaultOptionError(f"{plan_dir}: no scenario.toml; tic3 fly needs the plan folder tic3 plan wrote")
     urls = _urls(args, [m.vehicle for m in missions])
-    watch = Path(args.no_fly_watch) if args.no_fly_watch else None
+    watch = Path(args.no_fly_watch) if args.no_fly_watch is not None else None
     if watch is not None and not watch.is_file():
         raise FaultOptionError(f"--no-fly-watch {watch}: no such file")
     doc = fly(scenario, plan, missions, urls, args=args, watch=watch)

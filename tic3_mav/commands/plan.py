@@ -24,7 +24,7 @@ import numpy as np
 import shapely
 from shapely.geometry.base import BaseGeometry
 
-from tic3_mav.checks import number_arg
+from tic3_mav.checks import MAX_QUANTITY_SI, number_arg
 from tic3_mav.commands import add_output_flags
 from tic3_mav.errors import ExportError, PlanningError, ScenarioError
 from tic3_mav.evaluate import Evaluation, covered_geometry, evaluate
@@ -75,8 +75,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+#: --tolerance ceiling (m): a waypoint cross-track tolerance beyond this is not a tolerance.
+MAX_TOLERANCE_M = 100_000.0
+
+
 def _restrict(scenario: Scenario, names: str | None) -> Scenario:
-    if not names:
+    if names is None:
         return scenario
     wanted = [n.strip() for n in names.split(",") if n.strip()]
     known = [v.name for v in scenario.problem.vehicles]
@@ -167,13 +171,14 @@ def run(args: argparse.Namespace) -> int:
         if getattr(args, key) is not None:
             changes[field] = getattr(args, key)
     if args.time_limit is not None:
-        if not (args.time_limit > 0 and math.isfinite(args.time_limit)):
+        if not 0 < args.time_limit <= MAX_QUANTITY_SI["time"]:
             raise ScenarioError([f"--time-limit must be a positive number of seconds, got {args.time_limit}"])
         changes["time_limit_s"] = args.time_limit
-    if args.work is not None and not (args.work > 0 and math.isfinite(args.work)):
+    if args.work is not None and not 0 < args.work <= MAX_QUANTITY_SI["time"]:
         raise ScenarioError([f"--work must be a positive number (model seconds), got {args.work}"])
-    if args.tolerance is not None and not (args.tolerance > 0 and math.isfinite(args.tolerance)):
-        raise ScenarioError([f"--tolerance must be a positive number of metres, got {args.tolerance}"])
+    if args.tolerance is not None and not 0 < args.tolerance <= MAX_TOLERANCE_M:
+        raise ScenarioError([f"--tolerance must be a number of metres in (0, {MAX_TOLERANCE_M:g}], "
+                             f"got {args.tolerance}"])
     if changes:
         problem = problem.with_planner(**changes)
         scenario = replace(scenario, problem=problem)

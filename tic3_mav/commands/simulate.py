@@ -24,6 +24,7 @@ from tic3_mav.commands import add_output_flags
 from tic3_mav.errors import OptionError, Tic3Error
 from tic3_mav.fileio import write_text_atomic
 from tic3_mav.fly.faults import (
+    MAX_T_S,
     FaultOptionError,
     faults_from_options,
     gust_arg,
@@ -124,12 +125,12 @@ def load_for_simulation(plan_dir: Path):
 
 def run(args: argparse.Namespace) -> int:
     plan_dir = Path(args.plan_dir)
-    if args.speedup is not None and not (args.speedup > 0 and math.isfinite(args.speedup)):
-        raise OptionError(f"--speedup must be a finite number > 0, got {args.speedup:g}")
+    if args.speedup is not None and not 0 < args.speedup <= 1e6:
+        raise OptionError(f"--speedup must be a finite number in (0, 1e6], got {args.speedup:g}")
     if args.step is not None and not 0 < args.step <= 10:
         raise OptionError(f"--step must be in (0, 10] seconds, got {args.step:g}")
-    if not (args.wall_limit > 0 and math.isfinite(args.wall_limit)):
-        raise OptionError(f"--wall-limit must be a finite number > 0, got {args.wall_limit:g}")
+    if not 0 < args.wall_limit <= MAX_T_S:
+        raise OptionError(f"--wall-limit must be in (0, {MAX_T_S:g}] seconds, got {args.wall_limit:g}")
     if not 0 <= args.base_port <= 65535 - 10 * 64:
         raise OptionError(f"--base-port must be a TCP port (0 picks free ports), got {args.base_port}")
     if args.udp_gcs is not None:
@@ -138,17 +139,16 @@ def run(args: argparse.Namespace) -> int:
             raise OptionError(f"--udp-gcs {args.udp_gcs!r}: expected HOST:PORT, e.g. 127.0.0.1:14550")
     if not 0.0 <= args.packet_loss < 1.0:
         raise OptionError(f"--packet-loss must be in [0, 1), got {args.packet_loss:g}")
-    if not (args.lost_after > 0 and math.isfinite(args.lost_after)):
-        raise FaultOptionError(f"--lost-after must be > 0 seconds, got {args.lost_after:g}")
+    if not 0 < args.lost_after <= MAX_T_S:
+        raise FaultOptionError(f"--lost-after must be in (0, {MAX_T_S:g}] seconds, got {args.lost_after:g}")
     if args.serve and (args.wind or args.gust or args.lose or args.speed or args.no_fly_at):
         raise FaultOptionError("the fault options (--wind, --gust, --lose, --speed, --no-fly-at) apply to a replay, "
                                "not to --serve")
-    if not (args.control_period > 0 and math.isfinite(args.control_period)):
-        raise FaultOptionError(f"--control-period must be > 0 seconds, got {args.control_period:g}")
-    for opt, v in (("--replan-every", args.replan_every), ("--replan-budget", args.replan_budget),
+    for opt, v in (("--control-period", args.control_period), ("--replan-every", args.replan_every),
+                   ("--replan-budget", args.replan_budget),
                    ("--replan-work", args.replan_work if args.replan_work is not None else 1.0)):
-        if not (v > 0 and math.isfinite(v)):
-            raise FaultOptionError(f"{opt} must be > 0 seconds, got {v:g}")
+        if not 0 < v <= MAX_T_S:
+            raise FaultOptionError(f"{opt} must be in (0, {MAX_T_S:g}] seconds, got {v:g}")
     if args.serve and (args.keep_schedule or args.replan):
         raise FaultOptionError("--keep-schedule / --replan drive a replay; with --serve run 'tic3 fly' against the "
                                "fleet")

@@ -243,7 +243,7 @@ def _checked_input(args: argparse.Namespace) -> tuple[list[Job], bytes | None]:
     (parse_url and load_signing_key raise LinkError for a bad URL or key file: here that is bad input)."""
     try:
         jobs = _jobs(args)
-        key = load_signing_key(args.signing_key) if args.signing_key else None
+        key = load_signing_key(args.signing_key) if args.signing_key is not None else None
         if key is not None and args.via == "mavsdk":
             from tic3_mav.link.mavsdk_transport import MAVSDK_SIGNING_MESSAGE
             raise Tic3Error(MAVSDK_SIGNING_MESSAGE)

@@ -70,6 +70,12 @@ class FlightFaults:
 # ------------------------------------------------------------------------- option syntax (argparse types)
 
 
+#: Ceilings of the fault options (a number nobody means is refused, not simulated): wind and gusts beyond the
+#: strongest measured surface winds, times beyond 30 days of mission time.
+MAX_WIND_M_S = 150.0
+MAX_T_S = 30 * 86_400.0
+
+
 def _number(text: str, what: str) -> float:
     try:
         v = float(text)
@@ -92,8 +98,8 @@ def wind_arg(text: str) -> tuple[float, float]:
     speed, frm = _split_at(text, "SPEED@FROM_DEG, e.g. 20@270 (20 m/s from the west)")
     s = _number(speed, "wind speed")
     d = _number(frm, "wind direction")
-    if s < 0:
-        raise argparse.ArgumentTypeError(f"wind speed must be >= 0 m/s, got {s:g}")
+    if not 0 <= s <= MAX_WIND_M_S:
+        raise argparse.ArgumentTypeError(f"wind speed must be in [0, {MAX_WIND_M_S:g}] m/s, got {s:g}")
     if not 0 <= d <= 360:
         raise argparse.ArgumentTypeError(f"wind direction must be in [0, 360] degrees from north, got {d:g}")
     return s, d
@@ -101,8 +107,8 @@ def wind_arg(text: str) -> tuple[float, float]:
 
 def gust_arg(text: str) -> float:
     g = _number(text, "gust")
-    if g < 0:
-        raise argparse.ArgumentTypeError(f"gust must be >= 0 m/s, got {g:g}")
+    if not 0 <= g <= MAX_WIND_M_S:
+        raise argparse.ArgumentTypeError(f"gust must be in [0, {MAX_WIND_M_S:g}] m/s, got {g:g}")
     return g
 
 
@@ -110,8 +116,8 @@ def lose_arg(text: str) -> tuple[str, float]:
     """``NAME@T``: the vehicle stops answering at mission time T seconds (≥ 0)."""
     name, t = _split_at(text, "NAME@T, e.g. uav2@3000 (lost at t = 3000 s)")
     v = _number(t, "loss time")
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"loss time must be >= 0 s, got {v:g}")
+    if not 0 <= v <= MAX_T_S:
+        raise argparse.ArgumentTypeError(f"loss time must be in [0, {MAX_T_S:g}] s, got {v:g}")
     return name, v
 
 
@@ -128,8 +134,8 @@ def no_fly_at_arg(text: str) -> tuple[str, float]:
     """``FILE.geojson@T``: a no-fly zone (GeoJSON or QGC .plan polygons) appearing at mission time T."""
     path, t = _split_at(text, "FILE.geojson@T, e.g. zone.geojson@2400")
     v = _number(t, "appearance time")
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"appearance time must be >= 0 s, got {v:g}")
+    if not 0 <= v <= MAX_T_S:
+        raise argparse.ArgumentTypeError(f"appearance time must be in [0, {MAX_T_S:g}] s, got {v:g}")
     return path, v
 
 
