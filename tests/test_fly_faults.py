@@ -17,10 +17,12 @@ pytestmark = pytest.mark.sim
 
 
 @pytest.mark.parametrize(("parser", "text", "message"), [
-    (F.wind_arg, "20", "SPEED@FROM_DEG"), (F.wind_arg, "x@270", "not a number"), (F.wind_arg, "-3@10", ">= 0"),
-    (F.wind_arg, "10@400", "[0, 360]"), (F.lose_arg, "uav2", "NAME@T"), (F.lose_arg, "uav2@-5", ">= 0"),
+    (F.wind_arg, "20", "SPEED@FROM_DEG"), (F.wind_arg, "x@270", "not a number"), (F.wind_arg, "-3@10", "[0, 150]"),
+    (F.wind_arg, "10@400", "[0, 360]"), (F.lose_arg, "uav2", "NAME@T"), (F.lose_arg, "uav2@-5", "[0, 2.592e"),
     (F.lose_arg, "uav2@nan", "finite"), (F.speed_arg, "a@0", "[0.2, 3]"), (F.speed_arg, "@1.1", "NAME@FACTOR"),
-    (F.no_fly_at_arg, "z.geojson", "FILE.geojson@T"), (F.gust_arg, "-1", ">= 0"),
+    (F.no_fly_at_arg, "z.geojson", "FILE.geojson@T"), (F.gust_arg, "-1", "[0, 150]"),
+    (F.wind_arg, "1e300@270", "[0, 150]"), (F.gust_arg, "151", "[0, 150]"),
+    (F.no_fly_at_arg, "z.geojson@1e9", "[0, 2.592e"),
 ])
 def test_bad_option_values_say_what_is_expected(parser, text: str, message: str) -> None:
     with pytest.raises(argparse.ArgumentTypeError, match=message.replace("[", r"\[").replace("]", r"\]")):
