@@ -20,6 +20,13 @@ if os.environ.get("CI"):
 REPO = Path(__file__).resolve().parent.parent
 MISSIONS = REPO / "missions"
 
+#: ``[*CTRL_C_ABLE, "tic3_mav.cli", ARGS...]`` runs ``python -m tic3_mav.cli ARGS`` with Ctrl-C (SIGINT) raising
+#: KeyboardInterrupt even when the test run inherited SIGINT ignored: a shell starts background jobs (``pytest
+#: &``, nohup, some CI runners) with SIGINT ignored, and Python then never installs its handler, so a test that
+#: stops a child with SIGINT would wait for nothing.
+CTRL_C_ABLE = ["-c", "import runpy, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+               "m = sys.argv.pop(1); runpy.run_module(m, run_name='__main__', alter_sys=True)"]
+
 #: A small valid scenario (metres) that tests can edit line by line to provoke one problem at a time.
 MINIMAL_SCENARIO = textwrap.dedent(
     """\

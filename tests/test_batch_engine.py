@@ -18,6 +18,7 @@ from pathlib import Path
 import psutil
 import pytest
 
+from tests.conftest import CTRL_C_ABLE
 from tic3_mav.batch import WALL_COLUMNS
 from tic3_mav.batch.loopback import LoopbackCluster
 from tic3_mav.cli import main
@@ -161,7 +162,7 @@ def test_ctrl_c_stops_cleanly_and_resume_runs_only_the_rest(tmp_path):
     study = tmp_path / "study.toml"
     study.write_text('scenarios = ["tiny.toml"]\n[plan]\nno-mcap = true\n[axes]\nplan.seed = [0, 1, 2]\n')
     out = tmp_path / "study"
-    cmd = [sys.executable, "-m", "tic3_mav.cli", "batch", str(study), "--out", str(out), "--workers", "1"]
+    cmd = [sys.executable, *CTRL_C_ABLE, "tic3_mav.cli", "batch", str(study), "--out", str(out), "--workers", "1"]
     batch = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         first = _wait_for_cases(out, 1, batch)

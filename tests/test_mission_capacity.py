@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import make_plan_folder
+from tests.conftest import CTRL_C_ABLE, make_plan_folder
 from tic3_mav.cli import main
 from tic3_mav.errors import ScenarioError
 from tic3_mav.export.folder import load_missions
@@ -41,7 +41,7 @@ def _scenarios() -> list[Path]:
 def serving(folder: Path):
     """``tic3 simulate DIR --serve --base-port 0 --json`` in a subprocess: yields {vehicle: tcp URL}."""
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen([sys.executable, "-m", "tic3_mav.cli", "simulate", str(folder), "--serve",
+    proc = subprocess.Popen([sys.executable, *CTRL_C_ABLE, "tic3_mav.cli", "simulate", str(folder), "--serve",
                              "--base-port", "0", "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env=env, cwd=REPO)
     try:

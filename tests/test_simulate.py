@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
-from tests.conftest import MINIMAL_SCENARIO, make_plan_folder
+from tests.conftest import CTRL_C_ABLE, MINIMAL_SCENARIO, make_plan_folder
 from tic3_mav.cli import main
 
 pytestmark = pytest.mark.sim
@@ -63,7 +63,7 @@ def test_simulate_refuses_a_missing_folder_without_a_traceback(tmp_path: Path, c
 
 def test_simulate_serve_preloads_and_stops_on_ctrl_c(mini_plan: Path) -> None:
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen([sys.executable, "-m", "tic3_mav.cli", "simulate", str(mini_plan), "--serve",
+    proc = subprocess.Popen([sys.executable, *CTRL_C_ABLE, "tic3_mav.cli", "simulate", str(mini_plan), "--serve",
                              "--preload", "--base-port", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env=env, cwd=REPO)
     try:
