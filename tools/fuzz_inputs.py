@@ -453,8 +453,8 @@ OPTION_TEMPLATES: tuple[tuple[str, str, str], ...] = tuple(
        ("simulate", "--speed", "{name}@{v}"), ("simulate", "--speed", "{v}@0.8"),
        ("simulate", "--no-fly-at", "{zone}@{v}"), ("simulate", "--no-fly-at", "{v}@600"),
        ("simulate", "--udp-gcs", "{v}"), ("simulate", "--udp-gcs", "127.0.0.1:{v}")]
-    + [("fly", o, "{v}") for o in ("--replan-every", "--replan-budget", "--lost-after", "--control-period",
-                                   "--duration", "--timeout")]
+    + [("fly", o, "{v}") for o in ("--replan-every", "--replan-budget", "--replan-work", "--lost-after",
+                                   "--control-period", "--duration", "--timeout")]
     + [("fly", "--connect", "{name}={v}"), ("fly", "--connect", "{name}=tcpout://127.0.0.1:{v}"),
        ("fly", "--no-fly-watch", "{v}")]
     + [("upload", o, "{v}") for o in ("--timeout", "--sysid", "--signing-key")]
