@@ -59,7 +59,7 @@ class HexGrid:
     def centre(self, row: NDArray[np.int64], col: NDArray[np.int64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Lattice centres (x_m, y_m) of (row, col)."""
         x = self.x0_m + (col + 0.5 * (row & 1)) * self.dx_m
-        y = self.y0_m + row * self.dy_m
+        y = np.asarray(self.y0_m + row * self.dy_m, dtype=np.float64)
         return x, y
 
     def cells_within(self, x_m: NDArray[np.float64], y_m: NDArray[np.float64], distance_m: float
@@ -74,9 +74,9 @@ class HexGrid:
             return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
         nr = math.ceil(distance_m / self.dy_m) + 1
         nc = math.ceil(distance_m / self.dx_m) + 1
-        dr, dc = np.meshgrid(np.arange(-nr, nr + 1), np.arange(-nc, nc + 1), indexing="ij")
-        dr = dr.ravel()
-        dc = dc.ravel()
+        gr, gc = np.meshgrid(np.arange(-nr, nr + 1), np.arange(-nc, nc + 1), indexing="ij")
+        dr = gr.ravel()
+        dc = gc.ravel()
         r0 = np.rint((y - self.y0_m) / self.dy_m).astype(np.int64)
         rows = r0[:, None] + dr[None, :]
         cols = np.rint((x[:, None] - self.x0_m) / self.dx_m - 0.5 * (rows & 1)).astype(np.int64) + dc[None, :]
@@ -150,9 +150,9 @@ def hex_grid(area: Polygon, radius_m: float) -> HexGrid:
     y0 = miny - dy
     nrow = math.ceil((maxy - y0) / dy) + 2
     ncol = math.ceil((maxx - x0) / dx) + 2
-    rr, cc = np.meshgrid(np.arange(nrow), np.arange(ncol), indexing="ij")
-    rr = rr.ravel()
-    cc = cc.ravel()
+    grr, gcc = np.meshgrid(np.arange(nrow), np.arange(ncol), indexing="ij")
+    rr = grr.ravel()
+    cc = gcc.ravel()
     xs = x0 + (cc + 0.5 * (rr & 1)) * dx
     ys = y0 + rr * dy
     pts = shapely.points(xs, ys)

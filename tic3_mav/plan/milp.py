@@ -24,7 +24,7 @@ def cbc_path() -> str | None:
     """The CBC executable COIN_CMD runs: cbcbox's (``pip install pulp[cbc]``), PuLP 3's bundled one, or the
     PATH's; None when there is none."""
     try:
-        import cbcbox  # type: ignore[import-not-found]
+        import cbcbox
 
         p = cbcbox.cbc_bin_path()
         if os.access(p, os.X_OK):

@@ -218,7 +218,7 @@ def _corridor_claims(problem: Problem, grid: HexGrid, states: list[_State]) -> l
     cannot stray far from that line: every route of length v·T stays within (v·T - D)/2 of it, so the cells
     within R - (v·T - D)/2 of the line are seen by it whatever it does (its shortest route must be the straight
     line, clear of the no-fly zones). Other vehicles sweeping them early would sweep them twice."""
-    claims = []
+    claims: list[NDArray[np.bool_] | None] = []
     for st in states:
         v = st.v
         ex, ey, nx, ny = v.entry.x_m, v.entry.y_m, v.exit.x_m, v.exit.y_m

@@ -138,7 +138,7 @@ def visibility_graph(goal: tuple[float, float], obstacles: Sequence[Polygon], *,
     verts: list[tuple[float, float]] = []
     for o in obs:
         for ring in (o.exterior, *o.interiors):
-            verts.extend(tuple(map(float, c)) for c in list(ring.coords)[:-1])
+            verts.extend((float(c[0]), float(c[1])) for c in list(ring.coords)[:-1])
     nodes = np.asarray(verts, dtype=float).reshape(-1, 2)
     g = VisibilityGraph(goal, obs, nodes, np.zeros(len(nodes)), np.full(len(nodes), -1, dtype=np.int64), cores)
     k = len(nodes)

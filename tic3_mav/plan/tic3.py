@@ -217,7 +217,7 @@ def plan_tic3(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | N
     clock_cut = [f"layout run seed {r['seed']}: stopped at {r['iterations']} of {r['planned_iterations']} "
                  "iterations (the clock reached the stage's share of the budget)" for r in tried
                  if "iterations" in r and r["iterations"] != r["planned_iterations"]]
-    done_its = sum(int(r["iterations"]) for r in tried if isinstance(r.get("iterations"), int))
+    done_its = sum(n for n in (r.get("iterations") for r in tried) if isinstance(n, int))
     base = Plan(METHOD, PlanStatus.EXACT, trajs, s, time.perf_counter() - t_start, t_cov, f_cov,
                 PlanDiagnostics(exact_coverage=cov, layout=dict(layout_diag), stage="layout"))
     best = base

@@ -321,7 +321,7 @@ def _optimise_compiled(problem: Problem, *, iterations: int, seed: int, covered:
     # same-altitude separation model (as layout._Search._separation_model)
     partners = np.array([[int(j != k and math.isclose(o.altitude_m, v.altitude_m, abs_tol=1e-6))
                           for j, o in enumerate(vs)] for k, v in enumerate(vs)], dtype=np.int64).reshape(nveh, nveh)
-    has_partner = partners.any(axis=1)
+    has_partner = np.asarray(partners.any(axis=1), dtype=bool)
     need, sep_dt = 0.0, 1.0
     sep_t = np.zeros(2)
     if has_partner.any():

@@ -18,12 +18,13 @@ from __future__ import annotations
 import contextlib
 import math
 from collections.abc import Iterator
+from typing import Any
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
 
-_NJIT = {"cache": True, "nogil": True}
+_NJIT: dict[str, Any] = {"cache": True, "nogil": True}
 
 
 @numba.njit(**_NJIT)

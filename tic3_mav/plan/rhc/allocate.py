@@ -67,7 +67,7 @@ def corridor_route(problem: Problem, v: Vehicle, grid: HexGrid, seen: NDArray[np
     dmin = np.minimum(d1, d2)
     score = (dmin <= r) @ w
     # rank > 0: the rank-th best bend among those at least a footprint radius from every better one
-    order = np.argsort(-score, kind="stable")
+    order = np.argsort(-np.asarray(score, dtype=float), kind="stable")
     chosen: list[int] = []
     for j in order.tolist():
         if all(math.hypot(bx[j] - bx[i], by[j] - by[i]) >= r for i in chosen):

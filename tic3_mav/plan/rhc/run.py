@@ -164,9 +164,10 @@ def plan_once(problem: Problem, *, wall_s: float, covered: BaseGeometry | None,
             _, ci = grid.seen_by_disk(fx, fy, st.setup.seen_radius_m)
             seen[ci] = True
             continue
-        tr = fixed.get(st.name)
-        if tr is None:
+        kept = fixed.get(st.name)
+        if kept is None:
             continue
+        tr = kept
         st.done = True
         st.final = tr
         st.ct, st.cx, st.cy = [tr.t_s], [tr.x_m], [tr.y_m]

@@ -104,9 +104,9 @@ def solve_stage(ctx: RunState, trees: list[SequenceTree], states: list[VehicleSt
     diag["ip_sizes"].append({"binaries": sum(len(r) for r in x), "cells": len(ys), "conflicts": len(conflicts)})
     pick = []
     for a in range(n):
-        vals = [pulp.value(xv) or 0.0 for xv in x[a]]
-        k = int(np.argmax(vals))
-        if vals[k] < 0.5:  # no integer solution reported (time limit): fall back to the best own value
+        got = [pulp.value(xv) or 0.0 for xv in x[a]]
+        k = int(np.argmax(got))
+        if got[k] < 0.5:  # no integer solution reported (time limit): fall back to the best own value
             k = int(np.argmax(coef[a]))
         pick.append(k)
     return pick

@@ -44,7 +44,7 @@ def variants(settings: PlannerSettings, n: int) -> list[dict[str, object]]:
     """
     rng = np.random.default_rng(settings.seed)
     out: list[dict[str, object]] = [{}]
-    seen_keys = {()}
+    seen_keys: set[tuple[tuple[str, object], ...]] = {()}
     tries = 0
     local_keys = list(LOCAL_SPACE)
     while len(out) < n and tries < 50 * n:
