@@ -42,3 +42,27 @@ def small_problem(**planner) -> Problem:
     planner.setdefault("layout", False)  # the receding-horizon stage alone (test_tic3: the pipeline)
     settings = PlannerSettings.of(time_limit_s=20.0, **planner)
     return Problem("small", LocalFrame.at(0.0, 0.0), area, nf, (v1, v2), d_safe_m=300.0, planner=settings)
+
+
+def vehicle(name, sysid, *, speed, rho, alt, r, entry, exit_xy, t_exit, kind=VehicleKind.FIXED_WING) -> Vehicle:
+    """A vehicle entering at ``entry`` = (x, y, heading) at t = 0, due at ``exit_xy`` at ``t_exit`` (α_d 200 m,
+    α_t 30 s), disk footprint of radius ``r``."""
+    return Vehicle(name, kind, sysid, speed, rho, alt, DiskFootprint(r), Pose(*entry, 0.0),
+                   ExitState(exit_xy[0], exit_xy[1], t_exit, None, 200.0, 30.0))
+
+
+def lawnmower_problem(**planner) -> Problem:
+    """A 30 x 20 km area with a no-fly block; two same-altitude planes and a boat."""
+    area = box(0, 0, 30_000, 20_000)
+    nofly = NoFlyZone("block", box(13_000, 6_000, 17_000, 14_000))
+    vs = (
+        vehicle("a", 1, speed=40.0, rho=300.0, alt=500.0, r=1_500.0, entry=(2_000.0, 0.0, math.pi / 2),
+                exit_xy=(2_000.0, 20_000.0), t_exit=2_400.0),
+        vehicle("b", 2, speed=40.0, rho=300.0, alt=500.0, r=1_500.0, entry=(28_000.0, 20_000.0, -math.pi / 2),
+                exit_xy=(28_000.0, 0.0), t_exit=2_400.0),
+        vehicle("boat", 3, speed=8.0, rho=50.0, alt=0.0, r=4_000.0, entry=(15_000.0, 0.0, math.pi / 2),
+                exit_xy=(20_000.0, 0.0), t_exit=4_000.0,
+                kind=VehicleKind.SURFACE),
+    )
+    return Problem("small", LocalFrame.at(45.0, 7.0), area, (nofly,), vs, d_safe_m=500.0,
+                   planner=PlannerSettings.of(method="lawnmower", time_limit_s=4.0, **planner))

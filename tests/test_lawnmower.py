@@ -12,6 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from shapely.geometry import LineString, Polygon, box
 
+from tests.planning_fixtures import lawnmower_problem, vehicle
 from tic3_mav.evaluate import evaluate
 from tic3_mav.geo import LocalFrame
 from tic3_mav.plan.lawnmower.lanes import Sweep, lanes
@@ -20,37 +21,15 @@ from tic3_mav.plan.lawnmower.routes import planned_margins, route_context, sweep
 from tic3_mav.plan.lawnmower.search import allocate_regions, plan_lawnmower
 from tic3_mav.plan.termination import Budget
 from tic3_mav.plan.transit import route_clear
-from tic3_mav.problem import DiskFootprint, ExitState, NoFlyZone, PlannerSettings, Pose, Problem, Vehicle, VehicleKind
+from tic3_mav.problem import NoFlyZone, PlannerSettings, Problem
 from tic3_mav.trajectory import PlanStatus
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _vehicle(name, sysid, *, speed, rho, alt, r, entry, exit_xy, t_exit, kind=VehicleKind.FIXED_WING):
-    return Vehicle(name, kind, sysid, speed, rho, alt, DiskFootprint(r), Pose(*entry, 0.0),
-                   ExitState(exit_xy[0], exit_xy[1], t_exit, None, 200.0, 30.0))
-
-
-def small_problem(**planner) -> Problem:
-    """A 30 x 20 km area with a no-fly block; two same-altitude planes and a boat."""
-    area = box(0, 0, 30_000, 20_000)
-    nofly = NoFlyZone("block", box(13_000, 6_000, 17_000, 14_000))
-    vs = (
-        _vehicle("a", 1, speed=40.0, rho=300.0, alt=500.0, r=1_500.0, entry=(2_000.0, 0.0, math.pi / 2),
-                 exit_xy=(2_000.0, 20_000.0), t_exit=2_400.0),
-        _vehicle("b", 2, speed=40.0, rho=300.0, alt=500.0, r=1_500.0, entry=(28_000.0, 20_000.0, -math.pi / 2),
-                 exit_xy=(28_000.0, 0.0), t_exit=2_400.0),
-        _vehicle("boat", 3, speed=8.0, rho=50.0, alt=0.0, r=4_000.0, entry=(15_000.0, 0.0, math.pi / 2),
-                 exit_xy=(20_000.0, 0.0), t_exit=4_000.0,
-                 kind=VehicleKind.SURFACE),
-    )
-    return Problem("small", LocalFrame.at(45.0, 7.0), area, (nofly,), vs, d_safe_m=500.0,
-                   planner=PlannerSettings.of(method="lawnmower", time_limit_s=4.0, **planner))
-
-
 @pytest.fixture(scope="module")
 def small_plan():
-    p = small_problem()
+    p = lawnmower_problem()
     return p, plan_lawnmower(p, Budget.from_limits(time_limit_s=4.0), max_layouts=12)
 
 
@@ -82,7 +61,7 @@ def test_coverage_is_decent(small_plan):
 
 
 def test_deterministic_for_a_seed():
-    p = small_problem()
+    p = lawnmower_problem()
     a = plan_lawnmower(p, Budget.from_limits(time_limit_s=30.0), max_layouts=5, seed=3)
     b = plan_lawnmower(p, Budget.from_limits(time_limit_s=30.0), max_layouts=5, seed=3)
     for ta, tb in zip(a.trajectories, b.trajectories, strict=True):
@@ -98,7 +77,7 @@ def test_split_by_area_and_capacity_shares():
     regions = guillotine_regions(sq, ["x", "y", "z"], {"x": 1.0, "y": 2.0, "z": 1.0}, [Cut(1, math.pi / 2)] * 2)
     assert [round(regions[n].area, 4) for n in "xyz"] == [25.0, 50.0, 25.0]
     # Capacity shares on the small problem: every region's area is proportional to 2·r·v·T.
-    p = small_problem()
+    p = lawnmower_problem()
     regs = allocate_regions(p, time_limit_s=2.0, max_layouts=1)
     total = sum(v.sweep_capacity_m2 for v in p.vehicles)
     for v in p.vehicles:
@@ -106,7 +85,7 @@ def test_split_by_area_and_capacity_shares():
 
 
 def test_lanes_are_at_most_2r_apart_and_avoid_the_no_fly_zone():
-    p = small_problem()
+    p = lawnmower_problem()
     ctx = route_context(p)
     region = Polygon([(0, 0), (30_000, 0), (30_000, 20_000), (0, 20_000)])
     ls = lanes(region, ctx.fly["a"], 1_500.0, Sweep(0.0, False, False, 0.0))
@@ -122,7 +101,7 @@ def test_lanes_are_at_most_2r_apart_and_avoid_the_no_fly_zone():
 
 
 def test_sweep_route_is_cut_to_reach_the_exit_on_time():
-    p = small_problem()
+    p = lawnmower_problem()
     ctx = route_context(p)
     v = p.vehicle("a")
     vr = sweep_route(v, p.area, Sweep(math.pi / 2, False, False, 0.2), ctx)
@@ -134,7 +113,7 @@ def test_sweep_route_is_cut_to_reach_the_exit_on_time():
 
 
 def test_early_vehicle_loiters_until_due():
-    p = small_problem()
+    p = lawnmower_problem()
     ctx = route_context(p)
     v = p.vehicle("a")
     tiny = box(0, 0, 4_000, 4_000)
@@ -144,7 +123,7 @@ def test_early_vehicle_loiters_until_due():
 
 
 def test_covered_area_is_left_out_and_counted():
-    p = small_problem()
+    p = lawnmower_problem()
     covered = box(0, 0, 15_000, 20_000)
     regs = allocate_regions(p, covered=covered, time_limit_s=2.0, max_layouts=1)
     for r in regs.values():
@@ -176,8 +155,8 @@ def test_random_fields_keep_every_constraint(w, h, nfx, nfy, ex, xx, slack, seed
     entry = (ex * w, 0.0, math.pi / 2)
     exit_xy = (xx * w, h)
     t_exit = slack * math.hypot(exit_xy[0] - entry[0], h) / speed + 600.0
-    v1 = _vehicle("p", 1, speed=speed, rho=rho, alt=100.0, r=600.0, entry=entry, exit_xy=exit_xy, t_exit=t_exit)
-    v2 = _vehicle("q", 2, speed=15.0, rho=30.0, alt=200.0, r=400.0, entry=(w, 0.5 * h, math.pi),
+    v1 = vehicle("p", 1, speed=speed, rho=rho, alt=100.0, r=600.0, entry=entry, exit_xy=exit_xy, t_exit=t_exit)
+    v2 = vehicle("q", 2, speed=15.0, rho=30.0, alt=200.0, r=400.0, entry=(w, 0.5 * h, math.pi),
                   exit_xy=(0.0, 0.5 * h), t_exit=slack * w / 15.0 + 600.0)
     p = Problem("rnd", LocalFrame.at(45.0, 7.0), area, (nofly,), (v1, v2), d_safe_m=50.0,
                 planner=PlannerSettings.of(method="lawnmower"))
@@ -191,7 +170,7 @@ def test_random_fields_keep_every_constraint(w, h, nfx, nfy, ex, xx, slack, seed
 def test_no_vehicles_is_a_planning_error():
     from tic3_mav.errors import PlanningError
 
-    p = small_problem()
+    p = lawnmower_problem()
     with pytest.raises(PlanningError, match="no vehicles"):
         plan_lawnmower(p.with_vehicles([]), Budget.from_limits(time_limit_s=1.0))
 
@@ -199,7 +178,7 @@ def test_no_vehicles_is_a_planning_error():
 def test_prescribed_exit_heading_is_flown():
     from dataclasses import replace
 
-    p = small_problem()
+    p = lawnmower_problem()
     a = p.vehicle("a")
     a2 = replace(a, exit=replace(a.exit, heading_rad=0.0))  # leave heading east
     p2 = replace(p, vehicles=(a2, p.vehicle("boat")))
