@@ -10,17 +10,14 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from shapely.geometry import LineString, Polygon, box
+from shapely.geometry import box
 
 from tests.planning_fixtures import lawnmower_problem, vehicle
 from tic3_mav.evaluate import evaluate
 from tic3_mav.geo import LocalFrame
-from tic3_mav.plan.lawnmower.lanes import Sweep, lanes
-from tic3_mav.plan.lawnmower.partition import Cut, guillotine_regions, split_by_area
-from tic3_mav.plan.lawnmower.routes import planned_margins, route_context, sweep_route
+from tic3_mav.plan.lawnmower.routes import planned_margins
 from tic3_mav.plan.lawnmower.search import allocate_regions, plan_lawnmower
 from tic3_mav.plan.termination import Budget
-from tic3_mav.plan.transit import route_clear
 from tic3_mav.problem import NoFlyZone, PlannerSettings, Problem
 from tic3_mav.trajectory import PlanStatus
 
@@ -69,57 +66,13 @@ def test_deterministic_for_a_seed():
         assert np.array_equal(ta.x_m, tb.x_m) and np.array_equal(ta.t_s, tb.t_s)
 
 
-def test_split_by_area_and_capacity_shares():
-    sq = box(0, 0, 10, 10)
-    a, b = split_by_area(sq, 0.3, 0.0)
-    assert a.area == pytest.approx(30.0, rel=1e-6) and b.area == pytest.approx(70.0, rel=1e-6)
-    assert a.bounds[3] == pytest.approx(3.0, rel=1e-5)  # a horizontal cut: the lower 30 %
-    regions = guillotine_regions(sq, ["x", "y", "z"], {"x": 1.0, "y": 2.0, "z": 1.0}, [Cut(1, math.pi / 2)] * 2)
-    assert [round(regions[n].area, 4) for n in "xyz"] == [25.0, 50.0, 25.0]
-    # Capacity shares on the small problem: every region's area is proportional to 2·r·v·T.
+def test_regions_follow_the_capacity_shares():
+    """Every region's area is proportional to 2·r·v·T (the cuts: tests/test_lawnmower_partition.py)."""
     p = lawnmower_problem()
     regs = allocate_regions(p, time_limit_s=2.0, max_layouts=1)
     total = sum(v.sweep_capacity_m2 for v in p.vehicles)
     for v in p.vehicles:
         assert regs[v.name].area / p.area_m2 == pytest.approx(v.sweep_capacity_m2 / total, rel=1e-3)
-
-
-def test_lanes_are_at_most_2r_apart_and_avoid_the_no_fly_zone():
-    p = lawnmower_problem()
-    ctx = route_context(p)
-    region = Polygon([(0, 0), (30_000, 0), (30_000, 20_000), (0, 20_000)])
-    ls = lanes(region, ctx.fly["a"], 1_500.0, Sweep(0.0, False, False, 0.0))
-    ys = sorted({round(a[1], 6) for a, _ in ls})
-    assert max(np.diff(ys)) <= 3_000.0 + 1e-6
-    assert ys[0] <= 1_500.0 + 1e-6 and ys[-1] >= 20_000.0 - 1_500.0 - 1e-6
-    nofly = p.no_fly[0].polygon
-    for a, b in ls:
-        assert LineString([a, b]).distance(nofly) >= 300.0  # lanes keep a turn radius from it
-    # Alternate lanes run in opposite directions (boustrophedon).
-    dirs = [np.sign(b[0] - a[0]) for a, b in ls if abs(b[0] - a[0]) > 1]
-    assert any(d > 0 for d in dirs) and any(d < 0 for d in dirs)
-
-
-def test_sweep_route_is_cut_to_reach_the_exit_on_time():
-    p = lawnmower_problem()
-    ctx = route_context(p)
-    v = p.vehicle("a")
-    vr = sweep_route(v, p.area, Sweep(math.pi / 2, False, False, 0.2), ctx)
-    assert vr is not None and vr.on_time
-    assert vr.lanes_flown < vr.lanes_total  # the whole area is far too big for one plane
-    assert route_clear(vr.route, ctx.obstacles["a"])
-    end = vr.route.end_pose()
-    assert math.hypot(end[0] - v.exit.x_m, end[1] - v.exit.y_m) < 1e-3
-
-
-def test_early_vehicle_loiters_until_due():
-    p = lawnmower_problem()
-    ctx = route_context(p)
-    v = p.vehicle("a")
-    tiny = box(0, 0, 4_000, 4_000)
-    vr = sweep_route(v, tiny, Sweep(0.0, False, False, 0.2), ctx)
-    assert vr is not None and vr.on_time and vr.loiter_s > 600
-    assert abs(vr.route.length_m / v.speed_m_s - v.task_s) <= v.exit.time_tolerance_s
 
 
 def test_covered_area_is_left_out_and_counted():
