@@ -66,3 +66,18 @@ def test_time_budget_on_a_slow_machine_degrades_gracefully(monkeypatch):
     assert pl.status == PlanStatus.EXACT
     w = pl.diagnostics.work
     assert w is not None and w.mode == "time" and w.done_share < 1.0
+
+
+@pytest.mark.parametrize("layout", [True, False])
+def test_the_worker_count_does_not_change_the_plan(layout):
+    """``workers`` (the budget group) only says how many processes share the work: the work itself is sized
+    for a fixed parallelism, so one worker and two give the identical plan (the layout runs, and the
+    receding-horizon search's variants and refinement)."""
+    p = small_problem(layout=layout, refine_rounds=1 if layout else 0, variants=1 if layout else 3)
+    work_s = 3.0 if layout else 20.0  # work enough for three variants
+    one = plan(p.with_planner(workers=1), work_s=work_s)
+    two = plan(p.with_planner(workers=2), work_s=work_s)
+    for ta, tb in zip(one.trajectories, two.trajectories, strict=True):
+        assert np.array_equal(ta.x_m, tb.x_m) and np.array_equal(ta.t_s, tb.t_s)
+    if not layout:
+        assert one.diagnostics.search is not None and one.diagnostics.search["variants_tried"] > 1
