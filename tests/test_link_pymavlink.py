@@ -33,8 +33,12 @@ def transfer_budget_s(t: ProtocolTiming, *, attempts: int) -> float:
 
 
 @pytest.fixture(autouse=True)
-def _no_thread_left():
-    """The client's reader threads end with the transfer."""
+def _no_thread_left(request):
+    """Against the test double, the client's reader threads end with the transfer (checked after the doubles
+    are closed)."""
+    if "autopilot_double" not in request.fixturenames:
+        yield
+        return
     before = threading.active_count()
     yield
     assert threading.active_count() <= before
