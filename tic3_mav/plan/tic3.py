@@ -118,7 +118,8 @@ def plan_tic3(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | N
     planned_its = sum(r.iterations * max(1, r.reheats) for r in first + second)
     slow = 1.0  # how much slower than the cost model this machine is (time budgets only)
     # the clock (time budgets only) stops the layout's annealing early enough to measure its runs after
-    measure_s = 2.0 * EVALUATE_S * n_veh * (PLANNED_PARALLELISM + 1)
+    # (each worker flies and measures its own run right after it, in parallel: twice one run's model cost)
+    measure_s = 2.0 * EVALUATE_S * n_veh
     layout_deadline = budget_obj.deadline(CLOCK_STOP_SHARE * share, reserve_s=measure_s)
     deadline = budget_obj.deadline(CLOCK_STOP_SHARE)
     n_total = len(first) + len(second) + 1
