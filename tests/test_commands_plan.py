@@ -52,8 +52,8 @@ def test_plan_writes_the_folder_and_reports(scenario_file, tmp_path, fake_planne
                                "--seed", "3", "--method", "lawnmower"], capsys)
     assert rc == 0, stderr
     # --time-limit is the command's wall time: the planner gets it less the start-up and the writing reserve
-    assert planning_budget_s(5, 3, started_s=0.0) == 3.5
-    assert 0.6 * 5 <= fake_planner[0]["time_limit_s"] <= 3.5 and fake_planner[0]["seed"] == 3
+    assert planning_budget_s(5, 3, started_s=0.0) == pytest.approx(5 - 0.75 - 0.6)
+    assert 0.6 * 5 <= fake_planner[0]["time_limit_s"] <= 5 - 1.35 and fake_planner[0]["seed"] == 3
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     assert summary["time_limit_s"] == 5 and summary["planning_budget_s"] == round(fake_planner[0]["time_limit_s"], 2)
     assert fake_planner[0]["method"] == "lawnmower"

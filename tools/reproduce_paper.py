@@ -270,12 +270,18 @@ def write_doc(path: Path, scenario: Scenario, rs: list[Run], machine_desc: str, 
         "Why the paper's method as written falls short of the paper's figures here: its only long-range term is "
         "the terminal cost, which is zero while a vehicle has more than t_safe of slack, so each vehicle "
         "sweeps greedily what its short horizon sees (H steps of δ, about 45 km for a UAV), crosses ground "
-        "others will see, and leaves gaps that no later stage is drawn to (the tie-break only breaks ties). The "
-        "paper does not state δ1, δ2, m, H, r, t_safe or where the no-fly zone is, and its result is sensitive to "
-        "them: on this scenario the same method gives 57-69 % over δ = 135-400 s and H = 3-5 (our sweep, "
-        "2026-12-16), none near 83 %. The cell rule (a cell counts when its whole disk is inside the footprint) "
-        "also makes the planner under-count what a swath sees (R - r of R), so lanes are planned closer than "
-        "the footprint allows.",
+        "others will see, and leaves gaps that no later stage is drawn to (the tie-break only breaks ties). "
+        "Measured on its 61.7 % plan (2026-12-16): the vehicles' swaths add up to 79.4 % of Ω, so 17.7 points "
+        "were seen twice, most of it ground the slow USV (70 km radar, 43 km of slack over its straight line) "
+        "sweeps anyway after a UAV or the tactical UAV got there first. The corridor claims (docs/planner.md) "
+        "remove the part of that the USV cannot avoid seeing (61.7 -> 65.6 %). Other remedies measured on work "
+        "budgets, none adopted: a smaller cell radius (resolution 0.15 instead of 0.35: 62.5 %), m chosen so "
+        "that the first curvature level turns at the footprint radius (58.2 %), no tie-break (64.0 %), an "
+        "attraction to unseen ground instead of the tie-break (70.4 % here but 45.6 % instead of 51.8 % on "
+        "bench_bay; with it horizon 4 gave 59.8 %, horizon 5 66.1 %: a longer horizon is not better here). "
+        "The paper does not state δ1, δ2, m, H, r, t_safe or where the no-fly "
+        "zone is, and its result is sensitive to them: on this scenario the same method gives 57-73 % over "
+        "these choices, none near 83 %.",
         "",
     ]
     if (path.parent / "img" / "paper_compare.png").is_file() and any(r.result.get("timeline_t_s") for r in rs):

@@ -134,10 +134,10 @@ def _progress_printer(enabled: bool) -> Callable[[int, int, float, float], None]
 
 
 #: what ``tic3 plan`` keeps back from ``--time-limit`` for its work after planning (exact evaluation, missions,
-#: plan folder, MCAP): a second plus a quarter second per vehicle (paper scenario on the 2-core reference
-#: machine: 1.2 s), at most 30 % of the limit
-WRITE_RESERVE_S = 1.0
-WRITE_RESERVE_PER_VEHICLE_S = 0.25
+#: plan folder, MCAP): 0.75 s plus 0.2 s per vehicle, at most 30 % of the limit (paper scenario, 2-core
+#: machine at load ~4, 2026-12-16: 1.3 s after planning, 1.2 s of start-up before it)
+WRITE_RESERVE_S = 0.75
+WRITE_RESERVE_PER_VEHICLE_S = 0.2
 
 
 def planning_budget_s(time_limit_s: float, n_vehicles: int, *, started_s: float) -> float:

@@ -38,6 +38,7 @@ from tic3_mav.plan.layout.anneal import XY, GuideRoutes, optimise_layout
 from tic3_mav.plan.layout.fly import fly_guides
 from tic3_mav.plan.layout.rounds import (
     EVALUATE_S,
+    REHEAT_ITERATIONS,
     LayoutRun,
     lawnmower_start,
     lawnmower_start_s,
@@ -155,7 +156,11 @@ def plan_tic3(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | N
         t_lawn = time.time()
         try:
             # sized by its number of layouts alone (its own clock would make the start depend on the load)
-            init, lawn = lawnmower_start(problem, covered=covered, seed=s.seed, budget_s=layout_s)
+            # (a time budget also stops it by the clock at twice its model cost, at least a quarter of the budget)
+            start_limit = (max(2.0 * lawnmower_start_s(n_veh, layout_s), 0.25 * budget) if budget_obj.clock
+                           else None)
+            init, lawn = lawnmower_start(problem, covered=covered, seed=s.seed, budget_s=layout_s,
+                                         time_limit_s=start_limit)
         except PlanningError as e:  # the layout search then starts from the direct routes
             errors.append(f"lawnmower start: {e}")
             init, lawn = None, None
@@ -178,7 +183,18 @@ def plan_tic3(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | N
                           "coverage": round(ev.coverage_fraction, 4), "ok": ev.all_ok,
                           "failed": [c.name for c in ev.checks if not c.ok]})
             candidates.append(_measured(problem, ev, len(tried) - 1, lawn.trajectories, None, {}, covered))
-        measure(first, _run_all(problem, first, covered, layout_deadline, pool, init=init))
+        t_round1 = time.time()
+        results1 = _run_all(problem, first, covered, layout_deadline, pool, init=init)
+        round1_s = time.time() - t_round1
+        measure(first, results1)
+        if budget_obj.clock:
+            # a time budget: round two gets the reheats that fit in what is left of the stage at the pace round
+            # one had on this machine (the model sized it before the start; a faster or less loaded machine
+            # would otherwise leave budget unused, a slower one is stopped by the clock anyway)
+            second = _fit_round_two(first, results1, second, round1_s, layout_deadline - time.time(),
+                                    workers=workers, seed=s.seed)
+            planned_its = sum(r.iterations * max(1, r.reheats) for r in first + second)
+            n_total = len(first) + len(second) + 1
         if second:
             # round two goes with the winners: the best layouts of round one (every constraint kept first)
             ranked = sorted((c for c in candidates if c.guides is not None), key=_Candidate.rank, reverse=True)
@@ -260,6 +276,25 @@ def plan_tic3(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | N
     return Plan(METHOD, status, best.trajectories, s, time.perf_counter() - t_start,
                 best.coverage_t_s if best is not base else t_cov,
                 best.coverage_fraction if best is not base else f_cov, diag)
+
+
+def _fit_round_two(first: list[LayoutRun], results: list[_Flown | PlanningError], second: list[LayoutRun],
+                   round1_s: float, left_s: float, *, workers: int, seed: int) -> list[LayoutRun]:
+    """Round two for a time budget: as many reheats of :data:`REHEAT_ITERATIONS` as fit in ``left_s`` wall
+    seconds at round one's measured pace per worker (none when round one was stopped by the clock or nothing
+    fits; a round two where the model planned none when at least one reheat fits)."""
+    done = [r.guides.iterations for r in results if isinstance(r, _Flown)]
+    if round1_s <= 0 or not done or any(r.guides.iterations < run.iterations for run, r in zip(
+            first, results, strict=True) if isinstance(r, _Flown)):
+        return second
+    pace = sum(done) / max(1, workers) / round1_s  # proposals per wall second per worker, flying included
+    fit = int(left_s * pace / REHEAT_ITERATIONS)
+    if fit < 1:
+        return second
+    if second:
+        return [replace(r, reheats=fit) for r in second]
+    w = max(1, min(workers, len(done)))
+    return [LayoutRun(seed + len(first) + k, "continue", REHEAT_ITERATIONS, fit, k) for k in range(w)]
 
 
 def _repair_separation(problem: Problem, candidates: list[_Candidate], tried: list[dict[str, object]],

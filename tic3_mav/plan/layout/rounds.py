@@ -123,14 +123,18 @@ def lawnmower_init(problem: Problem, *, covered: BaseGeometry | None, seed: int)
     return lawnmower_start(problem, covered=covered, seed=seed)[0]
 
 
-def lawnmower_start(problem: Problem, *, covered: BaseGeometry | None, seed: int, budget_s: float | None = None
-                    ) -> tuple[dict[str, list[XY]], Plan]:
+def lawnmower_start(problem: Problem, *, covered: BaseGeometry | None, seed: int, budget_s: float | None = None,
+                    time_limit_s: float | None = None) -> tuple[dict[str, list[XY]], Plan]:
     """A quick lawnmower plan (:func:`lawnmower_layouts` for a layout budget of ``budget_s`` model seconds)
-    and its interior waypoints, simplified to its turn points."""
+    and its interior waypoints, simplified to its turn points. ``time_limit_s`` (time budgets only): the clock
+    also stops its search there (its cost model counts vehicles, not how many lanes a field needs: the small
+    field's quads take 8x the model's time)."""
 
     # sized by its number of layouts alone, on a work budget (its own clock would make the start load-dependent)
-    lp = plan_lawnmower(problem, Budget.from_limits(time_limit_s=LAWNMOWER_INIT_S, work_s=LAWNMOWER_INIT_S),
-                        covered=covered, max_layouts=lawnmower_layouts(len(problem.vehicles), budget_s), seed=seed)
+    start_budget = (Budget.from_limits(time_limit_s=LAWNMOWER_INIT_S, work_s=LAWNMOWER_INIT_S)
+                    if time_limit_s is None else Budget.from_limits(time_limit_s=time_limit_s))
+    lp = plan_lawnmower(problem, start_budget, covered=covered,
+                        max_layouts=lawnmower_layouts(len(problem.vehicles), budget_s), seed=seed)
     out: dict[str, list[XY]] = {}
     info = lp.diagnostics.details.get("vehicles", {})
     for tr in lp.trajectories:
