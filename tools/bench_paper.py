@@ -424,6 +424,9 @@ def render(rows: list[tuple[Run, dict[str, Any]]], *, quick: bool, info: dict[st
         "any machine, so it shows the planner's quality independent of the load. *CPU s* is the CPU time "
         "(user + system) `os.wait4` reports for the row's process; Linux counts its finished worker processes "
         "in it, so it is about what an idle 2-core machine would need.",
+        "- **the command**: `tic3 plan SCENARIO --time-limit 10 --out TMP --json` as a user runs it; *wall s* is the "
+        "whole command (interpreter start-up, planning, exact evaluation, missions, plan folder, MCAP), *plan s* "
+        "its planning, the stages column the planner's share of the 10 s (docs/planner.md).",
         "- **other scenarios**: `small_field` (three quads, L-shaped field with a pond), `bench_bay` (a concave bay "
         "with two lakes and three islands, two UAVs at different altitudes and a USV), `bench_one_altitude` "
         "(five UAVs at one altitude entering 6 km apart); *5 m turns* is the small field with every turn radius "

@@ -278,7 +278,8 @@ def write_doc(path: Path, scenario: Scenario, rs: list[Run], machine_desc: str, 
         "budgets, none adopted: a smaller cell radius (resolution 0.15 instead of 0.35: 62.5 %), m chosen so "
         "that the first curvature level turns at the footprint radius (58.2 %), no tie-break (64.0 %), an "
         "attraction to unseen ground instead of the tie-break (70.4 % here but 45.6 % instead of 51.8 % on "
-        "bench_bay; with it horizon 4 gave 59.8 %, horizon 5 66.1 %: a longer horizon is not better here). "
+        "bench_bay). A longer horizon helps little and not always: horizon 4 gave 59.8 % (without the claims), "
+        "horizon 5 with them 70.9 % (the row above, 33 s). "
         "The paper does not state δ1, δ2, m, H, r, t_safe or where the no-fly "
         "zone is, and its result is sensitive to them: on this scenario the same method gives 57-73 % over "
         "these choices, none near 83 %.",
