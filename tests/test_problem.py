@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import pytest
 
+from tests.conftest import REPO
+from tic3_mav.errors import ScenarioError
 from tic3_mav.problem import PLANNER_GROUPS, PLANNER_KEYS, MissionSettings, PlannerSettings, default_tolerance_m
 from tic3_mav.scenario import load_scenario, settings_dict
 
@@ -74,3 +77,39 @@ def test_mission_tolerance_defaults_to_two_percent_of_the_footprint(paper_scenar
     v = paper_scenario.problem.vehicles[0]
     assert MissionSettings().tolerance_m(v) == pytest.approx(default_tolerance_m(v.footprint_radius_m))
     assert MissionSettings(waypoint_tolerance_m=3.0).tolerance_m(v) == 3.0
+
+
+#: Settings with no [planner] key (set from code: docs/scenario.md says so).
+CODE_ONLY = {"turn_per_step_rad", "ip_enumerate_max"}
+#: A valid value for every setting whose default is None (choose per vehicle / not set).
+_SAMPLE = {"step_s": 30.0, "transition_s": 5.0, "cell_radius_m": 100.0, "terminal_weight": 2.0,
+           "separation_margin_m": 5.0, "no_fly_margin_m": 5.0, "lane_heading_deg": 45.0, "turnaround_m": 12.0}
+
+
+def _toml(v) -> str:
+    return ("true" if v else "false") if isinstance(v, bool) else f'"{v}"' if isinstance(v, str) else repr(v)
+
+
+def test_every_setting_but_the_code_only_ones_is_a_scenario_key(write_scenario):
+    defaults = PlannerSettings().flat()
+    for key in PLANNER_KEYS:
+        value = _SAMPLE.get(key, defaults[key])
+        assert value is not None, key
+        path = write_scenario(replace=[("[fleet]", f"[planner]\n{key} = {_toml(value)}\n\n[fleet]")])
+        if key in CODE_ONLY:
+            with pytest.raises(ScenarioError, match=key):
+                load_scenario(path)
+        else:
+            assert load_scenario(path).problem.planner.value(key) == value, key
+
+
+def test_every_setting_is_in_the_scenario_docs_with_its_group():
+    """docs/scenario.md's [planner] table lists each key with the group it lands in (code-only ones below it)."""
+    text = (REPO / "docs" / "scenario.md").read_text(encoding="utf-8")
+    for key, (group, name) in PLANNER_KEYS.items():
+        where = "—" if group is None else f"`{group}.{name}`"
+        stem = key.removesuffix("_s").removesuffix("_m")
+        if key in CODE_ONLY:
+            assert f"`{key}`" in text and where in text, key
+        else:
+            assert re.search(rf"^\| `{re.escape(stem)}(_s|_m)?` [^|]*\| {re.escape(where)} \|", text, re.M), key
