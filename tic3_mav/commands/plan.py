@@ -139,12 +139,19 @@ def _progress_printer(enabled: bool) -> Callable[[int, int, float, float], None]
 WRITE_RESERVE_S = 0.75
 WRITE_RESERVE_PER_VEHICLE_S = 0.2
 
+#: the start-up (interpreter, imports, scenario, planner modules) of ``tic3 plan`` on a quiet 2-core machine; a
+#: slower start-up means a loaded machine, and the writing reserve grows by the same factor (load ~11: the
+#: start-up took 1.4 s and the writing 2.9 s)
+STARTUP_MODEL_S = 1.0
+
 
 def planning_budget_s(time_limit_s: float, n_vehicles: int, *, started_s: float) -> float:
     """The planner's share of a command budget of ``time_limit_s`` wall seconds, ``started_s`` of which the
     start-up has used already (imports, scenario): the rest less :data:`WRITE_RESERVE_S` and a per-vehicle
-    reserve, never below 60 % of the limit (a budget too short for the start-up still plans)."""
-    reserve = min(0.3 * time_limit_s, WRITE_RESERVE_S + WRITE_RESERVE_PER_VEHICLE_S * n_vehicles)
+    reserve (times how much slower than :data:`STARTUP_MODEL_S` the start-up was), at most 30 % of the limit,
+    never below 60 % of the limit (a budget too short for the start-up still plans)."""
+    slow = max(1.0, started_s / STARTUP_MODEL_S)
+    reserve = min(0.3 * time_limit_s, slow * (WRITE_RESERVE_S + WRITE_RESERVE_PER_VEHICLE_S * n_vehicles))
     return max(0.6 * time_limit_s, time_limit_s - max(0.0, started_s) - reserve)
 
 

@@ -13,13 +13,15 @@ import math
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from tic3_mav.commands import add_output_flags
 from tic3_mav.errors import ExportError
 from tic3_mav.fileio import write_bytes_atomic
-from tic3_mav.report import MappingReport, ReportInput, format_table, render_report
-from tic3_mav.report.flown import flown_exit_errors, flown_tracks
+
+if TYPE_CHECKING:  # tic3_mav.report pulls in matplotlib (0.75 s): imported where a report is made, so that
+    # every other tic3 command starts without it (tic3 plan --time-limit counts its start-up)
+    from tic3_mav.report import MappingReport, ReportInput
 
 REPORT_FILES = ("coverage_map.png", "coverage_time.png", "report.html", "overlap_map.png", "overlap_map_flown.png")
 
@@ -60,6 +62,9 @@ class _Progress:
 def load_report_input(folder: Path, *, use_replay: bool = True) -> tuple[ReportInput, list[str]]:
     """Read a plan folder into a :class:`ReportInput` and notes for the user (raises ExportError naming the
     file on bad input). Missing mission files only drop the waypoints from the report (with a note)."""
+    from tic3_mav.report import ReportInput
+    from tic3_mav.report.flown import flown_exit_errors, flown_tracks
+
     if not folder.is_dir():
         raise ExportError(f"{folder}: not a folder (give the folder 'tic3 plan --out' wrote)")
     if not (folder / "plan.json").is_file():
@@ -169,6 +174,7 @@ def _format_mcap(s: dict[str, Any]) -> str:
 def run(args: argparse.Namespace) -> int:
     folder = Path(args.dir)
     from tic3_mav.batch.engine import is_study_dir
+    from tic3_mav.report import format_table, render_report
 
     if is_study_dir(folder):  # a folder `tic3 batch` wrote: the study's plots and worst cases
         return _study_report(folder, args)
@@ -233,6 +239,7 @@ def mapping_report(folder: Path, inp: ReportInput, *, use_replay: bool = True) -
     plan.json as ``tic3 plan`` did) and, after ``tic3 simulate``, the flown one from replay.mcap's photos."""
     from tic3_mav.export.bundle import prepare_export
     from tic3_mav.export.mapping import flown_overlap, mapping_figures
+    from tic3_mav.report import MappingReport
 
     export = prepare_export(inp.problem, inp.plan)
     fig = mapping_figures(inp.problem, inp.plan, [ve.waypoints for ve in export.vehicles])
