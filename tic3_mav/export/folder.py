@@ -350,6 +350,8 @@ def check_plan_document(path: Path, doc: dict[str, Any], vehicles: list[str]) ->
             r.err("", f"'{k}' must be a table, got {type_name(doc[k])}")
     if isinstance(doc.get("settings"), dict):
         _check_settings(r, doc["settings"])
+    if isinstance(doc.get("diagnostics"), dict):
+        _check_diagnostics(r, doc["diagnostics"])
     trs = doc.get("trajectories")
     if not isinstance(trs, list) or not trs:
         r.err("", "'trajectories' must be a non-empty array of tables" if "trajectories" in doc
@@ -406,6 +408,21 @@ def _number_array(r: Reader, d: dict[str, Any], where: str, key: str, *, require
             r.err(where, f"'{key}'[{k}] {why}")
             return None
     return len(v)
+
+
+def _check_diagnostics(r: Reader, d: dict[str, Any]) -> None:
+    """plan.json's diagnostics: the keys :class:`~tic3_mav.trajectory.PlanDiagnostics` reads as typed fields
+    (the rest is the planner's free-form record)."""
+    _optional(r, d, "diagnostics", "exact_coverage", lo=0, hi=1)
+    for key in ("reason", "stage"):
+        if d.get(key) is not None:
+            r.string(d, "diagnostics", key)
+    cut = d.get("clock_cut")
+    if cut is not None and not (isinstance(cut, list) and all(isinstance(c, str) for c in cut)):
+        r.err("diagnostics", f"'clock_cut' must be an array of strings, got {type_name(cut)}")
+    for key in ("work", "layout", "search", "mapping", "decision_states"):
+        if d.get(key) is not None and not isinstance(d[key], dict):
+            r.err("diagnostics", f"'{key}' must be a table, got {type_name(d[key])}")
 
 
 def _check_settings(r: Reader, s: dict[str, Any]) -> None:
