@@ -68,7 +68,7 @@ def test_fly_replans_in_flight_and_mavsdk_downloads_the_new_mission_in_auto(mini
         # by its budget, or a late upload, would keep the missions and fail the assertions below)
         rc = main(["fly", str(mini_plan), "--connect", f"a={urls['a']}", "--connect", f"b={urls['b']}", "--replan",
                    "--no-fly-watch", str(zone), "--control-period", "5", "--replan-work", "0.3", "--replan-budget",
-                   "120", "--timeout", "60", "--duration", "40", "--json"])
+                   "120", "--timeout", "60", "--duration", "30", "--json"])
         capsys.readouterr()
         doc = json.loads((mini_plan / "flight.json").read_text())
         sent = [r for r in doc["replans"] if r["sent"]]

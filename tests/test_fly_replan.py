@@ -320,3 +320,28 @@ def test_only_the_vehicles_a_trigger_is_about_or_that_can_reach_a_lost_one_s_gro
     ex = p.vehicle("a").exit
     late = StartState(ex.x_m - 100.0, ex.y_m, 0.0, ex.t_s + ex.time_tolerance_s - 5.0)
     assert reach_region(p.vehicle("a"), late).area < 0.05 * p.area_m2
+
+
+def test_a_predicted_separation_conflict_triggers_a_re_plan_that_may_cost_a_little_coverage(mini) -> None:
+    """When no speed of its band keeps a vehicle d_safe from another one (schedule keeping sets the conflict),
+    the next look re-plans that vehicle, and the re-plan may trade up to max_loss_to_fix of Ω to fix it."""
+    loop, _ = _loop(mini, replan_every_s=300.0)
+    loop.tracked["a"].separation_conflict = "separation: a predicted 12 m from b at t = 400 s (d_safe 30 m)"
+    trig, must = loop.replan_triggers(130.0, {}, [])
+    assert trig == ["separation: a predicted 12 m from b at t = 400 s (d_safe 30 m)"] and not must
+    assert loop.trigger_vehicles == {"a"} and loop.hard_break_predicted
+    loop.tracked["a"].separation_conflict = None
+    assert loop.replan_triggers(160.0, {}, [])[0] == [] and not loop.hard_break_predicted
+
+
+def test_tic3_fly_takes_over_where_the_vehicle_will_be_when_the_new_mission_arrives(mini) -> None:
+    """The lead (mission seconds from the look to the new missions taking over) is the expected re-plan and
+    upload wall time times the mission-time rate: 1 on real vehicles, 10 on a --speedup 10 mock."""
+    loop, _ = _loop(mini, lead_s=None, replan_budget_s=5.0)
+    loop.mission_rate = 10.0
+    assert loop.lead_s() == pytest.approx(10.0 * (5.0 + 2.0))  # nothing measured yet: the budget
+    worked, _ = _loop(mini, lead_s=None, replan_budget_s=60.0, replan_work_s=0.3)
+    assert worked.lead_s() == pytest.approx(1.0 * (1.6 + 2.0))  # a work budget: its model seconds, with room
+    loop.last_replan_wall_s, loop.last_upload_wall_s = 3.0, 0.5
+    assert loop.lead_s() == pytest.approx(10.0 * 3.5)
+    assert _loop(mini)[0].lead_s() == 0.0  # the mock fleet's clock is held while it plans
