@@ -51,9 +51,9 @@ from tic3_mav.problem import NoFlyZone, Problem, Vehicle, VehicleKind
 from tic3_mav.trajectory import Plan, Trajectory
 
 MAV_CMD_DO_SET_MISSION_CURRENT = 224
-SPRINT_MARGIN = 0.0
-"""The share of its speed band below the top a sprint (a re-plan after a loss) plans a survivor at (0: the top;
-schedule keeping can still slow it down, and the paper row arrived within 3 s: docs/replanning.md)."""
+SPRINT_MARGIN = 0.02
+"""The share of its speed band below the top a sprint (a re-plan after a loss) plans a survivor at: a little slack
+for schedule keeping (at the very top, a predicted +52 s at the exit made the paper row's sprint plan unsendable)."""
 
 #: Navigation commands whose position the route to the exit passes through.
 _ROUTE_COMMANDS = frozenset({16, 17, 18, 19, 21, 22, 31, 82})
