@@ -313,7 +313,7 @@ def replan_within(budget_s: float, compute: Callable[..., ReplanOutcome], /, *,
     """
     t0 = time.monotonic()
     started_s = time.time()
-    stop_s = budget_s - min(0.1, 0.05 * budget_s)  # ending the child takes a moment
+    stop_s = budget_s - min(0.3, 0.1 * budget_s)  # ending and reaping the child takes a moment (more under load)
     if "fork" not in mp.get_all_start_methods():
         return compute(started_s=started_s, **kwargs)
     ctx = mp.get_context("fork")
