@@ -360,9 +360,9 @@ class ClosedLoop:
             if late:
                 outcome = replace(outcome, accepted=False, reason="the new routes cannot reach their exits in time "
                                   "either (" + "; ".join(late) + ")", missions={}, trajectories={})
+        self.retry_after_t_s = t_s + self.settings.replan_every_s  # drift waits this long after any re-plan
         if not outcome.accepted:
             entry["kept"] = f"current missions kept: {outcome.reason}"
-            self.retry_after_t_s = t_s + self.settings.replan_every_s
             self.replans.append(entry)
             return
         sent_any = False
@@ -394,26 +394,25 @@ class ClosedLoop:
         self.replans.append(entry)
 
     def exits_missed_by(self, outcome: ReplanOutcome, t_s: float) -> list[str]:
-        """The new missions of ``outcome`` whose route (from the item they take over at), holds and loiter laps,
-        flown under the vehicle's learned flight model at the best speed of its band, still miss the exit by
-        more than α_t/2 — a re-plan that would only trade one predicted miss for another is not sent."""
+        """The new plans of ``outcome`` whose trajectory (from the start state to the exit, its turns and loiters as
+        planned), flown under the vehicle's learned flight model at the best speed of its band, still misses the
+        exit by more than α_t — a re-plan that would only trade one predicted miss for another is not sent.
+        (The trajectory, not the waypoint polyline: a polyline through the turns' tangent vertices is longer
+        than the arcs the vehicle flies.)"""
         assert self.recorder is not None
         out = []
-        for name, m in outcome.missions.items():
+        for name, traj in outcome.trajectories.items():
             tr = self.tracked[name]
-            rec = self.recorder.records[name]
-            live = live_vehicle(rec, self.problem.frame)
-            if live is None:
-                continue
-            probe = _Tracked(tr.vehicle, m, self._route_points(m), tr.commanded_m_s)
-            seq = takeover_seq(m)
-            ahead = self._route_ahead_from(probe, live, seq, None)
             v = tr.vehicle
-            choice = choose_speed(ahead.points, now_t_s=t_s + self.lead_s(), exit_t_s=v.exit.t_s,
-                                  model=self.flight_model(tr, rec, t_s), band_m_s=v.speed_band_m_s,
-                                  wait_s=ahead.wait_s, loiter_m=ahead.loiter_m)
-            if choice.saturated and abs(choice.predicted_error_s) > 0.5 * v.exit.time_tolerance_s:
-                out.append(f"{name} predicted {choice.predicted_error_s:+.0f} s at its exit at the edge of its band")
+            step = max(1, len(traj.t_s) // 4000)
+            route = list(zip(traj.x_m[::step].tolist(), traj.y_m[::step].tolist(), strict=True))
+            route.append((float(traj.x_m[-1]), float(traj.y_m[-1])))
+            choice = choose_speed(route, now_t_s=float(traj.t_s[0]), exit_t_s=v.exit.t_s,
+                                  model=self.flight_model(tr, self.recorder.records[name], t_s),
+                                  band_m_s=v.speed_band_m_s)
+            if choice.saturated and abs(choice.predicted_error_s) > v.exit.time_tolerance_s:
+                out.append(f"{name} predicted {choice.predicted_error_s:+.0f} s at its exit at the edge of its band "
+                           f"(α_t {v.exit.time_tolerance_s:g} s)")
         return out
 
     def lead_s(self) -> float:
