@@ -136,3 +136,31 @@ def test_layout_that_breaks_separation_is_repaired_by_the_receding_horizon():
     assert np.array_equal(kept.x_m, orig.x_m)
     # nothing to repair when the failure is not separation alone
     assert _repair_separation(p, [cand], [{"failed": ["separation", "exit"]}], None, time.time() + 30.0) is None
+
+
+def test_round_two_is_fitted_to_the_time_left_at_round_ones_pace():
+    """_fit_round_two (time budgets): as many reheats as fit in the time left at the pace round one had; none
+    added when round one was stopped short (a slow machine) or nothing fits; a round two where none was planned."""
+    from tic3_mav.plan.layout.anneal import GuideRoutes
+    from tic3_mav.plan.layout.rounds import REHEAT_ITERATIONS, LayoutRun
+    from tic3_mav.plan.tic3 import _fit_round_two, _Flown
+
+    def flown(its: int) -> _Flown:
+        return _Flown(GuideRoutes({}, 0.5, its), (), {}, None)  # type: ignore[arg-type]
+
+    first = [LayoutRun(k, "lawnmower", 20_000) for k in range(4)]
+    done = [flown(20_000) for _ in first]
+    second = [LayoutRun(4 + k, "continue", REHEAT_ITERATIONS, 1, k) for k in range(2)]
+    # 80,000 proposals on 2 workers in 4 s: 10,000 per worker-second; 10 s left -> 100,000 -> 4 reheats each
+    got = _fit_round_two(first, done, second, 4.0, 10.0, workers=2, seed=0)
+    assert [r.reheats for r in got] == [100_000 // REHEAT_ITERATIONS] * 2
+    assert [r.parent for r in got] == [0, 1]
+    # round one stopped by the clock: the model's round two stands
+    cut = [flown(20_000), flown(20_000), flown(20_000), flown(5_000)]
+    assert _fit_round_two(first, cut, second, 4.0, 10.0, workers=2, seed=0) == second
+    # nothing fits: unchanged
+    assert _fit_round_two(first, done, second, 4.0, 0.5, workers=2, seed=0) == second
+    # none planned (a short budget) but time left: one continuing run per worker
+    extra = _fit_round_two(first[:2], done[:2], [], 2.0, 10.0, workers=2, seed=7)
+    assert [(r.init, r.parent) for r in extra] == [("continue", 0), ("continue", 1)]
+    assert all(r.reheats == 100_000 // REHEAT_ITERATIONS for r in extra)
