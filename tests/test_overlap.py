@@ -104,6 +104,21 @@ def test_strips_split_on_turns_and_gaps() -> None:
     assert len(strips) == len({round(p.y_m, 6) for p in photos})
 
 
+def test_two_short_lanes_flown_the_same_way_one_after_the_other_are_two_strips() -> None:
+    """One vehicle flies a lane eastward, steps back and across by less than a footprint height and flies the next
+    lane eastward too (as a route around a no-fly zone can): two strips, so each counts for side overlap."""
+    t = H * 0.25
+    a = [Photo("v", k, float(k), float(x), 0.0, 0.0, W, H) for k, x in enumerate(np.arange(0.0, 4 * t, t))]
+    n = len(a)
+    b = [Photo("v", n + k, float(n + k), float(x), 0.3 * W, 0.0, W, H)
+         for k, x in enumerate(np.arange(2 * t, 6 * t, t))]  # starts behind a's last photo, 0.3 W beside it
+    assert math.hypot(b[0].x_m - a[-1].x_m, b[0].y_m - a[-1].y_m) < H  # near enough for the gap rule alone
+    strips = strips_of([*a, *b])
+    assert [len(s) for s in strips] == [len(a), len(b)]
+    # a lane that goes on straight ahead stays one strip
+    assert len(strips_of(a)) == 1
+
+
 def test_photos_along_fire_every_trigger_distance_from_the_start() -> None:
     t = np.linspace(0, 100, 201)
     tr = Trajectory("a", t, 10 * t, np.zeros_like(t), np.zeros_like(t), np.zeros_like(t))

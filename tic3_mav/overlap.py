@@ -182,7 +182,8 @@ def mapping_target(problem: Problem, *, band_m: float | None = None) -> BaseGeom
 
 def strips_of(photos: Sequence[Photo]) -> list[list[Photo]]:
     """Photos grouped into strips: runs of consecutive photos (per vehicle, by time) at one heading, each at most
-    ``STRIP_GAP_HEIGHTS`` footprint heights from the previous."""
+    ``STRIP_GAP_HEIGHTS`` footprint heights from the previous and ahead of it along that heading (not back, not
+    more beside it than ahead)."""
     strips: list[list[Photo]] = []
     by_vehicle: dict[str, list[Photo]] = {}
     for p in photos:
@@ -193,9 +194,16 @@ def strips_of(photos: Sequence[Photo]) -> list[list[Photo]]:
         for p in ps:
             if cur:
                 q = cur[-1]
-                gap = math.hypot(p.x_m - q.x_m, p.y_m - q.y_m)
+                dx, dy = p.x_m - q.x_m, p.y_m - q.y_m
+                gap = math.hypot(dx, dy)
                 turned = abs(math.remainder(p.heading_rad - cur[0].heading_rad, 2 * math.pi))
-                if gap > STRIP_GAP_HEIGHTS * max(p.height_m, 1e-6) or turned > STRIP_TURN_RAD:
+                # along the strip's heading a photo is ahead of the previous one and not beside it: a step back
+                # or sideways is the next lane flown the same way (two lanes flown southward, one after the
+                # other, near enough to pass the gap test, were one strip and their side overlap went uncounted)
+                c, sn = math.cos(q.heading_rad), math.sin(q.heading_rad)
+                ahead, beside = dx * c + dy * sn, abs(-dx * sn + dy * c)
+                if (gap > STRIP_GAP_HEIGHTS * max(p.height_m, 1e-6) or turned > STRIP_TURN_RAD
+                        or (gap > 1e-9 and (ahead < 0.0 or beside > ahead))):
                     strips.append(cur)
                     cur = []
             cur.append(p)
