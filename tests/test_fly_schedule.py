@@ -127,7 +127,8 @@ def test_predicted_track_holds_then_stays_at_its_end() -> None:
        st.floats(5.0, 60.0))
 def test_a_speed_command_never_brings_a_vehicle_closer_than_flying_on_would(knots, wanted, current, need) -> None:
     """Whatever the predicted separation as a function of the commanded speed, the speed chosen keeps at least
-    min(need, separation at the current speed): a command never creates (or worsens) a conflict."""
+    min(need, separation at the current speed): a command never creates (or worsens) a conflict; and it keeps
+    the margin whenever a speed of the band does."""
     from tic3_mav.fly.schedule import separated_speed
 
     def sep(v: float) -> float:
@@ -137,5 +138,7 @@ def test_a_speed_command_never_brings_a_vehicle_closer_than_flying_on_would(knot
     assert 10.0 <= speed <= 14.0 or speed == current
     assert got == pytest.approx(sep(speed))
     assert got >= min(need, sep(current)) - 1e-9
-    if sep(wanted) >= min(need, sep(current)):
-        assert speed == wanted  # the schedule's speed whenever it is safe
+    if sep(wanted) >= need:
+        assert speed == wanted  # the schedule's speed whenever it keeps the margin
+    if any(sep(c) >= need for c in np.linspace(10.0, 14.0, 13)):
+        assert got >= need  # a conflict one speed of the band avoids is avoided

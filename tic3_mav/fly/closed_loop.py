@@ -544,9 +544,11 @@ class ClosedLoop:
                               wait_s=ahead.wait_s, loiter_m=ahead.loiter_m)
         tr.saturated = choice.saturated
         tr.predicted_error_s = choice.predicted_error_s
-        if abs(choice.speed_m_s - tr.commanded_m_s) <= self.settings.min_speed_step * v.speed_m_s:
-            return
-        speed, sep = self.separation_safe_speed(t_s, name, choice.speed_m_s, ahead, model)
+        wanted = choice.speed_m_s
+        if abs(wanted - tr.commanded_m_s) <= self.settings.min_speed_step * v.speed_m_s:
+            wanted = tr.commanded_m_s  # on schedule: only a separation conflict ahead changes its speed
+        # checked even when on schedule: a conflict ahead with another vehicle is fixed by a speed change when one can
+        speed, sep = self.separation_safe_speed(t_s, name, wanted, ahead, model)
         if abs(speed - tr.commanded_m_s) <= self.settings.min_speed_step * v.speed_m_s:
             return
         speed_type = 0 if v.kind == VehicleKind.FIXED_WING else 1  # airspeed for planes, ground speed otherwise
@@ -554,7 +556,7 @@ class ClosedLoop:
         result = self.recorder.command(name, MAV_CMD_DO_CHANGE_SPEED, (speed_type, speed, -1.0))
         ok = result == 0
         self.events.append({"kind": "speed", "t_s": t_s, "vehicle": name, "from_m_s": tr.commanded_m_s,
-                            "to_m_s": speed, "wanted_m_s": choice.speed_m_s, "accepted": ok, "result": result,
+                            "to_m_s": speed, "wanted_m_s": wanted, "accepted": ok, "result": result,
                             "predicted_arrival_t_s": choice.predicted_arrival_t_s,
                             "predicted_error_s": choice.predicted_error_s, "saturated": choice.saturated,
                             "predicted_separation_m": sep,

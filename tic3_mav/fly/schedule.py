@@ -175,20 +175,26 @@ def predict_track(route_xy: Sequence[tuple[float, float]], holds_s: Sequence[flo
 def separated_speed(wanted_m_s: float, current_m_s: float, band_m_s: tuple[float, float],
                     separation_m: Callable[[float], float], *, need_m: float, candidates: int = 13
                     ) -> tuple[float, float]:
-    """The speed to command instead of ``wanted_m_s`` so that a speed command never brings the vehicle closer
-    to another one than ``need_m`` (d_safe plus a margin) unless flying on at ``current_m_s`` would already:
-    the wanted speed when its predicted separation (``separation_m(speed)``, metres) is at least
-    min(``need_m``, separation at the current speed), else the nearest of ``candidates`` speeds across the
-    band that is, else the current speed (no command). Returns the speed and its predicted separation."""
+    """The speed to command instead of ``wanted_m_s`` (the schedule's) given the predicted separation from the
+    other vehicles as a function of the commanded speed (``separation_m(speed)``, metres): the wanted speed when
+    it keeps ``need_m`` (d_safe plus a margin); else the nearest of ``candidates`` speeds across the band that
+    does (a conflict predicted ahead is fixed by a speed change when one can); else — no speed keeps it — the
+    wanted speed when it keeps at least min(``need_m``, separation at the current speed) (a command never makes
+    it worse than flying on), else the nearest candidate that does, else the current speed. Returns the speed and
+    its predicted separation."""
     sep = separation_m(wanted_m_s)
     if sep >= need_m:
         return wanted_m_s, sep
+    lo, hi = band_m_s
+    cands = sorted(np.linspace(lo, hi, candidates).tolist(), key=lambda c: abs(c - wanted_m_s))
+    scored = [(c, separation_m(c)) for c in cands]
+    for c, cs in scored:
+        if cs >= need_m:
+            return c, cs
     floor = min(need_m, separation_m(current_m_s))
     if sep >= floor:
-        return wanted_m_s, sep  # no worse than flying on: the conflict is the route's, not the command's
-    lo, hi = band_m_s
-    for c in sorted(np.linspace(lo, hi, candidates).tolist(), key=lambda c: abs(c - wanted_m_s)):
-        cs = separation_m(c)
+        return wanted_m_s, sep
+    for c, cs in scored:
         if cs >= floor:
             return c, cs
     return current_m_s, separation_m(current_m_s)
