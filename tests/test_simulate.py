@@ -162,8 +162,9 @@ def test_simulate_over_a_lossy_link_still_uploads_verifies_and_flies(mini_plan: 
     """20 % of the packets lost both ways on every link: tic3_mav.link still uploads and verifies, the
     recorder still sees every mission to its end."""
     rc = main(["simulate", str(mini_plan), "--packet-loss", "0.2", "--seed", "5", "--no-mcap", "--json"])
-    doc = json.loads(capsys.readouterr().out)
-    assert rc == 0 and doc["all_complete"]
+    out, err = capsys.readouterr()
+    doc = json.loads(out)
+    assert rc == 0 and doc["all_complete"], (doc.get("problems"), err[-3000:])
     full = json.loads((mini_plan / "replay.json").read_text())
     assert all(v["upload"]["verified"] for v in full["vehicles"])
     summary = json.loads((mini_plan / "summary.json").read_text())
