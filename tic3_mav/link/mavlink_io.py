@@ -266,10 +266,12 @@ class MavlinkLink:
             if gap < 128:  # a larger jump is a duplicate, a reordering or a restarted sender: not counted
                 self.rx_seq_gaps += gap
 
-    def inbound_loss_fraction(self, *, min_packets: int = 30) -> float | None:
+    def inbound_loss_fraction(self, *, min_packets: int = 10) -> float | None:
         """Fraction of the packets sent to us that never arrived, from the gaps in the senders' sequence
-        numbers (None until ``min_packets`` arrived). A sender that numbers the packets of several links with
-        one counter makes this an over-estimate, never an under-estimate."""
+        numbers (None until ``min_packets`` arrived: a vehicle sends ~5 a second, and a session that only arms
+        and starts must have its estimate within a command's first sends). A sender that numbers the packets of
+        several links with one counter makes this an over-estimate, never an under-estimate (an over-estimate
+        only makes the client more patient)."""
         if self.rx_seq_count < min_packets:
             return None
         return self.rx_seq_gaps / (self.rx_seq_count + self.rx_seq_gaps)
