@@ -394,22 +394,25 @@ class ClosedLoop:
         self.replans.append(entry)
 
     def exits_missed_by(self, outcome: ReplanOutcome, t_s: float) -> list[str]:
-        """The new plans of ``outcome`` whose trajectory (from the start state to the exit, its turns and loiters as
-        planned), flown under the vehicle's learned flight model at the best speed of its band, still misses the
-        exit by more than α_t — a re-plan that would only trade one predicted miss for another is not sent.
-        (The trajectory, not the waypoint polyline: a polyline through the turns' tangent vertices is longer
-        than the arcs the vehicle flies.)"""
+        """The new missions of ``outcome`` whose route as the vehicle will fly it (its waypoints from the item it
+        takes over at, holds and loiter laps, as schedule keeping predicts them), under its learned flight model
+        at the best speed of its band, still misses the exit by more than α_t — a re-plan that would only trade
+        one predicted miss for another is not sent. (Not the planned trajectory: in a 20 m/s wind the paper's
+        tactical was sent a plan whose trajectory fitted and whose waypoint route arrived +206 s late.)"""
         assert self.recorder is not None
         out = []
-        for name, traj in outcome.trajectories.items():
+        for name, m in outcome.missions.items():
             tr = self.tracked[name]
+            rec = self.recorder.records[name]
+            live = live_vehicle(rec, self.problem.frame)
+            if live is None:
+                continue
+            probe = _Tracked(tr.vehicle, m, self._route_points(m), tr.commanded_m_s)
+            ahead = self._route_ahead_from(probe, live, takeover_seq(m), None)
             v = tr.vehicle
-            step = max(1, len(traj.t_s) // 4000)
-            route = list(zip(traj.x_m[::step].tolist(), traj.y_m[::step].tolist(), strict=True))
-            route.append((float(traj.x_m[-1]), float(traj.y_m[-1])))
-            choice = choose_speed(route, now_t_s=float(traj.t_s[0]), exit_t_s=v.exit.t_s,
-                                  model=self.flight_model(tr, self.recorder.records[name], t_s),
-                                  band_m_s=v.speed_band_m_s)
+            choice = choose_speed(ahead.points, now_t_s=t_s + self.lead_s(), exit_t_s=v.exit.t_s,
+                                  model=self.flight_model(tr, rec, t_s), band_m_s=v.speed_band_m_s,
+                                  wait_s=ahead.wait_s, loiter_m=ahead.loiter_m)
             if choice.saturated and abs(choice.predicted_error_s) > v.exit.time_tolerance_s:
                 out.append(f"{name} predicted {choice.predicted_error_s:+.0f} s at its exit at the edge of its band "
                            f"(α_t {v.exit.time_tolerance_s:g} s)")
