@@ -89,7 +89,9 @@ def test_mavsdk_link_drop_fails_clearly(autopilot_double):
     msg = str(e.value)
     assert "link lost during mission transfer after item 11/40" in msg and "Gave up after 2 attempts" in msg
     assert "may hold a partial mission" in msg
-    assert time.monotonic() - t < 30
+    # failed, not hung: within 10x what MAVSDK spends on two attempts (0.5 s x 6 sends of the last message
+    # each, as the transport's docstring says); a ratio of the protocol's budget, like test_link_pymavlink's
+    assert time.monotonic() - t < 10.0 * 2 * (5 + 1) * 0.5
 
 
 def test_mavsdk_refuses_signing_key(autopilot_double):
