@@ -186,14 +186,15 @@ def _serve(args: argparse.Namespace, scenario, missions) -> int:
         rows: list[dict[str, Any]] = [{"vehicle": ap.spec.name, "sysid": ap.spec.sysid, "endpoints": ap.urls,
                  "connect": connect_arg(ap.spec.name, ap.urls),
                  "mission_items": len(ap.mission_items)} for ap in fleet.autopilots]
-        if args.json:
-            print(json.dumps({"serving": rows, "speedup": args.speedup or 1.0, "step_s": step}, indent=2), flush=True)
-        elif not args.quiet:
-            for line in serve_lines(rows, args.plan_dir):
-                print(line, flush=True)
-            print(f"serving {len(rows)} simulated vehicle{'s' if len(rows) != 1 else ''} "
-                  f"({'missions preloaded' if args.preload else 'no missions loaded'}); Ctrl-C stops", flush=True)
-        try:
+        try:  # from the first line printed on: a Ctrl-C may follow at once (a script waiting for the lines)
+            if args.json:
+                print(json.dumps({"serving": rows, "speedup": args.speedup or 1.0, "step_s": step}, indent=2),
+                      flush=True)
+            elif not args.quiet:
+                for line in serve_lines(rows, args.plan_dir):
+                    print(line, flush=True)
+                print(f"serving {len(rows)} simulated vehicle{'s' if len(rows) != 1 else ''} "
+                      f"({'missions preloaded' if args.preload else 'no missions loaded'}); Ctrl-C stops", flush=True)
             while fleet.running:
                 time.sleep(0.2)
         except KeyboardInterrupt:
