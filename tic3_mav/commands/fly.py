@@ -131,6 +131,14 @@ def fly(scenario: Any, plan: Any, missions: list, urls: dict[str, str], *, args:
     from tic3_mav.link.telemetry import MSG_GLOBAL_POSITION_INT, TelemetryRecorder
 
     problem = scenario.problem
+    if args.replan:
+        # the planner's imports and compiled kernels, before the vehicles fly (in begin() it would cost flight
+        # time: under load tens of seconds, and a fast mock fleet flies on meanwhile)
+        from tic3_mav.fly.replan import warm_up_planner
+
+        warm_up_s: float | None = warm_up_planner(problem)
+    else:
+        warm_up_s = None
     try:
         uploads = upload_fleet(missions, urls, via="pymavlink", timeout_s=args.timeout)
     except FleetTransferError as e:
@@ -140,6 +148,7 @@ def fly(scenario: Any, plan: Any, missions: list, urls: dict[str, str], *, args:
                                lost_after_s=args.lost_after, lead_s=None, upload_timeout_s=args.timeout,
                                sprint_after_loss=not args.no_sprint)
     loop = ClosedLoop(problem, plan, missions, settings=settings)
+    loop.warm_up_s = warm_up_s  # done above (None without --replan: nothing to warm up)
     t_wall0 = time.monotonic()
     with TelemetryRecorder([(m.vehicle, m.sysid, urls[m.vehicle]) for m in missions],
                            connect_timeout_s=args.timeout) as rec:
