@@ -42,3 +42,19 @@ def test_a_waypoint_whose_altitude_reference_changed_is_a_difference():
     absolute = replace(WP_DOWN, frame=0)
     diff = first_difference([HOME_UP, WP_UP], [HOME_DOWN, absolute], firmware="ardupilot", kind="fixed_wing")
     assert diff is not None and "frame" in diff
+
+
+def test_a_wide_loiter_radius_comes_back_to_ten_metres_on_ardupilot():
+    """ArduPlane 4.5.6 SITL returned NAV_LOITER_TURNS param3 -1752.4 as -1750 (radii over 255 m are stored / 10 in
+    one byte): the same mission. A radius 10 m or more off, or a small radius off by 1 m, is still a difference."""
+    def loiter(r: float) -> MissionItem:
+        return _item(2, 3, 18, (35.0, 0.0, r, 1.0), 268493972, -911469434, 100.0)
+
+    sent = [HOME_UP, WP_UP, loiter(-1752.4)]
+    assert first_difference(sent, [HOME_DOWN, WP_DOWN, loiter(-1750.0)], firmware="ardupilot",
+                            kind="fixed_wing") is None
+    diff = first_difference(sent, [HOME_DOWN, WP_DOWN, loiter(-1740.0)], firmware="ardupilot", kind="fixed_wing")
+    assert diff is not None and "param3" in diff
+    diff = first_difference([HOME_UP, WP_UP, loiter(-200.4)], [HOME_DOWN, WP_DOWN, loiter(-199.0)],
+                            firmware="ardupilot", kind="fixed_wing")
+    assert diff is not None and "param3" in diff

@@ -95,6 +95,10 @@ def _ardupilot_difference(e: MissionItem, a: MissionItem, kind: str, mission_typ
             ef, af = _FRAME_ALIAS.get(e.frame, e.frame), _FRAME_ALIAS.get(a.frame, a.frame)
             if ef != af:
                 return f"frame: {e.frame} != {a.frame}"
+    if e.command == 18 and mission_type == MAV_MISSION_TYPE_MISSION and abs(_param(e, 3)) > 255.0:
+        # NAV_LOITER_TURNS: a radius over 255 m is stored divided by 10 in one byte (AP_Mission.cpp
+        # mavlink_int_to_mission_cmd), so it comes back to the 10 m below (1752.4 -> 1750 on ArduPlane SITL)
+        checks = [(n, ev, av, 10.0 if n == "param3" else tol) for n, ev, av, tol in checks]
     for name, ev, av, tol in checks:
         limit = tol if tol >= 1.0 else max(tol, 1e-4)  # integer-stored params may lose their fraction
         if abs(ev - av) >= limit and not math.isclose(ev, av, rel_tol=1e-6):
