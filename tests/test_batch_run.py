@@ -48,6 +48,24 @@ def test_a_case_past_its_deadline_is_killed_and_recorded_as_timeout():
     assert out.commands[0].exit_code is None  # killed, not waited for
 
 
+def _processes_naming(text: str) -> list[int]:
+    """PIDs of live (not zombie) processes whose command line contains ``text``."""
+    out = []
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            with open(f"/proc/{d}/cmdline", "rb") as f:
+                cmd = f.read().replace(b"\0", b" ").decode(errors="replace")
+            with open(f"/proc/{d}/stat") as f:
+                state = f.read().split(")")[-1].split()[0]
+        except OSError:
+            continue
+        if text in cmd and state != "Z":
+            out.append(int(d))
+    return out
+
+
 def test_the_child_dies_with_its_parent(tmp_path):
     """A worker killed with SIGKILL leaves no tic3 command running (PR_SET_PDEATHSIG in the child).
 
@@ -84,6 +102,11 @@ def test_the_child_dies_with_its_parent(tmp_path):
             pytest.fail("the child outlived its parent by 3 minutes")
         child = None
         assert not (out / "plan.json").exists(), "the child ran its command to the end instead of dying"
+        # ...and nothing the child started (the planner's pool workers, forked with its command line) lives on
+        deadline = time.monotonic() + 60  # hang guard only: SIGKILL from the kernel is immediate
+        while (left := _processes_naming(str(out))) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not left, f"orphans of the killed child still run: {left}"
     finally:
         if child is not None:
             with contextlib.suppress(ProcessLookupError):

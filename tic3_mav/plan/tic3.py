@@ -33,6 +33,7 @@ from shapely.geometry.base import BaseGeometry
 
 from tic3_mav.errors import PlanningError
 from tic3_mav.evaluate import Evaluation, covered_geometry, evaluate
+from tic3_mav.lifetime import die_with_parent
 from tic3_mav.plan.layout import kernel
 from tic3_mav.plan.layout.anneal import XY, GuideRoutes, optimise_layout
 from tic3_mav.plan.layout.fly import fly_guides
@@ -328,7 +329,10 @@ def _repair_separation(problem: Problem, candidates: list[_Candidate], tried: li
 def _warm_worker(problem: Problem) -> None:
     """A worker's start: load the compiled annealing loop from numba's cache (a fraction of a second) while the
     parent computes the lawnmower start, so the runs do not pay for it; nothing when the cache is not ready
-    (then the compile or the reference loop happens in the run, as without the warm-up)."""
+    (then the compile or the reference loop happens in the run, as without the warm-up). The worker dies with
+    the planning process: a plan killed outright (a batch case's child, Ctrl-C'd twice) left its idle workers
+    sleeping as orphans."""
+    die_with_parent()
     if kernel.ready():
         optimise_layout(problem, iterations=0, seed=0)
 

@@ -14,6 +14,7 @@ from dataclasses import replace
 from shapely.geometry.base import BaseGeometry
 
 from tic3_mav.errors import PlanningError
+from tic3_mav.lifetime import die_with_parent
 from tic3_mav.plan.rhc.cost import CLOCK_CUT_FACTOR, PLANNED_PARALLELISM, estimate_run_s
 from tic3_mav.plan.rhc.refine import refine, run_variant
 from tic3_mav.plan.rhc.run import plan_once
@@ -128,7 +129,9 @@ def plan_rhc(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | No
                 raise first_error
     else:
         ctx_name = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(ctx_name)) as pool:
+        # die_with_parent: a search killed outright leaves no idle worker behind
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(ctx_name),
+                                 initializer=die_with_parent) as pool:
             running: dict[Future, tuple[int, float]] = {}
             nxt = 0
             while nxt < len(todo) or running:
