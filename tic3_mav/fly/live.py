@@ -40,6 +40,15 @@ def lost_vehicles(records: Iterable[VehicleRecord], lost_after_s: float, known: 
     return out
 
 
+def silent_vehicles(records: Iterable[VehicleRecord], t_s: float, lost_after_s: float,
+                    known: Mapping[str, float]) -> dict[str, float]:
+    """Vehicles newly lost by mission time alone: not complete, heard from, and last heard more than
+    ``lost_after_s`` before mission time ``t_s`` (exact, for a held fleet or the end of a replay). Returns
+    {vehicle: the last mission time it reported}."""
+    return {r.name: r.last_t_s for r in records
+            if not r.complete and r.name not in known and len(r.t_s) and t_s - r.last_t_s > lost_after_s}
+
+
 @dataclass(frozen=True)
 class LiveVehicle:
     """One vehicle's last known state (local metres, radians CCW from east, mission seconds)."""

@@ -19,7 +19,7 @@ from sim.autopilot import AutopilotOptions, LinkFaults
 from sim.fleet import Fleet
 from tic3_mav.fly.controller import Controller
 from tic3_mav.fly.faults import FlightFaults
-from tic3_mav.fly.live import DEFAULT_LOST_AFTER_S, lost_vehicles
+from tic3_mav.fly.live import DEFAULT_LOST_AFTER_S, lost_vehicles, silent_vehicles
 from tic3_mav.fly.measure import measure_flight
 from tic3_mav.fly.result import ReplayProgressFn, ReplayResult, SimulationError
 from tic3_mav.fly.specs import choose_step_s, mcap_position_period_s, position_period_s, spec_from
@@ -179,9 +179,7 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
                             _drain_to(recorder, t_hold, lost, pos_period_s + dt)
                             # Drained at a held instant, every vehicle still answering has reported it: one that
                             # has been silent for lost_after_s of mission time is lost (exact, as the clock).
-                            lost.update({r.name: r.last_t_s for r in recorder.records.values()
-                                         if not r.complete and r.name not in lost and len(r.t_s)
-                                         and t_hold - r.last_t_s > lost_after_s})
+                            lost.update(silent_vehicles(recorder.records.values(), t_hold, lost_after_s, lost))
                             lost.update(lost_vehicles(recorder.records.values(), lost_after_s, lost,
                                                       now_wall_s=time.monotonic(), sim_rate=clock_rate(),
                                                       listening_since_wall_s=listening_since))
@@ -214,9 +212,7 @@ def run_replay(scenario: Scenario | None, plan: Plan | None, missions: Sequence[
                 # less than MIN_SILENCE_WALL_S. Judged in mission time at the end, exactly as at a held instant:
                 # an unfinished vehicle whose last report is lost_after_s older than what the fleet reached.
                 t_seen = max((r.last_t_s for r in recorder.records.values() if len(r.t_s)), default=0.0)
-                lost.update({r.name: r.last_t_s for r in recorder.records.values()
-                             if not r.complete and r.name not in lost and len(r.t_s)
-                             and t_seen - r.last_t_s > lost_after_s})
+                lost.update(silent_vehicles(recorder.records.values(), t_seen, lost_after_s, lost))
                 if progress is not None:
                     progress(fleet.t_s, expected, {r.name: (r.current_seq, r.total, r.complete)
                                                    for r in recorder.records.values()})
