@@ -9,8 +9,15 @@ import pytest
 
 from tests.conftest import REPO
 from tic3_mav.errors import ScenarioError
-from tic3_mav.problem import PLANNER_GROUPS, PLANNER_KEYS, MissionSettings, PlannerSettings, default_tolerance_m
-from tic3_mav.scenario import load_scenario, settings_dict
+from tic3_mav.problem import (
+    PLANNER_GROUPS,
+    PLANNER_KEYS,
+    PLANNER_SETTINGS,
+    MissionSettings,
+    PlannerSettings,
+    default_tolerance_m,
+)
+from tic3_mav.scenario import load_scenario, planner_scenario_key, settings_dict
 
 
 def test_every_flat_name_is_one_field_and_every_field_has_a_flat_name():
@@ -81,6 +88,30 @@ def test_mission_tolerance_defaults_to_two_percent_of_the_footprint(paper_scenar
 
 #: Settings with no [planner] key (set from code: docs/scenario.md says so).
 CODE_ONLY = {"turn_per_step_rad", "ip_enumerate_max"}
+
+
+def test_the_code_only_settings_are_the_rows_without_a_kind():
+    assert {k for k, s in PLANNER_SETTINGS.items() if s.kind is None} == CODE_ONLY
+    assert planner_scenario_key("time_limit_s") == "time_limit" and planner_scenario_key("turnaround_m") == "turnaround"
+    assert planner_scenario_key("lane_heading_deg") == "lane_heading_deg" and planner_scenario_key("seed") == "seed"
+    assert planner_scenario_key("ip_enumerate_max") is None
+
+
+def test_the_scenario_reads_planner_keys_from_the_one_table(write_scenario, monkeypatch):
+    """[planner] is checked from PLANNER_SETTINGS alone: a row's kind and limits are the scenario's rules (before
+    the single table, scenario.py had its own copy of every key and a change here did not reach it)."""
+    good = write_scenario(replace=[("[fleet]", "[planner]\nlayout_share = 0.8\nturn_per_step_rad = 1.0\n\n[fleet]")])
+    with pytest.raises(ScenarioError, match="turn_per_step_rad"):
+        load_scenario(good)
+    row = PLANNER_SETTINGS["layout_share"]
+    monkeypatch.setitem(PLANNER_SETTINGS, "layout_share", row._replace(hi=0.5))
+    monkeypatch.setitem(PLANNER_SETTINGS, "turn_per_step_rad", PLANNER_SETTINGS["turn_per_step_rad"]._replace(
+        kind="float", lo=0.1, hi=3.2))
+    with pytest.raises(ScenarioError, match=r"'layout_share' must be between 0.05 and 0.5, got 0.8"):
+        load_scenario(good)
+    monkeypatch.setitem(PLANNER_SETTINGS, "layout_share", row)
+    s = load_scenario(good).problem.planner
+    assert s.layout.share == 0.8 and s.rhc.turn_per_step_rad == 1.0
 #: A valid value for every setting whose default is None (choose per vehicle / not set).
 _SAMPLE = {"step_s": 30.0, "transition_s": 5.0, "cell_radius_m": 100.0, "terminal_weight": 2.0,
            "separation_margin_m": 5.0, "no_fly_margin_m": 5.0, "lane_heading_deg": 45.0, "turnaround_m": 12.0}

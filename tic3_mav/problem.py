@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields, replace
 from enum import StrEnum
-from typing import Any
+from typing import Any, NamedTuple
 
 import shapely
 from shapely.geometry import Point, Polygon
@@ -338,54 +338,81 @@ PLANNER_GROUPS: dict[str, type] = {
     "budget": BudgetSettings, "safety": SafetySettings, "horizon": HorizonSettings, "rhc": RhcSettings,
     "search": SearchSettings, "layout": LayoutSettings, "mapping": MappingSettings}
 
-#: Every planner setting by its flat name (the scenario's ``[planner]`` key without a unit suffix is the flat
-#: name without ``_s``/``_m``; plan.json's ``settings``; :meth:`PlannerSettings.of`) -> (group, field); group
-#: None: a field of :class:`PlannerSettings` itself. In the order plan.json has always listed them.
-PLANNER_KEYS: dict[str, tuple[str | None, str]] = {
-    "method": (None, "method"),
-    "horizon_steps": ("horizon", "horizon_steps"),
-    "step_s": ("horizon", "step_s"),
-    "transition_s": ("horizon", "transition_s"),
-    "curvature_levels": ("horizon", "curvature_levels"),
-    "cell_radius_m": ("horizon", "cell_radius_m"),
-    "resolution": ("horizon", "resolution"),
-    "t_safe_s": ("horizon", "t_safe_s"),
-    "epsilon_s": ("horizon", "epsilon_s"),
-    "execute_steps": ("rhc", "execute_steps"),
-    "seed": (None, "seed"),
-    "time_limit_s": ("budget", "time_limit_s"),
-    "solver": ("horizon", "solver"),
-    "keep_inside_area": ("safety", "keep_inside_area"),
-    "planning_radius_factor": ("rhc", "planning_radius_factor"),
-    "turn_per_step_rad": ("rhc", "turn_per_step_rad"),
-    "min_steps": ("rhc", "min_steps"),
-    "cell_inset": ("rhc", "cell_inset"),
-    "cost_to_go": ("rhc", "cost_to_go"),
-    "terminal_weight": ("rhc", "terminal_weight"),
-    "regions": ("rhc", "regions"),
-    "foreign_cell_weight": ("rhc", "foreign_cell_weight"),
-    "allocation": ("rhc", "allocation"),
-    "heading_value": ("rhc", "heading_value"),
-    "variants": ("search", "variants"),
-    "workers": ("budget", "workers"),
-    "ip_enumerate_max": ("rhc", "ip_enumerate_max"),
-    "refine_rounds": ("search", "refine_rounds"),
-    "refine_top": ("search", "refine_top"),
-    "refine_share": ("search", "refine_share"),
-    "refine_tries": ("search", "refine_tries"),
-    "refine_each_s": ("search", "refine_each_s"),
-    "beam_width": ("rhc", "beam_width"),
-    "thin_target": ("rhc", "thin_target"),
-    "intent_weight": ("rhc", "intent_weight"),
-    "separation_margin_m": ("safety", "separation_margin_m"),
-    "no_fly_margin_m": ("safety", "no_fly_margin_m"),
-    "layout": ("layout", "enabled"),
-    "layout_share": ("layout", "share"),
-    "objective": (None, "objective"),
-    "lane_heading_deg": ("mapping", "lane_heading_deg"),
-    "crosshatch": ("mapping", "crosshatch"),
-    "turnaround_m": ("mapping", "turnaround_m"),
+
+class PlannerKey(NamedTuple):
+    """One planner setting: where it lives in :class:`PlannerSettings` and how the scenario's ``[planner]``
+    table gives it (:mod:`tic3_mav.scenario` reads and checks it from this alone)."""
+
+    group: str | None
+    """The :data:`PLANNER_GROUPS` attribute holding it; None: a field of :class:`PlannerSettings` itself."""
+    field: str
+    """Its field name in that group."""
+    kind: str | None
+    """The scenario key's kind: ``str``, ``int``, ``float``, ``bool`` or a dimension of
+    :data:`tic3_mav.checks.UNITS` (``time``, ``length``: given with a unit suffix, the flat name without its
+    ``_s``/``_m``); None: no scenario key (set from code)."""
+    lo: float | None = None
+    """Lowest value (inclusive; ``int``, ``float``). A quantity is positive unless ``nonneg``."""
+    hi: float | None = None
+    """Highest value (inclusive; ``int``: default :data:`tic3_mav.checks.MAX_INTEGER`)."""
+    choices: tuple[str, ...] | None = None
+    """The values a ``str`` may take."""
+    nonneg: bool = False
+    """A quantity that may be 0."""
+
+
+#: Every planner setting by its flat name (plan.json's ``settings``; :meth:`PlannerSettings.of`; the
+#: scenario's ``[planner]`` key, for a quantity without its ``_s``/``_m`` suffix), in the order plan.json has
+#: always listed them. **Adding a setting**: its field in a group dataclass and one row here.
+PLANNER_SETTINGS: dict[str, PlannerKey] = {
+    "method": PlannerKey(None, "method", "str", choices=("tic3", "tic3-paper", "lawnmower")),
+    "horizon_steps": PlannerKey("horizon", "horizon_steps", "int", lo=1, hi=30),
+    "step_s": PlannerKey("horizon", "step_s", "time"),
+    "transition_s": PlannerKey("horizon", "transition_s", "time"),
+    "curvature_levels": PlannerKey("horizon", "curvature_levels", "int", lo=1, hi=20),
+    "cell_radius_m": PlannerKey("horizon", "cell_radius_m", "length"),
+    "resolution": PlannerKey("horizon", "resolution", "float", lo=1e-3, hi=10.0),
+    "t_safe_s": PlannerKey("horizon", "t_safe_s", "time"),
+    "epsilon_s": PlannerKey("horizon", "epsilon_s", "time"),
+    "execute_steps": PlannerKey("rhc", "execute_steps", "int", lo=1, hi=30),
+    "seed": PlannerKey(None, "seed", "int", lo=0, hi=2**63 - 1),
+    "time_limit_s": PlannerKey("budget", "time_limit_s", "time"),
+    "solver": PlannerKey("horizon", "solver", "str", choices=("cbc", "highs")),
+    "keep_inside_area": PlannerKey("safety", "keep_inside_area", "bool"),
+    "planning_radius_factor": PlannerKey("rhc", "planning_radius_factor", "float", lo=0.05, hi=10.0),
+    "turn_per_step_rad": PlannerKey("rhc", "turn_per_step_rad", None),
+    "min_steps": PlannerKey("rhc", "min_steps", "int", lo=1),
+    "cell_inset": PlannerKey("rhc", "cell_inset", "float", lo=0.0, hi=2.0),
+    "cost_to_go": PlannerKey("rhc", "cost_to_go", "float", lo=0.0, hi=10.0),
+    "terminal_weight": PlannerKey("rhc", "terminal_weight", "float", lo=0.0, hi=1000.0),
+    "regions": PlannerKey("rhc", "regions", "bool"),
+    "foreign_cell_weight": PlannerKey("rhc", "foreign_cell_weight", "float", lo=0.0, hi=1.0),
+    "allocation": PlannerKey("rhc", "allocation", "str", choices=("corridor", "power", "lp")),
+    "heading_value": PlannerKey("rhc", "heading_value", "float", lo=0.0, hi=10.0),
+    "variants": PlannerKey("search", "variants", "int", lo=0),
+    "workers": PlannerKey("budget", "workers", "int", lo=0),
+    "ip_enumerate_max": PlannerKey("rhc", "ip_enumerate_max", None),
+    "refine_rounds": PlannerKey("search", "refine_rounds", "int", lo=0),
+    "refine_top": PlannerKey("search", "refine_top", "int", lo=1),
+    "refine_share": PlannerKey("search", "refine_share", "float", lo=0.0, hi=0.9),
+    "refine_tries": PlannerKey("search", "refine_tries", "int", lo=1),
+    "refine_each_s": PlannerKey("search", "refine_each_s", "time"),
+    "beam_width": PlannerKey("rhc", "beam_width", "int", lo=0),
+    "thin_target": PlannerKey("rhc", "thin_target", "float", lo=0.0, hi=1.0),
+    "intent_weight": PlannerKey("rhc", "intent_weight", "float", lo=0.0, hi=1.0),
+    "separation_margin_m": PlannerKey("safety", "separation_margin_m", "length", nonneg=True),
+    "no_fly_margin_m": PlannerKey("safety", "no_fly_margin_m", "length", nonneg=True),
+    "layout": PlannerKey("layout", "enabled", "bool"),
+    "layout_share": PlannerKey("layout", "share", "float", lo=0.05, hi=1.0),
+    "objective": PlannerKey(None, "objective", "str", choices=("coverage", "mapping")),
+    "lane_heading_deg": PlannerKey("mapping", "lane_heading_deg", "float", lo=-360.0, hi=360.0),
+    "crosshatch": PlannerKey("mapping", "crosshatch", "bool"),
+    "turnaround_m": PlannerKey("mapping", "turnaround_m", "length", nonneg=True),
 }
+
+#: Every planner setting by its flat name -> (group, field) (:data:`PLANNER_SETTINGS` without the scenario
+#: part).
+PLANNER_KEYS: dict[str, tuple[str | None, str]] = {k: (s.group, s.field) for k, s in PLANNER_SETTINGS.items()}
 
 
 @dataclass(frozen=True)

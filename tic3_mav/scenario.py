@@ -26,6 +26,7 @@ from tic3_mav.checks import quantity_keys as _quantity_keys
 from tic3_mav.errors import ScenarioError
 from tic3_mav.geo import LocalFrame, compass_deg_to_math_rad
 from tic3_mav.problem import (
+    PLANNER_SETTINGS,
     CameraFootprint,
     DiskFootprint,
     ExitState,
@@ -301,88 +302,39 @@ _MISSION_KEYS = ({"firmware", "altitude_frame", "side_overlap", "front_overlap",
 MAX_OVERLAP = 0.95
 
 
-def _planner_spec() -> dict[str, tuple[str, Any]]:
-    """[planner] key -> (kind, PlannerSettings field); quantities are named without their unit suffix."""
-    return {
-        "method": ("str", ("tic3", "tic3-paper", "lawnmower")),
-        "horizon_steps": ("int", 1),
-        "step": ("time", None),
-        "transition": ("time", None),
-        "curvature_levels": ("int", 1),
-        "cell_radius": ("length", None),
-        "resolution": ("float", None),
-        "t_safe": ("time", None),
-        "epsilon": ("time", None),
-        "execute_steps": ("int", 1),
-        "seed": ("int", 0),
-        "time_limit": ("time", None),
-        "solver": ("str", ("cbc", "highs")),
-        "keep_inside_area": ("bool", None),
-        # TIC³ per-vehicle discretisation and objective weights (see PlannerSettings)
-        "planning_radius_factor": ("float", (0.05, 10.0)),
-        "min_steps": ("int", 1),
-        "cell_inset": ("float", (0.0, 2.0)),
-        "cost_to_go": ("float", (0.0, 10.0)),
-        "terminal_weight": ("float", (0.0, 1000.0)),
-        "regions": ("bool", None),
-        "foreign_cell_weight": ("float", (0.0, 1.0)),
-        "allocation": ("str", ("corridor", "power", "lp")),
-        "heading_value": ("float", (0.0, 10.0)),
-        "variants": ("int", 0),
-        "thin_target": ("float", (0.0, 1.0)),
-        "intent_weight": ("float", (0.0, 1.0)),
-        "beam_width": ("int", 0),
-        "workers": ("int", 0),
-        "refine_rounds": ("int", 0),
-        "refine_top": ("int", 1),
-        "refine_tries": ("int", 1),
-        "refine_share": ("float", (0.0, 0.9)),
-        "refine_each": ("time", None),
-        "separation_margin": ("length", "nonneg"),
-        "no_fly_margin": ("length", "nonneg"),
-        "layout": ("bool", None),
-        "layout_share": ("float", (0.05, 1.0)),
-        "objective": ("str", ("coverage", "mapping")),
-        "lane_heading_deg": ("float", (-360.0, 360.0)),
-        "crosshatch": ("bool", None),
-        "turnaround": ("length", "nonneg"),
-    }
-
-
-#: Upper bounds of integer [planner] keys (others: checks.MAX_INTEGER): past them the search explodes.
-_PLANNER_INT_MAX = {"horizon_steps": 30, "curvature_levels": 20, "execute_steps": 30, "seed": 2**63 - 1}
-
-_PLANNER_FIELD = {"step": "step_s", "transition": "transition_s", "cell_radius": "cell_radius_m",
-                  "t_safe": "t_safe_s", "epsilon": "epsilon_s", "time_limit": "time_limit_s",
-                  "refine_each": "refine_each_s", "separation_margin": "separation_margin_m",
-                  "no_fly_margin": "no_fly_margin_m", "turnaround": "turnaround_m"}
+def planner_scenario_key(flat: str) -> str | None:
+    """The ``[planner]`` key of a planner setting (:data:`tic3_mav.problem.PLANNER_SETTINGS`): a quantity is
+    named without its unit suffix (``time_limit`` for ``time_limit_s``: ``time_limit_min = 2`` reads), None when
+    the setting has no key."""
+    kind = PLANNER_SETTINGS[flat].kind
+    if kind in UNITS:
+        return flat.removesuffix("_" + next(iter(UNITS[kind])))  # the SI unit: _s, _m
+    return flat if kind is not None else None
 
 
 def _read_planner(r: _Reader, d: dict[str, Any] | None) -> PlannerSettings:
     if d is None:
         return PlannerSettings()
-    spec = _planner_spec()
+    spec = {k: (flat, s) for flat, s in PLANNER_SETTINGS.items() if (k := planner_scenario_key(flat)) is not None}
     allowed: set[str] = set()
-    for k, (kind, _) in spec.items():
-        allowed |= _quantity_keys(k, kind) if kind in UNITS else {k}
+    for k, (_, s) in spec.items():
+        allowed |= _quantity_keys(k, s.kind) if s.kind in UNITS else {k}
     r.unknown(d, "planner", allowed)
     vals: dict[str, Any] = {}
-    for k, (kind, extra) in spec.items():
-        fname = _PLANNER_FIELD.get(k, k)
+    for k, (flat, s) in spec.items():
         v: Any
-        if kind in UNITS:
-            v = r.quantity(d, "planner", k, kind, positive=extra != "nonneg", nonneg=extra == "nonneg")
-        elif kind == "int":
-            v = r.number(d, "planner", k, integer=True, lo=extra, hi=_PLANNER_INT_MAX.get(k))
-        elif kind == "float":
-            lo, hi = extra if extra else (1e-3, 10.0)
-            v = r.number(d, "planner", k, lo=lo, hi=hi)
-        elif kind == "bool":
-            v = r.boolean(d, "planner", k, default=PlannerSettings().value(fname))
+        if s.kind in UNITS:
+            v = r.quantity(d, "planner", k, s.kind, positive=not s.nonneg, nonneg=s.nonneg)
+        elif s.kind == "int":
+            v = r.number(d, "planner", k, integer=True, lo=s.lo, hi=s.hi)
+        elif s.kind == "float":
+            v = r.number(d, "planner", k, lo=s.lo, hi=s.hi)
+        elif s.kind == "bool":
+            v = r.boolean(d, "planner", k, default=PlannerSettings().value(flat))
         else:
-            v = r.string(d, "planner", k, choices=extra)
+            v = r.string(d, "planner", k, choices=s.choices)
         if v is not None:
-            vals[fname] = v
+            vals[flat] = v
     return PlannerSettings.of(**vals)
 
 
