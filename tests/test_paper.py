@@ -18,12 +18,12 @@ from tic3_mav.plan.paper import (
     _corridor_claims,
     _Run,
     _solve_stage,
-    _State,
     _Tree,
     paper_levels,
     paper_step_s,
     paper_vehicle,
 )
+from tic3_mav.plan.rhc.setup import VehicleState
 from tic3_mav.problem import NoFlyZone, PlannerSettings, Problem
 from tic3_mav.trajectory import PlanStatus
 
@@ -120,7 +120,7 @@ def test_stage_ip_matches_enumeration(seed):
         y = rng.uniform(1000, 3000, (n_leaf, 1)) + np.linspace(0, 300, q)[None, :]
         sees = rng.random((n_leaf, grid.n)) < 0.05
         trees.append(_Tree(np.zeros((n_leaf, 1), dtype=np.int64), t, x, y, sees, rng.uniform(0, 5e4, n_leaf), q, 1))
-        states.append(_State(paper_vehicle(p, v, grid, step), 0.0, 0.0, 0.0, 0.0, 1))
+        states.append(VehicleState(paper_vehicle(p, v, grid, step), 0.0, 0.0, 0.0, 0.0, 1))
     diag = {"ip_solves": 0, "ip_solve_s": 0.0, "ip_max_binaries": 0, "ip_max_conflicts": 0, "ip_fallbacks": 0,
             "separate_parts": 0}
     pick = _solve_stage(run, states, trees, diag, time_limit_s=10.0)
@@ -147,7 +147,7 @@ def test_a_vehicle_with_little_slack_claims_its_corridor_for_the_others():
                 planner=PlannerSettings(method="tic3-paper"))
     grid = hex_grid(p.area, 100.0)
     step = paper_step_s(p)
-    states = [_State(paper_vehicle(p, v, grid, step), v.entry.x_m, v.entry.y_m, v.entry.heading_rad, 0.0, 1)
+    states = [VehicleState(paper_vehicle(p, v, grid, step), v.entry.x_m, v.entry.y_m, v.entry.heading_rad, 0.0, 1)
               for v in p.vehicles]
     claims = _corridor_claims(p, grid, states)
     assert claims[0] is None  # nothing claimed for 'slow' ('free' has 2,000 s x 20 m/s for a 4 km line)
@@ -177,7 +177,7 @@ def test_a_stage_without_a_separated_choice_takes_the_farthest_apart(solver):
         sees = np.zeros((3, grid.n), dtype=bool)
         cost = np.array([0.0, -1.0, -2.0]) if k == 0 else np.array([2.0, 1.0, 0.0])  # own best: a 2, b 0
         trees.append(_Tree(np.zeros((3, 1), dtype=np.int64), t, x, y, sees, cost, q, 1))
-        states.append(_State(paper_vehicle(p, v, grid, step), 0.0, 0.0, 0.0, 0.0, 1))
+        states.append(VehicleState(paper_vehicle(p, v, grid, step), 0.0, 0.0, 0.0, 0.0, 1))
     diag = {"ip_solves": 0, "ip_solve_s": 0.0, "ip_max_binaries": 0, "ip_max_conflicts": 0, "ip_fallbacks": 0,
             "separate_parts": 0}
     pick = _solve_stage(run, states, trees, diag, time_limit_s=10.0)

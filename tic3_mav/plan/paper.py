@@ -47,7 +47,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import pulp
@@ -59,13 +59,16 @@ from tic3_mav.errors import PlanningError
 from tic3_mav.evaluate import evaluate
 from tic3_mav.plan import milp
 from tic3_mav.plan.grid import HexGrid, default_cell_radius_m, hex_grid
-from tic3_mav.plan.primitives import PrimitiveSet, Segment, concatenate, primitive_set, sample_segments
+from tic3_mav.plan.primitives import Segment, primitive_set
+from tic3_mav.plan.rhc.expand import escape_clear
+from tic3_mav.plan.rhc.run import trajectory_of
+from tic3_mav.plan.rhc.setup import VehicleSetup, VehicleState
 from tic3_mav.plan.rhc.stage_ip import quiet_stdout
 from tic3_mav.plan.safety import final_approach, no_fly_margin_m, separation_margin_m
-from tic3_mav.plan.terminal import ExitTimer, exit_timer, terminal_cost
+from tic3_mav.plan.terminal import exit_timer, terminal_cost
 from tic3_mav.plan.termination import Budget
-from tic3_mav.problem import Pose, Problem, Vehicle
-from tic3_mav.trajectory import Plan, PlanDiagnostics, PlanStatus, Trajectory
+from tic3_mav.problem import Problem, Vehicle
+from tic3_mav.trajectory import Plan, PlanDiagnostics, PlanStatus
 
 METHOD = "tic3-paper"
 
@@ -75,20 +78,6 @@ TIE_BREAK = 0.05
 
 #: the transition δ2 as a share of the step δ = δ1 + δ2
 TRANSITION_SHARE = 0.25
-
-
-@dataclass(frozen=True, eq=False)
-class PaperVehicle:
-    """One vehicle's discretisation in the paper's method: K(ρ) with m levels each side, δ1/δ2 timing."""
-
-    vehicle: Vehicle
-    prims: PrimitiveSet
-    m: int
-    sample_tau_s: NDArray[np.float64]  # (q,) sample times within a step, (0, δ]
-    timer: ExitTimer
-    terminal_weight_m2_s: float
-    clearance_m: float  # no-fly margin + chord sagitta: how far the sampled chords keep from a no-fly zone
-    no_fly_margin_m: float
 
 
 def paper_step_s(problem: Problem) -> float:
@@ -107,8 +96,10 @@ def paper_levels(v: Vehicle, hold_s: float, at_least: int) -> int:
     return max(1, at_least, m)
 
 
-def paper_vehicle(problem: Problem, v: Vehicle, grid: HexGrid, step_s: float) -> PaperVehicle:
-    """Vehicle ``v``'s primitives (K(ρ_v), δ1, δ2), sample times and exit timer."""
+def paper_vehicle(problem: Problem, v: Vehicle, grid: HexGrid, step_s: float) -> VehicleSetup:
+    """Vehicle ``v``'s primitives (K(ρ_v), δ1, δ2; m = ``prims.m``), sample times and exit timer, as the
+    receding-horizon stage's :class:`~tic3_mav.plan.rhc.setup.VehicleSetup` (the paper's cell rule: the disk
+    inside the footprint, ``seen_radius_m`` = R)."""
     s = problem.planner
     trans = float(s.horizon.transition_s) if s.horizon.transition_s else TRANSITION_SHARE * step_s
     trans = min(trans, 0.5 * step_s)
@@ -124,38 +115,9 @@ def paper_vehicle(problem: Problem, v: Vehicle, grid: HexGrid, step_s: float) ->
     clearance = chord * chord / (8.0 * v.turn_radius_m) + 1.0 + nf
     timer = exit_timer((v.exit.x_m, v.exit.y_m), [z.polygon for z in problem.no_fly], speed_m_s=v.speed_m_s,
                        turn_radius_m=v.turn_radius_m, margin_m=3.0 * v.turn_radius_m + nf)
-    weight = 2.0 * v.footprint_radius_m * v.speed_m_s * step_s * s.horizon.epsilon_s
-    return PaperVehicle(v, prims, m, tau, timer, weight, clearance, nf)
-
-
-@dataclass
-class _State:
-    """One vehicle inside a run (mutable, never escapes :func:`plan_paper`)."""
-
-    pv: PaperVehicle
-    x: float
-    y: float
-    th: float
-    t: float
-    level: int
-    segments: list[Segment] = field(default_factory=list)
-    final: Trajectory | None = None
-    done: bool = False
-    # committed samples (t, x, y) for the separation of later decisions
-    ct: list[NDArray[np.float64]] = field(default_factory=list)
-    cx: list[NDArray[np.float64]] = field(default_factory=list)
-    cy: list[NDArray[np.float64]] = field(default_factory=list)
-    # cells another vehicle's corridor claims (:func:`_corridor_claims`): worth nothing to this vehicle
-    claimed: NDArray[np.bool_] | None = None
-
-    @property
-    def v(self) -> Vehicle:
-        return self.pv.vehicle
-
-    def committed(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-        if not self.ct:
-            return np.array([self.t]), np.array([self.x]), np.array([self.y])
-        return np.concatenate(self.ct), np.concatenate(self.cx), np.concatenate(self.cy)
+    rate = 2.0 * v.footprint_radius_m * v.speed_m_s
+    return VehicleSetup(v, prims, s.horizon.horizon_steps, tau, v.footprint_radius_m, timer, rate,
+                        rate * step_s * s.horizon.epsilon_s, clearance, nf)
 
 
 @dataclass(frozen=True, eq=False)
@@ -184,6 +146,8 @@ class _Run:
         self._blockers: dict[float, BaseGeometry | None] = {}
         self._grown: dict[float, BaseGeometry | None] = {}
         self.inside = None
+        #: per vehicle, the cells the other vehicles' corridors claim (:func:`_corridor_claims`)
+        self.claimed: dict[str, NDArray[np.bool_] | None] = {}
         if problem.planner.safety.keep_inside_area:
             self.inside = problem.area.buffer(1e-6)
             shapely.prepare(self.inside)
@@ -211,7 +175,7 @@ CLAIM_CORRIDORS = True
 CLAIM_SLACK_SHARE = 0.5
 
 
-def _corridor_claims(problem: Problem, grid: HexGrid, states: list[_State]) -> list[NDArray[np.bool_] | None]:
+def _corridor_claims(problem: Problem, grid: HexGrid, states: list[VehicleState]) -> list[NDArray[np.bool_] | None]:
     """Per vehicle, the cells that the corridors of the *other* vehicles claim (None: none).
 
     A vehicle whose travel v·T exceeds its straight entry-exit distance D by less than its footprint diameter
@@ -220,7 +184,7 @@ def _corridor_claims(problem: Problem, grid: HexGrid, states: list[_State]) -> l
     line, clear of the no-fly zones). Other vehicles sweeping them early would sweep them twice."""
     claims: list[NDArray[np.bool_] | None] = []
     for st in states:
-        v = st.v
+        v = st.setup.vehicle
         ex, ey, nx, ny = v.entry.x_m, v.entry.y_m, v.exit.x_m, v.exit.y_m
         d = math.hypot(nx - ex, ny - ey)
         slack_m = v.speed_m_s * (v.exit.t_s - v.entry.t_s) - d
@@ -228,7 +192,7 @@ def _corridor_claims(problem: Problem, grid: HexGrid, states: list[_State]) -> l
         if width <= 0 or d <= 0:
             claims.append(None)
             continue
-        if abs(float(st.pv.timer.min_time_s(ex, ey, math.atan2(ny - ey, nx - ex))[0]) * v.speed_m_s - d) > 0.01 * d:
+        if abs(float(st.setup.timer.min_time_s(ex, ey, math.atan2(ny - ey, nx - ex))[0]) * v.speed_m_s - d) > 0.01 * d:
             claims.append(None)  # the shortest route is not the straight line (a no-fly zone in the way)
             continue
         c = grid.xy_m
@@ -242,20 +206,10 @@ def _corridor_claims(problem: Problem, grid: HexGrid, states: list[_State]) -> l
     return out
 
 
-def _escape_clear(grown: BaseGeometry, x: NDArray[np.float64], y: NDArray[np.float64], th: NDArray[np.float64],
-                  radius_m: float) -> NDArray[np.bool_]:
-    """Per pose: whether its left or right turning circle of ``radius_m`` keeps out of ``grown``."""
-    sn, cs = np.sin(th), np.cos(th)
-    ok = np.zeros(len(x), dtype=bool)
-    for side in (1.0, -1.0):
-        c = shapely.points(np.stack([x - side * radius_m * sn, y + side * radius_m * cs], axis=-1))
-        ok |= shapely.distance(grown, c) >= radius_m * (1.0 + 1e-6)
-    return ok
-
-
-def _expand(run: _Run, st: _State, seen: NDArray[np.bool_], fixed: list[_State], horizon: int) -> _Tree | None:
+def _expand(run: _Run, st: VehicleState, seen: NDArray[np.bool_], fixed: list[VehicleState], horizon: int
+            ) -> _Tree | None:
     """Every feasible curvature sequence of ``st`` over the horizon (shorter when none reaches it)."""
-    pv = st.pv
+    pv = st.setup
     prims = pv.prims
     v = pv.vehicle
     grid = run.grid
@@ -268,7 +222,8 @@ def _expand(run: _Run, st: _State, seen: NDArray[np.bool_], fixed: list[_State],
     best: tuple | None = None
     nf_block = run.blocker(pv.clearance_m)
     grown = run.grown(pv.no_fly_margin_m)
-    open_w = ~seen if st.claimed is None else ~seen & ~st.claimed
+    claimed = run.claimed.get(v.name)
+    open_w = ~seen if claimed is None else ~seen & ~claimed
     for d in range(1, horizon + 1):
         par = np.repeat(np.arange(len(px)), 3)
         clev = np.repeat(plev, 3) + np.tile(np.array([-1, 0, 1]), len(px))
@@ -289,7 +244,7 @@ def _expand(run: _Run, st: _State, seen: NDArray[np.bool_], fixed: list[_State],
         slack = v.exit.t_s - (st.t + d * prims.step_s) - pv.timer.min_time_s(ex, ey, eth)
         valid &= slack >= 0
         if grown is not None:
-            valid &= _escape_clear(grown, ex, ey, eth, v.turn_radius_m)
+            valid &= escape_clear(grown, ex, ey, eth, v.turn_radius_m)
         for o in fixed:
             ot, ox, oy = o.committed()
             if ot[-1] < ts[0, 0]:
@@ -345,7 +300,7 @@ def _conflicts(run: _Run, ta: _Tree, tb: _Tree) -> list[tuple[int, int]]:
     return [(int(i), int(j)) for i, j in zip(*np.nonzero(dmin < need), strict=True)]
 
 
-def _solve_stage(run: _Run, states: list[_State], trees: list[_Tree], diag: dict, *, time_limit_s: float
+def _solve_stage(run: _Run, states: list[VehicleState], trees: list[_Tree], diag: dict, *, time_limit_s: float
                  ) -> list[int]:
     """Eq. 24 for the stage: one IP over every deciding vehicle (exactly by parts when it separates)."""
     n = len(trees)
@@ -366,7 +321,7 @@ def _solve_stage(run: _Run, states: list[_State], trees: list[_Tree], diag: dict
     for a in range(n):
         for b in range(a + 1, n):
             linked = bool(np.any(any_cells[a] & any_cells[b]))
-            if math.isclose(states[a].v.altitude_m, states[b].v.altitude_m, abs_tol=1e-6):
+            if math.isclose(states[a].setup.vehicle.altitude_m, states[b].setup.vehicle.altitude_m, abs_tol=1e-6):
                 c = _conflicts(run, trees[a], trees[b])
                 if c:
                     conflicts[(a, b)] = c
@@ -390,7 +345,7 @@ def _solve_stage(run: _Run, states: list[_State], trees: list[_Tree], diag: dict
 
 def _solve_ip(run: _Run, members: list[int], trees: list[_Tree], own: list[NDArray[np.float64]],
               contested: NDArray[np.bool_], conflicts: dict[tuple[int, int], list[tuple[int, int]]], diag: dict,
-              states: list[_State], *, time_limit_s: float) -> list[int]:
+              states: list[VehicleState], *, time_limit_s: float) -> list[int]:
     """The coupled part of the stage IP through PuLP (binary x per sequence, y per contested cell)."""
     w = run.grid.weight_m2
     cells = np.nonzero(contested & np.any([trees[a].sees.any(axis=0) for a in members], axis=0))[0]
@@ -449,14 +404,15 @@ def _pair_distance(ta: _Tree, tb: _Tree) -> NDArray[np.float64]:
 
 
 def _safest(run: _Run, members: list[int], trees: list[_Tree], own: list[NDArray[np.float64]],
-            states: list[_State]) -> list[int]:
+            states: list[VehicleState]) -> list[int]:
     """When no choice keeps every same-altitude pair of the part apart: the choices that keep the pairs farthest
     apart, by coordinate ascent from every vehicle's best own sequence (each vehicle in turn takes the sequence
     farthest from the others' current ones; sequences the planned separation apart all tie, the best own value
     breaks the tie), so the conflict is as brief and as mild as the horizon allows."""
     chosen = {a: int(np.argmax(own[a])) for a in members}
+    alt = {a: states[a].setup.vehicle.altitude_m for a in members}
     pairs = {(a, b): _pair_distance(trees[a], trees[b]) for a in members for b in members
-             if a != b and math.isclose(states[a].v.altitude_m, states[b].v.altitude_m, abs_tol=1e-6)}
+             if a != b and math.isclose(alt[a], alt[b], abs_tol=1e-6)}
     for _ in range(4):
         changed = False
         for a in members:
@@ -473,9 +429,9 @@ def _safest(run: _Run, members: list[int], trees: list[_Tree], own: list[NDArray
     return [chosen[a] for a in members]
 
 
-def _commit(run: _Run, st: _State, tree: _Tree, leaf: int, seen: NDArray[np.bool_]) -> None:
+def _commit(run: _Run, st: VehicleState, tree: _Tree, leaf: int, seen: NDArray[np.bool_]) -> None:
     """Fly the first step of the chosen sequence: segments, exact end pose, cells seen on the way."""
-    prims = st.pv.prims
+    prims = st.setup.prims
     nl = int(tree.levels[leaf, 0])
     st.segments.extend(prims.step_segments(st.level, nl))
     xa, ya, tha = prims.advance_step(np.array([st.x]), np.array([st.y]), np.array([st.th]), np.array([st.level]),
@@ -488,18 +444,18 @@ def _commit(run: _Run, st: _State, tree: _Tree, leaf: int, seen: NDArray[np.bool
     st.x, st.y, st.th = float(xa[0, 0]), float(ya[0, 0]), float(tha[0, 0])
     st.t += prims.step_s
     st.level = nl
-    _, ci = run.grid.seen_by_disk(xs, ys, st.v.footprint_radius_m)
+    _, ci = run.grid.seen_by_disk(xs, ys, st.setup.vehicle.footprint_radius_m)
     seen[ci] = True
 
 
-def _final_approach(run: _Run, st: _State, states: list[_State], seen: NDArray[np.bool_]) -> None:
+def _final_approach(run: _Run, st: VehicleState, states: list[VehicleState], seen: NDArray[np.bool_]) -> None:
     """The timed Dubins route to the exit (see the module docstring), clear of the same-altitude vehicles'
     committed paths where some timing of it can be."""
-    v = st.v
+    v = st.setup.vehicle
     others = [o.committed() for o in states if o is not st
-              and math.isclose(o.v.altitude_m, v.altitude_m, abs_tol=1e-6)]
+              and math.isclose(o.setup.vehicle.altitude_m, v.altitude_m, abs_tol=1e-6)]
     others = [c for c in others if c[0][-1] >= st.t]
-    st.final = final_approach(run.problem, v, (st.x, st.y, st.th), st.t, margin_m=st.pv.no_fly_margin_m,
+    st.final = final_approach(run.problem, v, (st.x, st.y, st.th), st.t, margin_m=st.setup.no_fly_margin_m,
                               others=others, separation_m=run.sep_need_m)
     st.done = True
     tr = st.final
@@ -508,19 +464,6 @@ def _final_approach(run: _Run, st: _State, states: list[_State], seen: NDArray[n
     st.cy.append(tr.y_m)
     _, ci = run.grid.seen_by_disk(tr.x_m, tr.y_m, v.footprint_radius_m)
     seen[ci] = True
-
-
-def _trajectory(st: _State, start: Pose) -> Trajectory:
-    v = st.v
-    parts = []
-    if st.segments:
-        parts.append(sample_segments(v.name, start, v.speed_m_s, st.segments, max_spacing_m=2000.0))
-    if st.final is not None:
-        parts.append(st.final)
-    if not parts:
-        raise PlanningError(f"vehicle {v.name!r}: no trajectory")
-    tr = concatenate(parts) if len(parts) > 1 else parts[0]
-    return Trajectory(tr.vehicle, tr.t_s, tr.x_m, tr.y_m, np.unwrap(tr.heading_rad), tr.curvature_1_m)
 
 
 def plan_paper(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | None = None,
@@ -548,8 +491,7 @@ def plan_paper(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | 
     run = _Run(problem, grid)
     step = paper_step_s(problem)
     t0 = min(v.entry.t_s for v in problem.vehicles)
-    states: list[_State] = []
-    starts: dict[str, Pose] = {}
+    states: list[VehicleState] = []
     for v in problem.vehicles:
         if run.no_fly is not None and run.no_fly.buffer(-1e-6).contains(shapely.Point(v.entry.x_m, v.entry.y_m)):
             raise PlanningError(f"vehicle {v.name!r}: its entry point lies inside a no-fly zone")
@@ -557,8 +499,7 @@ def plan_paper(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | 
             raise PlanningError(f"vehicle {v.name!r}: exit time {v.exit.t_s:.0f} s is not after entry "
                                 f"{v.entry.t_s:.0f} s")
         pv = paper_vehicle(problem, v, grid, step)
-        st = _State(pv, v.entry.x_m, v.entry.y_m, v.entry.heading_rad, v.entry.t_s, pv.m)
-        starts[v.name] = v.entry
+        st = VehicleState(pv, v.entry.x_m, v.entry.y_m, v.entry.heading_rad, v.entry.t_s, pv.prims.m)
         # a vehicle entering between two stage times flies straight to the next one (common stage times)
         k = math.ceil((v.entry.t_s - t0) / step - 1e-9)
         lead = t0 + k * step - v.entry.t_s
@@ -566,19 +507,19 @@ def plan_paper(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | 
             seg = Segment(lead, 0.0)
             st.segments.append(seg)
             xa, ya, tha = pv.prims.advance_step(np.array([st.x]), np.array([st.y]), np.array([st.th]),
-                                                np.array([pv.m]), np.array([pv.m]), np.array([[lead]]))
+                                                np.array([pv.prims.m]), np.array([pv.prims.m]), np.array([[lead]]))
             st.x, st.y, st.th, st.t = float(xa[0, 0]), float(ya[0, 0]), float(tha[0, 0]), t0 + k * step
         states.append(st)
     if CLAIM_CORRIDORS:
         for st, claimed in zip(states, _corridor_claims(problem, grid, states), strict=True):
-            st.claimed = claimed
+            run.claimed[st.setup.vehicle.name] = claimed
     diag: dict = {"stage_s": round(step, 3), "cell_radius_m": round(r, 1), "cells": grid.n,
                   "horizon_steps": s.horizon.horizon_steps, "stages": 0, "ip_solves": 0, "ip_solve_s": 0.0,
                   "ip_max_binaries": 0, "ip_max_conflicts": 0, "ip_fallbacks": 0, "separate_parts": 0,
                   "coupled_stages": 0, "degraded_at_stage": None,
-                  "vehicles": {st.v.name: {"m": st.pv.m, "hold_s": round(st.pv.prims.hold_s, 3),
-                                           "transition_s": round(st.pv.prims.transition_s, 3),
-                                           "max_curvature_1_m": float(st.pv.prims.levels_1_m[-1])}
+                  "vehicles": {st.setup.vehicle.name: {"m": st.setup.prims.m, "hold_s": round(st.setup.prims.hold_s, 3),
+                                           "transition_s": round(st.setup.prims.transition_s, 3),
+                                           "max_curvature_1_m": float(st.setup.prims.levels_1_m[-1])}
                                for st in states}}
     total_w = float(grid.weight_m2.sum())
     cov_t, cov_f = [t0], [float(grid.weight_m2[seen].sum()) / total_w]
@@ -594,7 +535,7 @@ def plan_paper(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | 
         deciders = [st for st in states if not st.done and st.t <= t_now + 1e-6]
         fixed = [st for st in states if st.done]
         trees: list[_Tree] = []
-        tstates: list[_State] = []
+        tstates: list[VehicleState] = []
         for st in deciders:
             tree = _expand(run, st, seen, fixed, horizon)
             if tree is None:
@@ -617,7 +558,7 @@ def plan_paper(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | 
             progress(k_stage, max(n_est, k_stage), cov_f[-1], budget - (time.perf_counter() - t_start))
     diag["stages"] = k_stage
     diag["ip_solve_s"] = round(diag["ip_solve_s"], 3)
-    trajs = tuple(_trajectory(st, starts[st.v.name]) for st in states)
+    trajs = tuple(trajectory_of(st) for st in states)
     ev = evaluate(problem, trajs)
     diag["exact_coverage"] = round(ev.coverage_fraction, 5)
     diag["planner_cell_coverage"] = round(cov_f[-1], 5)
@@ -631,4 +572,4 @@ def plan_paper(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | 
                 PlanDiagnostics.from_dict(diag))
 
 
-__all__ = ["METHOD", "PaperVehicle", "paper_levels", "paper_step_s", "paper_vehicle", "plan_paper"]
+__all__ = ["METHOD", "paper_levels", "paper_step_s", "paper_vehicle", "plan_paper"]
