@@ -9,13 +9,21 @@ import threading
 from pathlib import Path
 
 import pytest
-from hypothesis import settings
+from hypothesis import HealthCheck, settings
 
-# CI runs the property tests on a fixed set of examples (derandomized), so a submission's pass/fail does not
-# depend on luck; local runs stay random and keep finding new edge cases.
-settings.register_profile("ci", derandomize=True, print_blob=True)
-if os.environ.get("CI"):
-    settings.load_profile("ci")
+#: The environment variable choosing the Hypothesis profile: unset = ``ci``, ``explore`` = random examples.
+HYPOTHESIS_PROFILE_ENV = "TIC3_HYPOTHESIS_PROFILE"
+# By default (CI, and any plain `pytest`) the property tests run a fixed set of examples (derandomized: seeded
+# from each test's own source, no example database), so a run's pass/fail does not depend on luck or on what an
+# earlier run stored in .hypothesis/; no deadline and no too-slow health check (both are wall-clock checks, and
+# the machine is shared). Tests' own @settings(max_examples=...) still apply. `TIC3_HYPOTHESIS_PROFILE=explore`
+# (or `pytest --hypothesis-profile=explore`) draws new random examples each run and keeps failures in the
+# database, to look for new edge cases locally; the CI variable forces the fixed profile.
+settings.register_profile("ci", derandomize=True, deadline=None, max_examples=100, print_blob=True,
+                          suppress_health_check=[HealthCheck.too_slow])
+settings.register_profile("explore", derandomize=False, deadline=None, max_examples=100, print_blob=True,
+                          suppress_health_check=[HealthCheck.too_slow])
+settings.load_profile("ci" if os.environ.get("CI") else os.environ.get(HYPOTHESIS_PROFILE_ENV) or "ci")
 
 REPO = Path(__file__).resolve().parent.parent
 MISSIONS = REPO / "missions"
