@@ -145,7 +145,13 @@ def test_sim_twenty_percent_packet_loss_both_ways_still_uploads_and_verifies(via
     opts = AutopilotOptions(faults=LinkFaults(drop_in_fraction=0.2, drop_out_fraction=0.2, seed=11))
     with fleet_of([spec(m)], opts) as f:
         r = link.upload(m, f.urls()[m.vehicle], via=via, timeout_s=5.0)
-        assert r.verified is True and r.retries > 0
+        assert r.verified is True
+        counters = f.call(lambda: dict(f.autopilot(m.vehicle).counters))
+        assert counters["rx_dropped"] > 0 and counters["tx_dropped"] > 0  # the loss did happen, both ways
+        if via == "pymavlink":
+            # our own transport resent what was lost; MAVSDK resends each message itself (0.5 s x 5) and only a
+            # whole transfer restarted on TIMEOUT counts as a retry there, which 20 % loss need not cause
+            assert r.retries > 0
         held = f.call(lambda: f.autopilot(m.vehicle).mission_items)
         assert all(a.first_difference(b, ignore_current=True) is None for a, b in zip(m.items[1:], held[1:],
                                                                                        strict=True))
