@@ -203,7 +203,7 @@ class MockAutopilot:
         if proto.max_items is None:  # the firmware's own capacity, as the real one refuses a larger MISSION_COUNT
             proto = replace(proto, max_items=mission_capacity(spec.firmware, spec.kind))
         if spec.firmware == "ardupilot":
-            proto = replace(proto, ardupilot_params=True)
+            proto = replace(proto, ardupilot_params=True, ardupilot_storage=True)
         self.missions = MissionServer(self.mav, options=proto, home_item=self._home_item
                                       if spec.firmware == "ardupilot" else None, on_change=self._on_plan_change)
         self.rng = random.Random(self.options.faults.seed * 1_000_003 + spec.sysid)

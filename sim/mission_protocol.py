@@ -10,8 +10,15 @@ does not arrive within ``item_timeout_s`` is re-requested up to ``max_retries`` 
 is cancelled (MISSION_ACK OPERATION_CANCELLED). Out-of-sequence items are dropped and the expected one is
 re-requested. A bad item ends the transfer with the MAV_MISSION_RESULT naming the problem, and the stored
 plan is left unchanged (plans are replaced only by a complete, accepted upload). Legacy MISSION_ITEM /
-MISSION_REQUEST are accepted; requests are answered with MISSION_ITEM_INT (MAVLink's deprecation rule)
-unless ``legacy_item_replies``.
+MISSION_REQUEST are accepted; a legacy MISSION_REQUEST is answered with a legacy MISSION_ITEM (degrees as float32),
+as ArduPilot (MissionItemProtocol::handle_mission_request, with a one-time "got MISSION_REQUEST; use
+MISSION_REQUEST_INT!" warning) and PX4 (MavlinkMissionManager::handle_mission_request switches to float mode)
+both do.
+
+``ardupilot_storage``: the plan is kept as ArduPilot keeps it (AP_Mission packs some params into a few bytes), so
+a download and the flight return what an ArduPilot vehicle would: a NAV_LOITER_TURNS's turns, radius and exit
+(:func:`tic3_mav.mission.ardupilot_loiter_turns_stored`: a 1752.4 m radius comes back as 1750 m). PX4 keeps
+these params as floats (the mock stores them as sent).
 """
 
 from __future__ import annotations
@@ -21,14 +28,18 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+import numpy as np
+
 from tic3_mav.mission import (
     MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION,
     MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+    MAV_CMD_NAV_LOITER_TURNS,
     MAV_CMD_NAV_RALLY_POINT,
     MAV_MISSION_TYPE_FENCE,
     MAV_MISSION_TYPE_MISSION,
     MAV_MISSION_TYPE_RALLY,
     MissionItem,
+    ardupilot_loiter_turns_stored,
 )
 
 # MAV_MISSION_RESULT
@@ -79,11 +90,13 @@ class MissionProtocolOptions:
     max_retries: int = 5
     max_items: int | None = None
     idle_timeout_s: float = 5.0
-    legacy_item_replies: bool = False
     reject_item: dict[int, int] = field(default_factory=dict)
     reject_mission_types: frozenset[int] = frozenset()
     ardupilot_params: bool = False
     """Check params as ArduPilot's AP_Mission::sanity_check_params does (NaN only where it allows it)."""
+    ardupilot_storage: bool = False
+    """Keep mission items as ArduPilot's AP_Mission stores them (see the module docstring), and answer a legacy
+    MISSION_REQUEST as ArduPilot does (float32 arithmetic, the one-time warning)."""
 
 
 @dataclass
@@ -106,10 +119,14 @@ class _Download:
     last_activity_s: float = 0.0
 
 
-def item_from_message(msg: Any, *, mission_type: int | None = None) -> MissionItem:
-    """A MISSION_ITEM_INT or legacy MISSION_ITEM (degrees) as a MissionItem (1e-7 degree integers)."""
+def item_from_message(msg: Any, *, mission_type: int | None = None, ardupilot: bool = False) -> MissionItem:
+    """A MISSION_ITEM_INT or legacy MISSION_ITEM (degrees) as a MissionItem (1e-7 degree integers). ``ardupilot``:
+    a legacy item's degrees converted as AP_Mission::convert_MISSION_ITEM_to_MISSION_ITEM_INT does
+    (``packet.x * 1.0e7f`` in float32, truncated to an integer), else rounded."""
     mtype = int(getattr(msg, "mission_type", 0) or 0) if mission_type is None else mission_type
-    if msg.get_type() == "MISSION_ITEM" and int(msg.frame) in _GLOBAL_FRAMES:
+    if msg.get_type() == "MISSION_ITEM" and ardupilot:
+        x, y = (int(np.float32(v) * np.float32(1.0e7)) for v in (msg.x, msg.y))
+    elif msg.get_type() == "MISSION_ITEM" and int(msg.frame) in _GLOBAL_FRAMES:
         x, y = round(float(msg.x) * 1e7), round(float(msg.y) * 1e7)
     elif msg.get_type() == "MISSION_ITEM":
         x, y = round(float(msg.x) * 1e4), round(float(msg.y) * 1e4)
@@ -118,6 +135,20 @@ def item_from_message(msg: Any, *, mission_type: int | None = None) -> MissionIt
     return MissionItem(int(msg.seq), int(msg.frame), int(msg.command), int(msg.current), int(msg.autocontinue),
                        float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4), x, y,
                        float(msg.z), mtype)
+
+
+def ardupilot_stored(it: MissionItem) -> MissionItem:
+    """A mission item as ArduPilot stores and returns it: NAV_LOITER_TURNS's param1/3/4 packed and unpacked
+    (:func:`tic3_mav.mission.ardupilot_loiter_turns_stored`, param2 is not stored); other items unchanged."""
+    if it.command != MAV_CMD_NAV_LOITER_TURNS:
+        return it
+    p1, p3, p4 = ardupilot_loiter_turns_stored(it.param1, it.param3, it.param4)
+    return replace(it, param1=p1, param2=0.0, param3=p3, param4=p4)
+
+
+def _ardupilot_degrees(e7: int) -> float:
+    """AP_Mission::convert_MISSION_ITEM_INT_to_MISSION_ITEM: ``item_int.x * 1.0e-7f``, in float32."""
+    return float(np.float32(e7) * np.float32(1.0e-7))
 
 
 #: Params (0-based) that may be NaN, per command, in ArduPilot 4.5 AP_Mission::sanity_check_params: param4 of
@@ -153,6 +184,7 @@ class MissionServer:
         self.upload: _Upload | None = None
         self.download: _Download | None = None
         self._finished_upload: tuple[tuple[int, int], int, int, float] | None = None  # peer, type, count, t
+        self._request_warning_sent = False  # ArduPilot: "got MISSION_REQUEST" once until the next upload
         self.stats = {"uploads": 0, "downloads": 0, "rerequests": 0, "errors": 0}
 
     # --------------------------------------------------------------------------------------- helpers
@@ -183,7 +215,12 @@ class MissionServer:
 
     def _item_message(self, it: MissionItem, peer: tuple[int, int], legacy: bool) -> Any:
         if legacy:
-            x, y = (it.x * 1e-7, it.y * 1e-7) if it.frame in _GLOBAL_FRAMES else (it.x * 1e-4, it.y * 1e-4)
+            if self.options.ardupilot_storage:  # every command tic3 knows uses x, y as latitude, longitude
+                x, y = _ardupilot_degrees(it.x), _ardupilot_degrees(it.y)
+            elif it.frame in _GLOBAL_FRAMES:
+                x, y = it.x * 1e-7, it.y * 1e-7  # PX4: (float) of its double degrees
+            else:
+                x, y = it.x * 1e-4, it.y * 1e-4
             return self.mav.mission_item_encode(peer[0], peer[1], it.seq, it.frame, it.command, it.current,
                                                 it.autocontinue, it.param1, it.param2, it.param3, it.param4,
                                                 x, y, it.z, it.mission_type)
@@ -246,6 +283,7 @@ class MissionServer:
             return
         self.upload = _Upload(peer, mtype, count, reply)
         self._finished_upload = None
+        self._request_warning_sent = False
         self._request(self.upload, 0, now_s)
 
     def _on_item(self, msg: Any, peer: tuple[int, int], reply: Reply, now_s: float) -> None:
@@ -265,7 +303,8 @@ class MissionServer:
                 self.stats["rerequests"] += 1
                 self._request(up, expected, now_s)
             return  # a duplicate of an item we already have: ignore
-        err = self._check_item(item_from_message(msg), mtype)
+        it = item_from_message(msg, ardupilot=self.options.ardupilot_storage)
+        err = self._check_item(it, mtype)
         if err is None and seq in self.options.reject_item:
             err = int(self.options.reject_item[seq])
         if err is not None:
@@ -273,7 +312,7 @@ class MissionServer:
             self.stats["errors"] += 1
             self._ack(reply, peer, err, mtype)
             return
-        up.items.append(item_from_message(msg))
+        up.items.append(it)
         up.retries = 0
         if len(up.items) < up.count:
             self._request(up, len(up.items), now_s)
@@ -311,6 +350,8 @@ class MissionServer:
         return None
 
     def _store(self, mtype: int, items: tuple[MissionItem, ...]) -> None:
+        if mtype == MAV_MISSION_TYPE_MISSION and self.options.ardupilot_storage:
+            items = tuple(ardupilot_stored(it) for it in items)
         self.plans[mtype] = tuple(replace(it, mission_type=mtype) for it in items)
         if self.on_change is not None:
             self.on_change(mtype, self.plans[mtype])
@@ -339,7 +380,10 @@ class MissionServer:
         if self.download is None or self.download.peer != peer or self.download.mission_type != mtype:
             self.download = _Download(peer, mtype, reply, now_s)  # a GCS may request single items directly
         self.download.last_activity_s = now_s
-        reply(self._item_message(items[seq], peer, legacy and self.options.legacy_item_replies))
+        if legacy and self.options.ardupilot_storage and not self._request_warning_sent:
+            self._request_warning_sent = True
+            reply(self.mav.statustext_encode(4, b"got MISSION_REQUEST; use MISSION_REQUEST_INT!"))  # WARNING
+        reply(self._item_message(items[seq], peer, legacy))
 
     def _on_clear(self, msg: Any, peer: tuple[int, int], reply: Reply) -> None:
         mtype = int(getattr(msg, "mission_type", 0) or 0)

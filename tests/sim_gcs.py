@@ -77,9 +77,11 @@ class Gcs:
                     self.c.mav.mission_request_int_send(self.target, 1, len(out), mission_type)
                 m = self.recv(["MISSION_ITEM_INT", "MISSION_ITEM"], timeout_s)
                 if m is not None and m.seq == len(out) and m.mission_type == mission_type:
-                    assert m.get_type() == "MISSION_ITEM_INT"  # MISSION_REQUEST is answered with _INT
+                    # a MISSION_REQUEST is answered with a (float32 degrees) MISSION_ITEM, as ArduPilot and PX4 do
+                    assert m.get_type() == ("MISSION_ITEM" if legacy else "MISSION_ITEM_INT")
+                    x, y = (round(m.x * 1e7), round(m.y * 1e7)) if legacy else (m.x, m.y)
                     out.append(MissionItem(m.seq, m.frame, m.command, m.current, m.autocontinue, m.param1,
-                                           m.param2, m.param3, m.param4, m.x, m.y, m.z, m.mission_type))
+                                           m.param2, m.param3, m.param4, x, y, m.z, m.mission_type))
                     break
             else:
                 raise AssertionError(f"item {len(out)} never arrived")

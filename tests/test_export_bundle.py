@@ -157,3 +157,21 @@ def test_a_return_to_launch_through_a_no_fly_zone_is_a_warning(tmp_path):
     quiet = sc.problem.with_vehicles(["wing", "quad"])
     plan = synthetic_plan(quiet)
     assert prepare_export(quiet, plan).warnings() == []
+
+
+def test_an_ardupilot_loiter_wider_than_loiter_turns_stores_is_a_warning(paper_scenario):
+    """The synthetic paper plan waits on loiters of up to 4ρ = 10 km (loiter_until); ArduPilot's NAV_LOITER_TURNS
+    keeps at most 2550 m (AP_Mission.cpp: radius / 10 in one byte): the mission says 2550 and the export warns. PX4
+    keeps the float radius."""
+    from tests.mission_fixtures import synthetic_plan
+
+    plan = synthetic_plan(paper_scenario.problem)
+    ap = prepare_export(paper_scenario.problem, plan, firmware="ardupilot")
+    wide = [w for w in ap.warnings() if "NAV_LOITER_TURNS" in w]
+    assert [w.split(":")[0] for w in wide] == ["uav1", "uav2"] and all("2,550 m" in w for w in wide)
+    for ve in ap.vehicles:
+        for lo, it in zip(ve.waypoints.loiters, [it for it in ve.mission.items if it.command == 18], strict=True):
+            assert abs(it.param3) == (2550.0 if abs(lo.radius_m) > 2550 else math.ceil(abs(lo.radius_m) / 10) * 10)
+            assert abs(it.param3) >= min(abs(lo.radius_m), 2550.0) and (it.param3 < 0) == (lo.radius_m < 0)
+    px4 = prepare_export(paper_scenario.problem, plan, firmware="px4")
+    assert not [w for w in px4.warnings() if "NAV_LOITER_TURNS" in w]

@@ -58,3 +58,26 @@ def test_a_wide_loiter_radius_comes_back_to_ten_metres_on_ardupilot():
     diff = first_difference([HOME_UP, WP_UP, loiter(-200.4)], [HOME_DOWN, WP_DOWN, loiter(-199.0)],
                             firmware="ardupilot", kind="fixed_wing")
     assert diff is not None and "param3" in diff
+
+
+def test_a_loiter_turns_item_is_compared_with_what_ardupilot_stores_of_it_exactly():
+    """NAV_LOITER_TURNS is compared with ArduPilot's stored value of what was sent (AP_Mission.cpp packing), exactly:
+    1750 m read back as 1741 m is a real change (a 10 m tolerance let it pass), 300 turns come back as 255."""
+    def loiter(turns: float, r: float, xtrack: float = 1.0) -> MissionItem:
+        return _item(2, 3, 18, (turns, 0.0, r, xtrack), 268493972, -911469434, 100.0)
+
+    def diff(sent: MissionItem, got: MissionItem) -> str | None:
+        return first_difference([HOME_UP, WP_UP, sent], [HOME_DOWN, WP_DOWN, got], firmware="ardupilot",
+                                kind="fixed_wing")
+
+    assert diff(loiter(2, 1750.0), loiter(2, 1750.0)) is None
+    assert "param3" in (diff(loiter(2, 1750.0), loiter(2, 1741.0)) or "")
+    assert diff(loiter(2, -1759.9), loiter(2, -1750.0)) is None
+    assert diff(loiter(300, 80.0), loiter(255, 80.0)) is None
+    assert diff(loiter(0.5, 80.0), loiter(0.5, 80.0)) is None
+    assert "param1" in (diff(loiter(0.5, 80.0), loiter(0.0, 80.0)) or "")
+    assert diff(loiter(2, 80.0, 0.7), loiter(2, 80.0, 1.0)) is None
+    assert "param4" in (diff(loiter(2, 80.0, 1.0), loiter(2, 80.0, 0.0)) or "")
+    assert "param3" in (diff(loiter(2, 80.0), loiter(2, -80.0)) or "")  # the direction
+    # PX4 keeps the float: compared as sent
+    assert first_difference([WP_UP, loiter(2, 1752.4)], [WP_UP, loiter(2, 1750.0)], firmware="px4") is not None

@@ -21,12 +21,14 @@ from tic3_mav.mission import (
     MAV_FRAME_GLOBAL_RELATIVE_ALT,
     MAV_FRAME_GLOBAL_TERRAIN_ALT,
     MAV_FRAME_MISSION,
+    ardupilot_loiter_turns_radius_m,
+    ardupilot_loiter_turns_stored,
     deg_to_e7,
     fence_for_problem,
     to_mission,
     waypoint_acceptance_m,
 )
-from tic3_mav.trajectory import Trajectory
+from tic3_mav.trajectory import Loiter, Trajectory
 from tic3_mav.waypoints import to_waypoints
 
 
@@ -191,3 +193,35 @@ def test_camera_triggers_become_do_set_cam_trigg_dist_after_their_waypoint(scen,
 
     # the same count read back from the items alone (what the report and upload see in a .plan file)
     assert camera_plan_figures(m) == (m.extras["expected_photos"], 12.5)
+
+
+def test_ardupilot_gets_the_loiter_radius_it_stores_and_px4_the_planned_one(scen):
+    """ArduPilot keeps a NAV_LOITER_TURNS radius as whole metres to 255 m and tens of metres above (AP_Mission.cpp):
+    tic3 sends the smallest such radius not below the planned one, so a download returns exactly what was sent
+    (before: -1752.4 was sent and came back as -1750)."""
+    v = scen.problem.vehicle("wing")
+    wp = to_waypoints(_straight(v, duration_s=v.task_s), tolerance_m=1.0)
+    wp = replace(wp, loiters=(Loiter(1, v.exit.x_m, v.exit.y_m, -1752.4, 2, 100.0),))
+    for fw, radius in (("ardupilot", -1760.0), ("px4", -1752.4)):
+        m = to_mission(wp, v, scen.problem.frame, firmware=fw)
+        (lo,) = [it for it in m.items if it.command == 18]
+        assert (lo.param1, lo.param3, lo.param4) == (2.0, radius, 1.0), fw
+    assert ardupilot_loiter_turns_stored(2.0, -1760.0, 1.0) == (2.0, -1760.0, 1.0)
+
+
+@pytest.mark.parametrize(("planned", "sent"), [(-1752.4, -1760.0), (1750.0, 1750.0), (200.4, 201.0), (255.0, 255.0),
+                                               (255.2, 260.0), (-0.3, -1.0), (2549.9, 2550.0), (2550.0, 2550.0)])
+def test_the_storable_loiter_radius_is_not_below_the_plan_and_reads_back_unchanged(planned, sent):
+    r = ardupilot_loiter_turns_radius_m(planned)
+    assert r == sent and abs(r) >= abs(planned)
+    assert ardupilot_loiter_turns_stored(3.0, r, 1.0)[1] == r
+
+
+def test_every_storable_radius_reads_back_unchanged_and_a_wider_loiter_gets_the_widest():
+    for tenth in range(0, 25501, 7):
+        r = ardupilot_loiter_turns_radius_m(tenth / 10.0)
+        assert ardupilot_loiter_turns_stored(1.0, r, 0.0)[1] == r
+        assert ardupilot_loiter_turns_stored(1.0, -r, 0.0)[1] == -r
+    assert ardupilot_loiter_turns_radius_m(-7000.0) == -2550.0 == ardupilot_loiter_turns_stored(1, -7000.0, 1)[1]
+    with pytest.raises(ValueError, match="finite"):
+        ardupilot_loiter_turns_radius_m(math.nan)

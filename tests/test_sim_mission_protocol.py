@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import random
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -114,3 +115,83 @@ def test_download_returns_the_stored_plan_item_for_item(raw) -> None:
                                m.param4, m.x, m.y, m.z, m.mission_type))
     server.handle(wire(GCS.mission_ack_encode(1, 1, 0, 0), GCS), replies.append, 0.0)
     assert server.download is None and same(got, items)
+
+
+def _loiter(seq: int, turns: float, radius_m: float, xtrack: float = 1.0) -> MissionItem:
+    return MissionItem(seq, 3, 18, int(seq == 1), 1, turns, 0.0, radius_m, xtrack, 473977420, 85455940, 120.0)
+
+
+def _download(server: MissionServer, *, legacy: bool = False) -> tuple[list, list]:
+    """(items, other messages) of a download by MISSION_REQUEST_INT, or by legacy MISSION_REQUEST."""
+    replies: list = []
+    server.handle(wire(GCS.mission_request_list_encode(1, 1, 0), GCS), replies.append, 0.0)
+    count = wire(replies.pop(), VEH).count
+    items, other = [], []
+    for seq in range(count):
+        req = GCS.mission_request_encode(1, 1, seq, 0) if legacy else GCS.mission_request_int_encode(1, 1, seq, 0)
+        server.handle(wire(req, GCS), replies.append, 0.0)
+        for m in (wire(r, VEH) for r in replies):
+            (items if m.get_type().startswith("MISSION_ITEM") else other).append(m)
+        replies.clear()
+    return items, other
+
+
+#: (turns, radius, xtrack) sent -> what ArduPilot 4.5 returns (AP_Mission.cpp: turns in the low byte of p1, 0 < N < 1
+#: as N x 256 with a flag; radius in the high byte, above 255 m / 10 with a flag; xtrack as param4 > 0).
+#: -1752.4 -> -1750 is what ArduPlane 4.5.6 SITL returned.
+ARDUPILOT_LOITER_TURNS = [((35.0, -1752.4, 1.0), (35.0, -1750.0, 1.0)), ((2.0, 200.4, 1.0), (2.0, 200.0, 1.0)),
+                          ((3.0, 255.0, 0.0), (3.0, 255.0, 0.0)), ((1.0, 255.5, 1.0), (1.0, 250.0, 1.0)),
+                          ((1.0, 3000.0, 1.0), (1.0, 2550.0, 1.0)), ((0.5, -80.0, 0.0), (0.5, -80.0, 0.0)),
+                          ((300.0, 80.0, 0.3), (255.0, 80.0, 1.0)), ((2.7, 0.9, 1.0), (2.0, 0.0, 1.0))]
+
+
+def test_an_ardupilot_vehicle_keeps_a_loiter_turns_item_as_ardupilot_stores_it() -> None:
+    sent = (MissionItem(0, 0, 16, 0, 1, 0, 0, 0, 0, 473977420, 85455940, 400.0),
+            *(_loiter(i + 1, *s) for i, (s, _) in enumerate(ARDUPILOT_LOITER_TURNS)))
+    as_sent, as_stored = [a for a, _ in ARDUPILOT_LOITER_TURNS], [b for _, b in ARDUPILOT_LOITER_TURNS]
+    for storage, expected in ((True, as_stored), (False, as_sent)):  # False: PX4 keeps the floats
+        server = MissionServer(VEH, options=MissionProtocolOptions(ardupilot_storage=storage))
+        assert run_upload(server, sent, loss=0.0, seed=1) == MAV_MISSION_ACCEPTED
+        flown = [(it.param1, it.param3, it.param4) for it in server.plans[0][1:]]  # what the vehicle flies
+        got, _ = _download(server)
+        downloaded = [(m.param1, m.param3, m.param4) for m in got[1:]]
+        want = [tuple(float(np.float32(v)) for v in e) for e in expected]
+        assert flown == want and downloaded == want, storage
+
+
+def test_a_legacy_mission_request_gets_a_legacy_mission_item_from_ardupilot_and_px4() -> None:
+    """ArduPilot (MissionItemProtocol::handle_mission_request) and PX4 (handle_mission_request: float mode) answer
+    MISSION_REQUEST with MISSION_ITEM; ArduPilot converts 1e-7 degree integers with float32 arithmetic and warns
+    once. (Before: the mock answered MISSION_ITEM_INT.)"""
+    items = (MissionItem(0, 0, 16, 0, 1, 0, 0, 0, 0, 473977423, 85455947, 400.0),
+             MissionItem(1, 3, 16, 1, 1, 0, 0, 0, 0, -353632611, 1491652300, 120.0),
+             MissionItem(2, 2, 178, 0, 1, 0, 20.0, -1, 0, 0, 0, 0.0))
+    for ardupilot in (True, False):
+        server = MissionServer(VEH, options=MissionProtocolOptions(ardupilot_storage=ardupilot))
+        server.plans[0] = items
+        for rnd in range(2):
+            got, other = _download(server, legacy=True)
+            assert [m.get_type() for m in got] == ["MISSION_ITEM"] * 3
+            for m, it in zip(got, items, strict=True):
+                assert (m.seq, m.command, m.frame) == (it.seq, it.command, it.frame)
+                if ardupilot:
+                    assert m.x == float(np.float32(it.x) * np.float32(1e-7))
+                else:
+                    assert m.x == float(np.float32(it.x * 1e-7))
+            warned = [m.text for m in other if m.get_type() == "STATUSTEXT"]
+            assert warned == (["got MISSION_REQUEST; use MISSION_REQUEST_INT!"] if ardupilot and rnd == 0 else [])
+        got, other = _download(server)
+        assert [m.get_type() for m in got] == ["MISSION_ITEM_INT"] * 3
+        assert (got[1].x, got[1].y) == (-353632611, 1491652300)
+
+
+def test_a_legacy_mission_item_upload_to_ardupilot_truncates_its_float32_degrees() -> None:
+    """AP_Mission::convert_MISSION_ITEM_to_MISSION_ITEM_INT: ``packet.x * 1.0e7f`` (float32), truncated to int32."""
+    server = MissionServer(VEH, options=MissionProtocolOptions(ardupilot_storage=True))
+    replies: list = []
+    server.handle(wire(GCS.mission_count_encode(1, 1, 1, 0), GCS), replies.append, 0.0)
+    server.handle(wire(GCS.mission_item_encode(1, 1, 0, 3, 16, 1, 1, 0, 0, 0, 0, -35.3632611, 149.16523, 50.0, 0), GCS),
+                  replies.append, 0.0)
+    assert wire(replies[-1], VEH).type == MAV_MISSION_ACCEPTED
+    (it,) = server.plans[0]
+    assert (it.x, it.y) == tuple(int(np.float32(d) * np.float32(1e7)) for d in (-35.3632611, 149.16523))

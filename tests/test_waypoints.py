@@ -291,3 +291,4 @@ def test_whole_loiter_laps_become_a_hover_of_their_duration() -> None:
     assert wp.count == 5  # start, hover point, the U-turn's two vertices, end
     plain = to_corner_waypoints(tr, tolerance_m=0.5)
     assert plain.hold_s is None and plain.count > wp.count  # without holds the laps are drawn as squares
+

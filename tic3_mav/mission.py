@@ -402,6 +402,51 @@ def waypoint_acceptance_m(base_m: float, leg_lengths_m: Sequence[float]) -> list
 #: ArduPlane keeps a NAV_WAYPOINT's acceptance radius in one byte: AP_Mission.cpp (mavlink_int_to_mission_cmd,
 #: MAV_CMD_NAV_WAYPOINT) stores ``acp = MIN(0xFF, param2)``, so it holds at most 255 m.
 ARDUPLANE_MAX_ACCEPTANCE_M = 255.0
+#: The largest NAV_LOITER_TURNS radius ArduPilot can store (m): AP_Mission.cpp (mavlink_int_to_mission_cmd) keeps
+#: the radius in the high byte of ``p1``, to 255 m as whole metres, above that as radius / 10 with a flag bit
+#: (``type_specific_bits`` bit 0, ArduPilot PR #20735), so at most 255 x 10 m.
+ARDUPILOT_MAX_LOITER_TURNS_RADIUS_M = 2550.0
+
+
+def ardupilot_loiter_turns_stored(turns: float, radius_m: float, xtrack: float) -> tuple[float, float, float]:
+    """(param1, param3, param4) of a NAV_LOITER_TURNS as ArduPilot stores and returns it, from the params sent
+    (AP_Mission.cpp: ``mavlink_int_to_mission_cmd`` packs them into ``p1`` and two flag bits,
+    ``mission_cmd_to_mavlink_int`` unpacks them; the params travel as float32).
+
+    * turns: the low byte of ``p1``, ``MIN(255, turns)`` truncated to a whole number; 0 < turns < 1 is stored
+      x 256 with flag bit 1 and returned / 256 (ArduPilot PR #25873). A negative or NaN count (undefined in C;
+      ArduPilot's sanity check refuses NaN) is modelled as 0.
+    * radius: ``|radius| <= 255`` truncated to whole metres; above, ``MIN(255, |radius| * 0.1)`` truncated with
+      flag bit 0 and returned x 10 (1752.4 comes back as 1750, as ArduPlane 4.5.6 SITL returned it); the sign
+      (counter-clockwise) is kept as ``loiter_ccw``.
+    * xtrack: ``param4 > 0`` kept as 0 or 1.
+    """
+    t32, r32, x32 = (float(np.float32(v)) for v in (turns, radius_m, xtrack))
+    if 0.0 < t32 < 1.0:
+        t_back = math.trunc(t32 * 256.0) / 256.0
+    else:
+        t_back = float(math.trunc(min(255.0, t32))) if t32 > 0 else 0.0
+    r_abs = abs(r32) if math.isfinite(r32) else 0.0
+    r_back = float(math.trunc(r_abs)) if r_abs <= 255.0 else 10.0 * math.trunc(min(255.0, r_abs * 0.1))
+    return t_back, (-r_back if r32 < 0 else r_back), (1.0 if x32 > 0 else 0.0)
+
+
+def ardupilot_loiter_turns_radius_m(radius_m: float) -> float:
+    """The NAV_LOITER_TURNS radius to send ArduPilot for a loiter of ``radius_m`` (signed, MAVLink: positive
+    clockwise): the smallest magnitude ArduPilot stores exactly that is not below ``|radius_m|`` (whole metres to
+    255 m, then tens of metres; :func:`ardupilot_loiter_turns_stored`), so the vehicle never turns tighter than
+    planned and a download returns what was sent. A wider loiter gets
+    :data:`ARDUPILOT_MAX_LOITER_TURNS_RADIUS_M`, what ArduPilot would make of it anyway (the vehicle circles
+    tighter than planned: :meth:`tic3_mav.export.bundle.PlanExport.warnings` says so)."""
+    r = abs(float(radius_m))
+    if not math.isfinite(r):
+        raise ValueError(f"loiter radius must be finite, got {radius_m}")
+    r = min(r, ARDUPILOT_MAX_LOITER_TURNS_RADIUS_M)
+    whole = math.ceil(r - 1e-9)
+    out = float(whole) if whole <= 255 else 10.0 * math.ceil(r / 10.0 - 1e-9)
+    return -out if radius_m < 0 else out
+
+
 #: A multirotor reaches a turn vertex within this radius (ArduCopter WPNAV_RADIUS and PX4 NAV_MC_ALT_RAD-like
 #: defaults are about 2 m), then turns on the spot towards the next one.
 MULTIROTOR_CORNER_ACCEPTANCE_M = 2.0
@@ -578,9 +623,11 @@ def to_mission(waypoints: Waypoints, vehicle: Vehicle, frame: LocalFrame, *, fir
             lo = laps.get(i)
             if lo is not None:
                 # the plan's whole laps: NAV_LOITER_TURNS around their centre (param1 turns, param3 radius, +
-                # clockwise; param4 1: leave on the tangent), which ArduPlane stores up to 2550 m (AP_Mission.cpp)
+                # clockwise; param4 1: leave on the tangent). ArduPilot gets the radius it stores exactly (whole
+                # metres to 255 m, then tens, never tighter than planned), so a download compares equal.
                 clat, clon = frame.point_to_wgs84(lo.cx_m, lo.cy_m)
-                nav(MAV_CMD_NAV_LOITER_TURNS, float(lo.turns), 0.0, round(lo.radius_m, 1), 1.0, clat, clon, z)
+                r = ardupilot_loiter_turns_radius_m(lo.radius_m) if firmware == "ardupilot" else round(lo.radius_m, 1)
+                nav(MAV_CMD_NAV_LOITER_TURNS, float(lo.turns), 0.0, r, 1.0, clat, clon, z)
             camera(i)
         loiter = exit_loiter(waypoints, vehicle, wait_s) if early else None
         if loiter is not None:

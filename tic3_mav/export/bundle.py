@@ -16,6 +16,7 @@ from shapely.geometry import LineString, Polygon
 from tic3_mav.errors import CapacityError
 from tic3_mav.evaluate import Evaluation, evaluate
 from tic3_mav.mission import (
+    ARDUPILOT_MAX_LOITER_TURNS_RADIUS_M,
     ARDUPLANE_MAX_ACCEPTANCE_M,
     Mission,
     fence_for_problem,
@@ -96,10 +97,17 @@ class PlanExport:
 
     def warnings(self) -> list[str]:
         """Hazards of the missions that are not planner constraints: a return-to-launch (``end_action =
-        "rtl"``) flies straight from the exit to home (the entry); through a no-fly zone that is a breach."""
+        "rtl"``) flies straight from the exit to home (the entry); through a no-fly zone that is a breach. An
+        ArduPilot loiter wider than NAV_LOITER_TURNS stores (2550 m) is flown at 2550 m."""
         out = []
         for ve in self.vehicles:
             v = ve.vehicle
+            wide = [lo for lo in ve.waypoints.loiters if abs(lo.radius_m) > ARDUPILOT_MAX_LOITER_TURNS_RADIUS_M]
+            if wide and self.firmware == "ardupilot" and v.kind.value == "fixed_wing":
+                r = max(abs(lo.radius_m) for lo in wide)
+                out.append(f"{v.name}: {len(wide)} planned loiter(s) up to {r:,.0f} m radius, wider than ArduPilot's "
+                           f"NAV_LOITER_TURNS stores ({ARDUPILOT_MAX_LOITER_TURNS_RADIUS_M:,.0f} m, AP_Mission): the "
+                           "vehicle circles at that radius instead, and leaves the circle elsewhere than planned")
             if v.end_action != "rtl":
                 continue
             leg = LineString([(ve.waypoints.x_m[-1], ve.waypoints.y_m[-1]), (v.entry.x_m, v.entry.y_m)])

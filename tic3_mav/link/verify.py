@@ -13,7 +13,9 @@ is reported:
   waypoint acceptance radius is one byte), the rest come back 0; ``autocontinue`` comes back 1 and
   commands without a position come back without their frame. For ArduPilot the comparison covers
   command, position (x/y exact, z to 1 cm), the frame's altitude reference, and the params ArduPilot
-  stores (to 1 for the integer ones); commands not in the table below are compared in full.
+  stores (to 1 for the integer ones; NAV_LOITER_TURNS exactly against what AP_Mission stores of the sent
+  params, :func:`tic3_mav.mission.ardupilot_loiter_turns_stored`); commands not in the table below are compared
+  in full.
 """
 
 from __future__ import annotations
@@ -24,10 +26,12 @@ from dataclasses import replace
 
 from tic3_mav.link.types import MISSION_TYPE_NAMES
 from tic3_mav.mission import (
+    MAV_CMD_NAV_LOITER_TURNS,
     MAV_MISSION_TYPE_FENCE,
     MAV_MISSION_TYPE_MISSION,
     MAV_MISSION_TYPE_RALLY,
     MissionItem,
+    ardupilot_loiter_turns_stored,
 )
 
 _FRAME_ALIAS = {5: 0, 6: 3, 11: 10}
@@ -42,7 +46,7 @@ ARDUPILOT_FIELDS_NOTE = ("ArduPilot stores only some item fields: compared comma
 _AP_PARAMS: dict[int, dict[str, tuple[tuple[int, float], ...]]] = {
     16: {"plane": ((2, 1.0), (3, 1.0)), "other": ((1, 1.0),)},   # NAV_WAYPOINT
     17: {"any": ((3, 1.0),)},                                   # NAV_LOITER_UNLIM: radius (signed)
-    18: {"any": ((1, 1.0), (3, 1.0), (4, 0.0))},                 # NAV_LOITER_TURNS
+    18: {"any": ((1, 1.0), (3, 1.0), (4, 0.0))},                 # NAV_LOITER_TURNS (exactly, below)
     19: {"any": ((1, 1.0),)},                                   # NAV_LOITER_TIME: p3 only its sign
     20: {"any": ()},                                            # NAV_RETURN_TO_LAUNCH
     21: {"any": ((1, 1.0),)},                                   # NAV_LAND
@@ -95,10 +99,12 @@ def _ardupilot_difference(e: MissionItem, a: MissionItem, kind: str, mission_typ
             ef, af = _FRAME_ALIAS.get(e.frame, e.frame), _FRAME_ALIAS.get(a.frame, a.frame)
             if ef != af:
                 return f"frame: {e.frame} != {a.frame}"
-    if e.command == 18 and mission_type == MAV_MISSION_TYPE_MISSION and abs(_param(e, 3)) > 255.0:
-        # NAV_LOITER_TURNS: a radius over 255 m is stored divided by 10 in one byte (AP_Mission.cpp
-        # mavlink_int_to_mission_cmd), so it comes back to the 10 m below (1752.4 -> 1750 on ArduPlane SITL)
-        checks = [(n, ev, av, 10.0 if n == "param3" else tol) for n, ev, av, tol in checks]
+    if e.command == MAV_CMD_NAV_LOITER_TURNS and mission_type == MAV_MISSION_TYPE_MISSION:
+        # NAV_LOITER_TURNS: turns, radius and exit packed in p1 and two flag bits (a radius over 255 m / 10): the
+        # stored value of what was sent, exactly (1752.4 comes back as 1750 on ArduPlane SITL; tic3's own
+        # missions send storable values, ardupilot_loiter_turns_radius_m, so they come back unchanged)
+        stored = ardupilot_loiter_turns_stored(_param(e, 1), _param(e, 3), _param(e, 4))
+        checks = [(f"param{k}", s, _param(a, k), 0.0) for k, s in zip((1, 3, 4), stored, strict=True)]
     for name, ev, av, tol in checks:
         limit = tol if tol >= 1.0 else max(tol, 1e-4)  # integer-stored params may lose their fraction
         if abs(ev - av) >= limit and not math.isclose(ev, av, rel_tol=1e-6):
