@@ -19,6 +19,14 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 
 from sim.world import Wind, WindField
+from tic3_mav.copter_timing import (
+    COPTER_ACCEL_M_S2,
+    COPTER_CLIMB_RATE_M_S,
+    COPTER_CORNER_RADIUS_M,
+    braking_speed_m_s,
+    corner_speed_m_s,
+    deflection_rad,
+)
 from tic3_mav.geo import LocalFrame
 from tic3_mav.mission import (
     ARDUPLANE_MAX_ACCEPTANCE_M,
@@ -101,6 +109,12 @@ class VehicleSpec:
     hovering); False: on the ground / water at rest (a ground launch: a fixed wing then needs a NAV_TAKEOFF to
     move, as ArduPlane does); None: fixed wings in the air, the others on the ground."""
     speed_factor: float = 1.0
+    accel_m_s2: float | None = None
+    """A multirotor's horizontal acceleration limit (ArduCopter WPNAV_ACCEL; None: its default 2.5 m/s²): it speeds
+    up and brakes at this rate and slows for corners (:mod:`tic3_mav.copter_timing`). Other kinds change speed
+    at once."""
+    corner_radius_m: float = COPTER_CORNER_RADIUS_M
+    """ArduCopter WPNAV_RADIUS: how far from a waypoint the corner blend may pass (larger: faster corners)."""
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -147,7 +161,9 @@ def spec_for_mission(mission: Mission, *, turn_radius_m: float | None = None,
     rho = turn_radius_m if turn_radius_m is not None else (
         max(mission.cruise_speed_m_s ** 2 / (9.80665 * math.tan(math.radians(30))), 10.0)
         if mission.kind == "fixed_wing" else 1.0)
+    climb = {"climb_rate_m_s": COPTER_CLIMB_RATE_M_S} if mission.kind == "multirotor" else {}
     return VehicleSpec(name=mission.vehicle, sysid=mission.sysid if sysid is None else sysid, kind=mission.kind,
+                       **climb,
                        home_lat_deg=mission.home_lat_deg, home_lon_deg=mission.home_lon_deg,
                        home_alt_amsl_m=mission.home_alt_amsl_m, cruise_speed_m_s=mission.cruise_speed_m_s,
                        turn_radius_m=rho, altitude_m=mission.altitude_m, initial_heading_rad=heading_rad,
@@ -187,6 +203,7 @@ class _Target:
     from_y_m: float
     accept_m: float
     seq: int
+    exit_speed_m_s: float | None = None  # a multirotor's speed through this point (None: not known yet)
 
 
 @dataclass
@@ -723,9 +740,12 @@ class VehicleModel:
             if st.t_s - self._loiter_started_s >= hold_s:
                 self._finish_item(ev)
             return
+        v_before = st.speed_m_s
         st.speed_m_s = self.speed_setpoint_m_s
         self._climb_to(tgt.alt_m, dt_s)
         dist = math.hypot(tgt.x_m - st.x_m, tgt.y_m - st.y_m)
+        if self.spec.kind == "multirotor":
+            st.speed_m_s = self._copter_speed(tgt, dist, v_before, dt_s, stop=hold_s > 0)
         if self.spec.kind != "fixed_wing" and hold_s > 0:
             # Vehicles that stop at a waypoint slow down to land exactly on it.
             st.speed_m_s = min(st.speed_m_s, dist / dt_s)
@@ -738,6 +758,38 @@ class VehicleModel:
                 self._mission_step_continue(dt_s, ev)
             return
         self._pursue_leg(tgt, dt_s)
+
+    @property
+    def _accel_m_s2(self) -> float:
+        return COPTER_ACCEL_M_S2 if self.spec.accel_m_s2 is None else max(self.spec.accel_m_s2, 1e-3)
+
+    def _copter_speed(self, tgt: _Target, dist_m: float, v_before_m_s: float, dt_s: float, *, stop: bool) -> float:
+        """A multirotor's speed this step on the leg to ``tgt``: accelerating at WPNAV_ACCEL from its speed, braking
+        in time to pass ``tgt`` at its corner speed (0 where it stops) — ArduCopter's S-curve legs, constant
+        acceleration (:mod:`tic3_mav.copter_timing`)."""
+        if tgt.exit_speed_m_s is None:
+            tgt.exit_speed_m_s = 0.0 if stop else self._corner_speed_after(tgt)
+        a = self._accel_m_s2
+        v_cmd = self.speed_setpoint_m_s
+        v = min(v_cmd, v_before_m_s + a * dt_s,
+                braking_speed_m_s(max(dist_m - tgt.accept_m, 0.0), min(tgt.exit_speed_m_s, v_cmd), accel_m_s2=a))
+        return max(v, min(0.5 * a * dt_s, v_cmd))  # never stalls short of the point
+
+    def _corner_speed_after(self, tgt: _Target) -> float:
+        """The speed a multirotor passes ``tgt`` at: its corner speed when the next navigation item is a plain
+        waypoint (no delay), else 0 (it stops: a landing, a loiter, a delay, the mission's end)."""
+        k = tgt.seq + 1
+        while k < len(self.items) and self.items[k].command not in NAV_COMMANDS:
+            k += 1
+        if k >= len(self.items):
+            return 0.0
+        nxt = self.items[k]
+        if nxt.command != MAV_CMD_NAV_WAYPOINT or (nxt.x == 0 and nxt.y == 0):
+            return 0.0
+        nx, ny, _ = self.item_local(nxt)
+        theta = deflection_rad((tgt.from_x_m, tgt.from_y_m), (tgt.x_m, tgt.y_m), (nx, ny))
+        return corner_speed_m_s(theta, self.speed_setpoint_m_s, accel_m_s2=self._accel_m_s2,
+                                radius_m=self.spec.corner_radius_m)
 
     def _mission_step_continue(self, dt_s: float, ev: MissionEvents) -> None:
         """Steer towards the next target in the same step (no step wasted on a switch)."""

@@ -152,11 +152,12 @@ def test_a_return_to_launch_through_a_no_fly_zone_is_a_warning(tmp_path):
     sc = mixed_scenario(tmp_path)
     # the boat ends with RTL: straight from its exit (100, 1900) to home (2900, 100), across the no-fly block
     export = prepare_export(sc.problem, synthetic_plan(sc.problem))
-    warnings = export.warnings()
+    # (the synthetic quad's mission is also predicted late flown by ArduCopter: tests/test_copter_timing.py)
+    warnings = [w for w in export.warnings() if "return to launch" in w]
     assert len(warnings) == 1 and warnings[0].startswith("boat:") and "'block'" in warnings[0]
     quiet = sc.problem.with_vehicles(["wing", "quad"])
     plan = synthetic_plan(quiet)
-    assert prepare_export(quiet, plan).warnings() == []
+    assert [w for w in prepare_export(quiet, plan).warnings() if "return to launch" in w] == []
 
 
 def test_an_ardupilot_loiter_wider_than_loiter_turns_stores_is_a_warning(paper_scenario):

@@ -142,3 +142,61 @@ def test_a_speed_command_never_brings_a_vehicle_closer_than_flying_on_would(knot
         assert speed == wanted  # the schedule's speed whenever it keeps the margin
     if any(sep(c) >= need for c in np.linspace(10.0, 14.0, 13)):
         assert got >= need  # a conflict one speed of the band avoids is avoided
+
+
+def test_the_separation_margin_grows_with_the_measured_prediction_error() -> None:
+    """Two vehicles on crossing tracks; A is predicted to pass 3 s behind B (25.5 m apart at the crossing, above
+    d_safe 20 + 5 m margin), but A really flies 3 % fast and reaches the crossing with B. Its earlier predictions
+    drifted 0.36 m/s: with that margin the command keeps d_safe on the true tracks, without it it does not."""
+    import numpy as np
+
+    from tic3_mav.fly.schedule import (
+        FlightModel,
+        error_rate_m_s,
+        margined_separation_m,
+        predict_track,
+        separated_speed,
+    )
+
+    d_safe, need, band = 20.0, 25.0, (10.0, 14.0)
+    route_a = [(-1236.0, 0.0), (1200.0, 0.0)]
+    route_b = [(0.0, -1200.0), (0.0, 1200.0)]
+    _tb, xb, yb = predict_track(route_b, [0.0, 0.0], now_t_s=0.0, commanded_m_s=12.0, model=FlightModel(),
+                               until_t_s=300.0, dt_s=0.25)
+
+    def distances(speed: float, model: FlightModel) -> tuple[np.ndarray, np.ndarray]:
+        t, x, y = predict_track(route_a, [0.0, 0.0], now_t_s=0.0, commanded_m_s=speed, model=model,
+                                until_t_s=300.0, dt_s=0.25)
+        return t, np.hypot(x - xb, y - yb)
+
+    def chosen(rate_m_s: float) -> float:
+        def sep(speed: float) -> float:
+            t, d = distances(speed, FlightModel())
+            return margined_separation_m(t, d, now_t_s=0.0, rate_m_s=rate_m_s)[0]
+        return separated_speed(12.0, 12.0, band, sep, need_m=need)[0]
+
+    truth = FlightModel(factor=1.03)
+    # the prediction at 12 m/s keeps the need, the truth at 12 m/s does not
+    assert float(np.min(distances(12.0, FlightModel())[1])) >= need
+    assert float(np.min(distances(12.0, truth)[1])) < d_safe
+    rate = error_rate_m_s([(30.0, 0.03 * 12.0 * 30.0)] * 3, prior_m_s=0.24)
+    assert rate == pytest.approx(0.36)
+    assert chosen(0.0) == 12.0  # without the margin: the wanted speed, flown into B
+    with_margin = chosen(rate)
+    assert with_margin != 12.0
+    assert float(np.min(distances(with_margin, truth)[1])) >= d_safe
+
+
+def test_the_error_rate_is_the_prior_until_predictions_are_checked() -> None:
+    from tic3_mav.fly.schedule import error_rate_m_s, margined_separation_m
+
+    assert error_rate_m_s([], prior_m_s=0.2) == 0.2
+    assert error_rate_m_s([(20.0, 10.0)], prior_m_s=0.2) == 0.5  # a larger drift already seen counts
+    assert error_rate_m_s([(20.0, 1.0), (40.0, 2.0), (5.0, 50.0)], prior_m_s=0.2) == 0.2  # 5 s: too short
+    assert error_rate_m_s([(20.0, 1.0), (40.0, 2.0), (60.0, 1.2)], prior_m_s=0.2) == pytest.approx(0.05)
+    import numpy as np
+
+    t = np.arange(0.0, 1000.0, 1.0)
+    d = np.full_like(t, 100.0)
+    eff, _k = margined_separation_m(t, d, now_t_s=0.0, rate_m_s=0.1)
+    assert eff == pytest.approx(100.0 - 0.1 * 300.0)  # the horizon caps the margin

@@ -14,6 +14,7 @@ ROOT = Path(__file__).resolve().parent.parent
 #: tic3_mav's layers, bottom first (a module belongs to the first prefix it matches, longest prefix first).
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("base", ("tic3_mav", "tic3_mav.errors", "tic3_mav.geo", "tic3_mav.fileio", "tic3_mav.checks",
+              "tic3_mav.copter_timing",
               "tic3_mav.lifetime")),
     ("values", ("tic3_mav.problem", "tic3_mav.trajectory")),
     ("measure", ("tic3_mav.evaluate", "tic3_mav.overlap")),

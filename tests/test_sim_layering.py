@@ -1,5 +1,5 @@
 """sim/ is a pure MAVLink test range: it imports no tic3_mav stage above missions (only the bottom layer:
-geo, mission, errors), and tic3_mav reaches it only from the flying edge (fly/, commands/)."""
+geo, mission, errors, copter_timing), and tic3_mav reaches it only from the flying edge (fly/, commands/)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,9 @@ import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-#: What sim/ may import from tic3_mav: frames, mission items and the error base.
-SIM_MAY_IMPORT = {"tic3_mav.geo", "tic3_mav.mission", "tic3_mav.errors"}
+#: What sim/ may import from tic3_mav: frames, mission items, the error base and ArduCopter's waypoint timing law (a
+#: pure base-layer module: the mock copter flies the law the ground side predicts with).
+SIM_MAY_IMPORT = {"tic3_mav.geo", "tic3_mav.mission", "tic3_mav.errors", "tic3_mav.copter_timing"}
 
 
 def _imports(path: Path) -> set[str]:

@@ -15,6 +15,13 @@ from shapely.geometry import LineString, Polygon
 
 from tic3_mav.errors import CapacityError
 from tic3_mav.evaluate import Evaluation, evaluate
+from tic3_mav.export.flown_timing import (
+    commanded_speed_m_s,
+    predict_flown,
+    timing_speed_m_s,
+    timing_warnings,
+    with_commanded_speed,
+)
 from tic3_mav.mission import (
     ARDUPILOT_MAX_LOITER_TURNS_RADIUS_M,
     ARDUPLANE_MAX_ACCEPTANCE_M,
@@ -98,8 +105,13 @@ class PlanExport:
     def warnings(self) -> list[str]:
         """Hazards of the missions that are not planner constraints: a return-to-launch (``end_action =
         "rtl"``) flies straight from the exit to home (the entry); through a no-fly zone that is a breach. An
-        ArduPilot loiter wider than NAV_LOITER_TURNS stores (2550 m) is flown at 2550 m."""
-        out = []
+        ArduPilot loiter wider than NAV_LOITER_TURNS stores (2550 m) is flown at 2550 m. And multirotor missions
+        flown open loop with ArduCopter's timing (:mod:`tic3_mav.export.flown_timing`): an exit missed by more
+        than α_t, two same-altitude vehicles closer than d_safe."""
+        out = timing_warnings(self.problem, [
+            (ve.vehicle, predict_flown(ve.vehicle, ve.waypoints, commanded_speed_m_s(ve.mission)),
+             float(ve.trajectory.end_t_s))
+            for ve in self.vehicles if ve.vehicle.kind.value == "multirotor"])
         for ve in self.vehicles:
             v = ve.vehicle
             wide = [lo for lo in ve.waypoints.loiters if abs(lo.radius_m) > ARDUPILOT_MAX_LOITER_TURNS_RADIUS_M]
@@ -297,6 +309,8 @@ def prepare_export(problem: Problem, plan: Plan, evaluation: Evaluation | None =
     for v, tr, wp in legs:
         mission = to_mission(wp, v, problem.frame, firmware=fw, altitude_frame=alt_frame, fence=fence,
                              include_home=include_home)
+        if v.kind.value == "multirotor":  # the speed at which ArduCopter's flight keeps the planned arrival
+            mission = with_commanded_speed(mission, timing_speed_m_s(v, wp, float(tr.end_t_s)))
         out.append(VehicleExport(v, tr, wp, mission))
     wp_eval = evaluate(problem, [ve.waypoints.as_trajectory() for ve in out], check_curvature=False)
     return PlanExport(problem, plan, evaluation, wp_eval, tuple(out), fw, alt_frame, tols)

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from tic3_mav.copter_timing import COPTER_ACCEL_M_S2
 from tic3_mav.evaluate import covered_geometry
 from tic3_mav.fly.faults import PopUpZone
 from tic3_mav.fly.live import live_vehicle
@@ -41,7 +42,10 @@ from tic3_mav.fly.result import ReplayResult
 from tic3_mav.fly.schedule import (
     FlightModel,
     choose_speed,
+    error_rate_m_s,
     fit_flight_model,
+    flight_time_s,
+    margined_separation_m,
     predict_track,
     separated_speed,
 )
@@ -52,6 +56,13 @@ from tic3_mav.trajectory import Plan, Trajectory
 
 MAV_CMD_DO_SET_MISSION_CURRENT = 224
 SPRINT_MARGIN = 0.02
+#: A multirotor's cruise factor is this quantile of its flown speed ratios (the corner model times the rest).
+COPTER_CRUISE_QUANTILE = 0.75
+#: Before its predictions have been checked, a vehicle's predicted position is taken to drift this share of its
+#: speed per second of look-ahead (then: the largest drift measured, :meth:`_Tracked.error_rate_m_s`).
+PREDICTION_ERROR_PRIOR = 0.02
+#: Predictions kept per vehicle, and measured errors kept.
+PREDICTIONS_KEPT, ERRORS_KEPT = 12, 60
 """The share of its speed band below the top a sprint (a re-plan after a loss) plans a survivor at: a little slack
 for schedule keeping (at the very top, a predicted +52 s at the exit made the paper row's sprint plan unsendable)."""
 
@@ -117,6 +128,14 @@ class _Tracked:
     """The ground speed its current plan was made with (None: its scenario speed)."""
     separation_conflict: str | None = None
     """Set when no speed inside the band keeps its predicted separation from a same-altitude vehicle."""
+    predictions: list[tuple[float, Any, Any, Any]] = field(default_factory=list)
+    """Its predicted tracks (made at, t, x, y) of the last looks, checked against where it really is then."""
+    prediction_errors: list[tuple[float, float]] = field(default_factory=list)
+    """(look-ahead s, error m) of those predictions: the prediction-error margin of the separation check."""
+
+    def error_rate_m_s(self) -> float:
+        """How fast its predicted position drifts from the real one (m/s; a prior of 2 % of its speed)."""
+        return error_rate_m_s(self.prediction_errors, prior_m_s=PREDICTION_ERROR_PRIOR * self.vehicle.speed_m_s)
 
 
 class ClosedLoop:
@@ -305,7 +324,9 @@ class ClosedLoop:
             lead = self.lead_s()
             sprint = self.settings.sprint_after_loss and any(
                 n in self.lost_known or self.tracked[n].dropped for n in self.trigger_vehicles)
-            speed, commanded = self.plan_speed(tr, self.flight_model(tr, rec, t_s), sprint=sprint)
+            ahead = self.route_ahead(tr, rec, t_s) if tr.vehicle.kind == VehicleKind.MULTIROTOR else None
+            speed, commanded = self.plan_speed(tr, self.flight_model(tr, rec, t_s), sprint=sprint,
+                                               route=ahead.points if ahead is not None else None)
             starts[name] = StartState(live.x_m + lead * live.ground_speed_m_s * math.cos(live.heading_rad),
                                       live.y_m + lead * live.ground_speed_m_s * math.sin(live.heading_rad),
                                       live.heading_rad, t_s + lead, speed_m_s=speed, commanded_m_s=commanded)
@@ -381,6 +402,7 @@ class ClosedLoop:
                 recs[name].reached_t_s.clear()
                 tr.hold_began_t_s.clear()
                 tr.separation_conflict = None
+                tr.predictions.clear()  # of the old route
                 for it in new.items[res["current_seq"]:]:  # a speed item before the next leg resets the speed
                     if it.command == MAV_CMD_DO_CHANGE_SPEED and it.param2 > 0:
                         tr.commanded_m_s = float(it.param2)
@@ -543,6 +565,7 @@ class ClosedLoop:
         if ahead is None or t_left <= self.settings.settle_s:
             return
         model = self.flight_model(tr, rec, t_s)
+        self._check_predictions(t_s, tr, rec)
         choice = choose_speed(ahead.points, now_t_s=t_s, exit_t_s=v.exit.t_s, model=model, band_m_s=v.speed_band_m_s,
                               wait_s=ahead.wait_s, loiter_m=ahead.loiter_m)
         tr.saturated = choice.saturated
@@ -568,6 +591,18 @@ class ClosedLoop:
         if ok:
             tr.commanded_m_s = speed
             tr.speed_log.append((t_s, speed))
+            tr.predictions.clear()  # made at the old speed
+
+    def _check_predictions(self, t_s: float, tr: _Tracked, rec: VehicleRecord) -> None:
+        """Compare the vehicle's earlier predicted tracks with where it is now; keep the errors."""
+        live = live_vehicle(rec, self.problem.frame)
+        if live is None:
+            return
+        for made, t, x, y in tr.predictions:
+            if t_s - made >= 1.0 and len(t) and t[0] <= t_s <= t[-1]:
+                err = math.hypot(float(np.interp(t_s, t, x)) - live.x_m, float(np.interp(t_s, t, y)) - live.y_m)
+                tr.prediction_errors.append((t_s - made, err))
+        del tr.prediction_errors[:-ERRORS_KEPT]
 
     def separation_safe_speed(self, t_s: float, name: str, wanted_m_s: float, ahead: RouteAhead,
                               model: FlightModel) -> tuple[float, float | None]:
@@ -609,36 +644,49 @@ class ClosedLoop:
                 tracks.append((n, predict_track(oa.points, oa.holds_s, now_t_s=t_s, commanded_m_s=o.commanded_m_s,
                                                 model=om, until_t_s=until, dt_s=dt), 0.0, 0.0))
 
-        def separation(speed: float) -> tuple[float, str]:
+        rate_me = me.error_rate_m_s()
+        rates = {n: self.tracked[n].error_rate_m_s() if tk is not None else 0.0 for n, tk, _, _ in tracks}
+
+        def separation(speed: float) -> tuple[float, float, str]:
+            """(smallest distance less the prediction errors expected then, smallest distance, where)."""
             t, x, y = predict_track(ahead.points, ahead.holds_s, now_t_s=t_s, commanded_m_s=speed, model=model,
                                     until_t_s=until, dt_s=dt)
-            best, who = math.inf, ""
+            best, raw, who = math.inf, math.inf, ""
             for n, tk, sx, sy in tracks:
                 if tk is None:
                     d = np.hypot(x - sx, y - sy)
                 else:
                     k = min(len(t), len(tk[0]))
                     d = np.hypot(x[:k] - tk[1][:k], y[:k] - tk[2][:k])
-                if len(d) and float(np.min(d)) < best:
-                    best, who = float(np.min(d)), f"{n} at t = {t[int(np.argmin(d))]:.0f} s"
-            return best, who
+                if not len(d):
+                    continue
+                eff, _ = margined_separation_m(t, d, now_t_s=t_s, rate_m_s=rate_me + rates[n])
+                best = min(best, eff)
+                if float(np.min(d)) < raw:
+                    raw, who = float(np.min(d)), f"{n} at t = {t[int(np.argmin(d))]:.0f} s"
+            return best, raw, who
 
-        seps: dict[float, tuple[float, str]] = {}
+        seps: dict[float, tuple[float, float, str]] = {}
 
         def sep_m(speed: float) -> float:
             if speed not in seps:
                 seps[speed] = separation(speed)
             return seps[speed][0]
 
-        speed, sep = separated_speed(wanted_m_s, me.commanded_m_s, v.speed_band_m_s, sep_m, need_m=need)
+        speed, _ = separated_speed(wanted_m_s, me.commanded_m_s, v.speed_band_m_s, sep_m, need_m=need)
+        _, sep, who = seps[speed] if speed in seps else separation(speed)
         me.separation_conflict = None
         if sep < d_safe:  # predicted closer than d_safe whatever the command: the route is the problem
-            me.separation_conflict = (f"separation: {name} predicted {sep:,.0f} m from {seps[speed][1]} "
+            me.separation_conflict = (f"separation: {name} predicted {sep:,.0f} m from {who} "
                                       f"(d_safe {d_safe:,.0f} m)")
+        t, x, y = predict_track(ahead.points, ahead.holds_s, now_t_s=t_s, commanded_m_s=speed, model=model,
+                                until_t_s=until, dt_s=max(dt, 2.0))
+        me.predictions.append((t_s, t, x, y))
+        del me.predictions[:-PREDICTIONS_KEPT]
         return speed, sep
 
-    def plan_speed(self, tr: _Tracked, model: FlightModel, *, sprint: bool = False
-                   ) -> tuple[float | None, float | None]:
+    def plan_speed(self, tr: _Tracked, model: FlightModel, *, sprint: bool = False,
+                   route: Sequence[tuple[float, float]] | None = None) -> tuple[float | None, float | None]:
         """The ground speed a re-plan plans the vehicle with and the speed its mission then commands.
 
         Its planned speed when its band can make it fly that over the ground, else the band's nearest edge: a
@@ -646,14 +694,22 @@ class ClosedLoop:
         plan's timing, and the separation kept on it, is what it flies. Over the ground means the mean (the
         harmonic one: equal lengths in every direction) of the ground speeds the learned flight model gives in
         all directions. ``sprint``: near the band's top (:data:`SPRINT_MARGIN` of the band kept for schedule
-        keeping). (None, None): at its scenario speed."""
+        keeping). A multirotor (``model.accel_m_s2``) is planned at the mean speed it flies along ``route`` (the
+        rest of its current mission) with ArduCopter's corners and acceleration (:mod:`tic3_mav.copter_timing`):
+        the planner times it at constant speed, so a new plan at the cruise speed would again arrive late.
+        (None, None): at its scenario speed."""
         v = tr.vehicle
         if model.samples < 10:
             return None, None
         lo, hi = v.speed_band_m_s
         dirs = np.linspace(0.0, 2.0 * math.pi, 24, endpoint=False)
+        pts = list(route or [])
+        length = sum(math.dist(a, b) for a, b in itertools.pairwise(pts))
+        copter = model.accel_m_s2 is not None and len(pts) >= 3 and length > 0
 
         def ground(cmd: float) -> float:
+            if copter:
+                return length / max(flight_time_s(pts, cmd, model), 1e-6)
             return float(len(dirs) / sum(1.0 / model.ground_speed_along_m_s(float(d), cmd) for d in dirs))
 
         planned = tr.planned_speed_m_s or v.speed_m_s  # what its current plan flies (a sprint's, after a loss)
@@ -682,6 +738,9 @@ class ClosedLoop:
         speeds = [v for _, v in tr.speed_log]
         idx = np.searchsorted(np.asarray(times), t[keep], side="right") - 1
         commanded = np.asarray(speeds)[np.clip(idx, 0, len(speeds) - 1)]
+        if tr.vehicle.kind == VehicleKind.MULTIROTOR:  # timed as ArduCopter flies: corners, acceleration
+            return replace(fit_flight_model(t[keep], x, y, heading, commanded, fit_wind=False,
+                                            cruise_quantile=COPTER_CRUISE_QUANTILE), accel_m_s2=COPTER_ACCEL_M_S2)
         return fit_flight_model(t[keep], x, y, heading, commanded,
                                 fit_wind=tr.vehicle.kind == VehicleKind.FIXED_WING)
 

@@ -95,8 +95,9 @@ def replan_problem(problem: Problem, starts: Mapping[str, StartState], *, new_zo
         if s is None:
             continue
         speed = v.speed_m_s if s.speed_m_s is None else float(s.speed_m_s)
+        # the band stays the vehicle's (the default one is relative to the speed)
         vehicles.append(replace(v, entry=Pose(s.x_m, s.y_m, s.heading_rad, s.t_s), launch="airborne",
-                                speed_m_s=speed))
+                                speed_m_s=speed, speed_range_m_s=v.speed_band_m_s))
     known = {z.name for z in problem.no_fly}
     zones = (*problem.no_fly, *(z for z in new_zones if z.name not in known))
     return replace(problem, vehicles=tuple(vehicles), no_fly=zones)

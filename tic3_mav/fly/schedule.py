@@ -19,6 +19,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from tic3_mav.copter_timing import COPTER_CORNER_RADIUS_M, route_times_s
+
+#: A cruise-quantile fit (multirotors) needs this many moving samples; fewer: the prior (factor 1).
+CRUISE_MIN_SAMPLES = 20
+
 
 @dataclass(frozen=True)
 class FlightModel:
@@ -28,6 +33,10 @@ class FlightModel:
     wind_e_m_s: float = 0.0
     wind_n_m_s: float = 0.0
     samples: int = 0
+    accel_m_s2: float | None = None
+    """A multirotor's WPNAV_ACCEL: routes are then timed as ArduCopter flies them (acceleration, corner slowdown:
+    :mod:`tic3_mav.copter_timing`), not at constant speed; None: constant speed along each leg."""
+    corner_radius_m: float = COPTER_CORNER_RADIUS_M
 
     def ground_speed_along_m_s(self, direction_rad: float, commanded_m_s: float) -> float:
         """Ground speed flying a leg of direction ``direction_rad`` at ``commanded_m_s`` (the heading is whatever
@@ -43,11 +52,14 @@ class FlightModel:
 
 def fit_flight_model(t_s: NDArray[np.float64], x_m: NDArray[np.float64], y_m: NDArray[np.float64],
                      heading_rad: NDArray[np.float64], commanded_m_s: NDArray[np.float64], *,
-                     prior_weight: float = 2.0, fit_wind: bool = True, min_dt_s: float = 0.5) -> FlightModel:
+                     prior_weight: float = 2.0, fit_wind: bool = True, min_dt_s: float = 0.5,
+                     cruise_quantile: float | None = None) -> FlightModel:
     """Least-squares (factor, wind) from flown samples; ``commanded_m_s`` is the commanded speed at each sample.
 
     Ground velocities come from position differences over at least ``min_dt_s``; ``prior_weight`` is how many
-    samples' worth of belief the prior (factor 1, no wind) carries.
+    samples' worth of belief the prior (factor 1, no wind) carries. ``cruise_quantile`` (no wind): the factor is
+    that quantile of the samples' speed ratios instead — a multirotor accelerating out of every corner flies below
+    its commanded speed for part of each leg, which the corner model (``FlightModel.accel_m_s2``) already times.
     """
     t = np.asarray(t_s, float)
     if len(t) < 3:
@@ -73,6 +85,12 @@ def fit_flight_model(t_s: NDArray[np.float64], x_m: NDArray[np.float64], y_m: ND
         return FlightModel()
     vx, vy, hm, vc = vx[moving], vy[moving], hm[moving], vc[moving]
     n = len(vx)
+    if cruise_quantile is not None and not fit_wind:
+        if n < CRUISE_MIN_SAMPLES:  # a take-off's first seconds are all acceleration: the prior until it cruises
+            return FlightModel(1.0, 0.0, 0.0, n)
+        ratio = (vx * np.cos(hm) + vy * np.sin(hm)) / vc
+        q = float(np.quantile(ratio, min(max(cruise_quantile, 0.0), 1.0)))
+        return FlightModel(q if math.isfinite(q) and q > 0.2 else 1.0, 0.0, 0.0, n)
     cols = 3 if fit_wind else 1
     a = np.zeros((2 * n + cols, cols))
     b = np.zeros(2 * n + cols)
@@ -95,6 +113,10 @@ def fit_flight_model(t_s: NDArray[np.float64], x_m: NDArray[np.float64], y_m: ND
 
 def flight_time_s(route_xy: Sequence[tuple[float, float]], commanded_m_s: float, model: FlightModel) -> float:
     """Time to fly the polyline ``route_xy`` at ``commanded_m_s`` under ``model``."""
+    if model.accel_m_s2 is not None and len(route_xy) >= 2:
+        v = model.factor * commanded_m_s
+        return route_times_s(list(route_xy), v, v_start_m_s=v, accel_m_s2=model.accel_m_s2,
+                             radius_m=model.corner_radius_m)[-1]
     total = 0.0
     for (ax, ay), (bx, by) in itertools.pairwise(route_xy):
         d = math.hypot(bx - ax, by - ay)
@@ -153,10 +175,18 @@ def predict_track(route_xy: Sequence[tuple[float, float]], holds_s: Sequence[flo
     knots_t = [now_t_s]
     knots = [route_xy[0]]
     t = now_t_s
+    copter = None
+    if model.accel_m_s2 is not None and len(route_xy) >= 2:
+        v = model.factor * commanded_m_s
+        copter = route_times_s(list(route_xy), v, v_start_m_s=v, accel_m_s2=model.accel_m_s2,
+                               radius_m=model.corner_radius_m,
+                               stops=[i < len(holds_s) and holds_s[i] > 0 for i in range(len(route_xy))])
     for i in range(1, len(route_xy)):
         (ax, ay), (bx, by) = route_xy[i - 1], route_xy[i]
         d = math.hypot(bx - ax, by - ay)
-        if d > 1e-6:
+        if copter is not None:
+            t += copter[i] - copter[i - 1]
+        elif d > 1e-6:
             t += d / model.ground_speed_along_m_s(math.atan2(by - ay, bx - ax), commanded_m_s)
         knots_t.append(t)
         knots.append((bx, by))
@@ -198,3 +228,31 @@ def separated_speed(wanted_m_s: float, current_m_s: float, band_m_s: tuple[float
         if cs >= floor:
             return c, cs
     return current_m_s, separation_m(current_m_s)
+
+
+#: The prediction-error margin grows with the look-ahead up to this horizon (s): a conflict farther ahead is looked
+#: at again at every look before it comes (the speed can still be changed, the route re-planned).
+ERROR_HORIZON_S = 300.0
+
+
+def error_rate_m_s(errors: Sequence[tuple[float, float]], *, prior_m_s: float, min_horizon_s: float = 10.0,
+                   min_samples: int = 3) -> float:
+    """How fast a vehicle's predicted position drifts from where it really is: the largest error / look-ahead
+    (m/s) over ``errors`` — (look-ahead s, error m) of its past predictions checked against its live position —
+    with at least ``min_horizon_s`` of look-ahead; ``prior_m_s`` until ``min_samples`` are known."""
+    rates = [e / h for h, e in errors if h >= min_horizon_s and math.isfinite(e)]
+    if len(rates) < min_samples:
+        return max(prior_m_s, max(rates, default=0.0))
+    return max(rates)
+
+
+def margined_separation_m(t_s: NDArray[np.float64], distance_m: NDArray[np.float64], *, now_t_s: float,
+                          rate_m_s: float, horizon_s: float = ERROR_HORIZON_S) -> tuple[float, int]:
+    """The smallest predicted distance less the prediction error expected at each time (``rate_m_s`` × the
+    look-ahead, the look-ahead at most ``horizon_s``): (metres, index of that sample)."""
+    if len(distance_m) == 0:
+        return math.inf, 0
+    ahead = np.clip(np.asarray(t_s, float)[: len(distance_m)] - now_t_s, 0.0, horizon_s)
+    eff = np.asarray(distance_m, float) - rate_m_s * ahead
+    k = int(np.argmin(eff))
+    return float(eff[k]), k
