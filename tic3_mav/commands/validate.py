@@ -5,10 +5,15 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from tic3_mav.commands import add_output_flags
 from tic3_mav.scenario import Scenario, describe, load_scenario
+
+if TYPE_CHECKING:
+    from tic3_mav.plan.mapping.capacity import MappingCapacity
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -22,25 +27,28 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def mission_rows(s: Scenario) -> list[dict[str, object]]:
-    """Per vehicle: its launch, its autopilot's mission capacity and the estimated mission size."""
+def mission_rows(s: Scenario, mapping: MappingCapacity | None = None) -> list[dict[str, object]]:
+    """Per vehicle: its launch, its autopilot's mission capacity and the estimated mission size (for a mapping
+    scenario from its lanes in ``mapping``, :func:`tic3_mav.plan.mapping.capacity.mapping_capacity`: as many as
+    the vehicle could fly alone, at most all of them)."""
     from tic3_mav.export.bundle import estimate_mission_items
     from tic3_mav.mission import mission_capacity
 
     p = s.problem
     fw = p.mission.firmware
+    lanes = {c.vehicle: math.ceil(c.lanes * min(1.0, c.share) - 1e-9) for c in mapping.vehicles} if mapping else {}
     return [{"vehicle": v.name, "launch": v.launch_mode, "firmware": fw,
              "capacity_items": mission_capacity(fw, v.kind.value, max_items=p.mission.max_items),
-             "expected_items": estimate_mission_items(p, v)} for v in p.vehicles]
+             "expected_items": estimate_mission_items(p, v, mapping_lanes=lanes.get(v.name))} for v in p.vehicles]
 
 
 def mission_lines(rows: list[dict[str, object]]) -> list[str]:
-    out = ["  missions (expected items: an estimate from lanes along the area's long side; tic3 plan prints the "
-           "real count):"]
+    out = ["  missions (expected items: a rather high estimate from lanes, U-turns and the autopilot's turn "
+           "vertices; tic3 plan prints the real count):"]
     for r in rows:
         over = int(str(r["expected_items"])) > int(str(r["capacity_items"]))
         out.append(f"    {r['vehicle']:<10} launch {r['launch']:<8} expected ~{r['expected_items']} items, "
-                   f"{r['firmware']} holds {r['capacity_items']}" + ("  (over: tic3 plan will loosen the "
+                   f"{r['firmware']} holds {r['capacity_items']}" + ("  (may be over: tic3 plan loosens the "
                                                                    "waypoint tolerance to fit)" if over else ""))
     return out
 
@@ -49,12 +57,12 @@ def run(args: argparse.Namespace) -> int:
     if Path(args.scenario).is_dir():
         return _run_plan_folder(args)
     s = load_scenario(args.scenario)  # a ScenarioError is printed by tic3_mav.cli (also as JSON with --json)
-    rows = mission_rows(s)
     cap = None
     if s.problem.planner.objective == "mapping":
         from tic3_mav.plan.mapping.capacity import mapping_capacity
 
         cap = mapping_capacity(s.problem)
+    rows = mission_rows(s, cap)
     if args.json:
         p = s.problem
         print(json.dumps({

@@ -31,9 +31,10 @@ from tic3_mav.mission import (
     mission_capacity,
     to_mission,
 )
-from tic3_mav.problem import CameraFootprint, Problem, Vehicle
+from tic3_mav.problem import CameraFootprint, Problem, Vehicle, default_tolerance_m
 from tic3_mav.trajectory import Plan, Trajectory, Waypoints
 from tic3_mav.waypoints import (
+    MAX_VERTEX_TURN_RAD,
     camera_triggers_between,
     camera_triggers_for_coverage,
     to_corner_waypoints,
@@ -232,22 +233,86 @@ def with_camera_plan(problem: Problem, plan: Plan, vehicle: Vehicle, waypoints: 
                                                               footprint_radius_m=vehicle.footprint_radius_m))
 
 
-def estimate_mission_items(problem: Problem, vehicle: Vehicle, *, firmware: str | None = None) -> int:
-    """A planning-free estimate of a vehicle's mission size (for ``tic3 validate``): the vehicle sweeps its task's
-    path length v·T in lanes along the long side of Ω's minimum rotated rectangle, 2r apart, each U-turn two
-    turn vertices; plus home (ArduPilot), the entry / take-off, the speed change, the camera's on / off and
-    the end action. The planner's own paths differ: ``tic3 plan`` prints the real count."""
+#: Margin of :func:`estimate_mission_items` on its turn vertices (its lanes are the shortest a vehicle's share
+#: of Ω allows; planned paths also bend around no-fly zones and each other).
+ESTIMATE_MARGIN = 1.25
+
+
+def vertex_turn_rad(vehicle: Vehicle, firmware: str, *, tolerance_m: float | None = None) -> float:
+    """The largest heading change one mission item stands for on a turn of the vehicle's turn radius ρ: a turn
+    vertex covers at most 90° (:data:`tic3_mav.waypoints.MAX_VERTEX_TURN_RAD`), an ArduPlane vertex at most
+    2·atan(255 m / ρ) (its acceptance radius ρ·tan(θ/2) is one byte); a surface vessel's path points (within the
+    tolerance of the path) cover 2·acos(1 - tol / R) of an arc of radius R = max(ρ, footprint radius) (the gentle
+    turns its receding-horizon plan makes)."""
+    if vehicle.kind.value == "surface":
+        tol = tolerance_m if tolerance_m is not None else default_tolerance_m(vehicle.footprint_radius_m)
+        r = max(vehicle.turn_radius_m, vehicle.footprint_radius_m)
+        return 2.0 * math.acos(max(-1.0, 1.0 - tol / r)) if tol < r else MAX_VERTEX_TURN_RAD
+    if vehicle.kind.value == "fixed_wing" and firmware == "ardupilot":
+        return min(MAX_VERTEX_TURN_RAD, 2.0 * math.atan(ARDUPLANE_MAX_ACCEPTANCE_M / vehicle.turn_radius_m))
+    return MAX_VERTEX_TURN_RAD
+
+
+#: Mission items per radian of a multirotor's receding-horizon turning (corner vertices: one per turn of up to
+#: 90°, and its turns are short): measured 0.7-1.4 on missions/small_field.toml (tic3, tic3-paper, work 10).
+MULTIROTOR_ITEMS_PER_RAD = 1.0
+
+
+def estimate_mission_items(problem: Problem, vehicle: Vehicle, *, firmware: str | None = None,
+                           mapping_lanes: int | None = None) -> int:
+    """A planning-free, rather high estimate of a vehicle's mission size (for ``tic3 validate``; ``tic3 plan``
+    prints the real count). A turn of θ takes ⌈θ / :func:`vertex_turn_rad`⌉ + 1 items.
+
+    * mapping: ``mapping_lanes`` lanes (what the vehicle can fly of
+      :func:`tic3_mav.plan.mapping.capacity.mapping_capacity`), each a run-in, two photo-run ends, a run-out,
+      camera on and off, and a U-turn.
+    * coverage, the most of:
+
+      - lanes: the task's path v·T in lanes as long as the shorter of Ω's minimum rotated rectangle's short side
+        and the short side of a 4:1 rectangle of the vehicle's share of Ω (its part of the fleet's sweep
+        capacity; planned regions are no squares, and paths bend around no-fly zones), joined by U-turns (π of
+        turning, πρ long), two quarter turns more for the transits from the entry and to the exit;
+      - receding horizon (``tic3``, ``tic3-paper``; not fixed wings): turning all the time at its gentlest
+        curvature level, radius R = max(ρ, planning_radius_factor·footprint radius): v·T / R radians, at
+        :data:`MULTIROTOR_ITEMS_PER_RAD` for a multirotor, :func:`vertex_turn_rad` at R for a surface vessel;
+      - ``tic3-paper``, fixed wings: its steps of δ (:func:`tic3_mav.plan.paper.paper_step_s`) each hold one
+        curvature and make one transition: two turns of up to 90° per step;
+
+      the turn items x :data:`ESTIMATE_MARGIN`.
+
+    Plus home (ArduPilot), the entry / take-off, the speed change, the camera's on / off and the end action.
+    Measured against ``tic3 plan --work 10`` of missions/*.toml (docs/missions.md): at least the real count
+    for every vehicle and method, up to about 4x it (a lawnmower's multirotors)."""
     fw = firmware or problem.mission.firmware
-    rect = problem.area.minimum_rotated_rectangle
-    xs, ys = rect.exterior.coords.xy
-    sides = [math.hypot(xs[i + 1] - xs[i], ys[i + 1] - ys[i]) for i in range(2)]
-    lane_m = max(max(sides), 1.0)
-    path_m = vehicle.speed_m_s * vehicle.task_s
-    lanes = max(1, math.ceil(path_m / (lane_m + 2.0 * vehicle.footprint_radius_m)))
     overhead = (1 if fw == "ardupilot" else 0) + 2 + (1 if vehicle.end_action != "none" else 0)
     if isinstance(vehicle.footprint, CameraFootprint):
         overhead += 2
-    return overhead + 2 + 2 * (lanes - 1)
+    tol = problem.mission.tolerance_m(vehicle)
+    dtheta = vertex_turn_rad(vehicle, fw, tolerance_m=tol)
+
+    def turn(angle_rad: float) -> int:
+        return math.ceil(angle_rad / dtheta - 1e-9) + 1
+
+    if problem.planner.objective == "mapping" and mapping_lanes is not None:
+        return overhead + mapping_lanes * (6 + turn(math.pi) - 2)
+    kind, method = vehicle.kind.value, problem.planner.method
+    path_m = vehicle.speed_m_s * vehicle.task_s
+    rect = problem.area.minimum_rotated_rectangle
+    xs, ys = rect.exterior.coords.xy
+    short = min(math.hypot(xs[i + 1] - xs[i], ys[i + 1] - ys[i]) for i in range(2))
+    share = vehicle.sweep_capacity_m2 / sum(v.sweep_capacity_m2 for v in problem.vehicles)
+    lane_m = max(min(short, 0.5 * math.sqrt(share * problem.area_m2)), 1.0)
+    uturns = math.ceil(path_m / (lane_m + math.pi * vehicle.turn_radius_m) - 1e-9)
+    turns = [float(uturns * turn(math.pi) + 2 * turn(math.pi / 2))]
+    if method != "lawnmower" and kind != "fixed_wing":
+        r = max(vehicle.turn_radius_m, problem.planner.rhc.planning_radius_factor * vehicle.footprint_radius_m)
+        per_rad = MULTIROTOR_ITEMS_PER_RAD if kind == "multirotor" else 1.0 / dtheta
+        turns.append(path_m / r * per_rad)
+    if method == "tic3-paper" and kind == "fixed_wing":
+        from tic3_mav.plan.paper import paper_step_s
+
+        turns.append(2.0 * math.ceil(vehicle.task_s / paper_step_s(problem) - 1e-9) * turn(math.pi / 2))
+    return overhead + math.ceil(ESTIMATE_MARGIN * max(turns))
 
 
 #: Each fitting step loosens the waypoint tolerance by this factor; the loosest tried is the footprint radius.
