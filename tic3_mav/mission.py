@@ -617,17 +617,17 @@ def to_mission(waypoints: Waypoints, vehicle: Vehicle, frame: LocalFrame, *, fir
         nav(MAV_CMD_NAV_WAYPOINT, 0.0, acc[0], 0.0, nan, lat[0], lon[0], z)
         do(MAV_CMD_DO_CHANGE_SPEED, SPEED_TYPE[kind], speed, -1.0, 0.0)
         camera(0)
-        laps = {lo.index: lo for lo in waypoints.loiters}
+        laps = {lap.index: lap for lap in waypoints.loiters}
         for i in range(1, n):
             nav(MAV_CMD_NAV_WAYPOINT, 0.0, acc[i], 0.0, nan, lat[i], lon[i], z)
-            lo = laps.get(i)
-            if lo is not None:
+            lap = laps.get(i)
+            if lap is not None:
                 # the plan's whole laps: NAV_LOITER_TURNS around their centre (param1 turns, param3 radius, +
                 # clockwise; param4 1: leave on the tangent). ArduPilot gets the radius it stores exactly (whole
                 # metres to 255 m, then tens, never tighter than planned), so a download compares equal.
-                clat, clon = frame.point_to_wgs84(lo.cx_m, lo.cy_m)
-                r = ardupilot_loiter_turns_radius_m(lo.radius_m) if firmware == "ardupilot" else round(lo.radius_m, 1)
-                nav(MAV_CMD_NAV_LOITER_TURNS, float(lo.turns), 0.0, r, 1.0, clat, clon, z)
+                clat, clon = frame.point_to_wgs84(lap.cx_m, lap.cy_m)
+                r = ardupilot_loiter_turns_radius_m(lap.radius_m) if firmware == "ardupilot" else round(lap.radius_m, 1)
+                nav(MAV_CMD_NAV_LOITER_TURNS, float(lap.turns), 0.0, r, 1.0, clat, clon, z)
             camera(i)
         loiter = exit_loiter(waypoints, vehicle, wait_s) if early else None
         if loiter is not None:

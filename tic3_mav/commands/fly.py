@@ -167,7 +167,7 @@ def fly(scenario: Any, plan: Any, missions: list, urls: dict[str, str], *, args:
         loop.begin(rec, urls, {m.vehicle: 0.0 for m in missions})
         lost: dict[str, float] = {}
         zones: list = []
-        mtime = None
+        mtime: int | None = None  # the watched file's, when last read
         next_look = settings.period_s
         listening = time.monotonic()
         t_start = time.monotonic()
@@ -175,6 +175,7 @@ def fly(scenario: Any, plan: Any, missions: list, urls: dict[str, str], *, args:
         while time.monotonic() < stop:
             rec.poll(0.05)
             if watch is not None:
+                mt: int | None
                 try:
                     mt = watch.stat().st_mtime_ns
                 except OSError:

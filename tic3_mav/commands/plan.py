@@ -37,6 +37,7 @@ from tic3_mav.export.folder import (
     write_plan_folder,
 )
 from tic3_mav.geo import LocalFrame
+from tic3_mav.mission import launch_t_s
 from tic3_mav.scenario import Scenario, load_scenario
 from tic3_mav.trajectory import PlanStatus
 
@@ -200,10 +201,10 @@ def run(args: argparse.Namespace) -> int:
 
     show = not args.quiet and not args.json and sys.stderr.isatty()
     if show:
-        limit = (f"work {args.work:g} model s" if args.work is not None
-                 else f"budget {problem.planner.budget.time_limit_s:g} s")
+        budget = (f"work {args.work:g} model s" if args.work is not None
+                  else f"budget {problem.planner.budget.time_limit_s:g} s")
         print(f"tic3 plan: {scenario.name}, {len(problem.vehicles)} vehicles, method {problem.planner.method}, "
-              f"{limit}", file=sys.stderr)
+              f"{budget}", file=sys.stderr)
     t0 = time.perf_counter()
     budget_note: dict[str, Any] = {}
     if args.work is None and args.time_limit is not None:
@@ -306,10 +307,10 @@ def report_text(scenario: Scenario, folder: PlanFolder, mcap_path: Path | None) 
         lines.append(f"note: {', '.join(airborne)} start in the air over their entry at the entry time (launch = "
                      "\"airborne\", the paper's assumption); for a runway start set launch = \"ground\" on the "
                      "vehicle: its mission then takes off and climbs out to reach the entry at that time")
-    ground = [(ve.name, ve.mission.extras.get("launch_t_s")) for ve in ex.vehicles if ve.vehicle.launch_mode == "ground"
+    ground = [(ve.name, launch_t_s(ve.vehicle)) for ve in ex.vehicles if ve.vehicle.launch_mode == "ground"
               and ve.vehicle.kind.value == "fixed_wing"]
     for name, t in ground:
-        lines.append(f"launch: {name} takes off at t = {float(t or 0):,.0f} s to be over its entry on time")
+        lines.append(f"launch: {name} takes off at t = {t:,.0f} s to be over its entry on time")
     fs = folder.summary.get("geofence") or {}
     lines += [f"WARNING {w}" for w in folder.summary.get("warnings") or []]
     grown = fs.get("inclusion_beyond_area_m", 0) >= 0.5  # (not the 1e-7° rounding of an unchanged outline)

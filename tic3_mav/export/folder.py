@@ -374,12 +374,13 @@ def check_plan_document(path: Path, doc: dict[str, Any], vehicles: list[str]) ->
         lengths = {k: _number_array(r, t, where, k, required=True,
                                     hi=None if k in ("t_s", "curvature_1_m") else _TRAJECTORY_MAX_M)
                    for k in _TRAJECTORY_ARRAYS}
-        if None in lengths.values():
+        n_t = lengths["t_s"]
+        if n_t is None or None in lengths.values():
             continue
         if len(set(lengths.values())) > 1:
             r.err(where, "the arrays differ in length (" + ", ".join(f"{k} {n}" for k, n in lengths.items()) + ")")
-        elif lengths["t_s"] < 2:
-            r.err(where, f"'t_s' needs at least 2 samples, got {lengths['t_s']}")
+        elif n_t < 2:
+            r.err(where, f"'t_s' needs at least 2 samples, got {n_t}")
         elif not bool(np.all(np.diff(np.asarray(t["t_s"], dtype=float)) >= 0)):
             r.err(where, "'t_s' must not decrease from sample to sample")
     return r.problems
