@@ -161,9 +161,9 @@ def spec_for_mission(mission: Mission, *, turn_radius_m: float | None = None,
     rho = turn_radius_m if turn_radius_m is not None else (
         max(mission.cruise_speed_m_s ** 2 / (9.80665 * math.tan(math.radians(30))), 10.0)
         if mission.kind == "fixed_wing" else 1.0)
-    climb = {"climb_rate_m_s": COPTER_CLIMB_RATE_M_S} if mission.kind == "multirotor" else {}
+    climb = COPTER_CLIMB_RATE_M_S if mission.kind == "multirotor" else VehicleSpec.climb_rate_m_s
     return VehicleSpec(name=mission.vehicle, sysid=mission.sysid if sysid is None else sysid, kind=mission.kind,
-                       **climb,
+                       climb_rate_m_s=climb,
                        home_lat_deg=mission.home_lat_deg, home_lon_deg=mission.home_lon_deg,
                        home_alt_amsl_m=mission.home_alt_amsl_m, cruise_speed_m_s=mission.cruise_speed_m_s,
                        turn_radius_m=rho, altitude_m=mission.altitude_m, initial_heading_rad=heading_rad,

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from tic3_mav.copter_timing import COPTER_ACCEL_M_S2
 from tic3_mav.evaluate import covered_geometry
@@ -184,7 +185,7 @@ class ClosedLoop:
         self.last_upload_wall_s: float | None = None
         """How much longer than its time budget the planner ran at the last re-plans (≥ 1): the next one gets
         its share divided by it, so that the whole re-plan ends inside ``replan_budget_s``."""
-        self.while_waiting: Callable[[float], None] | None = None
+        self.while_waiting: Callable[[float], object] | None = None  # its result is not used
         """Called while a re-plan runs (``tic3 fly`` reads telemetry meanwhile; the mock fleet's clock is held)."""
 
     # ---------------------------------------------------------------------------------------- protocol
@@ -635,7 +636,7 @@ class ClosedLoop:
         v_max = max(max(v.speed_band_m_s), *(max(o.vehicle.speed_band_m_s) for _, o, *_ in others))
         dt = min(10.0, max(0.5, d_safe / (4.0 * v_max)))
         until = v.exit.t_s + v.exit.time_tolerance_s + 120.0
-        tracks = []
+        tracks: list[tuple[str, tuple[NDArray[np.float64], ...] | None, float, float]] = []
         for n, o, rec, oa, live in others:
             if oa is None:  # done (landed, hovering or circling at its exit): where it is
                 tracks.append((n, None, live.x_m, live.y_m))
@@ -799,9 +800,9 @@ class ClosedLoop:
         end_wait = 0.0
         for i in range(max(seq, last_far + 1), len(tr.mission.items)):
             it = tr.mission.items[i]
-            if it.command in (16, 19) and it.param1 > 0 and i < len(pts) and pts[i] is not None:
+            p = pts[i] if i < len(pts) else None
+            if it.command in (16, 19) and it.param1 > 0 and p is not None:
                 hold = float(it.param1)
-                p = pts[i]
                 if i == seq and t_s is not None and math.hypot(live.x_m - p[0], live.y_m - p[1]) <= near_m:
                     hold = max(0.0, hold - (t_s - tr.hold_began_t_s.setdefault(i, t_s)))
                 end_wait += hold

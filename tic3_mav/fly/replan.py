@@ -303,7 +303,7 @@ def warm_up_planner(problem: Problem) -> float:
 
 
 def replan_within(budget_s: float, compute: Callable[..., ReplanOutcome], /, *,
-                  while_waiting: Callable[[float], None] | None = None, **kwargs: Any) -> ReplanOutcome:
+                  while_waiting: Callable[[float], object] | None = None, **kwargs: Any) -> ReplanOutcome:
     """``compute(**kwargs)`` (:func:`replan_fleet`), ended when ``budget_s`` of wall time are over.
 
     It runs in a forked child process in its own process group (the planner's worker processes go with it),
@@ -322,8 +322,10 @@ def replan_within(budget_s: float, compute: Callable[..., ReplanOutcome], /, *,
     child = ctx.Process(target=_child, args=(send, compute, {**kwargs, "started_s": started_s}), daemon=False)
     child.start()
     send.close()
+    pid = child.pid
+    assert pid is not None  # started
     with contextlib.suppress(OSError):
-        os.setpgid(child.pid, child.pid)  # also done by the child: whichever runs first
+        os.setpgid(pid, pid)  # also done by the child: whichever runs first
     got: Any = None
     try:
         while True:
@@ -345,7 +347,7 @@ def replan_within(budget_s: float, compute: Callable[..., ReplanOutcome], /, *,
     finally:
         if child.is_alive() and got is None:
             with contextlib.suppress(OSError):
-                os.killpg(child.pid, signal.SIGKILL)
+                os.killpg(pid, signal.SIGKILL)
         child.join(5.0)
         if child.is_alive():  # its own group was not made yet: the child alone
             child.kill()

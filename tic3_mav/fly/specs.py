@@ -26,8 +26,9 @@ def spec_from(mission: Mission, vehicle: Vehicle | None, problem: Problem | None
     ground = vehicle.launch_mode == "ground"
     return VehicleSpec(name=mission.vehicle, sysid=mission.sysid, kind=mission.kind,
                        airborne_start=not ground,
-                       **({"climb_rate_m_s": FIXED_WING_CLIMB_RATE_M_S} if mission.kind == "fixed_wing" else
-                          {"climb_rate_m_s": COPTER_CLIMB_RATE_M_S} if mission.kind == "multirotor" else {}),
+                       climb_rate_m_s=(FIXED_WING_CLIMB_RATE_M_S if mission.kind == "fixed_wing" else
+                                       COPTER_CLIMB_RATE_M_S if mission.kind == "multirotor"
+                                       else VehicleSpec.climb_rate_m_s),
                        home_lat_deg=mission.home_lat_deg, home_lon_deg=mission.home_lon_deg,
                        home_alt_amsl_m=mission.home_alt_amsl_m, cruise_speed_m_s=vehicle.speed_m_s,
                        turn_radius_m=vehicle.turn_radius_m, altitude_m=mission.altitude_m,
