@@ -36,6 +36,49 @@ def test_capsule_rows_are_the_pixels_within_r_of_the_segment(ax, ay, bx, by, r):
     assert np.all(got[dist <= r - 1e-9] == 1) and np.all(got[dist > r + 1e-9] == 0)
 
 
+@settings(max_examples=60, deadline=None)
+@given(coord, coord, coord, coord, st.floats(0.5, 40.0))
+def test_a_capsule_stamps_the_same_pixels_either_way_round(ax, ay, bx, by, r):
+    """A reversed leg (the 2-opt move reverses runs of waypoints) covers exactly the pixels it did."""
+    grid = (-20.0, -30.0, 1.7, 80, 70)
+    assert np.array_equal(K.capsule_count(ax, ay, bx, by, r, *grid), K.capsule_count(bx, by, ax, ay, r, *grid))
+
+
+def test_separation_is_summed_again_only_after_the_changed_waypoint():
+    """The running violation sums plus the samples from the first changed waypoint on equal the whole
+    violation of the changed route, summed from scratch (the moves change a route from one waypoint on)."""
+    rng = np.random.default_rng(7)
+    n_veh, n_pts, need, dt = 3, 9, 25.0, 0.5
+    sep_t = np.linspace(0.0, 60.0, 121)
+    partners = np.array([[0, 1, 1], [1, 0, 0], [1, 0, 0]], dtype=np.int64)
+    pts = rng.uniform(0, 100, (n_veh, n_pts, 2))
+    speed, t_entry, heading0, rho = 20.0, 0.0, 0.0, 3.0
+    pos_x, pos_y = np.zeros((n_veh, sep_t.size)), np.zeros((n_veh, sep_t.size))
+    legs = np.zeros(n_pts)
+    for k in range(n_veh):
+        K.leg_lengths(pts[k], n_pts, heading0, rho, legs)
+        K.guide_positions(pts[k], n_pts, legs, t_entry, speed, sep_t, pos_x[k], pos_y[k])
+    cum = np.zeros((n_veh, n_veh, sep_t.size + 1))
+    for k in range(n_veh):
+        K.separation_cumulative(k, 0, partners, pos_x, pos_y, need, dt, cum)
+    whole = np.zeros(n_veh)
+    K.separation_violation(0, pos_x[0], pos_y[0], partners, pos_x, pos_y, need, dt, whole)
+    assert whole[1] > 0 and np.allclose(cum[0, :, -1], whole, rtol=1e-12, atol=1e-9)
+    for lo in (0, 3, 7):
+        new = pts[0].copy()
+        new[lo + 1] += rng.uniform(-30, 30, 2)
+        K.leg_lengths(new, n_pts, heading0, rho, legs)
+        nx_, ny_, tw = pos_x[0].copy(), pos_y[0].copy(), np.zeros(n_pts)
+        q0 = K.positions_from(new, n_pts, legs, t_entry, speed, sep_t, lo, nx_, ny_, tw)
+        fx, fy = np.zeros(sep_t.size), np.zeros(sep_t.size)
+        K.guide_positions(new, n_pts, legs, t_entry, speed, sep_t, fx, fy)
+        assert np.allclose(nx_, fx, atol=1e-6) and np.allclose(ny_, fy, atol=1e-6)
+        part, full = np.zeros(n_veh), np.zeros(n_veh)
+        K.violation_from(0, q0, nx_, ny_, partners, pos_x, pos_y, need, dt, cum, part)
+        K.separation_violation(0, fx, fy, partners, pos_x, pos_y, need, dt, full)
+        assert np.allclose(part, full, rtol=1e-9, atol=1e-6)
+
+
 def test_segment_clear_matches_shapely():
     rng = np.random.default_rng(3)
     zone = box(20, 20, 60, 50).union(box(55, 40, 80, 90)).buffer(3.0, join_style="mitre")

@@ -163,7 +163,7 @@ def test_interrupted_plan_write_is_readable_and_incomplete(paper, tmp_path, monk
     def boom(*a, **k):
         raise RuntimeError("evaluator failed")
 
-    monkeypatch.setattr(plan_log, "coverage_timeline", boom)
+    monkeypatch.setattr(plan_log, "coverage_series", boom)
     path = tmp_path / "plan.mcap"
     with pytest.raises(RuntimeError, match="evaluator failed"):
         write_plan_mcap(path, scenario=sc, plan=plan, missions=missions, evaluation=ev, mission_start_unix_ns=START_NS)

@@ -203,6 +203,27 @@ def no_fly_intrusion_m(problem: Problem, trajectory: Trajectory) -> float:
     return total
 
 
+#: the last evaluation handed over by :func:`remember` (problem, trajectories, result): the same objects
+#: evaluated again with the default options get it back instead of a second identical computation
+_REMEMBERED: list[tuple[Problem, tuple[Trajectory, ...], Evaluation]] = []
+
+
+def remember(problem: Problem, trajectories: Sequence[Trajectory], evaluation: Evaluation) -> None:
+    """Keep ``evaluation`` (computed by :func:`evaluate` with its default options, here or in a worker process
+    on a copy of ``problem``) for these very objects: the planner measured its winning plan already, and the
+    caller's ``evaluate`` of the same plan returns it (``tic3 plan`` evaluated the plan twice)."""
+    _REMEMBERED[:] = [(problem, tuple(trajectories), evaluation)]
+
+
+def _remembered(problem: Problem, trajectories: Sequence[Trajectory]) -> Evaluation | None:
+    if not _REMEMBERED:
+        return None
+    p, trs, ev = _REMEMBERED[0]
+    if p is problem and len(trs) == len(trajectories) and all(a is b for a, b in zip(trs, trajectories, strict=True)):
+        return ev
+    return None
+
+
 def evaluate(problem: Problem, trajectories: Sequence[Trajectory], *, separation_dt_s: float = 1.0,
              check_curvature: bool = True, check_entry: bool = True) -> Evaluation:
     """Exact coverage and every hard-constraint check for the given paths.
@@ -211,7 +232,13 @@ def evaluate(problem: Problem, trajectories: Sequence[Trajectory], *, separation
     sampled every ``separation_dt_s``), ``curvature`` (|κ| ≤ 1/ρ, from the trajectory's curvature and from
     its geometry), ``entry`` (the trajectory starts at the entry pose), ``exit`` (ends within α_d and
     α_t of the exit), and ``inside_area`` when the planner settings ask for ``keep_inside_area``.
+    The same problem and trajectory objects given to :func:`remember` get the remembered result (default
+    options only).
     """
+    if separation_dt_s == 1.0 and check_curvature and check_entry:
+        known = _remembered(problem, trajectories)
+        if known is not None:
+            return known
     covered = covered_geometry(problem, trajectories)
     per = {tr.vehicle: float(swath(tr, problem.vehicle(tr.vehicle).footprint_radius_m)
                             .intersection(problem.area).area) / problem.area_m2 for tr in trajectories}

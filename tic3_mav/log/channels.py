@@ -26,7 +26,7 @@ import numpy as np
 from shapely.geometry import LineString
 
 from tic3_mav.log import foxglove as fx
-from tic3_mav.log.coverage import coverage_snapshots, simplified
+from tic3_mav.log.coverage import CoverageSnapshot, coverage_snapshots, simplified
 from tic3_mav.log.schemas import COVERAGE, FRAME_TRANSFORMS, GEOJSON, LOCATION_FIX, MISSION_ITEMS, SCENE_UPDATE
 from tic3_mav.mission import Mission, MissionItem
 from tic3_mav.problem import Problem
@@ -228,19 +228,28 @@ def coverage_message(problem: Problem, t_s: float, fleet_fraction: float, per_ve
             "vehicles": [{"name": n, "fraction": per_vehicle_fraction[n]} for n in order]}
 
 
+def footprint_indices(n_times: int, footprint_every: int) -> list[int]:
+    """The indices of a coverage timeline of ``n_times`` whose geometry is drawn: every ``footprint_every``-th
+    and the last."""
+    return sorted(set(range(0, n_times, max(1, footprint_every))) | {n_times - 1})
+
+
 def coverage_events(problem: Problem, trajectories: Sequence[Trajectory], start_ns: int, *,
                     times_s: np.ndarray, fleet_fraction: np.ndarray, per_vehicle_fraction: dict[str, np.ndarray],
-                    footprint_every: int) -> list[Event]:
+                    footprint_every: int, snapshots: Sequence[CoverageSnapshot] | None = None) -> list[Event]:
     """``/coverage`` at every time of the (exact) timeline; ``/coverage/area`` and
-    ``/vehicles/<name>/footprint`` every ``footprint_every``-th time (and at the last), simplified."""
+    ``/vehicles/<name>/footprint`` every ``footprint_every``-th time (and at the last), simplified.
+    ``snapshots``: the seen geometry at those times when the caller has it already
+    (:func:`~tic3_mav.log.coverage.coverage_series` at :func:`footprint_indices`)."""
     out = [Event(_ns(start_ns, t), COVERAGE_TOPIC, COVERAGE, coverage_message(
         problem, float(t), float(fleet_fraction[k]),
         {name: float(arr[k]) for name, arr in per_vehicle_fraction.items()}))
         for k, t in enumerate(times_s)]
     if not trajectories:
         return out
-    idx = sorted(set(range(0, len(times_s), max(1, footprint_every))) | {len(times_s) - 1})
-    snaps = coverage_snapshots(problem, trajectories, [float(times_s[k]) for k in idx])
+    idx = footprint_indices(len(times_s), footprint_every)
+    snaps = (list(snapshots) if snapshots is not None
+             else coverage_snapshots(problem, trajectories, [float(times_s[k]) for k in idx]))
     f = problem.frame
     radius = {v.name: v.footprint_radius_m for v in problem.vehicles}
     fleet_tol = min(radius[tr.vehicle] for tr in trajectories) / 100

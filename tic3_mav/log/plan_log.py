@@ -2,7 +2,8 @@
 
 :func:`write_plan_mcap` is what ``tic3 plan`` calls after planning and exporting. Everything it logs is
 computed from the scenario, the trajectories and the missions; the coverage figures come from the
-independent evaluator (:func:`tic3_mav.evaluate.coverage_timeline`), never from the planner.
+independent evaluator's geometry (swaths of the paths, :func:`tic3_mav.log.coverage.coverage_series`: the
+numbers of :func:`tic3_mav.evaluate.coverage_timeline`), never from the planner.
 """
 
 from __future__ import annotations
@@ -14,8 +15,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from tic3_mav.evaluate import Evaluation, coverage_timeline
+import numpy as np
+
+from tic3_mav.evaluate import Evaluation
 from tic3_mav.log import channels as ch
+from tic3_mav.log.coverage import coverage_series
 from tic3_mav.log.metadata import write_metadata
 from tic3_mav.log.writer import McapLog, MissionClock
 from tic3_mav.mission import Mission
@@ -87,9 +91,14 @@ def write_plan_mcap(path: str | Path, *, scenario: Scenario, plan: Plan, mission
             log.add_at_ns(e.topic, e.schema, e.ns, e.message)
         events = ch.position_events(problem, trajs, start_ns, period_s=period)
         if trajs:
-            ts, fleet, per = coverage_timeline(problem, trajs, n_points=max(2, coverage_points))
+            # the exact timeline and the drawn geometry in one pass (the times of evaluate.coverage_timeline)
+            n_t = max(2, coverage_points)
+            ts = np.linspace(min(tr.start_t_s for tr in trajs), max(tr.end_t_s for tr in trajs), n_t)
+            keep = ch.footprint_indices(n_t, footprint_every)
+            fleet, per, snaps = coverage_series(problem, trajs, [float(t) for t in ts], keep=set(keep))
             events += ch.coverage_events(problem, trajs, start_ns, times_s=ts, fleet_fraction=fleet,
-                                         per_vehicle_fraction=per, footprint_every=footprint_every)
+                                         per_vehicle_fraction=per, footprint_every=footprint_every,
+                                         snapshots=snaps)
         for e in ch.ordered(events):
             log.add_at_ns(e.topic, e.schema, e.ns, e.message)
     out = Path(path)

@@ -32,7 +32,7 @@ from dataclasses import dataclass, replace
 from shapely.geometry.base import BaseGeometry
 
 from tic3_mav.errors import PlanningError
-from tic3_mav.evaluate import Evaluation, covered_geometry, evaluate
+from tic3_mav.evaluate import Evaluation, covered_geometry, evaluate, remember
 from tic3_mav.lifetime import die_with_parent
 from tic3_mav.plan.layout import kernel
 from tic3_mav.plan.layout.anneal import XY, GuideRoutes, optimise_layout
@@ -75,6 +75,7 @@ class _Candidate:
     guides: GuideRoutes | None  # None: the lawnmower start plan
     kept: dict[str, int]
     coverage: float
+    evaluation: Evaluation | None = None  # the exact evaluation of ``trajectories`` (None: not kept)
 
     def rank(self) -> tuple[bool, float, int]:
         """Sort key: every constraint kept first, then the score, ties to the earlier run (deterministic)."""
@@ -92,7 +93,7 @@ def _score(problem: Problem, trajectories: tuple[Trajectory, ...], coverage: flo
 def _measured(problem: Problem, ev: Evaluation, run: int, trajectories: tuple[Trajectory, ...],
               guides: GuideRoutes | None, kept: dict[str, int], covered: BaseGeometry | None) -> _Candidate:
     return _Candidate(ev.all_ok, _score(problem, trajectories, ev.coverage_fraction, covered), run, trajectories,
-                      guides, kept, ev.coverage_fraction)
+                      guides, kept, ev.coverage_fraction, ev)
 
 
 def plan_tic3(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | None = None,
@@ -178,12 +179,22 @@ def plan_tic3(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | N
             second = second2
             n_total = len(first) + len(second) + 1
         if lawn is not None and lawn.trajectories:
-            # the start itself competes: annealing that cannot beat the lawnmower plan does not replace it
-            ev = evaluate(problem, lawn.trajectories)
+            # the start itself competes: annealing that cannot beat the lawnmower plan does not replace it (its
+            # search measured it exactly already: its status says whether every check passed)
+            lawn_checks = lawn.diagnostics.details.get("checks")
+            if lawn.diagnostics.exact_coverage is not None and isinstance(lawn_checks, dict):
+                lawn_ok = lawn.status == PlanStatus.EXACT
+                lawn_cov = float(lawn.diagnostics.exact_coverage)
+                failed = [str(n) for n, c_ok in lawn_checks.items() if not c_ok]
+                lawn_ev = None
+            else:
+                lawn_ev = evaluate(problem, lawn.trajectories)
+                lawn_ok, lawn_cov = lawn_ev.all_ok, lawn_ev.coverage_fraction
+                failed = [c.name for c in lawn_ev.checks if not c.ok]
             tried.append({"seed": s.seed, "init": "lawnmower plan (the start, unchanged)",
-                          "coverage": round(ev.coverage_fraction, 4), "ok": ev.all_ok,
-                          "failed": [c.name for c in ev.checks if not c.ok]})
-            candidates.append(_measured(problem, ev, len(tried) - 1, lawn.trajectories, None, {}, covered))
+                          "coverage": round(lawn_cov, 4), "ok": lawn_ok, "failed": failed})
+            candidates.append(_Candidate(lawn_ok, _score(problem, lawn.trajectories, lawn_cov, covered),
+                                         len(tried) - 1, lawn.trajectories, None, {}, lawn_cov, lawn_ev))
         t_round1 = time.time()
         results1 = _run_all(problem, first, covered, layout_deadline, pool, init=init)
         round1_s = time.time() - t_round1
@@ -224,6 +235,8 @@ def plan_tic3(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | N
             **layout_diag, "used": False, "reason": "no layout run kept every hard constraint"}))
     win = max(ok, key=_Candidate.rank)
     trajs, guides, kept, cov = win.trajectories, win.guides, win.kept, win.coverage
+    if win.evaluation is not None:  # the caller's exact evaluation of the plan gets this one back
+        remember(problem, trajs, win.evaluation)
     layout_diag.update({"used": True, "best_run": win.run, "coverage": round(cov, 4)})
     if guides is not None:
         layout_diag.update({"raster_coverage": round(guides.raster_coverage, 4), "waypoints_kept": kept,

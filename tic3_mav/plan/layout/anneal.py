@@ -42,6 +42,14 @@ INSET_PX = 0.25
 #: scenario are within the run-to-run spread
 TEMP_START = 1e-3
 
+#: the share of proposals that reverse a run of a guide's waypoints (2-opt: the route visits the same ground in
+#: the other order, only the two legs at the ends of the run change), taken from the single-waypoint moves;
+#: runs of 2-8 waypoints. 24,000 proposals from the lawnmower start + one reheat, mean raster score over
+#: seeds (2026-12-25): paper 87.31 -> 87.56 % (18 seeds), bench_one_altitude 66.19 -> 67.44 % (8),
+#: bench_bay 64.31 -> 64.26 % (18: within the seed spread)
+P_REVERSE = 0.15
+MAX_REVERSE_RUN = 8
+
 
 @dataclass(frozen=True)
 class GuideRoutes:
@@ -336,16 +344,17 @@ def _optimise_compiled(problem: Problem, *, iterations: int, seed: int, covered:
     pos_x = np.zeros((nveh, sep_t.size))
     pos_y = np.zeros((nveh, sep_t.size))
     viol = np.zeros((nveh, nveh))
-    vrow = np.zeros(nveh)
     for k in range(nveh):
         if has_partner[k]:
             kernel.leg_lengths(pts[k], int(n_pts[k]), heading0[k], rho[k], legs)
             kernel.guide_positions(pts[k], int(n_pts[k]), legs, t_entry[k], speed[k], sep_t, pos_x[k], pos_y[k])
+    # per pair, the running sum of the violation over the sample times (a move changes a route from one of
+    # its waypoints on: only the samples after it are summed again)
+    sep_cum = np.zeros((nveh, nveh, sep_t.size + 1) if has_partner.any() else (nveh, nveh, 1))
     for k in range(nveh):
         if has_partner[k]:
-            kernel.separation_violation(k, pos_x[k], pos_y[k], partners, pos_x, pos_y, need, sep_dt, vrow)
-            viol[k, :] = vrow
-            viol[:, k] = vrow
+            kernel.separation_cumulative(k, 0, partners, pos_x, pos_y, need, sep_dt, sep_cum)
+    viol[:, :] = sep_cum[:, :, -1] if has_partner.any() else 0.0
     minx, miny, maxx, maxy = problem.area.bounds
     span = max(maxx - minx, maxy - miny)
     bounds = np.array([minx, miny, maxx, maxy, span])
@@ -367,9 +376,9 @@ def _optimise_compiled(problem: Problem, *, iterations: int, seed: int, covered:
     try:  # no proposals: only builds the compiled loop for these argument types (inside the lock)
         kernel.anneal_chunk(int(seed), True, 0, 0, iterations, pts, n_pts, lengths, budget, rate, radius, rho,
                             heading0, t_entry, speed, sig_scale, pick_cum, edges, n_edges, partners, has_partner,
-                            sep_t, float(sep_dt), float(need), sep_rate, pos_x, pos_y, viol, cnt, fleet, weight,
-                            ras.x0, ras.y0, ras.px_m, bounds, t_hi, t_lo, sig_hi, sig_lo, penalty_start, n_hard,
-                            score, best, best_pts, best_n, scratch)
+                            sep_t, float(sep_dt), float(need), sep_rate, pos_x, pos_y, viol, sep_cum, cnt, fleet,
+                            weight, ras.x0, ras.y0, ras.px_m, bounds, t_hi, t_lo, sig_hi, sig_lo, penalty_start, n_hard,
+                            score, best, best_pts, best_n, scratch, P_REVERSE, MAX_REVERSE_RUN)
     finally:
         lock.close()
     done = iterations
@@ -381,9 +390,9 @@ def _optimise_compiled(problem: Problem, *, iterations: int, seed: int, covered:
         it1 = min(iterations, it + kernel.CHUNK)
         kernel.anneal_chunk(int(seed), it == 0, it, it1, iterations, pts, n_pts, lengths, budget, rate, radius, rho,
                      heading0, t_entry, speed, sig_scale, pick_cum, edges, n_edges, partners, has_partner, sep_t,
-                     float(sep_dt), float(need), sep_rate, pos_x, pos_y, viol, cnt, fleet, weight, ras.x0, ras.y0,
-                     ras.px_m, bounds, t_hi, t_lo, sig_hi, sig_lo, penalty_start, n_hard, score, best, best_pts,
-                     best_n, scratch)
+                     float(sep_dt), float(need), sep_rate, pos_x, pos_y, viol, sep_cum, cnt, fleet, weight, ras.x0,
+                     ras.y0, ras.px_m, bounds, t_hi, t_lo, sig_hi, sig_lo, penalty_start, n_hard, score, best, best_pts,
+                     best_n, scratch, P_REVERSE, MAX_REVERSE_RUN)
         it = it1
     if best[0] > score[0] + 1e-6:  # annealing wandered off: the best layout it saw
         for k in range(nveh):
