@@ -52,11 +52,11 @@ def test_plan_writes_the_folder_and_reports(scenario_file, tmp_path, fake_planne
                                "--seed", "3", "--method", "lawnmower"], capsys)
     assert rc == 0, stderr
     # --time-limit is the command's wall time: the planner gets it less the start-up and the writing reserve
-    assert planning_budget_s(5, 3, started_s=0.0) == pytest.approx(5 - 0.75 - 0.6)
+    assert planning_budget_s(5, 3, started_s=0.0) == pytest.approx(5 - 0.6 - 0.45)
     # a start-up twice the model's (a loaded machine): twice the writing reserve, and never below 60 % of S
-    assert planning_budget_s(20, 4, started_s=2.0) == pytest.approx(20 - 2.0 - 2 * (0.75 + 0.8))
+    assert planning_budget_s(20, 4, started_s=2.0) == pytest.approx(20 - 2.0 - 2 * (0.6 + 0.6))
     assert planning_budget_s(10, 4, started_s=6.0) == pytest.approx(6.0)
-    assert 0.6 * 5 <= fake_planner[0]["time_limit_s"] <= 5 - 1.35 and fake_planner[0]["seed"] == 3
+    assert 0.6 * 5 <= fake_planner[0]["time_limit_s"] <= 5 - 1.05 and fake_planner[0]["seed"] == 3
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     assert summary["time_limit_s"] == 5 and summary["planning_budget_s"] == round(fake_planner[0]["time_limit_s"], 2)
     assert fake_planner[0]["method"] == "lawnmower"

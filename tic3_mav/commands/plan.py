@@ -134,11 +134,13 @@ def _progress_printer(enabled: bool) -> Callable[[int, int, float, float], None]
     return show
 
 
-#: what ``tic3 plan`` keeps back from ``--time-limit`` for its work after planning (exact evaluation, missions,
-#: plan folder, MCAP): 0.75 s plus 0.2 s per vehicle, at most 30 % of the limit (paper scenario, 2-core
-#: machine at load ~4, 2026-12-16: 1.3 s after planning, 1.2 s of start-up before it)
-WRITE_RESERVE_S = 0.75
-WRITE_RESERVE_PER_VEHICLE_S = 0.2
+#: what ``tic3 plan`` keeps back from ``--time-limit`` for its work after planning (missions, plan folder,
+#: MCAP; the exact evaluation is the planner's own since 2026-12-25): 0.6 s plus 0.15 s per vehicle, at most
+#: 30 % of the limit (paper scenario, 2-core machine: 1.3 s after planning at load ~4 on 2026-12-16 with
+#: 0.75 + 0.2/vehicle; the work after planning then took 2.05 s of CPU at load ~9 and takes 1.6 s now: the
+#: evaluation is not repeated, plan.mcap computes its coverage timeline once, 2026-12-25)
+WRITE_RESERVE_S = 0.6
+WRITE_RESERVE_PER_VEHICLE_S = 0.15
 
 #: the start-up (interpreter, imports, scenario, planner modules) of ``tic3 plan`` on a quiet 2-core machine; a
 #: slower start-up means a loaded machine, and the writing reserve grows by the same factor (load ~11: the

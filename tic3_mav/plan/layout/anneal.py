@@ -263,6 +263,20 @@ def forbidden_zones(problem: Problem) -> dict[str, BaseGeometry]:
     return out
 
 
+#: the fleet size the schedule's temperature and step sizes (TEMP_START, sigma_start) were chosen for
+SCHEDULE_VEHICLES = 4
+
+
+def _schedule_scale(n_vehicles: int) -> tuple[float, float]:
+    """Factors on the schedule's temperature (× the raster's weight) and step sizes (× the area's span) for a
+    fleet of more than SCHEDULE_VEHICLES: a move changes one vehicle's swath, so what it can win or lose is
+    about a vehicle's share of Ω, not Ω. The temperature scales with SCHEDULE_VEHICLES / n, the step sizes
+    with its square root (16 copies of the paper's fleet side by side annealed 4x hotter than the paper's
+    four, with moves twice as long for the same vehicles); fleets of four or fewer are unchanged."""
+    share = min(1.0, SCHEDULE_VEHICLES / max(1, n_vehicles))
+    return share, math.sqrt(share)
+
+
 def _initial(problem: Problem, v: Vehicle, search: AnnealingState, k: int, *, lead_m: float) -> list[XY]:
     """Entry, a point ``lead_m`` ahead along the entry heading (leaving the entry as the vehicle must), exit."""
     e = (v.entry.x_m, v.entry.y_m)
@@ -359,8 +373,9 @@ def _optimise_compiled(problem: Problem, *, iterations: int, seed: int, covered:
     span = max(maxx - minx, maxy - miny)
     bounds = np.array([minx, miny, maxx, maxy, span])
     total = float(ras.weight.sum())
-    t_hi, t_lo = temp_start * total, 2e-6 * total
-    sig_hi, sig_lo = sigma_start * span, 0.5 * min(v.footprint_radius_m for v in vs)
+    t_share, s_share = _schedule_scale(len(vs))
+    t_hi, t_lo = temp_start * total * t_share, 2e-6 * total * t_share
+    sig_hi, sig_lo = sigma_start * span * s_share, 0.5 * min(v.footprint_radius_m for v in vs)
     r_ref = max(v.footprint_radius_m for v in vs)
     sig_scale = np.array([math.sqrt(v.footprint_radius_m / r_ref) if size_moves else 1.0 for v in vs])
     capw = np.array([2 * v.footprint_radius_m * b for v, b in zip(vs, budget, strict=True)])
@@ -460,8 +475,9 @@ def optimise_layout(problem: Problem, *, iterations: int, seed: int = 0, covered
     minx, miny, maxx, maxy = problem.area.bounds
     span = max(maxx - minx, maxy - miny)
     total = float(ras.weight.sum())
-    t_hi, t_lo = temp_start * total, 2e-6 * total
-    sig_hi, sig_lo = sigma_start * span, 0.5 * min(v.footprint_radius_m for v in vs)
+    t_share, s_share = _schedule_scale(len(vs))
+    t_hi, t_lo = temp_start * total * t_share, 2e-6 * total * t_share
+    sig_hi, sig_lo = sigma_start * span * s_share, 0.5 * min(v.footprint_radius_m for v in vs)
     # moves scale with the vehicle's footprint (a 70 km radar and a 10 km camera move by different amounts)
     r_ref = max(v.footprint_radius_m for v in vs)
     sig_scale = [math.sqrt(v.footprint_radius_m / r_ref) if size_moves else 1.0 for v in vs]

@@ -16,10 +16,13 @@ from tic3_mav.plan.termination import Budget
 from tic3_mav.problem import Problem
 from tic3_mav.trajectory import Plan
 
-#: annealing proposals per second of one core the search is sized with: the compiled loop (layout/kernel.py)
-#: measured 18,900/s of CPU time on the paper scenario on the 2-core AMD EPYC (the Python reference loop
-#: 2,700/s), rounded down; sizing is by this model, never by the clock, so plans are deterministic
-ITERATIONS_PER_S = 15000.0
+#: annealing proposals per second of one core the search is sized with (sizing is by this model, never by
+#: the clock, so plans are deterministic). The compiled loop (layout/kernel.py) measured 18,900/s of CPU time
+#: on the paper scenario (the Python reference loop 2,700/s) when this was 15,000; since the separation is
+#: summed again only after the changed waypoint (2026-12-25, shared 2-core Xeon at load ~8, from each
+#: scenario's lawnmower start): paper 4 / 8 / 16 vehicles 29,700 / 27,200 / 29,800, small_field 43,300,
+#: bench_bay 40,600, bench_one_altitude 85,200; the slowest, less a fifth for a loaded machine
+ITERATIONS_PER_S = 22000.0
 
 
 #: model cost (s) of the lawnmower plan the fresh runs start from, x sqrt(vehicles) (its layouts are fewer
