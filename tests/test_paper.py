@@ -15,13 +15,19 @@ from tic3_mav.geo import LocalFrame
 from tic3_mav.plan import plan
 from tic3_mav.plan.grid import hex_grid
 from tic3_mav.plan.paper import (
+    AS_GIVEN,
+    PaperChoice,
     _corridor_claims,
+    _plan_once,
     _Run,
     _solve_stage,
     _Tree,
+    estimate_paper_run_s,
+    paper_choices,
     paper_levels,
     paper_step_s,
     paper_vehicle,
+    paper_vehicle_step_s,
 )
 from tic3_mav.plan.rhc.setup import VehicleState
 from tic3_mav.problem import NoFlyZone, PlannerSettings, Problem
@@ -39,6 +45,7 @@ def paper_problem(*, meet: bool = False, **planner) -> Problem:
         v1 = fixed_wing("a", 1, (1000, 0, math.pi / 2), (1000, 4000), 700.0)
         v2 = fixed_wing("b", 2, (5000, 0, math.pi / 2), (5000, 4000), 700.0)
     planner.setdefault("horizon_steps", 3)
+    planner.setdefault("variants", 1)  # the scenario's settings only (the settings search has tests of its own)
     settings = PlannerSettings.of(method="tic3-paper", time_limit_s=60.0, **planner)
     return Problem("paper-small", LocalFrame.at(0.0, 0.0), area, nf, (v1, v2), d_safe_m=300.0, planner=settings)
 
@@ -183,3 +190,52 @@ def test_a_stage_without_a_separated_choice_takes_the_farthest_apart(solver):
     pick = _solve_stage(run, states, trees, diag, time_limit_s=10.0)
     assert diag["ip_fallbacks"] == 1
     assert pick == [0, 2]
+
+
+def test_a_slow_vehicle_with_a_large_footprint_steps_whole_stage_periods():
+    """Per-vehicle steps: the fast vehicle sets τ = R/v; the slow one (R/v 5 x τ) steps n·τ with n the whole
+    periods in its share x R/v, and decides only at every n-th stage time (all on the common grid)."""
+    area = box(0, 0, 6000, 4000)
+    fast = fixed_wing("fast", 1, (500, 500, 0.0), (5500, 500), 900.0, r=300.0, speed=20.0)  # R/v = 15 s
+    slow = fixed_wing("slow", 2, (500, 3500, 0.0), (5500, 3500), 900.0, r=750.0, speed=10.0)  # R/v = 75 s
+    p = Problem("steps", LocalFrame.at(0.0, 0.0), area, (), (fast, slow), d_safe_m=100.0,
+                planner=PlannerSettings.of(method="tic3-paper", variants=1))
+    tau = paper_step_s(p)
+    assert tau == pytest.approx(15.0)
+    own = PaperChoice("own", vehicle_step_share=0.5)
+    assert paper_vehicle_step_s(p, fast, tau, own) == pytest.approx(tau)
+    assert paper_vehicle_step_s(p, slow, tau, own) == pytest.approx(2 * tau)  # floor(37.5 / 15) = 2
+    assert paper_vehicle_step_s(p, slow, tau, PaperChoice("own 1", vehicle_step_share=1.0)) == pytest.approx(5 * tau)
+    assert paper_vehicle_step_s(p, slow, tau, AS_GIVEN) == pytest.approx(tau)
+    pl = _plan_once(p, PaperChoice("own 1", vehicle_step_share=1.0), clock=False, budget=1e9, degrade=True,
+                    covered=None, progress=None)
+    ev = evaluate(p, pl.trajectories)
+    assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
+    hold = {name: d["hold_s"] + d["transition_s"] for name, d in pl.diagnostics.details["vehicles"].items()}
+    assert hold["fast"] == pytest.approx(tau, abs=1e-3) and hold["slow"] == pytest.approx(5 * tau, abs=1e-3)
+    # fewer, longer steps for the slow vehicle: the a priori cost model sees it too
+    assert estimate_paper_run_s(p, PaperChoice("own 1", vehicle_step_share=1.0)) < estimate_paper_run_s(p)
+
+
+def test_the_settings_search_keeps_the_best_candidate_and_is_bit_identical_under_a_work_budget():
+    """plan_paper with the search on: candidates run in paper_choices' order while the cost model fits the
+    work budget; the plan kept is the best exact coverage among those run (every constraint kept), and the
+    same work budget gives the same plan twice."""
+    p = paper_problem(variants=2)
+    assert [c.label for c in paper_choices(p)][:2] == ["as given", "own steps 0.5"]
+    a = plan(p, work_s=10.0)
+    b = plan(p, work_s=10.0)
+    for ta, tb in zip(a.trajectories, b.trajectories, strict=True):
+        np.testing.assert_array_equal(ta.x_m, tb.x_m)
+    search = a.diagnostics.search
+    assert search is not None
+    ran = [c for c in search["candidates"] if "coverage" in c]
+    assert [c["label"] for c in ran] == ["as given", "own steps 0.5"]
+    ev = evaluate(p, a.trajectories)
+    assert ev.all_ok
+    best = max(c["coverage"] for c in ran if c["ok"])
+    assert ev.coverage_fraction == pytest.approx(best, abs=1e-5)
+    assert search["chosen"] == next(c["label"] for c in ran if c["coverage"] == best)
+    # a tiny budget runs the first candidate only
+    one = plan(p, work_s=0.01).diagnostics.search
+    assert [c["label"] for c in one["candidates"] if "coverage" in c] == ["as given"]

@@ -45,6 +45,7 @@ Frame: local metres (x east, y north), seconds from mission start.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -80,14 +81,114 @@ TIE_BREAK = 0.05
 TRANSITION_SHARE = 0.25
 
 
-def paper_step_s(problem: Problem) -> float:
-    """δ = δ1 + δ2 (s), common to the fleet: ``planner.step_s``, else min_i R_i / v_i, at most T/8 of the
-    shortest task."""
+@dataclass(frozen=True)
+class PaperChoice:
+    """One choice of the numbers the paper leaves open (Sec. III does not state δ1, δ2, m, H or r): a candidate
+    of the settings search of :func:`plan_paper`. Every candidate is the paper's method with these numbers."""
+
+    label: str
+    #: planner settings changed from the scenario's (flat names, :data:`~tic3_mav.problem.PLANNER_KEYS`)
+    settings: tuple[tuple[str, object], ...] = ()
+    #: the stage period τ = ``stage_factor`` x min_i R_i / v_i
+    stage_factor: float = 1.0
+    #: per-vehicle steps: 0 = every vehicle steps τ; else a vehicle whose own ``vehicle_step_share`` x R_v / v_v
+    #: (at most T_v / 8) spans n ≥ 2 stage periods steps n·τ and decides at every n-th stage time (a slow vehicle
+    #: with a large footprint looks further ahead)
+    vehicle_step_share: float = 0.0
+    #: δ2 as a share of the step (``planner.transition_s`` overrides)
+    transition_share: float = 0.25
+
+    def problem(self, problem: Problem) -> Problem:
+        return problem.with_planner(**dict(self.settings)) if self.settings else problem
+
+    def as_dict(self) -> dict[str, object]:
+        return {"label": self.label, "settings": dict(self.settings), "stage_factor": self.stage_factor,
+                "vehicle_step_share": self.vehicle_step_share, "transition_share": self.transition_share}
+
+
+#: the paper's method with the scenario's settings, one step τ for every vehicle (the first candidate)
+AS_GIVEN = PaperChoice("as given")
+
+
+def paper_choices(problem: Problem) -> list[PaperChoice]:
+    """The settings search's candidates, in the order they are tried (the scenario's settings first).
+
+    Only numbers the paper leaves open change: per-vehicle steps for slow vehicles with large footprints, a
+    longer horizon, a longer stage period, a shorter δ2, finer cells. ``planner.variants`` = 1: the first only.
+    """
+    s = problem.planner
+    h = s.horizon.horizon_steps
+    res = s.horizon.resolution
+    out = [AS_GIVEN,
+           PaperChoice("own steps 0.5", vehicle_step_share=0.5),
+           PaperChoice("own steps 1", vehicle_step_share=1.0),
+           PaperChoice(f"horizon {h + 1}", settings=(("horizon_steps", h + 1),)),
+           PaperChoice(f"horizon {h + 1}, own steps 0.5", settings=(("horizon_steps", h + 1),), vehicle_step_share=0.5),
+           PaperChoice("stage x1.5", stage_factor=1.5),
+           PaperChoice("stage x2, own steps 0.5", stage_factor=2.0, vehicle_step_share=0.5),
+           PaperChoice("transition 0.15, own steps 0.5", transition_share=0.15, vehicle_step_share=0.5),
+           PaperChoice("cells x0.8, own steps 0.5", settings=(("resolution", round(0.8 * res, 4)),),
+                       vehicle_step_share=0.5),
+           PaperChoice("own steps 0.75", vehicle_step_share=0.75),
+           PaperChoice(f"horizon {h + 1}, stage x1.5, own steps 0.5", settings=(("horizon_steps", h + 1),),
+                       stage_factor=1.5, vehicle_step_share=0.5),
+           PaperChoice(f"horizon {h + 2}, own steps 0.5", settings=(("horizon_steps", h + 2),), vehicle_step_share=0.5),
+           PaperChoice(f"horizon {h + 2}, stage x1.5, own steps 0.5", settings=(("horizon_steps", h + 2),),
+                       stage_factor=1.5, vehicle_step_share=0.5)]
+    if s.horizon.step_s:  # a fixed step: no per-vehicle steps, no other stage period
+        out = [c for c in out if c.vehicle_step_share == 0.0 and c.stage_factor == 1.0]
+    n = s.search.variants if s.search.variants > 0 else len(out)
+    return out[:max(1, n)]
+
+
+def paper_step_s(problem: Problem, choice: PaperChoice = AS_GIVEN) -> float:
+    """The stage period τ (s), common to the fleet: ``planner.step_s``, else ``stage_factor`` x min_i R_i / v_i,
+    at most T/8 of the shortest task."""
     s = problem.planner
     if s.horizon.step_s:
         return float(s.horizon.step_s)
-    step = min(v.footprint_radius_m / v.speed_m_s for v in problem.vehicles)
+    step = choice.stage_factor * min(v.footprint_radius_m / v.speed_m_s for v in problem.vehicles)
     return min(step, min(v.task_s for v in problem.vehicles) / 8.0)
+
+
+def paper_vehicle_step_s(problem: Problem, v: Vehicle, stage_s: float, choice: PaperChoice = AS_GIVEN) -> float:
+    """Vehicle ``v``'s step δ_v = n·τ (s): the whole stage periods τ = ``stage_s`` in its own
+    ``vehicle_step_share`` x R_v / v_v (at most T_v / 8), at least one (τ when the share is 0)."""
+    if choice.vehicle_step_share <= 0:
+        return stage_s
+    own = min(choice.vehicle_step_share * v.footprint_radius_m / v.speed_m_s, v.task_s / 8.0)
+    return stage_s * max(1, math.floor(own / stage_s + 1e-9))
+
+
+#: The cost model (seconds of the 2-core development machine, one run alone, fitted on the paper scenario,
+#: the small field and the two benchmark shapes, 2026-12-25, and rounded up): per sequence node tried (its
+#: chords against the no-fly zones, the exit timer), per node x cell entry of the sequences kept, per (sample,
+#: cell) pair looked up, per stage IP that goes to the solver, and per run (grid, timers, exact evaluation).
+#: The settings search sizes itself with it from deterministic counts, never with the clock.
+NODE_S = 120e-6
+NODE_CELL_S = 25e-9
+CELL_PAIR_S = 60e-9
+IP_SOLVE_S = 0.2
+RUN_OVERHEAD_S = 1.0
+
+
+def model_run_s(work: dict[str, int], ip_solves: int) -> float:
+    """Model seconds of a run that did ``work`` (``diagnostics.work_counts``) and ``ip_solves`` solver calls."""
+    return (RUN_OVERHEAD_S + NODE_S * work["nodes"] + NODE_CELL_S * work["node_cells"]
+            + CELL_PAIR_S * work["cell_pairs"] + IP_SOLVE_S * ip_solves)
+
+
+def estimate_paper_run_s(problem: Problem, choice: PaperChoice = AS_GIVEN) -> float:
+    """A priori model seconds of one run of ``choice`` on ``problem`` (every vehicle planning its whole task,
+    every sequence kept, no IP): a function of the problem only. The search uses it for the ratios between
+    candidates; the measured counts of the first run (:func:`model_run_s`) scale them to the problem."""
+    sub = choice.problem(problem)
+    r = default_cell_radius_m(sub)
+    cells = float(sub.area.buffer(r).area) / (1.5 * math.sqrt(3.0) * r * r)
+    seqs = sum(3**d for d in range(1, sub.planner.horizon.horizon_steps + 1))
+    tau = paper_step_s(sub, choice)
+    nodes = sum(math.ceil(v.task_s / paper_vehicle_step_s(sub, v, tau, choice)) for v in sub.vehicles) * seqs
+    return RUN_OVERHEAD_S + nodes * (NODE_S + NODE_CELL_S * cells)
 
 
 def paper_levels(v: Vehicle, hold_s: float, at_least: int) -> int:
@@ -96,12 +197,13 @@ def paper_levels(v: Vehicle, hold_s: float, at_least: int) -> int:
     return max(1, at_least, m)
 
 
-def paper_vehicle(problem: Problem, v: Vehicle, grid: HexGrid, step_s: float) -> VehicleSetup:
+def paper_vehicle(problem: Problem, v: Vehicle, grid: HexGrid, step_s: float, *,
+                  transition_share: float = TRANSITION_SHARE) -> VehicleSetup:
     """Vehicle ``v``'s primitives (K(ρ_v), δ1, δ2; m = ``prims.m``), sample times and exit timer, as the
     receding-horizon stage's :class:`~tic3_mav.plan.rhc.setup.VehicleSetup` (the paper's cell rule: the disk
     inside the footprint, ``seen_radius_m`` = R)."""
     s = problem.planner
-    trans = float(s.horizon.transition_s) if s.horizon.transition_s else TRANSITION_SHARE * step_s
+    trans = float(s.horizon.transition_s) if s.horizon.transition_s else transition_share * step_s
     trans = min(trans, 0.5 * step_s)
     hold = step_s - trans
     m = paper_levels(v, hold, s.horizon.curvature_levels)
@@ -146,6 +248,9 @@ class _Run:
         self._blockers: dict[float, BaseGeometry | None] = {}
         self._grown: dict[float, BaseGeometry | None] = {}
         self.inside = None
+        #: work done (deterministic counts, the cost model's units): sequence nodes tried, node x cell entries
+        #: of the sequences kept, (sample, cell) pairs looked up
+        self.work = {"nodes": 0, "node_cells": 0, "cell_pairs": 0}
         #: per vehicle, the cells the other vehicles' corridors claim (:func:`_corridor_claims`)
         self.claimed: dict[str, NDArray[np.bool_] | None] = {}
         if problem.planner.safety.keep_inside_area:
@@ -246,6 +351,8 @@ def _expand(run: _Run, st: VehicleState, seen: NDArray[np.bool_], fixed: list[Ve
         if grown is not None:
             valid &= escape_clear(grown, ex, ey, eth, v.turn_radius_m)
         for o in fixed:
+            if not math.isclose(o.setup.vehicle.altitude_m, v.altitude_m, abs_tol=1e-6):
+                continue
             ot, ox, oy = o.committed()
             if ot[-1] < ts[0, 0]:
                 continue
@@ -260,6 +367,9 @@ def _expand(run: _Run, st: VehicleState, seen: NDArray[np.bool_], fixed: list[Ve
         xs, ys, ths, ts, slack = xs[keep], ys[keep], ths[keep], ts[keep], slack[keep]
         # eq. 19: the cells whose disk lies inside the footprint at some sample of the step
         pi, ci = grid.seen_by_disk(xs.ravel(), ys.ravel(), v.footprint_radius_m)
+        run.work["nodes"] += len(valid)
+        run.work["node_cells"] += len(keep) * grid.n
+        run.work["cell_pairs"] += len(pi)
         new = np.zeros((len(keep), grid.n), dtype=bool)
         new[pi // q, ci] = True
         sees = (sees[par] | new) & open_w[None, :]
@@ -466,19 +576,22 @@ def _final_approach(run: _Run, st: VehicleState, states: list[VehicleState], see
     seen[ci] = True
 
 
-def plan_paper(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | None = None,
-               progress: object = None) -> Plan:
-    """Plan every vehicle with the paper's receding-horizon IP (see the module docstring).
+class _OutOfTime(Exception):
+    """A later candidate of the settings search ran past the time budget (it is dropped)."""
 
-    The work is fixed by the settings (horizon, δ, cells), not by the clock: the same problem gives the same
-    plan on any machine. Only when the elapsed time passes a time budget do the remaining stages look one
-    step ahead (``diagnostics.degraded_at_stage``), so that the run ends soon after the budget.
-    ``covered``: ground (local metres) seen already, counted as seen. With a work budget the clock is never
-    looked at (the plan is the settings' plan on any machine; the amount does not change the work).
+
+def _plan_once(problem: Problem, choice: PaperChoice, *, clock: bool, budget: float, degrade: bool,
+               covered: BaseGeometry | None, progress: object) -> Plan:
+    """One run of the paper's receding-horizon IP with the numbers of ``choice`` (see the module docstring).
+
+    The work is fixed by the settings (horizon, δ, cells), not by the clock. With ``clock`` and past ``budget``
+    seconds: ``degrade`` makes the remaining stages look one step ahead (``diagnostics.degraded_at_stage``);
+    otherwise the run stops (:class:`_OutOfTime`).
     """
     t_start = time.perf_counter()
+    cpu0 = time.process_time()
+    problem = choice.problem(problem)
     s = problem.planner
-    budget = budget_obj.sizing_s
     if not problem.vehicles:
         raise PlanningError("the problem has no vehicles to plan for")
     if s.horizon.horizon_steps < 1:
@@ -489,7 +602,7 @@ def plan_paper(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | 
     if covered is not None and not covered.is_empty:
         seen |= grid.cells_in_geometry(covered)
     run = _Run(problem, grid)
-    step = paper_step_s(problem)
+    step = paper_step_s(problem, choice)
     t0 = min(v.entry.t_s for v in problem.vehicles)
     states: list[VehicleState] = []
     for v in problem.vehicles:
@@ -498,7 +611,8 @@ def plan_paper(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | 
         if v.exit.t_s <= v.entry.t_s:
             raise PlanningError(f"vehicle {v.name!r}: exit time {v.exit.t_s:.0f} s is not after entry "
                                 f"{v.entry.t_s:.0f} s")
-        pv = paper_vehicle(problem, v, grid, step)
+        pv = paper_vehicle(problem, v, grid, paper_vehicle_step_s(problem, v, step, choice),
+                           transition_share=choice.transition_share)
         st = VehicleState(pv, v.entry.x_m, v.entry.y_m, v.entry.heading_rad, v.entry.t_s, pv.prims.m)
         # a vehicle entering between two stage times flies straight to the next one (common stage times)
         k = math.ceil((v.entry.t_s - t0) / step - 1e-9)
@@ -528,12 +642,15 @@ def plan_paper(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | 
     while any(not st.done for st in states):
         t_now = t0 + k_stage * step
         horizon = s.horizon.horizon_steps
-        if budget_obj.clock and time.perf_counter() - t_start > budget:
+        if clock and time.perf_counter() - t_start > budget:
+            if not degrade:
+                raise _OutOfTime
             horizon = 1
             if diag["degraded_at_stage"] is None:
                 diag["degraded_at_stage"] = k_stage
         deciders = [st for st in states if not st.done and st.t <= t_now + 1e-6]
-        fixed = [st for st in states if st.done]
+        # vehicles done, or in the middle of a longer step (per-vehicle steps): their paths are fixed here
+        fixed = [st for st in states if st.done or st.t > t_now + 1e-6]
         trees: list[_Tree] = []
         tstates: list[VehicleState] = []
         for st in deciders:
@@ -568,8 +685,72 @@ def plan_paper(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | 
     if diag["degraded_at_stage"] is not None:
         diag["degraded"] = "the time budget ran out: later stages looked one step ahead"
     diag["runtime_s"] = round(runtime, 2)
+    diag["choice"] = choice.as_dict()
+    diag["work_counts"] = dict(run.work)
+    diag["cpu_s"] = round(time.process_time() - cpu0, 3)
     return Plan(METHOD, status, trajs, s, runtime, np.asarray(cov_t), np.asarray(cov_f),
                 PlanDiagnostics.from_dict(diag))
 
 
-__all__ = ["METHOD", "paper_levels", "paper_step_s", "paper_vehicle", "plan_paper"]
+def plan_paper(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | None = None,
+               progress: object = None) -> Plan:
+    """Plan every vehicle with the paper's receding-horizon IP, choosing the numbers the paper leaves open.
+
+    A settings search: the candidates of :func:`paper_choices` (the scenario's settings first) are run one
+    after another while their estimated cost fits the budget: the first run's work counts in model seconds
+    (:func:`model_run_s`), scaled to each later candidate by :func:`estimate_paper_run_s`, so which candidates
+    run is decided from counts and ``budget_obj.sizing_s``, never from the clock, and a work budget gives the
+    same plan on any machine. The plan that keeps every hard constraint and sees the most of Ω (exactly,
+    :func:`tic3_mav.evaluate.evaluate`) wins, ties going to the earlier candidate. With a time budget the
+    clock also drops a later candidate that would run past the budget (``diagnostics.clock_cut``), and the
+    first one looks one step ahead once the budget is spent. ``covered``: ground (local metres) seen already.
+    """
+    t_start = time.perf_counter()
+    budget = budget_obj.sizing_s
+    cands = paper_choices(problem)
+    apriori = [estimate_paper_run_s(problem, c) for c in cands]
+    best: Plan | None = None
+    best_key = (False, -1.0)
+    log: list[dict[str, object]] = []
+    cut: str | None = None
+    spent = 0.0  # model seconds of the runs so far (from their counts: deterministic)
+    scale = 1.0  # measured / a priori, from the first run
+    for i, c in enumerate(cands):
+        est = scale * apriori[i]
+        if i and spent + est > budget:
+            log.append({"label": c.label, "estimate_s": round(est, 1), "skipped": "does not fit the budget"})
+            continue  # a cheaper later candidate may fit
+        left = budget - (time.perf_counter() - t_start)
+        if i and budget_obj.clock and left < est:
+            cut = c.label
+            log.append({"label": c.label, "estimate_s": round(est, 1), "dropped": "past the time budget"})
+            break
+        try:
+            pl = _plan_once(problem, c, clock=budget_obj.clock, budget=left if i else budget, degrade=i == 0,
+                            covered=covered, progress=progress if i == 0 else None)
+        except _OutOfTime:
+            cut = c.label
+            log.append({"label": c.label, "estimate_s": round(est, 1), "dropped": "past the time budget"})
+            break
+        d = pl.diagnostics.as_dict()
+        used = model_run_s(d["work_counts"], int(d["ip_solves"]))
+        if i == 0:
+            scale = used / apriori[0]
+        spent += used
+        log.append({"label": c.label, "estimate_s": round(est, 1), "model_s": round(used, 1),
+                    "runtime_s": round(pl.runtime_s, 2), "coverage": d["exact_coverage"], "ok": not d["failed"]})
+        key = (not d["failed"], float(d["exact_coverage"]))
+        if best is None or key > best_key:
+            best, best_key = pl, key
+    assert best is not None  # the first candidate always runs to the end
+    diag = best.diagnostics.as_dict()
+    diag["search"] = {"candidates": log, "chosen": diag["choice"]["label"], "model_s": round(spent, 1)}
+    if cut is not None:
+        diag["clock_cut"] = [*diag.get("clock_cut", []), f"settings search: {cut!r} dropped past the time budget"]
+    runtime = time.perf_counter() - t_start
+    diag["runtime_s"] = round(runtime, 2)
+    return dataclasses.replace(best, runtime_s=runtime, diagnostics=PlanDiagnostics.from_dict(diag))
+
+
+__all__ = ["AS_GIVEN", "METHOD", "PaperChoice", "estimate_paper_run_s", "model_run_s", "paper_choices", "paper_levels",
+           "paper_step_s", "paper_vehicle", "paper_vehicle_step_s", "plan_paper"]
