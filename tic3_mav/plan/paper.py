@@ -721,7 +721,9 @@ def plan_paper(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | 
             log.append({"label": c.label, "estimate_s": round(est, 1), "skipped": "does not fit the budget"})
             continue  # a cheaper later candidate may fit
         left = budget - (time.perf_counter() - t_start)
-        if i and budget_obj.clock and left < est:
+        # a time budget: the estimate in this machine's seconds (as much slower than the model as the runs so far)
+        slow = max(1.0, (time.perf_counter() - t_start) / spent) if spent > 0 else 1.0
+        if i and budget_obj.clock and left < est * slow:
             cut = c.label
             log.append({"label": c.label, "estimate_s": round(est, 1), "dropped": "past the time budget"})
             break
