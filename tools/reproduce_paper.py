@@ -60,8 +60,8 @@ def runs(args: argparse.Namespace, defaults_limit_s: float) -> list[Run]:
         Run("lawnmower", "lawnmower baseline (QGC Survey-style)", "lawnmower", {}, args.lawnmower_limit_s),
         Run("paper-method", "the paper's method as written (tic3-paper), the paper's 83 s", "tic3-paper", {},
             PAPER_FAST[1], PAPER_FAST),
-        Run("paper-method-long", f"the paper's method as written (tic3-paper), horizon {args.paper_long_horizon}",
-            "tic3-paper", {"horizon_steps": args.paper_long_horizon}, args.long_limit_s, PAPER_LONG),
+        Run("paper-method-long", "the paper's method as written (tic3-paper), long planning", "tic3-paper", {},
+            args.long_limit_s, PAPER_LONG),
     ]
 
 
@@ -263,26 +263,32 @@ def write_doc(path: Path, scenario: Scenario, rs: list[Run], machine_desc: str, 
         "the \"receding horizon alone\" row is the receding-horizon stage with this planner's additions "
         "(regions, cost-to-go, per-vehicle steps) and no layout. The **tic3-paper** rows are the paper's method as "
         "written (`--method tic3-paper`, docs/planner.md lists its few deviations): common stage times for the "
-        "fleet, one IP per stage over all vehicles, the terminal cost alone as the long-range term. Our TIC³ "
+        "fleet, one IP per stage over all vehicles, the terminal cost alone as the long-range term; its long row "
+        "has the same settings with a 300 s budget (its settings search has 13 candidates, all of which fit). Our TIC³ "
         "planner sizes its search from the budget before it starts (so that a run is deterministic), and "
         "may finish before the budget is spent: the wall-time column is what it used.",
         "",
         "Why the paper's method as written falls short of the paper's figures here: its only long-range term is "
         "the terminal cost, which is zero while a vehicle has more than t_safe of slack, so each vehicle "
-        "sweeps greedily what its short horizon sees (H steps of δ, about 45 km for a UAV), crosses ground "
-        "others will see, and leaves gaps that no later stage is drawn to (the tie-break only breaks ties). "
+        "sweeps greedily what its short horizon sees (H steps of δ, about 45 km for a UAV). Over open ground "
+        "every direction sees the same fresh area, so nothing in the objective prefers a sweep beside the last "
+        "one to a diagonal across the open: the vehicles cut the area into triangles and loops, cross ground "
+        "others will see, and leave gaps that no later stage is drawn to (the tie-break only breaks ties). "
         "Measured on its 61.7 % plan (2026-12-16): the vehicles' swaths add up to 79.4 % of Ω, so 17.7 points "
-        "were seen twice, most of it ground the slow USV (70 km radar, 43 km of slack over its straight line) "
-        "sweeps anyway after a UAV or the tactical UAV got there first. The corridor claims (docs/planner.md) "
-        "remove the part of that the USV cannot avoid seeing (61.7 -> 65.6 %). Other remedies measured on work "
-        "budgets, none adopted: a smaller cell radius (resolution 0.15 instead of 0.35: 62.5 %), m chosen so "
-        "that the first curvature level turns at the footprint radius (58.2 %), no tie-break (64.0 %), an "
-        "attraction to unseen ground instead of the tie-break (70.4 % here but 45.6 % instead of 51.8 % on "
-        "bench_bay). A longer horizon helps little and not always: horizon 4 gave 59.8 % (without the claims), "
-        "horizon 5 with them 70.9 % (the row above, 33 s). "
-        "The paper does not state δ1, δ2, m, H, r, t_safe or where the no-fly "
-        "zone is, and its result is sensitive to them: on this scenario the same method gives 57-73 % over "
-        "these choices, none near 83 %.",
+        "were seen twice. The corridor claims (docs/planner.md) remove the part of that the slow USV cannot "
+        "avoid seeing (61.7 -> 65.6 %). Since 2026-12-25 the method chooses the numbers the paper leaves open "
+        "with a settings search inside its budget (docs/planner.md): per-vehicle steps (the USV, R/v = 6,364 s, "
+        "steps 23 stage periods and looks 3 × 35 km ahead instead of 3 × 1.5 km) give 72.2 %, the best of the "
+        "13 candidates. **A longer horizon does not close the gap** (work budgets, every constraint kept, one "
+        "IP per stage): the scenario's settings give 65.6 % with H = 3, 72.1 % with H = 4, 70.9 % with H = 5 "
+        "and 71.6 % with H = 7 (15 min of planning at load ~10, 3^7 = 2,187 sequences per vehicle and stage); "
+        "with per-vehicle steps 72.2 % (H = 3), 71.9 % (H = 4), 71.0 % (H = 5). Over 35 choices of δ, δ2, H, "
+        "m, r, t_safe and ε measured on this scenario the method gives 57-72 %, none near 83 %: with the "
+        "method as written, 83 % is out of reach here by about 11 points. What closes it is a long-range term "
+        "the paper does not have: the *receding horizon alone* row is TIC³'s receding-horizon stage with its "
+        "regions, cost-to-go and heading value, and the default pipeline adds the global layout. The paper does "
+        "not state δ1, δ2, m, H, r, t_safe, the turn radii or where the no-fly zone is; with another no-fly "
+        "position or smaller turn radii its figures may well be reachable, we cannot tell.",
         "",
     ]
     if (path.parent / "img" / "paper_compare.png").is_file() and any(r.result.get("timeline_t_s") for r in rs):
@@ -343,8 +349,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--work", action="store_true",
                     help="give each run its budget as a work budget (clock-free, the same plan on any machine and "
                          "load) instead of a wall-clock limit")
-    ap.add_argument("--paper-long-horizon", type=int, default=5,
-                    help="horizon steps of the long run of the paper's method as written (tic3-paper)")
     ap.add_argument("--only", default="",
                     help="comma-separated run keys (paper-long, paper-fast, paper-fast-83s, default, rhc-alone, "
                          "lawnmower, paper-method, paper-method-long)")
