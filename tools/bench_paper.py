@@ -72,6 +72,7 @@ def runs() -> list[Run]:
         Run("tic3 + RHC refinement (work 10)", "tic3", stage2, 10.0, work_s=10.0),
         Run("tic3 receding horizon alone (work 10)", "tic3", {"layout": False}, 10.0, work_s=10.0),
         Run("tic3-paper (83 s)", "tic3-paper", {}, 83.0, quick=True),
+        Run("tic3-paper (work 83)", "tic3-paper", {}, 83.0, work_s=83.0),
     ]
     for copies in (2, 4):
         out += [Run("lawnmower", "lawnmower", {}, 60.0, copies=copies),
@@ -82,7 +83,8 @@ def runs() -> list[Run]:
     for sc in ("small_field.toml", "bench_bay.toml", "bench_one_altitude.toml"):
         out += [Run("lawnmower", "lawnmower", {}, 30.0, scenario=sc),
                 Run("tic3 (10 s)", "tic3", {}, 10.0, scenario=sc),
-                Run("tic3 (work 10)", "tic3", {}, 10.0, scenario=sc, work_s=10.0)]
+                Run("tic3 (work 10)", "tic3", {}, 10.0, scenario=sc, work_s=10.0),
+                Run("tic3-paper (work 83)", "tic3-paper", {}, 83.0, scenario=sc, work_s=83.0)]
     out.append(Run("tic3 (work 10), 5 m turns", "tic3", {}, 10.0, scenario="small_field.toml", work_s=10.0))
     return out
 

@@ -110,6 +110,7 @@ def do_run(run: Run, scenario: Scenario, img_dir: Path, *, work: bool = False) -
     return {
         "available": True, "status": plan.status.value, "wall_s": wall, "runtime_s": plan.runtime_s,
         "measured_utc": dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M"),
+        "load_1min": round(os.getloadavg()[0], 1),
         "coverage_fraction": ev.coverage_fraction, "planner_coverage_fraction": summ.planner_coverage_fraction,
         "ceiling_fraction": problem.sweep_ceiling_fraction, "all_ok": ev.all_ok,
         "checks": [{"name": c.name, "ok": c.ok, "detail": c.detail} for c in ev.checks],
@@ -252,6 +253,12 @@ def write_doc(path: Path, scenario: Scenario, rs: list[Run], machine_desc: str, 
         lines.append(f"| {r.label} | {sett} | {paper_cov} | {paper_rt} | **{_pct(cov)}** | {_pct(cov / ceil)} | "
                      f"{_secs(res['wall_s'])} | {'all satisfied' if not bad else 'FAILED: ' + ', '.join(bad)} "
                      f"| {res['status']} |")
+    when_rows = [f"{r.label} {r.result['measured_utc']}"
+                 + (f" (load {r.result['load_1min']:g})" if r.result.get("load_1min") is not None else "")
+                 for r in rs if r.result.get("measured_utc")]
+    if when_rows:
+        lines += ["", "Measured (UTC; the 1-minute load average of this 2-core machine when the run ended, where "
+                  "recorded: time-budget rows depend on it, work-budget rows do not): " + "; ".join(when_rows) + "."]
     lines += ["", *reading(rs)]
     lines += [
         "",
