@@ -198,6 +198,18 @@ def reading(rs: list[Run]) -> list[str]:
             out.append(f"- {next(r.label for r in rs if r.key == key)}: {100 * c:.1f} % in {_secs(w)}, "
                        f"{abs(gap):.1f} points {'above' if gap >= 0 else 'below'} the paper's ≈ {100 * pc:.0f} % "
                        f"(paper: {_secs(pt)} of planning; ours {w / pt:.2g}× that time).")
+    for key, (pc, _pt) in (("paper-method", PAPER_FAST), ("paper-method-long", PAPER_LONG)):
+        if key in got:
+            c, w = got[key]["coverage_fraction"], got[key]["wall_s"]
+            gap = 100 * (c - pc)
+            kind = "work" if got[key].get("budget") == "work" else "budget"
+            out.append(f"- {next(r.label for r in rs if r.key == key)}: {100 * c:.1f} % in {_secs(w)} ({kind}), "
+                       f"{abs(gap):.1f} points {'above' if gap >= 0 else 'below'} the paper's ≈ {100 * pc:.0f} %"
+                       + (" (target ≥ 83 % in ≤ 83 s: missed)." if key == "paper-method" and c < 0.83 else "."))
+    if got.get("rhc-alone", {}).get("status") == "timeout":
+        out.append("- The receding horizon alone ran past its 60 s budget on the loaded machine and was cut by the "
+                   "clock (status timeout, every constraint still kept); its work-budget figure is in "
+                   "docs/benchmarks.md.")
     tic3 = [k for k in ("paper-long", "default", "paper-fast", "paper-fast-83s") if k in got]
     if tic3 and "lawnmower" in got:
         best = max(tic3, key=lambda k: got[k]["coverage_fraction"])
@@ -212,7 +224,8 @@ def reading(rs: list[Run]) -> list[str]:
     return ["Reading the table:", "", *out] if out else []
 
 
-def write_doc(path: Path, scenario: Scenario, rs: list[Run], machine_desc: str, started: str) -> None:
+def write_doc(path: Path, scenario: Scenario, rs: list[Run], machine_desc: str, started: str,
+              notes: list[str] | None = None) -> None:
     p = scenario.problem
     ceil = p.sweep_ceiling_fraction
     when = sorted({r.result["measured_utc"] for r in rs if r.result.get("measured_utc")})
@@ -257,8 +270,10 @@ def write_doc(path: Path, scenario: Scenario, rs: list[Run], machine_desc: str, 
                  + (f" (load {r.result['load_1min']:g})" if r.result.get("load_1min") is not None else "")
                  for r in rs if r.result.get("measured_utc")]
     if when_rows:
-        lines += ["", "Measured (UTC; the 1-minute load average of this 2-core machine when the run ended, where "
-                  "recorded: time-budget rows depend on it, work-budget rows do not): " + "; ".join(when_rows) + "."]
+        lines += ["", "Measured (UTC; the 1-minute load average of this 2-core machine within a minute of the run's "
+                  "end, where recorded: time-budget rows depend on it, work-budget rows do not): "
+                  + "; ".join(when_rows) + "."]
+    lines += [f"\n{n}" for n in notes or []]
     lines += ["", *reading(rs)]
     lines += [
         "",
@@ -285,13 +300,15 @@ def write_doc(path: Path, scenario: Scenario, rs: list[Run], machine_desc: str, 
         "were seen twice. The corridor claims (docs/planner.md) remove the part of that the slow USV cannot "
         "avoid seeing (61.7 -> 65.6 %). Since 2026-12-25 the method chooses the numbers the paper leaves open "
         "with a settings search inside its budget (docs/planner.md): per-vehicle steps (the USV, R/v = 6,364 s, "
-        "steps 23 stage periods and looks 3 × 35 km ahead instead of 3 × 1.5 km) give 72.2 %, the best of the "
+        "steps 23 stage periods and looks 3 × 34 km ahead instead of 3 × 1.5 km) give 72.2 %, the best of the "
         "13 candidates. **A longer horizon does not close the gap** (work budgets, every constraint kept, one "
         "IP per stage): the scenario's settings give 65.6 % with H = 3, 72.1 % with H = 4, 70.9 % with H = 5 "
         "and 71.6 % with H = 7 (15 min of planning at load ~10, 3^7 = 2,187 sequences per vehicle and stage); "
-        "with per-vehicle steps 72.2 % (H = 3), 71.9 % (H = 4), 71.0 % (H = 5). Over 35 choices of δ, δ2, H, "
-        "m, r, t_safe and ε measured on this scenario the method gives 57-72 %, none near 83 %: with the "
-        "method as written, 83 % is out of reach here by about 11 points. What closes it is a long-range term "
+        "with per-vehicle steps 72.2 % (H = 3), 71.9 % (H = 4), 71.0 % (H = 5). Over some 30 choices of δ, δ2, "
+        "H, m, r, t_safe, ε and per-vehicle steps measured on 2026-12-25 the method gives 61-72 % (57-73 % over "
+        "those of 2026-12-16), none near 83 %; the 300 s budget runs all 13 candidates of the search and keeps "
+        "the same 72.2 % plan. With the method as written, 83 % is out of reach here by about 11 points. "
+        "What closes it is a long-range term "
         "the paper does not have: the *receding horizon alone* row is TIC³'s receding-horizon stage with its "
         "regions, cost-to-go and heading value, and the default pipeline adds the global layout. The paper does "
         "not state δ1, δ2, m, H, r, t_safe, the turn radii or where the no-fly zone is; with another no-fly "
@@ -359,6 +376,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", default="",
                     help="comma-separated run keys (paper-long, paper-fast, paper-fast-83s, default, rhc-alone, "
                          "lawnmower, paper-method, paper-method-long)")
+    ap.add_argument("--note", action="append", default=[], help="a note line under the table (e.g. the commit)")
     args = ap.parse_args(argv)
     started = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M")
     scenario = load_scenario(args.scenario)
@@ -389,7 +407,7 @@ def main(argv: list[str] | None = None) -> int:
     cmp = compare_png(rs, scenario.problem.sweep_ceiling_fraction)
     if cmp is not None:
         write_bytes_atomic(img_dir / "paper_compare.png", cmp)
-    write_doc(out, scenario, rs, machine(), started)
+    write_doc(out, scenario, rs, machine(), started, args.note)
     print(f"wrote {out} and {results_path}")
     return 0
 
