@@ -178,6 +178,10 @@ def plan_tic3(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | N
             first = [LayoutRun(r.seed, first[0].init if first else r.init, r.iterations) for r in first2]
             second = second2
             n_total = len(first) + len(second) + 1
+            # flying and measuring the runs after the annealing is slower by as much: stop the annealing earlier
+            # (a 10 s budget at load ~14 took 11.5 s, its runs measured past the budget), at most by half the stage
+            reserve_s = min(measure_s * slow, 0.5 * CLOCK_STOP_SHARE * share * budget)
+            layout_deadline = budget_obj.deadline(CLOCK_STOP_SHARE * share, reserve_s=reserve_s)
         if lawn is not None and lawn.trajectories:
             # the start itself competes: annealing that cannot beat the lawnmower plan does not replace it (its
             # search measured it exactly already: its status says whether every check passed)
