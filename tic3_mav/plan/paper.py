@@ -576,6 +576,11 @@ def _final_approach(run: _Run, st: VehicleState, states: list[VehicleState], see
     seen[ci] = True
 
 
+#: The solver's time limit per stage IP under a work budget (s): far above what a stage IP takes (< 1 s on the
+#: benchmark scenarios), so that it never decides the solution and the plan stays the same on any machine
+WORK_IP_TIME_LIMIT_S = 120.0
+
+
 class _OutOfTime(Exception):
     """A later candidate of the settings search ran past the time budget (it is dropped)."""
 
@@ -663,8 +668,12 @@ def _plan_once(problem: Problem, choice: PaperChoice, *, clock: bool, budget: fl
             tstates.append(st)
         if trees:
             before = diag["ip_solves"]
-            left = max(1.0, budget - (time.perf_counter() - t_start))
-            picks = _solve_stage(run, tstates, trees, diag, time_limit_s=min(left, max(1.0, 0.05 * budget)))
+            if clock:
+                left = max(1.0, budget - (time.perf_counter() - t_start))
+                ip_limit = min(left, max(1.0, 0.05 * budget))
+            else:  # a work budget: no clock-dependent solver limit (a solve cut by it would differ run to run)
+                ip_limit = WORK_IP_TIME_LIMIT_S
+            picks = _solve_stage(run, tstates, trees, diag, time_limit_s=ip_limit)
             diag["coupled_stages"] += int(diag["ip_solves"] > before)
             for st, tree, k in zip(tstates, trees, picks, strict=True):
                 _commit(run, st, tree, k, seen)
