@@ -1,8 +1,8 @@
 """TIC³ as the paper writes it (Sec. III, eqs. 17-26): ``method = "tic3-paper"``.
 
-Common stage times for the whole fleet: stage k starts at t_k = t_0 + k·δ (δ = δ1 + δ2 for every vehicle),
-and at every stage ONE integer program over all vehicles picks each vehicle's curvature sequence for the
-horizon [t_k, t_k + H·δ] (eq. 24):
+Common stage times for the whole fleet: stage k starts at t_k = t_0 + k·τ (every vehicle's δ = δ1 + δ2 is τ,
+or a whole number of τ with per-vehicle steps), and at every stage ONE integer program over all deciding
+vehicles picks each vehicle's curvature sequence for the horizon [t_k, t_k + H·δ] (eq. 24):
 
 - decisions: per vehicle, one sequence of H curvature levels out of K(ρ_i) = {j/(m_i·ρ_i)} (eq. 22), each
   level held δ1 seconds after a linear δ2-second change from the level before, adjacent levels only
@@ -36,9 +36,12 @@ Deviations the method cannot do without (listed with reasons in docs/planner.md)
 - a stage IP without a solution (every same-altitude sequence pair in conflict) takes the sequences that keep
   the pairs farthest apart (:func:`_safest`);
 - the terminal cost is weighted by the area one step sweeps x ε (the paper adds C, in 1/s, to an area);
-- the paper leaves δ1, δ2, m, H, r, t_safe open: δ = min_i R_i/v_i (a step moves the vehicle whose footprint
-  is smallest for its speed one footprint radius), δ2 = δ/4, m_i the smallest with a first-level step
-  turning at most 90° (never below ``planner.curvature_levels``), H = ``planner.horizon_steps``.
+- the paper leaves δ1, δ2, m, H, r, t_safe open. The first run takes the stage period τ = min_i R_i/v_i (a step
+  moves the vehicle whose footprint is smallest for its speed one footprint radius) for every vehicle, δ2 = δ/4,
+  m_i the smallest with a first-level step turning at most 90° (never below ``planner.curvature_levels``),
+  H = ``planner.horizon_steps``; :func:`plan_paper` then tries other choices of these numbers within the budget
+  (:func:`paper_choices`: per-vehicle steps δ_v = n_v·τ for slow vehicles with large footprints, which decide at
+  every n_v-th stage time, longer horizons and stage periods, a shorter δ2, finer cells) and keeps the best plan.
 
 Frame: local metres (x east, y north), seconds from mission start.
 """
