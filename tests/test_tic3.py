@@ -164,3 +164,43 @@ def test_round_two_is_fitted_to_the_time_left_at_round_ones_pace():
     extra = _fit_round_two(first[:2], done[:2], [], 2.0, 10.0, workers=2, seed=7)
     assert [(r.init, r.parent) for r in extra] == [("continue", 0), ("continue", 1)]
     assert all(r.reheats == 100_000 // REHEAT_ITERATIONS for r in extra)
+
+
+def test_start_routes_warm_start_half_the_fresh_runs_and_a_plan_from_them_keeps_every_constraint():
+    """A re-plan in flight passes the current plans' remaining routes: every other fresh layout run starts
+    from them (init "warm"), the others from the lawnmower start, and the best exact plan wins."""
+    from tic3_mav.plan.layout.rounds import guide_points
+
+    p = small_problem(layout=True, refine_rounds=0)
+    first = plan(p, work_s=3.0)
+    warm = guide_points(p, first.trajectories)
+    assert set(warm) == {v.name for v in p.vehicles} and all(len(w) >= 1 for w in warm.values())
+    again = plan(p, work_s=3.0, start_routes=warm)
+    inits = [r["init"] for r in again.diagnostics.layout["runs"]]
+    assert "warm" in inits and any(i == "lawnmower" for i in inits), inits
+    ev = evaluate(p, again.trajectories)
+    assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
+    # the warm start is measured beside the cold runs: the result is never worse than the best of those
+    cold = [r["coverage"] for r in again.diagnostics.layout["runs"] if r.get("init") != "warm" and "coverage" in r]
+    assert ev.coverage_fraction >= max(cold) - 1e-4
+
+
+def test_guide_points_are_turn_points_without_the_final_loiter():
+    from tic3_mav.plan.layout.rounds import guide_points
+    from tic3_mav.trajectory import Trajectory
+
+    p = small_problem()
+    v = p.vehicles[0]
+    # an L-shaped path, then a loiter circle at the end (radius 200 m, 60 s)
+    t1 = np.linspace(0.0, 100.0, 101)
+    x = np.concatenate([t1 * 20.0, np.full(100, 2000.0)])
+    y = np.concatenate([np.zeros(101), np.linspace(20.0, 2000.0, 100)])
+    ang = np.linspace(0.0, 2 * np.pi, 60)
+    x = np.concatenate([x, 2000.0 + 200.0 * np.cos(ang) - 200.0])
+    y = np.concatenate([y, 2000.0 + 200.0 * np.sin(ang)])
+    t = np.arange(len(x), dtype=float)
+    tr = Trajectory(v.name, t, x, y, np.zeros_like(t), np.zeros_like(t))
+    got = guide_points(p, [tr], loiter_s={v.name: 59.0})[v.name]
+    assert got == [(2000.0, 0.0)]  # the corner alone: the straight runs simplify away, the circle is cut off
+    with_circle = guide_points(p, [tr])[v.name]
+    assert len(with_circle) > 1

@@ -128,6 +128,7 @@ def replan_fleet(problem: Problem, starts: Mapping[str, StartState], *, seen: Ba
     """
     from tic3_mav.export.bundle import prepare_export
     from tic3_mav.plan import Budget, plan
+    from tic3_mav.plan.layout.rounds import guide_points
 
     t_start = time.time() if started_s is None else float(started_s)
     t0 = time.monotonic() - (time.time() - t_start)
@@ -165,7 +166,10 @@ def replan_fleet(problem: Problem, starts: Mapping[str, StartState], *, seen: Ba
                             f"{time.time() - t_start:.1f} s of setup and {reserve:.1f} s kept for the checks")
             budget = Budget.from_limits(time_limit_s=planner_s)
         given.update({"mode": budget.mode, "sizing_s": round(budget.sizing_s, 3)})
-        new_plan: Plan = plan(p2, budget=budget, covered=ahead)
+        # the layout search also starts from the current plans' remaining routes (warm): what they got right
+        # stays, and the annealing re-allots the ground the change freed (a lost vehicle's) from there
+        warm = guide_points(p2, keep) if keep else None
+        new_plan: Plan = plan(p2, budget=budget, covered=ahead, start_routes=warm)
     except (Tic3Error, ValueError) as e:
         lap("plan")
         return kept(f"the planner found no plan: {e}")

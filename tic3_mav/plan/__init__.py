@@ -7,6 +7,8 @@ survey planner object of :mod:`.mapping`) and then on ``problem.planner.method``
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
+
 from shapely.geometry.base import BaseGeometry
 
 from tic3_mav.errors import PlanningError
@@ -20,7 +22,8 @@ from tic3_mav.trajectory import Plan
 
 
 def plan(problem: Problem, *, time_limit_s: float | None = None, covered: BaseGeometry | None = None,
-         progress: ProgressFn | None = None, work_s: float | None = None, budget: Budget | None = None) -> Plan:
+         progress: ProgressFn | None = None, work_s: float | None = None, budget: Budget | None = None,
+         start_routes: Mapping[str, Sequence[tuple[float, float]]] | None = None) -> Plan:
     """Plan trajectories for every vehicle of ``problem`` with the method its planner settings name.
 
     The budget is one :class:`~tic3_mav.plan.termination.Budget`, created here once (or given as ``budget``)
@@ -29,6 +32,8 @@ def plan(problem: Problem, *, time_limit_s: float | None = None, covered: BaseGe
     seconds of its reference machine, never stopped by the clock, so the plan is bit-identical on any
     machine under any load. ``covered`` is ground (local metres) already seen by other vehicles, counted as
     seen; ``progress(stage, n_stages, coverage, time_left_s)`` is called as the planner goes.
+    ``start_routes``: per vehicle, interior waypoints (local metres) a TIC³ layout search may start from (a
+    flying fleet's current plans, for a re-plan in flight); the other methods do not use them.
     """
     if budget is not None and (time_limit_s is not None or work_s is not None):
         raise ValueError("plan(): give budget, or time_limit_s / work_s, not both")
@@ -39,7 +44,7 @@ def plan(problem: Problem, *, time_limit_s: float | None = None, covered: BaseGe
     if problem.planner.objective == "mapping":
         return MappingPlanner().plan(problem, time_limit_s=budget.sizing_s, covered=covered)
     if method == "tic3":
-        return plan_tic3(problem, budget, covered=covered, progress=progress)
+        return plan_tic3(problem, budget, covered=covered, progress=progress, start_routes=start_routes)
     if method == "tic3-paper":
         return plan_paper(problem, budget, covered=covered, progress=progress)
     if method == "lawnmower":

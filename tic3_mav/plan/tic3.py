@@ -26,6 +26,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import time
+from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 
@@ -97,7 +98,7 @@ def _measured(problem: Problem, ev: Evaluation, run: int, trajectories: tuple[Tr
 
 
 def plan_tic3(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | None = None,
-              progress: ProgressFn | None = None) -> Plan:
+              progress: ProgressFn | None = None, start_routes: Mapping[str, Sequence[XY]] | None = None) -> Plan:
     """Plan every vehicle of ``problem`` with TIC³ (see the module docstring) within ``budget_obj``.
 
     A work budget is exactly the work the cost model sizes for ``sizing_s`` seconds of the reference machine,
@@ -105,6 +106,11 @@ def plan_tic3(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | N
     machine. With a time budget on a machine slower than the model (measured on the serial
     lawnmower start) the search is sized down by that factor and each stage is stopped by the clock at its
     share of the budget; ``diagnostics.work`` says how much of the planned work was done.
+
+    ``start_routes`` (local metres, per vehicle the interior waypoints of a route from its entry to its exit,
+    e.g. :func:`~tic3_mav.plan.layout.rounds.guide_points` of a flying fleet's current plans): every other
+    fresh layout run starts from them instead of the lawnmower start (a re-plan in flight then keeps what
+    the current plans got right and anneals from there); vehicles they leave out go straight to their exit.
     """
     t_start = time.perf_counter()
     s = problem.planner
@@ -199,8 +205,13 @@ def plan_tic3(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | N
                           "coverage": round(lawn_cov, 4), "ok": lawn_ok, "failed": failed})
             candidates.append(_Candidate(lawn_ok, _score(problem, lawn.trajectories, lawn_cov, covered),
                                          len(tried) - 1, lawn.trajectories, None, {}, lawn_cov, lawn_ev))
+        warm: dict[str, list[XY]] | None = None
+        if start_routes is not None:
+            warm = {v.name: [(float(p[0]), float(p[1])) for p in start_routes.get(v.name, ())]
+                    for v in problem.vehicles}
+            first = [LayoutRun(r.seed, "warm", r.iterations) if k % 2 == 0 else r for k, r in enumerate(first)]
         t_round1 = time.time()
-        results1 = _run_all(problem, first, covered, layout_deadline, pool, init=init)
+        results1 = _run_all(problem, first, covered, layout_deadline, pool, init=init, warm=warm)
         round1_s = time.time() - t_round1
         measure(first, results1)
         if budget_obj.clock:
@@ -393,12 +404,16 @@ def _run_and_fly(problem: Problem, run: LayoutRun, covered: BaseGeometry | None,
 
 def _run_all(problem: Problem, runs: list[LayoutRun], covered: BaseGeometry | None, deadline: float,
              pool: ProcessPoolExecutor | None, *, starts: list[GuideRoutes] | None = None,
-             init: dict[str, list[XY]] | None = None) -> list[_Flown | PlanningError]:
-    """The runs, flown and measured, in the worker processes of ``pool`` (in this process without one)."""
+             init: dict[str, list[XY]] | None = None, warm: dict[str, list[XY]] | None = None
+             ) -> list[_Flown | PlanningError]:
+    """The runs, flown and measured, in the worker processes of ``pool`` (in this process without one); a
+    "warm" run starts from ``warm``, the others from ``init``."""
     st: list[GuideRoutes | None] = list(starts) if starts is not None else [None] * len(runs)
+    inits = [warm if r.init == "warm" else init for r in runs]
     if pool is None:
-        return [_run_and_fly(problem, r, covered, deadline, s, init) for r, s in zip(runs, st, strict=True)]
-    futs = [pool.submit(_run_and_fly, problem, r, covered, deadline, s, init) for r, s in zip(runs, st, strict=True)]
+        return [_run_and_fly(problem, r, covered, deadline, s, i) for r, s, i in zip(runs, st, inits, strict=True)]
+    futs = [pool.submit(_run_and_fly, problem, r, covered, deadline, s, i)
+            for r, s, i in zip(runs, st, inits, strict=True)]
     return [f.result() for f in futs]
 
 

@@ -4,6 +4,7 @@ lawnmower start, round one of fresh runs, round two continuing the best with reh
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 from shapely.geometry import LineString
@@ -14,7 +15,7 @@ from tic3_mav.plan.lawnmower.search import plan_lawnmower
 from tic3_mav.plan.layout.anneal import XY, GuideRoutes, optimise_layout
 from tic3_mav.plan.termination import Budget
 from tic3_mav.problem import Problem
-from tic3_mav.trajectory import Plan
+from tic3_mav.trajectory import Plan, Trajectory
 
 #: annealing proposals per second of one core the search is sized with (sizing is by this model, never by
 #: the clock, so plans are deterministic). The compiled loop (layout/kernel.py) measured 18,900/s of CPU time
@@ -56,8 +57,9 @@ MAX_INIT_WAYPOINTS = 200
 class LayoutRun:
     """One annealing run of the search.
 
-    ``init``: "lawnmower" (start from a quick lawnmower plan), "direct" (straight to the exit) or "continue"
-    (``reheats`` low-temperature runs from the ``parent``-th best layout of the first round).
+    ``init``: "lawnmower" (start from a quick lawnmower plan), "warm" (from given routes: a flying fleet's
+    current plans, :func:`guide_points`), "direct" (straight to the exit) or "continue" (``reheats``
+    low-temperature runs from the ``parent``-th best layout of the first round).
     """
 
     seed: int
@@ -138,13 +140,25 @@ def lawnmower_start(problem: Problem, *, covered: BaseGeometry | None, seed: int
                     if time_limit_s is None else Budget.from_limits(time_limit_s=time_limit_s))
     lp = plan_lawnmower(problem, start_budget, covered=covered,
                         max_layouts=lawnmower_layouts(len(problem.vehicles), budget_s), seed=seed)
-    out: dict[str, list[XY]] = {}
     info = lp.diagnostics.details.get("vehicles", {})
-    for tr in lp.trajectories:
+    loiter = {tr.vehicle: float(info.get(tr.vehicle, {}).get("loiter_s", 0.0) or 0.0) for tr in lp.trajectories}
+    return guide_points(problem, lp.trajectories, loiter_s=loiter), lp
+
+
+def guide_points(problem: Problem, trajectories: Sequence[Trajectory], *,
+                 loiter_s: Mapping[str, float] | None = None) -> dict[str, list[XY]]:
+    """Each trajectory's interior waypoints as a layout start (local metres): its path simplified to its turn
+    points (tolerance 2ρ or a quarter of the footprint radius, coarsened until at most
+    :data:`MAX_INIT_WAYPOINTS`), first and last point left out. ``loiter_s``: per vehicle, the seconds of
+    loitering at the end of its trajectory, cut off first (circles are no guide)."""
+    out: dict[str, list[XY]] = {}
+    for tr in trajectories:
         v = problem.vehicle(tr.vehicle)
-        # the sweep only: a vehicle done early loiters at its exit, and circles are no guide
-        loiter_s = float(info.get(tr.vehicle, {}).get("loiter_s", 0.0) or 0.0)
-        sweep = tr.until(tr.end_t_s - loiter_s) if 0 < loiter_s < tr.duration_s else tr
+        hold = float((loiter_s or {}).get(tr.vehicle, 0.0))
+        sweep = tr.until(tr.end_t_s - hold) if 0 < hold < tr.duration_s else tr
+        if len(sweep.t_s) < 2:
+            out[tr.vehicle] = []
+            continue
         # turn points only (a multirotor's tiny turn radius would keep every sample of its turns)
         tol = max(2.0 * v.turn_radius_m, 0.25 * v.footprint_radius_m)
         c = list(LineString(sweep.xy).simplify(tol).coords)
@@ -152,7 +166,7 @@ def lawnmower_start(problem: Problem, *, covered: BaseGeometry | None, seed: int
             tol *= 2.0
             c = list(LineString(sweep.xy).simplify(tol).coords)
         out[tr.vehicle] = [(float(p[0]), float(p[1])) for p in c[1:-1]]
-    return out, lp
+    return out
 
 
 def run_layout(problem: Problem, run: LayoutRun, covered: BaseGeometry | None, deadline: float | None,
@@ -161,7 +175,8 @@ def run_layout(problem: Problem, run: LayoutRun, covered: BaseGeometry | None, d
     """One run of the search (top level, for worker processes); planning errors are returned, not raised.
 
     A "continue" run anneals ``run.reheats`` times from ``start`` (each from the previous one's result); a
-    "lawnmower" run from ``init`` (:func:`lawnmower_init`, computed here when not given); "direct" from the
+    "lawnmower" run from ``init`` (:func:`lawnmower_init`, computed here when not given), a "warm" one from
+    ``init`` as given; "direct" from the
     entry straight to the exit.
     """
     try:
@@ -181,6 +196,6 @@ def run_layout(problem: Problem, run: LayoutRun, covered: BaseGeometry | None, d
         if run.init == "lawnmower" and init is None:
             init = lawnmower_init(problem, covered=covered, seed=run.seed)
         return optimise_layout(problem, iterations=run.iterations, seed=run.seed, covered=covered,
-                               init=init if run.init == "lawnmower" else None, deadline=deadline)
+                               init=init if run.init in ("lawnmower", "warm") else None, deadline=deadline)
     except PlanningError as e:
         return e
