@@ -6,12 +6,14 @@ import itertools
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from shapely.geometry import LineString, box
 
 from tests.planning_fixtures import small_problem
 from tic3_mav.evaluate import evaluate
+from tic3_mav.plan.layout import anneal
 from tic3_mav.plan.layout import kernel as K
 from tic3_mav.plan.layout.anneal import INSET_PX, AnnealingState, forbidden_zones, optimise_layout
 from tic3_mav.plan.layout.fly import fly_guides
@@ -89,9 +91,13 @@ def test_segment_clear_matches_shapely():
         assert K.segment_clear(a[0], a[1], b[0], b[1], edges, len(edges)) == want
 
 
-def test_compiled_search_score_is_the_recount_and_its_plan_keeps_every_constraint():
+@pytest.mark.parametrize("p_reverse", [None, 0.3])
+def test_compiled_search_score_is_the_recount_and_its_plan_keeps_every_constraint(p_reverse, monkeypatch):
     """The incremental raster score equals a recount of the final routes, the search is deterministic,
-    respects the travel budget and the no-fly zones, and its flown plan keeps every constraint."""
+    respects the travel budget and the no-fly zones, and its flown plan keeps every constraint; also with
+    the 2-opt move on (off by default)."""
+    if p_reverse is not None:
+        monkeypatch.setattr(anneal, "P_REVERSE", p_reverse)
     p = small_problem(layout=True)
     a = optimise_layout(p, iterations=3000, seed=5, engine="compiled")
     b = optimise_layout(p, iterations=3000, seed=5, engine="compiled")

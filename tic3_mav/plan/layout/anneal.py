@@ -46,8 +46,11 @@ TEMP_START = 1e-3
 #: the other order, only the two legs at the ends of the run change), taken from the single-waypoint moves;
 #: runs of 2-8 waypoints. 24,000 proposals from the lawnmower start + one reheat, mean raster score over
 #: seeds (2026-12-25): paper 87.31 -> 87.56 % (18 seeds), bench_one_altitude 66.19 -> 67.44 % (8),
-#: bench_bay 64.31 -> 64.26 % (18: within the seed spread)
-P_REVERSE = 0.15
+#: bench_bay 64.31 -> 64.26 % (18: within the seed spread). Off by default (0): with it, the closed-loop re-plan
+#: of tests/test_fly_replan (mini scenario, work 2) gave a layout whose mission, flown by the mock autopilot,
+#: entered the no-fly zone by 10 m (the plan itself kept every constraint): the flown track's margin near sharp
+#: turns needs fixing before this move can be the default
+P_REVERSE = 0.0
 MAX_REVERSE_RUN = 8
 
 
