@@ -14,6 +14,7 @@ Pure functions; the scenario's local metres, mission seconds.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, replace
 
@@ -72,16 +73,12 @@ def predict_flown(vehicle: Vehicle, waypoints: Waypoints, speed_m_s: float, *,
     pts = list(zip(waypoints.x_m.tolist(), waypoints.y_m.tolist(), strict=True))
     holds = [0.0] * len(pts) if waypoints.hold_s is None else [float(h) for h in waypoints.hold_s]
     climb = climb_out_s(vehicle)
-    # the route's times between holds: a hold is a stop, then the next stretch starts from rest
+    # a hold is a stop (route_times_s brakes to rest there and starts again from rest); the holds before each
+    # point (not the one at the first point) are added to its arrival
+    moving = route_times_s(pts, speed_m_s, stops=[h > 0 for h in holds], accel_m_s2=accel_m_s2, radius_m=radius_m)
     t0 = float(vehicle.entry.t_s) + climb
-    times = [t0]
-    start = 0
-    for i in range(1, len(pts)):
-        if holds[i] > 0 or i == len(pts) - 1:
-            seg = route_times_s(pts[start:i + 1], speed_m_s, accel_m_s2=accel_m_s2, radius_m=radius_m)
-            base = times[-1] + (holds[start] if start > 0 else 0.0)
-            times += [base + s for s in seg[1:]]
-            start = i
+    held = list(itertools.accumulate((holds[k] if k > 0 else 0.0 for k in range(len(pts) - 1)), initial=0.0))
+    times = [t0 + m + h for m, h in zip(moving, held, strict=True)]
     return FlownTiming(vehicle.name, tuple(times), tuple(p[0] for p in pts), tuple(p[1] for p in pts),
                        tuple(holds), climb, speed_m_s)
 
