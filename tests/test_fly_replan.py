@@ -345,3 +345,14 @@ def test_tic3_fly_takes_over_where_the_vehicle_will_be_when_the_new_mission_arri
     loop.last_replan_wall_s, loop.last_upload_wall_s = 3.0, 0.5
     assert loop.lead_s() == pytest.approx(10.0 * 3.5)
     assert _loop(mini)[0].lead_s() == 0.0  # the mock fleet's clock is held while it plans
+
+
+def test_predicted_tracks_after_the_last_exit_still_have_two_samples(mini) -> None:
+    """A vehicle still flying after every exit time + α_t + 2 min (the small field's quad1 at 0.8x flew +514 s
+    late open loop): the other vehicles' predicted tracks are still trajectories (a ValueError stopped the whole
+    closed-loop run at its re-plan before)."""
+    loop, _ = _loop(mini)
+    last = max(tr.vehicle.exit.t_s + tr.vehicle.exit.time_tolerance_s for tr in loop.tracked.values()) + 120.0
+    tracks = loop.predicted_tracks(last + 300.0, exclude=set())
+    assert {tr.vehicle for tr in tracks} == set(loop.tracked)
+    assert all(len(tr.t_s) >= 2 and tr.t_s[0] == last + 300.0 for tr in tracks)

@@ -120,6 +120,10 @@ def test_predicted_track_holds_then_stays_at_its_end() -> None:
     assert at[15] == pytest.approx((50.0, 0.0)) and at[25] == pytest.approx((100.0, 0.0))  # held 20..40 s
     assert at[40] == pytest.approx((100.0, 0.0)) and at[45] == pytest.approx((100.0, 50.0))
     assert at[100] == pytest.approx((100.0, 100.0))
+    # asked past its end (a vehicle flying after the last exit the caller looks to): still a track, from now on
+    t, x, y = predict_track([(0.0, 0.0), (100.0, 0.0)], [0.0, 0.0], now_t_s=500.0, commanded_m_s=10.0,
+                            model=FlightModel(), until_t_s=400.0, dt_s=2.0)
+    assert t.tolist() == [500.0, 502.0] and x.tolist() == [0.0, 20.0] and y.tolist() == [0.0, 0.0]
 
 
 @settings(max_examples=200, deadline=None)

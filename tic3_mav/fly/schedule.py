@@ -171,7 +171,9 @@ def predict_track(route_xy: Sequence[tuple[float, float]], holds_s: Sequence[flo
                   ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Where the vehicle will be every ``dt_s`` from ``now_t_s`` to ``until_t_s`` flying ``route_xy`` (its
     position first) at ``commanded_m_s`` under ``model``, holding ``holds_s[i]`` seconds at point i, then
-    staying at the last point (at its exit: landed, hovering or circling there). Returns (t, x, y)."""
+    staying at the last point (at its exit: landed, hovering or circling there). Returns (t, x, y): at least two
+    samples (``now_t_s`` and one ``dt_s`` later) even when ``until_t_s`` is not after ``now_t_s`` (a vehicle
+    still flying after the last exit the caller looks to: a slow quad +500 s late)."""
     knots_t = [now_t_s]
     knots = [route_xy[0]]
     t = now_t_s
@@ -195,7 +197,7 @@ def predict_track(route_xy: Sequence[tuple[float, float]], holds_s: Sequence[flo
             t += h
             knots_t.append(t)
             knots.append((bx, by))
-    times = np.arange(now_t_s, max(until_t_s, now_t_s) + 0.5 * dt_s, dt_s)
+    times = np.arange(now_t_s, max(until_t_s, now_t_s + dt_s) + 0.5 * dt_s, dt_s)
     kt = np.asarray(knots_t)
     kx = np.asarray([k[0] for k in knots])
     ky = np.asarray([k[1] for k in knots])
