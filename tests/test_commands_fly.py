@@ -62,13 +62,18 @@ def test_fly_replans_in_flight_and_mavsdk_downloads_the_new_mission_in_auto(mini
     zone = tmp_path / "zones.geojson"
     zone.write_text(json.dumps({"type": "Feature", "properties": {"name": "storm"}, "geometry": {
         "type": "Polygon", "coordinates": [[[lon, lat] for lat, lon in [*ring, ring[0]]]]}}))
-    proc, urls = _serve(mini_plan, 10.0)
+    # --speedup 2, not more: the mock fleet flies on while tic3 fly re-plans (real time), so every wall second of
+    # the re-plan is `speedup` mission seconds. At --speedup 10 and load ~12 the first re-plan took 6.6 s wall
+    # against the 3.6 s its take-over point was predicted for: vehicle 'a' was 600 m further along its old path
+    # when the new mission came, the controller rightly refused it ("predicted +78 s at its exit"), and after a
+    # few such tries the 600 s mission had no time left ("cannot reach its exit by t = 600 s")
+    proc, urls = _serve(mini_plan, 2.0)
     try:
         # load-robust: a fixed amount of planning work, and budget and timeouts as hang guards (a re-plan stopped
         # by its budget, or a late upload, would keep the missions and fail the assertions below)
         rc = main(["fly", str(mini_plan), "--connect", f"a={urls['a']}", "--connect", f"b={urls['b']}", "--replan",
                    "--no-fly-watch", str(zone), "--control-period", "5", "--replan-work", "0.3", "--replan-budget",
-                   "120", "--timeout", "60", "--duration", "30", "--json"])
+                   "120", "--timeout", "60", "--duration", "40", "--json"])
         capsys.readouterr()
         doc = json.loads((mini_plan / "flight.json").read_text())
         sent = [r for r in doc["replans"] if r["sent"]]
