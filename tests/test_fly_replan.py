@@ -19,6 +19,7 @@ from tic3_mav.fly.closed_loop import SPRINT_MARGIN, ClosedLoop, ControlSettings
 from tic3_mav.fly.faults import PopUpZone
 from tic3_mav.fly.replan import StartState, replan_fleet
 from tic3_mav.link.telemetry import VehicleRecord
+from tic3_mav.mission import MAV_CMD_DO_CHANGE_SPEED
 from tic3_mav.trajectory import Trajectory
 
 
@@ -356,3 +357,31 @@ def test_predicted_tracks_after_the_last_exit_still_have_two_samples(mini) -> No
     tracks = loop.predicted_tracks(last + 300.0, exclude=set())
     assert {tr.vehicle for tr in tracks} == set(loop.tracked)
     assert all(len(tr.t_s) >= 2 and tr.t_s[0] == last + 300.0 for tr in tracks)
+
+
+def test_separation_is_still_kept_by_speed_on_the_final_approach(mini, monkeypatch) -> None:
+    """In the last settle_s before its exit time (and after it, when late) a vehicle's schedule is left alone, but a
+    speed change that keeps it separated from another vehicle is still sent (the small field's slow quad1 passed
+    6 m from quad2 landing at its pad in the last minute, when no check ran), and the event says it is one."""
+    loop, rec = _loop(mini)
+    sent: list[tuple[str, int, tuple[float, ...]]] = []
+    rec.command = lambda name, cmd, params, **_: sent.append((name, cmd, params)) or 0  # type: ignore[attr-defined]
+    a = loop.tracked["a"]
+    asked: list[float] = []
+
+    def conflict(t_s, name, wanted_m_s, ahead, model, *, widest=False):
+        assert widest  # no margin kept by any speed: the one that keeps them farthest apart
+        asked.append(wanted_m_s)
+        return wanted_m_s + 1.5, 31.0  # what keeps it d_safe from the other one
+
+    monkeypatch.setattr(loop, "separation_safe_speed", conflict)
+    monkeypatch.setattr("tic3_mav.fly.closed_loop.choose_speed", lambda *a, **k: pytest.fail("schedule not left alone"))
+    for t_s in (a.vehicle.exit.t_s - 0.5 * loop.settings.settle_s, a.vehicle.exit.t_s + 20.0):  # final approach, late
+        sent.clear()
+        asked.clear()
+        before = a.commanded_m_s
+        loop._keep_schedule(t_s, "a", a, rec.records["a"])
+        assert asked == [before]  # its current speed is what the separation check starts from
+        assert sent == [("a", MAV_CMD_DO_CHANGE_SPEED, (0, before + 1.5, -1.0))]
+        ev = loop.events[-1]
+        assert ev["final_approach"] and ev["to_m_s"] == before + 1.5 and ev["predicted_error_s"] is None

@@ -146,6 +146,12 @@ def test_a_speed_command_never_brings_a_vehicle_closer_than_flying_on_would(knot
         assert speed == wanted  # the schedule's speed whenever it keeps the margin
     if any(sep(c) >= need for c in np.linspace(10.0, 14.0, 13)):
         assert got >= need  # a conflict one speed of the band avoids is avoided
+    # the final approach: the widest separation any of them gives when none keeps the need (never less than
+    # flying on, nor than the chosen speed above)
+    v2, got2 = separated_speed(wanted, current, (10.0, 14.0), sep, need_m=need, widest=True)
+    assert got2 == pytest.approx(sep(v2)) and got2 >= min(need, got, sep(current)) - 1e-9
+    if got2 < need:
+        assert got2 >= max(sep(c) for c in [*np.linspace(10.0, 14.0, 13), wanted, current]) - 1e-9
 
 
 def test_the_separation_margin_grows_with_the_measured_prediction_error() -> None:

@@ -78,8 +78,9 @@ class ControlSettings:
 
     ``period_s``: how often it looks; ``keep_schedule``: command speeds; ``replan``: allow route changes
     (:mod:`tic3_mav.fly.replan`); ``min_speed_step``: smallest speed change worth a command (fraction);
-    ``fit_window_s``: how much flown track the flight model is fitted to; ``settle_s``: no speed command in the
-    last this-many seconds before the exit time (the vehicle is on its final approach).
+    ``fit_window_s``: how much flown track the flight model is fitted to; ``settle_s``: no speed command for the
+    schedule in the last this-many seconds before the exit time (the vehicle is on its final approach), only the
+    ones that keep it separated from the other vehicles.
     """
 
     period_s: float = 30.0
@@ -563,19 +564,27 @@ class ClosedLoop:
         v = tr.vehicle
         t_left = v.exit.t_s - t_s
         ahead = self.route_ahead(tr, rec, t_s)
-        if ahead is None or t_left <= self.settings.settle_s:
+        if ahead is None:
             return
         model = self.flight_model(tr, rec, t_s)
         self._check_predictions(t_s, tr, rec)
-        choice = choose_speed(ahead.points, now_t_s=t_s, exit_t_s=v.exit.t_s, model=model, band_m_s=v.speed_band_m_s,
-                              wait_s=ahead.wait_s, loiter_m=ahead.loiter_m)
-        tr.saturated = choice.saturated
-        tr.predicted_error_s = choice.predicted_error_s
-        wanted = choice.speed_m_s
+        choice = None
+        if t_left > self.settings.settle_s:
+            choice = choose_speed(ahead.points, now_t_s=t_s, exit_t_s=v.exit.t_s, model=model,
+                                  band_m_s=v.speed_band_m_s, wait_s=ahead.wait_s, loiter_m=ahead.loiter_m)
+            tr.saturated = choice.saturated
+            tr.predicted_error_s = choice.predicted_error_s
+            wanted = choice.speed_m_s
+        else:
+            # the final approach (or late, past its exit time): its schedule is left alone, but separation is still
+            # kept by a speed change when one can, and when none keeps the margin, the speed that keeps the vehicles
+            # farthest apart (the small field's exits: a late quad passing over the pad where another one is
+            # landing, at the same exit time; no check here let quad1 come 6-8 m from quad2 there)
+            wanted = tr.commanded_m_s
         if abs(wanted - tr.commanded_m_s) <= self.settings.min_speed_step * v.speed_m_s:
             wanted = tr.commanded_m_s  # on schedule: only a separation conflict ahead changes its speed
         # checked even when on schedule: a conflict ahead with another vehicle is fixed by a speed change when one can
-        speed, sep = self.separation_safe_speed(t_s, name, wanted, ahead, model)
+        speed, sep = self.separation_safe_speed(t_s, name, wanted, ahead, model, widest=choice is None)
         if abs(speed - tr.commanded_m_s) <= self.settings.min_speed_step * v.speed_m_s:
             return
         speed_type = 0 if v.kind == VehicleKind.FIXED_WING else 1  # airspeed for planes, ground speed otherwise
@@ -584,8 +593,10 @@ class ClosedLoop:
         ok = result == 0
         self.events.append({"kind": "speed", "t_s": t_s, "vehicle": name, "from_m_s": tr.commanded_m_s,
                             "to_m_s": speed, "wanted_m_s": wanted, "accepted": ok, "result": result,
-                            "predicted_arrival_t_s": choice.predicted_arrival_t_s,
-                            "predicted_error_s": choice.predicted_error_s, "saturated": choice.saturated,
+                            "predicted_arrival_t_s": None if choice is None else choice.predicted_arrival_t_s,
+                            "predicted_error_s": None if choice is None else choice.predicted_error_s,
+                            "saturated": None if choice is None else choice.saturated,
+                            "final_approach": choice is None,
                             "predicted_separation_m": sep,
                             "model": {"factor": model.factor, "wind_e_m_s": model.wind_e_m_s,
                                       "wind_n_m_s": model.wind_n_m_s}})
@@ -606,7 +617,7 @@ class ClosedLoop:
         del tr.prediction_errors[:-ERRORS_KEPT]
 
     def separation_safe_speed(self, t_s: float, name: str, wanted_m_s: float, ahead: RouteAhead,
-                              model: FlightModel) -> tuple[float, float | None]:
+                              model: FlightModel, *, widest: bool = False) -> tuple[float, float | None]:
         """The speed to command instead of ``wanted_m_s`` so that the vehicle's predicted track (its route,
         holds and flight model) keeps d_safe plus a margin from every other same-altitude vehicle's predicted
         track (at the speed it is commanded now; a vehicle that ended its mission stays where it is), or at
@@ -674,7 +685,7 @@ class ClosedLoop:
                 seps[speed] = separation(speed)
             return seps[speed][0]
 
-        speed, _ = separated_speed(wanted_m_s, me.commanded_m_s, v.speed_band_m_s, sep_m, need_m=need)
+        speed, _ = separated_speed(wanted_m_s, me.commanded_m_s, v.speed_band_m_s, sep_m, need_m=need, widest=widest)
         _, sep, who = seps[speed] if speed in seps else separation(speed)
         me.separation_conflict = None
         if sep < d_safe:  # predicted closer than d_safe whatever the command: the route is the problem

@@ -205,15 +205,17 @@ def predict_track(route_xy: Sequence[tuple[float, float]], holds_s: Sequence[flo
 
 
 def separated_speed(wanted_m_s: float, current_m_s: float, band_m_s: tuple[float, float],
-                    separation_m: Callable[[float], float], *, need_m: float, candidates: int = 13
-                    ) -> tuple[float, float]:
+                    separation_m: Callable[[float], float], *, need_m: float, candidates: int = 13,
+                    widest: bool = False) -> tuple[float, float]:
     """The speed to command instead of ``wanted_m_s`` (the schedule's) given the predicted separation from the
     other vehicles as a function of the commanded speed (``separation_m(speed)``, metres): the wanted speed when
     it keeps ``need_m`` (d_safe plus a margin); else the nearest of ``candidates`` speeds across the band that
     does (a conflict predicted ahead is fixed by a speed change when one can); else — no speed keeps it — the
     wanted speed when it keeps at least min(``need_m``, separation at the current speed) (a command never makes
-    it worse than flying on), else the nearest candidate that does, else the current speed. Returns the speed and
-    its predicted separation."""
+    it worse than flying on), else the nearest candidate that does, else the current speed. ``widest`` (the final
+    approach, where the schedule no longer counts): when no speed keeps ``need_m``, the speed (a candidate, the
+    wanted or the current one) that keeps the vehicles farthest apart, the nearest to the wanted one of equals.
+    Returns the speed and its predicted separation."""
     sep = separation_m(wanted_m_s)
     if sep >= need_m:
         return wanted_m_s, sep
@@ -223,6 +225,9 @@ def separated_speed(wanted_m_s: float, current_m_s: float, band_m_s: tuple[float
     for c, cs in scored:
         if cs >= need_m:
             return c, cs
+    if widest:
+        allc = [*scored, (wanted_m_s, sep), (current_m_s, separation_m(current_m_s))]
+        return max(allc, key=lambda cs: (cs[1], -abs(cs[0] - wanted_m_s)))
     floor = min(need_m, separation_m(current_m_s))
     if sep >= floor:
         return wanted_m_s, sep
