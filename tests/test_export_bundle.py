@@ -160,19 +160,29 @@ def test_a_return_to_launch_through_a_no_fly_zone_is_a_warning(tmp_path):
     assert [w for w in prepare_export(quiet, plan).warnings() if "return to launch" in w] == []
 
 
-def test_an_ardupilot_loiter_wider_than_loiter_turns_stores_is_a_warning(paper_scenario):
+def test_an_ardupilot_loiter_wider_than_loiter_turns_stores_is_flown_from_waypoints_and_said(paper_scenario):
     """The synthetic paper plan waits on loiters of up to 4ρ = 10 km (loiter_until); ArduPilot's NAV_LOITER_TURNS
-    keeps at most 2550 m (AP_Mission.cpp: radius / 10 in one byte): the mission says 2550 and the export warns. PX4
-    keeps the float radius."""
+    keeps at most 2550 m (AP_Mission.cpp: radius / 10 in one byte), so such a loiter is not sent as one (it would
+    be flown at 2550 m, elsewhere and for another time): its laps keep their turn vertices and are flown from
+    waypoints around the planned circles (the mission's path as long as the plan's, within 1 %), and the export
+    says so. Narrower loiters stay NAV_LOITER_TURNS with the radius ArduPilot stores exactly. PX4 keeps the float
+    radius."""
     from tests.mission_fixtures import synthetic_plan
+    from tic3_mav.waypoints import planned_loiters
 
     plan = synthetic_plan(paper_scenario.problem)
     ap = prepare_export(paper_scenario.problem, plan, firmware="ardupilot")
     wide = [w for w in ap.warnings() if "NAV_LOITER_TURNS" in w]
-    assert [w.split(":")[0] for w in wide] == ["uav1", "uav2"] and all("2,550 m" in w for w in wide)
+    assert [w.split(":")[0] for w in wide] == ["uav1", "uav2"]
+    assert all("2,550 m" in w and "flown as waypoints" in w for w in wide)
     for ve in ap.vehicles:
+        assert all(abs(lo.radius_m) <= 2550.0 for lo in ve.waypoints.loiters)
+        laps_m = sum(2 * math.pi * abs(lo.radius_m) * lo.turns for lo in ve.waypoints.loiters)
+        if any(abs(lo.radius_m) > 2550.0 for lo in planned_loiters(ve.trajectory)):
+            assert not ve.waypoints.loiters
+            assert (ve.waypoints.length_m + laps_m) / ve.trajectory.length_m == pytest.approx(1.0, abs=0.01)
         for lo, it in zip(ve.waypoints.loiters, [it for it in ve.mission.items if it.command == 18], strict=True):
-            assert abs(it.param3) == (2550.0 if abs(lo.radius_m) > 2550 else math.ceil(abs(lo.radius_m) / 10) * 10)
-            assert abs(it.param3) >= min(abs(lo.radius_m), 2550.0) and (it.param3 < 0) == (lo.radius_m < 0)
+            assert abs(it.param3) == math.ceil(abs(lo.radius_m) / 10) * 10 and (it.param3 < 0) == (lo.radius_m < 0)
     px4 = prepare_export(paper_scenario.problem, plan, firmware="px4")
+    assert [len(ve.waypoints.loiters) for ve in px4.vehicles if ve.name in ("uav1", "uav2")] == [1, 1]
     assert not [w for w in px4.warnings() if "NAV_LOITER_TURNS" in w]

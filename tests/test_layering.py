@@ -19,7 +19,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("values", ("tic3_mav.problem", "tic3_mav.trajectory")),
     ("measure", ("tic3_mav.evaluate", "tic3_mav.overlap")),
     ("plan", ("tic3_mav.plan",)),
-    ("missions", ("tic3_mav.waypoints", "tic3_mav.mission")),
+    ("missions", ("tic3_mav.waypoints", "tic3_mav.mission", "tic3_mav.flown_track")),
     # reading a scenario file into a Problem checks mission rules too (launch, capacity)
     ("input", ("tic3_mav.scenario", "tic3_mav.area_import")),
     ("outputs", ("tic3_mav.export", "tic3_mav.log", "tic3_mav.report", "tic3_mav.link")),

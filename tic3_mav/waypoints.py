@@ -340,7 +340,8 @@ class _Vertex:
     loiter_radius_m: float = 0.0  # MAVLink sign: positive clockwise
 
 
-def _turn_vertices(ref: Trajectory, max_vertex_turn_rad: float, *, hold_laps: bool = False) -> list[_Vertex]:
+def _turn_vertices(ref: Trajectory, max_vertex_turn_rad: float, *, hold_laps: bool = False,
+                   max_loiter_radius_m: float | None = None) -> list[_Vertex]:
     """The path's ends and, for every turn (a run of samples turning one way), one vertex per sub-turn of at most
     ``max_vertex_turn_rad``: the intersection of the tangent lines at the sub-turn's two ends. ``hold_laps``: the
     whole laps of a turn of a full circle or more (a loiter: the plan waits) become a hold of their duration at
@@ -367,6 +368,9 @@ def _turn_vertices(ref: Trajectory, max_vertex_turn_rad: float, *, hold_laps: bo
             e = min(max(e, i + 1), j)
             lap_m = float(np.hypot(np.diff(x[i : e + 1]), np.diff(y[i : e + 1])).sum())
             rho = lap_m / (laps * 2 * math.pi)
+            if max_loiter_radius_m is not None and rho > max_loiter_radius_m:
+                laps = 0  # wider than the autopilot's loiter stores: its laps are flown from turn vertices
+        if laps:
             side = 1.0 if total > 0 else -1.0  # left (counter-clockwise): the centre is on the left
             cx, cy = float(x[i]) - side * rho * math.sin(h[i]), float(y[i]) + side * rho * math.cos(h[i])
             out.append(_Vertex(float(x[i]), float(y[i]), float(t[i]), float(h[i]), i, 0.0, 0.0,
@@ -402,6 +406,14 @@ def _turn_vertices(ref: Trajectory, max_vertex_turn_rad: float, *, hold_laps: bo
     return out
 
 
+def planned_loiters(trajectory: Trajectory) -> tuple[Loiter, ...]:
+    """The whole laps of the planned path's turns (where the plan waits), as :func:`to_corner_waypoints` with
+    ``hold_laps`` finds them (``index``: the turn vertex they start at, before any simplification)."""
+    verts = _turn_vertices(_dedupe(trajectory), MAX_VERTEX_TURN_RAD, hold_laps=True)
+    return tuple(Loiter(k, v.loiter_cx_m, v.loiter_cy_m, v.loiter_radius_m, v.loiter_turns, v.hold_s)
+                 for k, v in enumerate(verts) if v.loiter_turns > 0)
+
+
 def _deviation_m(ref: Trajectory, vx: NDArray[np.float64], vy: NDArray[np.float64]) -> float:
     """The largest distance from a sample of the reference path to the vertex polyline."""
     if len(vx) < 2:
@@ -413,7 +425,8 @@ def _deviation_m(ref: Trajectory, vx: NDArray[np.float64], vy: NDArray[np.float6
 def to_corner_waypoints(trajectory: Trajectory, *, tolerance_m: float,
                         max_vertex_turn_rad: float = MAX_VERTEX_TURN_RAD,
                         no_fly: Sequence[Polygon] | BaseGeometry | None = None,
-                        max_acceptance_m: float | None = None, hold_laps: bool = False) -> Waypoints:
+                        max_acceptance_m: float | None = None, hold_laps: bool = False,
+                        clearance_m: float = 0.0, max_loiter_radius_m: float | None = None) -> Waypoints:
     """Waypoints at the turn vertices of a planned path of straight runs and constant-radius turns (Dubins), for
     autopilots that fly straight legs between waypoints and make the turn themselves.
 
@@ -423,19 +436,28 @@ def to_corner_waypoints(trajectory: Trajectory, *, tolerance_m: float,
     from the vertex to the points where the planned turn of radius ρ and angle θ begins and ends: an autopilot
     that starts its turn there (ArduPlane takes param2 as the distance at which the waypoint counts as reached,
     PX4 likewise) flies the planned turn. A leg that enters a no-fly zone the planned path between its ends
-    avoided is replaced by points of the planned path (as :func:`to_waypoints` keeps them).
+    avoided is replaced by points of the planned path (as :func:`to_waypoints` keeps them); so is a leg that comes
+    closer to a no-fly zone than ``clearance_m`` where the planned path between its ends keeps more (less the
+    tolerance): a turn vertex lies ρ·(1/cos(θ/2) - 1) outside its arc (0.41 ρ for 90°), and a fixed wing tracking
+    the legs of a turn it can only just make swings out towards them, into a zone beside the turn.
 
     ``max_deviation_m`` is the largest distance from the planned path to the vertex polyline (at a turn, the
     turn's sagitta-like gap ρ·(1/cos(θ/2) - 1) and more where simplification dropped a vertex).
 
+    ``hold_laps``: whole laps of a turn (the plan waits) become one loiter (:class:`Loiter`: NAV_LOITER_TURNS for a
+    fixed wing, a hold for a multirotor), except laps wider than ``max_loiter_radius_m`` (ArduPilot stores at most
+    2550 m), which keep their turn vertices: the plane flies the planned circles from waypoints, on time, instead of
+    a loiter the autopilot would shrink.
+
     ``max_acceptance_m``: the largest acceptance radius the autopilot can hold (ArduPlane: 255 m). A vertex that
-    needs more is replaced by the vertices of its turn cut into equal sub-turns of at most 2·atan(max/ρ), each
-    within reach: the turn the plane flies is then still the planned one.
+    needs more is replaced by the vertices of its turn cut into equal sub-turns (:func:`widest_sub_turn_rad`):
+    of at most 2·atan(max/ρ), each within reach, so that the plane flies the planned turn, or wider ones where the
+    plane, starting each sub-turn late, stays within ``tolerance_m`` of the planned turn.
     """
     if not (tolerance_m > 0 and math.isfinite(tolerance_m)):
         raise ValueError(f"tolerance_m must be positive, got {tolerance_m}")
     ref = _dedupe(trajectory)
-    verts = _turn_vertices(ref, max_vertex_turn_rad, hold_laps=hold_laps)
+    verts = _turn_vertices(ref, max_vertex_turn_rad, hold_laps=hold_laps, max_loiter_radius_m=max_loiter_radius_m)
     vx = np.array([v.x_m for v in verts])
     vy = np.array([v.y_m for v in verts])
     if len(verts) > 2:
@@ -446,7 +468,7 @@ def to_corner_waypoints(trajectory: Trajectory, *, tolerance_m: float,
     zones = _zones(no_fly)
     splits = 0
     if zones is not None:
-        verts, splits = _corner_no_fly(ref, verts, zones, tolerance_m)
+        verts, splits = _corner_no_fly(ref, verts, zones, tolerance_m, clearance_m=clearance_m)
     vx = np.array([v.x_m for v in verts])
     vy = np.array([v.y_m for v in verts])
     idx = np.array([v.ref for v in verts], dtype=np.int64)
@@ -466,7 +488,7 @@ def to_corner_waypoints(trajectory: Trajectory, *, tolerance_m: float,
     if max_acceptance_m is not None and np.any(acc > max_acceptance_m):
         keep_at = {lo.index: lo for lo in loiters}
         vx, vy, ts, hs, idx, acc, at = _split_wide_turns(vx, vy, ts, hs, idx, acc, [v.radius_m for v in verts],
-                                                         max_acceptance_m)
+                                                         max_acceptance_m, tolerance_m=tolerance_m)
         loiters = tuple(replace(keep_at[int(a)], index=k) for k, a in enumerate(at) if int(a) in keep_at)
         holds = np.zeros(len(vx))
         for lo in loiters:
@@ -476,11 +498,37 @@ def to_corner_waypoints(trajectory: Trajectory, *, tolerance_m: float,
                      loiters=loiters)
 
 
+def widest_sub_turn_rad(radius_m: float, max_acceptance_m: float, tolerance_m: float = 0.0) -> float:
+    """The widest sub-turn φ (rad, at most 90°) one vertex of a turn of radius ρ may stand for when the autopilot
+    holds an acceptance radius of at most a = ``max_acceptance_m``: 2·atan(a/ρ), where a is the distance ρ·tan(φ/2)
+    from the vertex to the planned turn's start (the plane flies the planned turn), or wider while the plane that
+    starts the sub-turn a metres before the vertex, d = ρ·tan(φ/2) - a late, stays within ``tolerance_m`` of the
+    planned turn: its turn is the planned arc moved d along the incoming leg, d·sin(φ) off the outgoing one.
+    (A 2.5 km turn radius with ArduPlane's 255 m: 11.6° exact, 33° within 300 m.)"""
+    rho = float(radius_m)
+    exact = 2.0 * math.atan(max_acceptance_m / rho) if rho > 0 else math.pi / 2
+    if exact >= math.pi / 2 or tolerance_m <= 0:
+        return min(exact, math.pi / 2)
+
+    def off(phi: float) -> float:
+        return (rho * math.tan(phi / 2) - max_acceptance_m) * math.sin(phi)
+
+    if off(math.pi / 2) <= tolerance_m:
+        return math.pi / 2
+    lo, hi = exact, math.pi / 2  # off() grows with φ on [exact, 90°]: bisect
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if off(mid) <= tolerance_m else (lo, mid)
+    return lo
+
+
 def _split_wide_turns(vx: NDArray[np.float64], vy: NDArray[np.float64], ts: NDArray[np.float64],
                       hs: NDArray[np.float64], idx: NDArray[np.int64], acc: NDArray[np.float64],
-                      radius_m: list[float], max_acceptance_m: float) -> tuple[NDArray[Any], ...]:
+                      radius_m: list[float], max_acceptance_m: float, *,
+                      tolerance_m: float = 0.0) -> tuple[NDArray[Any], ...]:
     """Vertices whose acceptance (ρ·tan(θ/2)) exceeds ``max_acceptance_m`` replaced by the outer vertices of their
-    turn (the fillet of radius ρ tangent to both legs) cut into k equal sub-turns with ρ·tan(θ/2k) within reach."""
+    turn (the fillet of radius ρ tangent to both legs) cut into k equal sub-turns of at most
+    :func:`widest_sub_turn_rad` each."""
     out: list[tuple[float, float, float, float, int, float, int]] = [
         (vx[0], vy[0], ts[0], hs[0], int(idx[0]), acc[0], 0)]
     n = len(vx)
@@ -492,7 +540,10 @@ def _split_wide_turns(vx: NDArray[np.float64], vy: NDArray[np.float64], ts: NDAr
         h_in = math.atan2(vy[k] - vy[k - 1], vx[k] - vx[k - 1])
         h_out = math.atan2(vy[k + 1] - vy[k], vx[k + 1] - vx[k])
         turn = math.remainder(h_out - h_in, 2 * math.pi)
-        parts = math.ceil(abs(turn) / (2 * math.atan(max_acceptance_m / rho)) - 1e-9)
+        parts = math.ceil(abs(turn) / widest_sub_turn_rad(rho, max_acceptance_m, tolerance_m) - 1e-9)
+        if parts <= 1:
+            out.append((vx[k], vy[k], ts[k], hs[k], int(idx[k]), min(acc[k], max_acceptance_m), k))
+            continue
         d = rho * math.tan(abs(turn) / 2)  # vertex -> tangent points
         tx, ty = vx[k] - d * math.cos(h_in), vy[k] - d * math.sin(h_in)  # where the turn begins
         side = 1.0 if turn > 0 else -1.0  # left turn: centre on the left
@@ -512,10 +563,11 @@ def _split_wide_turns(vx: NDArray[np.float64], vy: NDArray[np.float64], ts: NDAr
             np.array(cols[4], dtype=np.int64), np.array(cols[5]), np.array(cols[6], dtype=np.int64))
 
 
-def _corner_no_fly(ref: Trajectory, verts: list[_Vertex], zones: BaseGeometry, tolerance_m: float
-                   ) -> tuple[list[_Vertex], int]:
-    """Legs between vertices entering ``zones`` more than the planned path between them: the stretch from the
-    vertex before to the vertex after is replaced by points of the planned path, split until no leg enters."""
+def _corner_no_fly(ref: Trajectory, verts: list[_Vertex], zones: BaseGeometry, tolerance_m: float, *,
+                   clearance_m: float = 0.0) -> tuple[list[_Vertex], int]:
+    """Legs between vertices entering ``zones`` more than the planned path between them, or closer to them than
+    ``clearance_m`` where the planned path keeps more: the stretch from the vertex before to the vertex after is
+    replaced by points of the planned path, split until no leg enters."""
     shapely.prepare(zones)
     x, y = ref.x_m, ref.y_m
     h = ref.heading_rad
@@ -524,11 +576,15 @@ def _corner_no_fly(ref: Trajectory, verts: list[_Vertex], zones: BaseGeometry, t
     for a, b in itertools.pairwise(verts):
         leg = LineString([(a.x_m, a.y_m), (b.x_m, b.y_m)])
         lo, hi = min(a.ref, b.ref), max(a.ref, b.ref)
-        if not zones.intersects(leg) or hi - lo < 1:
+        near = clearance_m > 0 and hi - lo >= 1 and zones.dwithin(leg, clearance_m)
+        if not (near or zones.intersects(leg)) or hi - lo < 1:
             out.append(b)
             continue
-        planned_in = _inside_length(LineString(ref.xy[lo : hi + 1]), zones) if hi > lo else 0.0
-        if _inside_length(leg, zones) <= planned_in + 1e-6:
+        planned = LineString(ref.xy[lo : hi + 1])
+        planned_in = _inside_length(planned, zones)
+        enters = _inside_length(leg, zones) > planned_in + 1e-6
+        close = near and float(zones.distance(leg)) < min(clearance_m, float(zones.distance(planned))) - tolerance_m
+        if not (enters or close):
             out.append(b)
             continue
         # The planned path between the two vertices' turns, as path samples (both ends on the path).

@@ -22,6 +22,7 @@ from tic3_mav.export.flown_timing import (
     timing_warnings,
     with_commanded_speed,
 )
+from tic3_mav.export.flown_track import FLOWN_MARGIN_M, FlownTrackCheck, flown_track_check
 from tic3_mav.mission import (
     ARDUPILOT_MAX_LOITER_TURNS_RADIUS_M,
     ARDUPLANE_MAX_ACCEPTANCE_M,
@@ -37,6 +38,7 @@ from tic3_mav.waypoints import (
     MAX_VERTEX_TURN_RAD,
     camera_triggers_between,
     camera_triggers_for_coverage,
+    planned_loiters,
     to_corner_waypoints,
     to_waypoints,
     with_points_at,
@@ -84,6 +86,8 @@ class PlanExport:
     firmware: str
     altitude_frame: str
     tolerance_m: dict[str, float] = field(default_factory=dict)
+    flown: tuple[FlownTrackCheck, ...] = ()
+    """Each fixed wing's predicted flown track against the no-fly zones (:mod:`tic3_mav.export.flown_track`)."""
 
     @property
     def missions(self) -> list[Mission]:
@@ -101,26 +105,35 @@ class PlanExport:
         return 100.0 * (self.evaluation.coverage_fraction - self.waypoint_evaluation.coverage_fraction)
 
     def waypoint_no_fly_ok(self) -> bool:
-        return self.waypoint_evaluation.check("no_fly").ok
+        """The waypoint legs and the predicted flown tracks (fixed wings' turns) keep out of every no-fly zone."""
+        return self.waypoint_evaluation.check("no_fly").ok and self.flown_no_fly_ok()
+
+    def flown_no_fly_ok(self) -> bool:
+        return all(c.ok for c in self.flown)
 
     def warnings(self) -> list[str]:
         """Hazards of the missions that are not planner constraints: a return-to-launch (``end_action =
         "rtl"``) flies straight from the exit to home (the entry); through a no-fly zone that is a breach. An
-        ArduPilot loiter wider than NAV_LOITER_TURNS stores (2550 m) is flown at 2550 m. And multirotor missions
-        flown open loop with ArduCopter's timing (:mod:`tic3_mav.export.flown_timing`): an exit missed by more
-        than α_t, two same-altitude vehicles closer than d_safe."""
+        ArduPilot loiter wider than NAV_LOITER_TURNS stores (2550 m) is flown from waypoints (said here). A fixed
+        wing's predicted flown track near a no-fly zone (:attr:`flown`). And multirotor missions flown open loop
+        with ArduCopter's timing (:mod:`tic3_mav.export.flown_timing`): an exit missed by more than α_t, two
+        same-altitude vehicles closer than d_safe."""
         out = timing_warnings(self.problem, [
             (ve.vehicle, predict_flown(ve.vehicle, ve.waypoints, commanded_speed_m_s(ve.mission)),
              float(ve.trajectory.end_t_s))
             for ve in self.vehicles if ve.vehicle.kind.value == "multirotor"])
+        out += [f"{c.detail()}: its mission would take it there" for c in self.flown if not c.ok]
         for ve in self.vehicles:
             v = ve.vehicle
-            wide = [lo for lo in ve.waypoints.loiters if abs(lo.radius_m) > ARDUPILOT_MAX_LOITER_TURNS_RADIUS_M]
-            if wide and self.firmware == "ardupilot" and v.kind.value == "fixed_wing":
-                r = max(abs(lo.radius_m) for lo in wide)
-                out.append(f"{v.name}: {len(wide)} planned loiter(s) up to {r:,.0f} m radius, wider than ArduPilot's "
-                           f"NAV_LOITER_TURNS stores ({ARDUPILOT_MAX_LOITER_TURNS_RADIUS_M:,.0f} m, AP_Mission): the "
-                           "vehicle circles at that radius instead, and leaves the circle elsewhere than planned")
+            if self.firmware == "ardupilot" and v.kind.value == "fixed_wing":
+                wide = [lo for lo in planned_loiters(ve.trajectory)
+                        if abs(lo.radius_m) > ARDUPILOT_MAX_LOITER_TURNS_RADIUS_M]
+                if wide:
+                    r, laps = max(abs(lo.radius_m) for lo in wide), sum(lo.turns for lo in wide)
+                    out.append(f"{v.name}: {len(wide)} planned loiter(s) up to {r:,.0f} m radius, wider than "
+                               f"ArduPilot's NAV_LOITER_TURNS stores ({ARDUPILOT_MAX_LOITER_TURNS_RADIUS_M:,.0f} m, "
+                               f"AP_Mission): flown as waypoints around the planned circles ({laps} lap(s)) "
+                               "instead of a loiter, so the planned radius and time are kept")
             if v.end_action != "rtl":
                 continue
             leg = LineString([(ve.waypoints.x_m[-1], ve.waypoints.y_m[-1]), (v.entry.x_m, v.entry.y_m)])
@@ -166,6 +179,8 @@ class PlanExport:
                 "gsd_cm_px": v.footprint.gsd_cm_px if isinstance(v.footprint, CameraFootprint) else None,
                 "tolerance_m": wp.tolerance_m, "max_deviation_m": wp.max_deviation_m, "waypoint_style": wp.style,
                 "no_fly_splits": wp.no_fly_splits,
+                "flown_no_fly_distance_m": next((c.min_distance_m for c in self.flown if c.vehicle == v.name
+                                                 and math.isfinite(c.min_distance_m)), None),
                 "acceptance_radius_m": ve.mission.extras.get("acceptance_radius_m"),
                 "trajectory_length_m": tr.length_m, "waypoint_path_length_m": wp.length_m,
                 "flight_time_s": tr.duration_s,
@@ -190,18 +205,33 @@ def vehicle_tolerance_m(problem: Problem, vehicle: Vehicle,
     return problem.mission.tolerance_m(vehicle)
 
 
+def corner_clearance_m(problem: Problem, vehicle: Vehicle) -> float:
+    """How near (m) a mission leg of a turn may come to a no-fly zone before the turn is flown from points of the
+    planned path instead of its vertex (where the planned path keeps more; :func:`to_corner_waypoints`): the
+    planner's no-fly margin, plus ρ for a fixed wing (it swings out of a turn at its minimum radius towards the
+    vertex, which lies up to 0.41 ρ outside the arc: :mod:`tic3_mav.flown_track`)."""
+    from tic3_mav.plan.safety import no_fly_margin_m
+
+    m = no_fly_margin_m(problem, vehicle)
+    return m + float(vehicle.turn_radius_m) if vehicle.kind.value == "fixed_wing" else m
+
+
 def waypoints_for(vehicle: Vehicle, trajectory: Trajectory, *, tolerance_m: float,
-                  no_fly: list[Polygon], firmware: str = "ardupilot") -> Waypoints:
+                  no_fly: list[Polygon], firmware: str = "ardupilot", clearance_m: float = 0.0) -> Waypoints:
     """The waypoints an autopilot of this kind flies the planned path from: aircraft get the turn vertices
     (:func:`to_corner_waypoints`: ArduCopter/PX4 multirotors fly straight legs and turn at the vertex,
-    ArduPlane/PX4 fixed wings start their turn at the vertex's acceptance radius), surface vessels points of
-    the path within the tolerance (:func:`to_waypoints`)."""
+    ArduPlane/PX4 fixed wings start their turn at the vertex's acceptance radius; near a no-fly zone, within
+    ``clearance_m``, points of the planned path where a vertex's legs would come closer than the path), surface
+    vessels points of the path within the tolerance (:func:`to_waypoints`)."""
     if vehicle.kind.value == "fixed_wing":
-        reach = ARDUPLANE_MAX_ACCEPTANCE_M if firmware == "ardupilot" else None
-        return to_corner_waypoints(trajectory, tolerance_m=tolerance_m, no_fly=no_fly, max_acceptance_m=reach,
-                                   hold_laps=True)
+        ardupilot = firmware == "ardupilot"
+        return to_corner_waypoints(trajectory, tolerance_m=tolerance_m, no_fly=no_fly,
+                                   max_acceptance_m=ARDUPLANE_MAX_ACCEPTANCE_M if ardupilot else None,
+                                   hold_laps=True, clearance_m=clearance_m,
+                                   max_loiter_radius_m=ARDUPILOT_MAX_LOITER_TURNS_RADIUS_M if ardupilot else None)
     if vehicle.kind.value == "multirotor":
-        return to_corner_waypoints(trajectory, tolerance_m=tolerance_m, no_fly=no_fly, hold_laps=True)
+        return to_corner_waypoints(trajectory, tolerance_m=tolerance_m, no_fly=no_fly, hold_laps=True,
+                                   clearance_m=clearance_m)
     return to_waypoints(trajectory, tolerance_m=tolerance_m, no_fly=no_fly)
 
 
@@ -320,7 +350,7 @@ TOLERANCE_STEP = 1.5
 
 
 def fit_waypoints(problem: Problem, plan: Plan, vehicle: Vehicle, trajectory: Trajectory, *, tolerance_m: float,
-                  firmware: str, include_home: bool | None = None) -> Waypoints:
+                  firmware: str, include_home: bool | None = None, clearance_m: float | None = None) -> Waypoints:
     """The vehicle's waypoints (with their camera plan) at ``tolerance_m``, loosened until its mission fits the
     autopilot's capacity (:func:`tic3_mav.mission.mission_capacity`, ``[mission] max_items``).
 
@@ -332,9 +362,11 @@ def fit_waypoints(problem: Problem, plan: Plan, vehicle: Vehicle, trajectory: Tr
     cap = mission_capacity(firmware, vehicle.kind.value, max_items=problem.mission.max_items)
     loosest = max(vehicle.footprint_radius_m, tolerance_m)
     tol = tolerance_m
+    clear = corner_clearance_m(problem, vehicle) if clearance_m is None else clearance_m
     while True:
         wp = with_camera_plan(problem, plan, vehicle, waypoints_for(vehicle, trajectory, tolerance_m=tol,
-                                                                    no_fly=no_fly, firmware=firmware))
+                                                                    no_fly=no_fly, firmware=firmware,
+                                                                    clearance_m=clear))
         n = len(to_mission(wp, vehicle, problem.frame, firmware=firmware,
                            altitude_frame=problem.mission.altitude_frame, include_home=include_home).items)
         if n <= cap:
@@ -362,10 +394,15 @@ def prepare_export(problem: Problem, plan: Plan, evaluation: Evaluation | None =
         evaluation = evaluate(problem, plan.trajectories)
     tols: dict[str, float] = {}
     legs: list[tuple[Vehicle, Trajectory, Waypoints]] = []
+    flown: list[FlownTrackCheck] = []
     for tr in plan.trajectories:
         v = problem.vehicle(tr.vehicle)
-        wp = fit_waypoints(problem, plan, v, tr, tolerance_m=vehicle_tolerance_m(problem, v, tolerance_m),
-                           firmware=fw, include_home=include_home)
+        tol = vehicle_tolerance_m(problem, v, tolerance_m)
+        wp = fit_waypoints(problem, plan, v, tr, tolerance_m=tol, firmware=fw, include_home=include_home)
+        if v.kind.value == "fixed_wing" and problem.no_fly:
+            wp, check = _keep_flown_clear(problem, plan, v, tr, wp, tolerance_m=tol, firmware=fw,
+                                          include_home=include_home, alt_frame=alt_frame)
+            flown.append(check)
         tols[v.name] = wp.tolerance_m
         legs.append((v, tr, wp))
     # One fence for the fleet, grown where the planned flight leaves Ω (else the autopilot aborts on a breach).
@@ -378,4 +415,27 @@ def prepare_export(problem: Problem, plan: Plan, evaluation: Evaluation | None =
             mission = with_commanded_speed(mission, timing_speed_m_s(v, wp, float(tr.end_t_s)))
         out.append(VehicleExport(v, tr, wp, mission))
     wp_eval = evaluate(problem, [ve.waypoints.as_trajectory() for ve in out], check_curvature=False)
-    return PlanExport(problem, plan, evaluation, wp_eval, tuple(out), fw, alt_frame, tols)
+    return PlanExport(problem, plan, evaluation, wp_eval, tuple(out), fw, alt_frame, tols, tuple(flown))
+
+
+def _keep_flown_clear(problem: Problem, plan: Plan, v: Vehicle, tr: Trajectory, wp: Waypoints, *, tolerance_m: float,
+                      firmware: str, include_home: bool | None, alt_frame: str) -> tuple[Waypoints, FlownTrackCheck]:
+    """A fixed wing's waypoints whose predicted flown track keeps :data:`FLOWN_MARGIN_M` from every no-fly zone
+    (:func:`flown_track_check`): when the first ones do not, the turns near the zones are flown from points of the
+    planned path within a wider reach (every leg within 2ρ + the margin and the intrusion), the better of the two
+    kept, with its check (the caller reports a check that still fails)."""
+    def check_of(w: Waypoints) -> FlownTrackCheck:
+        m = to_mission(w, v, problem.frame, firmware=firmware, altitude_frame=alt_frame, include_home=include_home)
+        return flown_track_check(problem, v, w, m)
+
+    check = check_of(wp)
+    if check.ok:
+        return wp, check
+    wider = corner_clearance_m(problem, v) + v.turn_radius_m + FLOWN_MARGIN_M + max(0.0, -check.min_distance_m)
+    try:
+        wp2 = fit_waypoints(problem, plan, v, tr, tolerance_m=tolerance_m, firmware=firmware,
+                            include_home=include_home, clearance_m=wider)
+    except CapacityError:
+        return wp, check
+    check2 = check_of(wp2)
+    return (wp2, check2) if check2.min_distance_m > check.min_distance_m else (wp, check)

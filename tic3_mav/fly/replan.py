@@ -193,6 +193,7 @@ def replan_fleet(problem: Problem, starts: Mapping[str, StartState], *, seen: Ba
     lap("missions")
     wp_bad = tuple(f"waypoints {c.name}: {c.detail}" for c in export.waypoint_evaluation.checks
                    if not c.ok and c.name in ("no_fly", "separation"))
+    wp_bad += tuple(f"flown track {c.detail()}" for c in export.flown if not c.ok)
     wp_bad += tuple(f"waypoints {b}" for b in separation_from_fixed(
         problem, [ve.waypoints.as_trajectory() for ve in export.vehicles], others))
     if wp_bad:
