@@ -426,3 +426,39 @@ def test_a_lost_vehicles_re_plan_stopped_at_its_budget_is_tried_again_with_less_
 def rec_xy(loop, name: str, t_s: float) -> tuple[float, float]:
     traj = loop.tracked[name].trajectory
     return float(np.interp(t_s, traj.t_s, traj.x_m)), float(np.interp(t_s, traj.t_s, traj.y_m))
+
+
+def test_new_routes_that_would_fly_into_another_vehicle_are_not_sent(mini) -> None:
+    """A candidate whose new route, flown as schedule keeping predicts it, passes over a same-altitude vehicle
+    (here one parked where the new route goes) is not sent when keeping the missions keeps them farther apart."""
+    from dataclasses import replace as dc_replace
+
+    from tic3_mav.fly.replan import ReplanOutcome
+
+    scenario, plan, missions = mini
+    va = scenario.problem.vehicle("a")
+    problem = dc_replace(scenario.problem, vehicles=tuple(
+        v if v.name == "a" else dc_replace(v, altitude_m=va.altitude_m) for v in scenario.problem.vehicles))
+    loop = ClosedLoop(problem, plan, missions, settings=ControlSettings(keep_schedule=False))
+    rec = _Recorder([m.vehicle for m in missions])
+    loop.begin(rec, {}, {})  # type: ignore[arg-type]
+    ta = loop.tracked["a"].trajectory
+    _see(rec.records["a"], problem.frame, 100.0, float(np.interp(100.0, ta.t_s, ta.x_m)),
+         float(np.interp(100.0, ta.t_s, ta.y_m)))
+    old = loop.tracked["a"].mission
+    pts = [(i, p) for i, p in enumerate(loop.tracked["a"].route_xy) if p is not None and i > 3]
+    k, (px, py) = pts[len(pts) // 2]
+    q = (px + 150.0, py - 150.0)  # off a's current route
+    _see(rec.records["b"], problem.frame, 100.0, *q)
+    rec.records["b"].mission_state = 0  # b is done: it stays where it is
+    lat, lon = problem.frame.point_to_wgs84(*q)
+    items = list(old.items)
+    items[k] = dc_replace(items[k], x=round(lat * 1e7), y=round(lon * 1e7))
+    through_b = dc_replace(old, items=tuple(items))
+    bad = ReplanOutcome(True, "accepted", ("a",), 0.5, 0.6, 1.0, 5.0, missions={"a": through_b})
+    why, sep = loop.separation_missed_by(bad, 100.0)
+    assert why.startswith("the new routes, flown as predicted, come closer than d_safe (a/b at t = "), why
+    assert "keeping the missions" in why
+    assert sep["new"] < problem.d_safe_m < sep["keeping"]
+    same = ReplanOutcome(True, "accepted", ("a",), 0.5, 0.6, 1.0, 5.0, missions={"a": old})
+    assert loop.separation_missed_by(same, 100.0)[0] == ""  # no closer than keeping: may be sent

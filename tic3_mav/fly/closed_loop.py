@@ -402,6 +402,11 @@ class ClosedLoop:
             if late:
                 outcome = replace(outcome, accepted=False, reason="the new routes cannot reach their exits in time "
                                   "either (" + "; ".join(late) + ")", missions={}, trajectories={})
+            elif not must_change:
+                close = self.separation_missed_by(outcome, t_s)
+                entry["predicted_flown_separation_m"] = close[1]
+                if close[0]:
+                    outcome = replace(outcome, accepted=False, reason=close[0], missions={}, trajectories={})
         self.retry_after_t_s = t_s + self.settings.replan_every_s  # drift waits this long after any re-plan
         if not outcome.accepted:
             entry["kept"] = f"current missions kept: {outcome.reason}"
@@ -460,6 +465,53 @@ class ClosedLoop:
                 out.append(f"{name} predicted {choice.predicted_error_s:+.0f} s at its exit at the edge of its band "
                            f"(α_t {v.exit.time_tolerance_s:g} s)")
         return out
+
+    def separation_missed_by(self, outcome: ReplanOutcome, t_s: float) -> tuple[str, dict[str, float | None]]:
+        """Why the new missions of ``outcome`` are not sent for separation ("" when they may be): flown as schedule
+        keeping predicts them (each new route from the item it takes over at, under its learned flight model at the
+        speed its schedule asks; every other vehicle along its current route, or where it ended), two same-altitude
+        vehicles come closer than d_safe, and closer than keeping the current missions is predicted to bring them.
+        The planner keeps separation on its own timing, which a multirotor does not fly (ArduCopter's corners): on
+        the small field a re-plan of all three quads at t = 30 s, sent, put quad1 5 m from quad2 at t = 92 s, and the
+        first prediction after it already said 3 m. Also returns both predicted smallest separations (m)."""
+        assert self.recorder is not None
+        names = set(outcome.missions)
+        others = self.predicted_tracks(t_s, exclude=names)
+        until = max(tr.vehicle.exit.t_s + tr.vehicle.exit.time_tolerance_s for tr in self.tracked.values()) + 120.0
+        v_max = max(max(tr.vehicle.speed_band_m_s) for tr in self.tracked.values())
+        dt = min(10.0, max(0.5, self.problem.d_safe_m / (4.0 * v_max)))
+        new, keep = [], []
+        for name, m in outcome.missions.items():
+            tr = self.tracked[name]
+            rec = self.recorder.records[name]
+            live = live_vehicle(rec, self.problem.frame)
+            if live is None:
+                continue
+            model = self.flight_model(tr, rec, t_s)
+            v = tr.vehicle
+            probe = _Tracked(v, m, self._route_points(m), tr.commanded_m_s)
+            ahead = self._route_ahead_from(probe, live, takeover_seq(m), None)
+            t0 = t_s + self.lead_s()
+            choice = choose_speed(ahead.points, now_t_s=t0, exit_t_s=v.exit.t_s, model=model,
+                                  band_m_s=v.speed_band_m_s, wait_s=ahead.wait_s, loiter_m=ahead.loiter_m)
+            t, x, y = predict_track(ahead.points, ahead.holds_s, now_t_s=t0, commanded_m_s=choice.speed_m_s,
+                                    model=model, until_t_s=until, dt_s=dt)
+            new.append(Trajectory(name, t, x, y, np.zeros(len(t)), np.zeros(len(t))))
+            now = self.route_ahead(tr, rec, t_s)
+            if now is not None:
+                t, x, y = predict_track(now.points, now.holds_s, now_t_s=t_s, commanded_m_s=tr.commanded_m_s,
+                                        model=model, until_t_s=until, dt_s=dt)
+                keep.append(Trajectory(name, t, x, y, np.zeros(len(t)), np.zeros(len(t))))
+        got_new, where = _closest_same_altitude(self.problem, [*new, *others], names, dt)
+        got_keep, _ = _closest_same_altitude(self.problem, [*keep, *others], names, dt)
+        sep = {"new": None if math.isinf(got_new) else round(got_new, 1),
+               "keeping": None if math.isinf(got_keep) else round(got_keep, 1)}
+        d_safe = self.problem.d_safe_m
+        if got_new < d_safe and got_new < got_keep - 1.0:
+            keeping = "no conflict" if math.isinf(got_keep) else f"{got_keep:,.0f} m"
+            return (f"the new routes, flown as predicted, come closer than d_safe ({where}: {got_new:,.0f} m vs "
+                    f"d_safe {d_safe:,.0f} m; keeping the missions {keeping})"), sep
+        return "", sep
 
     def lead_s(self) -> float:
         """Mission seconds between the look and the new missions taking over (:attr:`ControlSettings.lead_s`)."""
@@ -850,6 +902,30 @@ class RouteAhead:
     holds_s: list[float]
     wait_s: float
     loiter_m: float
+
+
+def _closest_same_altitude(problem: Problem, tracks: Sequence[Trajectory], about: set[str], dt_s: float
+                           ) -> tuple[float, str]:
+    """The smallest distance (m) between two same-altitude ``tracks`` one of which is in ``about``, sampled every
+    ``dt_s`` over their common time, and where ("a/b at t = … s"); inf when no such pair shares a time."""
+    best, where = math.inf, ""
+    for i, a in enumerate(tracks):
+        va = problem.vehicle(a.vehicle)
+        for b in tracks[i + 1:]:
+            if a.vehicle not in about and b.vehicle not in about:
+                continue
+            if a.vehicle == b.vehicle or abs(va.altitude_m - problem.vehicle(b.vehicle).altitude_m) > 1e-6:
+                continue
+            lo, hi = max(a.t_s[0], b.t_s[0]), min(a.t_s[-1], b.t_s[-1])
+            if hi < lo:
+                continue
+            t = np.arange(lo, hi + 0.5 * dt_s, dt_s)
+            d = np.hypot(np.interp(t, a.t_s, a.x_m) - np.interp(t, b.t_s, b.x_m),
+                         np.interp(t, a.t_s, a.y_m) - np.interp(t, b.t_s, b.y_m))
+            k = int(np.argmin(d))
+            if d[k] < best:
+                best, where = float(d[k]), f"{a.vehicle}/{b.vehicle} at t = {t[k]:.0f} s"
+    return best, where
 
 
 def _tolerance_m(v: Vehicle) -> float:
