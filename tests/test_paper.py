@@ -239,3 +239,38 @@ def test_the_settings_search_keeps_the_best_candidate_and_is_bit_identical_under
     # a tiny budget runs the first candidate only
     one = plan(p, work_s=0.01).diagnostics.search
     assert [c["label"] for c in one["candidates"] if "coverage" in c] == ["as given"]
+
+
+@pytest.mark.parametrize(("inset", "expected"), [(1.0, 1), (0.0, 7)])
+def test_the_cell_rule_is_eq_19_unless_the_centre_rule_is_chosen(inset, expected):
+    """Hand-computed: cells of radius 100 m, a footprint of radius 250 m centred on a cell. Eq. 19 (cell_inset 1,
+    the default) sees the cells whose disk lies inside the footprint, centres within 150 m: the cell itself (its
+    six neighbours are √3·100 = 173.2 m away). The centre rule (cell_inset 0) sees centres within 250 m: the
+    cell and its six neighbours (the next ring is 300 m away or more)."""
+    p = paper_problem(cell_inset=inset)
+    grid = hex_grid(p.area, 100.0)
+    c = int(np.argmin(np.hypot(grid.xy_m[:, 0] - 3000.0, grid.xy_m[:, 1] - 1000.0)))
+    x, y = grid.xy_m[c]
+    _, ci = _Run(p, grid).cells_seen(np.array([x]), np.array([y]), 250.0)
+    d = np.hypot(grid.xy_m[:, 0] - x, grid.xy_m[:, 1] - y)
+    assert sorted(ci.tolist()) == sorted(np.nonzero(d <= 250.0 - inset * 100.0 + 1e-6)[0].tolist())
+    assert len(set(ci.tolist())) == expected
+    assert PlannerSettings().rhc.cell_inset == 1.0  # the paper's rule is the default
+
+
+def test_the_settings_search_tries_the_centre_rule_after_the_papers_rule_and_says_so():
+    """The centre-rule candidates (a deviation from eq. 19, docs/planner.md) come after the paper's-rule ones, so
+    a budget that runs only the first few keeps eq. 19; a scenario that already chose the centre rule gets no
+    duplicates. A centre-rule run keeps every hard constraint and its diagnostics name the rule."""
+    p = paper_problem(variants=0)  # every candidate
+    labels = [c.label for c in paper_choices(p)]
+    centre = [i for i, c in enumerate(paper_choices(p)) if dict(c.settings).get("cell_inset") == 0.0]
+    assert centre and min(centre) >= 7 and all(labels[i].startswith("centre rule") for i in centre)
+    assert all(dict(c.settings).get("cell_inset", 1.0) == 1.0 for c in paper_choices(p)[:7])
+    chose = paper_problem(variants=0, cell_inset=0.0)
+    assert not any(dict(c.settings).get("cell_inset") == 0.0 for c in paper_choices(chose))
+    pl = _plan_once(p, paper_choices(p)[centre[0]], clock=False, budget=1e9, degrade=False, covered=None,
+                    progress=None)
+    ev = evaluate(p, pl.trajectories)
+    assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
+    assert pl.diagnostics.details["choice"]["settings"] == {"cell_inset": 0.0}

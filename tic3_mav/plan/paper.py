@@ -15,7 +15,7 @@ vehicles picks each vehicle's curvature sequence for the horizon [t_k, t_k + H·
   d_safe at a common sample time); sequences that enter a no-fly zone are not in the program (A_k γ > B_k);
 - cells (eqs. 17-20): a hexagonal covering of Ω by disks of radius r (the least capable sensor x
   ``planner.resolution``); a footprint of radius R at p sees cell B_r(c) when the disk is inside it,
-  ‖c - p‖ ≤ R - r (:meth:`HexGrid.seen_by_disk` with its default inset, applied once).
+  ‖c - p‖ ≤ R - r (:meth:`HexGrid.seen_by_disk` with ``planner.cell_inset`` = 1, the default, applied once).
 
 Only the first step of every vehicle's sequence is flown; Ω(k) is updated and stage k + 1 begins. When the
 program separates (no cell or conflict couples two vehicles) every vehicle's part is solved exactly by
@@ -36,6 +36,10 @@ Deviations the method cannot do without (listed with reasons in docs/planner.md)
 - a stage IP without a solution (every same-altitude sequence pair in conflict) takes the sequences that keep
   the pairs farthest apart (:func:`_safest`);
 - the terminal cost is weighted by the area one step sweeps x ε (the paper adds C, in 1/s, to an area);
+- the settings search also tries the "centre rule" (``cell_inset`` = 0: a cell counts as seen when its centre
+  is inside the footprint, not its whole disk as eq. 19 says): with eq. 19 a pass of width 2R is planned as
+  one of width 2(R - r) (23 of a UAV's 30 km on the paper scenario), the strips along its edges stay "unseen"
+  and draw later passes back over them (see docs/planner.md; the plan kept says which rule it used);
 - the paper leaves δ1, δ2, m, H, r, t_safe open. The first run takes the stage period τ = min_i R_i/v_i (a step
   moves the vehicle whose footprint is smallest for its speed one footprint radius) for every vehicle, δ2 = δ/4,
   m_i the smallest with a first-level step turning at most 90° (never below ``planner.curvature_levels``),
@@ -116,12 +120,16 @@ AS_GIVEN = PaperChoice("as given")
 def paper_choices(problem: Problem) -> list[PaperChoice]:
     """The settings search's candidates, in the order they are tried (the scenario's settings first).
 
-    Only numbers the paper leaves open change: per-vehicle steps for slow vehicles with large footprints, a
-    longer horizon, a longer stage period, a shorter δ2, finer cells. ``planner.variants`` = 1: the first only.
+    Numbers the paper leaves open: per-vehicle steps for slow vehicles with large footprints, a longer horizon,
+    a longer stage period, a shorter δ2, finer cells; and one deviation from eq. 19, the "centre rule"
+    (``cell_inset`` = 0, a cell seen when its centre is inside the footprint; only when the scenario keeps the
+    paper's rule). ``planner.variants`` = 1: the first only.
     """
     s = problem.planner
     h = s.horizon.horizon_steps
     res = s.horizon.resolution
+    centre = s.rhc.cell_inset != 0.0
+    rule = (("cell_inset", 0.0),)
     out = [AS_GIVEN,
            PaperChoice("own steps 0.5", vehicle_step_share=0.5),
            PaperChoice("own steps 1", vehicle_step_share=1.0),
@@ -129,6 +137,9 @@ def paper_choices(problem: Problem) -> list[PaperChoice]:
            PaperChoice(f"horizon {h + 1}, own steps 0.5", settings=(("horizon_steps", h + 1),), vehicle_step_share=0.5),
            PaperChoice("stage x1.5", stage_factor=1.5),
            PaperChoice("stage x2, own steps 0.5", stage_factor=2.0, vehicle_step_share=0.5),
+           *([PaperChoice("centre rule, own steps 0.5", settings=rule, vehicle_step_share=0.5),
+              PaperChoice("centre rule", settings=rule),
+              PaperChoice("centre rule, own steps 1.5", settings=rule, vehicle_step_share=1.5)] if centre else []),
            PaperChoice("transition 0.15, own steps 0.5", transition_share=0.15, vehicle_step_share=0.5),
            PaperChoice("cells x0.8, own steps 0.5", settings=(("resolution", round(0.8 * res, 4)),),
                        vehicle_step_share=0.5),
@@ -248,6 +259,7 @@ class _Run:
         nf = [z.polygon for z in problem.no_fly]
         self.no_fly = shapely.unary_union(nf) if nf else None
         self.sep_need_m = problem.d_safe_m + separation_margin_m(problem)
+        self.cell_inset = float(problem.planner.rhc.cell_inset)
         self._blockers: dict[float, BaseGeometry | None] = {}
         self._grown: dict[float, BaseGeometry | None] = {}
         self.inside = None
@@ -259,6 +271,13 @@ class _Run:
         if problem.planner.safety.keep_inside_area:
             self.inside = problem.area.buffer(1e-6)
             shapely.prepare(self.inside)
+
+    def cells_seen(self, x_m: NDArray[np.float64], y_m: NDArray[np.float64], footprint_radius_m: float
+                   ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """(point, cell) pairs of the cells a footprint of this radius at the points sees: the cell's centre within
+        R - ``cell_inset`` x r (1, the scenario default: eq. 19, the cell's disk inside the footprint; 0: its
+        centre inside, the deviation of the settings search's "centre rule" candidates)."""
+        return self.grid.seen_by_disk(x_m, y_m, footprint_radius_m, inset=self.cell_inset)
 
     def blocker(self, clearance_m: float) -> BaseGeometry | None:
         if clearance_m not in self._blockers:
@@ -368,8 +387,8 @@ def _expand(run: _Run, st: VehicleState, seen: NDArray[np.bool_], fixed: list[Ve
         keep = np.nonzero(valid)[0]
         par, clev = par[keep], clev[keep]
         xs, ys, ths, ts, slack = xs[keep], ys[keep], ths[keep], ts[keep], slack[keep]
-        # eq. 19: the cells whose disk lies inside the footprint at some sample of the step
-        pi, ci = grid.seen_by_disk(xs.ravel(), ys.ravel(), v.footprint_radius_m)
+        # eq. 19: the cells whose disk lies inside the footprint at some sample of the step (centre rule: centre)
+        pi, ci = run.cells_seen(xs.ravel(), ys.ravel(), v.footprint_radius_m)
         run.work["nodes"] += len(valid)
         run.work["node_cells"] += len(keep) * grid.n
         run.work["cell_pairs"] += len(pi)
@@ -557,7 +576,7 @@ def _commit(run: _Run, st: VehicleState, tree: _Tree, leaf: int, seen: NDArray[n
     st.x, st.y, st.th = float(xa[0, 0]), float(ya[0, 0]), float(tha[0, 0])
     st.t += prims.step_s
     st.level = nl
-    _, ci = run.grid.seen_by_disk(xs, ys, st.setup.vehicle.footprint_radius_m)
+    _, ci = run.cells_seen(xs, ys, st.setup.vehicle.footprint_radius_m)
     seen[ci] = True
 
 
@@ -575,7 +594,7 @@ def _final_approach(run: _Run, st: VehicleState, states: list[VehicleState], see
     st.ct.append(tr.t_s)
     st.cx.append(tr.x_m)
     st.cy.append(tr.y_m)
-    _, ci = run.grid.seen_by_disk(tr.x_m, tr.y_m, v.footprint_radius_m)
+    _, ci = run.cells_seen(tr.x_m, tr.y_m, v.footprint_radius_m)
     seen[ci] = True
 
 
