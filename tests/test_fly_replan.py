@@ -448,7 +448,11 @@ def test_new_routes_that_would_fly_into_another_vehicle_are_not_sent(mini) -> No
     old = loop.tracked["a"].mission
     pts = [(i, p) for i, p in enumerate(loop.tracked["a"].route_xy) if p is not None and i > 3]
     k, (px, py) = pts[len(pts) // 2]
-    q = (px + 150.0, py - 150.0)  # off a's current route
+    from tic3_mav.fly.closed_loop import _polyline_distance_m
+
+    route = [p for p in loop.tracked["a"].route_xy if p is not None]
+    q = next(c for c in ((px + dx, py + dy) for dx, dy in ((150, -150), (-150, 150), (200, 0), (0, 200), (-200, 0)))
+             if _polyline_distance_m(route, *c) > 100.0)  # off a's current route
     _see(rec.records["b"], problem.frame, 100.0, *q)
     rec.records["b"].mission_state = 0  # b is done: it stays where it is
     lat, lon = problem.frame.point_to_wgs84(*q)
