@@ -222,7 +222,7 @@ def test_the_settings_search_keeps_the_best_candidate_and_is_bit_identical_under
     work budget; the plan kept is the best exact coverage among those run (every constraint kept), and the
     same work budget gives the same plan twice."""
     p = paper_problem(variants=2)
-    assert [c.label for c in paper_choices(p)][:2] == ["as given", "own steps 0.5"]
+    assert [c.label for c in paper_choices(p)][:2] == ["as given", "centre rule, own steps 1.5"]
     a = plan(p, work_s=10.0)
     b = plan(p, work_s=10.0)
     for ta, tb in zip(a.trajectories, b.trajectories, strict=True):
@@ -230,7 +230,7 @@ def test_the_settings_search_keeps_the_best_candidate_and_is_bit_identical_under
     search = a.diagnostics.search
     assert search is not None
     ran = [c for c in search["candidates"] if "coverage" in c]
-    assert [c["label"] for c in ran] == ["as given", "own steps 0.5"]
+    assert [c["label"] for c in ran] == ["as given", "centre rule, own steps 1.5"]
     ev = evaluate(p, a.trajectories)
     assert ev.all_ok
     best = max(c["coverage"] for c in ran if c["ok"])
@@ -258,19 +258,21 @@ def test_the_cell_rule_is_eq_19_unless_the_centre_rule_is_chosen(inset, expected
     assert PlannerSettings().rhc.cell_inset == 1.0  # the paper's rule is the default
 
 
-def test_the_settings_search_tries_the_centre_rule_after_the_papers_rule_and_says_so():
-    """The centre-rule candidates (a deviation from eq. 19, docs/planner.md) come after the paper's-rule ones, so
-    a budget that runs only the first few keeps eq. 19; a scenario that already chose the centre rule gets no
-    duplicates. A centre-rule run keeps every hard constraint and its diagnostics name the rule."""
+def test_the_settings_search_tries_the_centre_rule_unless_told_not_to_and_says_so():
+    """The centre-rule candidates (a deviation from eq. 19, docs/planner.md) come second and fourth, after the
+    scenario's own settings; ``centre_rule = false`` leaves the paper's rule only, and a scenario that already
+    chose the centre rule gets no duplicates. A centre-rule run keeps every hard constraint and its diagnostics
+    name the rule."""
     p = paper_problem(variants=0)  # every candidate
-    labels = [c.label for c in paper_choices(p)]
-    centre = [i for i, c in enumerate(paper_choices(p)) if dict(c.settings).get("cell_inset") == 0.0]
-    assert centre and min(centre) >= 7 and all(labels[i].startswith("centre rule") for i in centre)
-    assert all(dict(c.settings).get("cell_inset", 1.0) == 1.0 for c in paper_choices(p)[:7])
+    choices = paper_choices(p)
+    centre = [i for i, c in enumerate(choices) if dict(c.settings).get("cell_inset") == 0.0]
+    assert centre[:2] == [1, 3] and all(choices[i].label.startswith("centre rule") for i in centre)
+    assert choices[0] == AS_GIVEN
+    paper_only = paper_choices(paper_problem(variants=0, centre_rule=False))
+    assert [c.label for c in paper_only] == [c.label for i, c in enumerate(choices) if i not in centre]
     chose = paper_problem(variants=0, cell_inset=0.0)
     assert not any(dict(c.settings).get("cell_inset") == 0.0 for c in paper_choices(chose))
-    pl = _plan_once(p, paper_choices(p)[centre[0]], clock=False, budget=1e9, degrade=False, covered=None,
-                    progress=None)
+    pl = _plan_once(p, choices[centre[0]], clock=False, budget=1e9, degrade=False, covered=None, progress=None)
     ev = evaluate(p, pl.trajectories)
     assert ev.all_ok, [c.line() for c in ev.checks if not c.ok]
     assert pl.diagnostics.details["choice"]["settings"] == {"cell_inset": 0.0}

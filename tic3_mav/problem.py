@@ -289,6 +289,9 @@ class SearchSettings:
     fixed, kept when the fleet's exact coverage grows). Used when the layout is off, and by the refinement
     after the layout (``layout_share`` < 1)."""
 
+    centre_rule: bool = True
+    """``tic3-paper``: its settings search also tries the centre rule (``cell_inset`` = 0, a deviation from the
+    paper's eq. 19, docs/planner.md); false = the paper's cell rule only."""
     variants: int = 24
     """At most this many settings variants (each a full receding-horizon plan; the best exact coverage wins),
     fewer when the budget does not allow them by the cost estimate (decided up front: deterministic); 0 = as
@@ -390,6 +393,7 @@ PLANNER_SETTINGS: dict[str, PlannerKey] = {
     "allocation": PlannerKey("rhc", "allocation", "str", choices=("corridor", "power", "lp")),
     "heading_value": PlannerKey("rhc", "heading_value", "float", lo=0.0, hi=10.0),
     "variants": PlannerKey("search", "variants", "int", lo=0),
+    "centre_rule": PlannerKey("search", "centre_rule", "bool"),
     "workers": PlannerKey("budget", "workers", "int", lo=0),
     "ip_enumerate_max": PlannerKey("rhc", "ip_enumerate_max", None),
     "refine_rounds": PlannerKey("search", "refine_rounds", "int", lo=0),

@@ -39,7 +39,8 @@ Deviations the method cannot do without (listed with reasons in docs/planner.md)
 - the settings search also tries the "centre rule" (``cell_inset`` = 0: a cell counts as seen when its centre
   is inside the footprint, not its whole disk as eq. 19 says): with eq. 19 a pass of width 2R is planned as
   one of width 2(R - r) (23 of a UAV's 30 km on the paper scenario), the strips along its edges stay "unseen"
-  and draw later passes back over them (see docs/planner.md; the plan kept says which rule it used);
+  and draw later passes back over them (see docs/planner.md; the plan kept says which rule it used;
+  ``planner.centre_rule`` = false: the paper's rule only);
 - the paper leaves δ1, δ2, m, H, r, t_safe open. The first run takes the stage period τ = min_i R_i/v_i (a step
   moves the vehicle whose footprint is smallest for its speed one footprint radius) for every vehicle, δ2 = δ/4,
   m_i the smallest with a first-level step turning at most 90° (never below ``planner.curvature_levels``),
@@ -122,24 +123,29 @@ def paper_choices(problem: Problem) -> list[PaperChoice]:
 
     Numbers the paper leaves open: per-vehicle steps for slow vehicles with large footprints, a longer horizon,
     a longer stage period, a shorter δ2, finer cells; and one deviation from eq. 19, the "centre rule"
-    (``cell_inset`` = 0, a cell seen when its centre is inside the footprint; only when the scenario keeps the
-    paper's rule). ``planner.variants`` = 1: the first only.
+    (``cell_inset`` = 0, a cell seen when its centre is inside the footprint; not when ``planner.centre_rule`` is
+    false or the scenario chose ``cell_inset`` = 0 itself), second and fourth so that a budget cut on a loaded
+    machine still tries it. ``planner.variants`` = 1: the first only.
     """
     s = problem.planner
     h = s.horizon.horizon_steps
     res = s.horizon.resolution
-    centre = s.rhc.cell_inset != 0.0
+    centre = s.search.centre_rule and s.rhc.cell_inset != 0.0
     rule = (("cell_inset", 0.0),)
+
+    def centre_rule(*choices: PaperChoice) -> list[PaperChoice]:
+        return list(choices) if centre else []
+
     out = [AS_GIVEN,
+           *centre_rule(PaperChoice("centre rule, own steps 1.5", settings=rule, vehicle_step_share=1.5)),
            PaperChoice("own steps 0.5", vehicle_step_share=0.5),
+           *centre_rule(PaperChoice("centre rule, own steps 0.5", settings=rule, vehicle_step_share=0.5)),
            PaperChoice("own steps 1", vehicle_step_share=1.0),
            PaperChoice(f"horizon {h + 1}", settings=(("horizon_steps", h + 1),)),
            PaperChoice(f"horizon {h + 1}, own steps 0.5", settings=(("horizon_steps", h + 1),), vehicle_step_share=0.5),
            PaperChoice("stage x1.5", stage_factor=1.5),
            PaperChoice("stage x2, own steps 0.5", stage_factor=2.0, vehicle_step_share=0.5),
-           *([PaperChoice("centre rule, own steps 0.5", settings=rule, vehicle_step_share=0.5),
-              PaperChoice("centre rule", settings=rule),
-              PaperChoice("centre rule, own steps 1.5", settings=rule, vehicle_step_share=1.5)] if centre else []),
+           *centre_rule(PaperChoice("centre rule", settings=rule)),
            PaperChoice("transition 0.15, own steps 0.5", transition_share=0.15, vehicle_step_share=0.5),
            PaperChoice("cells x0.8, own steps 0.5", settings=(("resolution", round(0.8 * res, 4)),),
                        vehicle_step_share=0.5),
