@@ -127,13 +127,12 @@ def test_layout_rounds_are_sized_from_the_budget():
     assert len(first) == 4 and len(second) == 2 and second[0].reheats >= 1
     assert {r.seed for r in first} | {r.seed for r in second} == set(range(7, 13))
     per_worker = (sum(r.model_s for r in first) + sum(r.model_s for r in second)) / 2
-    serial = 2 * rounds.LAWNMOWER_INIT_S + 7 * 4 * rounds.EVALUATE_S
+    serial = rounds.LAWNMOWER_INIT_S + 7 * 4 * rounds.EVALUATE_S
     assert per_worker <= 48.0 - serial and per_worker >= 0.8 * (48.0 - serial)
-    assert rounds.lawnmower_layouts(4) == 12 and rounds.lawnmower_layouts(16) == 3
-    # a short layout budget gets a cheaper start: at most a quarter of it, at least two layouts
-    assert rounds.lawnmower_layouts(4, 3.0) == 3 and rounds.lawnmower_layouts(16, 10.0) == 2
-    assert rounds.lawnmower_start_s(4, 3.0) <= 0.25 * 3.0 + 1e-9
-    assert rounds.lawnmower_start_s(4, 60.0) == rounds.lawnmower_start_s(4) == 2 * rounds.LAWNMOWER_INIT_S
+    # one lawnmower layout whatever the budget (more gave better starts, not better layouts); 16 vehicles cost 8x
+    assert rounds.lawnmower_layouts(4) == rounds.lawnmower_layouts(16, 10.0) == rounds.START_LAYOUTS == 1
+    assert rounds.lawnmower_start_s(4, 3.0) == rounds.lawnmower_start_s(4) == rounds.LAWNMOWER_INIT_S
+    assert math.isclose(rounds.lawnmower_start_s(16), 8 * rounds.LAWNMOWER_INIT_S)
 
 
 def test_continue_run_needs_its_start_and_improves_on_it():
@@ -151,6 +150,40 @@ def test_slow_machine_stops_at_the_deadline():
     p = small_problem()
     g = optimise_layout(p, iterations=10**7, seed=0, deadline=time.time() - 1.0)
     assert g.iterations == 0  # the clock check is the very first thing the loop does
+
+
+class _StepClock:
+    """A fake ``time`` module: every ``time()`` call advances 10 ms (the loop reads it once per chunk of
+    :data:`~tic3_mav.plan.layout.kernel.CHUNK` proposals, so the measured pace is 100,000 proposals/s)."""
+
+    def __init__(self) -> None:
+        self.t = 1000.0
+
+    def time(self) -> float:
+        self.t += 0.01
+        return self.t
+
+
+def test_a_run_filling_a_time_budget_follows_the_clock_not_its_iteration_count(monkeypatch):
+    from tic3_mav.plan.layout import anneal, kernel
+
+    p = small_problem()
+    optimise_layout(p, iterations=0, seed=0)  # compiled before the fake clock
+    clock = _StepClock()
+    monkeypatch.setattr(anneal, "time", clock)
+    monkeypatch.setattr(rounds, "time", clock)
+    # slower than planned: 20,000 proposals planned, about 5 chunks of time left -> the schedule shrinks to fit
+    # (the run ends by its re-sized schedule, cooled, rather than being cut by a deadline part way)
+    g = optimise_layout(p, iterations=20_000, seed=0, fill_until=clock.t + 0.055)
+    assert 3 * kernel.CHUNK <= g.iterations <= 8 * kernel.CHUNK
+    # faster than planned: it uses the time, up to FILL_MAX_FACTOR x the planned proposals
+    g = optimise_layout(p, iterations=2_000, seed=0, fill_until=clock.t + 1.0)
+    assert g.iterations == anneal.FILL_MAX_FACTOR * 2_000
+    # a work budget (no fill_until) makes exactly its proposals whatever the clock says
+    assert optimise_layout(p, iterations=2_000, seed=0).iterations == 2_000
+    # a continued run's reheats share the time: each one fills its part, none is skipped
+    got = run_layout(p, LayoutRun(1, "continue", 20_000, 2), None, None, start=g, fill_until=clock.t + 0.11)
+    assert isinstance(got, GuideRoutes) and 2 * 2 * kernel.CHUNK <= got.iterations <= 2 * 8 * kernel.CHUNK
 
 
 def test_covered_ground_is_not_worth_sweeping_again():

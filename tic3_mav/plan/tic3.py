@@ -211,7 +211,9 @@ def plan_tic3(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | N
                     for v in problem.vehicles}
             first = [LayoutRun(r.seed, "warm", r.iterations) if k % 2 == 0 else r for k, r in enumerate(first)]
         t_round1 = time.time()
-        results1 = _run_all(problem, first, covered, layout_deadline, pool, init=init, warm=warm)
+        # a time budget with one round: its runs follow the clock to the end of the stage (cooled down, not cut)
+        results1 = _run_all(problem, first, covered, layout_deadline, pool, init=init, warm=warm,
+                            fill=budget_obj.clock and not second, workers=workers)
         round1_s = time.time() - t_round1
         measure(first, results1)
         if budget_obj.clock:
@@ -230,7 +232,8 @@ def plan_tic3(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | N
             parents = [ranked[r.parent].run for r in runs2]
             runs2 = [LayoutRun(r.seed, r.init, r.iterations, r.reheats, p) for r, p in zip(runs2, parents, strict=True)]
             measure(runs2, _run_all(problem, runs2, covered, layout_deadline, pool,
-                                    starts=[st for st in starts if st is not None]))
+                                    starts=[st for st in starts if st is not None], fill=budget_obj.clock,
+                                    workers=workers))
     finally:
         if pool is not None:
             pool.shutdown()
@@ -389,10 +392,11 @@ class _Flown:
 
 
 def _run_and_fly(problem: Problem, run: LayoutRun, covered: BaseGeometry | None, deadline: float,
-                 start: GuideRoutes | None, init: dict[str, list[XY]] | None) -> _Flown | PlanningError:
+                 start: GuideRoutes | None, init: dict[str, list[XY]] | None, fill_until: float | None = None
+                 ) -> _Flown | PlanningError:
     """:func:`run_layout`, then its guides flown and measured (top level, for the worker processes: the
     measuring runs in parallel too); planning errors are returned, not raised."""
-    got = run_layout(problem, run, covered, deadline, start, init)
+    got = run_layout(problem, run, covered, deadline, start, init, fill_until=fill_until)
     if isinstance(got, PlanningError):
         return got
     try:
@@ -404,15 +408,23 @@ def _run_and_fly(problem: Problem, run: LayoutRun, covered: BaseGeometry | None,
 
 def _run_all(problem: Problem, runs: list[LayoutRun], covered: BaseGeometry | None, deadline: float,
              pool: ProcessPoolExecutor | None, *, starts: list[GuideRoutes] | None = None,
-             init: dict[str, list[XY]] | None = None, warm: dict[str, list[XY]] | None = None
-             ) -> list[_Flown | PlanningError]:
+             init: dict[str, list[XY]] | None = None, warm: dict[str, list[XY]] | None = None,
+             fill: bool = False, workers: int = 1) -> list[_Flown | PlanningError]:
     """The runs, flown and measured, in the worker processes of ``pool`` (in this process without one); a
-    "warm" run starts from ``warm``, the others from ``init``."""
+    "warm" run starts from ``warm``, the others from ``init``. ``fill`` (time budgets, the last round): the
+    runs' schedules follow the clock to end at ``deadline`` (with a pool of at least as many ``workers`` as
+    runs each fills it; without a pool each run gets an equal share of the time left when it starts)."""
     st: list[GuideRoutes | None] = list(starts) if starts is not None else [None] * len(runs)
     inits = [warm if r.init == "warm" else init for r in runs]
     if pool is None:
-        return [_run_and_fly(problem, r, covered, deadline, s, i) for r, s, i in zip(runs, st, inits, strict=True)]
-    futs = [pool.submit(_run_and_fly, problem, r, covered, deadline, s, i)
+        out: list[_Flown | PlanningError] = []
+        for k, (r, s, i) in enumerate(zip(runs, st, inits, strict=True)):
+            now = time.time()
+            until = now + max(0.0, deadline - now) / (len(runs) - k) if fill else None
+            out.append(_run_and_fly(problem, r, covered, min(deadline, until) if until else deadline, s, i, until))
+        return out
+    fill_until = deadline if fill and len(runs) <= workers else None
+    futs = [pool.submit(_run_and_fly, problem, r, covered, deadline, s, i, fill_until)
             for r, s, i in zip(runs, st, inits, strict=True)]
     return [f.result() for f in futs]
 

@@ -294,12 +294,14 @@ def _initial(problem: Problem, v: Vehicle, search: AnnealingState, k: int, *, le
 def _optimise_compiled(problem: Problem, *, iterations: int, seed: int, covered: BaseGeometry | None,
                        init: Mapping[str, Sequence[XY]] | None, reserve: float, vehicles: Sequence[str] | None,
                        penalty_start: float, hard_share: float, pixels_per_radius: float, temp_start: float,
-                       sigma_start: float, deadline: float | None, size_moves: bool, inset_px: float = INSET_PX
-                       ) -> GuideRoutes:
+                       sigma_start: float, deadline: float | None, size_moves: bool, inset_px: float = INSET_PX,
+                       fill_until: float | None = None) -> GuideRoutes:
     """:func:`optimise_layout` with the compiled loop (:mod:`.kernel`): the same moves, penalties, schedule and
     raster score (a pixel counts when its centre is ``inset_px`` pixels inside a footprint); numba's generator
     instead of Python's, so the runs differ from the reference loop's, not in kind. The clock (``deadline``)
-    is looked at between chunks of :data:`~.kernel.CHUNK` proposals."""
+    is looked at between chunks of :data:`~.kernel.CHUNK` proposals; with ``fill_until`` also the pace, to
+    end the schedule there (:func:`optimise_layout`)."""
+    planned = iterations
     ras = pixel_raster(problem, covered, pixels_per_radius=pixels_per_radius)
     vs = [problem.vehicle(n) for n in vehicles] if vehicles else list(problem.vehicles)
     nveh = len(vs)
@@ -401,10 +403,20 @@ def _optimise_compiled(problem: Problem, *, iterations: int, seed: int, covered:
         lock.close()
     done = iterations
     it = 0
+    t_loop = time.time()
     while it < iterations:
-        if deadline is not None and time.time() > deadline:
+        now = time.time()
+        if deadline is not None and now > deadline:
             done = it
             break
+        if fill_until is not None and it > 0 and now > t_loop:
+            # a time budget: the schedule is stretched or shrunk to end at fill_until at the pace measured so far
+            # (a loaded machine still cools every run down instead of stopping it at a high temperature)
+            pace = it / (now - t_loop)
+            iterations = max(it + kernel.CHUNK, int(it + pace * max(0.0, fill_until - now)))
+            iterations = min(iterations, FILL_MAX_FACTOR * planned)
+            n_hard = int(hard_share * iterations)
+            done = iterations
         it1 = min(iterations, it + kernel.CHUNK)
         kernel.anneal_chunk(int(seed), it == 0, it, it1, iterations, pts, n_pts, lengths, budget, rate, radius, rho,
                      heading0, t_entry, speed, sig_scale, pick_cum, edges, n_edges, partners, has_partner, sep_t,
@@ -430,6 +442,9 @@ def _optimise_compiled(problem: Problem, *, iterations: int, seed: int, covered:
 
 
 
+#: a run filling a time budget (``fill_until``) makes at most this many times its planned proposals
+FILL_MAX_FACTOR = 4
+
 #: the annealing loop optimise_layout runs by default: "compiled" (:mod:`.kernel`) or "reference" (Python)
 ENGINE = "compiled"
 
@@ -440,7 +455,7 @@ def optimise_layout(problem: Problem, *, iterations: int, seed: int = 0, covered
                     hard_share: float = 0.15, pixels_per_radius: float = 5.0,
                     temp_start: float = TEMP_START, sigma_start: float = 0.15,
                     deadline: float | None = None, size_moves: bool = True, engine: str | None = None,
-                    inset_px: float = INSET_PX) -> GuideRoutes:
+                    inset_px: float = INSET_PX, fill_until: float | None = None) -> GuideRoutes:
     """Guide routes for the fleet by simulated annealing (``iterations`` proposals; deterministic per seed).
 
     ``engine``: "compiled" (default, :data:`ENGINE`: the loop in :mod:`.kernel`) or "reference" (the loop
@@ -452,7 +467,11 @@ def optimise_layout(problem: Problem, *, iterations: int, seed: int = 0, covered
     than the model's, the timed final approach). ``deadline`` (time.time()) is a safety cut for a machine much
     slower than the cost model: the annealing then stops early and ``GuideRoutes.iterations`` says where.
     ``inset_px``: a raster pixel counts as seen when its centre is this many pixels inside a footprint
-    (:data:`INSET_PX`).
+    (:data:`INSET_PX`). ``fill_until`` (time.time(), time budgets only; the compiled loop): the run's length
+    follows the clock instead of ``iterations``: between chunks the schedule is re-sized to end there at the
+    pace measured so far (at most :data:`FILL_MAX_FACTOR` x ``iterations``), so a run on a loaded machine
+    still completes its cooling and a run on a fast one uses its time; not deterministic, like every time
+    budget (work budgets never pass it).
     """
     eng = engine or ENGINE
     if eng == "compiled" and engine is None and deadline is not None and math.isfinite(deadline) and not kernel.ready():
@@ -462,7 +481,7 @@ def optimise_layout(problem: Problem, *, iterations: int, seed: int = 0, covered
                                   reserve=reserve, vehicles=vehicles, penalty_start=penalty_start,
                                   hard_share=hard_share, pixels_per_radius=pixels_per_radius, temp_start=temp_start,
                                   sigma_start=sigma_start, deadline=deadline, size_moves=size_moves,
-                                  inset_px=inset_px)
+                                  inset_px=inset_px, fill_until=fill_until)
     rng = random.Random(seed)
     ras = pixel_raster(problem, covered, pixels_per_radius=pixels_per_radius)
     vs = [problem.vehicle(n) for n in vehicles] if vehicles else list(problem.vehicles)

@@ -4,6 +4,7 @@ lawnmower start, round one of fresh runs, round two continuing the best with reh
 
 from __future__ import annotations
 
+import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -26,9 +27,17 @@ from tic3_mav.trajectory import Plan, Trajectory
 ITERATIONS_PER_S = 22000.0
 
 
-#: model cost (s) of the lawnmower plan the fresh runs start from, x sqrt(vehicles) (its layouts are fewer
-#: for a larger fleet, :func:`lawnmower_layouts`: measured 2.4 s for 4 vehicles, 2.6 s for 8)
-LAWNMOWER_INIT_S = 1.2
+#: model cost (s) of the lawnmower plan the fresh runs start from, four vehicles, growing as vehicles^1.5
+#: (:func:`lawnmower_layout_s`; one layout, measured 2026-12-25 at load ~4: 0.33-0.58 s on the paper scenario,
+#: bench_bay and bench_one_altitude, 1.3 s for 8 vehicles, 2.9 s for 16; the small field's quads 1.5-3 s)
+LAWNMOWER_INIT_S = 0.4
+
+#: layouts the lawnmower start tries (12 for four vehicles before 2026-12-25). More of them give a better
+#: lawnmower plan but not a better annealed layout: 40,000 proposals from the start of 1 / 3 / 11 layouts,
+#: exact coverage, mean of seeds 0-5: paper 87.9 / 87.9 / 87.9 % (every count picks the first layout),
+#: bench_bay 63.1 / 63.1 / 62.3 %, bench_one_altitude 67.7 / 67.8 / 67.2 %, small_field 96.8 / 96.9 / 94.2 %
+#: (the 11-layout start took 4-20 s at load ~6 against 0.5-3 s for one: the saved time goes to the annealing)
+START_LAYOUTS = 1
 
 
 #: model cost (s) per vehicle of flying one run's layout and measuring it exactly
@@ -74,18 +83,16 @@ class LayoutRun:
 
 
 def lawnmower_layouts(n_vehicles: int, budget_s: float | None = None) -> int:
-    """Layouts the lawnmower start tries: 12 for four vehicles, fewer for more (its cost grows with the fleet),
-    and with a layout budget ``budget_s`` (model seconds) no more than fit in a quarter of it (at least 2)."""
-    most = max(2, min(12, 48 // max(1, n_vehicles)))
-    if budget_s is None:
-        return most
-    return max(2, min(most, int(0.25 * budget_s / lawnmower_layout_s(n_vehicles))))
+    """Layouts the lawnmower start tries: :data:`START_LAYOUTS` whatever the fleet and the budget (the
+    arguments are kept for callers sizing other starts)."""
+    del n_vehicles, budget_s
+    return START_LAYOUTS
 
 
 def lawnmower_layout_s(n_vehicles: int) -> float:
-    """Model seconds of one layout of the lawnmower start: :data:`LAWNMOWER_INIT_S` x √4 for the 12 layouts of
-    four vehicles, growing as vehicles^1.5 (16 vehicles: 3 layouts in 1.2 x √16 s)."""
-    return LAWNMOWER_INIT_S * 2.0 / 12.0 * (max(1, n_vehicles) / 4.0) ** 1.5
+    """Model seconds of one layout of the lawnmower start: :data:`LAWNMOWER_INIT_S` for four vehicles,
+    growing as vehicles^1.5 (16 vehicles: 8 x as long)."""
+    return LAWNMOWER_INIT_S * (max(1, n_vehicles) / 4.0) ** 1.5
 
 
 def lawnmower_start_s(n_vehicles: int, budget_s: float | None = None) -> float:
@@ -170,14 +177,15 @@ def guide_points(problem: Problem, trajectories: Sequence[Trajectory], *,
 
 
 def run_layout(problem: Problem, run: LayoutRun, covered: BaseGeometry | None, deadline: float | None,
-               start: GuideRoutes | None = None, init: dict[str, list[XY]] | None = None
-               ) -> GuideRoutes | PlanningError:
+               start: GuideRoutes | None = None, init: dict[str, list[XY]] | None = None, *,
+               fill_until: float | None = None) -> GuideRoutes | PlanningError:
     """One run of the search (top level, for worker processes); planning errors are returned, not raised.
 
     A "continue" run anneals ``run.reheats`` times from ``start`` (each from the previous one's result); a
     "lawnmower" run from ``init`` (:func:`lawnmower_init`, computed here when not given), a "warm" one from
     ``init`` as given; "direct" from the
-    entry straight to the exit.
+    entry straight to the exit. ``fill_until`` (time budgets only): the run's schedule follows the clock to
+    end then (:func:`~.anneal.optimise_layout`); a continued run's reheats share the time left equally.
     """
     try:
         if run.init == "continue":
@@ -186,16 +194,22 @@ def run_layout(problem: Problem, run: LayoutRun, covered: BaseGeometry | None, d
             g = start
             done = 0
             for r in range(run.reheats):
+                until = None
+                if fill_until is not None:
+                    now = time.time()
+                    until = now + max(0.0, fill_until - now) / (run.reheats - r)
                 g = optimise_layout(problem, iterations=run.iterations, seed=run.seed * 1000 + r, covered=covered,
                                     init={n: g.interior(n) for n in g.points_m}, deadline=deadline,
-                                    temp_start=REHEAT_TEMP_START, sigma_start=REHEAT_SIGMA_START)
+                                    temp_start=REHEAT_TEMP_START, sigma_start=REHEAT_SIGMA_START, fill_until=until)
                 done += g.iterations
-                if g.iterations < run.iterations:
+                if (deadline is not None and time.time() > deadline) or (
+                        fill_until is None and g.iterations < run.iterations):
                     break
             return GuideRoutes(g.points_m, g.raster_coverage, done)
         if run.init == "lawnmower" and init is None:
             init = lawnmower_init(problem, covered=covered, seed=run.seed)
         return optimise_layout(problem, iterations=run.iterations, seed=run.seed, covered=covered,
-                               init=init if run.init in ("lawnmower", "warm") else None, deadline=deadline)
+                               init=init if run.init in ("lawnmower", "warm") else None, deadline=deadline,
+                               fill_until=fill_until)
     except PlanningError as e:
         return e
