@@ -129,10 +129,13 @@ def test_layout_rounds_are_sized_from_the_budget():
     per_worker = (sum(r.model_s for r in first) + sum(r.model_s for r in second)) / 2
     serial = rounds.LAWNMOWER_INIT_S + 7 * 4 * rounds.EVALUATE_S
     assert per_worker <= 48.0 - serial and per_worker >= 0.8 * (48.0 - serial)
-    # one lawnmower layout whatever the budget (more gave better starts, not better layouts); 16 vehicles cost 8x
-    assert rounds.lawnmower_layouts(4) == rounds.lawnmower_layouts(16, 10.0) == rounds.START_LAYOUTS == 1
-    assert rounds.lawnmower_start_s(4, 3.0) == rounds.lawnmower_start_s(4) == rounds.LAWNMOWER_INIT_S
-    assert math.isclose(rounds.lawnmower_start_s(16), 8 * rounds.LAWNMOWER_INIT_S)
+    # the lawnmower start: at most START_LAYOUTS layouts, no more than START_SHARE of the budget, at least one
+    # (more gave better starts, not better layouts); one layout of 16 vehicles costs 8x one of four
+    assert rounds.lawnmower_layouts(4) == rounds.START_LAYOUTS == rounds.lawnmower_layouts(4, 1000.0)
+    assert rounds.lawnmower_layouts(4, 6.0) == 1 and rounds.lawnmower_layouts(16, 10.0) == 1
+    assert rounds.lawnmower_layouts(4, 10.0) == int(rounds.START_SHARE * 10.0 / rounds.LAWNMOWER_INIT_S)
+    assert rounds.lawnmower_start_s(4, 3.0) == rounds.LAWNMOWER_INIT_S
+    assert math.isclose(rounds.lawnmower_layout_s(16), 8 * rounds.LAWNMOWER_INIT_S)
 
 
 def test_continue_run_needs_its_start_and_improves_on_it():

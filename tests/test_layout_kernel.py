@@ -135,3 +135,41 @@ def test_compiled_search_stops_at_the_deadline():
     p = small_problem(layout=True)
     g = optimise_layout(p, iterations=10**7, seed=0, deadline=0.0, engine="compiled")
     assert g.iterations == 0  # the clock is looked at before every chunk of K.CHUNK proposals
+
+
+def test_leg_lengths_of_a_changed_route_are_those_computed_from_scratch_to_the_bit():
+    """The annealing computes only the legs a move changed (the others are the old ones, shifted after an insert
+    or a delete); every leg and the sum equal a recount of the whole route exactly, for every kind of move."""
+    rng = np.random.default_rng(11)
+    heading0, rho, cap = 0.7, 40.0, 40
+    for _ in range(300):
+        n = int(rng.integers(2, 20))
+        pts = np.zeros((cap, 2))
+        pts[:n] = rng.uniform(0, 1000, (n, 2))
+        old = np.zeros(cap)
+        K.leg_lengths(pts, n, heading0, rho, old)
+        new = pts.copy()
+        kind = rng.integers(0, 4) if n > 3 else 0
+        if kind == 0:  # insert after waypoint j
+            j = int(rng.integers(0, n - 1))
+            new[j + 2: n + 1] = pts[j + 1: n]
+            new[j + 1] = rng.uniform(0, 1000, 2)
+            m, lo, hi = n + 1, j, j + 1
+        elif kind == 1:  # delete waypoint j
+            j = int(rng.integers(1, n - 1))
+            new[j: n - 1] = pts[j + 1: n]
+            m, lo, hi = n - 1, j - 1, j + 1
+        elif kind == 2:  # move a run j0..j1
+            j0 = int(rng.integers(1, n - 1))
+            j1 = min(n - 2, j0 + int(rng.integers(0, 3)))
+            new[j0: j1 + 1] += rng.normal(0, 50, (j1 + 1 - j0, 2))
+            m, lo, hi = n, j0 - 1, j1 + 1
+        else:  # reverse a run j0..j1
+            j0 = int(rng.integers(1, n - 2))
+            j1 = min(n - 2, j0 + 1 + int(rng.integers(0, 3)))
+            new[j0: j1 + 1] = pts[j0: j1 + 1][::-1]
+            m, lo, hi = n, j0 - 1, j1 + 1
+        want, got = np.zeros(cap), np.zeros(cap)
+        total = K.leg_lengths(new, m, heading0, rho, want)
+        assert K.leg_lengths_changed(new, m, heading0, rho, old, lo, hi, m - n, got) == total
+        assert np.array_equal(got[: m - 1], want[: m - 1])

@@ -264,8 +264,9 @@ def with_camera_plan(problem: Problem, plan: Plan, vehicle: Vehicle, waypoints: 
 
 
 #: Margin of :func:`estimate_mission_items` on its turn vertices (its lanes are the shortest a vehicle's share
-#: of Ω allows; planned paths also bend around no-fly zones and each other).
-ESTIMATE_MARGIN = 1.25
+#: of Ω allows; planned paths also bend around no-fly zones and each other). 1.25 before 2026-12-25: the paper
+#: scenario's uav1 at work 2 then got a mission of 262 items against 239 expected (233 the plan before)
+ESTIMATE_MARGIN = 1.5
 
 
 def vertex_turn_rad(vehicle: Vehicle, firmware: str, *, tolerance_m: float | None = None) -> float:

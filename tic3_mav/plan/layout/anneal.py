@@ -67,6 +67,21 @@ class GuideRoutes:
         return self.points_m[name][1:-1]
 
 
+def separation_times(vehicles: Sequence[Vehicle], has_partner: Sequence[bool], need_m: float
+                     ) -> tuple[NDArray[np.float64], float]:
+    """The common sample times of the same-altitude separation model and their spacing: every
+    ``need_m / 2v`` of the fastest vehicle with a partner (at most 6,000), from the first entry to the last
+    exit *of the vehicles with a partner* (every other vehicle's time is irrelevant; before 2026-12-25 the
+    span was the whole fleet's: the paper scenario's USV, exiting at 26,700 s, made 63 % of the samples
+    fall after both UAVs had reached their exits, where nothing a move does changes the distance)."""
+    sv = [v for v, h in zip(vehicles, has_partner, strict=True) if h]
+    t0 = min(v.entry.t_s for v in sv)
+    t1 = max(v.exit.t_s for v in sv)
+    dt = min(need_m / (2.0 * v.speed_m_s) for v in sv)
+    n = int(min(6000, max(2, math.ceil((t1 - t0) / dt) + 1)))
+    return np.linspace(t0, t1, n), (t1 - t0) / max(1, n - 1)
+
+
 def _budget_m(v: Vehicle, reserve: float) -> float:
     return v.speed_m_s * (v.exit.t_s - v.entry.t_s) * (1.0 - reserve)
 
@@ -111,12 +126,7 @@ class AnnealingState:
             return
         self.need_m = self.problem.d_safe_m + separation_margin_m(self.problem) + 2.0 * max(
             v.speed_m_s for k, v in enumerate(vs) if self.partners[k])
-        t0 = min(v.entry.t_s for v in vs)
-        t1 = max(v.exit.t_s for v in vs)
-        dt = min(self.need_m / (2.0 * v.speed_m_s) for k, v in enumerate(vs) if self.partners[k])
-        n = int(min(6000, max(2, math.ceil((t1 - t0) / dt) + 1)))
-        self.sep_t = np.linspace(t0, t1, n)
-        self.sep_dt = (t1 - t0) / max(1, n - 1)
+        self.sep_t, self.sep_dt = separation_times(vs, [bool(p) for p in self.partners], self.need_m)
 
     def positions(self, k: int, pts: Sequence[XY], legs_m: NDArray[np.float64] | None = None
                   ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -337,7 +347,9 @@ def _optimise_compiled(problem: Problem, *, iterations: int, seed: int, covered:
     t_entry = np.array([v.entry.t_s for v in vs])
     budget = np.array(ref.budget)
     legs = np.zeros(cap)
-    lengths = np.array([kernel.leg_lengths(pts[k], int(n_pts[k]), heading0[k], rho[k], legs) for k in range(nveh)])
+    leg_len = np.zeros((nveh, cap))
+    lengths = np.array([kernel.leg_lengths(pts[k], int(n_pts[k]), heading0[k], rho[k], leg_len[k])
+                        for k in range(nveh)])
     edge_list = [kernel.edges_of(forbidden[v.name]) for v in vs]
     me = max(1, max(len(e) for e in edge_list))
     edges = np.zeros((nveh, me, 4))
@@ -354,12 +366,7 @@ def _optimise_compiled(problem: Problem, *, iterations: int, seed: int, covered:
     if has_partner.any():
         need = problem.d_safe_m + separation_margin_m(problem) + 2.0 * max(
             v.speed_m_s for k, v in enumerate(vs) if has_partner[k])
-        t0 = min(v.entry.t_s for v in vs)
-        t1 = max(v.exit.t_s for v in vs)
-        dt = min(need / (2.0 * v.speed_m_s) for k, v in enumerate(vs) if has_partner[k])
-        n_t = int(min(6000, max(2, math.ceil((t1 - t0) / dt) + 1)))
-        sep_t = np.linspace(t0, t1, n_t)
-        sep_dt = (t1 - t0) / max(1, n_t - 1)
+        sep_t, sep_dt = separation_times(vs, [bool(h) for h in has_partner], need)
     pos_x = np.zeros((nveh, sep_t.size))
     pos_y = np.zeros((nveh, sep_t.size))
     viol = np.zeros((nveh, nveh))
@@ -394,7 +401,7 @@ def _optimise_compiled(problem: Problem, *, iterations: int, seed: int, covered:
     best_pts = pts.copy()
     best_n = n_pts.copy()
     try:  # no proposals: only builds the compiled loop for these argument types (inside the lock)
-        kernel.anneal_chunk(int(seed), True, 0, 0, iterations, pts, n_pts, lengths, budget, rate, radius, rho,
+        kernel.anneal_chunk(int(seed), True, 0, 0, iterations, pts, n_pts, lengths, leg_len, budget, rate, radius, rho,
                             heading0, t_entry, speed, sig_scale, pick_cum, edges, n_edges, partners, has_partner,
                             sep_t, float(sep_dt), float(need), sep_rate, pos_x, pos_y, viol, sep_cum, cnt, fleet,
                             weight, ras.x0, ras.y0, ras.px_m, bounds, t_hi, t_lo, sig_hi, sig_lo, penalty_start, n_hard,
@@ -418,8 +425,9 @@ def _optimise_compiled(problem: Problem, *, iterations: int, seed: int, covered:
             n_hard = int(hard_share * iterations)
             done = iterations
         it1 = min(iterations, it + kernel.CHUNK)
-        kernel.anneal_chunk(int(seed), it == 0, it, it1, iterations, pts, n_pts, lengths, budget, rate, radius, rho,
-                     heading0, t_entry, speed, sig_scale, pick_cum, edges, n_edges, partners, has_partner, sep_t,
+        kernel.anneal_chunk(int(seed), it == 0, it, it1, iterations, pts, n_pts, lengths, leg_len, budget, rate,
+                     radius, rho, heading0, t_entry, speed, sig_scale, pick_cum, edges, n_edges, partners, has_partner,
+                     sep_t,
                      float(sep_dt), float(need), sep_rate, pos_x, pos_y, viol, sep_cum, cnt, fleet, weight, ras.x0,
                      ras.y0, ras.px_m, bounds, t_hi, t_lo, sig_hi, sig_lo, penalty_start, n_hard, score, best, best_pts,
                      best_n, scratch, P_REVERSE, MAX_REVERSE_RUN)

@@ -138,6 +138,44 @@ def _leg_lengths(pts: NDArray[np.float64], n: int, heading0: float, rho: float, 
 
 
 @numba.njit(**_NJIT)
+def _leg_lengths_changed(pts: NDArray[np.float64], m: int, heading0: float, rho: float,
+                         old: NDArray[np.float64], lo: int, hi: int, dn: int, out: NDArray[np.float64]) -> float:
+    """:func:`_leg_lengths` of pts[:m] (into ``out``, returns the sum), computing only the legs a move changed:
+    a move rewrote waypoints lo+1 .. hi-1+dn of a route whose legs were ``old`` (``dn`` waypoints more), so
+    legs lo .. hi+dn are new (the last one only by its start heading) and the others are the old ones,
+    shifted by dn after the change. Bit-identical to :func:`_leg_lengths` (the same operations on the same
+    numbers, summed in the same order); a route of 200 waypoints took 26 µs per proposal."""
+    e = min(hi + dn, m - 2)
+    for j in range(lo):
+        out[j] = old[j]
+    prev = heading0 if lo == 0 else math.atan2(pts[lo, 1] - pts[lo - 1, 1], pts[lo, 0] - pts[lo - 1, 0])
+    for j in range(lo, e + 1):
+        dx = pts[j + 1, 0] - pts[j, 0]
+        dy = pts[j + 1, 1] - pts[j, 1]
+        ell = math.hypot(dx, dy)
+        head = math.atan2(dy, dx)
+        rel = head - prev
+        bx = ell * math.cos(rel)
+        byy = abs(ell * math.sin(rel))
+        dyy = byy - rho
+        dd = math.hypot(bx, dyy)
+        if dd < rho * (1 - 1e-9):
+            val = 2 * math.pi * rho + ell
+        else:
+            t = math.sqrt(max(dd * dd - rho * rho, 0.0))
+            phi = (math.atan2(dyy, bx) + math.atan2(rho, t)) % (2 * math.pi)
+            val = rho * phi + t
+        out[j] = val
+        prev = head
+    for j in range(e + 1, m - 1):
+        out[j] = old[j - dn]
+    tot = 0.0
+    for j in range(m - 1):
+        tot += out[j]
+    return tot
+
+
+@numba.njit(**_NJIT)
 def _on(px: float, py: float, qx: float, qy: float, rx: float, ry: float) -> bool:
     """Whether point r (collinear with pq) lies within the box of segment pq."""
     return min(px, qx) <= rx <= max(px, qx) and min(py, qy) <= ry <= max(py, qy)
@@ -396,8 +434,9 @@ def set_route(k: int, pts: NDArray[np.float64], n_pts: NDArray[np.int64], new_pt
 @numba.njit(**_NJIT)
 def anneal_chunk(seed: int, first: bool, it0: int, it1: int, iterations: int,
                  pts: NDArray[np.float64], n_pts: NDArray[np.int64], lengths: NDArray[np.float64],
-                 budget: NDArray[np.float64], rate: NDArray[np.float64], radius: NDArray[np.float64],
-                 rho: NDArray[np.float64], heading0: NDArray[np.float64], t_entry: NDArray[np.float64],
+                 leg_len: NDArray[np.float64], budget: NDArray[np.float64], rate: NDArray[np.float64],
+                 radius: NDArray[np.float64], rho: NDArray[np.float64], heading0: NDArray[np.float64],
+                 t_entry: NDArray[np.float64],
                  speed: NDArray[np.float64], sig_scale: NDArray[np.float64], pick_cum: NDArray[np.float64],
                  edges: NDArray[np.float64], n_edges: NDArray[np.int64],
                  partners: NDArray[np.int64], has_partner: NDArray[np.bool_], sep_t: NDArray[np.float64],
@@ -411,7 +450,8 @@ def anneal_chunk(seed: int, first: bool, it0: int, it1: int, iterations: int,
                  best_n: NDArray[np.int64], scratch: NDArray[np.int32], p_reverse: float = 0.0,
                  max_run: int = 8) -> None:
     """Iterations it0..it1-1 of one annealing run of ``iterations`` (state in the arrays, updated in place;
-    ``score[0]`` the raster score, ``best[0]`` the best feasible score seen, its routes in best_pts/best_n).
+    ``score[0]`` the raster score, ``best[0]`` the best feasible score seen, its routes in best_pts/best_n;
+    ``leg_len[k]`` the model length of each leg of route k, kept up to date here)
     ``first``: seed numba's generator (the first chunk of a run)."""
     if first:
         np.random.seed(seed)
@@ -502,7 +542,7 @@ def anneal_chunk(seed: int, first: bool, it0: int, it1: int, iterations: int,
                 ok = False
         if not ok:
             continue
-        length = _leg_lengths(new, m, heading0[k], rho[k], legs)
+        length = _leg_lengths_changed(new, m, heading0[k], rho[k], leg_len[k], lo, hi, dn, legs)
         pen_old = max(0.0, lengths[k] - budget[k]) * rate[k]
         pen_new = max(0.0, length - budget[k]) * rate[k]
         if hard and pen_new > 0 and pen_new >= pen_old:
@@ -559,6 +599,8 @@ def anneal_chunk(seed: int, first: bool, it0: int, it1: int, iterations: int,
                 pts[k, q, 1] = new[q, 1]
             n_pts[k] = m
             lengths[k] = length
+            for q in range(m - 1):
+                leg_len[k, q] = legs[q]
             if has_partner[k]:
                 pos_x[k, q0:] = npx[q0:]
                 pos_y[k, q0:] = npy[q0:]
@@ -643,6 +685,7 @@ CHUNK = 1000
 
 segment_clear = _clear
 leg_lengths = _leg_lengths
+leg_lengths_changed = _leg_lengths_changed
 guide_positions = _positions
 positions_from = _positions_from
 separation_violation = _violation
@@ -656,6 +699,7 @@ __all__ = [
     "edges_of",
     "guide_positions",
     "leg_lengths",
+    "leg_lengths_changed",
     "positions_from",
     "ready",
     "segment_clear",

@@ -32,12 +32,15 @@ ITERATIONS_PER_S = 22000.0
 #: bench_bay and bench_one_altitude, 1.3 s for 8 vehicles, 2.9 s for 16; the small field's quads 1.5-3 s)
 LAWNMOWER_INIT_S = 0.4
 
-#: layouts the lawnmower start tries (12 for four vehicles before 2026-12-25). More of them give a better
-#: lawnmower plan but not a better annealed layout: 40,000 proposals from the start of 1 / 3 / 11 layouts,
-#: exact coverage, mean of seeds 0-5: paper 87.9 / 87.9 / 87.9 % (every count picks the first layout),
-#: bench_bay 63.1 / 63.1 / 62.3 %, bench_one_altitude 67.7 / 67.8 / 67.2 %, small_field 96.8 / 96.9 / 94.2 %
-#: (the 11-layout start took 4-20 s at load ~6 against 0.5-3 s for one: the saved time goes to the annealing)
-START_LAYOUTS = 1
+#: at most this many layouts for the lawnmower start, and no more than fit in START_SHARE of the layout budget
+#: (a quarter of it before 2026-12-25, at a model cost a third of the measured one). More layouts give a better
+#: lawnmower plan but not a better annealed layout: 40,000 proposals from the start of 1 / 3 / 11 layouts, exact
+#: coverage, mean of seeds 0-5: paper 87.9 / 87.9 / 87.9 % (every count picks the first layout), bench_bay
+#: 63.1 / 63.1 / 62.3 %, bench_one_altitude 67.7 / 67.8 / 67.2 % (16 seeds of 24,000 proposals: 67.0 against
+#: 67.2 % for 8 layouts), small_field 96.8 / 96.9 / 94.2 %; the 11-layout start took 4-20 s at load ~6, one
+#: layout 0.5-3 s. The paper scenario's start is now one layout at 10 s, two at work 10, twelve at 60 s
+START_LAYOUTS = 12
+START_SHARE = 0.1
 
 
 #: model cost (s) per vehicle of flying one run's layout and measuring it exactly
@@ -83,10 +86,11 @@ class LayoutRun:
 
 
 def lawnmower_layouts(n_vehicles: int, budget_s: float | None = None) -> int:
-    """Layouts the lawnmower start tries: :data:`START_LAYOUTS` whatever the fleet and the budget (the
-    arguments are kept for callers sizing other starts)."""
-    del n_vehicles, budget_s
-    return START_LAYOUTS
+    """Layouts the lawnmower start tries: at most :data:`START_LAYOUTS`, and with a layout budget ``budget_s``
+    (model seconds) no more than fit in :data:`START_SHARE` of it (at least one)."""
+    if budget_s is None:
+        return START_LAYOUTS
+    return max(1, min(START_LAYOUTS, int(START_SHARE * budget_s / lawnmower_layout_s(n_vehicles))))
 
 
 def lawnmower_layout_s(n_vehicles: int) -> float:
