@@ -387,18 +387,18 @@ def test_separation_is_still_kept_by_speed_on_the_final_approach(mini, monkeypat
         assert ev["final_approach"] and ev["to_m_s"] == before + 1.5 and ev["predicted_error_s"] is None
 
 
-def test_the_reserve_after_the_planner_scales_with_the_vehicles_re_planned() -> None:
+def test_the_reserve_after_the_planner_is_what_the_last_checks_took_with_room() -> None:
     from tic3_mav.fly.closed_loop import replan_reserve_s
 
-    assert replan_reserve_s(5.0, None, 3) == 1.25  # nothing measured: a quarter
-    assert replan_reserve_s(5.0, 0.1, 1) == 0.5  # at least a tenth
-    assert replan_reserve_s(5.0, 0.3, 3) == pytest.approx(1.35)  # 0.3 s per vehicle measured, x 1.5, x 3
-    assert replan_reserve_s(5.0, 2.0, 3) == 2.5  # at most half
+    assert replan_reserve_s(5.0, None) == 1.25  # nothing measured: a quarter
+    assert replan_reserve_s(5.0, 0.1) == 0.5  # at least a tenth
+    assert replan_reserve_s(5.0, 0.9) == pytest.approx(1.35)  # 0.9 s measured, x 1.5
+    assert replan_reserve_s(5.0, 2.0) == 2.5  # at most half
 
 
 def test_a_lost_vehicles_re_plan_stopped_at_its_budget_is_tried_again_with_less_for_the_planner(mini, monkeypatch):
     """Every look re-plans the loss again while its re-plan is stopped at the budget, LOSS_RETRIES times in all,
-    each with the planner's share divided by a larger overrun and the default reserve after it."""
+    each with the planner's share divided by a larger overrun."""
     from tic3_mav.fly import closed_loop
     from tic3_mav.fly.replan import ReplanOutcome
 
@@ -417,7 +417,7 @@ def test_a_lost_vehicles_re_plan_stopped_at_its_budget_is_tried_again_with_less_
         _see(rec.records["a"], loop.problem.frame, t, *rec_xy(loop, "a", t))
         loop.look(t, lost={"b": 100.0}, news=[])
     assert len(calls) == closed_loop.LOSS_RETRIES  # then the missions stay (the loss is not re-planned forever)
-    assert calls[0][0] == pytest.approx(0.5) and all(r == 1.25 for r, _ in calls[1:])  # the default after a stop
+    assert all(r == pytest.approx(0.5) for r, _ in calls)  # the reserve measured before
     overruns = [o for _, o in calls]
     assert overruns == sorted(overruns) and overruns[0] == 1.0 and overruns[-1] == 4.0
     assert [r["triggers"][0].startswith("lost: b") for r in loop.replans] == [True] * closed_loop.LOSS_RETRIES

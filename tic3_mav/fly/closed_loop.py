@@ -73,13 +73,15 @@ for schedule keeping (at the very top, a predicted +52 s at the exit made the pa
 LOSS_RETRIES = 6
 
 
-def replan_reserve_s(budget_s: float, after_plan_s_per_vehicle: float | None, n_vehicles: int) -> float:
-    """The wall seconds a re-plan of ``n_vehicles`` keeps out of the planner's budget for the checks and the
-    missions after it: 1.5 x what they took per vehicle at the last re-plan x ``n_vehicles``, between a tenth and
-    half of the budget; a quarter of it before any was measured (or after a re-plan stopped at its budget)."""
-    if after_plan_s_per_vehicle is None:
+def replan_reserve_s(budget_s: float, after_plan_s: float | None) -> float:
+    """The wall seconds a re-plan keeps out of the planner's budget for the checks and the missions after it:
+    1.5 x what they took at the last re-plan, between a tenth and half of the budget; a quarter of it before any
+    was measured. (Not scaled with the vehicles re-planned: on out/paper at load 6-9 a 1-vehicle re-plan's took
+    0.30 s and the 3-vehicle loss re-plan's after it 0.30 s too — fixed costs; scaled, the reserve took 0.9 s
+    from the planner.)"""
+    if after_plan_s is None:
         return 0.25 * budget_s
-    return min(0.5 * budget_s, max(0.1 * budget_s, 1.5 * after_plan_s_per_vehicle * max(1, n_vehicles)))
+    return min(0.5 * budget_s, max(0.1 * budget_s, 1.5 * after_plan_s))
 
 
 #: Navigation commands whose position the route to the exit passes through.
@@ -193,8 +195,8 @@ class ClosedLoop:
         self.wall_s = 0.0
         self.warm_up_s: float | None = None
         self.after_plan_s: float | None = None
-        """How long the checks and missions after the planner took at the last re-plan, per vehicle it changed
-        (wall s): the reserve the next re-plan keeps out of the planner's budget (:func:`replan_reserve_s`)."""
+        """How long the checks and missions after the planner took at the last re-plan (wall s): the reserve
+        the next re-plan keeps out of the planner's budget (:func:`replan_reserve_s`)."""
         self.planner_overrun = 1.0
         self.mission_rate = 1.0
         """Mission seconds per wall second (``tic3 fly`` measures it: 1 on real vehicles, more on a fast mock)."""
@@ -363,7 +365,7 @@ class ClosedLoop:
         fixed_tracks = self.predicted_tracks(t_s, exclude=set(starts))
         zones = [NoFlyZone(z.name, z.polygon) for z in self.zones_known.values()]
         budget_s = self.settings.replan_budget_s
-        reserve_s = replan_reserve_s(budget_s, self.after_plan_s, len(starts))
+        reserve_s = replan_reserve_s(budget_s, self.after_plan_s)
         outcome = replan_within(budget_s, replan_fleet, while_waiting=self.while_waiting,
                                 problem=self.problem, starts=starts, seen=seen, current=current, fixed=fixed,
                                 new_zones=zones, budget_s=budget_s, reserve_s=reserve_s, fixed_tracks=fixed_tracks,
@@ -372,17 +374,12 @@ class ClosedLoop:
                                 min_gain=-self.settings.max_loss_to_fix if self.hard_break_predicted else 1e-4)
         self.last_replan_wall_s = outcome.wall_s
         if "plan" in outcome.phases_s:
-            self.after_plan_s = sum(v for k, v in outcome.phases_s.items()
-                                    if k not in ("setup", "plan")) / max(1, len(outcome.vehicles))
+            self.after_plan_s = sum(v for k, v in outcome.phases_s.items() if k not in ("setup", "plan"))
             if outcome.planner_budget.get("mode") == "time":  # how far past its time budget the planner ran
                 ratio = float(outcome.phases_s["plan"]) / max(1e-3, float(outcome.planner_budget["sizing_s"]))
                 self.planner_overrun = max(1.0, min(4.0, 0.5 * self.planner_overrun + 0.5 * ratio))
         elif not outcome.accepted and outcome.reason.startswith("no plan within the budget"):
-            # stopped: give the planner less next time, and the checks after it the default quarter again (what
-            # ran over is not known: at load ~9 a 3-vehicle loss re-plan on out/paper was stopped 3 times after a
-            # 1-vehicle one had measured the checks and missions at 0.1 s)
-            self.planner_overrun = min(4.0, 1.5 * self.planner_overrun)
-            self.after_plan_s = None
+            self.planner_overrun = min(4.0, 1.5 * self.planner_overrun)  # stopped: give the planner less next time
         entry: dict[str, Any] = {
             "t_s": t_s, "triggers": triggers, "vehicles": list(outcome.vehicles),
             "coverage_before": outcome.coverage_before, "coverage_after": outcome.coverage_after,
