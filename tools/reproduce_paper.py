@@ -58,9 +58,12 @@ def runs(args: argparse.Namespace, defaults_limit_s: float) -> list[Run]:
         Run("rhc-alone", "receding horizon alone (no global layout), horizon 4", "tic3",
             {"layout": False, "horizon_steps": args.long_horizon}, defaults_limit_s),
         Run("lawnmower", "lawnmower baseline (QGC Survey-style)", "lawnmower", {}, args.lawnmower_limit_s),
-        Run("paper-method", "the paper's method as written (tic3-paper), the paper's 83 s", "tic3-paper", {},
-            PAPER_FAST[1], PAPER_FAST),
-        Run("paper-method-long", "the paper's method as written (tic3-paper), long planning", "tic3-paper", {},
+        Run("paper-method-eq19", "the paper's method as written (tic3-paper, eq. 19 cells only), the paper's 83 s",
+            "tic3-paper", {"centre_rule": False}, PAPER_FAST[1], PAPER_FAST),
+        Run("paper-method", "the paper's method with the centre rule in its search (tic3-paper), the paper's 83 s",
+            "tic3-paper", {}, PAPER_FAST[1], PAPER_FAST),
+        Run("paper-method-long", "the paper's method with the centre rule in its search (tic3-paper), long planning",
+            "tic3-paper", {},
             args.long_limit_s, PAPER_LONG),
     ]
 
@@ -198,14 +201,15 @@ def reading(rs: list[Run]) -> list[str]:
             out.append(f"- {next(r.label for r in rs if r.key == key)}: {100 * c:.1f} % in {_secs(w)}, "
                        f"{abs(gap):.1f} points {'above' if gap >= 0 else 'below'} the paper's ≈ {100 * pc:.0f} % "
                        f"(paper: {_secs(pt)} of planning; ours {w / pt:.2g}× that time).")
-    for key, (pc, _pt) in (("paper-method", PAPER_FAST), ("paper-method-long", PAPER_LONG)):
+    for key, (pc, _pt) in (("paper-method-eq19", PAPER_FAST), ("paper-method", PAPER_FAST),
+                           ("paper-method-long", PAPER_LONG)):
         if key in got:
             c, w = got[key]["coverage_fraction"], got[key]["wall_s"]
             gap = 100 * (c - pc)
             kind = "work" if got[key].get("budget") == "work" else "budget"
             out.append(f"- {next(r.label for r in rs if r.key == key)}: {100 * c:.1f} % in {_secs(w)} ({kind}), "
                        f"{abs(gap):.1f} points {'above' if gap >= 0 else 'below'} the paper's ≈ {100 * pc:.0f} %"
-                       + (" (target ≥ 83 % in ≤ 83 s: missed)." if key == "paper-method" and c < 0.83 else "."))
+                       + (" (target ≥ 83 % in ≤ 83 s: missed)." if key != "paper-method-long" and c < 0.83 else "."))
     if got.get("rhc-alone", {}).get("status") == "timeout":
         out.append("- The receding horizon alone ran past its 60 s budget on the loaded machine and was cut by the "
                    "clock (status timeout, every constraint still kept); its work-budget figure is in "
@@ -286,33 +290,50 @@ def write_doc(path: Path, scenario: Scenario, rs: list[Run], machine_desc: str, 
         "(regions, cost-to-go, per-vehicle steps) and no layout. The **tic3-paper** rows are the paper's method as "
         "written (`--method tic3-paper`, docs/planner.md lists its few deviations): common stage times for the "
         "fleet, one IP per stage over all vehicles, the terminal cost alone as the long-range term; its long row "
-        "has the same settings with a 300 s budget (its settings search has 13 candidates, all of which fit). Our TIC³ "
+        "has the same settings with a 300 s budget (its settings search has 16 candidates, all of which fit). Our TIC³ "
         "planner sizes its search from the budget before it starts (so that a run is deterministic), and "
         "may finish before the budget is spent: the wall-time column is what it used.",
         "",
-        "Why the paper's method as written falls short of the paper's figures here: its only long-range term is "
-        "the terminal cost, which is zero while a vehicle has more than t_safe of slack, so each vehicle "
-        "sweeps greedily what its short horizon sees (H steps of δ, about 45 km for a UAV). Over open ground "
-        "every direction sees the same fresh area, so nothing in the objective prefers a sweep beside the last "
-        "one to a diagonal across the open: the vehicles cut the area into triangles and loops, cross ground "
-        "others will see, and leave gaps that no later stage is drawn to (the tie-break only breaks ties). "
-        "Measured on its 61.7 % plan (2026-12-16): the vehicles' swaths add up to 79.4 % of Ω, so 17.7 points "
-        "were seen twice. The corridor claims (docs/planner.md) remove the part of that the slow USV cannot "
-        "avoid seeing (61.7 -> 65.6 %). Since 2026-12-25 the method chooses the numbers the paper leaves open "
-        "with a settings search inside its budget (docs/planner.md): per-vehicle steps (the USV, R/v = 6,364 s, "
-        "steps 23 stage periods and looks 3 × 34 km ahead instead of 3 × 1.5 km) give 72.2 %, the best of the "
-        "13 candidates. **A longer horizon does not close the gap** (work budgets, every constraint kept, one "
-        "IP per stage): the scenario's settings give 65.6 % with H = 3, 72.1 % with H = 4, 70.9 % with H = 5 "
-        "and 71.6 % with H = 7 (15 min of planning at load ~10, 3^7 = 2,187 sequences per vehicle and stage); "
-        "with per-vehicle steps 72.2 % (H = 3), 71.9 % (H = 4), 71.0 % (H = 5). Over some 30 choices of δ, δ2, "
-        "H, m, r, t_safe, ε and per-vehicle steps measured on 2026-12-25 the method gives 61-72 % (57-73 % over "
-        "those of 2026-12-16), none near 83 %; the 300 s budget runs all 13 candidates of the search and keeps "
-        "the same 72.2 % plan. With the method as written, 83 % is out of reach here by about 11 points. "
-        "What closes it is a long-range term "
-        "the paper does not have: the *receding horizon alone* row is TIC³'s receding-horizon stage with its "
-        "regions, cost-to-go and heading value, and the default pipeline adds the global layout. The paper does "
-        "not state δ1, δ2, m, H, r, t_safe, the turn radii or where the no-fly zone is; with another no-fly "
-        "position or smaller turn radii its figures may well be reachable, we cannot tell.",
+        "Why the paper's method falls short of the paper's figures here: its only long-range term is the "
+        "terminal cost, which is zero while a vehicle has more than t_safe of slack, so each vehicle sweeps "
+        "greedily what its short horizon sees (H steps of δ, about 45 km for a UAV, 22 km for the tactical UAV). "
+        "Over open ground every direction sees the same fresh area, so nothing in the objective prefers a sweep "
+        "beside the last one to a diagonal across the open: the vehicles cut the area into triangles, zigzags and "
+        "loops, cross ground others will see, and leave gaps that no later stage is drawn to (the tie-break only "
+        "breaks ties). The corridor claims (docs/planner.md) remove the part of the double cover the slow USV "
+        "cannot avoid (61.7 -> 65.6 %, 2026-12-16); the settings search over the numbers the paper leaves open "
+        "(per-vehicle steps: the USV steps 23 stage periods) gives 72.2 % with the paper's cell rule (eq. 19), "
+        "the *eq. 19 cells only* row. **The cell rule.** Eq. 19 counts a cell as seen when its whole disk lies "
+        "inside the footprint, so a UAV pass 30 km wide is planned as one 23 km wide (R − r with r = 3.5 km): "
+        "the strips along each pass's edges stay \"unseen\" in the planner's map and draw later passes back "
+        "over ground that was seen. Counting a cell when its centre is inside (the *centre rule*, "
+        "`cell_inset = 0`, a deviation listed in docs/planner.md) raised the mean of six single runs "
+        "(2026-12-25, work budgets) from 68.4 to 74.3 % here and from 47.2 to 51.2 % on bench_bay; the search "
+        "tries it second and fourth (after the scenario's own settings) and keeps whichever plan is better. "
+        "**Where the rest goes** (the 75.2 % centre-rule plan, exact areas): the swaths add up to 86.9 % of Ω, "
+        "so 11.7 points are seen twice, 7.1 of them by uav2 over ground the USV reaches later and 3.7 by the "
+        "tactical UAV over the USV's; the tactical UAV sees 7.2 % of Ω where its sweep capacity is 13.3 %, "
+        "because everything within its 22 km look-ahead is seen, claimed or about to be seen by the USV. "
+        "**Tried on 2026-12-25 and not kept** (work budgets, every constraint kept, six runs each unless "
+        "stated): flying the whole horizon before re-planning, which is one reading of eq. 24's tiling "
+        "horizons [kτ, (k+1)τ] (2 steps: mean 63.7 %, 3 steps 67.0 %, against 74.3 % for the first step only); "
+        "a second pass in which each vehicle's objective ignores cells another vehicle sees later in the first "
+        "pass (mean 71.7-73.9 %); fixing the USV's first-pass path and re-planning the others around its whole "
+        "future (mean 71.6 %: uav2 then avoids the USV's ground but doubles up with uav1); planning the vehicles "
+        "one at a time, least slack first, each around the others' whole plans (75.1 / 75.2 / 69.0 %); the "
+        "capacity-balanced regions of TIC³'s receding horizon as an objective mask (mean 67.9-71.2 %, bench_bay "
+        "37.0-49.6 % with the power split); a longer horizon for the tactical UAV alone (H 5-6, single "
+        "runs: 74.5-75.5 %, no better than H 3); a tie-break aimed at thick unseen ground or 4× stronger "
+        "(mean 73.8-74.3 %); wider corridor claims (66.3-69.7 %); finer cells with the centre rule "
+        "(r × 0.71 / 0.43: 71.3 / 70.1 %). Single plans swing "
+        "by ±3 points for small changes of any number (the greedy sweep is chaotic), so the search's gain is "
+        "partly that of drawing more plans. With the paper's method 83 % is out of reach here by about 7.5 "
+        "points. What closes it is a long-range term the paper does not have: the *receding horizon alone* row "
+        "is TIC³'s receding-horizon stage with its regions, cost-to-go and heading value, and the default "
+        "pipeline adds the global layout, which sends the tactical UAV east along the south edge to the middle "
+        "(88-90 %). The paper does not state δ1, δ2, m, H, r, t_safe, the turn radii or where the no-fly zone is; "
+        "with another no-fly position or smaller turn radii its figures may well be reachable, we cannot tell. "
+        "Its own text gives 80 % for the fast run where the caption of Fig. 5 gives 83 %.",
         "",
     ]
     if (path.parent / "img" / "paper_compare.png").is_file() and any(r.result.get("timeline_t_s") for r in rs):
@@ -375,7 +396,7 @@ def main(argv: list[str] | None = None) -> int:
                          "load) instead of a wall-clock limit")
     ap.add_argument("--only", default="",
                     help="comma-separated run keys (paper-long, paper-fast, paper-fast-83s, default, rhc-alone, "
-                         "lawnmower, paper-method, paper-method-long)")
+                         "lawnmower, paper-method-eq19, paper-method, paper-method-long)")
     ap.add_argument("--note", action="append", default=[], help="a note line under the table (e.g. the commit)")
     args = ap.parse_args(argv)
     started = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M")
