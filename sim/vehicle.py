@@ -23,9 +23,12 @@ from tic3_mav.copter_timing import (
     COPTER_ACCEL_M_S2,
     COPTER_CLIMB_RATE_M_S,
     COPTER_CORNER_RADIUS_M,
+    COPTER_JERK_M_S3,
     braking_speed_m_s,
+    change_speed_at_m_s,
     corner_speed_m_s,
     deflection_rad,
+    leg_peak_m_s,
 )
 from tic3_mav.geo import LocalFrame
 from tic3_mav.mission import (
@@ -115,6 +118,8 @@ class VehicleSpec:
     at once."""
     corner_radius_m: float = COPTER_CORNER_RADIUS_M
     """ArduCopter WPNAV_RADIUS: how far from a waypoint the corner blend may pass (larger: faster corners)."""
+    jerk_m_s3: float | None = None
+    """A multirotor's jerk limit (ArduCopter WPNAV_JERK; None: its default 1 m/s³): its speed changes are S-curves."""
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -204,6 +209,14 @@ class _Target:
     accept_m: float
     seq: int
     exit_speed_m_s: float | None = None  # a multirotor's speed through this point (None: not known yet)
+    # a multirotor's S-curve on this leg: the commanded speed it changes to (-1: not started), the speed it began
+    # at and the seconds since
+    profile_v_cmd_m_s: float = -1.0
+    profile_v_in_m_s: float = 0.0
+    profile_t_s: float = 0.0
+    top_m_s: float = 0.0  # the leg's top speed (copter_timing.leg_peak_m_s)
+    brake_t_s: float | None = None  # seconds since it began braking for the corner (None: not yet)
+    brake_v0_m_s: float = 0.0
 
 
 @dataclass
@@ -763,17 +776,37 @@ class VehicleModel:
     def _accel_m_s2(self) -> float:
         return COPTER_ACCEL_M_S2 if self.spec.accel_m_s2 is None else max(self.spec.accel_m_s2, 1e-3)
 
+    @property
+    def _jerk_m_s3(self) -> float:
+        return COPTER_JERK_M_S3 if self.spec.jerk_m_s3 is None else max(self.spec.jerk_m_s3, 1e-3)
+
     def _copter_speed(self, tgt: _Target, dist_m: float, v_before_m_s: float, dt_s: float, *, stop: bool) -> float:
-        """A multirotor's speed this step on the leg to ``tgt``: accelerating at WPNAV_ACCEL from its speed, braking
-        in time to pass ``tgt`` at its corner speed (0 where it stops) — ArduCopter's S-curve legs, constant
-        acceleration (:mod:`tic3_mav.copter_timing`)."""
+        """A multirotor's speed this step on the leg to ``tgt``: ArduCopter's S-curve leg
+        (:mod:`tic3_mav.copter_timing`): from the speed it entered the leg at up to the commanded one (by time since
+        the leg began), and, from where the distance left asks for it, down to its corner speed at ``tgt`` (0 where
+        it stops; by time since the braking began), every change jerk-limited (WPNAV_JERK) at most at WPNAV_ACCEL."""
         if tgt.exit_speed_m_s is None:
             tgt.exit_speed_m_s = 0.0 if stop else self._corner_speed_after(tgt)
-        a = self._accel_m_s2
-        v_cmd = self.speed_setpoint_m_s
-        v = min(v_cmd, v_before_m_s + a * dt_s,
-                braking_speed_m_s(max(dist_m - tgt.accept_m, 0.0), min(tgt.exit_speed_m_s, v_cmd), accel_m_s2=a))
-        return max(v, min(0.5 * a * dt_s, v_cmd))  # never stalls short of the point
+        a, j = self._accel_m_s2, self._jerk_m_s3
+        kw = {"accel_m_s2": a, "jerk_m_s3": j}
+        if tgt.profile_v_cmd_m_s != self.speed_setpoint_m_s:  # a new leg, or a new commanded speed: start here
+            tgt.profile_v_cmd_m_s, tgt.profile_v_in_m_s, tgt.profile_t_s = (self.speed_setpoint_m_s,
+                                                                            max(v_before_m_s, 0.0), 0.0)
+            tgt.top_m_s = max(self._leg_top_m_s(tgt), min(v_before_m_s, self.speed_setpoint_m_s))
+            tgt.brake_t_s = None
+        v_cmd = tgt.top_m_s
+        v_out = min(tgt.exit_speed_m_s, v_cmd)
+        t_mid = tgt.profile_t_s + 0.5 * dt_s
+        tgt.profile_t_s += dt_s
+        if tgt.brake_t_s is None:
+            v = change_speed_at_m_s(t_mid, tgt.profile_v_in_m_s, v_cmd, **kw)
+            left = max(dist_m - tgt.accept_m - 0.5 * v * dt_s, 0.0)
+            if v_out < v_before_m_s and braking_speed_m_s(left, v_out, **kw) <= v_before_m_s:
+                tgt.brake_t_s, tgt.brake_v0_m_s = 0.0, v_before_m_s  # brake from here, exactly in time
+        if tgt.brake_t_s is not None:
+            v = change_speed_at_m_s(tgt.brake_t_s + 0.5 * dt_s, tgt.brake_v0_m_s, v_out, **kw)
+            tgt.brake_t_s += dt_s
+        return max(min(v, v_cmd), min(0.5 * a * dt_s, v_cmd))  # never stalls short of the point
 
     def _corner_speed_after(self, tgt: _Target) -> float:
         """The speed a multirotor passes ``tgt`` at: its corner speed when the next navigation item is a plain
@@ -788,8 +821,16 @@ class VehicleModel:
             return 0.0
         nx, ny, _ = self.item_local(nxt)
         theta = deflection_rad((tgt.from_x_m, tgt.from_y_m), (tgt.x_m, tgt.y_m), (nx, ny))
-        return corner_speed_m_s(theta, self.speed_setpoint_m_s, accel_m_s2=self._accel_m_s2,
-                                radius_m=self.spec.corner_radius_m)
+        kw = {"accel_m_s2": self._accel_m_s2, "jerk_m_s3": self._jerk_m_s3}
+        top = min(self._leg_top_m_s(tgt), leg_peak_m_s(math.hypot(nx - tgt.x_m, ny - tgt.y_m), self.speed_setpoint_m_s,
+                                                       **kw))
+        return corner_speed_m_s(theta, top, radius_m=self.spec.corner_radius_m, **kw)
+
+    def _leg_top_m_s(self, tgt: _Target) -> float:
+        """The top speed of the leg to ``tgt``: the commanded speed, or less on a leg too short for it (ArduCopter
+        plans each leg as an S-curve from rest to rest: :func:`tic3_mav.copter_timing.leg_peak_m_s`)."""
+        return leg_peak_m_s(math.hypot(tgt.x_m - tgt.from_x_m, tgt.y_m - tgt.from_y_m), self.speed_setpoint_m_s,
+                            accel_m_s2=self._accel_m_s2, jerk_m_s3=self._jerk_m_s3)
 
     def _mission_step_continue(self, dt_s: float, ev: MissionEvents) -> None:
         """Steer towards the next target in the same step (no step wasted on a switch)."""

@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 from sim.vehicle import VehicleModel, VehicleSpec
 from tic3_mav.copter_timing import (
     COPTER_ACCEL_M_S2,
+    COPTER_JERK_M_S3,
     corner_speed_m_s,
     deflection_rad,
     leg_time_s,
@@ -39,18 +40,44 @@ def test_corner_speed_falls_with_the_turn_from_cruise_to_a_stop() -> None:
     assert speeds[0] == v
     assert all(a >= b for a, b in itertools.pairwise(speeds))
     assert speeds[-1] == pytest.approx(0.0, abs=1e-9)
-    # the constant-acceleration blend of a 90° corner at ArduCopter's defaults: sqrt(4 a r / sin 45°) cos 45°
-    assert speeds[3] == pytest.approx(math.sqrt(4 * 2.5 * 2.0 / math.sin(math.pi / 4)) * math.cos(math.pi / 4))
+    # the S-curve blend of a 90° corner at ArduCopter's defaults (jerk 1 m/s³, radius 2 m): mid point
+    # 2 (j τ³/6) sin 45° = 2 m, speed 2 (j τ²/2) cos 45° = 2.94 m/s (ArduCopter 4.5.6 SITL: 2.9 m/s)
+    tau = (6 * 2.0 / (2 * 1.0 * math.sin(math.pi / 4))) ** (1 / 3)
+    assert speeds[3] == pytest.approx(2 * 0.5 * tau * tau * math.cos(math.pi / 4), rel=1e-6)
+    assert speeds[3] == pytest.approx(2.94, abs=0.01)
+    # without the jerk limit, the constant-acceleration blend of before: sqrt(4 a r / sin 45°) cos 45°
+    assert corner_speed_m_s(math.pi / 2, v, jerk_m_s3=1e9) == pytest.approx(
+        math.sqrt(4 * 2.5 * 2.0 / math.sin(math.pi / 4)) * math.cos(math.pi / 4), rel=1e-3)
     # a wider WPNAV_RADIUS takes corners faster
     assert corner_speed_m_s(math.pi / 2, v, radius_m=10.0) > speeds[3]
 
 
-def test_a_leg_from_rest_to_rest_costs_v_over_a_more_than_cruising_it() -> None:
-    v, a, d = 12.0, COPTER_ACCEL_M_S2, 1000.0
-    assert leg_time_s(d, 0.0, 0.0, v, accel_m_s2=a) == pytest.approx(d / v + v / a)
+def test_a_leg_from_rest_to_rest_costs_v_over_a_plus_a_over_j_more_than_cruising_it() -> None:
+    v, a, j, d = 12.0, COPTER_ACCEL_M_S2, COPTER_JERK_M_S3, 1000.0
+    # each S-curve speed change of v takes v/a + a/j at its mean speed v/2: two of them cost v/a + a/j
+    assert leg_time_s(d, 0.0, 0.0, v, accel_m_s2=a) == pytest.approx(d / v + v / a + a / j, rel=1e-6)
     assert leg_time_s(d, v, v, v) == pytest.approx(d / v)
-    # too short to reach cruise: a triangle, 2 sqrt(d / a)
-    assert leg_time_s(10.0, 0.0, 0.0, v, accel_m_s2=a) == pytest.approx(2 * math.sqrt(10.0 / a))
+    # without the jerk limit: the trapezoid of before, and a short leg's triangle 2 sqrt(d / a)
+    assert leg_time_s(d, 0.0, 0.0, v, accel_m_s2=a, jerk_m_s3=1e9) == pytest.approx(d / v + v / a, rel=1e-6)
+    assert leg_time_s(10.0, 0.0, 0.0, v, accel_m_s2=a, jerk_m_s3=1e9) == pytest.approx(2 * math.sqrt(10.0 / a),
+                                                                                      rel=1e-4)
+    # a short leg with the jerk limit: two changes to a peak p that cover it, p/2 · 2·2 sqrt(p / j) each = 10 m
+    t = leg_time_s(10.0, 0.0, 0.0, v, accel_m_s2=a)
+    p = (10.0 / 2 / math.sqrt(1.0 / j)) ** (2 / 3)  # p · sqrt(p / j) = 5 (p < a² / j)
+    assert t == pytest.approx(4 * math.sqrt(p / j), rel=1e-4)
+
+
+def test_the_s_curve_speed_profile_is_continuous_and_covers_its_distance() -> None:
+    from tic3_mav.copter_timing import change_distance_m, change_speed_at_m_s, change_time_s
+
+    for v0, v1 in ((0.0, 13.8), (13.8, 2.9), (5.0, 6.0), (3.0, 0.0)):
+        T = change_time_s(v1 - v0)
+        ts = np.linspace(0.0, T, 20001)
+        vs = np.array([change_speed_at_m_s(t, v0, v1) for t in ts])
+        assert vs[0] == pytest.approx(v0) and vs[-1] == pytest.approx(v1)
+        assert np.max(np.abs(np.diff(vs))) < 1e-2
+        assert np.max(np.abs(np.diff(vs))) / (ts[1] - ts[0]) <= COPTER_ACCEL_M_S2 + 1e-6  # the accel limit
+        assert float(np.trapezoid(vs, ts)) == pytest.approx(change_distance_m(v0, v1), rel=1e-6)
 
 
 @given(st.lists(st.tuples(st.floats(-500, 500), st.floats(-500, 500)), min_size=2, max_size=8),
@@ -109,7 +136,9 @@ def test_the_mock_copter_slows_for_corners_as_the_model_times_them() -> None:
         predicted = route_times_s(pts, 12.0)[-1]
         assert t == pytest.approx(predicted, abs=2.0), (pts, t, predicted)
     assert t_straight < t_corner < t_reverse
-    assert t_reverse - t_straight == pytest.approx(12.0 / COPTER_ACCEL_M_S2, abs=1.5)  # one more stop and start
+    # one more stop and start: v/a + a/j (two S-curve speed changes of v at v/2 instead of cruising)
+    assert t_reverse - t_straight == pytest.approx(12.0 / COPTER_ACCEL_M_S2 + COPTER_ACCEL_M_S2 / COPTER_JERK_M_S3,
+                                                   abs=1.5)
 
 
 def test_a_hold_stops_the_copter() -> None:
@@ -144,3 +173,17 @@ def test_deflection() -> None:
     assert deflection_rad((0, 0), (1, 0), (1, 1)) == pytest.approx(math.pi / 2)
     assert deflection_rad((0, 0), (1, 0), (0, 0)) == pytest.approx(math.pi)
     assert np.isfinite(deflection_rad((0, 0), (0, 0), (1, 1)))
+
+
+def test_a_short_leg_peaks_as_an_s_curve_from_rest_to_rest_and_the_mock_flies_it() -> None:
+    """ArduCopter plans every leg from rest to rest (SCurve::add_segments: the speed-up within half the leg), so a
+    40 m leg tops out at the speed an S-curve reaches in 20 m (8.9 m/s), whatever the corner before it leaves it
+    with; the mock flies a zigzag of such legs as the model times it."""
+    from tic3_mav.copter_timing import braking_speed_m_s, change_distance_m, leg_peak_m_s
+
+    top = leg_peak_m_s(40.0, 12.0)
+    assert top == pytest.approx(braking_speed_m_s(20.0, 0.0)) and top < 12.0
+    assert change_distance_m(0.0, top) == pytest.approx(20.0)
+    assert leg_peak_m_s(1000.0, 12.0) == 12.0
+    zigzag = [(0.0, 0.0), (0.0, 40.0), (40.0, 40.0), (40.0, 80.0), (80.0, 80.0), (80.0, 120.0)]
+    assert _flight_s(zigzag) == pytest.approx(route_times_s(zigzag, 12.0)[-1], abs=2.0)
