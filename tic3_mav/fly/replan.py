@@ -35,6 +35,13 @@ from tic3_mav.mission import MAV_CMD_DO_CHANGE_SPEED, Mission
 from tic3_mav.problem import NoFlyZone, Pose, Problem, Vehicle
 from tic3_mav.trajectory import Plan, Trajectory
 
+#: Whether a re-plan's layout search starts half its fresh runs from the current plans' remaining routes (9713a79)
+#: instead of the lawnmower start. Off: the uav2-lost re-plan of out/paper (88.83 %, t = 3000 s, deterministic
+#: work) won back 43.3 / 43.5 / 41.6 % of uav2's share with it and 44.0 / 46.9 / 44.3 % without (work 5, work 30,
+#: work 5 after b23f071): the warm runs ended lowest every time; the bench plan lost 1.1 points with it (40.3 vs
+#: 41.4 %), the 88.03 % plan of the last session gained 3.9 (47.4 vs 43.5 %).
+WARM_START = False
+
 
 @dataclass(frozen=True)
 class StartState:
@@ -108,8 +115,8 @@ def replan_fleet(problem: Problem, starts: Mapping[str, StartState], *, seen: Ba
                  new_zones: Sequence[NoFlyZone] = (), budget_s: float, missions: Mapping[str, Mission],
                  fixed_tracks: Sequence[Trajectory] = (),
                  must_change: bool = False, min_gain: float = 1e-4, reserve_s: float | None = None,
-                 planner_overrun: float = 1.0, work_s: float | None = None, started_s: float | None = None
-                 ) -> ReplanOutcome:
+                 planner_overrun: float = 1.0, work_s: float | None = None, started_s: float | None = None,
+                 warm_start: bool = WARM_START) -> ReplanOutcome:
     """Re-plan the vehicles of ``starts`` (see the module docstring).
 
     ``seen``: ground already seen (local metres); ``current``: each re-planned vehicle's current planned
@@ -124,7 +131,8 @@ def replan_fleet(problem: Problem, starts: Mapping[str, StartState], *, seen: Ba
     the checks and the missions, divided by ``planner_overrun`` (how much longer than its time budget the
     planner ran at the last re-plans on this machine). ``work_s``: plan with a fixed amount of work instead
     (:func:`tic3_mav.plan.plan`'s ``work_s``: the same plan on any machine under any load); the wall time is
-    still measured against ``budget_s`` (and bounded by :func:`replan_within`).
+    still measured against ``budget_s`` (and bounded by :func:`replan_within`). ``warm_start``: half of the
+    layout's fresh runs start from the current plans' remaining routes (:data:`WARM_START`).
     """
     from tic3_mav.export.bundle import prepare_export
     from tic3_mav.plan import Budget, plan
@@ -166,9 +174,9 @@ def replan_fleet(problem: Problem, starts: Mapping[str, StartState], *, seen: Ba
                             f"{time.time() - t_start:.1f} s of setup and {reserve:.1f} s kept for the checks")
             budget = Budget.from_limits(time_limit_s=planner_s)
         given.update({"mode": budget.mode, "sizing_s": round(budget.sizing_s, 3)})
-        # the layout search also starts from the current plans' remaining routes (warm): what they got right
-        # stays, and the annealing re-allots the ground the change freed (a lost vehicle's) from there
-        warm = guide_points(p2, keep) if keep else None
+        # optionally the layout search also starts from the current plans' remaining routes (warm): what they got
+        # right stays, and the annealing re-allots the ground the change freed (a lost vehicle's) from there
+        warm = guide_points(p2, keep) if keep and warm_start else None
         new_plan: Plan = plan(p2, budget=budget, covered=ahead, start_routes=warm)
     except (Tic3Error, ValueError) as e:
         lap("plan")
