@@ -13,8 +13,6 @@ from shapely.geometry.base import BaseGeometry
 
 from tic3_mav.errors import PlanningError
 from tic3_mav.plan.lawnmower.search import plan_lawnmower
-from tic3_mav.plan.mapping import MappingPlanner
-from tic3_mav.plan.paper import plan_paper
 from tic3_mav.plan.termination import Budget, ProgressFn
 from tic3_mav.plan.tic3 import plan_tic3
 from tic3_mav.problem import Problem
@@ -41,11 +39,17 @@ def plan(problem: Problem, *, time_limit_s: float | None = None, covered: BaseGe
     if budget is None:
         limit = time_limit_s if time_limit_s is not None else problem.planner.budget.time_limit_s
         budget = Budget.from_limits(time_limit_s=float(limit), work_s=work_s)
+    # the mapping planner and the paper's method are imported when used (the paper's pulls in the IP solver's
+    # modules): `tic3 plan --time-limit 10` pays for its start-up out of its 10 s
     if problem.planner.objective == "mapping":
+        from tic3_mav.plan.mapping import MappingPlanner
+
         return MappingPlanner().plan(problem, time_limit_s=budget.sizing_s, covered=covered)
     if method == "tic3":
         return plan_tic3(problem, budget, covered=covered, progress=progress, start_routes=start_routes)
     if method == "tic3-paper":
+        from tic3_mav.plan.paper import plan_paper
+
         return plan_paper(problem, budget, covered=covered, progress=progress)
     if method == "lawnmower":
         return plan_lawnmower(problem, budget, covered=covered)

@@ -49,8 +49,6 @@ from tic3_mav.plan.layout.rounds import (
 )
 from tic3_mav.plan.raster import raster_timeline
 from tic3_mav.plan.rhc.cost import PLANNED_PARALLELISM
-from tic3_mav.plan.rhc.refine import refine, run_variant
-from tic3_mav.plan.rhc.search import plan_rhc
 from tic3_mav.plan.termination import Budget, ProgressFn
 from tic3_mav.problem import Problem, Vehicle
 from tic3_mav.trajectory import Plan, PlanDiagnostics, PlanStatus, Trajectory, WorkReport
@@ -118,6 +116,8 @@ def plan_tic3(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | N
     if not problem.vehicles:
         raise PlanningError("the problem has no vehicles to plan for")
     if not s.layout.enabled:
+        from tic3_mav.plan.rhc.search import plan_rhc
+
         return plan_rhc(problem, budget_obj, covered=covered, progress=progress)
     n_veh = len(problem.vehicles)
     workers = s.budget.workers if s.budget.workers > 0 else min(2, os.cpu_count() or 1)
@@ -247,6 +247,8 @@ def plan_tic3(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | N
             layout_diag["separation_repair"] = repaired[1]
     if not ok:
         # no layout keeps every constraint: the receding-horizon search alone, with what is left
+        from tic3_mav.plan.rhc.search import plan_rhc
+
         rest = budget_obj.remaining(spent_s=layout_s, floor_s=1.0)
         pl = plan_rhc(problem, rest, covered=covered, progress=progress)
         return replace(pl, diagnostics=replace(pl.diagnostics, layout={
@@ -273,6 +275,7 @@ def plan_tic3(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | N
     refine_s = budget * (1.0 - s.layout.share) / slow
     refine_log: list[dict[str, object]] = []
     if s.search.refine_rounds > 0 and len(problem.vehicles) > 1 and refine_s > 0:
+        from tic3_mav.plan.rhc.refine import refine
         # stage 2: the receding-horizon IP re-plans one vehicle at a time against the others' layout paths
         def step(n_done: int, c: float) -> None:
             if progress is not None:
@@ -338,6 +341,7 @@ def _repair_separation(problem: Problem, candidates: list[_Candidate], tried: li
     near = [c for c in candidates if not c.ok and tried[c.run].get("failed") == ["separation"]]
     if not near:
         return None
+    from tic3_mav.plan.rhc.refine import run_variant
     cand = max(near, key=_Candidate.rank)
     trajs = {tr.vehicle: tr for tr in cand.trajectories}
     shared = [v for v in problem.vehicles if any(
