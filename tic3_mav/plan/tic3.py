@@ -211,9 +211,18 @@ def plan_tic3(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | N
                     for v in problem.vehicles}
             first = [LayoutRun(r.seed, "warm", r.iterations) if k % 2 == 0 else r for k, r in enumerate(first)]
         t_round1 = time.time()
-        # a time budget with one round: its runs follow the clock to the end of the stage (cooled down, not cut)
+        # a time budget with one round: its runs follow the clock to the end of the stage (cooled down, not cut);
+        # with two: each run of round one follows it for its share of what is left (round two's reheats fill the
+        # rest), so a loaded machine does not spend round two's time finishing round one's fixed-size runs
+        fill_s = None
+        if budget_obj.clock and second:
+            w = PLANNED_PARALLELISM
+            r1 = sum(r.model_s for r in first) / w
+            r2 = sum(r.model_s for r in second) / w
+            per_worker = -(-len(first) // max(1, workers))
+            fill_s = ((layout_deadline - t_round1) * r1 / max(1e-9, r1 + r2)) / per_worker - EVALUATE_S * n_veh * slow
         results1 = _run_all(problem, first, covered, layout_deadline, pool, init=init, warm=warm,
-                            fill=budget_obj.clock and not second, workers=workers)
+                            fill=budget_obj.clock and not second, workers=workers, fill_s=fill_s)
         round1_s = time.time() - t_round1
         measure(first, results1)
         if budget_obj.clock:
@@ -378,6 +387,11 @@ def _start_pool(problem: Problem, workers: int) -> ProcessPoolExecutor | None:
     if workers <= 1:
         return None
     ctx_name = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
+    if ctx_name == "fork" and kernel.ready():
+        # load the compiled loop here, once, before forking: the workers inherit it. Loaded in each worker, the
+        # loads queue behind one another on the compile lock: at load ~12 one worker of a 10 s plan was still
+        # loading when the stage ended and made no proposal (2026-12-25)
+        optimise_layout(problem, iterations=0, seed=0)
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(ctx_name),
                                initializer=_warm_worker, initargs=(problem,))
     for _ in range(workers):
@@ -396,10 +410,13 @@ class _Flown:
 
 
 def _run_and_fly(problem: Problem, run: LayoutRun, covered: BaseGeometry | None, deadline: float,
-                 start: GuideRoutes | None, init: dict[str, list[XY]] | None, fill_until: float | None = None
-                 ) -> _Flown | PlanningError:
+                 start: GuideRoutes | None, init: dict[str, list[XY]] | None, fill_until: float | None = None,
+                 fill_s: float | None = None) -> _Flown | PlanningError:
     """:func:`run_layout`, then its guides flown and measured (top level, for the worker processes: the
-    measuring runs in parallel too); planning errors are returned, not raised."""
+    measuring runs in parallel too); planning errors are returned, not raised. ``fill_s``: the run follows the
+    clock to end that many seconds after it starts (at ``deadline`` at the latest)."""
+    if fill_s is not None:
+        fill_until = min(deadline, time.time() + max(0.0, fill_s))
     got = run_layout(problem, run, covered, deadline, start, init, fill_until=fill_until)
     if isinstance(got, PlanningError):
         return got
@@ -413,11 +430,12 @@ def _run_and_fly(problem: Problem, run: LayoutRun, covered: BaseGeometry | None,
 def _run_all(problem: Problem, runs: list[LayoutRun], covered: BaseGeometry | None, deadline: float,
              pool: ProcessPoolExecutor | None, *, starts: list[GuideRoutes] | None = None,
              init: dict[str, list[XY]] | None = None, warm: dict[str, list[XY]] | None = None,
-             fill: bool = False, workers: int = 1) -> list[_Flown | PlanningError]:
+             fill: bool = False, workers: int = 1, fill_s: float | None = None) -> list[_Flown | PlanningError]:
     """The runs, flown and measured, in the worker processes of ``pool`` (in this process without one); a
     "warm" run starts from ``warm``, the others from ``init``. ``fill`` (time budgets, the last round): the
     runs' schedules follow the clock to end at ``deadline`` (with a pool of at least as many ``workers`` as
-    runs each fills it; without a pool each run gets an equal share of the time left when it starts)."""
+    runs each fills it; without a pool each run gets an equal share of the time left when it starts).
+    ``fill_s`` (time budgets, a round before the last): each run follows the clock for that many seconds."""
     st: list[GuideRoutes | None] = list(starts) if starts is not None else [None] * len(runs)
     inits = [warm if r.init == "warm" else init for r in runs]
     if pool is None:
@@ -425,10 +443,11 @@ def _run_all(problem: Problem, runs: list[LayoutRun], covered: BaseGeometry | No
         for k, (r, s, i) in enumerate(zip(runs, st, inits, strict=True)):
             now = time.time()
             until = now + max(0.0, deadline - now) / (len(runs) - k) if fill else None
-            out.append(_run_and_fly(problem, r, covered, min(deadline, until) if until else deadline, s, i, until))
+            out.append(_run_and_fly(problem, r, covered, min(deadline, until) if until else deadline, s, i, until,
+                                    fill_s))
         return out
     fill_until = deadline if fill and len(runs) <= workers else None
-    futs = [pool.submit(_run_and_fly, problem, r, covered, deadline, s, i, fill_until)
+    futs = [pool.submit(_run_and_fly, problem, r, covered, deadline, s, i, fill_until, fill_s)
             for r, s, i in zip(runs, st, inits, strict=True)]
     return [f.result() for f in futs]
 
