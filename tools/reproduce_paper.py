@@ -323,7 +323,7 @@ def write_doc(path: Path, scenario: Scenario, rs: list[Run], machine_desc: str, 
         "one at a time, least slack first, each around the others' whole plans (75.1 / 75.2 / 69.0 %); the "
         "capacity-balanced regions of TIC³'s receding horizon as an objective mask (mean 67.9-71.2 %, bench_bay "
         "37.0-49.6 % with the power split); a longer horizon for the tactical UAV alone (H 5-6, single "
-        "runs: 74.5-75.5 %, no better than H 3); a tie-break aimed at thick unseen ground or 4× stronger "
+        "runs: 74.5-75.5 %, no better than H 3); a tie-break aimed at thick unseen ground or 4-20× stronger "
         "(mean 73.8-74.3 %); wider corridor claims (66.3-69.7 %); finer cells with the centre rule "
         "(r × 0.71 / 0.43: 71.3 / 70.1 %). Single plans swing "
         "by ±3 points for small changes of any number (the greedy sweep is chaotic), so the search's gain is "
