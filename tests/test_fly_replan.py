@@ -301,6 +301,27 @@ def test_a_slow_vehicle_is_re_planned_at_the_speed_it_can_fly(mini) -> None:
     assert ground > tr.vehicle.speed_m_s
 
 
+def test_a_fixed_wing_re_planned_faster_than_planned_turns_as_wide_as_its_bank_limit_allows(mini) -> None:
+    """r = v² / (g·tan φ): a fixed wing re-planned at 1.1x its planned speed is planned with 1.21x its turn radius;
+    at or below its planned speed it keeps the scenario's radius."""
+    from tic3_mav.fly.replan import replan_problem, turn_radius_at_m
+
+    scenario, _plan, _missions = mini
+    problem = scenario.problem
+    v = next(v for v in problem.vehicles if v.kind.value == "fixed_wing")
+    start = StartState(v.entry.x_m, v.entry.y_m, v.entry.heading_rad, 100.0, speed_m_s=1.1 * v.speed_m_s)
+    p2 = replan_problem(problem, {v.name: start})
+    (v2,) = p2.vehicles
+    assert v2.speed_m_s == pytest.approx(1.1 * v.speed_m_s)
+    assert v2.turn_radius_m == pytest.approx(1.21 * v.turn_radius_m)
+    slow = StartState(v.entry.x_m, v.entry.y_m, v.entry.heading_rad, 100.0, speed_m_s=0.9 * v.speed_m_s)
+    assert replan_problem(problem, {v.name: slow}).vehicles[0].turn_radius_m == v.turn_radius_m
+    from dataclasses import replace
+    for kind in ("multirotor", "surface"):
+        other = replace(v, kind=type(v.kind)(kind))
+        assert turn_radius_at_m(other, 1.3 * v.speed_m_s) == v.turn_radius_m
+
+
 def test_only_the_vehicles_a_trigger_is_about_or_that_can_reach_a_lost_one_s_ground_are_re_planned(mini) -> None:
     from shapely.geometry import Polygon
 

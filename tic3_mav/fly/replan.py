@@ -32,7 +32,7 @@ from shapely.geometry.base import BaseGeometry
 from tic3_mav.errors import Tic3Error
 from tic3_mav.evaluate import covered_geometry, evaluate
 from tic3_mav.mission import MAV_CMD_DO_CHANGE_SPEED, Mission
-from tic3_mav.problem import NoFlyZone, Pose, Problem, Vehicle
+from tic3_mav.problem import NoFlyZone, Pose, Problem, Vehicle, VehicleKind
 from tic3_mav.trajectory import Plan, Trajectory
 
 #: Whether a re-plan's layout search starts half its fresh runs from the current plans' remaining routes (9713a79)
@@ -104,10 +104,21 @@ def replan_problem(problem: Problem, starts: Mapping[str, StartState], *, new_zo
         speed = v.speed_m_s if s.speed_m_s is None else float(s.speed_m_s)
         # the band stays the vehicle's (the default one is relative to the speed)
         vehicles.append(replace(v, entry=Pose(s.x_m, s.y_m, s.heading_rad, s.t_s), launch="airborne",
-                                speed_m_s=speed, speed_range_m_s=v.speed_band_m_s))
+                                speed_m_s=speed, speed_range_m_s=v.speed_band_m_s,
+                                turn_radius_m=turn_radius_at_m(v, speed)))
     known = {z.name for z in problem.no_fly}
     zones = (*problem.no_fly, *(z for z in new_zones if z.name not in known))
     return replace(problem, vehicles=tuple(vehicles), no_fly=zones)
+
+
+def turn_radius_at_m(v: Vehicle, speed_m_s: float) -> float:
+    """The minimum turn radius (m) vehicle ``v`` can fly at ``speed_m_s``: a fixed wing's is bank-limited
+    (r = v² / (g·tan φ), ArduPlane's ROLL_LIMIT_DEG), so the scenario's ``turn_radius_m`` at ``v.speed_m_s``
+    grows with the square of the speed above it (a re-plan at the top of the band, 1.15x, turns 1.32x wider) and
+    is kept below it; multirotors and surface vessels keep theirs."""
+    if v.kind is not VehicleKind.FIXED_WING or speed_m_s <= v.speed_m_s:
+        return v.turn_radius_m
+    return v.turn_radius_m * (speed_m_s / v.speed_m_s) ** 2
 
 
 def replan_fleet(problem: Problem, starts: Mapping[str, StartState], *, seen: BaseGeometry,
