@@ -211,18 +211,12 @@ def plan_tic3(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | N
                     for v in problem.vehicles}
             first = [LayoutRun(r.seed, "warm", r.iterations) if k % 2 == 0 else r for k, r in enumerate(first)]
         t_round1 = time.time()
-        # a time budget with one round: its runs follow the clock to the end of the stage (cooled down, not cut);
-        # with two: each run of round one follows it for its share of what is left (round two's reheats fill the
-        # rest), so a loaded machine does not spend round two's time finishing round one's fixed-size runs
-        fill_s = None
-        if budget_obj.clock and second:
-            w = PLANNED_PARALLELISM
-            r1 = sum(r.model_s for r in first) / w
-            r2 = sum(r.model_s for r in second) / w
-            per_worker = -(-len(first) // max(1, workers))
-            fill_s = ((layout_deadline - t_round1) * r1 / max(1e-9, r1 + r2)) / per_worker - EVALUATE_S * n_veh * slow
+        # a time budget with one round: its runs follow the clock to the end of the stage (cooled down, not cut).
+        # With two rounds the runs keep their sizes (the clock cuts them): following the clock there (round one for
+        # its share of the time, round two's reheats filling the rest) gave the 60 s command 88.7 % (86 reheats of
+        # ~10,000 proposals, mostly set-up) and 89.6 % (fresh runs of 12,000-14,000) against 90.0 % without
         results1 = _run_all(problem, first, covered, layout_deadline, pool, init=init, warm=warm,
-                            fill=budget_obj.clock and not second, workers=workers, fill_s=fill_s)
+                            fill=budget_obj.clock and not second, workers=workers)
         round1_s = time.time() - t_round1
         measure(first, results1)
         if budget_obj.clock:
@@ -241,8 +235,7 @@ def plan_tic3(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | N
             parents = [ranked[r.parent].run for r in runs2]
             runs2 = [LayoutRun(r.seed, r.init, r.iterations, r.reheats, p) for r, p in zip(runs2, parents, strict=True)]
             measure(runs2, _run_all(problem, runs2, covered, layout_deadline, pool,
-                                    starts=[st for st in starts if st is not None], fill=budget_obj.clock,
-                                    workers=workers))
+                                    starts=[st for st in starts if st is not None]))
     finally:
         if pool is not None:
             pool.shutdown()
@@ -410,13 +403,10 @@ class _Flown:
 
 
 def _run_and_fly(problem: Problem, run: LayoutRun, covered: BaseGeometry | None, deadline: float,
-                 start: GuideRoutes | None, init: dict[str, list[XY]] | None, fill_until: float | None = None,
-                 fill_s: float | None = None) -> _Flown | PlanningError:
+                 start: GuideRoutes | None, init: dict[str, list[XY]] | None, fill_until: float | None = None
+                 ) -> _Flown | PlanningError:
     """:func:`run_layout`, then its guides flown and measured (top level, for the worker processes: the
-    measuring runs in parallel too); planning errors are returned, not raised. ``fill_s``: the run follows the
-    clock to end that many seconds after it starts (at ``deadline`` at the latest)."""
-    if fill_s is not None:
-        fill_until = min(deadline, time.time() + max(0.0, fill_s))
+    measuring runs in parallel too); planning errors are returned, not raised."""
     got = run_layout(problem, run, covered, deadline, start, init, fill_until=fill_until)
     if isinstance(got, PlanningError):
         return got
@@ -430,12 +420,11 @@ def _run_and_fly(problem: Problem, run: LayoutRun, covered: BaseGeometry | None,
 def _run_all(problem: Problem, runs: list[LayoutRun], covered: BaseGeometry | None, deadline: float,
              pool: ProcessPoolExecutor | None, *, starts: list[GuideRoutes] | None = None,
              init: dict[str, list[XY]] | None = None, warm: dict[str, list[XY]] | None = None,
-             fill: bool = False, workers: int = 1, fill_s: float | None = None) -> list[_Flown | PlanningError]:
+             fill: bool = False, workers: int = 1) -> list[_Flown | PlanningError]:
     """The runs, flown and measured, in the worker processes of ``pool`` (in this process without one); a
-    "warm" run starts from ``warm``, the others from ``init``. ``fill`` (time budgets, the last round): the
+    "warm" run starts from ``warm``, the others from ``init``. ``fill`` (time budgets, a single round): the
     runs' schedules follow the clock to end at ``deadline`` (with a pool of at least as many ``workers`` as
-    runs each fills it; without a pool each run gets an equal share of the time left when it starts).
-    ``fill_s`` (time budgets, a round before the last): each run follows the clock for that many seconds."""
+    runs each fills it; without a pool each run gets an equal share of the time left when it starts)."""
     st: list[GuideRoutes | None] = list(starts) if starts is not None else [None] * len(runs)
     inits = [warm if r.init == "warm" else init for r in runs]
     if pool is None:
@@ -443,11 +432,10 @@ def _run_all(problem: Problem, runs: list[LayoutRun], covered: BaseGeometry | No
         for k, (r, s, i) in enumerate(zip(runs, st, inits, strict=True)):
             now = time.time()
             until = now + max(0.0, deadline - now) / (len(runs) - k) if fill else None
-            out.append(_run_and_fly(problem, r, covered, min(deadline, until) if until else deadline, s, i, until,
-                                    fill_s))
+            out.append(_run_and_fly(problem, r, covered, min(deadline, until) if until else deadline, s, i, until))
         return out
     fill_until = deadline if fill and len(runs) <= workers else None
-    futs = [pool.submit(_run_and_fly, problem, r, covered, deadline, s, i, fill_until, fill_s)
+    futs = [pool.submit(_run_and_fly, problem, r, covered, deadline, s, i, fill_until)
             for r, s, i in zip(runs, st, inits, strict=True)]
     return [f.result() for f in futs]
 
