@@ -509,6 +509,31 @@ def launch_point_m(vehicle: Vehicle) -> tuple[float, float]:
     return float(e.x_m - d * math.cos(e.heading_rad)), float(e.y_m - d * math.sin(e.heading_rad))
 
 
+def corner_flown_length_m(waypoints: Waypoints) -> float:
+    """The length a fixed wing flies along its waypoints: at each turn vertex (``acceptance_m`` t > 0: where the
+    planned turn begins, ρ·tan(θ/2) before the vertex) the two tangent stretches 2t are flown as the arc ρθ, with
+    ρ = t / tan(θ/2) (θ the polyline's turn there). The legs' length overstates a wide sub-turn by 2·tan(θ/2)/θ
+    (9 % at 60°), so an arrival estimated from the legs comes late and a plane that flies the arcs arrives early."""
+    total = float(waypoints.length_m)
+    t_acc = waypoints.acceptance_m
+    if t_acc is None or waypoints.count < 3:
+        return total
+    x, y = waypoints.x_m, waypoints.y_m
+    for k in range(1, waypoints.count - 1):
+        t = float(t_acc[k])
+        if not t > 0:
+            continue
+        h_in = math.atan2(y[k] - y[k - 1], x[k] - x[k - 1])
+        h_out = math.atan2(y[k + 1] - y[k], x[k + 1] - x[k])
+        theta = abs(math.remainder(h_out - h_in, 2 * math.pi))
+        legs = min(math.hypot(x[k] - x[k - 1], y[k] - y[k - 1]), math.hypot(x[k + 1] - x[k], y[k + 1] - y[k]))
+        if not 1e-6 < theta < 0.999 * math.pi or t > legs + 1e-6:
+            continue
+        rho = t / math.tan(theta / 2)
+        total -= 2 * t - rho * theta
+    return total
+
+
 def exit_loiter(waypoints: Waypoints, vehicle: Vehicle, wait_s: float) -> tuple[float, float, float, float] | None:
     """The loiter an early fixed wing flies at its exit: (centre x_m, y_m local, signed radius m (MAVLink:
     positive clockwise), duration s), or None when no whole lap fits the wait.
@@ -593,7 +618,8 @@ def to_mission(waypoints: Waypoints, vehicle: Vehicle, frame: LocalFrame, *, fir
 
     # Arrival estimate along the straight legs at cruise speed; wait at the exit when early.
     holds_s = float(np.sum(waypoints.hold_s)) if waypoints.hold_s is not None else 0.0
-    t_arrive = vehicle.entry.t_s + waypoints.length_m / vehicle.speed_m_s + holds_s
+    path_m = corner_flown_length_m(waypoints) if kind == "fixed_wing" else waypoints.length_m
+    t_arrive = vehicle.entry.t_s + path_m / vehicle.speed_m_s + holds_s
     wait_s = vehicle.exit.t_s - t_arrive
     threshold = vehicle.exit.time_tolerance_s if early_threshold_s is None else early_threshold_s
     early = wait_s > max(threshold, 1.0)
