@@ -30,6 +30,8 @@ def _signed_distance(zone, x, y) -> float:
 @pytest.fixture(scope="module")
 def replan_case(tmp_path_factory):
     """The re-plan of vehicle a that flew 25.7 m into 'tower' (fixture's "about"): its problem and plan."""
+    from dataclasses import replace
+
     from tic3_mav.fly.replan import StartState, replan_problem
     from tic3_mav.scenario import load_scenario
 
@@ -39,6 +41,10 @@ def replan_case(tmp_path_factory):
     doc = json.loads(FIXTURE.read_text())
     start = StartState(**doc["start"])
     problem = replan_problem(s.problem, {"a": start})
+    # planned (fba44ad) with the scenario's 50 m turn radius at 22.9 m/s; re-plans now use the bank-limited radius
+    # at that speed (fly.replan.turn_radius_at_m, 65 m), so the vehicle is set back to what the plan was made for
+    problem = replace(problem, vehicles=tuple(replace(v, turn_radius_m=50.0) if v.name == "a" else v
+                                              for v in problem.vehicles))
     tr = Trajectory("a", *(np.asarray(doc[k], dtype=float) for k in ("t_s", "x_m", "y_m", "heading_rad",
                                                                       "curvature_1_m")))
     plan = Plan("test", PlanStatus.EXACT, (tr,), problem.planner, 0.0, np.array([0.0]), np.array([0.0]))
