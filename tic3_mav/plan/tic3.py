@@ -212,9 +212,9 @@ def plan_tic3(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | N
             first = [LayoutRun(r.seed, "warm", r.iterations) if k % 2 == 0 else r for k, r in enumerate(first)]
         t_round1 = time.time()
         # a time budget with one round: its runs follow the clock to the end of the stage (cooled down, not cut).
-        # With two rounds the runs keep their sizes (the clock cuts them): following the clock there (round one for
-        # its share of the time, round two's reheats filling the rest) gave the 60 s command 88.7 % (86 reheats of
-        # ~10,000 proposals, mostly set-up) and 89.6 % (fresh runs of 12,000-14,000) against 90.0 % without
+        # With two rounds round one's runs keep their sizes: following the clock for a share of the time made its
+        # fresh runs 12,000-14,000 proposals (60 s command 89.6 %), or longer ones made round two's pace estimate
+        # plan 86 reheats that then filled ~10,000 proposals each, mostly set-up (88.7 %), against 90.1 % without
         results1 = _run_all(problem, first, covered, layout_deadline, pool, init=init, warm=warm,
                             fill=budget_obj.clock and not second, workers=workers)
         round1_s = time.time() - t_round1
@@ -234,8 +234,12 @@ def plan_tic3(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | N
             runs2 = [r for r, st in zip(second, starts, strict=True) if st is not None]
             parents = [ranked[r.parent].run for r in runs2]
             runs2 = [LayoutRun(r.seed, r.init, r.iterations, r.reheats, p) for r, p in zip(runs2, parents, strict=True)]
+            # a time budget: the reheats (as many as fit at round one's pace, each at least REHEAT_ITERATIONS
+            # long there) follow the clock to the end of the stage: round one's pace counts its flying and
+            # measuring, so sized reheats alone left 2.3 s of a 10 s command's 8.2 s unused at load ~1.9
             measure(runs2, _run_all(problem, runs2, covered, layout_deadline, pool,
-                                    starts=[st for st in starts if st is not None]))
+                                    starts=[st for st in starts if st is not None], fill=budget_obj.clock,
+                                    workers=workers))
     finally:
         if pool is not None:
             pool.shutdown()
