@@ -204,3 +204,29 @@ def test_guide_points_are_turn_points_without_the_final_loiter():
     assert got == [(2000.0, 0.0)]  # the corner alone: the straight runs simplify away, the circle is cut off
     with_circle = guide_points(p, [tr])[v.name]
     assert len(with_circle) > 1
+
+
+@pytest.mark.parametrize("limit_s, builds", [(3.0, True), (1.5, False)])
+def test_a_long_enough_time_budget_builds_the_compiled_loop_when_the_cache_lacks_it(monkeypatch, limit_s, builds):
+    """A fresh install has no compiled annealing loop in numba's cache, and a time budget cannot wait for the
+    compile in a run, so it takes the reference loop; before, no time-budgeted run ever compiled it, so every
+    such run stayed on the slow loop. Now a budget of COMPILE_IN_RUN_MIN_S or more builds it first (and plans
+    with the time left, saying so); a shorter one does not wait."""
+    from tic3_mav.plan import tic3
+
+    calls: list[dict[str, object]] = []
+    real = tic3.optimise_layout
+
+    def recording(problem, **kw):
+        calls.append(kw)
+        return real(problem, **kw)
+
+    monkeypatch.setattr(tic3.kernel, "ready", lambda: False)  # as on a fresh install (forked workers inherit it)
+    monkeypatch.setattr(tic3, "optimise_layout", recording)
+    monkeypatch.setattr(tic3, "COMPILE_IN_RUN_MIN_S", 2.0)
+    p = _layout_problem(time_limit_s=limit_s, layout_share=1.0, refine_rounds=0)
+    pl = plan(p)
+    built = [c for c in calls if c.get("engine") == "compiled" and c.get("iterations") == 0]
+    assert bool(built) is builds
+    assert ("compiled_loop_built_s" in pl.diagnostics.layout) is builds
+    assert pl.status == PlanStatus.EXACT and evaluate(p, pl.trajectories).all_ok

@@ -60,6 +60,10 @@ LAYOUT_MODEL_SHARE = 0.9
 #: with a time budget the clock stops the stages by this share of it (what follows: the winner's coverage
 #: timeline, the caller's exact evaluation and export)
 CLOCK_STOP_SHARE = 0.95
+#: a time budget with at least this many seconds left compiles the annealing loop first when numba's cache does
+#: not hold it yet (the first run after installing: about 20 s on the 2-core reference machine), then plans with
+#: what is left; a shorter one runs the Python reference loop, about 15x slower, rather than wait
+COMPILE_IN_RUN_MIN_S = 45.0
 
 
 @dataclass(frozen=True)
@@ -119,6 +123,16 @@ def plan_tic3(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | N
         from tic3_mav.plan.rhc.search import plan_rhc
 
         return plan_rhc(problem, budget_obj, covered=covered, progress=progress)
+    compiled_s = None
+    if budget_obj.clock and budget_obj.left_s() >= COMPILE_IN_RUN_MIN_S and not kernel.ready():
+        # Without this, a fresh install never built the compiled loop under a time budget (every such run took
+        # the reference loop, which does not compile): the README's 60 s plan then got ~1/15 of the proposals and
+        # every later 10 s plan the same (87.6 % vs 89.9 % with the loop compiled, measured 2026-12-25)
+        t_c = time.time()
+        optimise_layout(problem, iterations=0, seed=0, engine="compiled")  # compiles, writes numba's cache
+        compiled_s = round(time.time() - t_c, 2)
+        budget_obj = budget_obj.remaining(spent_s=compiled_s, floor_s=1.0)
+        budget = budget_obj.sizing_s
     n_veh = len(problem.vehicles)
     workers = s.budget.workers if s.budget.workers > 0 else min(2, os.cpu_count() or 1)
     share = s.layout.share if s.search.refine_rounds > 0 and n_veh > 1 else 1.0
@@ -264,6 +278,8 @@ def plan_tic3(problem: Problem, budget_obj: Budget, *, covered: BaseGeometry | N
     if win.evaluation is not None:  # the caller's exact evaluation of the plan gets this one back
         remember(problem, trajs, win.evaluation)
     layout_diag.update({"used": True, "best_run": win.run, "coverage": round(cov, 4)})
+    if compiled_s is not None:
+        layout_diag["compiled_loop_built_s"] = compiled_s
     if guides is not None:
         layout_diag.update({"raster_coverage": round(guides.raster_coverage, 4), "waypoints_kept": kept,
                             "guides_m": {n: [[round(x, 1), round(y, 1)] for x, y in pts]
