@@ -438,6 +438,18 @@ class ClosedLoop:
             entry["kept"] = f"upload failed for {', '.join(failed)}: their previous missions keep flying"
         self.replans.append(entry)
 
+    def _new_route_ahead(self, name: str, m: Mission) -> tuple[_Tracked, VehicleRecord, RouteAhead] | None:
+        """Vehicle ``name``'s tracking state, its telemetry record and the route ahead of it if new mission ``m``
+        took over (from the item it takes over at, from its live pose); None without a live pose."""
+        assert self.recorder is not None
+        tr = self.tracked[name]
+        rec = self.recorder.records[name]
+        live = live_vehicle(rec, self.problem.frame)
+        if live is None:
+            return None
+        probe = _Tracked(tr.vehicle, m, self._route_points(m), tr.commanded_m_s)
+        return tr, rec, self._route_ahead_from(probe, live, takeover_seq(m), None)
+
     def exits_missed_by(self, outcome: ReplanOutcome, t_s: float) -> list[str]:
         """The new missions of ``outcome`` whose route as the vehicle will fly it (its waypoints from the item it
         takes over at, holds and loiter laps, as schedule keeping predicts them), under its learned flight model
@@ -447,13 +459,10 @@ class ClosedLoop:
         assert self.recorder is not None
         out = []
         for name, m in outcome.missions.items():
-            tr = self.tracked[name]
-            rec = self.recorder.records[name]
-            live = live_vehicle(rec, self.problem.frame)
-            if live is None:
+            got = self._new_route_ahead(name, m)
+            if got is None:
                 continue
-            probe = _Tracked(tr.vehicle, m, self._route_points(m), tr.commanded_m_s)
-            ahead = self._route_ahead_from(probe, live, takeover_seq(m), None)
+            tr, rec, ahead = got
             v = tr.vehicle
             choice = choose_speed(ahead.points, now_t_s=t_s + self.lead_s(), exit_t_s=v.exit.t_s,
                                   model=self.flight_model(tr, rec, t_s), band_m_s=v.speed_band_m_s,
@@ -479,15 +488,12 @@ class ClosedLoop:
         dt = min(10.0, max(0.5, self.problem.d_safe_m / (4.0 * v_max)))
         new, keep = [], []
         for name, m in outcome.missions.items():
-            tr = self.tracked[name]
-            rec = self.recorder.records[name]
-            live = live_vehicle(rec, self.problem.frame)
-            if live is None:
+            got = self._new_route_ahead(name, m)
+            if got is None:
                 continue
+            tr, rec, ahead = got
             model = self.flight_model(tr, rec, t_s)
             v = tr.vehicle
-            probe = _Tracked(v, m, self._route_points(m), tr.commanded_m_s)
-            ahead = self._route_ahead_from(probe, live, takeover_seq(m), None)
             t0 = t_s + self.lead_s()
             choice = choose_speed(ahead.points, now_t_s=t0, exit_t_s=v.exit.t_s, model=model,
                                   band_m_s=v.speed_band_m_s, wait_s=ahead.wait_s, loiter_m=ahead.loiter_m)

@@ -111,26 +111,31 @@ def capsule_count(ax: float, ay: float, bx: float, by: float, r: float, x0: floa
 
 
 @numba.njit(**_NJIT)
+def _leg_length(dx: float, dy: float, prev: float, rho: float) -> tuple[float, float]:
+    """One leg of :func:`_leg_lengths`: from heading ``prev`` (rad) over the offset (dx, dy) (m), the length of a
+    turn at radius ``rho`` then the straight (a full circle more when the end lies inside the turn circle), and
+    the leg's own heading."""
+    ell = math.hypot(dx, dy)
+    head = math.atan2(dy, dx)
+    rel = head - prev
+    bx = ell * math.cos(rel)
+    byy = abs(ell * math.sin(rel))
+    dyy = byy - rho
+    dd = math.hypot(bx, dyy)
+    if dd < rho * (1 - 1e-9):
+        return 2 * math.pi * rho + ell, head
+    t = math.sqrt(max(dd * dd - rho * rho, 0.0))
+    phi = (math.atan2(dyy, bx) + math.atan2(rho, t)) % (2 * math.pi)
+    return rho * phi + t, head
+
+
+@numba.njit(**_NJIT)
 def _leg_lengths(pts: NDArray[np.float64], n: int, heading0: float, rho: float, out: NDArray[np.float64]) -> float:
     """Turn-then-straight length of each leg of pts[:n] (the model of layout.leg_lengths_m); returns the sum."""
     tot = 0.0
     prev = heading0
     for j in range(n - 1):
-        dx = pts[j + 1, 0] - pts[j, 0]
-        dy = pts[j + 1, 1] - pts[j, 1]
-        ell = math.hypot(dx, dy)
-        head = math.atan2(dy, dx)
-        rel = head - prev
-        bx = ell * math.cos(rel)
-        byy = abs(ell * math.sin(rel))
-        dyy = byy - rho
-        dd = math.hypot(bx, dyy)
-        if dd < rho * (1 - 1e-9):
-            val = 2 * math.pi * rho + ell
-        else:
-            t = math.sqrt(max(dd * dd - rho * rho, 0.0))
-            phi = (math.atan2(dyy, bx) + math.atan2(rho, t)) % (2 * math.pi)
-            val = rho * phi + t
+        val, head = _leg_length(pts[j + 1, 0] - pts[j, 0], pts[j + 1, 1] - pts[j, 1], prev, rho)
         out[j] = val
         tot += val
         prev = head
@@ -150,21 +155,7 @@ def _leg_lengths_changed(pts: NDArray[np.float64], m: int, heading0: float, rho:
         out[j] = old[j]
     prev = heading0 if lo == 0 else math.atan2(pts[lo, 1] - pts[lo - 1, 1], pts[lo, 0] - pts[lo - 1, 0])
     for j in range(lo, e + 1):
-        dx = pts[j + 1, 0] - pts[j, 0]
-        dy = pts[j + 1, 1] - pts[j, 1]
-        ell = math.hypot(dx, dy)
-        head = math.atan2(dy, dx)
-        rel = head - prev
-        bx = ell * math.cos(rel)
-        byy = abs(ell * math.sin(rel))
-        dyy = byy - rho
-        dd = math.hypot(bx, dyy)
-        if dd < rho * (1 - 1e-9):
-            val = 2 * math.pi * rho + ell
-        else:
-            t = math.sqrt(max(dd * dd - rho * rho, 0.0))
-            phi = (math.atan2(dyy, bx) + math.atan2(rho, t)) % (2 * math.pi)
-            val = rho * phi + t
+        val, head = _leg_length(pts[j + 1, 0] - pts[j, 0], pts[j + 1, 1] - pts[j, 1], prev, rho)
         out[j] = val
         prev = head
     for j in range(e + 1, m - 1):
