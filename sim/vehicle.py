@@ -32,7 +32,6 @@ from tic3_mav.copter_timing import (
 )
 from tic3_mav.geo import LocalFrame
 from tic3_mav.mission import (
-    ARDUPLANE_MAX_ACCEPTANCE_M,
     MAV_CMD_DO_CHANGE_SPEED,
     MAV_CMD_NAV_LAND,
     MAV_CMD_NAV_LOITER_TIME,
@@ -43,6 +42,7 @@ from tic3_mav.mission import (
     MAV_FRAME_GLOBAL,
     Mission,
     MissionItem,
+    arduplane_stored_acceptance_m,
 )
 
 MAV_CMD_NAV_LOITER_TURNS = 18
@@ -851,7 +851,7 @@ class VehicleModel:
         if not (math.isfinite(it.param2) and it.param2 > 0):
             return self.spec.acceptance_radius_m
         if self.spec.firmware == "ardupilot" and self.spec.kind == "fixed_wing":
-            return float(min(int(it.param2), ARDUPLANE_MAX_ACCEPTANCE_M))
+            return arduplane_stored_acceptance_m(it.param2)
         return float(it.param2)
 
     def _previous_point(self) -> tuple[float, float] | None:

@@ -402,6 +402,14 @@ def waypoint_acceptance_m(base_m: float, leg_lengths_m: Sequence[float]) -> list
 #: ArduPlane keeps a NAV_WAYPOINT's acceptance radius in one byte: AP_Mission.cpp (mavlink_int_to_mission_cmd,
 #: MAV_CMD_NAV_WAYPOINT) stores ``acp = MIN(0xFF, param2)``, so it holds at most 255 m.
 ARDUPLANE_MAX_ACCEPTANCE_M = 255.0
+
+
+def arduplane_stored_acceptance_m(param2: float) -> float:
+    """The acceptance radius (m) ArduPlane holds for a NAV_WAYPOINT sent with ``param2`` > 0: one byte of whole
+    metres (:data:`ARDUPLANE_MAX_ACCEPTANCE_M`, the fraction dropped)."""
+    return float(min(math.trunc(param2), ARDUPLANE_MAX_ACCEPTANCE_M))
+
+
 #: The largest NAV_LOITER_TURNS radius ArduPilot can store (m): AP_Mission.cpp (mavlink_int_to_mission_cmd) keeps
 #: the radius in the high byte of ``p1``, to 255 m as whole metres, above that as radius / 10 with a flag bit
 #: (``type_specific_bits`` bit 0, ArduPilot PR #20735), so at most 255 x 10 m.

@@ -20,7 +20,7 @@ import shapely
 from shapely.geometry import LineString
 
 from tic3_mav.flown_track import lookahead_m, predict_corner_track
-from tic3_mav.mission import ARDUPLANE_MAX_ACCEPTANCE_M, MAV_CMD_NAV_WAYPOINT, Mission
+from tic3_mav.mission import MAV_CMD_NAV_WAYPOINT, Mission, arduplane_stored_acceptance_m
 from tic3_mav.problem import Problem, Vehicle
 from tic3_mav.trajectory import Waypoints
 
@@ -65,7 +65,7 @@ def mission_acceptance_m(mission: Mission, count: int) -> list[float] | None:
     if len(p2) != count:
         return None
     if mission.firmware == "ardupilot":
-        return [float(min(math.trunc(a), ARDUPLANE_MAX_ACCEPTANCE_M)) if a > 0 else 0.0 for a in p2]
+        return [arduplane_stored_acceptance_m(a) if a > 0 else 0.0 for a in p2]
     return p2
 
 
