@@ -134,8 +134,8 @@ def leg_profile(length_m: float, v_in_m_s: float, v_out_m_s: float, v_max_m_s: f
     v0, v1 = min(v_in_m_s, v_max_m_s), min(v_out_m_s, v_max_m_s)
     if change_distance_m(v0, v1, **kw) >= d:
         if v1 >= v0:  # the speed the leg's length allows towards v1
-            t = change_time_s(_change_for_distance(d, v0, accel_m_s2, jerk_m_s3), **kw)
-            return v0 + _change_for_distance(d, v0, accel_m_s2, jerk_m_s3), t, 0.0, 0.0
+            dv = _change_for_distance(d, v0, accel_m_s2, jerk_m_s3)
+            return v0 + dv, change_time_s(dv, **kw), 0.0, 0.0
         lo, hi = v1, v0
         for _ in range(40):
             mid = 0.5 * (lo + hi)
